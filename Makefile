@@ -1,0 +1,27 @@
+# Two front-door commands: `make run` (the main job) and `make test` (lint + tests).
+# Both create .venv on first use; later calls install nothing.
+PY      := .venv/bin/python
+STAMP   := .venv/.installed
+
+.PHONY: venv test run lint clean
+
+venv: $(STAMP)
+
+# torch first, from the CPU wheel on disk: any other torch requirement would pull a CUDA build.
+$(STAMP): pyproject.toml
+	test -x $(PY) || python3 -m venv .venv
+	$(PY) -m pip install --quiet torch==2.13.0
+	$(PY) -m pip install --quiet -e ".[rl,dev]"
+	touch $(STAMP)
+
+lint: venv
+	.venv/bin/ruff check .
+
+test: lint
+	$(PY) -m pytest
+
+run: venv
+	$(PY) scripts/simulate_insertion.py
+
+clean:
+	rm -rf .venv runs .pytest_cache .ruff_cache

@@ -1,0 +1,1 @@
+"""Baseline and learned agents for needle_gym."""

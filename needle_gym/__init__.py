@@ -1,0 +1,1 @@
+"""needle_gym: ultrasound-guided robotic needle insertion."""

@@ -1,0 +1,328 @@
+"""Configuration: one frozen dataclass per stage, YAML loading, merging and validation.
+
+Defaults live in ``configs/default.yaml`` (mirrored by the dataclass defaults, a test keeps the
+two equal); a medium preset (``configs/media/<name>.yaml``) and keyword overrides merge on top::
+
+    cfg = load_config(medium="agar", tissue={"youngs_modulus_kpa": 40})
+
+Every field carries its allowed range in its metadata. An unknown key, a wrong type or a value
+out of range raises one ``ValueError`` naming the key, the value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+MEDIA = ("water", "water_ethanol", "gelatin", "agar", "gelatin_agar")
+
+
+def bounded(
+    default: Any,
+    lo: float | None = None,
+    hi: float | None = None,
+    *,
+    lo_open: bool = False,
+    hi_open: bool = False,
+    choices: tuple[str, ...] | None = None,
+    doc: str = "",
+) -> Any:
+    """A dataclass field with an allowed range (closed unless ``*_open``) or a set of choices."""
+    meta = {"lo": lo, "hi": hi, "lo_open": lo_open, "hi_open": hi_open, "choices": choices}
+    return field(default=default, metadata={**meta, "doc": doc})
+
+
+# ----------------------------------------------------------------------------- stage configs
+
+
+@dataclass(frozen=True)
+class GeometryConfig:
+    """Image frame and insertion geometry, in image millimetres (x right, y down)."""
+
+    image_width_px: int = bounded(640, 16, 4096)
+    image_height_px: int = bounded(480, 16, 4096)
+    pixel_mm: float = bounded(0.08, 0.005, 1.0)
+    insertion_angle_deg: float = bounded(30.0, 0.0, 180.0, lo_open=True, hi_open=True)
+    entry_mm: tuple[float, float] = bounded((4.0, 4.0), -1000.0, 1000.0)
+    target_mm: tuple[float, float] = bounded((25.65, 16.5), -1000.0, 1000.0)
+    needle_roi_width_mm: float = bounded(6.0, 0.5, 100.0)
+    roi_margin_mm: float = bounded(10.0, 0.0, 200.0, doc="tissue ROI extends past the target")
+
+
+@dataclass(frozen=True)
+class TissueConfig:
+    """Linear-elastic tissue block meshed inside the rotated insertion ROI."""
+
+    material: str = bounded("elastic", choices=("elastic", "fluid"))
+    youngs_modulus_kpa: float = bounded(30.0, 1.0, 500.0)
+    poisson_ratio: float = bounded(0.45, 0.0, 0.5, hi_open=True)
+    density_kg_m3: float = bounded(1050.0, 500.0, 3000.0)
+    thickness_mm: float = bounded(10.0, 0.1, 1000.0, doc="out-of-plane depth (plane stress)")
+    rayleigh_alpha_per_s: float = bounded(2.0, 0.0, 1000.0)
+    rayleigh_beta_s: float = bounded(0.005, 0.0, 10.0)
+    nodes_along: int = bounded(11, 2, 400)
+    nodes_across: int = bounded(24, 2, 400)
+    plane: str = bounded("strain", choices=("strain", "stress"))
+    boundary: str = bounded(
+        "fixed_far_and_sides", choices=("fixed_far_and_sides", "fixed_far", "fixed_sides")
+    )
+    max_force_n: float = bounded(8.0, 0.01, 1000.0, doc="force above which the tissue is damaged")
+
+
+@dataclass(frozen=True)
+class NeedleConfig:
+    """Needle, robot insertion axis, and the needle-tissue force model (Okamura et al. 2004)."""
+
+    diameter_mm: float = bounded(0.718, 0.1, 5.0, doc="22 G outer diameter")
+    length_mm: float = bounded(100.0, 5.0, 500.0)
+    carriage_mass_kg: float = bounded(0.5, 0.001, 100.0)
+    axis_friction_n: float = bounded(0.1, 0.0, 100.0, doc="Coulomb friction of the robot axis")
+    max_speed_mm_s: float = bounded(10.0, 0.01, 1000.0)
+    max_accel_mm_s2: float = bounded(100.0, 0.01, 1e5)
+    max_force_n: float = bounded(5.0, 0.01, 1000.0)
+    surface_stiffness_n_mm: float = bounded(0.3, 0.0, 100.0, doc="pre-puncture spring")
+    puncture_force_n: float = bounded(1.0, 0.0, 100.0)
+    friction_n_per_mm: float = bounded(0.01, 0.0, 10.0, doc="shaft friction per inserted mm")
+    cutting_force_n: float = bounded(0.5, 0.0, 100.0)
+    fluid_drag_n_s_per_mm2: float = bounded(
+        1e-4, 0.0, 1.0, doc="viscous drag per inserted mm per mm/s (fluid media)"
+    )
+
+
+@dataclass(frozen=True)
+class OutOfPlaneConfig:
+    """Random misalignment between needle and image plane: events with onset, duration, size."""
+
+    event_rate_per_s: float = bounded(0.05, 0.0, 100.0)
+    duration_range_s: tuple[float, float] = bounded((0.5, 2.0), 0.0, 1000.0)
+    offset_range_mm: tuple[float, float] = bounded((1.0, 4.0), 0.0, 100.0)
+    tilt_range_deg: tuple[float, float] = bounded((0.5, 3.0), 0.0, 45.0)
+    ramp_s: float = bounded(0.2, 0.0, 100.0, doc="onset/offset ramp of an event")
+
+
+@dataclass(frozen=True)
+class UltrasoundConfig:
+    """Probe and B-mode renderer (owned by needle_gym/ultrasound.py; medium appearance too)."""
+
+    center_frequency_mhz: float = bounded(10.0, 1.0, 30.0)
+
+
+@dataclass(frozen=True)
+class LocalizerConfig:
+    """The paper's two-stage Gabor localizer (owned by needle_gym/localizer.py)."""
+
+    mode: str = bounded("fast", choices=("fast", "faithful"))
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Kalman tip tracker (owned by needle_gym/tracking.py)."""
+
+    gate_chi2: float = bounded(13.8, 0.1, 1e6, doc="Mahalanobis^2 gate (2 dof, p=0.999)")
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """The whole configuration: one section per stage, plus the medium it was built for."""
+
+    medium: str = bounded("gelatin", choices=MEDIA)
+    dt_s: float = bounded(0.05, 1e-5, 1.0)
+    geometry: GeometryConfig = field(default_factory=GeometryConfig)
+    tissue: TissueConfig = field(default_factory=TissueConfig)
+    needle: NeedleConfig = field(default_factory=NeedleConfig)
+    out_of_plane: OutOfPlaneConfig = field(default_factory=OutOfPlaneConfig)
+    ultrasound: UltrasoundConfig = field(default_factory=UltrasoundConfig)
+    localizer: LocalizerConfig = field(default_factory=LocalizerConfig)
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+
+    def replace(self, **sections: Mapping[str, Any] | Any) -> SimConfig:
+        """A copy with some sections (dicts of fields) or top-level values overridden."""
+        merged = merge(to_dict(self), sections)
+        return from_dict(merged)
+
+
+STAGES: dict[str, type] = {
+    f.name: f.default_factory  # type: ignore[misc]
+    for f in dataclasses.fields(SimConfig)
+    if dataclasses.is_dataclass(f.default_factory)
+}
+
+
+# ----------------------------------------------------------------------------- validation
+
+
+def _type_name(tp: Any) -> str:
+    return getattr(tp, "__name__", str(tp))
+
+
+def _describe_range(meta: Mapping[str, Any]) -> str:
+    if meta.get("choices"):
+        return "one of " + ", ".join(repr(c) for c in meta["choices"])
+    lo, hi = meta.get("lo"), meta.get("hi")
+    left = "(" if meta.get("lo_open") else "["
+    right = ")" if meta.get("hi_open") else "]"
+    lo_s = "-inf" if lo is None else f"{lo:g}"
+    hi_s = "inf" if hi is None else f"{hi:g}"
+    return f"{left}{lo_s}, {hi_s}{right}"
+
+
+def _in_range(x: float, meta: Mapping[str, Any]) -> bool:
+    lo, hi = meta.get("lo"), meta.get("hi")
+    if not math.isfinite(x):
+        return False
+    if lo is not None and (x < lo or (meta.get("lo_open") and x == lo)):
+        return False
+    return not (hi is not None and (x > hi or (meta.get("hi_open") and x == hi)))
+
+
+def _coerce_scalar(key: str, value: Any, tp: type, meta: Mapping[str, Any]) -> Any:
+    allowed = _describe_range(meta)
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ValueError(f"{key}={value!r}: expected a bool")
+        return value
+    if tp is str:
+        if not isinstance(value, str) or (meta.get("choices") and value not in meta["choices"]):
+            raise ValueError(f"{key}={value!r}: expected {allowed}")
+        return value
+    numeric = isinstance(value, int | float) and not isinstance(value, bool)
+    if tp is int and not (numeric and float(value).is_integer()):
+        raise ValueError(f"{key}={value!r}: expected an integer in {allowed}")
+    if tp is float and not numeric:
+        raise ValueError(f"{key}={value!r}: expected a number in {allowed}")
+    if not _in_range(float(value), meta):
+        raise ValueError(f"{key}={value!r} is out of range: allowed {allowed}")
+    return tp(value)
+
+
+def _coerce(key: str, value: Any, tp: Any, meta: Mapping[str, Any]) -> Any:
+    if typing.get_origin(tp) is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, list | tuple) or len(value) != len(args):
+            raise ValueError(f"{key}={value!r}: expected a sequence of {len(args)} numbers")
+        items = tuple(
+            _coerce_scalar(f"{key}[{i}]", v, a, meta) for i, (v, a) in enumerate(zip(value, args))
+        )
+        if key.endswith("_range_s") or "_range_" in key:
+            if items[0] > items[1]:
+                raise ValueError(f"{key}={value!r}: the low end must not exceed the high end")
+        return items
+    return _coerce_scalar(key, value, tp, meta)
+
+
+def build_section(cls: type, values: Mapping[str, Any], prefix: str = "") -> Any:
+    """Build and validate one stage dataclass from a mapping of its fields."""
+    if not isinstance(values, Mapping):
+        raise ValueError(f"{prefix.rstrip('.') or cls.__name__}: expected a mapping, got {values!r}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - set(fields))
+    if unknown:
+        raise ValueError(
+            f"unknown key {prefix}{unknown[0]!s} (value {values[unknown[0]]!r}); "
+            f"allowed keys: {', '.join(sorted(fields))}"
+        )
+    kwargs = {}
+    for name, value in values.items():
+        f = fields[name]
+        if dataclasses.is_dataclass(hints[name]):
+            kwargs[name] = build_section(hints[name], value, f"{prefix}{name}.")
+        else:
+            kwargs[name] = _coerce(f"{prefix}{name}", value, hints[name], f.metadata)
+    return cls(**kwargs)
+
+
+def to_dict(cfg: Any) -> dict[str, Any]:
+    """A plain nested dict (tuples as lists) of a config dataclass."""
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(cfg):
+        v = getattr(cfg, f.name)
+        if dataclasses.is_dataclass(v):
+            out[f.name] = to_dict(v)
+        elif isinstance(v, tuple):
+            out[f.name] = list(v)
+        else:
+            out[f.name] = v
+    return out
+
+
+def from_dict(values: Mapping[str, Any]) -> SimConfig:
+    """Build and validate a full :class:`SimConfig` from a nested mapping."""
+    return build_section(SimConfig, values)
+
+
+def merge(base: Mapping[str, Any], *overlays: Mapping[str, Any] | None) -> dict[str, Any]:
+    """Deep-merge mappings left to right; later values win, nested mappings merge."""
+    out = {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in base.items()}
+    for overlay in overlays:
+        for key, value in (overlay or {}).items():
+            if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
+                out[key] = merge(out[key], value)
+            elif dataclasses.is_dataclass(value):
+                out[key] = to_dict(value)
+            else:
+                out[key] = value
+    return out
+
+
+# ----------------------------------------------------------------------------- files
+
+
+def config_dir() -> Path:
+    """The folder of YAML configs: ``$NEEDLE_GYM_CONFIG_DIR`` or the repository's ``configs/``."""
+    env = os.environ.get("NEEDLE_GYM_CONFIG_DIR")
+    path = Path(env) if env else Path(__file__).resolve().parent.parent / "configs"
+    if not (path / "default.yaml").is_file():
+        raise FileNotFoundError(
+            f"needle_gym configs not found in {path} (set NEEDLE_GYM_CONFIG_DIR to the folder "
+            "holding default.yaml and media/)"
+        )
+    return path
+
+
+def read_yaml(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """Read a YAML mapping; a missing file or a non-mapping gives a clear error."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"config file not found: {path}")
+    data = yaml.safe_load(path.read_text()) or {}
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: expected a mapping at the top level, got {type(data).__name__}")
+    return data
+
+
+def medium_preset(medium: str) -> dict[str, Any]:
+    """The overrides of one of the paper's five media (see ``configs/media``)."""
+    if medium not in MEDIA:
+        raise ValueError(f"medium={medium!r}: expected one of {', '.join(MEDIA)}")
+    return read_yaml(config_dir() / "media" / f"{medium}.yaml")
+
+
+def load_config(
+    medium: str | None = None,
+    path: str | os.PathLike[str] | None = None,
+    **overrides: Mapping[str, Any] | Any,
+) -> SimConfig:
+    """Load the configuration: default.yaml < medium preset < ``path`` < keyword overrides.
+
+    Args:
+        medium: one of :data:`MEDIA`; ``None`` keeps the default file's medium.
+        path: an optional extra YAML file merged after the medium.
+        **overrides: per-section dicts (``tissue={...}``) or top-level values (``dt_s=0.02``).
+
+    Raises:
+        ValueError: an unknown key, a wrong type or a value out of range (the message names it).
+    """
+    base = read_yaml(config_dir() / "default.yaml")
+    user = read_yaml(path) if path is not None else {}
+    chosen = medium or overrides.get("medium") or user.get("medium") or base.get("medium")
+    preset = medium_preset(str(chosen)) if chosen is not None else {}
+    return from_dict(merge(base, preset, user, overrides, {"medium": chosen}))
