@@ -209,9 +209,10 @@ def _coerce(key: str, value: Any, tp: Any, meta: Mapping[str, Any]) -> Any:
         if not isinstance(value, list | tuple) or len(value) != len(args):
             raise ValueError(f"{key}={value!r}: expected a sequence of {len(args)} numbers")
         items = tuple(
-            _coerce_scalar(f"{key}[{i}]", v, a, meta) for i, (v, a) in enumerate(zip(value, args))
+            _coerce_scalar(f"{key}[{i}]", v, a, meta)
+            for i, (v, a) in enumerate(zip(value, args, strict=True))
         )
-        if key.endswith("_range_s") or "_range_" in key:
+        if "_range_" in key:
             if items[0] > items[1]:
                 raise ValueError(f"{key}={value!r}: the low end must not exceed the high end")
         return items
@@ -221,7 +222,8 @@ def _coerce(key: str, value: Any, tp: Any, meta: Mapping[str, Any]) -> Any:
 def build_section(cls: type, values: Mapping[str, Any], prefix: str = "") -> Any:
     """Build and validate one stage dataclass from a mapping of its fields."""
     if not isinstance(values, Mapping):
-        raise ValueError(f"{prefix.rstrip('.') or cls.__name__}: expected a mapping, got {values!r}")
+        where = prefix.rstrip(".") or cls.__name__
+        raise ValueError(f"{where}: expected a mapping, got {values!r}")
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(values) - set(fields))
