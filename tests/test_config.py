@@ -1,0 +1,111 @@
+"""Configuration: defaults, YAML mirroring, merging order and validation errors."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from needle_gym.config import (
+    MEDIA,
+    STAGES,
+    SimConfig,
+    config_dir,
+    from_dict,
+    load_config,
+    read_yaml,
+    to_dict,
+)
+
+
+def test_default_yaml_mirrors_dataclass_defaults():
+    assert to_dict(from_dict(read_yaml(config_dir() / "default.yaml"))) == to_dict(SimConfig())
+
+
+def test_every_stage_section_is_in_default_yaml():
+    assert set(STAGES) <= set(read_yaml(config_dir() / "default.yaml"))
+
+
+@pytest.mark.parametrize("medium", MEDIA)
+def test_each_medium_loads_and_names_itself(medium):
+    cfg = load_config(medium=medium)
+    assert cfg.medium == medium
+    fluid = medium in ("water", "water_ethanol")
+    assert (cfg.tissue.material == "fluid") == fluid
+
+
+def test_soft_media_moduli_lie_in_the_phantom_literature_range():
+    for medium in ("gelatin", "agar", "gelatin_agar"):
+        assert 5.0 <= load_config(medium=medium).tissue.youngs_modulus_kpa <= 200.0
+
+
+def test_merge_order_default_then_medium_then_overrides():
+    agar = load_config(medium="agar")
+    assert agar.tissue.youngs_modulus_kpa != SimConfig().tissue.youngs_modulus_kpa
+    over = load_config(medium="agar", tissue={"youngs_modulus_kpa": 40})
+    assert over.tissue.youngs_modulus_kpa == 40.0
+    # the override touched one key only: the medium's other values survive
+    assert over.tissue.density_kg_m3 == agar.tissue.density_kg_m3
+    assert over.needle == agar.needle
+
+
+def test_yaml_file_merges_between_medium_and_keywords(tmp_path):
+    path = tmp_path / "mine.yaml"
+    path.write_text("tissue:\n  poisson_ratio: 0.3\n  nodes_along: 7\n")
+    cfg = load_config(medium="gelatin", path=path, tissue={"nodes_along": 9})
+    assert cfg.tissue.poisson_ratio == 0.3
+    assert cfg.tissue.nodes_along == 9
+
+
+def test_configs_are_frozen():
+    cfg = load_config()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.tissue.youngs_modulus_kpa = 1.0  # type: ignore[misc]
+
+
+def test_replace_validates_too():
+    cfg = load_config().replace(tissue={"nodes_along": 7, "nodes_across": 7})
+    assert (cfg.tissue.nodes_along, cfg.tissue.nodes_across) == (7, 7)
+    with pytest.raises(ValueError, match="tissue.nodes_across"):
+        cfg.replace(tissue={"nodes_across": 1})
+
+
+@pytest.mark.parametrize(
+    ("overrides", "key", "fragment"),
+    [
+        ({"tissue": {"poisson_ratio": 0.5}}, "tissue.poisson_ratio", "[0, 0.5)"),
+        ({"tissue": {"youngs_modulus_kpa": -3.0}}, "tissue.youngs_modulus_kpa", "[1, 500]"),
+        ({"tissue": {"nodes_along": 1}}, "tissue.nodes_along", "[2, 400]"),
+        ({"tissue": {"nodes_across": 2.5}}, "tissue.nodes_across", "integer"),
+        ({"tissue": {"plane": "membrane"}}, "tissue.plane", "'strain'"),
+        ({"tissue": {"bogus_key": 1}}, "tissue.bogus_key", "allowed keys"),
+        ({"needle": {"max_speed_mm_s": "fast"}}, "needle.max_speed_mm_s", "number"),
+        ({"needle": {"puncture_force_n": float("nan")}}, "needle.puncture_force_n", "range"),
+        ({"geometry": {"entry_mm": [1.0]}}, "geometry.entry_mm", "2 numbers"),
+        ({"out_of_plane": {"duration_range_s": [3.0, 1.0]}}, "duration_range_s", "low end"),
+        ({"tissue": {"material": True}}, "tissue.material", "one of"),
+        ({"dt_s": 0.0}, "dt_s", "out of range"),
+    ],
+)
+def test_bad_values_raise_one_clear_error(overrides, key, fragment):
+    with pytest.raises(ValueError) as err:
+        load_config(**overrides)
+    assert key in str(err.value)
+    assert fragment in str(err.value)
+
+
+def test_unknown_section_and_medium_are_rejected():
+    with pytest.raises(ValueError, match="unknown key robot"):
+        load_config(robot={"speed": 1})
+    with pytest.raises(ValueError, match="medium='honey'"):
+        load_config(medium="honey")
+
+
+def test_bool_is_not_a_number():
+    with pytest.raises(ValueError, match="tissue.nodes_along"):
+        load_config(tissue={"nodes_along": True})
+
+
+def test_missing_config_file_is_a_clear_error(tmp_path):
+    with pytest.raises(FileNotFoundError, match="config file not found"):
+        load_config(path=tmp_path / "nope.yaml")
