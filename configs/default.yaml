@@ -26,6 +26,8 @@ tissue:
   plane: strain                 # strain (thick block) | stress (thin slab of thickness_mm)
   boundary: fixed_far_and_sides # every edge but the entry surface is fixed
   max_force_n: 8.0
+  integrator_rho_inf: 0.5       # generalized-alpha: 1 = Newmark average acceleration, 0 = damp
+                                # modes the 50 ms step cannot resolve within one step
 
 needle:
   diameter_mm: 0.718            # 22 G
@@ -40,6 +42,8 @@ needle:
   friction_n_per_mm: 0.01
   cutting_force_n: 0.5
   fluid_drag_n_s_per_mm2: 0.0001
+  retract_limit_mm: 10.0        # the tip may retract this far behind the entry surface
+  substep_s: 0.005              # needle sub-step (implicit: for accuracy, not stability)
 
 out_of_plane:
   event_rate_per_s: 0.05
@@ -48,11 +52,87 @@ out_of_plane:
   tilt_range_deg: [0.5, 3.0]
   ramp_s: 0.2
 
-ultrasound:
-  center_frequency_mhz: 10.0
+ultrasound:                      # generic soft tissue; each medium preset overrides appearance
+  center_frequency_mhz: 10.0      # probe: GE 11L-like linear array
+  bandwidth_frac: 0.6             # -6 dB pulse-echo fractional bandwidth
+  speed_of_sound_m_s: 1540.0
+  aperture_mm: 12.0
+  focus_depth_mm: 20.0
+  depth_of_field_mm: 15.0         # multi-zone transmit + dynamic receive: a long focal zone
+  slice_thickness_mm: 1.5         # elevation FWHM
+  dynamic_range_db: 60.0          # display chain
+  gain_db: 24.0
+  tgc_compensation_frac: 0.8
+  noise_floor_db: -30.0
+  scatterer_density_per_mm2: 80.0 # medium appearance
+  echogenicity_db: 0.0
+  attenuation_db_cm_mhz: 0.5
+  scatterer_margin_mm: 2.0
+  lesion_radius_mm: 3.0
+  lesion_echogenicity_db: -6.0
+  needle_echo_db: 30.0            # needle echo
+  needle_specular_width_deg: 20.0
+  needle_diffuse_frac: 0.15
+  tip_echo_db: 6.0
+  reverb_count_n: 4
+  reverb_decay_db: 6.0
+  shadow_db: 8.0
+  visibility_db: 6.0
 
 localizer:
-  mode: fast
+  mode: fast                    # fast | faithful (the paper's steps on full frames)
+  gabor_wavelength_mm: 1.0
+  gabor_sigma_mm: 0.5
+  gabor_gamma: 0.5
+  gabor_ksize_mm: 2.5
+  median_ksize_px: 7            # the paper's 7x7 median
+  alpha_range: [1.0, 4.0]       # alpha = Kapur / Otsu, clipped to this
+  angle_window_deg: 10.0        # RANSAC line angles: reference +/- this
+  bank_orientations_n: 12       # Gabor bank when no reference angle is given
+  ransac_iterations_n: 256
+  ransac_inlier_px: 2.0
+  ransac_max_points_n: 3000
+  ransac_seed: 12345            # fixed: results are deterministic per frame
+  max_gap_mm: 1.0
+  min_length_mm: 3.0
+  roi_width_mm: 3.0
+  roi_margin_mm: 3.0
+  tip_window_mm: 1.5
+  tip_sigma_mm: 0.3
+  min_confidence: 0.3
+  border_mm: 0.5                # frame-edge band not used by the line fit (filter edge effects)
+  near_field_mm: 3.5            # depth not used by the line fit (transducer face, reverberation)
+  fast_scale: 2                 # fast mode: stage 1 at 1/2 resolution
+  prior_window_mm: 3.0          # fast mode: search near the previous estimate first
 
 tracker:
-  gate_chi2: 13.8
+  gate_chi2: 13.8               # Mahalanobis^2 gate, 2 dof, p = 0.999
+  process_accel_mm_s2: 20.0
+  measurement_std_mm: 0.5
+  initial_velocity_std_mm_s: 10.0
+  max_rejections_n: 5
+
+env:
+  control_mode: velocity        # velocity (mm/s) | force (N) along the insertion axis
+  obs_mode: state               # state | image | both
+  task: reach                   # reach | insert_retract (the paper's retraction after the dwell)
+  time_limit_s: 20.0
+  tolerance_mm: 1.0             # of the true, moving target
+  dwell_s: 0.5
+  overshoot_limit_mm: 5.0
+  latency_frames: 1             # the pipeline returns a frame's result within one 50 ms period
+  target_noise_mm: 0.1
+  randomize_medium: false
+  modulus_scale_range: [0.7, 1.3]   # times the medium's modulus
+  poisson_range: [0.40, 0.49]
+  target_depth_range_mm: [15.0, 28.0]
+  target_lateral_range_mm: [-0.4, 0.4]
+  lesion_radius_range_mm: [2.0, 4.0]
+  insertion_angle_range_deg: [15.0, 45.0]
+  reward_progress_per_mm: 1.0
+  reward_overshoot_per_mm: 0.5
+  reward_force_per_n: 0.2
+  reward_jerk: 0.05
+  reward_time_per_s: 0.1
+  reward_success: 10.0
+  reward_failure: 10.0

@@ -65,7 +65,9 @@ class TissueConfig:
     youngs_modulus_kpa: float = bounded(30.0, 1.0, 500.0)
     poisson_ratio: float = bounded(0.45, 0.0, 0.5, hi_open=True)
     density_kg_m3: float = bounded(1050.0, 500.0, 3000.0)
-    thickness_mm: float = bounded(10.0, 0.1, 1000.0, doc="out-of-plane depth (plane stress)")
+    thickness_mm: float = bounded(
+        10.0, 0.1, 1000.0, doc="out-of-plane depth: scales stiffness, mass and forces"
+    )
     rayleigh_alpha_per_s: float = bounded(2.0, 0.0, 1000.0)
     rayleigh_beta_s: float = bounded(0.005, 0.0, 10.0)
     nodes_along: int = bounded(11, 2, 400)
@@ -75,6 +77,9 @@ class TissueConfig:
         "fixed_far_and_sides", choices=("fixed_far_and_sides", "fixed_far", "fixed_sides")
     )
     max_force_n: float = bounded(8.0, 0.01, 1000.0, doc="force above which the tissue is damaged")
+    integrator_rho_inf: float = bounded(
+        0.5, 0.0, 1.0, doc="generalized-alpha spectral radius at dt*omega -> inf (1 = Newmark)"
+    )
 
 
 @dataclass(frozen=True)
@@ -95,6 +100,12 @@ class NeedleConfig:
     fluid_drag_n_s_per_mm2: float = bounded(
         1e-4, 0.0, 1.0, doc="viscous drag per inserted mm per mm/s (fluid media)"
     )
+    retract_limit_mm: float = bounded(
+        10.0, 0.0, 500.0, doc="how far the tip may retract behind the entry surface"
+    )
+    substep_s: float = bounded(
+        0.005, 1e-5, 1.0, doc="longest needle sub-step (accuracy; stable at any value)"
+    )
 
 
 @dataclass(frozen=True)
@@ -112,7 +123,41 @@ class OutOfPlaneConfig:
 class UltrasoundConfig:
     """Probe and B-mode renderer (owned by needle_gym/ultrasound.py; medium appearance too)."""
 
+    # probe (GE 11L-like linear array; the paper's LOGIQ P5)
     center_frequency_mhz: float = bounded(10.0, 1.0, 30.0)
+    bandwidth_frac: float = bounded(0.6, 0.1, 1.5, doc="-6 dB pulse-echo fractional bandwidth")
+    speed_of_sound_m_s: float = bounded(1540.0, 1000.0, 2000.0)
+    aperture_mm: float = bounded(12.0, 1.0, 100.0, doc="active aperture width")
+    focus_depth_mm: float = bounded(20.0, 1.0, 300.0, doc="transmit focus")
+    depth_of_field_mm: float = bounded(
+        15.0, 0.5, 1000.0, doc="depth from the focus at which the beam is sqrt(2) wider"
+    )
+    slice_thickness_mm: float = bounded(1.5, 0.1, 20.0, doc="elevation beam FWHM")
+    # display chain
+    dynamic_range_db: float = bounded(60.0, 10.0, 120.0)
+    gain_db: float = bounded(24.0, -60.0, 120.0, doc="grey level (dB above black) of 0 dB tissue")
+    tgc_compensation_frac: float = bounded(
+        0.8, 0.0, 1.5, doc="fraction of the round-trip attenuation undone by TGC"
+    )
+    noise_floor_db: float = bounded(-30.0, -120.0, 0.0, doc="electronic noise vs 0 dB tissue")
+    # medium appearance
+    scatterer_density_per_mm2: float = bounded(80.0, 0.0, 400.0)
+    echogenicity_db: float = bounded(0.0, -60.0, 30.0, doc="background speckle level")
+    attenuation_db_cm_mhz: float = bounded(0.5, 0.0, 10.0)
+    scatterer_margin_mm: float = bounded(2.0, 0.0, 50.0, doc="scatterers beyond the image edge")
+    lesion_radius_mm: float = bounded(3.0, 0.0, 50.0, doc="suspicious region around the target")
+    lesion_echogenicity_db: float = bounded(-6.0, -60.0, 30.0, doc="relative to the background")
+    # needle echo
+    needle_echo_db: float = bounded(30.0, -20.0, 80.0, doc="shaft echo at normal incidence")
+    needle_specular_width_deg: float = bounded(
+        20.0, 1.0, 90.0, doc="beam-shaft angle at which the specular echo falls to exp(-1/2)"
+    )
+    needle_diffuse_frac: float = bounded(0.15, 0.0, 1.0, doc="angle-independent echo part")
+    tip_echo_db: float = bounded(6.0, 0.0, 40.0, doc="bevel tip brighter than the shaft")
+    reverb_count_n: int = bounded(4, 0, 20)
+    reverb_decay_db: float = bounded(6.0, 0.0, 60.0, doc="loss per reverberation echo")
+    shadow_db: float = bounded(8.0, 0.0, 60.0, doc="echo loss beneath the shaft")
+    visibility_db: float = bounded(6.0, 0.0, 40.0, doc="needle visible this far above background")
 
 
 @dataclass(frozen=True)
@@ -120,6 +165,31 @@ class LocalizerConfig:
     """The paper's two-stage Gabor localizer (owned by needle_gym/localizer.py)."""
 
     mode: str = bounded("fast", choices=("fast", "faithful"))
+    gabor_wavelength_mm: float = bounded(1.0, 0.05, 20.0, doc="period across the needle")
+    gabor_sigma_mm: float = bounded(0.5, 0.02, 20.0, doc="Gaussian envelope across the needle")
+    gabor_gamma: float = bounded(0.5, 0.05, 1.0, doc="aspect ratio: envelope along = sigma/gamma")
+    gabor_ksize_mm: float = bounded(2.5, 0.1, 50.0, doc="kernel side (made odd, >= 3 px)")
+    median_ksize_px: int = bounded(7, 3, 15, doc="the paper's 7x7 median (odd)")
+    alpha_range: tuple[float, float] = bounded((1.0, 4.0), 0.1, 20.0, doc="clip of alpha")
+    angle_window_deg: float = bounded(10.0, 0.5, 90.0, doc="RANSAC angles: reference +/- this")
+    bank_orientations_n: int = bounded(12, 4, 72, doc="Gabor bank when no reference angle")
+    ransac_iterations_n: int = bounded(256, 8, 10000)
+    ransac_inlier_px: float = bounded(2.0, 0.1, 50.0, doc="distance to the line, full-res px")
+    ransac_max_points_n: int = bounded(3000, 50, 1000000, doc="subsampled above this")
+    ransac_seed: int = bounded(12345, 0, 2**31 - 1, doc="fixed per frame: deterministic")
+    max_gap_mm: float = bounded(1.0, 0.0, 50.0, doc="gaps bridged along the needle")
+    min_length_mm: float = bounded(3.0, 0.1, 200.0, doc="shorter needle runs are rejected")
+    roi_width_mm: float = bounded(3.0, 0.2, 100.0)
+    roi_margin_mm: float = bounded(3.0, 0.0, 100.0, doc="ROI extends past the stage-1 run")
+    tip_window_mm: float = bounded(1.5, 0.1, 50.0, doc="evidence window of the tip model")
+    tip_sigma_mm: float = bounded(0.3, 0.02, 20.0, doc="spread across the axis, tip model")
+    min_confidence: float = bounded(0.3, 0.0, 1.0, doc="below this: not detected")
+    border_mm: float = bounded(0.5, 0.0, 100.0, doc="frame-edge band not used by the line fit")
+    near_field_mm: float = bounded(
+        3.5, 0.0, 1000.0, doc="depth not used by the line fit (transducer face, reverberation)"
+    )
+    fast_scale: int = bounded(2, 1, 8, doc="fast mode: stage 1 downscale factor")
+    prior_window_mm: float = bounded(3.0, 0.1, 100.0, doc="fast mode: search near the prior")
 
 
 @dataclass(frozen=True)
@@ -127,6 +197,43 @@ class TrackerConfig:
     """Kalman tip tracker (owned by needle_gym/tracking.py)."""
 
     gate_chi2: float = bounded(13.8, 0.1, 1e6, doc="Mahalanobis^2 gate (2 dof, p=0.999)")
+    process_accel_mm_s2: float = bounded(
+        20.0, 1e-6, 1e6, doc="white-noise acceleration std of Q (Q_discrete_white_noise)"
+    )
+    measurement_std_mm: float = bounded(0.5, 1e-6, 1e3, doc="R = std^2 * I")
+    initial_velocity_std_mm_s: float = bounded(10.0, 1e-6, 1e6, doc="P0 velocity std")
+    max_rejections_n: int = bounded(
+        5, 1, 100000, doc="consecutive gated measurements after which the track restarts there"
+    )
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """The NeedleInsert-v0 task, its spaces, its reward and its per-episode randomization."""
+
+    control_mode: str = bounded("velocity", choices=("velocity", "force"))
+    obs_mode: str = bounded("state", choices=("state", "image", "both"))
+    task: str = bounded("reach", choices=("reach", "insert_retract"))
+    time_limit_s: float = bounded(20.0, 0.1, 3600.0)
+    tolerance_mm: float = bounded(1.0, 0.01, 50.0)
+    dwell_s: float = bounded(0.5, 0.0, 60.0)
+    overshoot_limit_mm: float = bounded(5.0, 0.1, 100.0)
+    latency_frames: int = bounded(1, 0, 100, doc="frames between capture and observation")
+    target_noise_mm: float = bounded(0.1, 0.0, 10.0, doc="noise of the target as seen")
+    randomize_medium: bool = False
+    modulus_scale_range: tuple[float, float] = bounded((0.7, 1.3), 0.01, 100.0)
+    poisson_range: tuple[float, float] = bounded((0.40, 0.49), 0.0, 0.5, hi_open=True)
+    target_depth_range_mm: tuple[float, float] = bounded((15.0, 28.0), 1.0, 200.0)
+    target_lateral_range_mm: tuple[float, float] = bounded((-0.4, 0.4), -50.0, 50.0)
+    lesion_radius_range_mm: tuple[float, float] = bounded((2.0, 4.0), 0.1, 50.0)
+    insertion_angle_range_deg: tuple[float, float] = bounded((15.0, 45.0), 1.0, 179.0)
+    reward_progress_per_mm: float = bounded(1.0, 0.0, 1e3)
+    reward_overshoot_per_mm: float = bounded(0.5, 0.0, 1e3)
+    reward_force_per_n: float = bounded(0.2, 0.0, 1e3)
+    reward_jerk: float = bounded(0.05, 0.0, 1e3)
+    reward_time_per_s: float = bounded(0.1, 0.0, 1e3)
+    reward_success: float = bounded(10.0, 0.0, 1e4)
+    reward_failure: float = bounded(10.0, 0.0, 1e4)
 
 
 @dataclass(frozen=True)
@@ -142,6 +249,7 @@ class SimConfig:
     ultrasound: UltrasoundConfig = field(default_factory=UltrasoundConfig)
     localizer: LocalizerConfig = field(default_factory=LocalizerConfig)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    env: EnvConfig = field(default_factory=EnvConfig)
 
     def replace(self, **sections: Mapping[str, Any] | Any) -> SimConfig:
         """A copy with some sections (dicts of fields) or top-level values overridden."""

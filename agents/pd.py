@@ -1,0 +1,101 @@
+"""The PD baseline: a proportional-derivative controller on the along-axis tip error.
+
+It sees only the observation: the error is the seen target minus the Kalman tip estimate,
+projected on the (estimated) insertion axis; the derivative acts on the measurement (the Kalman
+velocity along the axis), not on the error, so a jump of the seen target does not kick the
+needle. During the retraction phase the goal is the entry (depth 0, from the encoder).
+
+It has the stable-baselines3 predictor interface, so ``evaluate_policy`` and the benchmark treat
+it like any learned policy::
+
+    agent = PDAgent.from_config(control_mode="velocity")
+    action, _ = agent.predict(obs)
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from needle_gym.config import bounded, build_section, config_dir, read_yaml
+from needle_gym.observation import OBS_INDEX as IDX
+from needle_gym.observation import OBS_NAMES
+
+
+@dataclass(frozen=True)
+class PDGains:
+    """Gains of one control mode, in physical units (mm, s, N)."""
+
+    kp: float = bounded(2.0, 0.0, 1e4, doc="velocity: (mm/s)/mm; force: N/mm")
+    kd: float = bounded(0.0, 0.0, 1e4, doc="velocity: (mm/s)/(mm/s); force: N/(mm/s)")
+    limit: float = bounded(10.0, 1e-6, 1e4, doc="the env's full-scale action (mm/s or N)")
+
+
+@dataclass(frozen=True)
+class PDConfig:
+    """Gains for each control mode (configs/agents/pd.yaml)."""
+
+    velocity: PDGains = PDGains()
+    force: PDGains = PDGains(kp=0.5, kd=0.05, limit=5.0)
+
+
+def load_pd_config(path: str | os.PathLike[str] | None = None) -> PDConfig:
+    """Read PD gains (default: configs/agents/pd.yaml), validated like every config."""
+    return build_section(PDConfig, read_yaml(path or config_dir() / "agents" / "pd.yaml"))
+
+
+class PDAgent:
+    """PD controller with the SB3 ``predict`` interface.
+
+    Args:
+        gains: the gains of the environment's control mode.
+    """
+
+    def __init__(self, gains: PDGains) -> None:
+        self.gains = gains
+
+    @classmethod
+    def from_config(
+        cls, control_mode: str = "velocity", path: str | os.PathLike[str] | None = None
+    ) -> PDAgent:
+        if control_mode not in ("velocity", "force"):
+            raise ValueError(f"control_mode={control_mode!r}: expected 'velocity' or 'force'")
+        return cls(getattr(load_pd_config(path), control_mode))
+
+    def command(self, obs: np.ndarray) -> np.ndarray:
+        """Physical command (mm/s or N) for a batch of state observations (n, len(OBS_NAMES))."""
+        angle = np.deg2rad(obs[:, IDX["angle_deg"]])
+        axis = np.stack([np.cos(angle), np.sin(angle)], axis=1)
+        tip = obs[:, [IDX["tip_x_mm"], IDX["tip_y_mm"]]]
+        target = obs[:, [IDX["target_x_mm"], IDX["target_y_mm"]]]
+        velocity = obs[:, [IDX["tip_vx_mm_s"], IDX["tip_vy_mm_s"]]]
+        error = np.einsum("ij,ij->i", target - tip, axis)
+        rate = np.einsum("ij,ij->i", velocity, axis)
+        retracting = obs[:, IDX["retracting"]] > 0.5
+        error = np.where(retracting, -obs[:, IDX["depth_mm"]], error)
+        rate = np.where(retracting, obs[:, IDX["speed_mm_s"]], rate)
+        return self.gains.kp * error - self.gains.kd * rate
+
+    def predict(
+        self,
+        observation: Any,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, None]:
+        """Actions in [-1, 1] for one observation or a batch; ``state`` is unused (stateless)."""
+        obs = observation["state"] if isinstance(observation, dict) else observation
+        obs = np.asarray(obs, dtype=np.float64)
+        if obs.shape[-1] != len(OBS_NAMES):
+            raise ValueError(
+                f"PDAgent needs the state observation ({len(OBS_NAMES)} values), got shape "
+                f"{obs.shape}; use obs_mode='state' or 'both'"
+            )
+        single = obs.ndim == 1
+        batch = obs[None] if single else obs
+        action = np.clip(self.command(batch) / self.gains.limit, -1.0, 1.0)
+        action = action.astype(np.float32)[:, None]
+        return (action[0] if single else action), None

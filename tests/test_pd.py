@@ -1,0 +1,80 @@
+"""PD baseline: sign, clamping, derivative on the measurement, retraction, batching, errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agents.pd import IDX, PDAgent, PDGains, load_pd_config
+from needle_gym.observation import OBS_NAMES
+
+
+def obs(tip=(10.0, 5.0), target=(20.0, 5.0), v=(0.0, 0.0), angle=0.0, depth=5.0, retract=0):
+    o = np.zeros(len(OBS_NAMES), np.float32)
+    o[[IDX["tip_x_mm"], IDX["tip_y_mm"]]] = tip
+    o[[IDX["target_x_mm"], IDX["target_y_mm"]]] = target
+    o[[IDX["tip_vx_mm_s"], IDX["tip_vy_mm_s"]]] = v
+    o[IDX["angle_deg"]] = angle
+    o[IDX["depth_mm"]] = depth
+    o[IDX["retracting"]] = retract
+    return o
+
+
+def test_proportional_action_along_the_axis():
+    agent = PDAgent(PDGains(kp=0.5, kd=0.0, limit=10.0))
+    action, state = agent.predict(obs(tip=(18.0, 5.0)))
+    assert state is None and action.shape == (1,) and action.dtype == np.float32
+    assert action[0] == pytest.approx(0.5 * 2.0 / 10.0)
+    # only the along-axis part of the error counts: a lateral offset does nothing
+    lateral, _ = agent.predict(obs(tip=(18.0, 5.0), target=(20.0, 9.0)))
+    assert lateral[0] == pytest.approx(action[0])
+
+
+def test_action_is_clamped_and_reverses_past_the_target():
+    agent = PDAgent(PDGains(kp=5.0, kd=0.0, limit=10.0))
+    assert agent.predict(obs(tip=(0.0, 5.0)))[0][0] == 1.0
+    assert agent.predict(obs(tip=(21.0, 5.0)))[0][0] < 0
+
+
+def test_derivative_acts_on_measured_speed_not_on_target_jumps():
+    agent = PDAgent(PDGains(kp=1.0, kd=0.5, limit=100.0))
+    still = agent.predict(obs(tip=(15.0, 5.0)))[0][0]
+    moving = agent.predict(obs(tip=(15.0, 5.0), v=(4.0, 0.0)))[0][0]
+    assert moving == pytest.approx(still - 0.5 * 4.0 / 100.0)
+
+
+def test_axis_follows_the_estimated_angle_for_right_side_entries():
+    agent = PDAgent(PDGains(kp=1.0, kd=0.0, limit=100.0))
+    a = agent.predict(obs(tip=(20.0, 5.0), target=(10.0, 5.0), angle=180.0))[0][0]
+    assert a == pytest.approx(10.0 / 100.0, abs=1e-6)
+
+
+def test_retraction_drives_depth_to_zero():
+    agent = PDAgent(PDGains(kp=1.0, kd=0.0, limit=10.0))
+    a = agent.predict(obs(depth=4.0, retract=1))[0][0]
+    assert a == pytest.approx(-0.4)
+
+
+def test_batches_and_dict_observations():
+    agent = PDAgent(PDGains())
+    batch = np.stack([obs(tip=(18.0, 5.0)), obs(tip=(22.0, 5.0))])
+    actions, _ = agent.predict(batch)
+    assert actions.shape == (2, 1) and actions[0, 0] > 0 > actions[1, 0]
+    single, _ = agent.predict({"state": batch[0], "image": np.zeros((4, 4, 1), np.uint8)})
+    assert single[0] == actions[0, 0]
+
+
+def test_image_only_observation_is_a_clear_error():
+    with pytest.raises(ValueError, match="state observation"):
+        PDAgent(PDGains()).predict(np.zeros((48, 64, 1), np.uint8))
+
+
+def test_gains_come_from_config_per_mode(tmp_path):
+    cfg = load_pd_config()
+    assert PDAgent.from_config("force").gains == cfg.force
+    path = tmp_path / "pd.yaml"
+    path.write_text("velocity:\n  kp: -1\n")
+    with pytest.raises(ValueError, match="velocity.kp"):
+        load_pd_config(path)
+    with pytest.raises(ValueError, match="control_mode"):
+        PDAgent.from_config("torque")
