@@ -43,7 +43,7 @@ needle:
   cutting_force_n: 0.5
   fluid_drag_n_s_per_mm2: 0.0001
   retract_limit_mm: 10.0        # the tip may retract this far behind the entry surface
-  substep_s: 0.005              # needle sub-step (implicit: for accuracy, not stability)
+  substep_s: 0.01               # needle sub-step (implicit: for accuracy, not stability)
 
 out_of_plane:
   event_rate_per_s: 0.05

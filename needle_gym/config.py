@@ -104,7 +104,7 @@ class NeedleConfig:
         10.0, 0.0, 500.0, doc="how far the tip may retract behind the entry surface"
     )
     substep_s: float = bounded(
-        0.005, 1e-5, 1.0, doc="longest needle sub-step (accuracy; stable at any value)"
+        0.01, 1e-5, 1.0, doc="longest needle sub-step (accuracy; stable at any value)"
     )
 
 

@@ -1,0 +1,468 @@
+"""Linear-elastic tissue: Delaunay mesh of the rotated ROI, CST elements, implicit dynamics.
+
+Units (consistent set, used everywhere inside): millimetres, newtons, seconds.
+
+- Young's modulus ``E`` in kPa is ``E * 1e-3`` N/mm^2, so stiffness matrices are in N/mm.
+- Masses are reported in kg (:attr:`Tissue.mass_kg`: ``density_kg_m3 * 1e-9`` kg/mm^3 times the
+  element volume in mm^3). Since 1 N = 1 kg m/s^2 = 1e3 kg mm/s^2, a mass of 1 kg is
+  1e-3 N s^2/mm; the equation of motion uses ``mass_kg * 1e-3`` so that ``M a`` (a in mm/s^2)
+  is in newtons like ``K u`` and the applied forces (this is the classic mm-N-s-tonne system).
+- Energies are reported in joules: ``K u . u`` in N mm times 1e-3; ``m v^2`` in kg mm^2/s^2
+  times 1e-6.
+
+Plane formulas (constant-strain triangles, Voigt strain ``[e_xx, e_yy, 2 e_xy]``):
+
+- plane stress (a thin slab of ``thickness_mm``, ``s_zz = 0``):
+  ``D = E / (1 - nu^2) * [[1, nu, 0], [nu, 1, 0], [0, 0, (1 - nu) / 2]]``
+- plane strain (a thick block, ``e_zz = 0``; ``thickness_mm`` is the slice depth that scales
+  stiffness, mass and forces):
+  ``D = E / ((1 + nu)(1 - 2 nu)) * [[1 - nu, nu, 0], [nu, 1 - nu, 0], [0, 0, (1 - 2 nu) / 2]]``
+
+Element stiffness ``K_e = thickness * area * B^T D B``; lumped mass ``density * thickness * area
+/ 3`` on each corner; Rayleigh damping ``C = alpha M + beta K``. The fixed nodes are eliminated:
+only free degrees of freedom enter the solver, so fixed nodes stay exactly at zero.
+
+Nodes are numbered ``k = i * nodes_across + j`` with ``i`` along the insertion axis (``s``, from
+the entry surface ``s = 0``) and ``j`` across it (``t``, from ``-width / 2``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import splu
+from scipy.spatial import Delaunay
+
+from needle_gym.config import GeometryConfig, TissueConfig
+from needle_gym.geometry import RotatedRect, tissue_roi
+
+KPA_TO_N_MM2 = 1e-3
+KG_TO_N_S2_MM = 1e-3  # 1 kg = 1e-3 N s^2 / mm
+BOUNDARIES = ("fixed_far_and_sides", "fixed_far", "fixed_sides")
+
+# ----------------------------------------------------------------------------- mesh and matrices
+
+
+def grid_mesh(
+    length_mm: float, width_mm: float, nodes_along: int, nodes_across: int
+) -> tuple[np.ndarray, Delaunay]:
+    """Equally spaced nodes in local ``(s, t)`` coordinates and their Delaunay triangulation."""
+    if nodes_along < 2 or nodes_across < 2:
+        raise ValueError(f"mesh needs at least 2x2 nodes, got {nodes_along}x{nodes_across}")
+    s = np.linspace(0.0, length_mm, nodes_along)
+    t = np.linspace(-width_mm / 2, width_mm / 2, nodes_across)
+    ss, tt = np.meshgrid(s, t, indexing="ij")
+    local = np.column_stack([ss.ravel(), tt.ravel()])
+    return local, Delaunay(local)
+
+
+def signed_areas_mm2(nodes_mm: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Signed triangle areas (positive when the corners turn from +x toward +y)."""
+    p = nodes_mm[triangles]
+    e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
+    return 0.5 * (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+
+
+def elasticity_matrix(youngs_n_mm2: float, nu: float, plane: str) -> np.ndarray:
+    """The 3x3 constitutive matrix ``D`` (N/mm^2) of plane stress or plane strain."""
+    if plane == "stress":
+        c = youngs_n_mm2 / (1.0 - nu**2)
+        return c * np.array([[1.0, nu, 0.0], [nu, 1.0, 0.0], [0.0, 0.0, (1.0 - nu) / 2]])
+    if plane == "strain":
+        c = youngs_n_mm2 / ((1.0 + nu) * (1.0 - 2.0 * nu))
+        return c * np.array(
+            [[1.0 - nu, nu, 0.0], [nu, 1.0 - nu, 0.0], [0.0, 0.0, (1.0 - 2.0 * nu) / 2]]
+        )
+    raise ValueError(f"plane={plane!r}: expected 'stress' or 'strain'")
+
+
+def _b_matrices(nodes_mm: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Strain-displacement matrices (m, 3, 6) and areas (m,) of CCW triangles."""
+    p = nodes_mm[triangles]
+    x, y = p[..., 0], p[..., 1]
+    b = np.stack([y[:, 1] - y[:, 2], y[:, 2] - y[:, 0], y[:, 0] - y[:, 1]], axis=1)
+    c = np.stack([x[:, 2] - x[:, 1], x[:, 0] - x[:, 2], x[:, 1] - x[:, 0]], axis=1)
+    area = signed_areas_mm2(nodes_mm, triangles)
+    bm = np.zeros((len(triangles), 3, 6))
+    bm[:, 0, 0::2] = b
+    bm[:, 1, 1::2] = c
+    bm[:, 2, 0::2] = c
+    bm[:, 2, 1::2] = b
+    return bm / (2.0 * area[:, None, None]), area
+
+
+def assemble_stiffness(
+    nodes_mm: np.ndarray, triangles: np.ndarray, d_n_mm2: np.ndarray, thickness_mm: float
+) -> sp.csr_matrix:
+    """Global CST stiffness (2n x 2n, N/mm; dof ``2k`` is x of node k, ``2k + 1`` is y)."""
+    bm, area = _b_matrices(nodes_mm, triangles)
+    if np.any(area <= 0):
+        raise ValueError("triangles must be counter-clockwise with positive area")
+    ke = thickness_mm * area[:, None, None] * np.einsum("mki,kl,mlj->mij", bm, d_n_mm2, bm)
+    dofs = np.empty((len(triangles), 6), dtype=np.int64)
+    dofs[:, 0::2] = 2 * triangles
+    dofs[:, 1::2] = 2 * triangles + 1
+    rows = np.repeat(dofs, 6, axis=1).ravel()
+    cols = np.tile(dofs, (1, 6)).ravel()
+    n = 2 * len(nodes_mm)
+    k = sp.coo_matrix((ke.ravel(), (rows, cols)), shape=(n, n)).tocsr()
+    k.sum_duplicates()
+    return k
+
+
+def lumped_mass_kg(
+    nodes_mm: np.ndarray, triangles: np.ndarray, density_kg_m3: float, thickness_mm: float
+) -> np.ndarray:
+    """Row-sum lumped nodal masses (n,) in kg: a third of each triangle's mass per corner."""
+    vol_mm3 = np.abs(signed_areas_mm2(nodes_mm, triangles)) * thickness_mm
+    m = np.zeros(len(nodes_mm))
+    np.add.at(m, triangles.ravel(), np.repeat(density_kg_m3 * 1e-9 * vol_mm3 / 3.0, 3))
+    return m
+
+
+def boundary_mask(nodes_along: int, nodes_across: int, boundary: str) -> np.ndarray:
+    """Fixed nodes (n,) of a grid mesh: the far edge and/or the sides; never the entry edge."""
+    i, j = np.divmod(np.arange(nodes_along * nodes_across), nodes_across)
+    far = i == nodes_along - 1
+    sides = (j == 0) | (j == nodes_across - 1)
+    if boundary == "fixed_far_and_sides":
+        return far | sides
+    if boundary == "fixed_far":
+        return far
+    if boundary == "fixed_sides":
+        return sides
+    raise ValueError(f"boundary={boundary!r}: expected one of {', '.join(BOUNDARIES)}")
+
+
+# ----------------------------------------------------------------------------- time integration
+
+
+class GeneralizedAlpha:
+    """Generalized-alpha integrator (Chung and Hulbert 1993) of ``M a + C v + K u = f``.
+
+    Why this scheme: at the paper's dt = 50 ms nearly every mode of the mesh has a period shorter
+    than the step (the first mode of a 30 kPa block is ~40 Hz, the finest ones ~10 kHz), so an
+    explicit scheme would need sub-steps of microseconds. Implicit Newmark schemes are
+    unconditionally stable for linear systems and need one prefactorized solve per step:
+
+    - Newmark average acceleration (``rho_inf = 1``) is second-order accurate and adds *no*
+      numerical damping, so a measured decay is purely the Rayleigh damping; but its amplification
+      tends to -1 for modes it cannot resolve, which then flip sign every step: the target and
+      the speckle would jitter frame to frame.
+    - backward Euler damps those modes, but it is first order and its numerical damping of a
+      resolved mode (about ``omega dt / 2``) would swamp the Rayleigh damping ratio.
+    - generalized-alpha with ``rho_inf < 1`` keeps second-order accuracy with a numerical damping
+      ratio of order ``(omega dt)^3`` on resolved modes (negligible in the bar check, which
+      resolves the period with 200 steps) while unresolved modes are scaled by at most
+      ``rho_inf`` per step (``rho_inf = 0`` removes them at once). ``rho_inf = 1`` is exactly
+      Newmark average acceleration.
+
+    Applied forces are sampled at the step ends (``f_{n+1-alpha_f}`` interpolates the previous
+    and the new load), so a constant load gives the exact static solution at steady state.
+
+    Args:
+        mass: (d,) lumped masses in N s^2/mm (kg * 1e-3), one per free dof.
+        stiffness: (d, d) sparse stiffness in N/mm on the free dofs.
+        alpha_per_s, beta_s: Rayleigh coefficients, ``C = alpha M + beta K``.
+        dt_s: the time step.
+        rho_inf: spectral radius at infinite ``omega dt``, in [0, 1].
+    """
+
+    def __init__(
+        self,
+        mass: np.ndarray,
+        stiffness: sp.spmatrix,
+        alpha_per_s: float,
+        beta_s: float,
+        dt_s: float,
+        rho_inf: float,
+    ) -> None:
+        if not (math.isfinite(dt_s) and dt_s > 0):
+            raise ValueError(f"dt_s={dt_s!r}: expected a positive finite time step")
+        if not 0.0 <= rho_inf <= 1.0:
+            raise ValueError(f"rho_inf={rho_inf!r}: expected a value in [0, 1]")
+        self.m = np.asarray(mass, dtype=float)
+        self.k = sp.csr_matrix(stiffness)
+        self.alpha, self.beta_r, self.dt = float(alpha_per_s), float(beta_s), float(dt_s)
+        self.am = (2.0 * rho_inf - 1.0) / (rho_inf + 1.0)
+        self.af = rho_inf / (rho_inf + 1.0)
+        self.gamma = 0.5 - self.am + self.af
+        self.beta = 0.25 * (1.0 - self.am + self.af) ** 2
+        dt, af = self.dt, self.af
+        cm = (1.0 - self.am) + (1.0 - af) * self.gamma * dt * self.alpha
+        ck = (1.0 - af) * (self.gamma * dt * self.beta_r + self.beta * dt**2)
+        s = sp.diags(cm * self.m) + ck * self.k
+        self._lu = splu(sp.csc_matrix(s)) if self.m.size else None
+        self.reset()
+
+    def reset(self) -> None:
+        """Rest: zero displacement, velocity, acceleration and load."""
+        d = self.m.size
+        self.u, self.v, self.a, self.f = (np.zeros(d) for _ in range(4))
+
+    def set_state(self, u: np.ndarray, v: np.ndarray, f: np.ndarray | None = None) -> None:
+        """Start from ``u, v`` under load ``f`` with the consistent acceleration."""
+        self.u, self.v = np.array(u, dtype=float), np.array(v, dtype=float)
+        self.f = np.zeros_like(self.u) if f is None else np.array(f, dtype=float)
+        self.a = (self.f - self.alpha * self.m * self.v - self.k @ (self.u + self.beta_r * self.v))
+        self.a /= self.m
+
+    def step(self, f_new: np.ndarray) -> None:
+        """Advance one step to the new load ``f_new`` (d,) in N."""
+        if self._lu is None:
+            return
+        dt, af, a = self.dt, self.af, self.a
+        uh = self.u + dt * self.v + (dt * dt * (0.5 - self.beta)) * a
+        vh = self.v + (dt * (1.0 - self.gamma)) * a
+        ua = (1.0 - af) * uh + af * self.u
+        va = (1.0 - af) * vh + af * self.v
+        rhs = (1.0 - af) * f_new + af * self.f
+        rhs -= self.m * (self.am * a + self.alpha * va)
+        rhs -= self.k @ (ua + self.beta_r * va)
+        a_new = self._lu.solve(rhs)
+        self.u = uh + (self.beta * dt * dt) * a_new
+        self.v = vh + (self.gamma * dt) * a_new
+        self.a, self.f = a_new, np.array(f_new, dtype=float)
+
+
+# ----------------------------------------------------------------------------- embedded points
+
+
+class EmbeddedPoints:
+    """Points carried by the tissue through the barycentric coordinates of their rest triangle.
+
+    Attributes:
+        rest_mm: (k, 2) rest positions, image mm.
+        inside: (k,) True where the point lies in the mesh; the others never move.
+        W: (k, n) sparse CSR interpolation matrix; each inside row sums to 1, outside rows are 0.
+    """
+
+    def __init__(self, rest_mm: np.ndarray, inside: np.ndarray, w: sp.csr_matrix) -> None:
+        self.rest_mm = rest_mm
+        self.inside = inside
+        self.W = w
+
+    def __len__(self) -> int:
+        return len(self.rest_mm)
+
+    def displacements(self, u_mm: np.ndarray) -> np.ndarray:
+        """(k, 2) interpolated nodal field (displacement, or velocity) at the points."""
+        return np.asarray(self.W @ u_mm)
+
+    def positions(self, u_mm: np.ndarray) -> np.ndarray:
+        """(k, 2) current positions ``rest + W @ u`` for nodal displacements ``u_mm`` (n, 2)."""
+        return self.rest_mm + self.W @ u_mm
+
+
+def _as_points(points_mm: np.ndarray, name: str) -> np.ndarray:
+    p = np.asarray(points_mm, dtype=float)
+    if p.ndim == 1 and p.shape == (2,):
+        p = p[None]
+    if p.ndim != 2 or p.shape[1] != 2:
+        raise ValueError(f"{name}: expected shape (k, 2), got {np.shape(points_mm)}")
+    if not np.all(np.isfinite(p)):
+        raise ValueError(f"{name}: contains NaN or infinite values")
+    return p
+
+
+# ----------------------------------------------------------------------------- the tissue
+
+
+class Tissue:
+    """The deformable tissue block in the rotated tissue ROI (free entry surface at ``s = 0``).
+
+    Args:
+        cfg: material, mesh and boundary condition.
+        geom: insertion geometry; the ROI is :func:`needle_gym.geometry.tissue_roi`.
+        dt_s: the step advanced by :meth:`step`.
+
+    Attributes:
+        roi, nodes_rest_mm (n, 2), nodes_local_mm (n, 2: s, t), triangles (m, 3, CCW),
+        fixed (n,) bool, mass_kg (n,), stiffness (2n x 2n CSR, N/mm), target_points
+        (the embedded ``geom.target_mm``), time_s, is_fluid; ``u_mm`` (n, 2) and ``v_mm_s``
+        (n, 2) are read-only views of the state (change it with :meth:`set_state`).
+    """
+
+    def __init__(self, cfg: TissueConfig, geom: GeometryConfig, dt_s: float) -> None:
+        if not (isinstance(dt_s, int | float) and math.isfinite(dt_s) and dt_s > 0):
+            raise ValueError(f"dt_s={dt_s!r}: expected a positive finite time step")
+        self.cfg, self.geom, self.dt_s = cfg, geom, float(dt_s)
+        self.roi: RotatedRect = tissue_roi(geom)
+        self.nodes_local_mm, self._delaunay = grid_mesh(
+            self.roi.length_mm, self.roi.width_mm, cfg.nodes_along, cfg.nodes_across
+        )
+        self.nodes_rest_mm = self.roi.to_image(self.nodes_local_mm)
+        tri = self._delaunay.simplices.astype(np.int64)
+        flip = signed_areas_mm2(self.nodes_rest_mm, tri) < 0
+        tri[flip] = tri[flip][:, [0, 2, 1]]
+        self.triangles = tri
+        self.fixed = boundary_mask(cfg.nodes_along, cfg.nodes_across, cfg.boundary)
+        self.is_fluid = cfg.material == "fluid"
+        self.n_nodes = len(self.nodes_rest_mm)
+        d = elasticity_matrix(cfg.youngs_modulus_kpa * KPA_TO_N_MM2, cfg.poisson_ratio, cfg.plane)
+        self.stiffness = assemble_stiffness(self.nodes_rest_mm, tri, d, cfg.thickness_mm)
+        self.mass_kg = lumped_mass_kg(self.nodes_rest_mm, tri, cfg.density_kg_m3, cfg.thickness_mm)
+        self._free = np.flatnonzero(~np.repeat(self.fixed, 2))
+        self._k_free = self.stiffness[self._free][:, self._free].tocsr()
+        self._static_lu = None
+        self._int: GeneralizedAlpha | None = None
+        if not self.is_fluid:  # water: nothing deforms, nothing to factorize
+            self._int = GeneralizedAlpha(
+                np.repeat(self.mass_kg, 2)[self._free] * KG_TO_N_S2_MM,
+                self._k_free,
+                cfg.rayleigh_alpha_per_s,
+                cfg.rayleigh_beta_s,
+                self.dt_s,
+                cfg.integrator_rho_inf,
+            )
+        self._u = np.zeros(2 * self.n_nodes)
+        self._v = np.zeros(2 * self.n_nodes)
+        self._u_view, self._v_view = self._u.reshape(-1, 2), self._v.reshape(-1, 2)
+        self._u_view.flags.writeable = False  # views of the state: change it with set_state
+        self._v_view.flags.writeable = False
+        self.time_s = 0.0
+        self.target_points = self.embed(np.asarray(geom.target_mm, dtype=float))
+
+    # -- state
+
+    def reset(self) -> None:
+        """Back to rest at time 0."""
+        self._u[:] = 0.0
+        self._v[:] = 0.0
+        self.time_s = 0.0
+        if self._int is not None:
+            self._int.reset()
+
+    def _check_field(self, values: np.ndarray, name: str) -> np.ndarray:
+        f = np.asarray(values, dtype=float)
+        if f.shape != (self.n_nodes, 2):
+            raise ValueError(f"{name}: expected shape ({self.n_nodes}, 2), got {np.shape(values)}")
+        if not np.all(np.isfinite(f)):
+            raise ValueError(f"{name}: contains NaN or infinite values")
+        return f
+
+    def set_state(self, u_mm: np.ndarray, v_mm_s: np.ndarray | None = None) -> None:
+        """Impose nodal displacement and velocity (zero on fixed nodes), e.g. a free vibration.
+
+        Raises:
+            ValueError: wrong shape, non-finite values, or motion of a fixed node.
+        """
+        u = self._check_field(u_mm, "u_mm")
+        v = np.zeros_like(u) if v_mm_s is None else self._check_field(v_mm_s, "v_mm_s")
+        if np.any(u[self.fixed]) or np.any(v[self.fixed]):
+            raise ValueError("set_state: fixed nodes must have zero displacement and velocity")
+        if self.is_fluid:
+            return
+        self._int.set_state(u.reshape(-1)[self._free], v.reshape(-1)[self._free])
+        self._u[:], self._v[:] = u.reshape(-1), v.reshape(-1)
+
+    def step(self, nodal_forces_n: np.ndarray | None = None) -> None:
+        """Advance ``dt_s`` under nodal forces (n, 2) in N (None: no load); fluid: no motion.
+
+        Forces on fixed nodes go into the supports. Raises ValueError on a wrong shape or NaN.
+        """
+        f = None if nodal_forces_n is None else self._check_field(nodal_forces_n, "nodal_forces_n")
+        self.time_s += self.dt_s
+        if self._int is None:
+            return
+        f_free = np.zeros(self._free.size) if f is None else f.reshape(-1)[self._free]
+        self._int.step(f_free)
+        self._u[self._free] = self._int.u
+        self._v[self._free] = self._int.v
+
+    def solve_static(self, nodal_forces_n: np.ndarray) -> np.ndarray:
+        """The static displacement (n, 2) mm under nodal forces (n, 2) N; the state is unchanged."""
+        f = self._check_field(nodal_forces_n, "nodal_forces_n")
+        u = np.zeros(2 * self.n_nodes)
+        if not self.is_fluid:
+            if self._static_lu is None:
+                self._static_lu = splu(sp.csc_matrix(self._k_free))
+            u[self._free] = self._static_lu.solve(f.reshape(-1)[self._free])
+        return u.reshape(-1, 2)
+
+    # -- embedded points and loads
+
+    def embed(self, points_mm: np.ndarray) -> EmbeddedPoints:
+        """Embed (k, 2) image-mm points (or one (2,) point) in their rest triangles.
+
+        Points are located in the rest configuration (small-displacement theory). A point outside
+        the mesh gets ``inside = False`` and an empty row: it never moves.
+        """
+        p = _as_points(points_mm, "points_mm")
+        local = self.roi.to_local(p)
+        simplex = self._delaunay.find_simplex(local)
+        inside = simplex >= 0
+        idx = simplex[inside]
+        tr = self._delaunay.transform[idx]
+        b12 = np.einsum("kij,kj->ki", tr[:, :2], local[inside] - tr[:, 2])
+        bary = np.column_stack([b12, 1.0 - b12.sum(axis=1)])
+        rows = np.repeat(np.flatnonzero(inside), 3)
+        cols = self._delaunay.simplices[idx].ravel()
+        w = sp.csr_matrix((bary.ravel(), (rows, cols)), shape=(len(p), self.n_nodes))
+        return EmbeddedPoints(p, inside, w)
+
+    def nodal_forces_from_points(
+        self, points_mm: np.ndarray | EmbeddedPoints, forces_n: np.ndarray
+    ) -> np.ndarray:
+        """Consistent nodal loads ``W^T f`` (n, 2) of point forces (k, 2) N at points (k, 2) mm.
+
+        The total force of the inside points is conserved; outside points contribute nothing.
+        ``points_mm`` may be an :class:`EmbeddedPoints` to skip the point location.
+        """
+        emb = points_mm if isinstance(points_mm, EmbeddedPoints) else self.embed(points_mm)
+        f = _as_points(forces_n, "forces_n")
+        if f.shape != emb.rest_mm.shape:
+            raise ValueError(f"forces_n: expected shape {emb.rest_mm.shape}, got {f.shape}")
+        return np.asarray(emb.W.T @ f)
+
+    # -- outputs
+
+    @property
+    def u_mm(self) -> np.ndarray:
+        """(n, 2) nodal displacements, mm (a read-only view of the state)."""
+        return self._u_view
+
+    @property
+    def v_mm_s(self) -> np.ndarray:
+        """(n, 2) nodal velocities, mm/s (a read-only view of the state)."""
+        return self._v_view
+
+    @property
+    def node_positions_mm(self) -> np.ndarray:
+        """(n, 2) current node positions, image mm."""
+        return self.nodes_rest_mm + self.u_mm
+
+    @property
+    def strain_energy_j(self) -> float:
+        """``0.5 u^T K u`` in joules (N mm * 1e-3)."""
+        return 0.5e-3 * float(self._u @ (self.stiffness @ self._u))
+
+    @property
+    def kinetic_energy_j(self) -> float:
+        """``0.5 v^T M v`` in joules (kg mm^2/s^2 * 1e-6)."""
+        return 0.5e-6 * float(np.repeat(self.mass_kg, 2) @ self._v**2)
+
+    @property
+    def elastic_forces_n(self) -> np.ndarray:
+        """(n, 2) elastic restoring force ``-K u`` on the nodes (support reactions included), N."""
+        return -(self.stiffness @ self._u).reshape(-1, 2)
+
+    @property
+    def damping_forces_n(self) -> np.ndarray:
+        """(n, 2) Rayleigh damping force ``-C v`` on the nodes, N."""
+        c = self.cfg
+        m = np.repeat(self.mass_kg, 2) * KG_TO_N_S2_MM
+        cv = c.rayleigh_alpha_per_s * m * self._v + c.rayleigh_beta_s * (self.stiffness @ self._v)
+        return -cv.reshape(-1, 2) if not self.is_fluid else np.zeros((self.n_nodes, 2))
+
+    @property
+    def target_mm(self) -> np.ndarray:
+        """(2,) the embedded target (``geom.target_mm`` at rest) now; outside the mesh it stays."""
+        return self.target_points.positions(self.u_mm)[0]
+
+    @property
+    def target_shift_mm(self) -> float:
+        """Distance the target has moved from rest, mm."""
+        return float(np.linalg.norm(self.target_points.displacements(self.u_mm)[0]))
