@@ -193,9 +193,18 @@ class GeneralizedAlpha:
         dt, af = self.dt, self.af
         cm = (1.0 - self.am) + (1.0 - af) * self.gamma * dt * self.alpha
         ck = (1.0 - af) * (self.gamma * dt * self.beta_r + self.beta * dt**2)
-        s = sp.diags(cm * self.m) + ck * self.k
-        self._lu = splu(sp.csc_matrix(s)) if self.m.size else None
+        self._system = sp.csc_matrix(sp.diags(cm * self.m) + ck * self.k)
+        self._lu = splu(self._system) if self.m.size else None
         self.reset()
+
+    # SuperLU factors do not pickle: drop them and factorize again on load (vector envs and
+    # env copies pickle the whole simulation).
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k != "_lu"}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._lu = splu(self._system) if self.m.size else None
 
     def reset(self) -> None:
         """Rest: zero displacement, velocity, acceleration and load."""
@@ -319,11 +328,24 @@ class Tissue:
             )
         self._u = np.zeros(2 * self.n_nodes)
         self._v = np.zeros(2 * self.n_nodes)
+        self._make_views()
+        self.time_s = 0.0
+        self.target_points = self.embed(np.asarray(geom.target_mm, dtype=float))
+
+    def _make_views(self) -> None:
         self._u_view, self._v_view = self._u.reshape(-1, 2), self._v.reshape(-1, 2)
         self._u_view.flags.writeable = False  # views of the state: change it with set_state
         self._v_view.flags.writeable = False
-        self.time_s = 0.0
-        self.target_points = self.embed(np.asarray(geom.target_mm, dtype=float))
+
+    # Pickling copies arrays, which would cut the views loose from the state: rebuild them.
+    def __getstate__(self) -> dict:
+        skip = {"_u_view", "_v_view", "_static_lu"}
+        return {k: v for k, v in self.__dict__.items() if k not in skip}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._static_lu = None
+        self._make_views()
 
     # -- state
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import pickle
 
 import numpy as np
 import pytest
@@ -243,3 +244,16 @@ def test_bad_points_and_state_raise():
 
 def test_default_yaml_tissue_section_mirrors_dataclass():
     assert read_yaml(config_dir() / "default.yaml")["tissue"] == to_dict(TissueConfig())
+
+
+def test_pickled_tissue_continues_identically():
+    tissue = Tissue(TissueConfig(), GeometryConfig(), 0.05)
+    rng = np.random.default_rng(0)
+    tissue.step(rng.normal(0, 0.1, (tissue.n_nodes, 2)))
+    clone = pickle.loads(pickle.dumps(tissue))
+    forces = rng.normal(0, 0.1, (tissue.n_nodes, 2))
+    for _ in range(3):
+        tissue.step(forces)
+        clone.step(forces)
+    np.testing.assert_array_equal(clone.u_mm, tissue.u_mm)
+    assert not clone.u_mm.flags.writeable  # the state view is rebuilt, not a loose copy
