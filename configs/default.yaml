@@ -54,20 +54,20 @@ out_of_plane:
 
 ultrasound:                      # generic soft tissue; each medium preset overrides appearance
   center_frequency_mhz: 10.0      # probe: GE 11L-like linear array
-  bandwidth_frac: 0.6             # -6 dB pulse-echo fractional bandwidth
+  bandwidth_frac: 0.5             # -6 dB pulse-echo fractional bandwidth
   speed_of_sound_m_s: 1540.0
-  aperture_mm: 12.0
+  aperture_mm: 8.0
   focus_depth_mm: 20.0
   depth_of_field_mm: 15.0         # multi-zone transmit + dynamic receive: a long focal zone
   slice_thickness_mm: 1.5         # elevation FWHM
-  dynamic_range_db: 60.0          # display chain
-  gain_db: 24.0
+  dynamic_range_db: 70.0          # display chain
+  gain_db: 28.0
   tgc_compensation_frac: 0.8
   noise_floor_db: -30.0
-  scatterer_density_per_mm2: 80.0 # medium appearance
+  scatterer_density_per_mm2: 30.0 # medium appearance
   echogenicity_db: 0.0
   attenuation_db_cm_mhz: 0.5
-  scatterer_margin_mm: 2.0
+  scatterer_margin_mm: 1.0
   lesion_radius_mm: 3.0
   lesion_echogenicity_db: -6.0
   needle_echo_db: 30.0            # needle echo
@@ -76,7 +76,7 @@ ultrasound:                      # generic soft tissue; each medium preset overr
   tip_echo_db: 6.0
   reverb_count_n: 4
   reverb_decay_db: 6.0
-  shadow_db: 8.0
+  shadow_db: 4.0
   visibility_db: 6.0
 
 localizer:
@@ -96,10 +96,11 @@ localizer:
   max_gap_mm: 1.0
   min_length_mm: 3.0
   roi_width_mm: 3.0
-  roi_margin_mm: 3.0
+  roi_margin_mm: 6.0            # the faint distal shaft often fails the stage-1 threshold
   tip_window_mm: 1.5
   tip_sigma_mm: 0.3
   min_confidence: 0.3
+  min_line_contrast: 4.5        # median response along the line / median response of the frame
   border_mm: 0.5                # frame-edge band not used by the line fit (filter edge effects)
   near_field_mm: 3.5            # depth not used by the line fit (transducer face, reverberation)
   fast_scale: 2                 # fast mode: stage 1 at 1/2 resolution

@@ -125,26 +125,26 @@ class UltrasoundConfig:
 
     # probe (GE 11L-like linear array; the paper's LOGIQ P5)
     center_frequency_mhz: float = bounded(10.0, 1.0, 30.0)
-    bandwidth_frac: float = bounded(0.6, 0.1, 1.5, doc="-6 dB pulse-echo fractional bandwidth")
+    bandwidth_frac: float = bounded(0.5, 0.1, 1.5, doc="-6 dB pulse-echo fractional bandwidth")
     speed_of_sound_m_s: float = bounded(1540.0, 1000.0, 2000.0)
-    aperture_mm: float = bounded(12.0, 1.0, 100.0, doc="active aperture width")
+    aperture_mm: float = bounded(8.0, 1.0, 100.0, doc="active aperture width")
     focus_depth_mm: float = bounded(20.0, 1.0, 300.0, doc="transmit focus")
     depth_of_field_mm: float = bounded(
         15.0, 0.5, 1000.0, doc="depth from the focus at which the beam is sqrt(2) wider"
     )
     slice_thickness_mm: float = bounded(1.5, 0.1, 20.0, doc="elevation beam FWHM")
     # display chain
-    dynamic_range_db: float = bounded(60.0, 10.0, 120.0)
-    gain_db: float = bounded(24.0, -60.0, 120.0, doc="grey level (dB above black) of 0 dB tissue")
+    dynamic_range_db: float = bounded(70.0, 10.0, 120.0)
+    gain_db: float = bounded(28.0, -60.0, 120.0, doc="grey level (dB above black) of 0 dB tissue")
     tgc_compensation_frac: float = bounded(
         0.8, 0.0, 1.5, doc="fraction of the round-trip attenuation undone by TGC"
     )
     noise_floor_db: float = bounded(-30.0, -120.0, 0.0, doc="electronic noise vs 0 dB tissue")
     # medium appearance
-    scatterer_density_per_mm2: float = bounded(80.0, 0.0, 400.0)
+    scatterer_density_per_mm2: float = bounded(30.0, 0.0, 400.0)
     echogenicity_db: float = bounded(0.0, -60.0, 30.0, doc="background speckle level")
     attenuation_db_cm_mhz: float = bounded(0.5, 0.0, 10.0)
-    scatterer_margin_mm: float = bounded(2.0, 0.0, 50.0, doc="scatterers beyond the image edge")
+    scatterer_margin_mm: float = bounded(1.0, 0.0, 50.0, doc="scatterers beyond the image edge")
     lesion_radius_mm: float = bounded(3.0, 0.0, 50.0, doc="suspicious region around the target")
     lesion_echogenicity_db: float = bounded(-6.0, -60.0, 30.0, doc="relative to the background")
     # needle echo
@@ -156,7 +156,7 @@ class UltrasoundConfig:
     tip_echo_db: float = bounded(6.0, 0.0, 40.0, doc="bevel tip brighter than the shaft")
     reverb_count_n: int = bounded(4, 0, 20)
     reverb_decay_db: float = bounded(6.0, 0.0, 60.0, doc="loss per reverberation echo")
-    shadow_db: float = bounded(8.0, 0.0, 60.0, doc="echo loss beneath the shaft")
+    shadow_db: float = bounded(4.0, 0.0, 60.0, doc="echo loss beneath the shaft")
     visibility_db: float = bounded(6.0, 0.0, 40.0, doc="needle visible this far above background")
 
 
@@ -180,10 +180,13 @@ class LocalizerConfig:
     max_gap_mm: float = bounded(1.0, 0.0, 50.0, doc="gaps bridged along the needle")
     min_length_mm: float = bounded(3.0, 0.1, 200.0, doc="shorter needle runs are rejected")
     roi_width_mm: float = bounded(3.0, 0.2, 100.0)
-    roi_margin_mm: float = bounded(3.0, 0.0, 100.0, doc="ROI extends past the stage-1 run")
+    roi_margin_mm: float = bounded(6.0, 0.0, 100.0, doc="ROI extends past the stage-1 run")
     tip_window_mm: float = bounded(1.5, 0.1, 50.0, doc="evidence window of the tip model")
     tip_sigma_mm: float = bounded(0.3, 0.02, 20.0, doc="spread across the axis, tip model")
     min_confidence: float = bounded(0.3, 0.0, 1.0, doc="below this: not detected")
+    min_line_contrast: float = bounded(
+        4.5, 1.0, 1000.0, doc="line response over the median response: below, not a needle"
+    )
     border_mm: float = bounded(0.5, 0.0, 100.0, doc="frame-edge band not used by the line fit")
     near_field_mm: float = bounded(
         3.5, 0.0, 1000.0, doc="depth not used by the line fit (transducer face, reverberation)"

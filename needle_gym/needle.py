@@ -1,0 +1,570 @@
+"""Robot insertion axis and needle (pymunk), needle-tissue forces, out-of-plane motion.
+
+Units. Millimetres, kilograms and seconds throughout, in pymunk too: its forces are then
+kg*mm/s^2 = 1e-3 N (:data:`PYMUNK_FORCE_PER_N` converts). The pymunk world is the image frame:
+the carriage body's position *is* the needle tip in image mm, sliding on a ``GrooveJoint`` along
+the insertion axis through the entry point (infinite moment: it cannot rotate).
+
+Axis coordinate. ``x`` = depth, the tip's distance past the entry surface along the axis (the
+robot encoder), ``v`` its rate. Every force below is a scalar along +axis (the insertion
+direction) in N.
+
+Force model (after Okamura, Simone and O'Leary, IEEE TBME 51(10), 2004), for elastic media:
+
+* before puncture the tip pushes the surface in: stiffness ``k * x`` (``surface_stiffness_n_mm``)
+  until it reaches ``puncture_force_n``; then the surface ruptures and the force drops;
+* after puncture, Coulomb friction along the inserted length (``friction_n_per_mm * x``) and a
+  cutting force at the tip while it advances into uncut tissue (past the deepest point so far);
+  on retraction friction reverses and there is no cutting;
+* fluid media (``tissue.is_fluid``): viscous drag only, ``fluid_drag_n_s_per_mm2 * x * v``.
+
+Integration. Each ``dt_s`` step is cut into sub-steps of at most ``substep_s``. Each sub-step is
+backward Euler with the Coulomb terms (axis friction, shaft friction, cutting) resolved as a
+set-valued law: the needle sticks when the net driving force lies within the friction band, and
+slips against the full capacity otherwise. That is unconditionally stable (no stiff tanh), and
+the stiffness and drag terms are implicit too. The resulting net impulse (net force * sub-step)
+is applied to the pymunk carriage, which then moves (semi-implicit Euler, as the solve assumes).
+
+Reported forces (:class:`NeedleForces`), means over the step (impulse / dt), so they are exactly
+what the tissue receives. ``applied_n`` is the force the carriage transmits to the needle hub (what
+a hub load cell measures, as in Okamura's experiments): positive pushes the needle in. The tissue
+terms are the resistance it meets, positive when it opposes insertion (friction is negative while
+retracting). ``damping_n`` is the dissipative, rate-dependent part of the resistance: shaft
+friction plus viscous drag. So the paper's identity holds by construction::
+
+    cutting_n = applied_n - stiffness_n - damping_n
+
+``motor_n`` is what the motor supplies: ``applied_n`` plus the carriage inertia and axis friction.
+
+Coupling. The reaction acts on the tissue, equal and opposite: friction (and drag) spread along the
+shaft inside the tissue, stiffness and cutting at the tip, lumped to nodes by
+``tissue.nodal_forces_from_points``, then ``tissue.step``. The needle forces depend on the needle
+state only, not on the tissue's, so this explicit one-way coupling cannot go unstable: the tissue
+(implicit) is driven by bounded forces.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pymunk
+
+from needle_gym.config import SimConfig
+from needle_gym.geometry import ShaftGeometry, axis_direction
+from needle_gym.out_of_plane import OutOfPlaneEvent, OutOfPlaneProcess
+from needle_gym.tissue import Tissue
+
+__all__ = [
+    "PYMUNK_FORCE_PER_N",
+    "InsertionSim",
+    "InsertionState",
+    "NeedleForces",
+    "OutOfPlaneEvent",
+    "OutOfPlaneProcess",
+    "constant_velocity_insertion",
+]
+
+PYMUNK_FORCE_PER_N = 1e3  # 1 N = 1 kg*m/s^2 = 1e3 kg*mm/s^2
+MODES = ("velocity", "force")
+_SHAFT_SAMPLE_MM = 1.0  # spacing of the points that carry shaft friction to the tissue
+_GROOVE_MARGIN_MM = 1.0  # the pymunk groove extends past the soft limits: never hit
+
+
+# ----------------------------------------------------------------------------- forces
+
+
+@dataclass(frozen=True)
+class NeedleForces:
+    """Forces along the insertion axis (N), means over one step; see the module docstring.
+
+    Attributes:
+        applied_n: force on the needle hub from the carriage; > 0 pushes the needle in.
+        stiffness_n: pre-puncture surface resistance (> 0 resists insertion).
+        friction_n: shaft friction (> 0 while inserting, < 0 while retracting).
+        cutting_n: tip force cutting uncut tissue (>= 0; 0 on retraction).
+        damping_n: dissipative resistance, ``friction_n + drag_n``.
+        drag_n: viscous drag in fluid media (sign of the velocity).
+        motor_n: what the motor supplies: ``applied_n`` + inertia + ``axis_friction_n``.
+        axis_friction_n: Coulomb friction of the robot's own axis.
+        peak_applied_n: the sub-step hub force of largest magnitude in the step (signed); the
+            mean ``applied_n`` smooths the puncture peak when it falls inside a step.
+    """
+
+    applied_n: float = 0.0
+    stiffness_n: float = 0.0
+    friction_n: float = 0.0
+    cutting_n: float = 0.0
+    damping_n: float = 0.0
+    drag_n: float = 0.0
+    motor_n: float = 0.0
+    axis_friction_n: float = 0.0
+    peak_applied_n: float = 0.0
+
+
+@dataclass
+class _Impulse:
+    """Force components accumulated over the sub-steps of one step (N*s)."""
+
+    stiffness: float = 0.0
+    friction: float = 0.0
+    cutting: float = 0.0
+    drag: float = 0.0
+    motor: float = 0.0
+    axis: float = 0.0
+    peak: float = 0.0
+
+    def add(
+        self,
+        h_s: float,
+        stiffness: float,
+        friction: float,
+        cutting: float,
+        drag: float,
+        motor: float,
+        axis: float,
+    ) -> None:
+        self.stiffness += stiffness * h_s
+        self.friction += friction * h_s
+        self.cutting += cutting * h_s
+        self.drag += drag * h_s
+        self.motor += motor * h_s
+        self.axis += axis * h_s
+        hub = stiffness + friction + cutting + drag
+        if abs(hub) > abs(self.peak):
+            self.peak = hub
+
+    def mean(self, dt_s: float) -> NeedleForces:
+        s, f, c, d = (x / dt_s for x in (self.stiffness, self.friction, self.cutting, self.drag))
+        return NeedleForces(
+            applied_n=s + f + d + c,
+            stiffness_n=s,
+            friction_n=f,
+            cutting_n=c,
+            damping_n=f + d,
+            drag_n=d,
+            motor_n=self.motor / dt_s,
+            axis_friction_n=self.axis / dt_s,
+            peak_applied_n=self.peak,
+        )
+
+
+@dataclass(slots=True)
+class _Resistance:
+    """The tissue and axis law for one sub-step: implicit spring/drag, Coulomb capacities."""
+
+    k_n_mm: float  # implicit surface spring (0 after puncture, outside, or in fluid)
+    drag_n_s_mm: float  # implicit viscous coefficient, N per mm/s
+    axis_n: float  # robot axis Coulomb capacity
+    shaft_n: float  # shaft Coulomb capacity
+    cut_n: float  # cutting capacity (forward only, at the crack front)
+
+    @property
+    def forward_n(self) -> float:
+        return self.axis_n + self.shaft_n + self.cut_n
+
+    @property
+    def backward_n(self) -> float:
+        return self.axis_n + self.shaft_n
+
+    def split(self, coulomb_n: float) -> tuple[float, float, float]:
+        """Share a Coulomb force between (axis, shaft, cutting) in proportion to capacity."""
+        cap = self.forward_n if coulomb_n > 0 else self.backward_n
+        if coulomb_n == 0.0 or cap <= 0.0:
+            return 0.0, 0.0, 0.0
+        r = coulomb_n / cap
+        cut = self.cut_n * r if coulomb_n > 0 else 0.0
+        return self.axis_n * r, self.shaft_n * r, cut
+
+
+def _solve_free(
+    x0: float, v0: float, drive_n: float, m_kg: float, h_s: float, law: _Resistance
+) -> tuple[float, float]:
+    """Backward-Euler velocity and Coulomb force (N) under a given motor force.
+
+    Solves ``m (v1 - v0)/h = F - k (x0 + h v1) - c v1 - R`` with ``R`` in the Coulomb set
+    ``[-backward, +forward]`` (``R = +forward`` if ``v1 > 0``, ``-backward`` if ``v1 < 0``).
+    """
+    m_h = m_kg * 1e-3 / h_s  # N per (mm/s): kg/s * mm/s = 1e-3 N
+    denom = m_h + law.k_n_mm * h_s + law.drag_n_s_mm
+    p = m_h * v0 + drive_n - law.k_n_mm * x0
+    if p > law.forward_n:
+        return (p - law.forward_n) / denom, law.forward_n
+    if p < -law.backward_n:
+        return (p + law.backward_n) / denom, -law.backward_n
+    return 0.0, p  # stick: friction balances the rest
+
+
+def _coulomb_for(v1: float, rest_n: float, law: _Resistance) -> float:
+    """The Coulomb force for a prescribed velocity; at rest the least-effort static value."""
+    if v1 > 0:
+        return law.forward_n
+    if v1 < 0:
+        return -law.backward_n
+    return _clip(-rest_n, -law.backward_n, law.forward_n)
+
+
+def _clip(x: float, lo: float, hi: float) -> float:
+    """Scalar clip (np.clip costs microseconds on Python floats)."""
+    return lo if x < lo else hi if x > hi else x
+
+
+# ----------------------------------------------------------------------------- insertion
+
+
+@dataclass
+class InsertionState:
+    """What one step of :class:`InsertionSim` produced (ground truth).
+
+    ``depth_mm`` is the robot encoder: the tip past the entry surface along the axis (< 0 when
+    retracted out of the tissue). ``target_shift_mm`` is the distance the target moved from rest.
+    ``clipped`` says the command exceeded its limit and ``command_applied`` is what was used;
+    ``force_limited`` says the motor force (velocity mode) or the speed (force mode) saturated.
+    ``phase`` is "outside", "surface" (pushing, pre-puncture), "inserted" or "fluid".
+    """
+
+    time_s: float
+    depth_mm: float
+    speed_mm_s: float
+    tip_mm: np.ndarray
+    punctured: bool
+    forces: NeedleForces
+    clipped: bool
+    command_applied: float
+    offset_mm: float
+    tilt_deg: float
+    misaligned: bool
+    target_mm: np.ndarray
+    target_shift_mm: float
+    mode: str = "velocity"
+    force_limited: bool = False
+    phase: str = "outside"
+
+
+def _check_command(command: float, mode: str) -> float:
+    if mode not in MODES:
+        raise ValueError(f"mode={mode!r}: expected one of {', '.join(MODES)}")
+    if isinstance(command, bool | str | bytes) or np.ndim(command) != 0:
+        raise TypeError(f"command={command!r}: expected a real number ({mode} mode)")
+    try:
+        value = float(command)
+    except (TypeError, ValueError) as err:
+        raise TypeError(f"command={command!r}: expected a real number ({mode} mode)") from err
+    if not math.isfinite(value):
+        raise ValueError(f"command={command!r} is not finite ({mode} mode): NaN/inf refused")
+    return value
+
+
+class InsertionSim:
+    """The robot axis, the needle in the tissue, and the out-of-plane state, stepped together.
+
+    Args:
+        cfg: the whole configuration (``needle``, ``tissue``, ``geometry``, ``out_of_plane``,
+            ``dt_s``).
+        rng: the generator of the misalignment process.
+    """
+
+    def __init__(self, cfg: SimConfig, rng: np.random.Generator) -> None:
+        self.cfg = cfg
+        self.ncfg = cfg.needle
+        self.dt_s = float(cfg.dt_s)
+        self.n_sub = max(1, math.ceil(self.dt_s / self.ncfg.substep_s - 1e-9))
+        self.h_s = self.dt_s / self.n_sub
+        self.direction = axis_direction(cfg.geometry.insertion_angle_deg)
+        self._dir_xy = (float(self.direction[0]), float(self.direction[1]))
+        self.entry_mm = np.asarray(cfg.geometry.entry_mm, dtype=float)
+        self.depth_min_mm = -self.ncfg.retract_limit_mm
+        self.depth_max_mm = self.ncfg.length_mm
+        self.tissue = Tissue(cfg.tissue, cfg.geometry, self.dt_s)
+        self.out_of_plane = OutOfPlaneProcess(cfg.out_of_plane, self.dt_s, rng)
+        self._target_rest_mm = np.array(self.tissue.target_mm, dtype=float)
+        self._embed_shaft()
+        self._reset_mechanics()  # the process above has drawn its first gap already
+
+    # -- pymunk ------------------------------------------------------------------------------
+
+    def _build_space(self) -> None:
+        """A fresh space each episode: no solver warm-start carries over, so runs repeat exactly."""
+        self.space = pymunk.Space()
+        self.space.gravity = (0.0, 0.0)
+        self.space.damping = 1.0  # no global damping: every loss is modelled explicitly
+        self.carriage = pymunk.Body(self.ncfg.carriage_mass_kg, math.inf)
+        lo = self._axis_point(self.depth_min_mm - _GROOVE_MARGIN_MM)
+        hi = self._axis_point(self.depth_max_mm + _GROOVE_MARGIN_MM)
+        groove = pymunk.GrooveJoint(self.space.static_body, self.carriage, lo, hi, (0.0, 0.0))
+        self.space.add(self.carriage, groove)
+
+    def _axis_point(self, depth_mm: float) -> tuple[float, float]:
+        p = self.entry_mm + depth_mm * self.direction
+        return float(p[0]), float(p[1])
+
+    def _read_axis(self) -> tuple[float, float]:
+        d = self.direction
+        px, py = self.carriage.position
+        vx, vy = self.carriage.velocity
+        x = (px - self.entry_mm[0]) * d[0] + (py - self.entry_mm[1]) * d[1]
+        return float(x), float(vx * d[0] + vy * d[1])
+
+    def _advance(self, v1: float, v0: float) -> None:
+        """Apply the sub-step's net impulse (net force * h) to the carriage, then move it.
+
+        Chipmunk moves a body with its velocity at the start of a step, so the impulse goes in
+        first: the body then travels ``h * v1``, the semi-implicit Euler of the sub-step solve.
+        """
+        imp = self.ncfg.carriage_mass_kg * (v1 - v0)  # kg*mm/s, pymunk units
+        self.carriage.apply_impulse_at_local_point(
+            (imp * self._dir_xy[0], imp * self._dir_xy[1]), (0.0, 0.0)
+        )
+        self.space.step(self.h_s)
+        if v1 == 0.0:  # a resolved stick is exactly at rest, not 1e-16 mm/s
+            self.carriage.velocity = (0.0, 0.0)
+
+    # -- episode -----------------------------------------------------------------------------
+
+    def reset(self, rng: np.random.Generator | None = None) -> None:
+        """Tip at the entry surface (depth 0), at rest, tissue at rest, needle in the plane.
+
+        With ``rng`` the misalignment process restarts from it (a fresh sim built with an equal
+        generator then runs bit for bit the same); without, it continues its own generator.
+        """
+        self.out_of_plane.reset(rng)
+        self._reset_mechanics()
+
+    def _reset_mechanics(self) -> None:
+        self.tissue.reset()
+        self._build_space()
+        self.carriage.position = self._axis_point(0.0)
+        self._x_mm, self._v_mm_s = 0.0, 0.0
+        self.time_s = 0.0
+        self.punctured = False
+        self.front_mm = 0.0  # deepest point cut so far
+        self.state = self._state(NeedleForces(), False, 0.0, "velocity", False)
+
+    @property
+    def depth_mm(self) -> float:
+        return self._read_axis()[0]
+
+    def shaft(self) -> ShaftGeometry:
+        """The needle inside the medium as a 3D segment: entry (z = offset) to the tip.
+
+        The needle is rigid and straight; in plane the tip is ``entry + depth * direction``, and
+        its elevation is ``offset + depth * tan(tilt)``. Retracted out (depth <= 0): a
+        zero-length segment at the tip.
+        """
+        depth = self.depth_mm
+        oop = self.out_of_plane
+        tip_xy = self.entry_mm + depth * self.direction
+        if depth <= 0.0:
+            tip = np.array([tip_xy[0], tip_xy[1], oop.offset_mm])
+            return ShaftGeometry(tip.copy(), tip, self.ncfg.diameter_mm)
+        z_tip = oop.offset_mm + depth * math.tan(math.radians(oop.tilt_deg))
+        base = np.array([self.entry_mm[0], self.entry_mm[1], oop.offset_mm])
+        tip = np.array([tip_xy[0], tip_xy[1], z_tip])
+        return ShaftGeometry(base, tip, self.ncfg.diameter_mm)
+
+    # -- force law ---------------------------------------------------------------------------
+
+    def _law(self, x_mm: float) -> _Resistance:
+        n = self.ncfg
+        inserted = max(x_mm, 0.0)
+        if self.tissue.is_fluid:
+            return _Resistance(0.0, n.fluid_drag_n_s_per_mm2 * inserted, n.axis_friction_n, 0, 0)
+        if not self.punctured:
+            k = n.surface_stiffness_n_mm if x_mm > 0.0 else 0.0
+            return _Resistance(k, 0.0, n.axis_friction_n, 0.0, 0.0)
+        at_front = x_mm >= self.front_mm - 1e-9 and x_mm >= 0.0
+        cut = n.cutting_force_n if at_front else 0.0
+        return _Resistance(0.0, 0.0, n.axis_friction_n, n.friction_n_per_mm * inserted, cut)
+
+    def _substep(self, mode: str, command: float, imp: _Impulse) -> bool:
+        """One sub-step; returns True if the motor force or the speed saturated."""
+        x0, v0 = self._x_mm, self._v_mm_s
+        law = self._law(x0)
+        v1, motor, coulomb, limited = self._solve(mode, command, x0, v0, law)
+        if law.k_n_mm > 0.0 and x0 + self.h_s * v1 < 0.0:  # left the surface: it cannot pull
+            law = dataclasses.replace(law, k_n_mm=0.0)
+            v1, motor, coulomb, limited = self._solve(mode, command, x0, v0, law)
+        x1 = x0 + self.h_s * v1
+        axis, shaft, cut = law.split(coulomb)
+        imp.add(self.h_s, law.k_n_mm * x1, shaft, cut, law.drag_n_s_mm * v1, motor, axis)
+        self._advance(v1, v0)
+        self._x_mm, self._v_mm_s = x1, v1
+        self._update_contact(law.k_n_mm * x1)
+        return limited
+
+    def _solve(
+        self, mode: str, command: float, x0: float, v0: float, law: _Resistance
+    ) -> tuple[float, float, float, bool]:
+        """The sub-step's (v1, motor force, Coulomb force, saturated) for either mode.
+
+        Velocity mode: the servo ramps toward the command at ``max_accel_mm_s2`` and the motor
+        supplies whatever that takes, up to ``max_force_n``. Force mode: the command drives the
+        carriage freely, up to ``max_speed_mm_s``, where the drive holds the speed instead.
+        """
+        n, h = self.ncfg, self.h_s
+        if mode == "velocity":
+            a_h = n.max_accel_mm_s2 * h
+            v1 = self._soft_limit(x0, v0 + _clip(command - v0, -a_h, a_h))
+            return self._prescribed(x0, v0, v1, law)
+        v1, coulomb = _solve_free(x0, v0, command, n.carriage_mass_kg, h, law)
+        capped = self._soft_limit(x0, _clip(v1, -n.max_speed_mm_s, n.max_speed_mm_s))
+        if capped != v1:
+            v1, motor, coulomb, _ = self._prescribed(x0, v0, capped, law)
+            return v1, motor, coulomb, True
+        return v1, command, coulomb, False
+
+    def _prescribed(
+        self, x0: float, v0: float, v1: float, law: _Resistance
+    ) -> tuple[float, float, float, bool]:
+        """Motor force that gives velocity v1; if beyond ``max_force_n``, saturate and re-solve."""
+        n, h = self.ncfg, self.h_s
+        m_h = n.carriage_mass_kg * 1e-3 / h  # N per mm/s: kg/s * mm/s = 1e-3 N
+        rest = m_h * (v1 - v0) + law.k_n_mm * (x0 + h * v1) + law.drag_n_s_mm * v1
+        coulomb = _coulomb_for(v1, rest, law)
+        motor = rest + coulomb
+        if abs(motor) <= n.max_force_n * (1.0 + 1e-12):
+            return v1, motor, coulomb, False
+        drive = math.copysign(n.max_force_n, motor)
+        v_sat, coulomb = _solve_free(x0, v0, drive, n.carriage_mass_kg, h, law)
+        return self._soft_limit(x0, v_sat), drive, coulomb, True
+
+    def _soft_limit(self, x0: float, v1: float) -> float:
+        """Stop at the axis' soft limits (inelastic)."""
+        x1 = x0 + self.h_s * v1
+        if x1 > self.depth_max_mm:
+            return max(0.0, (self.depth_max_mm - x0) / self.h_s)
+        if x1 < self.depth_min_mm:
+            return min(0.0, (self.depth_min_mm - x0) / self.h_s)
+        return v1
+
+    def _update_contact(self, stiffness_n: float) -> None:
+        x = self._x_mm
+        if self.tissue.is_fluid:
+            return
+        if not self.punctured and stiffness_n >= self.ncfg.puncture_force_n and x > 0.0:
+            self.punctured = True
+        if self.punctured:
+            self.front_mm = max(self.front_mm, x)
+
+    # -- step --------------------------------------------------------------------------------
+
+    def step(self, command: float, mode: str = "velocity") -> InsertionState:
+        """Advance ``dt_s`` under a velocity (mm/s) or force (N) command along the axis.
+
+        Raises:
+            ValueError: a NaN or infinite command, or an unknown mode.
+            TypeError: a command that is not a real number.
+        """
+        value = _check_command(command, mode)
+        limit = self.ncfg.max_speed_mm_s if mode == "velocity" else self.ncfg.max_force_n
+        applied = _clip(value, -limit, limit)
+        imp, limited = _Impulse(), False
+        self._x_mm, self._v_mm_s = self._read_axis()
+        for _ in range(self.n_sub):
+            limited = self._substep(mode, applied, imp) or limited
+        self._x_mm, self._v_mm_s = self._read_axis()  # the pymunk body is the encoder
+        forces = imp.mean(self.dt_s)
+        self._load_tissue(forces)
+        self.out_of_plane.step()
+        self.time_s += self.dt_s
+        self.state = self._state(forces, applied != value, applied, mode, limited)
+        return self.state
+
+    def _embed_shaft(self) -> None:
+        """Embed sample points along the axis inside the tissue once; loads go through them."""
+        roi = self.tissue.roi
+        self._n_shaft = max(1, math.ceil(roi.length_mm / _SHAFT_SAMPLE_MM))
+        self._ds_mm = roi.length_mm / self._n_shaft
+        centres = (np.arange(self._n_shaft) + 0.5) * self._ds_mm
+        self._shaft_pts = self.tissue.embed(self.entry_mm + centres[:, None] * self.direction)
+
+    def _load_weights(self, depth_mm: float, shaft_n: float, tip_n: float) -> np.ndarray:
+        """Point loads (N along +axis) on the samples: a uniform line load and a tip load.
+
+        The line load over [0, depth] goes to each sample by the overlap of its cell; the tip
+        load is shared linearly between the two nearest samples (both conserve the total).
+        """
+        n, ds = self._n_shaft, self._ds_mm
+        inside = min(depth_mm, n * ds)
+        edges = np.arange(n) * ds
+        g = np.clip(inside - edges, 0.0, ds) * (shaft_n / inside)
+        if depth_mm <= n * ds:
+            u = depth_mm / ds - 0.5
+            j = int(min(max(math.floor(u), 0), n - 1))
+            f = _clip(u - j, 0.0, 1.0)
+            g[j] += tip_n * (1.0 - f)
+            g[min(j + 1, n - 1)] += tip_n * f
+        return g
+
+    def _load_tissue(self, forces: NeedleForces) -> None:
+        """Equal and opposite reaction: shaft friction along the shaft, the rest at the tip."""
+        depth = self._x_mm
+        tip_n = forces.stiffness_n + forces.cutting_n
+        if self.tissue.is_fluid or depth <= 0.0 or (forces.damping_n == 0.0 and tip_n == 0.0):
+            self.tissue.step(None)
+            return
+        g = self._load_weights(depth, forces.damping_n, tip_n)
+        loads = g[:, None] * self.direction[None, :]
+        self.tissue.step(self.tissue.nodal_forces_from_points(self._shaft_pts, loads))
+
+    def _state(
+        self, forces: NeedleForces, clipped: bool, command: float, mode: str, limited: bool
+    ) -> InsertionState:
+        x, v = self._read_axis()
+        target = np.array(self.tissue.target_mm, dtype=float)
+        if self.tissue.is_fluid:
+            phase = "fluid"
+        elif x <= 0.0:
+            phase = "outside"
+        else:
+            phase = "inserted" if self.punctured else "surface"
+        oop = self.out_of_plane
+        return InsertionState(
+            time_s=self.time_s,
+            depth_mm=x,
+            speed_mm_s=v,
+            tip_mm=self.entry_mm + x * self.direction,
+            punctured=self.punctured,
+            forces=forces,
+            clipped=clipped,
+            command_applied=command,
+            offset_mm=oop.offset_mm,
+            tilt_deg=oop.tilt_deg,
+            misaligned=oop.misaligned,
+            target_mm=target,
+            target_shift_mm=float(np.linalg.norm(target - self._target_rest_mm)),
+            mode=mode,
+            force_limited=limited,
+            phase=phase,
+        )
+
+
+def constant_velocity_insertion(
+    cfg: SimConfig, speed_mm_s: float, to_depth_mm: float, rng: np.random.Generator
+) -> list[InsertionState]:
+    """Insert at a constant commanded speed to a depth, then retract at the same speed to 0.
+
+    Args:
+        cfg: the configuration.
+        speed_mm_s: the commanded speed (> 0; clipped to the axis limit like any command).
+        to_depth_mm: the depth at which retraction starts (> 0).
+        rng: the generator of the misalignment process.
+
+    Returns:
+        The state after every step, insertion then retraction.
+    """
+    if not (math.isfinite(speed_mm_s) and speed_mm_s > 0):
+        raise ValueError(f"speed_mm_s={speed_mm_s!r}: expected a positive finite speed")
+    if not (math.isfinite(to_depth_mm) and to_depth_mm > 0):
+        raise ValueError(f"to_depth_mm={to_depth_mm!r}: expected a positive finite depth")
+    sim = InsertionSim(cfg, rng)
+    states: list[InsertionState] = []
+    speed = min(speed_mm_s, cfg.needle.max_speed_mm_s)
+    max_steps = int(4 * (to_depth_mm / speed) / cfg.dt_s) + 1000
+    while sim.depth_mm < to_depth_mm - 1e-9 and len(states) < max_steps:
+        states.append(sim.step(speed, "velocity"))
+    while sim.depth_mm > 0.0 and len(states) < 2 * max_steps:
+        states.append(sim.step(-speed, "velocity"))
+    return states

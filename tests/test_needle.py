@@ -1,0 +1,375 @@
+"""Robot axis, needle-tissue force model, out-of-plane process and the coupled insertion."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from needle_gym.config import OutOfPlaneConfig, load_config
+from needle_gym.needle import (
+    InsertionSim,
+    OutOfPlaneProcess,
+    constant_velocity_insertion,
+)
+
+
+def _sim(medium: str = "gelatin", seed: int = 0, **over) -> InsertionSim:
+    return InsertionSim(load_config(medium=medium, **over), np.random.default_rng(seed))
+
+
+def _target_depth(cfg) -> float:
+    return float(np.linalg.norm(np.subtract(cfg.geometry.target_mm, cfg.geometry.entry_mm)))
+
+
+# ----------------------------------------------------------------------------- force phases
+
+
+@pytest.fixture(scope="module")
+def gelatin_run():
+    cfg = load_config(medium="gelatin")
+    return cfg, constant_velocity_insertion(cfg, 5.0, 20.0, np.random.default_rng(0))
+
+
+def test_force_peaks_at_puncture_then_drops(gelatin_run):
+    cfg, states = gelatin_run
+    n = cfg.needle
+    first = next(i for i, s in enumerate(states) if s.punctured)
+    pre = [s for s in states[:first] if s.depth_mm > 0.2]
+    # stiffness phase: the surface spring, k * depth (step mean, so within k * v * dt / 2)
+    for s in pre:
+        assert s.forces.stiffness_n == pytest.approx(
+            n.surface_stiffness_n_mm * s.depth_mm, abs=n.surface_stiffness_n_mm * 5.0 * 0.05
+        )
+    assert np.all(np.diff([s.forces.applied_n for s in pre]) > 0)
+    insertion = [s for s in states if s.speed_mm_s > 0]
+    peak = max(range(len(insertion)), key=lambda i: insertion[i].forces.peak_applied_n)
+    assert peak == first
+    assert states[first].forces.peak_applied_n == pytest.approx(n.puncture_force_n, abs=0.02)
+    after = states[first + 1].forces
+    assert after.stiffness_n == 0.0
+    assert after.applied_n < 0.7 * n.puncture_force_n
+    assert after.cutting_n == pytest.approx(n.cutting_force_n)
+
+
+def test_friction_grows_with_inserted_length_and_reverses(gelatin_run):
+    cfg, states = gelatin_run
+    mu = cfg.needle.friction_n_per_mm
+    steady = [  # constant speed over the whole step
+        s
+        for s, prev in zip(states[1:], states[:-1], strict=True)
+        if abs(abs(s.speed_mm_s) - 5.0) < 1e-9 and abs(s.speed_mm_s - prev.speed_mm_s) < 1e-9
+    ]
+    inserting = [s for s in steady if s.punctured and s.speed_mm_s > 0 and s.depth_mm > 5]
+    retracting = [s for s in steady if s.speed_mm_s < 0 and s.depth_mm > 0.5]
+    assert len(inserting) > 50 and len(retracting) > 50
+    fr = np.array([s.forces.friction_n for s in inserting])
+    assert np.all(np.diff(fr) > 0)
+    # Coulomb friction on the inserted length at the start of each sub-step, averaged
+    n_sub = round(cfg.dt_s / cfg.needle.substep_s)
+    for s in inserting + retracting:
+        mid = s.depth_mm - s.speed_mm_s * cfg.dt_s * (n_sub + 1) / (2 * n_sub)
+        assert abs(s.forces.friction_n) == pytest.approx(mu * mid, rel=1e-9)
+    for s in retracting:
+        assert s.forces.friction_n < 0
+        assert s.forces.cutting_n == 0.0
+        assert s.forces.applied_n == pytest.approx(s.forces.friction_n)
+
+
+def test_force_mode_below_puncture_rests_on_the_surface_spring():
+    sim = _sim("gelatin")
+    n = sim.ncfg
+    force = 0.5  # below puncture + axis friction
+    for _ in range(200):
+        s = sim.step(force, "force")
+    lo = (force - n.axis_friction_n) / n.surface_stiffness_n_mm
+    hi = (force + n.axis_friction_n) / n.surface_stiffness_n_mm
+    assert not s.punctured and s.speed_mm_s == 0.0
+    assert lo - 1e-9 <= s.depth_mm <= hi + 1e-9  # the Coulomb band of static equilibria
+    assert s.forces.stiffness_n == pytest.approx(n.surface_stiffness_n_mm * s.depth_mm)
+    assert s.forces.motor_n == pytest.approx(force)
+
+
+def test_cutting_identity_and_momentum_balance_every_step():
+    rng = np.random.default_rng(3)
+    for medium in ("gelatin", "agar", "water"):
+        sim = _sim(medium)
+        n = sim.ncfg
+        prev_v = 0.0
+        for i in range(300):
+            mode = "velocity" if (i // 30) % 2 == 0 else "force"
+            limit = n.max_speed_mm_s if mode == "velocity" else n.max_force_n
+            s = sim.step(float(rng.uniform(-1.1, 1.1) * limit), mode)
+            f = s.forces
+            assert f.cutting_n == pytest.approx(
+                f.applied_n - f.stiffness_n - f.damping_n, abs=1e-12
+            )
+            assert f.damping_n == pytest.approx(f.friction_n + f.drag_n, abs=1e-12)
+            inertia_n = n.carriage_mass_kg * 1e-3 * (s.speed_mm_s - prev_v) / sim.dt_s
+            assert f.motor_n == pytest.approx(f.applied_n + f.axis_friction_n + inertia_n, abs=1e-9)
+            assert f.cutting_n >= -1e-12
+            prev_v = s.speed_mm_s
+
+
+# ----------------------------------------------------------------------------- robot axis
+
+
+def test_velocity_mode_follows_the_analytic_ramp():
+    sim = _sim("water", needle={"fluid_drag_n_s_per_mm2": 0.0})
+    n, h = sim.ncfg, sim.h_s
+    v_cmd = 8.0  # reached after 0.08 s at 100 mm/s^2: on the sub-step grid
+    t_ramp = v_cmd / n.max_accel_mm_s2
+    for _ in range(20):
+        s = sim.step(v_cmd, "velocity")
+        t = s.time_s
+        v = min(n.max_accel_mm_s2 * t, v_cmd)
+        x = 0.5 * n.max_accel_mm_s2 * t**2 if t <= t_ramp else v_cmd * (t - t_ramp / 2)
+        assert s.speed_mm_s == pytest.approx(v, abs=1e-9)
+        # semi-implicit Euler leads the exact ramp by h * v / 2, exactly
+        assert s.depth_mm == pytest.approx(x + h * v / 2, abs=1e-9)
+    prev = s.speed_mm_s
+    for _ in range(10):  # reversal: deceleration limited too
+        s = sim.step(-v_cmd, "velocity")
+        assert prev - s.speed_mm_s <= n.max_accel_mm_s2 * sim.dt_s + 1e-9
+        prev = s.speed_mm_s
+    assert s.speed_mm_s == pytest.approx(-v_cmd)
+
+
+def test_force_mode_on_a_free_axis_in_water_is_f_over_m():
+    over = {
+        "carriage_mass_kg": 5.0,
+        "max_speed_mm_s": 1000.0,
+        "fluid_drag_n_s_per_mm2": 0.0,
+        "retract_limit_mm": 50.0,
+    }
+    for force in (0.6, -0.6):
+        sim = _sim("water", needle=over)
+        n, h = sim.ncfg, sim.h_s
+        accel = (abs(force) - n.axis_friction_n) / n.carriage_mass_kg * 1e3  # mm/s^2
+        accel = math.copysign(accel, force)
+        for _ in range(10):
+            s = sim.step(force, "force")
+            t = s.time_s
+            assert s.speed_mm_s == pytest.approx(accel * t, rel=1e-9)
+            assert s.depth_mm == pytest.approx(0.5 * accel * t**2 + h * accel * t / 2, rel=1e-9)
+            assert s.forces.axis_friction_n == pytest.approx(
+                math.copysign(n.axis_friction_n, force)
+            )
+    sim = _sim("water", needle=over)
+    s = sim.step(0.05, "force")  # below the axis friction: it sticks
+    assert s.speed_mm_s == 0.0 and s.depth_mm == 0.0
+    assert s.forces.axis_friction_n == pytest.approx(0.05)
+
+
+def test_force_mode_respects_the_speed_limit():
+    sim = _sim("water")
+    for _ in range(20):
+        s = sim.step(5.0, "force")
+        assert abs(s.speed_mm_s) <= sim.ncfg.max_speed_mm_s + 1e-9
+    assert s.force_limited and s.speed_mm_s == pytest.approx(sim.ncfg.max_speed_mm_s)
+    assert s.forces.motor_n < 5.0
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, np.float32("nan")])
+@pytest.mark.parametrize("mode", ["velocity", "force"])
+def test_non_finite_command_raises(bad, mode):
+    sim = _sim("gelatin")
+    with pytest.raises(ValueError, match="command"):
+        sim.step(bad, mode)
+    assert sim.depth_mm == 0.0 and sim.time_s == 0.0
+
+
+def test_bad_command_type_and_mode():
+    sim = _sim("gelatin")
+    with pytest.raises(TypeError, match="command"):
+        sim.step("3", "velocity")
+    with pytest.raises(TypeError, match="command"):
+        sim.step(np.array([1.0, 2.0]), "velocity")
+    with pytest.raises(ValueError, match="mode"):
+        sim.step(1.0, "position")
+
+
+def test_over_limit_command_is_clipped_and_reported():
+    sim = _sim("gelatin")
+    n = sim.ncfg
+    s = sim.step(3 * n.max_speed_mm_s, "velocity")
+    assert s.clipped and s.command_applied == n.max_speed_mm_s
+    s = sim.step(-7 * n.max_force_n, "force")
+    assert s.clipped and s.command_applied == -n.max_force_n
+    s = sim.step(0.5 * n.max_speed_mm_s, "velocity")
+    assert not s.clipped and s.command_applied == 0.5 * n.max_speed_mm_s
+
+
+def test_depth_stays_within_the_soft_limits():
+    sim = _sim("water")
+    for _ in range(60):
+        s = sim.step(-sim.ncfg.max_speed_mm_s, "velocity")
+    assert s.depth_mm == pytest.approx(-sim.ncfg.retract_limit_mm)
+    assert s.speed_mm_s == 0.0
+    for _ in range(60):
+        s = sim.step(-sim.ncfg.max_force_n, "force")
+        assert s.depth_mm >= -sim.ncfg.retract_limit_mm - 1e-9
+
+
+# ----------------------------------------------------------------------------- coupling
+
+
+def test_target_moves_along_the_axis_before_the_tip_reaches_it():
+    cfg = load_config(medium="gelatin")
+    depth = _target_depth(cfg)
+    states = constant_velocity_insertion(cfg, 5.0, depth, np.random.default_rng(0))
+    sim = InsertionSim(cfg, np.random.default_rng(0))
+    rest, axis = np.asarray(cfg.geometry.target_mm), sim.direction
+    before = [s for s in states if s.speed_mm_s > 0 and s.depth_mm < depth - 2.0]
+    along = np.array([(s.target_mm - rest) @ axis for s in before])
+    assert np.all(along[5:] > 0)
+    assert along.max() > 0.1  # mm: visible, a pixel or more at 0.08 mm/px
+    s = before[-1]
+    assert s.target_shift_mm == pytest.approx(np.linalg.norm(s.target_mm - rest))
+    # it relaxes back once the needle is out
+    assert states[-1].target_shift_mm < 0.1 * max(s.target_shift_mm for s in states)
+
+
+def test_water_never_deforms():
+    sim = _sim("water")
+    rng = np.random.default_rng(5)
+    prev_v = 0.0
+    for i in range(400):
+        mode = "velocity" if i < 200 else "force"
+        limit = sim.ncfg.max_speed_mm_s if mode == "velocity" else sim.ncfg.max_force_n
+        s = sim.step(float(rng.uniform(-1, 1) * limit), mode)
+        f = s.forces
+        assert f.stiffness_n == f.friction_n == f.cutting_n == 0.0
+        assert not s.punctured and s.phase == "fluid"
+        if s.depth_mm > 1 and abs(s.speed_mm_s) > 1 and prev_v * s.speed_mm_s > 0:
+            assert np.sign(f.drag_n) == np.sign(s.speed_mm_s)  # drag opposes the motion
+        prev_v = s.speed_mm_s
+    assert not np.any(sim.tissue.u_mm)
+    assert s.target_shift_mm == 0.0
+
+
+@pytest.mark.parametrize("medium", ["gelatin", "agar"])
+@pytest.mark.parametrize("modulus_kpa", [1.0, 500.0])
+def test_random_commands_never_give_nan(medium, modulus_kpa):
+    sim = _sim(medium, seed=1, tissue={"youngs_modulus_kpa": modulus_kpa})
+    rng = np.random.default_rng(7)
+    n = sim.ncfg
+    for i in range(2000):
+        mode = "velocity" if (i // 100) % 2 == 0 else "force"
+        limit = n.max_speed_mm_s if mode == "velocity" else n.max_force_n
+        s = sim.step(float(rng.uniform(-1.2, 1.2) * limit), mode)
+        values = [s.depth_mm, s.speed_mm_s, *vars(s.forces).values(), s.offset_mm, s.tilt_deg]
+        assert np.all(np.isfinite(values))
+        assert -n.retract_limit_mm - 1e-9 <= s.depth_mm <= n.length_mm + 1e-9
+    assert np.all(np.isfinite(sim.tissue.u_mm))
+    assert np.all(np.isfinite(s.target_mm))
+
+
+def test_same_seed_same_run_and_reset():
+    def run(sim):
+        rng = np.random.default_rng(11)
+        return np.array(
+            [
+                (s.depth_mm, s.forces.applied_n, s.offset_mm, s.target_mm[0])
+                for s in (sim.step(float(rng.uniform(-10, 10))) for _ in range(150))
+            ]
+        )
+
+    over = {"out_of_plane": {"event_rate_per_s": 1.0}}
+    a = run(_sim("gelatin", seed=4, **over))
+    sim = _sim("gelatin", seed=4, **over)
+    b = run(sim)
+    np.testing.assert_array_equal(a, b)
+    sim.reset(np.random.default_rng(4))
+    assert sim.depth_mm == 0.0 and not sim.punctured and not np.any(sim.tissue.u_mm)
+    np.testing.assert_array_equal(run(sim), a)
+
+
+# ----------------------------------------------------------------------------- out of plane
+
+
+def _oop_run(seed: int, cfg: OutOfPlaneConfig, steps: int = 4000):
+    proc = OutOfPlaneProcess(cfg, 0.05, np.random.default_rng(seed))
+    out = np.array([(*proc.step(), proc.misaligned) for _ in range(steps)])
+    return proc, out
+
+
+def test_out_of_plane_is_seeded_and_within_ranges():
+    cfg = OutOfPlaneConfig(
+        event_rate_per_s=0.5,
+        duration_range_s=(0.5, 2.0),
+        offset_range_mm=(1.0, 4.0),
+        tilt_range_deg=(0.5, 3.0),
+        ramp_s=0.2,
+    )
+    proc, a = _oop_run(1, cfg)
+    _, b = _oop_run(1, cfg)
+    _, c = _oop_run(2, cfg)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+    ev = proc.events
+    assert 40 < len(ev) < 130  # 200 s at 0.5/s, with the event time taken out of the gaps
+    for e in ev:
+        assert 0.5 <= e.duration_s <= 2.0
+        assert 1.0 <= abs(e.offset_mm) <= 4.0
+        assert 0.5 <= abs(e.tilt_deg) <= 3.0
+    assert {np.sign(e.offset_mm) for e in ev} == {-1.0, 1.0}
+    assert {np.sign(e.tilt_deg) for e in ev} == {-1.0, 1.0}
+    for later, earlier in zip(ev[1:], ev[:-1], strict=True):
+        assert later.onset_s >= earlier.end_s  # never overlapping
+    offset, tilt, mis = a[:, 0], a[:, 1], a[:, 2].astype(bool)
+    assert np.all(np.abs(offset) <= 4.0) and np.all(np.abs(tilt) <= 3.0)
+    np.testing.assert_array_equal(mis, offset != 0)
+    assert np.all(offset[~mis] == 0) and np.all(tilt[~mis] == 0)
+    # smooth ramps: smoothstep's slope is at most 1.5 / ramp
+    assert np.max(np.abs(np.diff(offset))) <= 1.5 * 4.0 * 0.05 / 0.2 + 1e-9
+    t = 0.05 * (np.arange(len(a)) + 1)
+    for e in ev[:10]:
+        plateau = (t >= e.onset_s + e.ramp_s) & (t < e.end_s - e.ramp_s)
+        np.testing.assert_allclose(offset[plateau], e.offset_mm)
+
+
+def test_out_of_plane_rate_zero_never_misaligns():
+    _, a = _oop_run(0, OutOfPlaneConfig(event_rate_per_s=0.0), steps=500)
+    assert not np.any(a)
+
+
+# ----------------------------------------------------------------------------- shaft geometry
+
+
+def test_shaft_crosses_the_image_plane_where_the_tilt_says():
+    sim = _sim("gelatin")
+    for _ in range(60):
+        sim.step(10.0, "velocity")
+    depth = sim.depth_mm
+    oop = sim.out_of_plane
+    oop.offset_mm, oop.tilt_deg = 1.0, -3.0
+    shaft = sim.shaft()
+    entry = np.asarray(sim.cfg.geometry.entry_mm)
+    np.testing.assert_allclose(shaft.base_mm, [*entry, 1.0])
+    tip_xy = entry + depth * sim.direction
+    np.testing.assert_allclose(shaft.tip_mm, [*tip_xy, 1.0 + depth * math.tan(math.radians(-3))])
+    cross_depth = 1.0 / math.tan(math.radians(3.0))  # 19.08 mm
+    assert depth > cross_depth
+    cross = shaft.plane_crossing_mm()
+    np.testing.assert_allclose(cross, [*(entry + cross_depth * sim.direction), 0.0], atol=1e-9)
+    # the visible tip within a 1 mm slice is the deepest point with |z| <= 0.5
+    vis = shaft.visible_tip_mm(0.5)
+    np.testing.assert_allclose(
+        vis[:2], entry + (1.5 / math.tan(math.radians(3.0))) * sim.direction, atol=1e-9
+    )
+    oop.offset_mm, oop.tilt_deg = 0.2, 0.0
+    assert sim.shaft().plane_crossing_mm() is None
+    np.testing.assert_allclose(sim.shaft().visible_tip_mm(0.5), [*tip_xy, 0.2])
+    oop.offset_mm, oop.tilt_deg = 2.0, 1.0
+    assert sim.shaft().plane_crossing_mm() is None  # moving away from the plane
+    assert sim.shaft().visible_tip_mm(0.5) is None
+
+
+def test_shaft_is_empty_when_retracted():
+    sim = _sim("gelatin")
+    for _ in range(5):
+        sim.step(-10.0, "velocity")
+    assert sim.depth_mm < 0
+    assert sim.shaft().length_mm == 0.0
