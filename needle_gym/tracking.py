@@ -1,0 +1,114 @@
+"""Kalman tracker of the needle tip (paper, section III): constant velocity, state [x, y, vx, vy].
+
+``F`` is the paper's A (constant velocity over ``dt``); ``H = [[1,0,0,0],[0,1,0,0]]`` (the paper
+prints H as a 4x1 column, which cannot map the state to a 2D measurement). ``Q`` is the discrete
+white-noise-acceleration model (``filterpy.common.Q_discrete_white_noise``), ``R = std^2 I``.
+Every step predicts; a measurement updates unless its squared Mahalanobis distance exceeds the
+chi-square gate (the jump to the plane-crossing point during a misalignment is such an outlier).
+After ``max_rejections_n`` consecutive gated measurements the track restarts at the measurement,
+so that a real change (e.g. a re-inserted needle) is not rejected for ever.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.common import Q_discrete_white_noise
+from filterpy.kalman import KalmanFilter
+
+from needle_gym.config import TrackerConfig
+
+
+@dataclass(frozen=True)
+class TrackerEstimate:
+    """One tracker step: the filtered tip, whether the measurement was used or gated."""
+
+    position_mm: np.ndarray | None  # None until the first measurement
+    velocity_mm_s: np.ndarray | None
+    updated: bool
+    gated: bool
+    mahalanobis2: float | None
+
+
+class KalmanTracker:
+    """Tip tracker on ``filterpy.kalman.KalmanFilter``.
+
+    Args:
+        cfg: noise, gate and restart settings (defaults if None).
+        dt_s: frame interval (the paper's dt).
+    """
+
+    def __init__(self, cfg: TrackerConfig | None = None, dt_s: float = 0.05) -> None:
+        if not (np.isfinite(dt_s) and dt_s > 0):
+            raise ValueError(f"dt_s={dt_s!r}: expected a positive number")
+        self.cfg = cfg or TrackerConfig()
+        self.dt_s = float(dt_s)
+        kf = KalmanFilter(dim_x=4, dim_z=2)
+        dt = self.dt_s
+        kf.F = np.array([[1, 0, dt, 0], [0, 1, 0, dt], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=float)
+        kf.H = np.array([[1, 0, 0, 0], [0, 1, 0, 0]], dtype=float)
+        kf.Q = Q_discrete_white_noise(2, dt=dt, var=self.cfg.process_accel_mm_s2**2,
+                                      block_size=2, order_by_dim=False)
+        kf.R = np.eye(2) * self.cfg.measurement_std_mm**2
+        self.kf = kf
+        self.rejected_count = 0
+        self._consecutive_rejections = 0
+        self._initialized = False
+
+    def reset(self, initial_mm: np.ndarray | None = None) -> None:
+        """Forget the track; start at ``initial_mm`` (at rest) if given, else at the next fix."""
+        self.rejected_count = 0
+        self._consecutive_rejections = 0
+        self._initialized = False
+        if initial_mm is not None:
+            self._start(self._check(initial_mm))
+
+    @staticmethod
+    def _check(z: np.ndarray) -> np.ndarray:
+        z = np.asarray(z, dtype=float).reshape(-1)
+        if z.shape != (2,) or not np.all(np.isfinite(z)):
+            raise ValueError(f"measurement_mm={z!r}: expected 2 finite numbers (x, y in mm)")
+        return z
+
+    def _start(self, z: np.ndarray) -> None:
+        self.kf.x = np.array([z[0], z[1], 0.0, 0.0])
+        v = self.cfg.initial_velocity_std_mm_s**2
+        self.kf.P = np.diag([self.cfg.measurement_std_mm**2] * 2 + [v, v])
+        self._initialized = True
+
+    def _estimate(self, updated: bool, gated: bool, d2: float | None) -> TrackerEstimate:
+        if not self._initialized:
+            return TrackerEstimate(None, None, updated, gated, d2)
+        x = self.kf.x.reshape(-1)
+        return TrackerEstimate(x[:2].copy(), x[2:].copy(), updated, gated, d2)
+
+    def mahalanobis2(self, z: np.ndarray) -> float:
+        """Squared Mahalanobis distance of ``z`` from the current prediction."""
+        y = z - self.kf.H @ self.kf.x.reshape(-1)
+        s = self.kf.H @ self.kf.P @ self.kf.H.T + self.kf.R
+        return float(y @ np.linalg.solve(s, y))
+
+    def step(self, measurement_mm: np.ndarray | None) -> TrackerEstimate:
+        """Predict one dt, then update with the measurement (None: a missed detection)."""
+        if measurement_mm is None:
+            if self._initialized:
+                self.kf.predict()
+            return self._estimate(False, False, None)
+        z = self._check(measurement_mm)
+        if not self._initialized:
+            self._start(z)
+            return self._estimate(True, False, 0.0)
+        self.kf.predict()
+        d2 = self.mahalanobis2(z)
+        if d2 > self.cfg.gate_chi2:
+            self.rejected_count += 1
+            self._consecutive_rejections += 1
+            if self._consecutive_rejections >= self.cfg.max_rejections_n:
+                self._consecutive_rejections = 0
+                self._start(z)  # the outliers persist: they are the truth now
+                return self._estimate(True, True, d2)
+            return self._estimate(False, True, d2)
+        self._consecutive_rejections = 0
+        self.kf.update(z)
+        return self._estimate(True, False, d2)

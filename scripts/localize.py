@@ -1,0 +1,226 @@
+"""Run the needle localizer on image files, folders or a video; optionally score against a CSV.
+
+Examples::
+
+    python scripts/localize.py ../shared/data/real-phantom-xgts/images --angle 172 \\
+        --ground-truth ../shared/data/real-phantom-xgts/ground_truth.csv --out /tmp/ov --json
+    python scripts/localize.py --video run.mp4 --mode faithful
+
+With ``--json`` the last stdout line is one JSON object: ``results`` (per frame: file, detected,
+tip_px, angle_deg, ms, and error_px with ground truth) and, with ``--ground-truth``,
+``tip_error_px_median``, ``tip_error_px_p90``, ``detected`` and ``total``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from needle_gym.config import LocalizerConfig  # noqa: E402
+from needle_gym.localizer import LocalizationResult, Localizer  # noqa: E402
+
+IMAGE_EXT = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm"}
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("paths", nargs="*", help="image files or folders of images")
+    p.add_argument("--video", help="a video file, read with OpenCV")
+    p.add_argument("--angle", type=float, default=None,
+                   help="reference insertion angle in degrees (omitted: estimated per frame)")
+    p.add_argument("--pixel-mm", type=float, default=0.08, help="pixel spacing (mm/px)")
+    p.add_argument("--mode", choices=("fast", "faithful"), default="fast")
+    p.add_argument("--out", help="folder for overlay PNGs")
+    p.add_argument("--ground-truth", help="CSV with columns image, tip_x_px, tip_y_px")
+    p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    return p.parse_args(argv)
+
+
+def _fail(msg: str) -> None:
+    print(f"localize.py: {msg}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def collect_images(paths: list[str]) -> list[Path]:
+    """Files as given, and the image files of folders (sorted); a missing path exits with 2."""
+    files: list[Path] = []
+    for raw in paths:
+        path = Path(raw)
+        if not path.exists():
+            _fail(f"no such file or folder: {raw}")
+        if path.is_dir():
+            files += sorted(f for f in path.iterdir() if f.suffix.lower() in IMAGE_EXT)
+        else:
+            files.append(path)
+    return files
+
+
+def read_image(path: Path) -> np.ndarray | None:
+    """Grey or RGB array, or None when OpenCV cannot decode it."""
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        return None
+    if img.ndim == 3 and img.shape[2] == 3:
+        return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+    if img.ndim == 3 and img.shape[2] == 4:
+        return cv2.cvtColor(img, cv2.COLOR_BGRA2RGBA)
+    return img
+
+
+def frames(args: argparse.Namespace) -> Iterator[tuple[str, np.ndarray | None]]:
+    for path in collect_images(args.paths):
+        yield path.name, read_image(path)
+    if args.video:
+        cap = cv2.VideoCapture(args.video)
+        if not cap.isOpened():
+            yield Path(args.video).name, None
+            return
+        i = 0
+        while True:
+            ok, frame = cap.read()
+            if not ok:
+                break
+            yield f"{Path(args.video).name}#{i:05d}", cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)
+            i += 1
+        cap.release()
+
+
+def read_ground_truth(path: str) -> dict[str, np.ndarray]:
+    if not Path(path).is_file():
+        _fail(f"no such ground-truth file: {path}")
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    try:
+        return {r["image"]: np.array([float(r["tip_x_px"]), float(r["tip_y_px"])]) for r in rows}
+    except (KeyError, ValueError) as exc:
+        _fail(f"{path}: expected columns image, tip_x_px, tip_y_px ({exc})")
+    return {}
+
+
+def _grey_u8(img: np.ndarray) -> np.ndarray:
+    g = img if img.ndim == 2 else cv2.cvtColor(img[..., :3].astype(np.float32), cv2.COLOR_RGB2GRAY)
+    g = np.nan_to_num(g.astype(np.float32))
+    lo, hi = float(g.min()), float(g.max())
+    return ((g - lo) * (255.0 / max(hi - lo, 1e-9))).astype(np.uint8)
+
+
+def draw_overlay(img: np.ndarray, res: LocalizationResult, truth: np.ndarray | None) -> np.ndarray:
+    """BGR overlay: ROI (dashed), axis, estimate '*' (red), ground truth '+' (green)."""
+    out = cv2.cvtColor(_grey_u8(img), cv2.COLOR_GRAY2BGR)
+    if res.roi_polygon_px is not None:
+        poly = res.roi_polygon_px
+        for a, b in zip(poly, np.roll(poly, -1, axis=0), strict=True):
+            for t in np.arange(0.0, 1.0, 0.1):  # dashed edges
+                p = a + (b - a) * t
+                q = a + (b - a) * min(t + 0.05, 1.0)
+                cv2.line(out, tuple(np.round(p).astype(int)), tuple(np.round(q).astype(int)),
+                         (0, 200, 255), 1, cv2.LINE_AA)
+    if res.detected:
+        tip = res.tip_px
+        back = tip - 80 * res.axis_direction
+        cv2.line(out, tuple(np.round(back).astype(int)), tuple(np.round(tip).astype(int)),
+                 (255, 160, 0), 1, cv2.LINE_AA)
+        cv2.drawMarker(out, tuple(np.round(tip).astype(int)), (0, 0, 255), cv2.MARKER_STAR, 12)
+    if truth is not None:
+        cv2.drawMarker(out, tuple(np.round(truth).astype(int)), (0, 255, 0), cv2.MARKER_CROSS, 12)
+    label = "detected" if res.detected else f"not detected: {res.reason}"
+    cv2.putText(out, label[:80], (5, out.shape[0] - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
+                (255, 255, 255), 1, cv2.LINE_AA)
+    return out
+
+
+def write_png(path: Path, img: np.ndarray) -> None:
+    """Atomic write: encode, write a temporary file beside it, rename."""
+    ok, buf = cv2.imencode(".png", img)
+    if not ok:
+        raise OSError(f"could not encode {path}")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".png.tmp")
+    with os.fdopen(fd, "wb") as fh:
+        fh.write(buf.tobytes())
+    os.replace(tmp, path)
+
+
+def run(args: argparse.Namespace) -> dict:
+    if not args.paths and not args.video:
+        _fail("give image files, folders, or --video FILE")
+    if args.video and not Path(args.video).exists():
+        _fail(f"no such video: {args.video}")
+    collect_images(args.paths)  # missing paths fail before any work
+    truth = read_ground_truth(args.ground_truth) if args.ground_truth else None
+    out_dir = Path(args.out) if args.out else None
+    if out_dir:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    cv2.setNumThreads(1)
+    loc = Localizer(LocalizerConfig(mode=args.mode), pixel_mm=args.pixel_mm)
+    results = []
+    for name, img in tqdm(list(frames(args)), desc="localize", file=sys.stderr):
+        row: dict = {"file": name, "detected": False, "tip_px": None, "angle_deg": None}
+        if img is None:
+            row.update(ms=0.0, error="unreadable file")
+            results.append(row)
+            continue
+        t0 = time.perf_counter()
+        res = loc.localize(img, args.angle)
+        row["ms"] = round((time.perf_counter() - t0) * 1e3, 3)
+        row["detected"] = res.detected
+        if res.detected:
+            row["tip_px"] = [round(float(v), 2) for v in res.tip_px]
+            row["angle_deg"] = round(float(res.angle_deg), 3)
+        else:
+            row["reason"] = res.reason
+        gt = truth.get(name) if truth else None
+        if gt is not None and res.detected:
+            row["error_px"] = round(float(np.linalg.norm(res.tip_px - gt)), 2)
+        if out_dir:
+            write_png(out_dir / f"{Path(name).stem}_overlay.png", draw_overlay(img, res, gt))
+        results.append(row)
+    summary: dict = {"mode": args.mode, "angle": args.angle, "results": results}
+    if truth is not None:
+        scored = [r for r in results if r["file"] in truth]
+        errs = np.array([r["error_px"] for r in scored if "error_px" in r])
+        summary.update(
+            tip_error_px_median=round(float(np.median(errs)), 2) if errs.size else None,
+            tip_error_px_p90=round(float(np.percentile(errs, 90)), 2) if errs.size else None,
+            detected=int(sum(r["detected"] for r in scored)),
+            total=len(scored),
+        )
+    return summary
+
+
+def print_table(summary: dict) -> None:
+    print(f"{'file':<28} {'det':>4} {'tip_x':>8} {'tip_y':>8} {'angle':>8} {'ms':>7} {'err':>6}")
+    for r in summary["results"]:
+        tip = r["tip_px"] or [float("nan")] * 2
+        ang = r["angle_deg"] if r["angle_deg"] is not None else float("nan")
+        err = r.get("error_px", float("nan"))
+        print(f"{r['file']:<28} {int(r['detected']):>4} {tip[0]:>8.1f} {tip[1]:>8.1f} "
+              f"{ang:>8.2f} {r['ms']:>7.1f} {err:>6.2f}  {r.get('reason', r.get('error', ''))}")
+    if "total" in summary:
+        print(f"detected {summary['detected']}/{summary['total']}; tip error px median "
+              f"{summary['tip_error_px_median']}, p90 {summary['tip_error_px_p90']}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    summary = run(args)
+    print_table(summary)
+    if args.json:
+        print(json.dumps(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,228 @@
+"""Localizer: synthetic speckle frames with a bright needle of known tip (never the real data)."""
+
+from __future__ import annotations
+
+import threading
+
+import cv2
+import numpy as np
+import pytest
+
+from needle_gym.config import LocalizerConfig
+from needle_gym.localizer import (
+    STEP_NAMES,
+    Localizer,
+    gabor_kernel,
+    gabor_response,
+    half_max_crossing,
+    kapur_threshold,
+    otsu_threshold,
+    tip_probability,
+)
+
+PIXEL_MM = 0.08
+
+
+def frame(rng, angle_deg, tip, length_px=220.0, contrast=1.0, needle=True, shape=(480, 640)):
+    """Speckle-like background (smoothed Rayleigh) plus a Gaussian-profile segment ending at tip."""
+    h, w = shape
+    speck = np.abs(rng.normal(size=shape) + 1j * rng.normal(size=shape)).astype(np.float32)
+    img = 80.0 * cv2.GaussianBlur(speck, (0, 0), 1.2)
+    if needle:
+        d = np.array([np.cos(np.deg2rad(angle_deg)), np.sin(np.deg2rad(angle_deg))])
+        yy, xx = np.mgrid[0:h, 0:w].astype(float)
+        rel = np.stack([xx - tip[0], yy - tip[1]], -1)
+        s, t = rel @ d, rel @ np.array([-d[1], d[0]])
+        on = (s <= 0) & (s >= -length_px)
+        img = img + contrast * 150.0 * np.exp(-0.5 * (t / 1.3) ** 2) * on
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def tip_for(angle_deg):
+    a = np.deg2rad(angle_deg)
+    return np.array([320 + 110 * np.cos(a), 190 + 150 * np.sin(a)])
+
+
+ANGLES = [8.0, 25.0, 40.0, 70.0, 110.0, 140.0, 160.0, 172.0]
+
+
+@pytest.mark.parametrize("mode", ["faithful", "fast"])
+@pytest.mark.parametrize("angle", ANGLES)
+def test_tip_and_angle_with_a_reference(mode, angle):
+    rng = np.random.default_rng(int(angle))
+    tip = tip_for(angle)
+    loc = Localizer(mode=mode, pixel_mm=PIXEL_MM)
+    res = loc.localize(frame(rng, angle, tip), reference_angle_deg=angle + 4.0)  # a bit off
+    assert res.detected, res.reason
+    assert np.linalg.norm(res.tip_px - tip) < 5.0  # 0.4 mm
+    assert abs(res.angle_deg - angle) < 1.0
+    np.testing.assert_allclose(res.tip_mm, res.tip_px * PIXEL_MM)
+    assert set(res.step_ms) == set(STEP_NAMES) and all(v >= 0 for v in res.step_ms.values())
+    assert res.roi_polygon_px.shape == (4, 2)
+    assert cv2.pointPolygonTest(res.roi_polygon_px.astype(np.float32), tuple(tip), False) > 0
+    assert 0.0 < res.confidence <= 1.0 and res.reason == ""
+
+
+@pytest.mark.parametrize("mode", ["faithful", "fast"])
+@pytest.mark.parametrize("angle", [30.0, 150.0, 172.0])
+def test_angle_estimated_by_the_gabor_bank_when_no_reference(mode, angle):
+    rng = np.random.default_rng(100 + int(angle))
+    tip = tip_for(angle)
+    res = Localizer(mode=mode).localize(frame(rng, angle, tip))
+    assert res.detected, res.reason
+    assert abs(res.angle_deg - angle) < 1.0  # and the side: the insertion goes deeper
+    assert np.linalg.norm(res.tip_px - tip) < 5.0  # 0.4 mm
+
+
+@pytest.mark.parametrize("mode", ["faithful", "fast"])
+def test_needle_free_frames_are_not_detected(mode):
+    loc = Localizer(mode=mode)
+    for seed in range(4):
+        rng = np.random.default_rng(200 + seed)
+        img = frame(rng, 30.0, None, needle=False)
+        for ref in (30.0, None):
+            res = loc.localize(img, ref)
+            assert not res.detected and res.reason and res.tip_px is None
+
+
+def test_fast_mode_uses_an_explicit_prior_and_stays_deterministic():
+    rng = np.random.default_rng(7)
+    tip = tip_for(35.0)
+    img = frame(rng, 35.0, tip)
+    loc = Localizer(mode="fast")
+    first = loc.localize(img)
+    with_prior = loc.localize(img, prior=first)  # no reference: the prior's angle is used
+    assert with_prior.detected
+    assert np.linalg.norm(with_prior.tip_px - tip) < 5.0  # 0.4 mm
+    again = loc.localize(img, prior=first)
+    np.testing.assert_array_equal(with_prior.tip_px, again.tip_px)
+    # a prior elsewhere in the frame does not stop the full search
+    moved = frame(np.random.default_rng(8), 150.0, tip_for(150.0))
+    res = loc.localize(moved, 150.0, prior=first)
+    assert res.detected and np.linalg.norm(res.tip_px - tip_for(150.0)) < 5.0  # 0.4 mm
+
+
+def test_interleaved_steps_in_threads_equal_the_sequential_run():
+    rng = np.random.default_rng(9)
+    frames = [frame(rng, a, tip_for(a)) for a in (20.0, 120.0, 165.0)]
+    loc = Localizer(mode="faithful")
+    expected = [loc.localize(f, a) for f, a in zip(frames, (20.0, 120.0, 165.0), strict=True)]
+    states = [loc.start(f, a) for f, a in zip(frames, (20.0, 120.0, 165.0), strict=True)]
+    assert [name for name, _ in loc.steps()] == list(STEP_NAMES)
+
+    def run(st):
+        for _, step in loc.steps():
+            step(st)
+
+    threads = [threading.Thread(target=run, args=(st,)) for st in states]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for st, exp in zip(states, expected, strict=True):
+        got = loc.finish(st)
+        np.testing.assert_array_equal(got.tip_px, exp.tip_px)
+        assert got.angle_deg == exp.angle_deg
+
+
+def _needle_image(angle=30.0):
+    return frame(np.random.default_rng(11), angle, tip_for(angle))
+
+
+@pytest.mark.parametrize(
+    "convert",
+    [
+        lambda a: a.astype(np.uint16) * 257,
+        lambda a: a.astype(np.float64) / 255.0,
+        lambda a: a.astype(np.float32) * 1000.0 - 5.0,
+        lambda a: np.repeat(a[..., None], 3, axis=2),
+        lambda a: a[..., None],
+        lambda a: np.where(np.arange(a.size).reshape(a.shape) % 97 == 0, np.nan, a / 255.0),
+    ],
+    ids=["uint16", "float01", "float_offset", "rgb", "hw1", "nan_pixels"],
+)
+def test_supported_input_types_give_the_same_detection(convert):
+    img = _needle_image()
+    res = Localizer(mode="fast").localize(convert(img), 30.0)
+    assert res.detected, res.reason
+    assert np.linalg.norm(res.tip_px - tip_for(30.0)) < 5.0  # 0.4 mm
+
+
+@pytest.mark.parametrize(
+    "img, words",
+    [
+        (np.zeros((480, 640), np.uint8), "constant"),
+        (np.full((480, 640), 255, np.uint8), "constant"),
+        (np.full((100, 120, 3), 0.4), "constant"),
+        (np.full((60, 80), np.nan), "constant"),
+        (np.random.default_rng(0).integers(0, 255, (12, 12)).astype(np.uint8), "smaller"),
+    ],
+    ids=["black", "white", "constant_rgb", "all_nan", "tiny"],
+)
+def test_degenerate_inputs_are_not_detected_with_a_reason(img, words):
+    for mode in ("fast", "faithful"):
+        res = Localizer(mode=mode).localize(img, 30.0)
+        assert not res.detected and words in res.reason
+        assert res.tip_px is None and res.angle_deg is None and res.confidence == 0.0
+
+
+def test_very_large_frame_is_handled():
+    rng = np.random.default_rng(12)
+    tip = np.array([1400.0, 1100.0])
+    img = frame(rng, 25.0, tip, length_px=600.0, shape=(1600, 2000))
+    res = Localizer(mode="fast").localize(img, 25.0)
+    assert res.detected and np.linalg.norm(res.tip_px - tip) < 5.0  # 0.4 mm
+
+
+@pytest.mark.parametrize("bad, exc", [([[1, 2], [3, 4]], TypeError), (None, TypeError),
+                                      (np.zeros(100), ValueError),
+                                      (np.zeros((4, 4, 4, 4)), ValueError),
+                                      (np.zeros((50, 50, 2)), ValueError)])
+def test_only_non_arrays_and_wrong_shapes_raise(bad, exc):
+    with pytest.raises(exc, match="image"):
+        Localizer().localize(bad)
+
+
+def test_gabor_kernel_responds_most_along_its_angle():
+    img = np.zeros((101, 101), np.float32)
+    for angle in (20.0, 100.0, 172.0):
+        img[:] = 0
+        d = np.array([np.cos(np.deg2rad(angle)), np.sin(np.deg2rad(angle))])
+        p0, p1 = 50 - 40 * d, 50 + 40 * d
+        cv2.line(img, tuple(np.round(p0).astype(int)), tuple(np.round(p1).astype(int)), 1.0, 2)
+        scores = {a: gabor_response(img, gabor_kernel(LocalizerConfig(), a, PIXEL_MM))[50, 50]
+                  for a in (angle, angle + 30.0, angle + 90.0)}
+        assert max(scores, key=scores.get) == angle
+        assert abs(gabor_kernel(LocalizerConfig(), angle, PIXEL_MM).sum()) < 1e-4  # zero mean
+
+
+def test_kapur_cuts_above_otsu_on_a_small_bright_class():
+    rng = np.random.default_rng(13)
+    bg = np.clip(rng.gamma(2.0, 12.0, 20000), 1, 255)  # long-tailed speckle response
+    fg = np.clip(rng.normal(200, 10, 150), 1, 255)  # a few needle pixels
+    hist = np.bincount(np.r_[bg, fg].astype(int), minlength=256).astype(float)
+    t_otsu, t_kapur = otsu_threshold(hist), kapur_threshold(hist)
+    assert t_kapur > t_otsu
+    assert np.mean(bg > t_kapur) < np.mean(bg > t_otsu)  # fewer speckle pixels kept
+    assert np.mean(fg > t_kapur) > 0.95
+    assert otsu_threshold(np.zeros(256)) == 0.0 == kapur_threshold(np.zeros(256))
+
+
+def test_tip_probability_peaks_at_the_end_of_the_run_despite_a_gap():
+    strip = np.zeros((21, 120), np.uint8)
+    strip[9:12, 10:80] = 1
+    strip[9:12, 40:43] = 0  # a short gap is not an end
+    strip[2, 95:98] = 1  # speckle off the axis
+    prob, end = tip_probability(strip, np.full(120, 10.0), sigma_px=3.0, window_px=15)
+    assert abs(prob.sum() - 1.0) < 1e-9
+    r, c = np.unravel_index(np.argmax(prob), prob.shape)
+    assert c == 79 and r == 10
+    assert end[79] > 0.9 and end[39] < 0.3
+
+
+def test_half_max_crossing_finds_a_blurred_step_end():
+    u = np.arange(200, dtype=float)
+    for true_end in (80.3, 121.7):
+        profile = 20 + 180 * 0.5 * (1 - np.tanh((u - true_end) / 3.0))
+        est = half_max_crossing(profile, int(true_end) + 2, 20)
+        assert abs(est - true_end) < 0.3
