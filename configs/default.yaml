@@ -54,7 +54,7 @@ out_of_plane:
 
 ultrasound:                      # generic soft tissue; each medium preset overrides appearance
   center_frequency_mhz: 10.0      # probe: GE 11L-like linear array
-  bandwidth_frac: 0.5             # -6 dB pulse-echo fractional bandwidth
+  bandwidth_frac: 0.4             # -6 dB pulse-echo fractional bandwidth
   speed_of_sound_m_s: 1540.0
   aperture_mm: 8.0
   focus_depth_mm: 20.0
@@ -64,7 +64,7 @@ ultrasound:                      # generic soft tissue; each medium preset overr
   gain_db: 28.0
   tgc_compensation_frac: 0.8
   noise_floor_db: -30.0
-  scatterer_density_per_mm2: 30.0 # medium appearance
+  scatterer_density_per_mm2: 50.0 # medium appearance
   echogenicity_db: 0.0
   attenuation_db_cm_mhz: 0.5
   scatterer_margin_mm: 1.0

@@ -125,7 +125,7 @@ class UltrasoundConfig:
 
     # probe (GE 11L-like linear array; the paper's LOGIQ P5)
     center_frequency_mhz: float = bounded(10.0, 1.0, 30.0)
-    bandwidth_frac: float = bounded(0.5, 0.1, 1.5, doc="-6 dB pulse-echo fractional bandwidth")
+    bandwidth_frac: float = bounded(0.4, 0.1, 1.5, doc="-6 dB pulse-echo fractional bandwidth")
     speed_of_sound_m_s: float = bounded(1540.0, 1000.0, 2000.0)
     aperture_mm: float = bounded(8.0, 1.0, 100.0, doc="active aperture width")
     focus_depth_mm: float = bounded(20.0, 1.0, 300.0, doc="transmit focus")
@@ -141,7 +141,7 @@ class UltrasoundConfig:
     )
     noise_floor_db: float = bounded(-30.0, -120.0, 0.0, doc="electronic noise vs 0 dB tissue")
     # medium appearance
-    scatterer_density_per_mm2: float = bounded(30.0, 0.0, 400.0)
+    scatterer_density_per_mm2: float = bounded(50.0, 0.0, 400.0)
     echogenicity_db: float = bounded(0.0, -60.0, 30.0, doc="background speckle level")
     attenuation_db_cm_mhz: float = bounded(0.5, 0.0, 10.0)
     scatterer_margin_mm: float = bounded(1.0, 0.0, 50.0, doc="scatterers beyond the image edge")

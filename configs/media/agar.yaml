@@ -13,3 +13,16 @@ needle:
   friction_n_per_mm: 0.012
   cutting_force_n: 0.8
   surface_stiffness_n_mm: 0.6
+# Ultrasound appearance: agar tissue-mimicking material with scatterers; denser, brighter speckle
+# and about 0.5 dB/cm/MHz (Madsen et al., Ultrasound Med Biol 24, 1998; Culjat et al. 2010), so
+# the needle stands out less than in gelatin.
+ultrasound:
+  scatterer_density_per_mm2: 60.0
+  echogenicity_db: 0.0
+  attenuation_db_cm_mhz: 0.5
+  lesion_radius_mm: 3.0
+  lesion_echogenicity_db: -6.0
+  needle_echo_db: 30.0
+  reverb_count_n: 3
+  reverb_decay_db: 9.0
+  shadow_db: 5.0

@@ -15,3 +15,17 @@ needle:
   friction_n_per_mm: 0.008
   cutting_force_n: 0.4
   surface_stiffness_n_mm: 0.25
+# Ultrasound appearance: gelatin phantoms with a scatterer additive (flour, cellulose or
+# graphite) give fully developed but moderately dark speckle; attenuation about 0.1-0.5
+# dB/cm/MHz by additive (Culjat et al., "A review of tissue substitutes for ultrasound
+# imaging", Ultrasound Med Biol 36(6), 2010). The paper's target region is a hypoechoic circle.
+ultrasound:
+  scatterer_density_per_mm2: 50.0
+  echogenicity_db: -2.0
+  attenuation_db_cm_mhz: 0.3
+  lesion_radius_mm: 3.0
+  lesion_echogenicity_db: -6.0
+  needle_echo_db: 32.0
+  reverb_count_n: 3
+  reverb_decay_db: 8.0
+  shadow_db: 4.0

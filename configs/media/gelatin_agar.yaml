@@ -12,3 +12,16 @@ needle:
   friction_n_per_mm: 0.01
   cutting_force_n: 0.6
   surface_stiffness_n_mm: 0.4
+# Ultrasound appearance: Madsen et al. 2005 agar/gelatin TMM with glass-bead scatterers: the
+# densest, most echogenic speckle of the five, attenuation about 0.5-0.7 dB/cm/MHz; the lowest
+# needle contrast.
+ultrasound:
+  scatterer_density_per_mm2: 80.0
+  echogenicity_db: 2.0
+  attenuation_db_cm_mhz: 0.6
+  lesion_radius_mm: 3.0
+  lesion_echogenicity_db: -6.0
+  needle_echo_db: 29.0
+  reverb_count_n: 2
+  reverb_decay_db: 10.0
+  shadow_db: 5.0

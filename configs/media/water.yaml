@@ -10,3 +10,17 @@ needle:
   cutting_force_n: 0.0
   surface_stiffness_n_mm: 0.0
   fluid_drag_n_s_per_mm2: 0.00001
+# Ultrasound appearance: anechoic (no scatterers, no lesion to see). Sound speed 1497 m/s at
+# 25 C; attenuation 0.0022 dB/cm/MHz^2 (Duck, Physical Properties of Tissue, 1990), i.e. about
+# 0.02 dB/cm/MHz at 10 MHz. Against black, the needle is very bright and rings strongly (the
+# comet tail is strongest in water: Huang et al., J Ultrasound Med 26, 2007); no shadow to see.
+ultrasound:
+  speed_of_sound_m_s: 1497.0
+  scatterer_density_per_mm2: 0.0
+  echogenicity_db: -60.0
+  attenuation_db_cm_mhz: 0.02
+  lesion_radius_mm: 0.0
+  needle_echo_db: 40.0
+  reverb_count_n: 8
+  reverb_decay_db: 3.0
+  shadow_db: 0.0

@@ -10,3 +10,16 @@ needle:
   cutting_force_n: 0.0
   surface_stiffness_n_mm: 0.0
   fluid_drag_n_s_per_mm2: 0.000015
+# Ultrasound appearance: nearly anechoic; a few specks (micro-bubbles and impurities left by
+# mixing) at a density far too low for speckle. 1540 m/s (see above); attenuation close to
+# water's (Duck 1990). A very bright needle with strong reverberation, slightly less than water.
+ultrasound:
+  speed_of_sound_m_s: 1540.0
+  scatterer_density_per_mm2: 0.5
+  echogenicity_db: -12.0
+  attenuation_db_cm_mhz: 0.03
+  lesion_radius_mm: 0.0
+  needle_echo_db: 38.0
+  reverb_count_n: 6
+  reverb_decay_db: 4.0
+  shadow_db: 0.0

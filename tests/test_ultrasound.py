@@ -1,0 +1,197 @@
+"""B-mode renderer: speckle statistics, PSF, needle artifacts, out-of-plane truth, goldens."""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from needle_gym import ultrasound_checks as uc
+from needle_gym.config import load_config
+from needle_gym.geometry import ShaftGeometry
+from needle_gym.ultrasound import UltrasoundRenderer, elevation_weight, needle_echo_amplitude
+
+DATA = Path(__file__).parent / "data"
+SMALL = {"image_width_px": 160, "image_height_px": 120}  # 12.8 x 9.6 mm
+
+
+def _small(medium: str = "gelatin", **us) -> object:
+    return load_config(medium=medium, geometry=SMALL, ultrasound=us)
+
+
+def test_speckle_is_fully_developed_rayleigh():
+    assert 1.81 <= uc.speckle_snr() <= 2.01
+
+
+def test_psf_widths_match_pulse_and_beam_at_focus_and_off_focus():
+    ax, lat = uc.psf_fwhm_rel_err()
+    assert ax <= 0.10 and lat <= 0.10
+
+
+def test_higher_frequency_gives_finer_point_response():
+    widths = []
+    for f in (5.0, 12.0):
+        cfg = load_config(ultrasound={"center_frequency_mhz": f})
+        rend = UltrasoundRenderer(cfg, np.random.default_rng(0))
+        env = rend.envelope(np.array([[24.0, 20.0]]), amplitudes=np.ones(1))
+        widths.append(int((env[250] > env.max() / 2).sum()))
+    assert widths[1] < widths[0]
+
+
+def test_needle_cnr_falls_with_elevation_offset_and_vanishes_beyond_slice():
+    curve = uc.cnr_vs_offset(n=9)
+    cnrs = [c for _, c in curve]
+    assert cnrs[0] > 2.0
+    # non-increasing; 0.02 allows the speckle interference of an echo far below the speckle
+    assert all(b <= a + 0.02 for a, b in zip(cnrs, cnrs[1:], strict=False))
+    beyond = uc.needle_cnr(load_config(), (2.0 * load_config().ultrasound.slice_thickness_mm,))
+    assert beyond[0] < 0.5
+
+
+def test_water_needle_is_brightest_and_every_medium_shows_the_needle():
+    by = uc.needle_cnr_by_medium()
+    assert by["water"] == max(by.values())
+    assert min(by.values()) > 1.0
+
+
+def test_steeper_insertion_is_dimmer():
+    us = load_config().ultrasound
+    assert needle_echo_amplitude(us, 10.0) > needle_echo_amplitude(us, 30.0) > \
+        needle_echo_amplitude(us, 60.0)
+    steep, shallow = (uc.needle_cnr(load_config(geometry={"insertion_angle_deg": a}))[0]
+                      for a in (50.0, 20.0))
+    assert shallow > steep
+
+
+def test_reverberation_spacing_is_the_needle_diameter():
+    assert uc.reverb_spacing_rel_err() <= 0.15
+    thick = load_config(medium="water", needle={"diameter_mm": 1.2})
+    assert abs(uc.reverb_spacing_mm(thick) / 1.2 - 1.0) <= 0.15
+
+
+def test_shadow_darkens_tissue_beneath_the_shaft():
+    cfg = load_config(ultrasound={"reverb_count_n": 0, "shadow_db": 10.0})
+    rend = UltrasoundRenderer(cfg, np.random.default_rng(0))
+    shaft = uc.straight_shaft(cfg)
+    plain, _ = rend.render()
+    shaded, _ = rend.render(None, shaft)
+    below = np.zeros(rend.shape, bool)
+    below[300:400, 100:200] = True  # under the 30 deg shaft (x 8-16 mm, y 24-32 mm)
+    diff_db = (plain[below].mean() - shaded[below].mean()) / rend.grey_per_db
+    assert 7.0 < diff_db < 13.0
+
+
+def test_speckle_moves_with_the_tissue():
+    assert uc.speckle_shift_ncc() >= 0.9
+
+
+def test_whole_pixel_shift_moves_the_frame_exactly_with_the_tissue():
+    cfg = _small()
+    rend = UltrasoundRenderer(cfg, np.random.default_rng(3))
+    old, _ = rend.render()
+    new, _ = rend.render(rend.scatterers_rest_mm + np.array([0.0, 8 * cfg.geometry.pixel_mm]))
+    a, b = new[20:-20, 20:-20].astype(float), old[12:-28, 20:-20].astype(float)
+    assert np.corrcoef(a.ravel(), b.ravel())[0, 1] > 0.98
+
+
+def test_same_seed_same_frame_bit_for_bit():
+    assert uc.is_deterministic()
+    other = UltrasoundRenderer(_small(), np.random.default_rng(8)).render()[0]
+    assert not np.array_equal(other, UltrasoundRenderer(_small(), np.random.default_rng(7))
+                              .render()[0])
+
+
+def test_truth_in_plane_tip_is_visible():
+    cfg = load_config()
+    rend = UltrasoundRenderer(cfg, np.random.default_rng(0))
+    shaft = uc.straight_shaft(cfg)
+    _, truth = rend.render(None, shaft)
+    assert truth.tip_visible and truth.needle_visible and not truth.misaligned
+    np.testing.assert_allclose(truth.visible_tip_mm, shaft.tip_mm[:2])
+    np.testing.assert_allclose(truth.true_tip_px, shaft.tip_mm[:2] / cfg.geometry.pixel_mm)
+
+
+def test_truth_misaligned_shows_the_crossing_segment():
+    cfg = load_config()
+    rend = UltrasoundRenderer(cfg, np.random.default_rng(0))
+    shaft = uc.straight_shaft(cfg, offset_mm=-3.0, tilt_deg=15.0)  # crosses z=0 at 56 %
+    frame, truth = rend.render(None, shaft)
+    crossing = shaft.plane_crossing_mm()
+    assert truth.misaligned and truth.needle_visible and not truth.tip_visible
+    seg = truth.visible_segment_mm
+    # the visible part straddles the crossing and ends before the true tip
+    along = [(p - shaft.base_mm[:2]) @ shaft.in_plane_direction() for p in (*seg, crossing[:2])]
+    assert along[0] < along[2] < along[1] < shaft.length_mm
+    # and the frame agrees: bright at the crossing, dark on the shaft near the true tip
+    px = cfg.geometry.pixel_mm
+    near_tip = shaft.point_at(0.97)[:2] - rend._up_normal(shaft) * 0.0
+    at = [int(round(v / px)) for v in crossing[:2] + rend._up_normal(shaft) * 0.36]
+    tip_px = [int(round(v / px)) for v in near_tip + rend._up_normal(shaft) * 0.36]
+    assert frame[at[1], at[0]] > frame[tip_px[1], tip_px[0]] + 40
+
+
+def test_needle_far_out_of_plane_vanishes():
+    cfg = load_config()
+    rend = UltrasoundRenderer(cfg, np.random.default_rng(0))
+    plain, _ = rend.render()
+    frame, truth = rend.render(None, uc.straight_shaft(cfg, offset_mm=4.0))
+    assert not truth.needle_visible and truth.visible_tip_mm is None and truth.misaligned
+    np.testing.assert_array_equal(frame, plain)
+
+
+def test_elevation_profile_halves_at_half_the_slice_thickness():
+    us = load_config().ultrasound
+    assert math.isclose(float(elevation_weight(us, us.slice_thickness_mm / 2)), 0.5)
+
+
+@pytest.mark.parametrize("key,value", [("center_frequency_mhz", 0.1), ("slice_thickness_mm", -1),
+                                       ("dynamic_range_db", 500.0), ("reverb_count_n", 1.5)])
+def test_out_of_range_config_names_the_key(key, value):
+    with pytest.raises(ValueError, match=key):
+        load_config(ultrasound={key: value})
+
+
+def test_nan_state_is_rejected():
+    rend = UltrasoundRenderer(_small(), np.random.default_rng(0))
+    pos = rend.scatterers_rest_mm.copy()
+    pos[5, 1] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        rend.render(pos)
+    with pytest.raises(ValueError, match="shape"):
+        rend.render(pos[:10])
+    bad = ShaftGeometry(np.array([4.0, 4.0, 0.0]), np.array([np.nan, 8.0, 0.0]), 0.7)
+    with pytest.raises(ValueError, match="finite"):
+        rend.render(None, bad)
+
+
+# ----------------------------------------------------------------------------- goldens
+# Small seeded frames stored as PNG. Compared with a tolerance of 1 grey level on at most 0.5 %
+# of pixels: float32 SIMD (exp, cos/sin, filters) may round differently across CPUs, which
+# moves a value across an integer boundary now and then. Regenerate with
+# NEEDLE_GYM_REGEN_GOLDEN=1 after an intended change.
+
+GOLDEN = {
+    "us_gelatin_in_plane.png": ("gelatin", {}),
+    "us_water_in_plane.png": ("water", {}),
+    "us_agar_misaligned.png": ("agar", {"offset_mm": -3.0, "tilt_deg": 30.0}),
+}
+
+
+@pytest.mark.parametrize("name", sorted(GOLDEN))
+def test_golden_frames(name):
+    medium, kw = GOLDEN[name]
+    cfg = _small(medium)
+    frame, _ = UltrasoundRenderer(cfg, np.random.default_rng(11)).render(
+        None, uc.straight_shaft(cfg, length_mm=8.0, **kw))
+    path = DATA / name
+    if os.environ.get("NEEDLE_GYM_REGEN_GOLDEN"):
+        DATA.mkdir(exist_ok=True)
+        cv2.imwrite(str(path), frame)
+    ref = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    assert ref is not None, f"missing golden {path}"
+    diff = np.abs(frame.astype(int) - ref.astype(int))
+    assert diff.max() <= 1 and (diff > 0).mean() <= 0.005
