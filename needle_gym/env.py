@@ -1,0 +1,215 @@
+"""NeedleInsert-v0: closed-loop, ultrasound-guided robotic needle insertion.
+
+One step (dt = 50 ms by default)::
+
+    action in [-1, 1] -> velocity (mm/s) or force (N) on the robot's insertion axis
+      -> needle-tissue forces, tissue FEM (the target moves with the tissue)
+      -> B-mode frame of the deformed tissue and the needle (speckle fixed to the tissue)
+      -> the paper's Gabor localizer -> Kalman tracker -> observation (after the latency)
+
+The agent observes the localizer's output smoothed by the Kalman filter, never the ground truth;
+the truth goes to the reward and to ``info``.
+
+State observation (``obs_mode="state"``, float32; every entry clipped to its bounds):
+
+=====  ======================  =======  ==========================================================
+index  name                    unit     meaning
+=====  ======================  =======  ==========================================================
+0, 1   tip_x_mm, tip_y_mm      mm       Kalman estimate of the tip, image frame (x right, y down)
+2, 3   tip_vx, tip_vy          mm/s     Kalman estimate of the tip velocity
+4, 5   target_x/y_mm           mm       the target as seen in the image (with target_noise_mm)
+6      depth_mm                mm       insertion depth from the robot's encoder
+7      speed_mm_s              mm/s     insertion speed from the encoder
+8      detected                0 or 1   the localizer found the needle in this frame
+9      frames_since_detection  frames   0 when detected now (capped at 100)
+10     angle_deg               deg      estimated insertion angle (the planned one until seen)
+11     retracting              0 or 1   insert_retract task: the dwell is done, go back out
+=====  ======================  =======  ==========================================================
+
+Actions: ``Box(-1, 1, (1,))`` scaled by ``needle.max_speed_mm_s`` (velocity mode) or
+``needle.max_force_n`` (force mode). A NaN or infinite action raises ``ValueError``: a policy that
+emits NaN has failed, and silently clipping it would hide that.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from needle_gym.config import SimConfig, load_config, medium_preset, merge
+from needle_gym.episode import Episode, draw_params
+from needle_gym.observation import OBS_HIGH, OBS_LOW
+
+
+class NeedleInsertEnv(gym.Env):
+    """Gymnasium environment of ultrasound-guided robotic needle insertion.
+
+    Args:
+        render_mode: ``None``, ``"rgb_array"`` (the paper's Fig. 3 overlay) or ``"human"``.
+        medium: one of the paper's five media; ``None`` keeps the config's.
+        control_mode, obs_mode, task: shortcuts for the ``env`` config section.
+        config: a YAML path or a ready :class:`SimConfig`.
+        **sections: per-stage overrides, e.g. ``tissue={"youngs_modulus_kpa": 40}``.
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 20}
+
+    def __init__(
+        self,
+        render_mode: str | None = None,
+        medium: str | None = None,
+        control_mode: str | None = None,
+        obs_mode: str | None = None,
+        task: str | None = None,
+        config: str | SimConfig | None = None,
+        **sections: Any,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode={render_mode!r}: expected None or one of "
+                f"{self.metadata['render_modes']}"
+            )
+        shortcuts = {"control_mode": control_mode, "obs_mode": obs_mode, "task": task}
+        env_over = {k: v for k, v in shortcuts.items() if v is not None}
+        sections["env"] = {**sections.get("env", {}), **env_over}
+        self._config_source, self._sections = config, sections
+        base = self._config_for(medium)
+        self.base_config = base
+        self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": 1.0 / base.dt_s}
+        self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
+        self.observation_space = self._make_observation_space(base)
+        self.episode: Episode | None = None
+        self._obs_queue: deque[dict[str, np.ndarray]] = deque()
+        self._human = None
+
+    def _config_for(self, medium: str | None) -> SimConfig:
+        """The user's config for one medium: the preset, then their file and overrides."""
+        if isinstance(self._config_source, SimConfig):
+            cfg = self._config_source
+            preset = medium_preset(medium) if medium and medium != cfg.medium else {}
+            return cfg.replace(**merge(preset, self._sections))
+        return load_config(medium=medium, path=self._config_source, **self._sections)
+
+    # ----------------------------------------------------------------------------- spaces
+
+    @staticmethod
+    def _make_observation_space(cfg: SimConfig) -> spaces.Space:
+        low, high = OBS_LOW, OBS_HIGH
+        state = spaces.Box(low, high, dtype=np.float32)
+        shape = (cfg.geometry.image_height_px, cfg.geometry.image_width_px, 1)
+        image = spaces.Box(0, 255, shape, dtype=np.uint8)
+        mode = cfg.env.obs_mode
+        if mode == "state":
+            return state
+        if mode == "image":
+            return image
+        return spaces.Dict({"state": state, "image": image})
+
+    # ----------------------------------------------------------------------------- API
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        """Start an episode: draw its parameters, build the stages, localize the first frame.
+
+        ``options`` may fix any randomized parameter for this episode (see
+        :class:`needle_gym.episode.EpisodeParams`), e.g. ``{"medium": "agar",
+        "insertion_angle_deg": 30}``.
+        """
+        super().reset(seed=seed)
+        root = np.random.SeedSequence(int(self.np_random.integers(2**63)))
+        params_rng, stage_seq = np.random.default_rng(root.spawn(1)[0]), root.spawn(1)[0]
+        params, cfg = draw_params(self._config_for, self.base_config, params_rng, options)
+        if self.episode is not None:
+            self.episode.close()
+        self.episode = Episode(cfg, params, stage_seq)
+        first = self.episode.observe_frame()
+        self._obs_queue = deque([first] * (self.base_config.env.latency_frames + 1))
+        return self._observe(), self._info()
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        if self.episode is None:
+            raise RuntimeError("call reset() before step()")
+        a = self._check_action(action)
+        ep = self.episode
+        ep.apply_action(a)
+        self._obs_queue.append(ep.observe_frame())
+        self._obs_queue.popleft()
+        reward, terms = self._reward()
+        terminated = self._terminated()
+        truncated = not terminated and ep.time_s >= self.base_config.env.time_limit_s - 1e-9
+        info = self._info()
+        info["reward_terms"] = terms
+        if self.render_mode == "human":
+            self.render()
+        return self._observe(), reward, terminated, truncated, info
+
+    def render(self) -> np.ndarray | None:
+        """The B-mode frame with the paper's Fig. 3 overlay (RGB uint8)."""
+        if self.episode is None:
+            raise RuntimeError("call reset() before render()")
+        from needle_gym.overlay import draw_overlay
+
+        rgb = draw_overlay(self.episode.overlay_data())
+        if self.render_mode == "human":
+            from needle_gym.overlay import HumanWindow
+
+            self._human = self._human or HumanWindow("NeedleInsert-v0")
+            self._human.show(rgb)
+            return None
+        return rgb
+
+    def close(self) -> None:
+        if self._human is not None:
+            self._human.close()
+            self._human = None
+        if self.episode is not None:
+            self.episode.close()
+
+    # ----------------------------------------------------------------------------- hooks
+
+    def _check_action(self, action: Any) -> float:
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.size != 1:
+            raise ValueError(f"action must hold 1 value, got shape {np.shape(action)}")
+        if not np.isfinite(a[0]):
+            raise ValueError(f"action must be finite, got {a[0]!r}")
+        return float(np.clip(a[0], -1.0, 1.0))
+
+    def _observe(self) -> Any:
+        # copies: with latency the same entry is returned on several steps, and users keep them
+        delayed = self._obs_queue[0]
+        mode = self.base_config.env.obs_mode
+        if mode == "state":
+            return delayed["state"].copy()
+        if mode == "image":
+            return delayed["image"].copy()
+        return {"state": delayed["state"].copy(), "image": delayed["image"].copy()}
+
+    def _reward(self) -> tuple[float, dict[str, float]]:
+        ep, env = self.episode, self.base_config.env
+        assert ep is not None
+        terms = {
+            "progress": env.reward_progress_per_mm * ep.progress_mm,
+            "overshoot": -env.reward_overshoot_per_mm * max(0.0, ep.overshoot_mm),
+            "force": -env.reward_force_per_n * max(0.0, ep.excess_force_n),
+            "jerk": -env.reward_jerk * ep.action_change**2,
+            "time": -env.reward_time_per_s * self.base_config.dt_s,
+            "success": env.reward_success if ep.success else 0.0,
+            "failure": -env.reward_failure if ep.failure else 0.0,
+        }
+        return float(sum(terms.values())), terms
+
+    def _terminated(self) -> bool:
+        ep = self.episode
+        assert ep is not None
+        return ep.success or ep.failure is not None
+
+    def _info(self) -> dict[str, Any]:
+        assert self.episode is not None
+        return self.episode.info()

@@ -1,0 +1,231 @@
+"""NeedleInsert-v0: conformance, determinism, vectorization, fuzzing, task and reward."""
+
+from __future__ import annotations
+
+import pickle
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import needle_gym  # noqa: F401  (registers the environment)
+from agents.pd import PDAgent
+from needle_gym.env import NeedleInsertEnv
+from needle_gym.observation import OBS_HIGH, OBS_INDEX, OBS_LOW
+
+MODES = [(c, o) for c in ("velocity", "force") for o in ("state", "image", "both")]
+
+
+def strip_timing(info: dict) -> dict:
+    """Infos without wall-clock timings, which no two runs share."""
+    return dict(info)  # stage_ms compares by the stages timed, not the wall-clock values
+
+
+def assert_same(a, b) -> None:
+    """Deep equality of observations and infos (arrays compared exactly)."""
+    if isinstance(a, dict):
+        assert a.keys() == b.keys()
+        for k in a:
+            assert_same(a[k], b[k])
+    elif isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        np.testing.assert_array_equal(a, b)
+    else:
+        assert a == b
+
+
+@pytest.mark.parametrize(("control_mode", "obs_mode"), MODES)
+def test_gymnasium_env_checker_passes_without_warnings(control_mode, obs_mode):
+    from gymnasium.utils.env_checker import check_env
+
+    env = NeedleInsertEnv(control_mode=control_mode, obs_mode=obs_mode)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env, skip_render_check=True)
+
+
+@pytest.mark.parametrize(("control_mode", "obs_mode"), [("velocity", "state"), ("force", "both")])
+def test_sb3_env_checker_passes_without_warnings(control_mode, obs_mode):
+    from stable_baselines3.common.env_checker import check_env
+
+    env = NeedleInsertEnv(control_mode=control_mode, obs_mode=obs_mode)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env, warn=True)
+
+
+def run(env: gym.Env, seed: int, actions: list[float]):
+    obs, info = env.reset(seed=seed)
+    trace = [(obs, 0.0, strip_timing(info), env.render())]
+    for a in actions:
+        obs, r, term, trunc, info = env.step(np.array([a], np.float32))
+        trace.append((obs, r, strip_timing(info), env.render()))
+        if term or trunc:
+            break
+    return trace
+
+
+def test_same_seed_same_actions_same_everything():
+    actions = list(np.random.default_rng(1).uniform(-0.2, 1.0, 25))
+    a = run(gym.make("NeedleInsert-v0", obs_mode="both", render_mode="rgb_array"), 3, actions)
+    b = run(gym.make("NeedleInsert-v0", obs_mode="both", render_mode="rgb_array"), 3, actions)
+    assert len(a) == len(b)
+    for x, y in zip(a, b, strict=True):
+        assert_same(x[0], y[0])
+        assert x[1] == y[1]
+        assert_same(x[2], y[2])
+        np.testing.assert_array_equal(x[3], y[3])
+
+
+def test_different_seeds_differ():
+    a = run(gym.make("NeedleInsert-v0"), 1, [])
+    b = run(gym.make("NeedleInsert-v0"), 2, [])
+    assert a[0][2]["params"] != b[0][2]["params"]
+
+
+def test_env_pickles_and_continues_identically():
+    env = gym.make("NeedleInsert-v0")
+    env.reset(seed=5)
+    env.step(np.array([0.5], np.float32))
+    clone = pickle.loads(pickle.dumps(env))
+    for _ in range(3):
+        o1, r1, *_ = env.step(np.array([0.7], np.float32))
+        o2, r2, *_ = clone.step(np.array([0.7], np.float32))
+        np.testing.assert_array_equal(o1, o2)
+        assert r1 == r2
+
+
+def test_reward_terms_add_up_exactly_and_info_has_the_truth():
+    env = gym.make("NeedleInsert-v0")
+    env.reset(seed=0)
+    for _ in range(20):
+        _, reward, _, _, info = env.step(np.array([1.0], np.float32))
+        assert reward == sum(info["reward_terms"].values())
+    for key in ("true_tip_mm", "true_target_mm", "kalman_tip_mm", "kalman_error_mm",
+                "localizer", "forces_n", "target_shift_mm", "misaligned", "stage_ms"):  # fmt: skip
+        assert key in info
+    assert info["reward_terms"]["progress"] > 0  # inserting toward the target
+
+
+def test_observation_is_the_estimate_not_the_truth():
+    env = gym.make("NeedleInsert-v0")
+    env.reset(seed=0)
+    for _ in range(15):
+        obs, *_, info = env.step(np.array([1.0], np.float32))
+    tip_obs = obs[[OBS_INDEX["tip_x_mm"], OBS_INDEX["tip_y_mm"]]]
+    assert not np.array_equal(tip_obs, info["true_tip_mm"].astype(np.float32))
+    assert np.linalg.norm(tip_obs - info["true_tip_mm"]) < 3.0  # but a good estimate
+
+
+def test_nan_action_is_a_clear_error_and_huge_is_clipped():
+    env = gym.make("NeedleInsert-v0")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.array([np.nan], np.float32))
+    obs, *_ = env.step(np.array([1e9], np.float32))
+    assert obs[OBS_INDEX["speed_mm_s"]] <= env.unwrapped.base_config.needle.max_speed_mm_s + 1e-6
+
+
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    actions=st.lists(
+        st.one_of(
+            st.floats(allow_nan=True, allow_infinity=True, width=32),
+            st.sampled_from([1e30, -1e30, 0.0, 1.0, -1.0]),
+        ),
+        min_size=1,
+        max_size=30,
+    ),
+    control_mode=st.sampled_from(["velocity", "force"]),
+    medium=st.sampled_from(["water", "gelatin", "agar"]),
+    modulus=st.floats(1.0, 500.0),
+)
+def test_fuzz_actions_and_configs_never_give_nan(actions, control_mode, medium, modulus):
+    env = NeedleInsertEnv(
+        control_mode=control_mode, medium=medium, tissue={"youngs_modulus_kpa": modulus}
+    )
+    obs, _ = env.reset(seed=0)
+    for a in actions:
+        if not np.isfinite(a):
+            with pytest.raises(ValueError, match="finite"):
+                env.step(np.array([a], np.float32))
+            continue
+        obs, reward, term, trunc, _ = env.step(np.array([a], np.float32))
+        assert np.all(np.isfinite(obs)) and np.isfinite(reward)
+        assert np.all(obs >= OBS_LOW) and np.all(obs <= OBS_HIGH)
+        if term or trunc:
+            obs, _ = env.reset()
+
+
+def test_bad_kwargs_and_options_name_the_key():
+    with pytest.raises(ValueError, match="env.control_mode"):
+        NeedleInsertEnv(control_mode="torque")
+    with pytest.raises(ValueError, match="tissue.poisson_ratio"):
+        NeedleInsertEnv(tissue={"poisson_ratio": 0.7})
+    env = NeedleInsertEnv()
+    with pytest.raises(ValueError, match="reset option"):
+        env.reset(seed=0, options={"colour": "red"})
+
+
+def test_options_fix_episode_parameters():
+    env = NeedleInsertEnv()
+    _, info = env.reset(seed=0, options={"medium": "agar", "insertion_angle_deg": 150.0})
+    assert info["params"]["medium"] == "agar"
+    assert info["params"]["insertion_angle_deg"] == 150.0
+    assert info["true_tip_mm"][0] > 25.0  # entering from the right-hand side
+
+
+def test_rgb_render_and_human_without_display(monkeypatch):
+    env = NeedleInsertEnv(render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.shape == (480, 640, 3) and frame.dtype == np.uint8
+    assert env.metadata["render_fps"] == pytest.approx(20.0)
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    human = NeedleInsertEnv(render_mode="human")
+    human.reset(seed=0)
+    with pytest.raises(RuntimeError, match="display"):
+        human.render()
+
+
+def test_async_vector_env_and_sb3_subproc_run():
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    venv = gym.make_vec("NeedleInsert-v0", num_envs=2, vectorization_mode="async")
+    obs, _ = venv.reset(seed=0)
+    obs, rewards, *_ = venv.step(np.ones((2, 1), np.float32))
+    assert obs.shape == (2, len(OBS_LOW)) and rewards.shape == (2,)
+    venv.close()
+    # "module:id" makes each subprocess import needle_gym (and so register the env) first
+    sb3 = make_vec_env("needle_gym:NeedleInsert-v0", n_envs=2, vec_env_cls=SubprocVecEnv, seed=0)
+    obs = sb3.reset()
+    obs, rewards, dones, infos = sb3.step(np.ones((2, 1), np.float32))
+    assert obs.shape == (2, len(OBS_LOW)) and len(infos) == 2
+    sb3.close()
+
+
+def run_pd(task: str, seed: int) -> dict:
+    env = NeedleInsertEnv(task=task, medium="gelatin")
+    agent = PDAgent.from_config("velocity")
+    obs, info = env.reset(seed=seed, options={"misalignment": False})
+    done = False
+    while not done:
+        obs, _, term, trunc, info = env.step(agent.predict(obs)[0])
+        done = term or trunc
+    return info
+
+
+def test_pd_reaches_the_moving_target_in_gelatin():
+    info = run_pd("reach", seed=0)
+    assert info["is_success"], info["failure"]
+    assert info["tip_error_mm"] <= 1.0
+
+
+def test_insert_retract_returns_to_the_entry():
+    info = run_pd("insert_retract", seed=1)
+    assert info["is_success"], info["failure"]
+    assert info["phase"] == "retract" and info["depth_mm"] <= 1.0  # the default tolerance
