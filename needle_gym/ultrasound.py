@@ -27,6 +27,8 @@ BAND_ROWS = 24  # rows sharing one lateral kernel (the beam width changes slowly
 NEEDLE_STEP_PX = 0.5  # sampling of the shaft's coherent line reflector
 SHADOW_PIECES = 8
 SHADOW_BLUR_PX = 9
+MOTION_MARGIN_MM = 1.0  # grid room for scatterers moved past the edges (else dropped)
+MOVED_FRAC_MAX = 0.4  # above this fraction of moved scatterers, splat all afresh
 
 
 # ----------------------------------------------------------------------------- probe model
@@ -132,23 +134,28 @@ class UltrasoundRenderer:
         # scatterers are splatted with their exact axial pulse samples over n_taps rows (no
         # axial convolution): sub-pixel depth matters for a pulse only ~2 px long
         self.n_taps = max(4, 2 * int(math.ceil(2.0 * sig_ax)))
-        self.pad_y = self.n_taps // 2 + 1
-        # the grid also holds the scatterer margin: no bounds masking in the common case
-        margin_px = int(math.ceil(us.scatterer_margin_mm / px)) + 1
-        self.pad_x = max(int(math.ceil(3.0 * sig_lat_max)) + 1, margin_px)
+        self.tap_pad = self.n_taps // 2 + 1  # rows the taps need beyond the image
+        # the grid also holds the scatterer margin and the tissue's motion near the edges: no
+        # bounds masking in the common case
+        margin_px = int(math.ceil((us.scatterer_margin_mm + MOTION_MARGIN_MM) / px)) + 1
+        self.lat_half_px = int(math.ceil(3.0 * sig_lat_max)) + 1
+        self.pad_x = max(self.lat_half_px, margin_px)
+        self.pad_y = max(self.tap_pad, margin_px)
         hp, wp = h + 2 * self.pad_y, w + 2 * self.pad_x
         self.grid_shape = (hp, wp)
-        self._to_cell = np.array([[1.0 / px, 0.0, self.pad_x + 0.5],
-                                  [0.0, 1.0 / px, float(self.pad_y)]])
         self.ax_peak = 1.0 / math.sqrt(math.sqrt(math.pi) * sig_ax)  # unit axial energy
         self.ax_inv2var = np.float32(0.5 / sig_ax**2)
         # one energy-normalised lateral kernel per band of rows: unit-variance speckle anywhere
         self.bands: list[tuple[int, int, np.ndarray]] = []
         line_gain = np.empty(hp)
         point_gain = np.empty(hp)
-        for r0 in range(0, hp, BAND_ROWS):
-            r1 = min(hp, r0 + BAND_ROWS)
-            depth = ((r0 + r1 - 1) / 2.0 - self.pad_y) * px
+        # bands start tap_pad rows above the image (image rows -tap_pad, -tap_pad + BAND_ROWS, ..);
+        # the first and last also cover the extra padding rows
+        edges = list(range(-self.tap_pad, h + self.tap_pad, BAND_ROWS)) + [h + self.tap_pad]
+        for i, (e0, e1) in enumerate(zip(edges, edges[1:], strict=False)):
+            depth = ((e0 + e1 - 1) / 2.0) * px
+            r0 = 0 if i == 0 else e0 + self.pad_y
+            r1 = hp if i == len(edges) - 2 else e1 + self.pad_y
             sig = float(lateral_fwhm_mm(us, max(depth, 0.0))) / FWHM_PER_SIGMA / px
             k = _gaussian(sig, int(math.ceil(3.0 * sig)))
             k /= math.sqrt((k**2).sum())
@@ -158,6 +165,17 @@ class UltrasoundRenderer:
         self.line_gain = line_gain
         self.point_gain = point_gain
         self.sigma_ax_px = sig_ax
+        # only the image rows are filtered (the padding rows only receive pulse tails)
+        self._filter_bands = [(max(r0, self.pad_y), min(r1, self.pad_y + h), k)
+                              for r0, r1, k in self.bands
+                              if max(r0, self.pad_y) < min(r1, self.pad_y + h)]
+        self._tap_offsets = np.arange(self.n_taps, dtype=np.float32)[:, None]
+        self._tap_strides = (wp * np.arange(self.n_taps, dtype=np.intp))[:, None]
+        self._lat = np.empty((h, w + 2 * self.lat_half_px, 2), np.float32)
+        self._grid = np.empty(hp * wp, np.complex64)
+        self._buf_idx = np.empty(0, np.intp)
+        self._buf_w = np.empty(0, np.complex64)
+        self._buf_tap = np.empty(0, np.float32)
 
     def _build_display(self) -> None:
         us = self.us
@@ -177,13 +195,13 @@ class UltrasoundRenderer:
         h, w = self.shape
         m = us.scatterer_margin_mm
         x0, x1 = -m, (w - 1) * self.px_mm + m
-        y0, y1 = 0.0, (h + self.pad_y - 3) * self.px_mm  # probe face at y = 0; taps fit
+        y0, y1 = 0.0, (h + self.tap_pad - 3) * self.px_mm  # probe face at y = 0
         dens = us.scatterer_density_per_mm2
         if dens <= 0.0:
             self.scatterers_rest_mm = np.zeros((0, 2))
             self.amplitudes = np.zeros(0)
             self.phases = np.zeros(0, np.float32)
-            self._rest_grid = self._splat(self.scatterers_rest_mm, self.amplitudes, self.phases)
+            self._finish_scatterers()
             return
         # stratified: one scatterer at a random place in each cell (2:1 like the PSF), so the
         # speckle is fully developed at a few scatterers per resolution cell
@@ -205,64 +223,105 @@ class UltrasoundRenderer:
             amp[inside] *= 10.0 ** (us.lesion_echogenicity_db / 20.0)
         self.scatterers_rest_mm = pos
         self.amplitudes = amp
-        self._rest_grid = self._splat(pos, amp, self.phases)
+        self._finish_scatterers()
+
+    def _finish_scatterers(self) -> None:
+        """Per-scatterer constants, the rest grid and the rest entries (to take moved ones off)."""
+        self._amp_peak = (self.amplitudes * self.ax_peak).astype(np.float32)
+        idx, w = self._entries(self.scatterers_rest_mm, self._amp_peak, self.phases)
+        idx, w = idx.copy(), w.copy()  # the entry buffers are reused
+        if idx.size != self.n_taps * len(self._amp_peak):
+            raise ValueError("scatterer set does not fit the grid")  # the margins guarantee it
+        self._rest_idx = idx.reshape(self.n_taps, -1)
+        self._rest_neg_w = -w.reshape(self.n_taps, -1)
+        self._rest_grid = np.zeros(self.grid_shape[0] * self.grid_shape[1], np.complex64)
+        np.add.at(self._rest_grid, idx, w)
 
     # ------------------------------------------------------------------ field
 
-    def _accumulate(
-        self, grid: np.ndarray, pos_mm: np.ndarray, amp: np.ndarray,
-        phase0: np.ndarray | None = None,
-    ) -> None:
-        """Add reflectors to the interleaved (re, im) grid: nearest column, exact pulse rows.
+    def _entries(
+        self, pos_mm: np.ndarray, amp_peak: np.ndarray, phase0: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Flat grid indices and complex weights, both (n_taps, k): nearest column, exact rows.
 
-        Phasors ``amp exp(j(2ky + phase0))`` for scatterers; ``phase0=None`` is a coherent,
-        zero-phase (specular) reflector. Float32 throughout: float64 cos/sin cost several ms
-        for 10^5 points.
+        Phasors ``amp_peak exp(j(2ky + phase0))`` for scatterers (``amp_peak`` already holds the
+        axial peak gain); ``phase0=None`` is a coherent, zero-phase (specular) reflector.
+        Float32 throughout: float64 cos/sin and exp cost several ms for 10^5 points.
         """
         hp, wp = self.grid_shape
-        p32 = np.ascontiguousarray(pos_mm, dtype=np.float32).reshape(-1, 1, 2)
-        cr = cv2.transform(p32, self._to_cell)[:, 0]  # column + 0.5 (so it rounds), row
-        col = cr[:, 0].astype(np.int32)
-        row_f = cr[:, 1]
-        half = self.n_taps // 2
-        top = np.floor(row_f).astype(np.int32) - (half - 1)
-        amp32 = np.asarray(amp, dtype=np.float32)
-        if len(col) and (min(col.min(), top.min()) < 0 or col.max() >= wp
-                         or top.max() > hp - self.n_taps):
-            ok = (col >= 0) & (col < wp) & (top >= 0) & (top <= hp - self.n_taps)
-            col, row_f, top, amp32, p32 = col[ok], row_f[ok], top[ok], amp32[ok], p32[ok]
+        p32 = np.asarray(pos_mm, dtype=np.float32)
+        inv_px = np.float32(1.0 / self.px_mm)
+        col_f = p32[:, 0] * inv_px + np.float32(self.pad_x + 0.5)  # + 0.5: truncation rounds
+        row_f = p32[:, 1] * inv_px + np.float32(self.pad_y)
+        amp32 = np.asarray(amp_peak, dtype=np.float32)
+        top_f = np.floor(row_f) - np.float32(self.n_taps // 2 - 1)
+        if len(col_f) and (min(col_f.min(), top_f.min()) < 0.0 or col_f.max() >= wp
+                           or top_f.max() > hp - self.n_taps):
+            ok = (col_f >= 0) & (col_f < wp) & (top_f >= 0) & (top_f <= hp - self.n_taps)
+            col_f, row_f, top_f, amp32, p32 = col_f[ok], row_f[ok], top_f[ok], amp32[ok], p32[ok]
             phase0 = None if phase0 is None else phase0[ok]
-        if phase0 is None:
-            re_w, im_w = amp32 * np.float32(self.ax_peak), None
+        if phase0 is None or not len(amp32):
+            z = amp32.astype(np.complex64)
         else:
-            phase = p32[:, 0, 1] * np.float32(self.k2_per_mm) + phase0
-            re_w, im_w = cv2.polarToCart(amp32 * np.float32(self.ax_peak), phase)
-            re_w, im_w = re_w.ravel(), im_w.ravel()
-        flat = 2 * (top * wp + col)
-        dist = top.astype(np.float32) - row_f  # keep float32: add.at is slow on mixed dtypes
-        for j in range(self.n_taps):
-            g = np.exp(-self.ax_inv2var * (dist + j) ** 2)
-            np.add.at(grid, flat + 2 * wp * j, re_w * g)  # float32 add.at beats bincount
-            if im_w is not None:
-                np.add.at(grid, flat + (2 * wp * j + 1), im_w * g)
+            phase = p32[:, 1] * np.float32(self.k2_per_mm) + phase0
+            re, im = cv2.polarToCart(amp32, phase)
+            z = cv2.merge((re, im)).view(np.complex64).ravel()
+        k, nt = len(z), self.n_taps
+        if k * nt > len(self._buf_idx):  # reused buffers: fresh large arrays page-fault
+            self._buf_idx = np.empty(k * nt, np.intp)
+            self._buf_w = np.empty(k * nt, np.complex64)
+            self._buf_tap = np.empty(k * nt, np.float32)
+        idx = self._buf_idx[:k * nt]
+        w = self._buf_w[:k * nt]
+        taps = self._buf_tap[:k * nt].reshape(nt, k)
+        np.subtract(top_f, row_f, out=taps[0])
+        np.add(taps[0], self._tap_offsets, out=taps)  # (n_taps, k): distance to each row
+        np.square(taps, out=taps)
+        taps *= -self.ax_inv2var
+        np.exp(taps, out=taps)
+        flat = top_f.astype(np.intp)
+        flat *= wp
+        flat += col_f.astype(np.intp)
+        np.add(flat, self._tap_strides, out=idx.reshape(nt, k))
+        np.multiply(taps, z, out=w.reshape(nt, k))
+        # 1-D index and weight arrays: np.add.at only takes its fast path for those
+        return idx, w
+
+    def _splat_into(self, grid: np.ndarray, pos_mm: np.ndarray) -> None:
+        """The scatterers at ``pos_mm`` into ``grid``; only the moved ones when few moved.
+
+        Moved scatterers are those not exactly at rest (the caller passes all positions: those
+        outside the mesh never move). Their rest contribution is taken off a copy of the rest
+        grid and the new one added, so the frame depends only on the positions: deterministic.
+        """
+        moved = np.flatnonzero((pos_mm != self.scatterers_rest_mm).view(np.uint16).ravel())
+        if len(moved) > MOVED_FRAC_MAX * len(pos_mm):
+            grid.fill(0.0)
+            np.add.at(grid, *self._entries(pos_mm, self._amp_peak, self.phases))
+            return
+        grid[:] = self._rest_grid
+        if len(moved):
+            np.add.at(grid, self._rest_idx[:, moved].ravel(), self._rest_neg_w[:, moved].ravel())
+            np.add.at(grid, *self._entries(pos_mm[moved], self._amp_peak[moved],
+                                           self.phases[moved]))
 
     def _splat(self, pos_mm: np.ndarray, amp: np.ndarray, phase0: np.ndarray) -> np.ndarray:
-        """Scatterers into a fresh padded grid, interleaved (re, im) float32 of hp*wp*2."""
-        grid = np.zeros(2 * self.grid_shape[0] * self.grid_shape[1], np.float32)
-        self._accumulate(grid, pos_mm, amp, phase0)
+        """Scatterers into a fresh flat complex64 grid of hp*wp."""
+        grid = np.zeros(self.grid_shape[0] * self.grid_shape[1], np.complex64)
+        np.add.at(grid, *self._entries(pos_mm, np.asarray(amp) * self.ax_peak, phase0))
         return grid
 
     def _envelope(self, grid: np.ndarray) -> np.ndarray:
-        """Convolve the complex grid with the PSF envelope; its modulus over the image."""
+        """Convolve the complex grid with the lateral PSF; its modulus over the image."""
         hp, wp = self.grid_shape
         h, w = self.shape
-        one = np.ones((1, 1), np.float32)
-        src = grid.reshape(hp, wp, 2)
-        lat = np.empty_like(src)
-        for r0, r1, k in self.bands:  # rows are independent for a lateral filter
-            cv2.sepFilter2D(src[r0:r1], cv2.CV_32F, k, one, dst=lat[r0:r1],
-                            borderType=cv2.BORDER_CONSTANT)
-        crop = lat[self.pad_y:self.pad_y + h, self.pad_x:self.pad_x + w]
+        m = self.lat_half_px  # the columns the kernels reach: beyond them the grid is unused
+        src = grid.view(np.float32).reshape(hp, wp, 2)[:, self.pad_x - m:self.pad_x + w + m]
+        lat = self._lat
+        for r0, r1, k in self._filter_bands:  # rows are independent for a lateral filter
+            cv2.filter2D(src[r0:r1], cv2.CV_32F, k, dst=lat[r0 - self.pad_y:r1 - self.pad_y],
+                         borderType=cv2.BORDER_CONSTANT)
+        crop = lat[:, m:m + w]
         return np.abs(crop.view(np.complex64)[..., 0])
 
     # ------------------------------------------------------------------ needle
@@ -311,7 +370,8 @@ class UltrasoundRenderer:
             pos_list.append(shaft.tip_mm[None, :2])
             amp_list.append(np.array([tip_amp]))
         if pos_list:
-            self._accumulate(grid, np.concatenate(pos_list), np.concatenate(amp_list))
+            amp = np.concatenate(amp_list) * self.ax_peak
+            np.add.at(grid, *self._entries(np.concatenate(pos_list), amp))
 
     def _shadow(self, grey: np.ndarray, shaft: ShaftGeometry) -> None:
         """Darken what lies beneath the shaft, weighted by the elevation profile (in place)."""
@@ -425,10 +485,11 @@ class UltrasoundRenderer:
             if scatterers_mm is not None:
                 scatterers_mm = np.asarray(scatterers_mm, dtype=float)
             self._check(scatterers_mm, shaft)
+            grid = self._grid
             if scatterers_mm is None:
-                grid = self._rest_grid.copy()
+                grid[:] = self._rest_grid
             else:
-                grid = self._splat(scatterers_mm, self.amplitudes, self.phases)
+                self._splat_into(grid, scatterers_mm)
         if shaft is not None:
             self._add_needle(grid, shaft)
         return self._envelope(grid)

@@ -22,5 +22,5 @@ ultrasound:
   lesion_radius_mm: 0.0
   needle_echo_db: 40.0
   reverb_count_n: 8
-  reverb_decay_db: 3.0
+  reverb_decay_db: 6.0             # 9 lines fading: the deep ones are gone
   shadow_db: 0.0
