@@ -94,17 +94,21 @@ localizer:
   ransac_max_points_n: 3000
   ransac_seed: 12345            # fixed: results are deterministic per frame
   max_gap_mm: 1.0
-  min_length_mm: 3.0
+  min_length_mm: 5.0            # shorter stage-1 runs are speckle chains, not a needle
   roi_width_mm: 3.0
   roi_margin_mm: 6.0            # the faint distal shaft often fails the stage-1 threshold
   tip_window_mm: 1.5
   tip_sigma_mm: 0.3
+  tip_level: 0.35               # the tip: profile down to 35 % of shaft over background
   min_confidence: 0.3
-  min_line_contrast: 4.5        # median response along the line / median response of the frame
+  min_line_contrast: 4.0        # median response along the line / median response of the frame
   border_mm: 0.5                # frame-edge band not used by the line fit (filter edge effects)
   near_field_mm: 3.5            # depth not used by the line fit (transducer face, reverberation)
   fast_scale: 2                 # fast mode: stage 1 at 1/2 resolution
+  fast_gabor_ksize_mm: 2.0       # fast mode: stage-1 kernel 13 px at 1/2 scale (cheaper)
+  fast_median_ksize_px: 5       # fast mode: 5x5 median (OpenCV's fast path; 7x7 is ~15x slower)
   prior_window_mm: 3.0          # fast mode: search near the previous estimate first
+  wall_offset_mm: 0.359         # the echo is the front wall: tip = echo + d/2 away from the probe
 
 tracker:
   gate_chi2: 13.8               # Mahalanobis^2 gate, 2 dof, p = 0.999

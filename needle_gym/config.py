@@ -178,21 +178,34 @@ class LocalizerConfig:
     ransac_max_points_n: int = bounded(3000, 50, 1000000, doc="subsampled above this")
     ransac_seed: int = bounded(12345, 0, 2**31 - 1, doc="fixed per frame: deterministic")
     max_gap_mm: float = bounded(1.0, 0.0, 50.0, doc="gaps bridged along the needle")
-    min_length_mm: float = bounded(3.0, 0.1, 200.0, doc="shorter needle runs are rejected")
+    min_length_mm: float = bounded(5.0, 0.1, 200.0, doc="shorter needle runs are rejected")
     roi_width_mm: float = bounded(3.0, 0.2, 100.0)
     roi_margin_mm: float = bounded(6.0, 0.0, 100.0, doc="ROI extends past the stage-1 run")
     tip_window_mm: float = bounded(1.5, 0.1, 50.0, doc="evidence window of the tip model")
     tip_sigma_mm: float = bounded(0.3, 0.02, 20.0, doc="spread across the axis, tip model")
+    tip_level: float = bounded(
+        0.35, 0.05, 0.95, doc="tip where the axis profile falls to this fraction of the shaft's"
+    )
     min_confidence: float = bounded(0.3, 0.0, 1.0, doc="below this: not detected")
     min_line_contrast: float = bounded(
-        4.5, 1.0, 1000.0, doc="line response over the median response: below, not a needle"
+        4.0, 1.0, 1000.0, doc="line response over the median response: below, not a needle"
     )
     border_mm: float = bounded(0.5, 0.0, 100.0, doc="frame-edge band not used by the line fit")
     near_field_mm: float = bounded(
         3.5, 0.0, 1000.0, doc="depth not used by the line fit (transducer face, reverberation)"
     )
     fast_scale: int = bounded(2, 1, 8, doc="fast mode: stage 1 downscale factor")
+    fast_gabor_ksize_mm: float = bounded(
+        2.0, 0.1, 50.0, doc="fast mode: stage-1 kernel side (13 px at 1/2 scale)"
+    )
+    fast_median_ksize_px: int = bounded(
+        5, 3, 15, doc="fast mode: median size (odd; 5x5 has OpenCV's fast path, 7x7 does not)"
+    )
     prior_window_mm: float = bounded(3.0, 0.1, 100.0, doc="fast mode: search near the prior")
+    wall_offset_mm: float = bounded(
+        0.359, 0.0, 10.0, doc="echo at the front wall: tip moved this far away from the probe "
+        "(needle diameter / 2; 0.359 for 22 G)"
+    )
 
 
 @dataclass(frozen=True)

@@ -99,11 +99,42 @@ def _gabor(angle_q: float, wavelength_px: float, sigma_px: float, gamma: float, 
     return ker
 
 
-def gabor_kernel(cfg: LocalizerConfig, angle_deg: float, px_mm: float) -> np.ndarray:
-    """The zero-mean Gabor kernel whose stripes run along ``angle_deg``, at ``px_mm`` mm/px."""
-    k = _odd(cfg.gabor_ksize_mm / px_mm)
+def gabor_kernel(cfg: LocalizerConfig, angle_deg: float, px_mm: float,
+                 ksize_mm: float | None = None) -> np.ndarray:
+    """The zero-mean Gabor kernel whose stripes run along ``angle_deg``, at ``px_mm`` mm/px.
+
+    ``ksize_mm`` overrides ``cfg.gabor_ksize_mm`` (the fast mode's smaller stage-1 kernel).
+    """
+    k = _odd((cfg.gabor_ksize_mm if ksize_mm is None else ksize_mm) / px_mm)
     return _gabor(round(float(angle_deg) % 180.0, 1), cfg.gabor_wavelength_mm / px_mm,
                   cfg.gabor_sigma_mm / px_mm, cfg.gabor_gamma, k)
+
+
+@lru_cache(maxsize=32)
+def _gabor_0_parts(wavelength_px: float, sigma_px: float, gamma: float, k: int):
+    # the 0-deg kernel is outer(ky, kx) - mean: a separable filter minus a box (rank 2)
+    x = np.arange(k, dtype=np.float64) - k // 2
+    kx = np.exp(-0.5 * (gamma * x / sigma_px) ** 2)
+    ky = np.exp(-0.5 * (x / sigma_px) ** 2) * np.cos(2.0 * np.pi * x / wavelength_px)
+    full = np.outer(ky, kx)
+    mean = full.mean()
+    scale = 1.0 / max(float((full - mean)[full - mean > 0].sum()), 1e-12)
+    return (kx * scale).astype(np.float32), ky.astype(np.float32), float(mean * scale)
+
+
+def gabor_response_0(image: np.ndarray, cfg: LocalizerConfig, px_mm: float) -> np.ndarray:
+    """:func:`gabor_response` with ``gabor_kernel(cfg, 0, px_mm)``, as separable passes.
+
+    Equal to the 2D convolution up to float rounding, and several times cheaper (fast mode).
+    """
+    k = _odd(cfg.gabor_ksize_mm / px_mm)
+    kx, ky, box = _gabor_0_parts(cfg.gabor_wavelength_mm / px_mm, cfg.gabor_sigma_mm / px_mm,
+                                 cfg.gabor_gamma, k)
+    img = image.astype(np.float32, copy=False)
+    resp = cv2.sepFilter2D(img, cv2.CV_32F, kx, ky, borderType=cv2.BORDER_REFLECT)
+    resp -= box * cv2.boxFilter(img, cv2.CV_32F, (k, k), normalize=False,
+                                borderType=cv2.BORDER_REFLECT)
+    return np.maximum(resp, 0.0, out=resp)
 
 
 def gabor_response(image: np.ndarray, kernel: np.ndarray) -> np.ndarray:
@@ -121,7 +152,7 @@ def to_u8(resp: np.ndarray) -> np.ndarray | None:
 
 
 def _histogram(img_u8: np.ndarray) -> np.ndarray:
-    hist = np.bincount(img_u8.ravel(), minlength=256).astype(float)
+    hist = cv2.calcHist([img_u8], [0], None, [256], [0, 256]).ravel().astype(float)
     hist[0] = 0.0  # zero response (negative Gabor output) is never a needle candidate
     return hist
 
@@ -247,7 +278,7 @@ def longest_run(s: np.ndarray, max_gap: float, step: float) -> tuple[float, floa
 
 
 def tip_probability(strip_bin: np.ndarray, axis_row: np.ndarray, sigma_px: float,
-                    window_px: int) -> tuple[np.ndarray, np.ndarray]:
+                    window_px: int, first_col: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Per-pixel tip probability in the ROI strip (columns along the insertion direction).
 
     Model: P(tip at pixel) is proportional to N x A x E, independent pieces of evidence:
@@ -256,7 +287,9 @@ def tip_probability(strip_bin: np.ndarray, axis_row: np.ndarray, sigma_px: float
     column, b(u) (1 - a(u)), with b and a the fractions of needle columns in the ``window_px``
     columns behind and ahead of it. E is about 1 where the shaft ends and about 0 along it,
     before it, or at a short gap (a long gap ahead scores as an end, which is what it is in
-    the image). Ties go to the deepest column. Returns the normalized map and E per column.
+    the image). Columns before ``first_col`` score 0: the tip is the distal end of the shaft,
+    and clutter at the entry (near field, frame edge) can look like an end too. Ties go to the
+    deepest column. Returns the normalized map and E per column.
     """
     rows = np.arange(strip_bin.shape[0], dtype=float)[:, None]
     near = np.exp(-0.5 * ((rows - axis_row[None, :]) / sigma_px) ** 2)
@@ -267,15 +300,19 @@ def tip_probability(strip_bin: np.ndarray, axis_row: np.ndarray, sigma_px: float
     behind = (cum[u] - cum[lo]) / window_px
     ahead = (cum[hi] - cum[u + 1]) / window_px
     end = on * behind * (1.0 - ahead)
+    end[:max(0, first_col)] = 0.0
     prob = strip_bin.astype(float) * near * (end * (1.0 + 1e-6 * u))[None, :]
     total = prob.sum()
     return (prob / total if total > 0 else prob), end
 
 
-def half_max_crossing(profile: np.ndarray, u0: int, window_px: int) -> float:
-    """Sub-pixel column where the axis profile falls to half way between shaft and background.
+def level_crossing(profile: np.ndarray, u0: int, window_px: int, level: float = 0.5) -> float:
+    """Sub-pixel column where the axis profile falls to ``level`` of the way from background
+    up to the shaft's plateau, searched within ``window_px / 2`` of ``u0``.
 
-    The Gabor and median blur a shaft end symmetrically, so the half level sits on the true end.
+    A symmetric blur of a step puts the end at level 0.5; on rendered B-mode frames the log
+    compression and the clipped Gabor response put the true end lower (``tip_level`` in the
+    config, calibrated by scripts/evaluate_localizer.py).
     """
     n = profile.size
     shaft = profile[max(0, u0 - window_px): u0 + 1]
@@ -283,18 +320,20 @@ def half_max_crossing(profile: np.ndarray, u0: int, window_px: int) -> float:
     plateau, bg = float(np.median(shaft)), float(np.median(back)) if back.size else 0.0
     if plateau <= bg:
         return float(u0)
-    half = 0.5 * (plateau + bg)
+    cut = bg + level * (plateau - bg)
     lo, hi = max(0, u0 - window_px // 2), min(n - 1, u0 + window_px // 2)
-    above = profile[lo:hi + 1] >= half
+    above = profile[lo:hi + 1] >= cut
     falls = np.flatnonzero(above[:-1] & ~above[1:])
     if falls.size == 0:
         return float(u0)
     k = lo + int(falls[-1])
-    return k + (profile[k] - half) / max(profile[k] - profile[k + 1], 1e-9)
+    return k + (profile[k] - cut) / max(profile[k] - profile[k + 1], 1e-9)
 
 
 def _as_grey(raw: np.ndarray) -> np.ndarray:
     """float32 grey; RGB(A) converted, non-finite pixels set to the mean of the finite ones."""
+    if raw.dtype == np.uint8 and raw.ndim == 2:  # the renderer's frames: nothing to repair
+        return raw.astype(np.float32)
     img = raw.astype(np.float32, copy=True)
     if img.ndim == 3:
         code = cv2.COLOR_RGBA2GRAY if img.shape[2] == 4 else cv2.COLOR_RGB2GRAY
@@ -413,7 +452,7 @@ class Localizer:
         return self._fast and st.prior is not None and st.prior.detected
 
     def _median(self, img: np.ndarray, scale: int) -> np.ndarray:
-        k = self.cfg.median_ksize_px
+        k = self.cfg.fast_median_ksize_px if self._fast else self.cfg.median_ksize_px
         return cv2.medianBlur(img, _odd(k // scale) if scale > 1 else k)  # never wider
 
     def _binarize(self, st: FrameState) -> None:
@@ -427,7 +466,8 @@ class Localizer:
         if min(h, w) < self.kernel_px:
             st.reason = f"image {h}x{w} px is smaller than the Gabor kernel ({self.kernel_px} px)"
             return
-        if float(img.max()) - float(img.min()) <= 1e-9 * max(1.0, abs(float(img.max()))):
+        lo, hi, _, _ = cv2.minMaxLoc(img)
+        if hi - lo <= 1e-9 * max(1.0, abs(hi)):
             st.reason = "constant image: no needle"
             return
         st.image = img
@@ -471,7 +511,8 @@ class Localizer:
             st.angle_deg = st.prior.angle_deg
         else:
             st.angle_deg = self._estimate_orientation(st)
-        ker = gabor_kernel(self.cfg, st.angle_deg, self.pixel_mm * st.scale)
+        size = self.cfg.fast_gabor_ksize_mm if self._fast else None
+        ker = gabor_kernel(self.cfg, st.angle_deg, self.pixel_mm * st.scale, size)
         st.img = gabor_response(st.work, ker)
 
     def _median_step(self, st: FrameState, scale: int) -> None:
@@ -527,8 +568,9 @@ class Localizer:
         rows, cols = np.nonzero(st.img)
         pts = np.stack([cols, rows], axis=1).astype(float) * f + (f - 1) / 2.0
         rng = np.random.default_rng(cfg.ransac_seed)
-        if len(pts) > cfg.ransac_max_points_n:
-            pts = pts[np.sort(rng.choice(len(pts), cfg.ransac_max_points_n, replace=False))]
+        cap = cfg.ransac_max_points_n // (2 if self._fast else 1)
+        if len(pts) > cap:
+            pts = pts[np.sort(rng.choice(len(pts), cap, replace=False))]
         window = cfg.angle_window_deg
         if st.reference_angle_deg is None and not self._prior_ok(st):
             window = max(window, 180.0 / cfg.bank_orientations_n)
@@ -586,6 +628,10 @@ class Localizer:
         s = (pts[inl] - centre) @ direction
         gap = max(cfg.max_gap_mm / self.pixel_mm, 1.5 * st.scale)
         s0, s1, _ = longest_run(s, gap, float(st.scale))
+        if s1 - s0 < cfg.min_length_mm / self.pixel_mm:  # speckle chains are short
+            st.reason = (f"no needle: line {(s1 - s0) * self.pixel_mm:.1f} mm < "
+                         f"min_length_mm={cfg.min_length_mm}")
+            return None
         contrast = self._line_contrast(st, centre + s0 * direction, direction, s1 - s0)
         if contrast < cfg.min_line_contrast:
             st.reason = (f"no needle: line contrast {contrast:.1f} < "
@@ -606,7 +652,7 @@ class Localizer:
             strip = cv2.warpAffine(st.image, _strip_matrix(st.roi, pad), size,
                                    flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                                    borderMode=cv2.BORDER_REPLICATE)
-            st.img = gabor_response(strip, gabor_kernel(self.cfg, 0.0, self.pixel_mm))
+            st.img = gabor_response_0(strip, self.cfg, self.pixel_mm)
         else:
             st.img = gabor_response(st.image, gabor_kernel(self.cfg, st.angle_deg, self.pixel_mm))
 
@@ -657,7 +703,9 @@ class Localizer:
         binary, med = self._crop_roi(st)
         rows = self._axis_rows(st, binary, med)
         window = max(2, int(round(cfg.tip_window_mm / self.pixel_mm)))
-        prob, end = tip_probability(binary, rows, cfg.tip_sigma_mm / self.pixel_mm, window)
+        margin = cfg.roi_margin_mm / self.pixel_mm
+        first = int(margin + 0.5 * st.run_length_px)  # distal half of the stage-1 run onward
+        prob, end = tip_probability(binary, rows, cfg.tip_sigma_mm / self.pixel_mm, window, first)
         if not prob.any():
             st.reason = "no needle pixels in the ROI after stage 2"
             return
@@ -670,12 +718,22 @@ class Localizer:
         ri = np.clip(np.round(rows).astype(int), 1, med.shape[0] - 2)
         cols = np.arange(med.shape[1])
         profile = np.max([med[ri + k, cols] for k in (-1, 0, 1)], axis=0).astype(float)
-        u_tip = half_max_crossing(profile, u_best, window)
+        u_tip = level_crossing(profile, u_best, window, cfg.tip_level)
         m = _strip_matrix(st.roi, 0)
         row_tip = np.interp(u_tip, cols, rows)
-        st.tip_px = m @ np.array([u_tip, row_tip, 1.0])
+        st.tip_px = m @ np.array([u_tip, row_tip, 1.0]) + self._wall_shift(m)
         if self._fast:  # the re-fitted axis gives the angle and the axis
             p0, p1 = m @ np.array([0.0, rows[0], 1.0]), m @ np.array([cols[-1], rows[-1], 1.0])
             d = (p1 - p0) / max(np.linalg.norm(p1 - p0), 1e-9)
             st.axis_dir = d
             st.out_angle_deg = float(np.rad2deg(np.arctan2(d[1], d[0])))
+        st.axis_point = st.axis_point + self._wall_shift(m)
+
+    def _wall_shift(self, m: np.ndarray) -> np.ndarray:
+        """From the bright front wall to the needle's axis: ``wall_offset_mm`` away from the probe.
+
+        The echo comes from the wall facing the transducer, half a diameter above the axis.
+        """
+        n = m[:, 1]  # the strip's across-axis direction in the image
+        n = n if n[1] >= 0 else -n
+        return n * (self.cfg.wall_offset_mm / self.pixel_mm)

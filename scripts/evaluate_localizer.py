@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -88,7 +90,8 @@ def stats(rows: list[dict], pixel_mm: float) -> dict:
     }
 
 
-def evaluate(n: int, seed: int) -> dict:
+def evaluate(n: int, seed: int, dump: list | None = None) -> dict:
+    """Run both modes on ``n`` seeded frames; per-frame rows are appended to ``dump`` if given."""
     cv2.setNumThreads(1)
     cases = [make_case(i, seed) for i in range(n)]
     rows: dict[str, list[dict]] = {"fast": [], "faithful": []}
@@ -105,6 +108,8 @@ def evaluate(n: int, seed: int) -> dict:
             rows[mode].append({**case, "detected": res.detected, "tip_px": res.tip_px,
                                "angle": res.angle_deg, "ref": case["angle_deg"],
                                "truth_px": target, "reason": res.reason})
+    if dump is not None:
+        dump.extend(_dump_row(mode, r, pixel_mm) for mode in rows for r in rows[mode])
     out: dict = {"n_frames": n, "seed": seed}
     for mode, key in (("fast", ""), ("faithful", "faithful_")):
         plane = [r for r in rows[mode] if r["kind"] in ("in_plane", "none")]
@@ -117,6 +122,30 @@ def evaluate(n: int, seed: int) -> dict:
     out["ms_per_frame_fast"] = round(float(np.mean(ms["fast"])), 3)
     out["fast_speedup"] = round(out["ms_per_frame_faithful"] / out["ms_per_frame_fast"], 3)
     return out
+
+
+def _dump_row(mode: str, r: dict, pixel_mm: float) -> dict:
+    """One frame's result as plain JSON (tip error in mm when both tips exist)."""
+    err = None
+    if r["detected"] and r["truth_px"] is not None:
+        err = round(float(np.linalg.norm(r["tip_px"] - r["truth_px"]) * pixel_mm), 4)
+
+    def pt(x):
+        return None if x is None else [round(float(v), 2) for v in x]
+
+    return {"mode": mode, **{k: r[k] for k in ("i", "medium", "kind", "angle_deg", "insert_mm",
+                                               "tip_z_mm", "render_seed", "detected", "reason")},
+            "tip_px": pt(r["tip_px"]), "truth_px": pt(r["truth_px"]), "angle": r["angle"],
+            "tip_error_mm": err}
+
+
+def write_json_atomic(path: str, obj) -> None:
+    """Write ``obj`` as JSON to ``path`` via a temporary file and a rename."""
+    dst = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=dst.parent if str(dst.parent) else ".", suffix=".tmp")
+    with os.fdopen(fd, "w") as fh:
+        json.dump(obj, fh)
+    os.replace(tmp, dst)
 
 
 def print_table(out: dict) -> None:
@@ -137,10 +166,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--n", type=int, default=300, help="number of frames")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    p.add_argument("--dump", help="write every frame's result (both modes) to this JSON file")
     args = p.parse_args(argv)
     if args.n < 1:
         p.error("--n must be at least 1")
-    out = evaluate(args.n, args.seed)
+    rows: list[dict] | None = [] if args.dump else None
+    out = evaluate(args.n, args.seed, rows)
+    if args.dump:
+        write_json_atomic(args.dump, rows)
     print_table(out)
     if args.json:
         print(json.dumps(out))

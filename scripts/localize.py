@@ -43,6 +43,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                    help="reference insertion angle in degrees (omitted: estimated per frame)")
     p.add_argument("--pixel-mm", type=float, default=0.08, help="pixel spacing (mm/px)")
     p.add_argument("--mode", choices=("fast", "faithful"), default="fast")
+    p.add_argument("--wall-offset-mm", type=float, default=0.0,
+                   help="move the tip this far from the echo away from the probe (0: report "
+                        "the echo, as hand-labelled frames mark it; the env uses diameter/2)")
+    p.add_argument("--tip-level", type=float, default=0.5,
+                   help="tip where the axis profile falls to this fraction (0.5: symmetric "
+                        "blur; the env's rendered frames are calibrated to 0.35)")
     p.add_argument("--out", help="folder for overlay PNGs")
     p.add_argument("--ground-truth", help="CSV with columns image, tip_x_px, tip_y_px")
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
@@ -164,7 +170,12 @@ def run(args: argparse.Namespace) -> dict:
     if out_dir:
         out_dir.mkdir(parents=True, exist_ok=True)
     cv2.setNumThreads(1)
-    loc = Localizer(LocalizerConfig(mode=args.mode), pixel_mm=args.pixel_mm)
+    try:
+        cfg = LocalizerConfig(mode=args.mode, wall_offset_mm=args.wall_offset_mm,
+                              tip_level=args.tip_level)
+    except ValueError as exc:
+        _fail(str(exc))
+    loc = Localizer(cfg, pixel_mm=args.pixel_mm)
     results = []
     for name, img in tqdm(list(frames(args)), desc="localize", file=sys.stderr):
         row: dict = {"file": name, "detected": False, "tip_px": None, "angle_deg": None}

@@ -14,8 +14,9 @@ from needle_gym.localizer import (
     Localizer,
     gabor_kernel,
     gabor_response,
-    half_max_crossing,
+    gabor_response_0,
     kapur_threshold,
+    level_crossing,
     otsu_threshold,
     tip_probability,
 )
@@ -23,15 +24,24 @@ from needle_gym.localizer import (
 PIXEL_MM = 0.08
 
 
+WALL_PX = LocalizerConfig().wall_offset_mm / PIXEL_MM
+# the synthetic line ends in a hard step, whose blurred end sits at level 0.5 (the default
+# tip_level is calibrated on the renderer's log-compressed frames)
+CFG = LocalizerConfig(tip_level=0.5)
+
+
 def frame(rng, angle_deg, tip, length_px=220.0, contrast=1.0, needle=True, shape=(480, 640)):
-    """Speckle-like background (smoothed Rayleigh) plus a Gaussian-profile segment ending at tip."""
+    """Speckle-like background (smoothed Rayleigh) plus a Gaussian-profile segment: the front-wall
+    echo, ``WALL_PX`` toward the probe from the axis that ends at ``tip``."""
     h, w = shape
     speck = np.abs(rng.normal(size=shape) + 1j * rng.normal(size=shape)).astype(np.float32)
     img = 80.0 * cv2.GaussianBlur(speck, (0, 0), 1.2)
     if needle:
         d = np.array([np.cos(np.deg2rad(angle_deg)), np.sin(np.deg2rad(angle_deg))])
         yy, xx = np.mgrid[0:h, 0:w].astype(float)
-        rel = np.stack([xx - tip[0], yy - tip[1]], -1)
+        up = np.array([-d[1], d[0]]) * (1.0 if d[0] < 0 else -1.0)  # normal toward -y
+        wall = np.asarray(tip, float) + WALL_PX * up
+        rel = np.stack([xx - wall[0], yy - wall[1]], -1)
         s, t = rel @ d, rel @ np.array([-d[1], d[0]])
         on = (s <= 0) & (s >= -length_px)
         img = img + contrast * 150.0 * np.exp(-0.5 * (t / 1.3) ** 2) * on
@@ -51,7 +61,7 @@ ANGLES = [8.0, 25.0, 40.0, 70.0, 110.0, 140.0, 160.0, 172.0]
 def test_tip_and_angle_with_a_reference(mode, angle):
     rng = np.random.default_rng(int(angle))
     tip = tip_for(angle)
-    loc = Localizer(mode=mode, pixel_mm=PIXEL_MM)
+    loc = Localizer(CFG, mode=mode, pixel_mm=PIXEL_MM)
     res = loc.localize(frame(rng, angle, tip), reference_angle_deg=angle + 4.0)  # a bit off
     assert res.detected, res.reason
     assert np.linalg.norm(res.tip_px - tip) < 5.0  # 0.4 mm
@@ -68,7 +78,7 @@ def test_tip_and_angle_with_a_reference(mode, angle):
 def test_angle_estimated_by_the_gabor_bank_when_no_reference(mode, angle):
     rng = np.random.default_rng(100 + int(angle))
     tip = tip_for(angle)
-    res = Localizer(mode=mode).localize(frame(rng, angle, tip))
+    res = Localizer(CFG, mode=mode).localize(frame(rng, angle, tip))
     assert res.detected, res.reason
     assert abs(res.angle_deg - angle) < 1.0  # and the side: the insertion goes deeper
     assert np.linalg.norm(res.tip_px - tip) < 5.0  # 0.4 mm
@@ -76,7 +86,7 @@ def test_angle_estimated_by_the_gabor_bank_when_no_reference(mode, angle):
 
 @pytest.mark.parametrize("mode", ["faithful", "fast"])
 def test_needle_free_frames_are_not_detected(mode):
-    loc = Localizer(mode=mode)
+    loc = Localizer(CFG, mode=mode)
     for seed in range(4):
         rng = np.random.default_rng(200 + seed)
         img = frame(rng, 30.0, None, needle=False)
@@ -89,7 +99,7 @@ def test_fast_mode_uses_an_explicit_prior_and_stays_deterministic():
     rng = np.random.default_rng(7)
     tip = tip_for(35.0)
     img = frame(rng, 35.0, tip)
-    loc = Localizer(mode="fast")
+    loc = Localizer(CFG, mode="fast")
     first = loc.localize(img)
     with_prior = loc.localize(img, prior=first)  # no reference: the prior's angle is used
     assert with_prior.detected
@@ -105,7 +115,7 @@ def test_fast_mode_uses_an_explicit_prior_and_stays_deterministic():
 def test_interleaved_steps_in_threads_equal_the_sequential_run():
     rng = np.random.default_rng(9)
     frames = [frame(rng, a, tip_for(a)) for a in (20.0, 120.0, 165.0)]
-    loc = Localizer(mode="faithful")
+    loc = Localizer(CFG, mode="faithful")
     expected = [loc.localize(f, a) for f, a in zip(frames, (20.0, 120.0, 165.0), strict=True)]
     states = [loc.start(f, a) for f, a in zip(frames, (20.0, 120.0, 165.0), strict=True)]
     assert [name for name, _ in loc.steps()] == list(STEP_NAMES)
@@ -143,7 +153,7 @@ def _needle_image(angle=30.0):
 )
 def test_supported_input_types_give_the_same_detection(convert):
     img = _needle_image()
-    res = Localizer(mode="fast").localize(convert(img), 30.0)
+    res = Localizer(CFG, mode="fast").localize(convert(img), 30.0)
     assert res.detected, res.reason
     assert np.linalg.norm(res.tip_px - tip_for(30.0)) < 5.0  # 0.4 mm
 
@@ -161,7 +171,7 @@ def test_supported_input_types_give_the_same_detection(convert):
 )
 def test_degenerate_inputs_are_not_detected_with_a_reason(img, words):
     for mode in ("fast", "faithful"):
-        res = Localizer(mode=mode).localize(img, 30.0)
+        res = Localizer(CFG, mode=mode).localize(img, 30.0)
         assert not res.detected and words in res.reason
         assert res.tip_px is None and res.angle_deg is None and res.confidence == 0.0
 
@@ -170,7 +180,7 @@ def test_very_large_frame_is_handled():
     rng = np.random.default_rng(12)
     tip = np.array([1400.0, 1100.0])
     img = frame(rng, 25.0, tip, length_px=600.0, shape=(1600, 2000))
-    res = Localizer(mode="fast").localize(img, 25.0)
+    res = Localizer(CFG, mode="fast").localize(img, 25.0)
     assert res.detected and np.linalg.norm(res.tip_px - tip) < 5.0  # 0.4 mm
 
 
@@ -220,9 +230,52 @@ def test_tip_probability_peaks_at_the_end_of_the_run_despite_a_gap():
     assert end[79] > 0.9 and end[39] < 0.3
 
 
-def test_half_max_crossing_finds_a_blurred_step_end():
+def test_level_crossing_finds_a_blurred_step_end():
     u = np.arange(200, dtype=float)
     for true_end in (80.3, 121.7):
         profile = 20 + 180 * 0.5 * (1 - np.tanh((u - true_end) / 3.0))
-        est = half_max_crossing(profile, int(true_end) + 2, 20)
+        est = level_crossing(profile, int(true_end) + 2, 20)
         assert abs(est - true_end) < 0.3
+        # a lower level sits further out, where tanh falls to that fraction
+        est_low = level_crossing(profile, int(true_end) + 2, 20, level=0.25)
+        assert abs(est_low - (true_end + 3.0 * np.arctanh(0.5))) < 0.3
+
+
+def test_separable_zero_degree_gabor_equals_the_2d_kernel():
+    img = np.random.default_rng(14).random((70, 230)).astype(np.float32) * 255
+    cfg = LocalizerConfig()
+    ref = gabor_response(img, gabor_kernel(cfg, 0.0, PIXEL_MM))
+    np.testing.assert_allclose(gabor_response_0(img, cfg, PIXEL_MM), ref, atol=1e-3 * ref.max())
+
+
+def test_tip_probability_ignores_ends_before_first_col():
+    strip = np.zeros((21, 120), np.uint8)
+    strip[9:12, 5:30] = 1  # clutter near the entry
+    strip[9:12, 45:90] = 1  # the shaft
+    prob, _ = tip_probability(strip, np.full(120, 10.0), 3.0, 15)
+    assert np.unravel_index(np.argmax(prob), prob.shape)[1] == 89
+    strip[9:12, 45:90] = 0
+    strip[9:12, 60:62] = 1
+    prob, end = tip_probability(strip, np.full(120, 10.0), 3.0, 15, first_col=40)
+    assert end[:40].max() == 0.0 and np.unravel_index(np.argmax(prob), prob.shape)[1] >= 40
+
+
+@pytest.mark.parametrize("mode", ["faithful", "fast"])
+def test_wall_offset_moves_the_tip_from_the_echo_to_the_axis(mode):
+    angle, tip = 30.0, tip_for(30.0)
+    img = frame(np.random.default_rng(15), angle, tip)  # the echo line ends at ``tip``
+    off_mm = 0.4
+    base = Localizer(LocalizerConfig(wall_offset_mm=0.0), mode=mode).localize(img, angle)
+    moved = Localizer(LocalizerConfig(wall_offset_mm=off_mm), mode=mode).localize(img, angle)
+    assert base.detected and moved.detected
+    shift = (moved.tip_px - base.tip_px) * PIXEL_MM
+    d = np.array([np.cos(np.deg2rad(angle)), np.sin(np.deg2rad(angle))])
+    away = np.array([-d[1], d[0]])  # the normal pointing deeper (+y), away from the probe
+    assert away[1] > 0 and abs(shift @ away - off_mm) < 0.02 and abs(shift @ d) < 0.02
+
+
+def test_short_lines_are_rejected_by_min_length():
+    tip = tip_for(30.0)
+    img = frame(np.random.default_rng(16), 30.0, tip, length_px=40.0)  # 3.2 mm of needle
+    res = Localizer(LocalizerConfig(min_length_mm=5.0), mode="fast").localize(img, 30.0)
+    assert not res.detected and "min_length_mm" in res.reason
