@@ -33,7 +33,6 @@ emits NaN has failed, and silently clipping it would hide that.
 
 from __future__ import annotations
 
-from collections import deque
 from typing import Any
 
 import gymnasium as gym
@@ -84,7 +83,6 @@ class NeedleInsertEnv(gym.Env):
         self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
         self.observation_space = self._make_observation_space(base)
         self.episode: Episode | None = None
-        self._obs_queue: deque[dict[str, np.ndarray]] = deque()
         self._human = None
 
     def _config_for(self, medium: str | None) -> SimConfig:
@@ -128,8 +126,7 @@ class NeedleInsertEnv(gym.Env):
         if self.episode is not None:
             self.episode.close()
         self.episode = Episode(cfg, params, stage_seq)
-        first = self.episode.observe_frame()
-        self._obs_queue = deque([first] * (self.base_config.env.latency_frames + 1))
+        self.episode.observe_frame()
         return self._observe(), self._info()
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
@@ -138,8 +135,7 @@ class NeedleInsertEnv(gym.Env):
         a = self._check_action(action)
         ep = self.episode
         ep.apply_action(a)
-        self._obs_queue.append(ep.observe_frame())
-        self._obs_queue.popleft()
+        ep.observe_frame()
         reward, terms = self._reward()
         terminated = self._terminated()
         truncated = not terminated and ep.time_s >= self.base_config.env.time_limit_s - 1e-9
@@ -182,14 +178,10 @@ class NeedleInsertEnv(gym.Env):
         return float(np.clip(a[0], -1.0, 1.0))
 
     def _observe(self) -> Any:
-        # copies: with latency the same entry is returned on several steps, and users keep them
-        delayed = self._obs_queue[0]
+        assert self.episode is not None
+        seen = self.episode.observation()
         mode = self.base_config.env.obs_mode
-        if mode == "state":
-            return delayed["state"].copy()
-        if mode == "image":
-            return delayed["image"].copy()
-        return {"state": delayed["state"].copy(), "image": delayed["image"].copy()}
+        return seen if mode == "both" else seen[mode]
 
     def _reward(self) -> tuple[float, dict[str, float]]:
         ep, env = self.episode, self.base_config.env

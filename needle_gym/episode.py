@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -160,6 +161,7 @@ class Episode:
         self.progress_mm = 0.0
         self._last_distance = self._goal_distance()
         self.stage_ms: dict[str, float] = {}
+        self._seen: deque[dict[str, Any]] = deque()
         self.frame = None
         self.truth = None
         self.localization = None
@@ -234,8 +236,8 @@ class Episode:
         if self.failure is not None:
             self.success = False
 
-    def observe_frame(self) -> dict[str, np.ndarray]:
-        """Render, localize and track the current frame; return its observation entries."""
+    def observe_frame(self) -> None:
+        """Render, localize and track the current frame; queue what the image tells."""
         t0 = time.perf_counter()
         positions = self.embedding.positions(self.sim.tissue.u_mm)
         self.frame, self.truth = self.renderer.render(positions, self.sim.shaft())
@@ -248,34 +250,42 @@ class Episode:
         self.stage_ms.update(
             {"render": (t1 - t0) * 1e3, "localize": (t2 - t1) * 1e3, "track": (t3 - t2) * 1e3}
         )
-        self.frames_since = 0 if self.localization.detected else min(
-            MAX_FRAMES_SINCE, self.frames_since + 1
-        )
-        return {"state": self._state_vector(), "image": self.frame[:, :, None].copy()}
+        detected = self.localization.detected
+        self.frames_since = 0 if detected else min(MAX_FRAMES_SINCE, self.frames_since + 1)
+        self._seen.append({"vision": self._vision_entries(), "image": self.frame[:, :, None]})
+        while len(self._seen) > self.cfg.env.latency_frames + 1:
+            self._seen.popleft()
 
-    def _state_vector(self) -> np.ndarray:
+    def _vision_entries(self) -> list[float]:
+        """The observation entries that come from the image (they arrive with the latency)."""
         seen_target = self.true_target_mm + self.noise_rng.normal(
             0.0, self.cfg.env.target_noise_mm, 2
         )
         loc = self.localization
         angle = loc.angle_deg if loc.detected else self.params.insertion_angle_deg
+        return [
+            *self.estimate.position_mm,
+            *self.estimate.velocity_mm_s,
+            *seen_target,
+            float(loc.detected),
+            float(self.frames_since),
+            float(angle),
+        ]
+
+    def observation(self) -> dict[str, np.ndarray]:
+        """The state vector and the frame as the agent sees them now.
+
+        What comes from the image is ``latency_frames`` old (the oldest queued frame, the
+        first one repeated at the start); the encoder's depth and speed are current.
+        """
+        delayed = self._seen[0]
+        v = delayed["vision"]
         speed = 0.0 if self.state is None else float(self.state.speed_mm_s)
-        vec = np.array(
-            [
-                *self.estimate.position_mm,
-                *self.estimate.velocity_mm_s,
-                *seen_target,
-                self.depth_mm,
-                speed,
-                float(loc.detected),
-                float(self.frames_since),
-                float(angle),
-                float(self.phase == "retract"),
-            ],
-            dtype=np.float64,
-        )
+        encoder = [self.depth_mm, speed]
+        vec = np.array([*v[:6], *encoder, *v[6:], float(self.phase == "retract")])
         vec = np.nan_to_num(vec, nan=0.0, posinf=0.0, neginf=0.0)  # belt and braces
-        return np.clip(vec, OBS_LOW, OBS_HIGH).astype(np.float32)
+        state = np.clip(vec, OBS_LOW, OBS_HIGH).astype(np.float32)
+        return {"state": state, "image": delayed["image"].copy()}
 
     # ----------------------------------------------------------------------------- reporting
 
