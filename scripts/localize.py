@@ -6,6 +6,9 @@ Examples::
         --ground-truth ../shared/data/real-phantom-xgts/ground_truth.csv --out /tmp/ov --json
     python scripts/localize.py --video run.mp4 --mode faithful
 
+A video runs through the bin-packed pipeline (needle_gym.pipeline) and reports frames per second
+(``video.fps`` in the JSON).
+
 With ``--json`` the last stdout line is one JSON object: ``results`` (per frame: file, detected,
 tip_px, angle_deg, ms, and error_px with ground truth) and, with ``--ground-truth``,
 ``tip_error_px_median``, ``tip_error_px_p90``, ``detected`` and ``total``.
@@ -27,10 +30,9 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from needle_gym.config import LocalizerConfig  # noqa: E402
-from needle_gym.localizer import LocalizationResult, Localizer  # noqa: E402
+from needle_gym.config import LocalizerConfig
+from needle_gym.localizer import LocalizationResult, Localizer
+from needle_gym.pipeline import make_executor, pack_bins, time_steps
 
 IMAGE_EXT = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm"}
 
@@ -49,6 +51,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--tip-level", type=float, default=0.5,
                    help="tip where the axis profile falls to this fraction (0.5: symmetric "
                         "blur; the env's rendered frames are calibrated to 0.35)")
+    p.add_argument("--bins", type=int, default=4, help="pipeline bins for --video (default 4)")
     p.add_argument("--out", help="folder for overlay PNGs")
     p.add_argument("--ground-truth", help="CSV with columns image, tip_x_px, tip_y_px")
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
@@ -89,19 +92,61 @@ def read_image(path: Path) -> np.ndarray | None:
 def frames(args: argparse.Namespace) -> Iterator[tuple[str, np.ndarray | None]]:
     for path in collect_images(args.paths):
         yield path.name, read_image(path)
-    if args.video:
-        cap = cv2.VideoCapture(args.video)
-        if not cap.isOpened():
-            yield Path(args.video).name, None
-            return
+
+
+def video_frames(path: str) -> Iterator[tuple[str, np.ndarray]]:
+    """Frames of a video as grey uint8 (what the localizer reads), named file#index."""
+    cap = cv2.VideoCapture(path)
+    if not cap.isOpened():
+        _fail(f"cannot read video: {path}")
+    try:
         i = 0
         while True:
             ok, frame = cap.read()
             if not ok:
                 break
-            yield f"{Path(args.video).name}#{i:05d}", cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)
+            yield f"{Path(path).name}#{i:05d}", cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
             i += 1
+    finally:
         cap.release()
+
+
+def run_video(args: argparse.Namespace, loc: Localizer) -> tuple[list[dict], dict]:
+    """A video through the bin-packed pipeline (issue 5): results in order, frames per second.
+
+    The steps are timed on the first frames, packed into ``--bins`` bins, and the stream runs
+    through the faster executor by default; the reported ms is the frame's latency.
+    """
+    named = list(video_frames(args.video))
+    if not named:
+        _fail(f"no frames in video: {args.video}")
+    names, imgs = zip(*named, strict=True)
+    start_kwargs = {"reference_angle_deg": args.angle}
+    sample = imgs[:: max(1, len(imgs) // 8)]  # spread over the video: the needle moves in it
+    timings = time_steps(loc, sample, start_kwargs=start_kwargs)
+    bins = pack_bins([t.mean_ms for t in timings], args.bins)
+    rows = []
+    t0 = time.perf_counter()
+    with make_executor(loc, bins) as executor:
+        stream = executor.process(imgs, start_kwargs=start_kwargs)
+        for out in tqdm(stream, total=len(imgs), desc="video", file=sys.stderr):
+            rows.append(result_row(names[out.index], out.result, out.latency_s * 1e3))
+    elapsed = time.perf_counter() - t0
+    stats = {"fps": round(len(imgs) / elapsed, 2), "bins": bins, "frames": len(imgs)}
+    print(f"{len(imgs)} frames in {elapsed:.2f} s through {len(bins)} bins: "
+          f"{stats['fps']:.1f} frames/s", file=sys.stderr)
+    return rows, stats
+
+
+def result_row(name: str, res: LocalizationResult, ms: float) -> dict:
+    row: dict = {"file": name, "detected": bool(res.detected), "tip_px": None, "angle_deg": None,
+                 "ms": round(ms, 3)}
+    if res.detected:
+        row["tip_px"] = [round(float(v), 2) for v in res.tip_px]
+        row["angle_deg"] = round(float(res.angle_deg), 3)
+    else:
+        row["reason"] = res.reason
+    return row
 
 
 def read_ground_truth(path: str) -> dict[str, np.ndarray]:
@@ -164,6 +209,8 @@ def run(args: argparse.Namespace) -> dict:
         _fail("give image files, folders, or --video FILE")
     if args.video and not Path(args.video).exists():
         _fail(f"no such video: {args.video}")
+    if args.bins < 1:
+        _fail(f"--bins must be at least 1, got {args.bins}")
     collect_images(args.paths)  # missing paths fail before any work
     truth = read_ground_truth(args.ground_truth) if args.ground_truth else None
     out_dir = Path(args.out) if args.out else None
@@ -178,27 +225,24 @@ def run(args: argparse.Namespace) -> dict:
     loc = Localizer(cfg, pixel_mm=args.pixel_mm)
     results = []
     for name, img in tqdm(list(frames(args)), desc="localize", file=sys.stderr):
-        row: dict = {"file": name, "detected": False, "tip_px": None, "angle_deg": None}
         if img is None:
-            row.update(ms=0.0, error="unreadable file")
-            results.append(row)
+            results.append({"file": name, "detected": False, "tip_px": None, "angle_deg": None,
+                            "ms": 0.0, "error": "unreadable file"})
             continue
         t0 = time.perf_counter()
         res = loc.localize(img, args.angle)
-        row["ms"] = round((time.perf_counter() - t0) * 1e3, 3)
-        row["detected"] = res.detected
-        if res.detected:
-            row["tip_px"] = [round(float(v), 2) for v in res.tip_px]
-            row["angle_deg"] = round(float(res.angle_deg), 3)
-        else:
-            row["reason"] = res.reason
+        row = result_row(name, res, (time.perf_counter() - t0) * 1e3)
         gt = truth.get(name) if truth else None
         if gt is not None and res.detected:
             row["error_px"] = round(float(np.linalg.norm(res.tip_px - gt)), 2)
         if out_dir:
             write_png(out_dir / f"{Path(name).stem}_overlay.png", draw_overlay(img, res, gt))
         results.append(row)
-    summary: dict = {"mode": args.mode, "angle": args.angle, "results": results}
+    summary: dict = {"mode": args.mode, "angle": args.angle}
+    if args.video:
+        video_rows, summary["video"] = run_video(args, loc)
+        results += video_rows
+    summary["results"] = results
     if truth is not None:
         scored = [r for r in results if r["file"] in truth]
         errs = np.array([r["error_px"] for r in scored if "error_px" in r])
