@@ -21,7 +21,7 @@ test: lint
 	$(PY) -m pytest
 
 run: venv
-	$(PY) scripts/simulate_insertion.py
+	$(PY) scripts/benchmark.py
 
 clean:
 	rm -rf .venv runs .pytest_cache .ruff_cache
