@@ -34,6 +34,7 @@ needle:
   length_mm: 100.0
   carriage_mass_kg: 0.5
   axis_friction_n: 0.1
+  axis_damping_n_s_per_mm: 0.1  # viscous drive losses: what makes force control well damped
   max_speed_mm_s: 10.0
   max_accel_mm_s2: 100.0
   max_force_n: 5.0
@@ -107,7 +108,9 @@ localizer:
   fast_scale: 2                 # fast mode: stage 1 at 1/2 resolution
   fast_gabor_ksize_mm: 2.0       # fast mode: stage-1 kernel 13 px at 1/2 scale (cheaper)
   fast_median_ksize_px: 5       # fast mode: 5x5 median (OpenCV's fast path; 7x7 is ~15x slower)
-  prior_window_mm: 3.0          # fast mode: search near the previous estimate first
+  fast_ransac_iterations_n: 64  # fast mode: RANSAC hypotheses (pairs far apart)
+  fast_ransac_max_points_n: 800 # fast mode: stage-1 pixels, evenly subsampled
+  prior_window_mm: 3.0          # fast mode with a prior: stage 1 only near its axis
   wall_offset_mm: 0.359         # the echo is the front wall: tip = echo + d/2 away from the probe
 
 tracker:

@@ -90,6 +90,9 @@ class NeedleConfig:
     length_mm: float = bounded(100.0, 5.0, 500.0)
     carriage_mass_kg: float = bounded(0.5, 0.001, 100.0)
     axis_friction_n: float = bounded(0.1, 0.0, 100.0, doc="Coulomb friction of the robot axis")
+    axis_damping_n_s_per_mm: float = bounded(
+        0.1, 0.0, 100.0, doc="viscous losses of the axis drive (motor and screw), per mm/s"
+    )
     max_speed_mm_s: float = bounded(10.0, 0.01, 1000.0)
     max_accel_mm_s2: float = bounded(100.0, 0.01, 1e5)
     max_force_n: float = bounded(5.0, 0.01, 1000.0)
@@ -201,7 +204,15 @@ class LocalizerConfig:
     fast_median_ksize_px: int = bounded(
         5, 3, 15, doc="fast mode: median size (odd; 5x5 has OpenCV's fast path, 7x7 does not)"
     )
-    prior_window_mm: float = bounded(3.0, 0.1, 100.0, doc="fast mode: search near the prior")
+    fast_ransac_iterations_n: int = bounded(
+        64, 8, 10000, doc="fast mode: RANSAC hypotheses (pairs >= min_length_mm / 2 apart)"
+    )
+    fast_ransac_max_points_n: int = bounded(
+        800, 50, 1000000, doc="fast mode: evenly subsampled above this"
+    )
+    prior_window_mm: float = bounded(
+        3.0, 0.1, 100.0, doc="fast mode with a prior: stage 1 only this far from its axis"
+    )
     wall_offset_mm: float = bounded(
         0.359, 0.0, 10.0, doc="echo at the front wall: tip moved this far away from the probe "
         "(needle diameter / 2; 0.359 for 22 G)"

@@ -160,6 +160,7 @@ class _Resistance:
     axis_n: float  # robot axis Coulomb capacity
     shaft_n: float  # shaft Coulomb capacity
     cut_n: float  # cutting capacity (forward only, at the crack front)
+    axis_damping_n_s_mm: float = 0.0  # implicit viscous damping of the robot axis
 
     @property
     def forward_n(self) -> float:
@@ -188,7 +189,7 @@ def _solve_free(
     ``[-backward, +forward]`` (``R = +forward`` if ``v1 > 0``, ``-backward`` if ``v1 < 0``).
     """
     m_h = m_kg * 1e-3 / h_s  # N per (mm/s): kg/s * mm/s = 1e-3 N
-    denom = m_h + law.k_n_mm * h_s + law.drag_n_s_mm
+    denom = m_h + law.k_n_mm * h_s + law.drag_n_s_mm + law.axis_damping_n_s_mm
     p = m_h * v0 + drive_n - law.k_n_mm * x0
     if p > law.forward_n:
         return (p - law.forward_n) / denom, law.forward_n
@@ -369,14 +370,17 @@ class InsertionSim:
     def _law(self, x_mm: float) -> _Resistance:
         n = self.ncfg
         inserted = max(x_mm, 0.0)
+        b = n.axis_damping_n_s_per_mm
         if self.tissue.is_fluid:
-            return _Resistance(0.0, n.fluid_drag_n_s_per_mm2 * inserted, n.axis_friction_n, 0, 0)
+            drag = n.fluid_drag_n_s_per_mm2 * inserted
+            return _Resistance(0.0, drag, n.axis_friction_n, 0.0, 0.0, b)
         if not self.punctured:
             k = n.surface_stiffness_n_mm if x_mm > 0.0 else 0.0
-            return _Resistance(k, 0.0, n.axis_friction_n, 0.0, 0.0)
+            return _Resistance(k, 0.0, n.axis_friction_n, 0.0, 0.0, b)
         at_front = x_mm >= self.front_mm - 1e-9 and x_mm >= 0.0
         cut = n.cutting_force_n if at_front else 0.0
-        return _Resistance(0.0, 0.0, n.axis_friction_n, n.friction_n_per_mm * inserted, cut)
+        shaft = n.friction_n_per_mm * inserted
+        return _Resistance(0.0, 0.0, n.axis_friction_n, shaft, cut, b)
 
     def _substep(self, mode: str, command: float, imp: _Impulse) -> bool:
         """One sub-step; returns True if the motor force or the speed saturated."""
@@ -388,6 +392,7 @@ class InsertionSim:
             v1, motor, coulomb, limited = self._solve(mode, command, x0, v0, law)
         x1 = x0 + self.h_s * v1
         axis, shaft, cut = law.split(coulomb)
+        axis += law.axis_damping_n_s_mm * v1  # the axis' own losses, not felt at the hub
         imp.add(self.h_s, law.k_n_mm * x1, shaft, cut, law.drag_n_s_mm * v1, motor, axis)
         self._advance(v1, v0)
         self._x_mm, self._v_mm_s = x1, v1
@@ -421,7 +426,8 @@ class InsertionSim:
         """Motor force that gives velocity v1; if beyond ``max_force_n``, saturate and re-solve."""
         n, h = self.ncfg, self.h_s
         m_h = n.carriage_mass_kg * 1e-3 / h  # N per mm/s: kg/s * mm/s = 1e-3 N
-        rest = m_h * (v1 - v0) + law.k_n_mm * (x0 + h * v1) + law.drag_n_s_mm * v1
+        viscous = (law.drag_n_s_mm + law.axis_damping_n_s_mm) * v1
+        rest = m_h * (v1 - v0) + law.k_n_mm * (x0 + h * v1) + viscous
         coulomb = _coulomb_for(v1, rest, law)
         motor = rest + coulomb
         if abs(motor) <= n.max_force_n * (1.0 + 1e-12):

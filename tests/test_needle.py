@@ -85,8 +85,9 @@ def test_force_mode_below_puncture_rests_on_the_surface_spring():
         s = sim.step(force, "force")
     lo = (force - n.axis_friction_n) / n.surface_stiffness_n_mm
     hi = (force + n.axis_friction_n) / n.surface_stiffness_n_mm
-    assert not s.punctured and s.speed_mm_s == 0.0
-    assert lo - 1e-9 <= s.depth_mm <= hi + 1e-9  # the Coulomb band of static equilibria
+    # the axis' viscous damping makes the approach to the band's edge asymptotic
+    assert not s.punctured and abs(s.speed_mm_s) < 1e-6
+    assert lo - 1e-6 <= s.depth_mm <= hi + 1e-9  # the Coulomb band of static equilibria
     assert s.forces.stiffness_n == pytest.approx(n.surface_stiffness_n_mm * s.depth_mm)
     assert s.forces.motor_n == pytest.approx(force)
 
@@ -136,11 +137,30 @@ def test_velocity_mode_follows_the_analytic_ramp():
     assert s.speed_mm_s == pytest.approx(-v_cmd)
 
 
+def test_force_mode_with_axis_damping_reaches_the_terminal_speed():
+    # m dv/dt = F - friction - b v, integrated by backward Euler on each sub-step:
+    # v_n = v_inf (1 - r^n) with r = 1 / (1 + h b / m), v_inf = (F - friction) / b
+    over = {"fluid_drag_n_s_per_mm2": 0.0, "max_speed_mm_s": 1000.0, "axis_damping_n_s_per_mm": 0.2}
+    sim = _sim("water", needle=over)
+    n, h = sim.ncfg, sim.h_s
+    force = 1.0
+    v_inf = (force - n.axis_friction_n) / n.axis_damping_n_s_per_mm
+    r = 1.0 / (1.0 + h * n.axis_damping_n_s_per_mm / (n.carriage_mass_kg * 1e-3))
+    substeps = round(sim.cfg.dt_s / h)
+    for k in range(1, 6):
+        s = sim.step(force, "force")
+        assert s.speed_mm_s == pytest.approx(v_inf * (1 - r ** (k * substeps)), rel=1e-9)
+    assert s.speed_mm_s == pytest.approx(v_inf, rel=1e-3)
+    # the drive's losses are the axis' own, not a force at the needle hub
+    assert s.forces.applied_n == pytest.approx(0.0, abs=1e-12)
+
+
 def test_force_mode_on_a_free_axis_in_water_is_f_over_m():
     over = {
         "carriage_mass_kg": 5.0,
         "max_speed_mm_s": 1000.0,
         "fluid_drag_n_s_per_mm2": 0.0,
+        "axis_damping_n_s_per_mm": 0.0,
         "retract_limit_mm": 50.0,
     }
     for force in (0.6, -0.6):
