@@ -67,9 +67,18 @@ class EpisodeLog:
 
 
 def make_agent(name: str, control_mode: str) -> Any:
+    """``pd`` or ``sb3:PATH.zip`` (a policy saved by scripts/train.py)."""
     if name == "pd":
         return PDAgent.from_config(control_mode)
-    raise ValueError(f"--agent {name!r}: only 'pd' is available")
+    if name.startswith("sb3:"):
+        from agents.sb3 import load
+
+        model, meta = load(name[4:])
+        trained_mode = meta["env"].get("control_mode", "velocity")
+        if trained_mode != control_mode:
+            raise ValueError(f"{name} was trained with control_mode={trained_mode!r}")
+        return model
+    raise ValueError(f"--agent {name!r}: expected 'pd' or 'sb3:PATH.zip'")
 
 
 def run_episode(env: gym.Env, agent: Any, seed: int, record: bool = False) -> EpisodeLog:
@@ -257,7 +266,7 @@ def speed(args: argparse.Namespace) -> dict[str, Any]:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--agent", default="pd")
+    p.add_argument("--agent", default="pd", help="pd, or sb3:PATH.zip from scripts/train.py")
     p.add_argument("--control-mode", choices=("velocity", "force"), default="velocity")
     p.add_argument("--episodes", type=int, default=8, help="episodes per medium")
     p.add_argument("--media", nargs="+", choices=MEDIA, default=list(MEDIA))
