@@ -242,7 +242,10 @@ class Episode:
         positions = self.embedding.positions(self.sim.tissue.u_mm)
         self.frame, self.truth = self.renderer.render(positions, self.sim.shaft())
         t1 = time.perf_counter()
-        self.localization = self.localizer.localize(self.frame)
+        # the previous detection narrows the fast mode's search (it falls back to the full frame)
+        last = self.localization
+        prior = last if last is not None and last.detected else None
+        self.localization = self.localizer.localize(self.frame, prior=prior)
         t2 = time.perf_counter()
         measured = self.localization.tip_mm if self.localization.detected else None
         self.estimate = self.tracker.step(measured)
