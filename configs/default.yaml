@@ -110,6 +110,7 @@ localizer:
   fast_median_ksize_px: 5       # fast mode: 5x5 median (OpenCV's fast path; 7x7 is ~15x slower)
   fast_ransac_iterations_n: 64  # fast mode: RANSAC hypotheses (pairs far apart)
   fast_ransac_max_points_n: 800 # fast mode: stage-1 pixels, evenly subsampled
+  fast_ransac_preselect_n: 8    # fast mode: best hypotheses on a subsample, rescored on all
   prior_window_mm: 3.0          # fast mode with a prior: stage 1 only near its axis
   wall_offset_mm: 0.359         # the echo is the front wall: tip = echo + d/2 away from the probe
 

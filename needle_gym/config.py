@@ -210,6 +210,9 @@ class LocalizerConfig:
     fast_ransac_max_points_n: int = bounded(
         800, 50, 1000000, doc="fast mode: evenly subsampled above this"
     )
+    fast_ransac_preselect_n: int = bounded(
+        8, 0, 10000, doc="fast mode: hypotheses scored on all points (0: all of them)"
+    )
     prior_window_mm: float = bounded(
         3.0, 0.1, 100.0, doc="fast mode with a prior: stage 1 only this far from its axis"
     )

@@ -8,7 +8,11 @@ reference, as the robot's planned angle in the paper.
 
 With ``--json`` the last stdout line is one JSON object: ``by_medium`` (fast mode),
 ``faithful_by_medium``, ``misaligned`` (fast) and ``faithful_misaligned``, ``ms_per_frame_fast``,
-``ms_per_frame_faithful`` and ``fast_speedup``.
+``ms_per_frame_faithful`` and ``fast_speedup``; and ``prior_path``: the fast mode along seeded
+insertions (the needle advancing frame by frame in the same tissue), each frame given the
+previous frame's result as its ``prior``, as the environment does: accuracy, the fraction of
+frames whose stage 1 ran in the prior's band, and the ms per frame with and without the prior on
+the same frames.
 """
 
 from __future__ import annotations
@@ -124,6 +128,39 @@ def evaluate(n: int, seed: int, dump: list | None = None) -> dict:
     return out
 
 
+def evaluate_prior_path(n_seq: int, steps_n: int, seed: int) -> dict:
+    """Fast mode along ``n_seq`` seeded insertions of ``steps_n`` frames, with and without prior."""
+    cv2.setNumThreads(1)
+    rows, ms = [], {"prior": [], "no_prior": []}
+    banded = 0
+    for k in tqdm(range(n_seq), desc="prior path", file=sys.stderr):
+        base = {**make_case(5 * k, seed + 1), "kind": "in_plane"}
+        loc, prior = Localizer(mode="fast", pixel_mm=0.08), None
+        for depth in np.linspace(12.0, 36.0, steps_n):
+            case = {**base, "insert_mm": float(depth)}
+            img, truth, pixel_mm = render_case(case)
+            t0 = time.perf_counter()
+            loc.localize(img, case["angle_deg"])
+            t1 = time.perf_counter()
+            state = loc.start(img, case["angle_deg"], prior)
+            for _, step in loc.steps():
+                step(state)
+            res = loc.finish(state)
+            t2 = time.perf_counter()
+            ms["no_prior"].append((t1 - t0) * 1e3)
+            ms["prior"].append((t2 - t1) * 1e3)
+            banded += bool(state.band)
+            rows.append({**case, "detected": res.detected, "tip_px": res.tip_px,
+                         "angle": res.angle_deg, "ref": case["angle_deg"],
+                         "truth_px": truth.visible_tip_px})
+            prior = res if res.detected else None
+    out = stats(rows, 0.08)
+    out["band_rate"] = round(banded / max(1, len(rows)), 4)
+    out["ms_per_frame_fast_prior"] = round(float(np.mean(ms["prior"])), 3)
+    out["ms_per_frame_fast_no_prior"] = round(float(np.mean(ms["no_prior"])), 3)
+    return out
+
+
 def _dump_row(mode: str, r: dict, pixel_mm: float) -> dict:
     """One frame's result as plain JSON (tip error in mm when both tips exist)."""
     err = None
@@ -159,6 +196,12 @@ def print_table(out: dict) -> None:
             print(f"{mode:<9} {name:<14} {s['frames']:>4} {vals}")
     print(f"ms/frame faithful {out['ms_per_frame_faithful']}, fast {out['ms_per_frame_fast']}, "
           f"speedup {out['fast_speedup']}")
+    pp = out.get("prior_path")
+    if pp:
+        print(f"prior path ({pp['frames']} frames in sequence): detection {pp['detection_rate']}, "
+              f"tip RMS {pp['tip_rmse_mm']} mm, median {pp['tip_median_mm']} mm, angle MAE "
+              f"{pp['angle_mae_deg']}, band {pp['band_rate']}; ms/frame fast with prior "
+              f"{pp['ms_per_frame_fast_prior']}, without {pp['ms_per_frame_fast_no_prior']}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -166,12 +209,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--n", type=int, default=300, help="number of frames")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    p.add_argument("--sequences", type=int, default=10,
+                   help="insertions for the prior-path evaluation (0: skip it)")
+    p.add_argument("--sequence-frames", type=int, default=10, help="frames per insertion")
     p.add_argument("--dump", help="write every frame's result (both modes) to this JSON file")
     args = p.parse_args(argv)
     if args.n < 1:
         p.error("--n must be at least 1")
     rows: list[dict] | None = [] if args.dump else None
     out = evaluate(args.n, args.seed, rows)
+    if args.sequences > 0:
+        out["prior_path"] = evaluate_prior_path(args.sequences, max(2, args.sequence_frames),
+                                                args.seed)
     if args.dump:
         write_json_atomic(args.dump, rows)
     print_table(out)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -15,6 +16,7 @@ from needle_gym.localizer import (
     gabor_kernel,
     gabor_response,
     gabor_response_0,
+    gabor_response_direct,
     kapur_threshold,
     level_crossing,
     otsu_threshold,
@@ -279,3 +281,88 @@ def test_short_lines_are_rejected_by_min_length():
     img = frame(np.random.default_rng(16), 30.0, tip, length_px=40.0)  # 3.2 mm of needle
     res = Localizer(LocalizerConfig(min_length_mm=5.0), mode="fast").localize(img, 30.0)
     assert not res.detected and "min_length_mm" in res.reason
+
+
+# ----------------------------------------------------------------------------- the prior path
+
+
+def _run_state(loc, img, ref, prior):
+    st = loc.start(img, ref, prior)
+    for _, step in loc.steps():
+        step(st)
+    return st
+
+
+def test_prior_band_follows_an_insertion_frame_by_frame():
+    angle, loc = 32.0, Localizer(CFG, mode="fast")
+    d = np.array([np.cos(np.deg2rad(angle)), np.sin(np.deg2rad(angle))])
+    entry = np.array([60.0, 40.0])
+    prior = None
+    for k, depth in enumerate((200.0, 230.0, 260.0, 290.0)):  # the needle advances
+        tip = entry + depth * d
+        img = frame(np.random.default_rng(300 + k), angle, tip, length_px=depth)
+        st = _run_state(loc, img, angle, prior)
+        res = loc.finish(st)
+        assert res.detected, res.reason
+        assert st.band == (prior is not None)  # stage 1 ran only in the prior's band
+        assert np.linalg.norm(res.tip_px - tip) < 5.0  # 0.4 mm
+        assert abs(res.angle_deg - angle) < 1.0
+        if prior is not None:  # the same answer as the full-frame search
+            full = loc.localize(img, angle)
+            assert np.linalg.norm(res.tip_px - full.tip_px) < 2.0
+        prior = res
+
+
+def test_a_wrong_prior_falls_back_to_the_full_frame():
+    loc = Localizer(CFG, mode="fast")
+    angle, tip = 30.0, tip_for(30.0)
+    img = frame(np.random.default_rng(21), angle, tip)
+    good = loc.localize(img, angle)
+    # the same angle, the axis 8 mm to the side: the band holds no needle
+    shifted = replace(good, axis_point_px=good.axis_point_px + 100.0 * np.array([-0.5, 0.866]))
+    # another needle's axis entirely (the reference disagrees): no band at all
+    other = loc.localize(frame(np.random.default_rng(22), 150.0, tip_for(150.0)), 150.0)
+    for wrong, banded in ((shifted, False), (other, False)):
+        st = _run_state(loc, img, angle, wrong)
+        res = loc.finish(st)
+        assert res.detected, res.reason
+        assert st.band is banded and np.linalg.norm(res.tip_px - tip) < 5.0  # 0.4 mm
+    # without a reference the wrong prior's angle is outside the search window: still no crash
+    res = loc.localize(img, None, prior=other)
+    assert not res.detected or np.linalg.norm(res.tip_px - tip) < 5.0
+    # a needle-free frame stays needle-free whatever the prior
+    empty = frame(np.random.default_rng(23), angle, None, needle=False)
+    assert not loc.localize(empty, angle, prior=good).detected
+
+
+def test_prior_path_threaded_equals_sequential():
+    loc = Localizer(CFG, mode="fast")
+    angles = (25.0, 140.0, 165.0)
+    frames = [frame(np.random.default_rng(40 + i), a, tip_for(a)) for i, a in enumerate(angles)]
+    priors = [loc.localize(f, a) for f, a in zip(frames, angles, strict=True)]
+    nxt = [frame(np.random.default_rng(50 + i), a, tip_for(a)) for i, a in enumerate(angles)]
+    expected = [loc.localize(f, a, prior=p) for f, a, p in zip(nxt, angles, priors, strict=True)]
+    states = [loc.start(f, a, p) for f, a, p in zip(nxt, angles, priors, strict=True)]
+
+    def run(st):
+        for _, step in loc.steps():
+            step(st)
+
+    threads = [threading.Thread(target=run, args=(st,)) for st in states]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for st, exp in zip(states, expected, strict=True):
+        got = loc.finish(st)
+        assert st.band and got.detected
+        np.testing.assert_array_equal(got.tip_px, exp.tip_px)
+        assert got.angle_deg == exp.angle_deg
+
+
+def test_direct_gabor_equals_the_dft_convolution():
+    img = np.random.default_rng(24).random((90, 130)).astype(np.float32) * 255
+    for angle in (0.0, 33.0, 160.0):
+        ker = gabor_kernel(LocalizerConfig(), angle, 0.16, 2.0)  # 13x13: OpenCV's DFT path
+        ref = gabor_response(img, ker)
+        np.testing.assert_allclose(gabor_response_direct(img, ker), ref, atol=1e-4 * ref.max())
