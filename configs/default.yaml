@@ -120,6 +120,9 @@ tracker:
   measurement_std_mm: 0.5
   initial_velocity_std_mm_s: 10.0
   max_rejections_n: 5
+  robot_velocity_input: true    # predict with the encoder's speed along the axis (env only)
+  input_position_std_mm: 0.05
+  input_velocity_std_mm_s: 1.0
 
 env:
   control_mode: velocity        # velocity (mm/s) | force (N) along the insertion axis

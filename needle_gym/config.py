@@ -235,6 +235,13 @@ class TrackerConfig:
     max_rejections_n: int = bounded(
         5, 1, 100000, doc="consecutive gated measurements after which the track restarts there"
     )
+    robot_velocity_input: bool = True  # the env feeds the encoder speed as a known input
+    input_position_std_mm: float = bounded(
+        0.05, 1e-6, 100.0, doc="Q with a velocity input: per-frame position noise"
+    )
+    input_velocity_std_mm_s: float = bounded(
+        1.0, 1e-6, 1e4, doc="Q with a velocity input: velocity noise"
+    )
 
 
 @dataclass(frozen=True)

@@ -248,7 +248,7 @@ class Episode:
         self.localization = self.localizer.localize(self.frame, prior=prior)
         t2 = time.perf_counter()
         measured = self.localization.tip_mm if self.localization.detected else None
-        self.estimate = self.tracker.step(measured)
+        self.estimate = self.tracker.step(measured, self._velocity_input())
         t3 = time.perf_counter()
         self.stage_ms.update(
             {"render": (t1 - t0) * 1e3, "localize": (t2 - t1) * 1e3, "track": (t3 - t2) * 1e3}
@@ -258,6 +258,13 @@ class Episode:
         self._seen.append({"vision": self._vision_entries(), "image": self.frame[:, :, None]})
         while len(self._seen) > self.cfg.env.latency_frames + 1:
             self._seen.popleft()
+
+    def _velocity_input(self) -> np.ndarray | None:
+        """The robot's own tip velocity: encoder speed along the planned axis (rigid needle)."""
+        if not self.cfg.tracker.robot_velocity_input:
+            return None
+        speed = 0.0 if self.state is None else float(self.state.speed_mm_s)
+        return speed * self.axis
 
     def _vision_entries(self) -> list[float]:
         """The observation entries that come from the image (they arrive with the latency)."""
@@ -316,6 +323,8 @@ class Episode:
             "misaligned": bool(self.truth.misaligned),
             "forces_n": forces,
             "depth_mm": self.depth_mm,
+            "speed_mm_s": 0.0 if s is None else float(s.speed_mm_s),
+            "velocity_input_mm_s": self._velocity_input(),
             "phase": self.phase,
             "is_success": bool(self.success),
             "failure": self.failure,

@@ -7,6 +7,14 @@ Every step predicts; a measurement updates unless its squared Mahalanobis distan
 chi-square gate (the jump to the plane-crossing point during a misalignment is such an outlier).
 After ``max_rejections_n`` consecutive gated measurements the track restarts at the measurement,
 so that a real change (e.g. a re-inserted needle) is not rejected for ever.
+
+A known velocity input (an addition to the paper): a robot knows how fast it drives the needle.
+``step(z, velocity_input_mm_s=u)`` predicts with ``x' = F_u x + B u``: the tip moves by ``u dt``
+and the velocity state becomes ``u`` (``F_u`` keeps the position, drops the velocity;
+``B = [dt I; I]``), with ``Q_u`` covering only what the input does not explain (tissue motion,
+encoder error). Without it, missed frames are bridged by the estimated velocity, which is
+stale when the needle starts, stops or is not yet visible (the first millimetres of an
+insertion, shorter than the localizer's minimum line length).
 """
 
 from __future__ import annotations
@@ -52,6 +60,12 @@ class KalmanTracker:
                                       block_size=2, order_by_dim=False)
         kf.R = np.eye(2) * self.cfg.measurement_std_mm**2
         self.kf = kf
+        eye, zero = np.eye(2), np.zeros((2, 2))
+        self._f_input = np.block([[eye, zero], [zero, zero]])
+        self._b_input = np.vstack([dt * eye, eye])
+        self._q_input = np.diag(
+            [self.cfg.input_position_std_mm**2] * 2 + [self.cfg.input_velocity_std_mm_s**2] * 2
+        )
         self.rejected_count = 0
         self._consecutive_rejections = 0
         self._initialized = False
@@ -89,17 +103,36 @@ class KalmanTracker:
         s = self.kf.H @ self.kf.P @ self.kf.H.T + self.kf.R
         return float(y @ np.linalg.solve(s, y))
 
-    def step(self, measurement_mm: np.ndarray | None) -> TrackerEstimate:
-        """Predict one dt, then update with the measurement (None: a missed detection)."""
+    def _predict(self, velocity_input_mm_s: np.ndarray | None) -> None:
+        if velocity_input_mm_s is None:
+            self.kf.predict()
+            return
+        u = np.asarray(velocity_input_mm_s, dtype=float).reshape(-1)
+        if u.shape != (2,) or not np.all(np.isfinite(u)):
+            raise ValueError(f"velocity_input_mm_s={velocity_input_mm_s!r}: expected 2 numbers")
+        self.kf.predict(u=u, B=self._b_input, F=self._f_input, Q=self._q_input)
+
+    def step(
+        self,
+        measurement_mm: np.ndarray | None,
+        velocity_input_mm_s: np.ndarray | None = None,
+    ) -> TrackerEstimate:
+        """Predict one dt, then update with the measurement (None: a missed detection).
+
+        Args:
+            measurement_mm: the localizer's tip (x, y) in mm, or None when not detected.
+            velocity_input_mm_s: a known tip velocity (x, y) in mm/s over this frame, e.g. the
+                robot's encoder speed along the insertion axis; None: constant velocity.
+        """
         if measurement_mm is None:
             if self._initialized:
-                self.kf.predict()
+                self._predict(velocity_input_mm_s)
             return self._estimate(False, False, None)
         z = self._check(measurement_mm)
         if not self._initialized:
             self._start(z)
             return self._estimate(True, False, 0.0)
-        self.kf.predict()
+        self._predict(velocity_input_mm_s)
         d2 = self.mahalanobis2(z)
         if d2 > self.cfg.gate_chi2:
             self.rejected_count += 1

@@ -45,13 +45,16 @@ def record_run(medium: str, seed: int) -> dict[str, np.ndarray]:
     env = NeedleInsertEnv(task="insert_retract", medium=medium)
     agent = PDAgent.from_config("velocity")
     obs, info = env.reset(seed=seed)
-    measured, truth, misaligned = [], [], []
+    measured, truth, misaligned, inputs = [], [], [], []
+    axis = np.array([np.cos(np.deg2rad(info["params"]["insertion_angle_deg"])),
+                     np.sin(np.deg2rad(info["params"]["insertion_angle_deg"]))])  # fmt: skip
 
     def log(i: dict[str, Any]) -> None:
         loc = i["localizer"]
         measured.append(loc["tip_mm"] if loc["detected"] else np.full(2, np.nan))
         truth.append(i["true_tip_mm"])
         misaligned.append(i["misaligned"])
+        inputs.append(i["speed_mm_s"] * axis)  # the encoder's tip velocity
 
     log(info)
     done = False
@@ -64,18 +67,25 @@ def record_run(medium: str, seed: int) -> dict[str, np.ndarray]:
         "measured": np.array(measured, dtype=float),
         "truth": np.array(truth, dtype=float),
         "misaligned": np.array(misaligned, dtype=bool),
+        "velocity_input": np.array(inputs, dtype=float),
         "success": bool(info["is_success"]),
         "dt_s": env.base_config.dt_s,
     }
 
 
 def replay(run: dict[str, np.ndarray], cfg: TrackerConfig) -> np.ndarray:
-    """Per-frame Kalman error (mm) of one recorded run under a tracker config."""
+    """Per-frame Kalman error (mm) of one recorded run under a tracker config.
+
+    With ``cfg.robot_velocity_input`` the encoder's velocity is the known input, as in the env;
+    without it, the paper's constant-velocity model.
+    """
     tracker = KalmanTracker(cfg, run["dt_s"])
     tracker.reset(initial_mm=run["truth"][0])  # the robot knows its entry point
     errors = np.empty(len(run["truth"]))
-    for k, (z, true) in enumerate(zip(run["measured"], run["truth"], strict=True)):
-        est = tracker.step(None if np.isnan(z[0]) else z)
+    rows = zip(run["measured"], run["truth"], run["velocity_input"], strict=True)
+    for k, (z, true, u) in enumerate(rows):
+        u = u if cfg.robot_velocity_input else None
+        est = tracker.step(None if np.isnan(z[0]) else z, velocity_input_mm_s=u)
         errors[k] = np.linalg.norm(np.asarray(est.position_mm) - true)
     return errors
 
@@ -89,8 +99,11 @@ def study(runs: list[dict], base: TrackerConfig) -> dict[str, Any]:
     per_run: dict[tuple[int, int], list[float]] = {}
     cells = [(i, j) for i in range(len(ACCEL_GRID)) for j in range(len(STD_GRID))]
     for i, j in tqdm(cells, desc="Q/R grid", file=sys.stderr):
-        cfg = dataclasses.replace(
-            base, process_accel_mm_s2=ACCEL_GRID[i], measurement_std_mm=STD_GRID[j]
+        cfg = dataclasses.replace(  # the paper's model: constant velocity, tuned Q and R
+            base,
+            process_accel_mm_s2=ACCEL_GRID[i],
+            measurement_std_mm=STD_GRID[j],
+            robot_velocity_input=False,
         )
         errs = [replay(r, cfg) for r in runs]
         grid[i, j] = rms(np.concatenate(errs))
@@ -109,7 +122,8 @@ def study(runs: list[dict], base: TrackerConfig) -> dict[str, Any]:
         "best_rmse_mm": float(grid[bi, bj]),
         "best_run_rmse_min_mm": float(min(best_runs)),
         "best_run_rmse_max_mm": float(max(best_runs)),
-        "default_rmse_mm": rms(np.concatenate([replay(r, base) for r in runs])),
+        "env_tracker_rmse_mm": rms(np.concatenate([replay(r, base) for r in runs])),
+        "env_tracker_uses_robot_velocity": bool(base.robot_velocity_input),
         "raw_localizer_rmse_mm": rms(raw[np.isfinite(raw)]),
         "detected_fraction": float(np.mean(np.isfinite(raw))),
         "grid_rmse_mm": grid.tolist(),

@@ -91,3 +91,14 @@ def test_localize_missing_path_exits_2():
     proc = run_script("localize.py", "/no/such/folder", check=False)
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_tracking_study_tunes_and_writes_its_outputs(tmp_path):
+    summary = last_json(run_script("tracking_study.py", "--runs", "1", "--out", str(tmp_path),
+                                   "--json"))  # fmt: skip
+    run_dir = Path(summary["run_dir"])
+    for name in ("tracking_grid.png", "tracker_tuned.yaml", "study.json"):
+        assert (run_dir / name).stat().st_size > 0
+    grid = summary["grid_rmse_mm"]
+    assert summary["best_rmse_mm"] == min(min(row) for row in grid)
+    assert summary["frames"] > 50 and summary["runs"] == 1

@@ -89,3 +89,31 @@ def test_bad_measurements_raise(bad):
         KalmanTracker(TrackerConfig(), DT).step(bad)
     with pytest.raises(ValueError, match="dt_s"):
         KalmanTracker(TrackerConfig(), 0.0)
+
+
+def test_velocity_input_bridges_a_start_stop_gap_that_constant_velocity_cannot():
+    # the tip rests, then moves at 8 mm/s while unseen for 12 frames, then stops
+    dt, speed = 0.05, np.array([8.0, 0.0])
+    truth = [np.zeros(2)]
+    for k in range(40):
+        truth.append(truth[-1] + (speed * dt if 5 <= k < 25 else 0.0))
+    seen = [k < 5 or k >= 17 for k in range(40)]
+    errors = {}
+    for use_input in (False, True):
+        tracker = KalmanTracker(TrackerConfig(), dt)
+        tracker.reset(initial_mm=truth[0])
+        worst = 0.0
+        for k in range(40):
+            u = (truth[k + 1] - truth[k]) / dt if use_input else None
+            est = tracker.step(truth[k + 1] if seen[k] else None, velocity_input_mm_s=u)
+            worst = max(worst, float(np.linalg.norm(est.position_mm - truth[k + 1])))
+        errors[use_input] = worst
+    assert errors[True] < 0.05  # the input explains the motion exactly
+    assert errors[False] > 10 * errors[True]
+
+
+def test_bad_velocity_input_is_a_clear_error():
+    tracker = KalmanTracker(TrackerConfig(), 0.05)
+    tracker.reset(initial_mm=np.zeros(2))
+    with pytest.raises(ValueError, match="velocity_input_mm_s"):
+        tracker.step(None, velocity_input_mm_s=np.array([np.nan, 0.0]))
