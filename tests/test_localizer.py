@@ -32,6 +32,20 @@ WALL_PX = LocalizerConfig().wall_offset_mm / PIXEL_MM
 CFG = LocalizerConfig(tip_level=0.5)
 
 
+def run_steps_in_threads(loc: Localizer, states: list) -> None:
+    """Run every frame's twelve steps in its own thread, all at once."""
+
+    def run(st):
+        for _, step in loc.steps():
+            step(st)
+
+    threads = [threading.Thread(target=run, args=(st,)) for st in states]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+
+
 def frame(rng, angle_deg, tip, length_px=220.0, contrast=1.0, needle=True, shape=(480, 640)):
     """Speckle-like background (smoothed Rayleigh) plus a Gaussian-profile segment: the front-wall
     echo, ``WALL_PX`` toward the probe from the axis that ends at ``tip``."""
@@ -121,16 +135,7 @@ def test_interleaved_steps_in_threads_equal_the_sequential_run():
     expected = [loc.localize(f, a) for f, a in zip(frames, (20.0, 120.0, 165.0), strict=True)]
     states = [loc.start(f, a) for f, a in zip(frames, (20.0, 120.0, 165.0), strict=True)]
     assert [name for name, _ in loc.steps()] == list(STEP_NAMES)
-
-    def run(st):
-        for _, step in loc.steps():
-            step(st)
-
-    threads = [threading.Thread(target=run, args=(st,)) for st in states]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
+    run_steps_in_threads(loc, states)
     for st, exp in zip(states, expected, strict=True):
         got = loc.finish(st)
         np.testing.assert_array_equal(got.tip_px, exp.tip_px)
@@ -343,16 +348,7 @@ def test_prior_path_threaded_equals_sequential():
     nxt = [frame(np.random.default_rng(50 + i), a, tip_for(a)) for i, a in enumerate(angles)]
     expected = [loc.localize(f, a, prior=p) for f, a, p in zip(nxt, angles, priors, strict=True)]
     states = [loc.start(f, a, p) for f, a, p in zip(nxt, angles, priors, strict=True)]
-
-    def run(st):
-        for _, step in loc.steps():
-            step(st)
-
-    threads = [threading.Thread(target=run, args=(st,)) for st in states]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
+    run_steps_in_threads(loc, states)
     for st, exp in zip(states, expected, strict=True):
         got = loc.finish(st)
         assert st.band and got.detected
