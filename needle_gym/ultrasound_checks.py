@@ -15,6 +15,7 @@ import numpy as np
 
 from needle_gym.config import MEDIA, SimConfig, load_config
 from needle_gym.geometry import ShaftGeometry, axis_direction
+from needle_gym.needle import InsertionSim
 from needle_gym.ultrasound import UltrasoundRenderer, axial_fwhm_mm, lateral_fwhm_mm
 
 RAYLEIGH_SNR = math.sqrt(math.pi / (4.0 - math.pi))  # 1.91
@@ -200,14 +201,40 @@ def is_deterministic(cfg: SimConfig | None = None, seed: int = 7) -> bool:
     return bool(np.array_equal(fa, fb) and np.array_equal(fa, fc))
 
 
-def ms_per_frame(cfg: SimConfig | None = None, n: int = 100) -> float:
-    """Median wall time of a full frame: moved scatterers, needle with all artifacts."""
+def ms_per_frame(cfg: SimConfig | None = None, n: int = 200, subset: bool = False) -> float:
+    """Median wall time of a frame in the environment's loop (one OpenCV thread).
+
+    As the env does it: the tissue of an :class:`InsertionSim` stepped at 5 mm/s carries the
+    scatterers (only those inside the mesh move), and each frame times
+    ``render(embedding.positions(u), sim.shaft())``, the positions included. ``subset``
+    instead passes only the inside scatterers with the ``movable`` mask (what the env can do).
+    """
+    cfg = cfg or load_config()
+    cv2.setNumThreads(1)
+    rend = UltrasoundRenderer(cfg, np.random.default_rng(0))
+    sim = InsertionSim(cfg, np.random.default_rng(1))
+    emb = sim.tissue.embed(rend.scatterers_rest_mm)
+    inside = emb.inside
+    w_in, rest_in = emb.W[inside], emb.rest_mm[inside]
+    times = []
+    for _ in range(n + 1):
+        sim.step(5.0, "velocity")
+        t0 = time.perf_counter()
+        if subset:
+            rend.render(rest_in + w_in @ sim.tissue.u_mm, sim.shaft(), movable=inside)
+        else:
+            rend.render(emb.positions(sim.tissue.u_mm), sim.shaft())
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times[1:]) * 1e3)  # the first frame builds the moving set's cache
+
+
+def ms_per_frame_all_moving(cfg: SimConfig | None = None, n: int = 100) -> float:
+    """Median wall time of a frame in which every scatterer moved (a smooth bend), needle too."""
     cfg = cfg or load_config()
     cv2.setNumThreads(1)
     rend = UltrasoundRenderer(cfg, np.random.default_rng(0))
     rest = rend.scatterers_rest_mm
-    bend = 0.2 * np.sin(rest[:, ::-1] / 5.0)  # a smooth displacement field, like the mesh's
-    pos = rest + bend
+    pos = rest + 0.2 * np.sin(rest[:, ::-1] / 5.0)  # a smooth displacement field, like the mesh's
     shaft = straight_shaft(cfg)
     rend.render(pos, shaft)
     times = []

@@ -3,7 +3,11 @@
     python scripts/validate_ultrasound.py [--json] [--gallery out.png] [--frames N]
 
 Prints a table; with ``--json`` the last stdout line is one JSON object with the keys of
-issue 3. ``--gallery`` writes the five media x (in plane, partly out of plane, misaligned).
+issue 3. ``ms_per_frame`` is the environment's case: a tissue stepped at 5 mm/s moves the
+scatterers inside its mesh (~20 %), and each frame times ``render(positions, shaft)``; the
+table adds notes (not JSON keys) with the time when only the inside scatterers are passed
+(with the ``movable`` mask) and when every scatterer moves. ``--gallery`` writes the five
+media x (in plane, partly out of plane, misaligned).
 """
 
 from __future__ import annotations
@@ -29,9 +33,9 @@ CASES = (
 )
 
 
-def measure(frames: int) -> dict:
-    """All the issue's validation numbers."""
-    steps = tqdm(total=9, desc="validate", leave=False)
+def measure(frames: int) -> tuple[dict, dict]:
+    """All the issue's validation numbers, and timing notes that are not JSON keys."""
+    steps = tqdm(total=11, desc="validate", leave=False)
     out: dict = {}
     out["speckle_snr"] = uc.speckle_snr()
     steps.update()
@@ -53,12 +57,16 @@ def measure(frames: int) -> dict:
     steps.update()
     out["ms_per_frame"] = uc.ms_per_frame(n=frames)
     steps.update()
-    out["ms_per_frame_by_medium"] = {
-        m: uc.ms_per_frame(load_config(medium=m), n=frames) for m in MEDIA
-    }
+    out["ms_per_frame_by_medium"] = {m: uc.ms_per_frame(load_config(medium=m), n=frames)
+                                     for m in MEDIA}
+    steps.update()
+    notes = {"ms_per_frame, inside scatterers + movable mask": uc.ms_per_frame(n=frames,
+                                                                              subset=True)}
+    steps.update()
+    notes["ms_per_frame, every scatterer moving"] = uc.ms_per_frame_all_moving(n=frames)
     steps.update()
     steps.close()
-    return out
+    return out, notes
 
 
 def gallery(path: Path, scale: float = 0.5) -> None:
@@ -87,7 +95,7 @@ def gallery(path: Path, scale: float = 0.5) -> None:
     os.replace(tmp, path)
 
 
-def table(res: dict) -> str:
+def table(res: dict, notes: dict) -> str:
     lines = [f"{'check':28s} value"]
     for k, v in res.items():
         if isinstance(v, dict):
@@ -97,6 +105,9 @@ def table(res: dict) -> str:
         elif isinstance(v, float):
             v = f"{v:.4f}"
         lines.append(f"{k:28s} {v}")
+    lines.append("ms_per_frame*: the env's loop, render(embedding.positions(u), sim.shaft()) of a "
+                 "tissue stepped at 5 mm/s (~20 % of the scatterers move), positions included")
+    lines += [f"  note: {k}: {v:.3f}" for k, v in notes.items()]
     return "\n".join(lines)
 
 
@@ -104,12 +115,12 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="print one JSON object last")
     ap.add_argument("--gallery", type=Path, help="write the media x cases gallery PNG here")
-    ap.add_argument("--frames", type=int, default=100, help="frames timed per measurement")
+    ap.add_argument("--frames", type=int, default=200, help="frames timed per measurement")
     args = ap.parse_args(argv)
     if args.frames < 1:
         ap.error("--frames must be >= 1")
-    res = measure(args.frames)
-    print(table(res))
+    res, notes = measure(args.frames)
+    print(table(res, notes))
     if args.gallery:
         gallery(args.gallery)
         print(f"gallery written to {args.gallery}")

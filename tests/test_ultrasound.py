@@ -168,6 +168,89 @@ def test_nan_state_is_rejected():
         rend.render(None, bad)
 
 
+# ----------------------------------------------------------------------------- fast path
+# A frame re-filters only the spans the moved scatterers, the needle and its shadow reach and
+# copies the rest from a cache: it must agree with the whole field computed afresh.
+
+
+def _partly_moved(rend: UltrasoundRenderer) -> tuple[np.ndarray, np.ndarray]:
+    """A smooth displacement of the scatterers inside a disc (like the mesh's), and that mask."""
+    rest = rend.scatterers_rest_mm
+    inside = np.hypot(rest[:, 0] - 6.0, rest[:, 1] - 5.0) < 3.0
+    pos = rest.copy()
+    pos[inside] += 0.15 * np.sin(rest[inside, ::-1] / 1.5) + np.array([0.25, -0.1])
+    return pos, inside
+
+
+def _frame_from_envelope(rend: UltrasoundRenderer, env: np.ndarray) -> np.ndarray:
+    grey = rend.log_scale * np.log(np.maximum(env, rend.floor_map)) + rend.offset_map
+    return np.clip(np.rint(grey), 0, 255).astype(np.uint8)
+
+
+def test_partial_frame_equals_the_whole_field_recomputed():
+    cfg = _small(shadow_db=0.0)
+    rend = UltrasoundRenderer(cfg, np.random.default_rng(4))
+    pos, inside = _partly_moved(rend)
+    assert 0.05 < inside.mean() < 0.4  # the partial path, not the all-moving one
+    shaft = uc.straight_shaft(cfg, length_mm=6.0)
+    frame, _ = rend.render(pos, shaft)
+    ref = _frame_from_envelope(rend, rend.envelope(pos, shaft))
+    diff = np.abs(frame.astype(int) - ref.astype(int))
+    assert diff.max() <= 1 and (diff > 0).mean() < 0.01
+    # and the speckle did move where the tissue moved (the spans were not skipped)
+    plain, _ = rend.render(None, shaft)
+    assert (frame != plain).mean() > 0.1
+
+
+def _small_shadowed() -> object:
+    return load_config(medium="gelatin", geometry=SMALL, ultrasound={"shadow_db": 10.0})
+
+
+def test_frame_depends_on_the_state_only_not_on_earlier_frames():
+    cfg = _small_shadowed()
+    pos, _ = _partly_moved(UltrasoundRenderer(cfg, np.random.default_rng(5)))
+    a_shaft, b_shaft = uc.straight_shaft(cfg, length_mm=5.0), uc.straight_shaft(cfg, length_mm=8.0)
+    used = UltrasoundRenderer(cfg, np.random.default_rng(5))
+    first = used.render(pos, a_shaft)[0]
+    used.render(None, b_shaft)
+    used.render(used.scatterers_rest_mm + 0.3, b_shaft)  # every scatterer moved
+    used.render(pos * 1.01, None)
+    np.testing.assert_array_equal(used.render(pos, a_shaft)[0], first)
+    fresh = UltrasoundRenderer(cfg, np.random.default_rng(5))
+    np.testing.assert_array_equal(fresh.render(pos, a_shaft)[0], first)
+
+
+def test_movable_mask_and_the_movable_rows_alone_give_the_same_frame():
+    cfg = _small_shadowed()
+    rend = UltrasoundRenderer(cfg, np.random.default_rng(6))
+    pos, inside = _partly_moved(rend)
+    shaft = uc.straight_shaft(cfg, length_mm=6.0)
+    found = rend.render(pos, shaft)[0]  # moved set found by comparison: exactly ``inside``
+    masked = rend.render(pos, shaft, movable=inside)[0]
+    rows_only = rend.render(pos[inside], shaft, movable=inside)[0]
+    np.testing.assert_array_equal(masked, found)
+    np.testing.assert_array_equal(rows_only, found)
+    # positions outside the mask are not read
+    junk = pos.copy()
+    junk[~inside] += 5.0
+    np.testing.assert_array_equal(rend.render(junk, shaft, movable=inside)[0], found)
+
+
+def test_bad_movable_mask_and_row_count_are_rejected():
+    rend = UltrasoundRenderer(_small(), np.random.default_rng(0))
+    pos, inside = _partly_moved(rend)
+    with pytest.raises(ValueError, match="movable"):
+        rend.render(pos, None, movable=inside.astype(int))
+    with pytest.raises(ValueError, match="movable"):
+        rend.render(pos, None, movable=inside[:-1])
+    with pytest.raises(ValueError, match="shape"):
+        rend.render(pos[inside][:-1], None, movable=inside)
+    bad = pos[inside].copy()
+    bad[0, 0] = np.inf
+    with pytest.raises(ValueError, match="NaN or inf"):
+        rend.render(bad, None, movable=inside)
+
+
 # ----------------------------------------------------------------------------- goldens
 # Small seeded frames stored as PNG. Compared with a tolerance of 1 grey level on at most 0.5 %
 # of pixels: float32 SIMD (exp, cos/sin, filters) may round differently across CPUs, which

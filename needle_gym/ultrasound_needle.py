@@ -1,0 +1,198 @@
+"""The needle in the B-mode frame: elevation profile, specular echo, comet tail and shadow.
+
+The shaft is a coherent line reflector (its front wall) sampled finely, with reverberation
+echoes repeating one diameter below it and a brighter bevel tip; the elevation beam profile
+weights every part by its offset from the image plane. The acoustic shadow is drawn in grey
+levels beneath the back wall, column by column.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from needle_gym.config import UltrasoundConfig
+from needle_gym.geometry import ShaftGeometry
+from needle_gym.ultrasound_fast import FieldGrid, Splat
+
+ELEVATION_CUT = 1e-3  # elevation weights below this (-60 dB) are dropped: beyond the slice
+NEEDLE_STEP_PX = 0.5  # sampling of the shaft's coherent line reflector
+SHADOW_BLUR_PX = 9  # lateral softness of the shadow (the beam width)
+SHADOW_RAMP_MIN_PX = 3.0  # the shadow fades in below the back wall over at least this depth
+SHADOW_CHUNK_ROWS = 64  # rows per step when drawing the shadow
+
+
+def elevation_weight(us: UltrasoundConfig, z_mm: np.ndarray | float) -> np.ndarray:
+    """Amplitude weight of the elevation beam profile (Gaussian, FWHM = slice thickness)."""
+    z = np.asarray(z_mm, dtype=float)
+    w = np.exp(-4.0 * math.log(2.0) * (z / us.slice_thickness_mm) ** 2)
+    return np.where(w >= ELEVATION_CUT, w, 0.0)
+
+
+def needle_echo_amplitude(us: UltrasoundConfig, beam_shaft_deg: float) -> float:
+    """Linear peak echo of the shaft line: specular lobe plus a diffuse part; steeper is dimmer."""
+    lobe = math.exp(-0.5 * (beam_shaft_deg / us.needle_specular_width_deg) ** 2)
+    mix = (1.0 - us.needle_diffuse_frac) * lobe + us.needle_diffuse_frac
+    return 10.0 ** (us.needle_echo_db / 20.0) * mix
+
+
+@dataclass
+class Shadow:
+    """The acoustic shadow in grey levels over image columns [c0, c1), per column.
+
+    Beneath the back wall (row ``start`` of each column, a straight line) it fades in over
+    ``ramp_px`` rows to ``full`` (<= 0); ``r0`` is the first row with any shadow.
+    """
+
+    c0: int
+    c1: int
+    start: np.ndarray
+    ramp_px: float
+    full: np.ndarray
+    r0: int
+
+    def value_at(self, col: np.ndarray, row: np.ndarray) -> np.ndarray:
+        """The shadow (grey levels) at pixel positions (floats)."""
+        c = np.clip(np.rint(col).astype(np.intp) - self.c0, 0, self.c1 - self.c0 - 1)
+        inside = (col >= self.c0 - 0.5) & (col < self.c1 - 0.5)
+        fade = np.clip((row - self.start[c]) / self.ramp_px, 0.0, 1.0)
+        return np.where(inside, self.full[c] * fade, 0.0)
+
+    def draw(self, frame: np.ndarray, buf: np.ndarray) -> None:
+        """Darken ``frame`` (uint8, in place) by the shadow, rounded to whole grey levels.
+
+        The shadow map (rows [r0, H) x [c0, c1), in ``buf``) is filled in chunks of rows:
+        where the wall and its fade-in lie above the chunk, ``full`` per column; only where
+        they cross it, the fade itself. Both column sets are intervals (the wall is straight).
+        """
+        h = frame.shape[0]
+        depth = np.rint(-self.full).astype(np.uint8)
+        end = self.start + self.ramp_px  # fully shadowed from this row on
+        sub = buf[:h - self.r0, :self.c1 - self.c0]
+        sub.fill(0)
+        for a0 in range(self.r0, h, SHADOW_CHUNK_ROWS):
+            a1 = min(a0 + SHADOW_CHUNK_ROWS, h)
+            q0, q1 = a0 - self.r0, a1 - self.r0
+            full = np.flatnonzero(end <= a0)
+            if len(full):
+                f0, f1 = int(full[0]), int(full[-1]) + 1
+                sub[q0:q1, f0:f1] = depth[f0:f1]
+            cross = np.flatnonzero((self.start < a1) & (end > a0))
+            if len(cross):
+                x0, x1 = int(cross[0]), int(cross[-1]) + 1
+                rows = np.arange(a0, a1, dtype=np.float32)[:, None]
+                fade = (rows - self.start[x0:x1]) * np.float32(1.0 / self.ramp_px)
+                np.clip(fade, 0.0, 1.0, out=fade)
+                fade *= -self.full[x0:x1]
+                sub[q0:q1, x0:x1] = np.rint(fade)
+        frame[self.r0:, self.c0:self.c1] = cv2.subtract(frame[self.r0:, self.c0:self.c1], sub)
+
+
+def beam_shaft_deg(shaft: ShaftGeometry) -> float:
+    """Angle between the beam (the image y axis) and the shaft, in the plane."""
+    d = shaft.tip_mm[:2] - shaft.base_mm[:2]
+    if not np.any(d):
+        return 90.0
+    return math.degrees(math.atan2(abs(d[1]), abs(d[0])))
+
+
+def up_normal(shaft: ShaftGeometry) -> np.ndarray:
+    """In-plane unit normal of the shaft pointing toward the probe (negative y)."""
+    u = shaft.in_plane_direction()
+    if not np.any(u):
+        return np.array([0.0, -1.0])
+    n = np.array([-u[1], u[0]])
+    return n if n[1] <= 0 else -n
+
+
+def needle_splat(
+    us: UltrasoundConfig, fg: FieldGrid, shaft: ShaftGeometry, shadow: Shadow | None,
+    grey_per_db: float,
+) -> Splat | None:
+    """The shaft's front-wall echo, its reverberations, and the bevel tip, as reflectors.
+
+    Args:
+        us: probe and needle echo settings.
+        fg: the grid to splat on.
+        shaft: the needle.
+        shadow: the shadow that will be drawn (the echoes are lifted out of it), or None.
+        grey_per_db: display grey levels per dB.
+    """
+    px = fg.px_mm
+    hp = fg.grid_shape[0]
+    length_px = float(np.linalg.norm(shaft.tip_mm[:2] - shaft.base_mm[:2])) / px
+    n_s = max(2, int(math.ceil(length_px / NEEDLE_STEP_PX)) + 1)
+    pts = shaft.point_at(np.linspace(0.0, 1.0, n_s))
+    w_el = elevation_weight(us, pts[:, 2])
+    keep = w_el > 0.0
+    amp_line = needle_echo_amplitude(us, beam_shaft_deg(shaft))
+    n_line = int(keep.sum()) if length_px > 0.0 else 0
+    n_echo = us.reverb_count_n + 1
+    w_tip = float(elevation_weight(us, shaft.tip_mm[2]))
+    n_all = n_line * n_echo + (w_tip > 0.0)
+    if n_all == 0:
+        return None
+    pos, amp = np.empty((n_all, 2)), np.empty(n_all)
+    if n_line:
+        d = shaft.diameter_mm
+        front = pts[keep, :2] + up_normal(shaft) * (d / 2.0)
+        rows = np.rint(front[:, 1] / px).astype(np.intp) + fg.pad_y
+        base = w_el[keep] * (amp_line * length_px / (n_s - 1))
+        base /= fg.line_gain[np.minimum(np.maximum(rows, 0), hp - 1)]
+        # the comet tail: echoes one diameter apart below the front wall, decaying
+        loss = 10.0 ** (-np.arange(n_echo) * us.reverb_decay_db / 20.0)
+        line_pos = pos[:n_line * n_echo].reshape(n_echo, n_line, 2)
+        line_pos[:] = front
+        line_pos[:, :, 1] += (np.arange(n_echo) * d)[:, None]
+        amp[:n_line * n_echo].reshape(n_echo, n_line)[:] = loss[:, None] * base
+    if w_tip > 0.0:
+        row = min(max(round(shaft.tip_mm[1] / px) + fg.pad_y, 0), hp - 1)
+        pos[-1] = shaft.tip_mm[:2]
+        amp[-1] = amp_line * 10.0 ** (us.tip_echo_db / 20.0) * w_tip / fg.point_gain[row]
+    if shadow is not None:
+        # the echoes ring inside the needle: the shadow drawn below must not dim them
+        sh = shadow.value_at(pos[:, 0] / px, pos[:, 1] / px)
+        amp *= 10.0 ** (sh * (-1.0 / (20.0 * grey_per_db)))
+    return fg.entries(pos, amp * fg.ax_peak)
+
+
+def shadow_of(
+    us: UltrasoundConfig, shape_px: tuple[int, int], pixel_mm: float, shaft: ShaftGeometry,
+    grey_per_db: float,
+) -> Shadow | None:
+    """The shadow beneath the shaft, column by column, weighted by the elevation profile."""
+    px = pixel_mm
+    h, w = shape_px
+    if us.shadow_db <= 0.0:
+        return None
+    back = -up_normal(shaft) * (shaft.diameter_mm / 2.0)
+    a, b = (shaft.base_mm[:2] + back) / px, (shaft.tip_mm[:2] + back) / px  # (col, row)
+    dx, dy = float(b[0] - a[0]), float(b[1] - a[1])
+    if abs(dx) < 1e-6:
+        return None  # a vertical shaft shadows (nearly) nothing beside itself
+    half = SHADOW_BLUR_PX // 2
+    lo, hi = math.ceil(min(a[0], b[0])), math.floor(max(a[0], b[0]))
+    c0, c1 = max(0, lo - half), min(w, hi + half + 1)
+    if c0 >= c1:
+        return None
+    cols = np.arange(lo - half, hi + half + 1, dtype=float)
+    frac = (cols - a[0]) / dx
+    z = shaft.base_mm[2] + frac * (shaft.tip_mm[2] - shaft.base_mm[2])
+    on = (frac >= 0.0) & (frac <= 1.0)
+    v = np.where(on, -us.shadow_db * grey_per_db * elevation_weight(us, z), 0.0)
+    if not v.any():
+        return None
+    # the beam has a finite width: the shadow's lateral edges are soft, not a cut
+    full = np.convolve(v, np.full(SHADOW_BLUR_PX, 1.0 / SHADOW_BLUR_PX), mode="same")
+    sel = slice(c0 - (lo - half), c1 - (lo - half))
+    start = (a[1] + frac * dy)[sel]
+    full = full[sel].astype(np.float32)
+    # the same softness across a sloped wall fades the shadow in with depth
+    ramp_px = max(SHADOW_RAMP_MIN_PX, SHADOW_BLUR_PX * abs(dy / dx))
+    r0 = max(0, math.floor(start.min()))
+    if r0 >= h:
+        return None
+    return Shadow(c0, c1, start.astype(np.float32), ramp_px, full, r0)
