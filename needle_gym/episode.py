@@ -137,7 +137,11 @@ class Episode:
         self.cfg, self.params = cfg, params
         self.sim = InsertionSim(cfg, np.random.default_rng(physics_seq))
         self.renderer = UltrasoundRenderer(cfg, np.random.default_rng(speckle_seq))
-        self.embedding = self.sim.tissue.embed(self.renderer.scatterers_rest_mm)
+        # only the scatterers inside the mesh ever move: interpolate and render just those
+        embedding = self.sim.tissue.embed(self.renderer.scatterers_rest_mm)
+        self._movable = embedding.inside
+        self._w_movable = embedding.W[embedding.inside]
+        self._rest_movable = embedding.rest_mm[embedding.inside]
         self.noise_rng = np.random.default_rng(noise_seq)
         self.localizer = Localizer(
             cfg.localizer,
@@ -239,8 +243,9 @@ class Episode:
     def observe_frame(self) -> None:
         """Render, localize and track the current frame; queue what the image tells."""
         t0 = time.perf_counter()
-        positions = self.embedding.positions(self.sim.tissue.u_mm)
-        self.frame, self.truth = self.renderer.render(positions, self.sim.shaft())
+        moving = self._rest_movable + self._w_movable @ self.sim.tissue.u_mm
+        shaft = self.sim.shaft()
+        self.frame, self.truth = self.renderer.render(moving, shaft, movable=self._movable)
         t1 = time.perf_counter()
         # the previous detection narrows the fast mode's search (it falls back to the full frame)
         last = self.localization
