@@ -35,6 +35,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import cv2
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
@@ -76,8 +77,13 @@ class NeedleInsertEnv(gym.Env):
         env_over = {k: v for k, v in shortcuts.items() if v is not None}
         sections["env"] = {**sections.get("env", {}), **env_over}
         self._config_source, self._sections = config, sections
+        self._configs: dict[str | None, SimConfig] = {}
         base = self._config_for(medium)
         self.base_config = base
+        if base.env.opencv_threads > 0:
+            # a process-wide setting: the stages' filters are small, and parallelism belongs to
+            # vector envs (one process each), which extra OpenCV threads would only oversubscribe
+            cv2.setNumThreads(base.env.opencv_threads)
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": 1.0 / base.dt_s}
         self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
@@ -86,7 +92,16 @@ class NeedleInsertEnv(gym.Env):
         self._human = None
 
     def _config_for(self, medium: str | None) -> SimConfig:
-        """The user's config for one medium: the preset, then their file and overrides."""
+        """The user's config for one medium: the preset, then their file and overrides.
+
+        Cached per medium: configs are frozen, and reading YAML at every reset costs more than
+        an episode's first step.
+        """
+        if medium not in self._configs:
+            self._configs[medium] = self._build_config(medium)
+        return self._configs[medium]
+
+    def _build_config(self, medium: str | None) -> SimConfig:
         if isinstance(self._config_source, SimConfig):
             cfg = self._config_source
             preset = medium_preset(medium) if medium and medium != cfg.medium else {}
