@@ -1,10 +1,11 @@
 """Reproduce Table I and the bin-packing speed-up (paper section V) on this machine.
 
 For the faithful and the fast localizer: time each of the twelve steps over N frames, pack them
-into K bins (exact DP), then measure the wall time per frame sequentially and through both
-threaded executors (the paper's bin-packed workers and a stage pipeline), interleaving the runs
-so that load from other processes hits them alike. OpenCV runs single-threaded throughout
-(cv2.setNumThreads(1)): the speed-up measured is the executors', not OpenCV's.
+into K bins (exact DP), then measure the wall time per frame sequentially and through every
+executor (the paper's bin-packed threads, a stage pipeline of threads, and whole frames on
+worker processes), interleaving the runs so that load from other processes hits them alike; the
+fastest is each mode's ``executor``. OpenCV runs single-threaded throughout
+(cv2.setNumThreads(1), also in the worker processes): the speed-up measured is the executors'.
 
     python scripts/timing.py --frames 112 --bins 4 --json
 """
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import statistics
 import sys
 import time
@@ -42,6 +44,11 @@ PAPER_STEPS = [(2.51, 0.41, 1), (0.92, 0.18, 1), (7.43, 1.22, 1), (0.42, 0.09, 1
                (1.98, 0.39, 2), (0.10, 0.02, 2), (3.99, 0.55, 2), (0.31, 0.05, 3),
                (7.25, 1.13, 3), (0.31, 0.06, 3), (1.70, 0.21, 4), (3.31, 0.34, 4)]
 PACED_FRACTION = 0.5  # the live source of the latency run, as a fraction of the measured rate
+WHY_NOTE = (
+    "why: threads overlap only while a step runs outside the GIL. OpenCV releases it inside its "
+    "filters (the faithful steps are mostly large Gabor/median filters), so the paper's threads "
+    "suffice there; the fast steps are many small NumPy calls on downscaled images that hold the "
+    "GIL, so only worker processes (one interpreter and GIL each) run its frames side by side.")
 PAPER_SEQUENTIAL_MS, PAPER_BINPACKED_MS, PAPER_REDUCTION_PCT = (35.01, 3.04), (13.28, 3.30), 56.0
 
 
@@ -134,6 +141,7 @@ def measure_mode(mode: str, frames: list[np.ndarray], bins_k: int, repeats: int,
                      for o in paced)
     paced_ms = [o.latency_s * 1e3 for o in paced]
     names = [t.name for t in timings]
+    workers_n = os.cpu_count() or 1
     return {
         "steps": [{"name": t.name, "mean_ms": t.mean_ms, "std_ms": t.std_ms, "bin": b + 1}
                   for t, b in zip(timings, bin_of_step(bins), strict=True)],
@@ -143,7 +151,7 @@ def measure_mode(mode: str, frames: list[np.ndarray], bins_k: int, repeats: int,
         "binpacked_fps": 1e3 / bp,
         "latency_ms": float(np.mean(paced_ms)),
         "executor": best,
-        "threads": len(bins),
+        "threads": workers_n if best == "processes" else len(bins),
         "_extra": {"per_kind_ms": per_kind, "frame_ms": _ms_stats(frame_ms),
                    "interval_std_ms": best_run.interval_std_ms, "identical": identical,
                    "batch_latency_ms": best_run.latency_mean_ms,
@@ -182,6 +190,7 @@ def print_mode(mode: str, res: dict[str, Any]) -> None:
           f"dropped), {ex['batch_latency_ms']:.1f} ms in the saturated batch; "
           f"interval between results +/- {ex['interval_std_ms']:.2f} ms")
     print(f"pipelined results identical to sequential: {ex['identical']}")
+    print(WHY_NOTE)
 
 
 def main(argv: list[str] | None = None) -> int:

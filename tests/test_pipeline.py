@@ -1,4 +1,4 @@
-"""Bin packing and the threaded executors, on fake localizers (cv2 work, sleeps, a failing step).
+"""Bin packing and the executors, on fake localizers (cv2 work, sleeps, a failing step).
 
 Every blocking call has a timeout, so a deadlock fails a test instead of hanging it. No timing
 is asserted: only orderings, counts and results, which hold however loaded the machine is.
@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import multiprocessing as mp
 import threading
 import time
 from dataclasses import dataclass
@@ -18,9 +19,11 @@ import pytest
 
 from needle_gym.pipeline import (
     EXECUTORS,
+    THREAD_EXECUTORS,
     THREAD_PREFIX,
     BinPackedExecutor,
     PipelineError,
+    ProcessExecutor,
     StagePipeline,
     bin_of_step,
     bin_times,
@@ -102,9 +105,10 @@ def pipeline_threads() -> list[threading.Thread]:
 
 @pytest.fixture(autouse=True)
 def no_leaked_threads():
-    assert not pipeline_threads()
+    assert not pipeline_threads() and not mp.active_children()
     yield
     assert not pipeline_threads(), "a pipeline thread outlived its test"
+    assert not mp.active_children(), "a worker process outlived its test"
 
 
 # ----------------------------------------------------------------------------- packing
@@ -168,7 +172,7 @@ def test_time_steps_reports_every_step_and_sees_a_slow_one():
 # ----------------------------------------------------------------------------- executors
 
 
-@pytest.mark.parametrize("kind", EXECUTORS)
+@pytest.mark.parametrize("kind", THREAD_EXECUTORS)  # processes: whole frames, no bins
 @pytest.mark.parametrize("k", [1, 2, 3])
 def test_results_in_order_and_equal_to_sequential(kind, k):
     loc, frames = FakeLocalizer(), make_frames(25)
@@ -405,3 +409,85 @@ def test_real_localizer_pipelined_equals_localize(mode):
         assert all(results_equal(a, b, ignore=("step_ms",)) for a, b in zip(got, expected,
                                                                             strict=True))
     assert any(r.detected for r in expected)  # the comparison covers found needles too
+
+
+# ----------------------------------------------------------------------------- processes
+
+
+def test_processes_equal_sequential_in_order_and_leave_no_child():
+    loc, frames = FakeLocalizer(), make_frames(30)
+    expected = run_sequential(loc, frames, start_kwargs={"gain": 0.5})
+    with ProcessExecutor(loc, workers_n=2, result_timeout_s=TIMEOUT_S) as ex:
+        assert len(ex.processes) == 2 and all(p.is_alive() for p in ex.processes)
+        outs = list(ex.process(frames, start_kwargs={"gain": 0.5}))
+        again = list(ex.map(frames[:4]))  # reusable, and the kwargs are per call
+    assert [o.index for o in outs] == list(range(30))
+    assert [o.result for o in outs] == expected
+    assert again == run_sequential(loc, frames[:4])
+    assert not mp.active_children() and all(p.exitcode == 0 for p in ex.processes)
+
+
+def test_processes_exception_carries_frame_index_and_stops_children():
+    loc, frames = FakeLocalizer(fail_on=7), make_frames(20)
+    got = []
+    with pytest.raises(PipelineError) as info:  # noqa: PT012
+        with ProcessExecutor(loc, workers_n=2, result_timeout_s=TIMEOUT_S) as ex:
+            for r in ex.map(frames):
+                got.append(r)
+    assert (info.value.frame_index, info.value.step) == (7, "boom")
+    assert isinstance(info.value.__cause__, ValueError) and "bad frame 7" in str(info.value)
+    assert got == run_sequential(FakeLocalizer(), frames[:7])
+    assert not mp.active_children() and not any(p.is_alive() for p in ex.processes)
+
+
+def test_processes_break_interrupt_and_a_killed_worker_leave_no_child():
+    loc, frames = FakeLocalizer(sleep_s=0.002), make_frames(30)
+    ex = ProcessExecutor(loc, workers_n=2, result_timeout_s=TIMEOUT_S)
+    for _ in ex.map(frames):  # not in a with block: map() owns the workers
+        break
+    assert ex.processes and not mp.active_children()
+    with pytest.raises(KeyboardInterrupt):  # noqa: PT012
+        with ProcessExecutor(loc, workers_n=2, result_timeout_s=TIMEOUT_S) as ex2:
+            for i, _ in enumerate(ex2.map(frames)):
+                if i == 3:
+                    raise KeyboardInterrupt
+    assert not mp.active_children()
+    slow = FakeLocalizer(sleep_s=0.05)
+    with pytest.raises(PipelineError) as info:  # noqa: PT012
+        with ProcessExecutor(slow, workers_n=1, result_timeout_s=TIMEOUT_S) as ex3:
+            ex3.submit(frames[0], timeout_s=TIMEOUT_S)
+            ex3.processes[0].kill()  # the frame in it can never come back
+            ex3.get()
+    assert (info.value.frame_index, info.value.step) == (0, "worker")
+    assert "died" in str(info.value) and not mp.active_children()
+
+
+def test_processes_backpressure_bounds_frames_in_flight():
+    loc, frames = FakeLocalizer(sleep_s=0.001), make_frames(12)
+    with ProcessExecutor(loc, workers_n=2, max_in_flight=3, result_timeout_s=TIMEOUT_S) as ex:
+        for f in frames[:3]:
+            ex.submit(f, timeout_s=TIMEOUT_S)
+        with pytest.raises(TimeoutError, match="backpressure"):  # nobody is consuming
+            ex.submit(frames[3], timeout_s=0.3)
+        assert ex.outstanding_n == 3
+        outs = [ex.get()]
+        for f in frames[3:]:  # each frame in needs one out
+            ex.submit(f, timeout_s=TIMEOUT_S)
+            assert ex.outstanding_n <= 3
+            outs.append(ex.get())
+        ex.end_input()
+        outs.extend(ex.results())
+    assert [o.index for o in outs] == list(range(12))
+    assert [o.result for o in outs] == run_sequential(loc, frames)
+
+
+def test_processes_reject_bad_settings_and_unpicklable_localizers():
+    loc = FakeLocalizer()
+    for bad in ({"workers_n": 0}, {"mp_context": "fork"}, {"prefetch_n": 0}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            ProcessExecutor(loc, **bad)
+    unpicklable = FakeLocalizer()
+    unpicklable.lock = threading.Lock()
+    with pytest.raises(TypeError, match="pickle"):
+        ProcessExecutor(unpicklable, workers_n=1).start()
+    assert not mp.active_children()
