@@ -23,7 +23,6 @@ from needle_gym.pipeline import (
     THREAD_PREFIX,
     BinPackedExecutor,
     PipelineError,
-    ProcessExecutor,
     StagePipeline,
     bin_of_step,
     bin_times,
@@ -35,6 +34,7 @@ from needle_gym.pipeline import (
     run_sequential,
     time_steps,
 )
+from needle_gym.pipeline_processes import ProcessExecutor
 
 TIMEOUT_S = 10.0
 _events = itertools.count()  # a global event clock: next() is atomic under the GIL
