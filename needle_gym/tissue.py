@@ -41,6 +41,7 @@ from needle_gym.geometry import RotatedRect, tissue_roi
 KPA_TO_N_MM2 = 1e-3
 KG_TO_N_S2_MM = 1e-3  # 1 kg = 1e-3 N s^2 / mm
 BOUNDARIES = ("fixed_far_and_sides", "fixed_far", "fixed_sides")
+EMBED_PAD_MM = 1e-6  # points farther than this outside the ROI rectangle are outside the mesh
 
 # ----------------------------------------------------------------------------- mesh and matrices
 
@@ -276,6 +277,12 @@ def _as_points(points_mm: np.ndarray, name: str) -> np.ndarray:
     return p
 
 
+def _barycentric(tr: np.ndarray, s: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The first two barycentric coordinates of points (s, t) from Delaunay transforms (k, 3, 2)."""
+    ds, dt = s - tr[:, 2, 0], t - tr[:, 2, 1]
+    return tr[:, 0, 0] * ds + tr[:, 0, 1] * dt, tr[:, 1, 0] * ds + tr[:, 1, 1] * dt
+
+
 # ----------------------------------------------------------------------------- the tissue
 
 
@@ -307,6 +314,7 @@ class Tissue:
         flip = signed_areas_mm2(self.nodes_rest_mm, tri) < 0
         tri[flip] = tri[flip][:, [0, 2, 1]]
         self.triangles = tri
+        self._cells = self._cell_triangles()  # speeds up embed
         self.fixed = boundary_mask(cfg.nodes_along, cfg.nodes_across, cfg.boundary)
         self.is_fluid = cfg.material == "fluid"
         self.n_nodes = len(self.nodes_rest_mm)
@@ -414,16 +422,66 @@ class Tissue:
         """
         p = _as_points(points_mm, "points_mm")
         local = self.roi.to_local(p)
-        simplex = self._delaunay.find_simplex(local)
+        simplex = self._locate(local)
         inside = simplex >= 0
         idx = simplex[inside]
-        tr = self._delaunay.transform[idx]
-        b12 = np.einsum("kij,kj->ki", tr[:, :2], local[inside] - tr[:, 2])
-        bary = np.column_stack([b12, 1.0 - b12.sum(axis=1)])
-        rows = np.repeat(np.flatnonzero(inside), 3)
+        bary = np.empty((len(idx), 3))
+        bary[:, 0], bary[:, 1] = _barycentric(
+            self._delaunay.transform[idx], local[inside, 0], local[inside, 1]
+        )
+        bary[:, 2] = 1.0 - bary[:, 0] - bary[:, 1]
+        indptr = np.zeros(len(p) + 1, np.intp)
+        np.cumsum(inside * 3, out=indptr[1:])
         cols = self._delaunay.simplices[idx].ravel()
-        w = sp.csr_matrix((bary.ravel(), (rows, cols)), shape=(len(p), self.n_nodes))
+        w = sp.csr_matrix((bary.ravel(), cols, indptr), shape=(len(p), self.n_nodes))
         return EmbeddedPoints(p, inside, w)
+
+    def _cell_triangles(self) -> np.ndarray | None:
+        """(cells, 2) the Delaunay triangles of each grid cell, or None if they do not tile them."""
+        c = self.cfg
+        local, tri = self.nodes_local_mm, self._delaunay.simplices
+        ds = self.roi.length_mm / (c.nodes_along - 1)
+        dt = self.roi.width_mm / (c.nodes_across - 1)
+        centre = local[tri].mean(axis=1)
+        i = np.floor(centre[:, 0] / ds).astype(np.intp)
+        j = np.floor((centre[:, 1] + self.roi.width_mm / 2) / dt).astype(np.intp)
+        n_cells = (c.nodes_along - 1) * (c.nodes_across - 1)
+        cell = i * (c.nodes_across - 1) + j
+        span = local[tri].max(axis=1) - local[tri].min(axis=1)
+        if len(tri) != 2 * n_cells or np.any(span > np.array([ds, dt]) * (1 + 1e-9)):
+            return None
+        order = np.argsort(cell, kind="stable")
+        if not np.array_equal(cell[order], np.repeat(np.arange(n_cells), 2)):
+            return None
+        return order.reshape(n_cells, 2)
+
+    def _locate(self, local: np.ndarray) -> np.ndarray:
+        """The Delaunay simplex of each local (s, t) point, -1 outside (like ``find_simplex``).
+
+        The mesh is a regular grid whose cells are split in two: a point well inside the ROI is
+        in one of its cell's two triangles (no search). Points near the ROI's edges go to
+        scipy's point location, which settles the boundary; points well outside are outside.
+        """
+        if self._cells is None:
+            return self._delaunay.find_simplex(local)
+        c, length, half = self.cfg, self.roi.length_mm, self.roi.width_mm / 2
+        s, t = local[:, 0], local[:, 1]
+        pad = EMBED_PAD_MM
+        out = (s < -pad) | (s > length + pad) | (np.abs(t) > half + pad)
+        well = (s > pad) & (s < length - pad) & (np.abs(t) < half - pad)
+        simplex = np.full(len(local), -1, np.intp)
+        edge = np.flatnonzero(~out & ~well)
+        if len(edge):
+            simplex[edge] = self._delaunay.find_simplex(local[edge])
+        k = np.flatnonzero(well)
+        i = np.minimum((s[k] * ((c.nodes_along - 1) / length)).astype(np.intp), c.nodes_along - 2)
+        j = np.minimum(((t[k] + half) * ((c.nodes_across - 1) / (2 * half))).astype(np.intp),
+                       c.nodes_across - 2)
+        cand = self._cells[i * (c.nodes_across - 1) + j]  # (k, 2)
+        b0, b1 = _barycentric(self._delaunay.transform[cand[:, 0]], s[k], t[k])
+        lo = np.minimum(np.minimum(b0, b1), 1.0 - b0 - b1)
+        simplex[k] = np.where(lo >= -1e-12, cand[:, 0], cand[:, 1])
+        return simplex
 
     def nodal_forces_from_points(
         self, points_mm: np.ndarray | EmbeddedPoints, forces_n: np.ndarray

@@ -53,6 +53,7 @@ __all__ = [
 MOVED_FRAC_MAX = 0.4  # above this fraction of moving scatterers, splat all afresh
 GROUP_BANDS = 3  # bands per display pass
 SUBSET_CACHES = 2  # caches kept for sets of moving scatterers (e.g. found, and given)
+STATIC_CHUNK = 8192  # scatterers splatted per pass when building a cache
 
 
 # ----------------------------------------------------------------------------- ground truth
@@ -115,7 +116,7 @@ class UltrasoundRenderer:
         self.sigma_ax_px = self.field.sigma_ax_px
         self._build_display()
         self._build_scatterers(rng)
-        self._rest = self._static(np.zeros(0, np.intp))  # nothing moves
+        self._rest_st: _Static | None = None  # nothing moves (built on first use)
         self._all: _Static | None = None  # everything moves (built on first use)
         self._buffers()
 
@@ -130,13 +131,20 @@ class UltrasoundRenderer:
         self._ne2, self._ne1 = np.empty((n, 2), bool), np.empty(n, bool)
 
     def __getstate__(self) -> dict:
-        drop = ("_work", "_work_of", "_shadow_buf", "_some", "_ne2", "_ne1", "_all")
+        drop = ("_work", "_work_of", "_shadow_buf", "_some", "_ne2", "_ne1", "_all", "_rest_st")
         return {k: v for k, v in self.__dict__.items() if k not in drop}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
-        self._all = None
+        self._all = self._rest_st = None
         self._buffers()
+
+    @property
+    def _rest(self) -> _Static:
+        """The cache where nothing moves; an env passing ``movable`` never needs it."""
+        if self._rest_st is None:
+            self._rest_st = self._static(np.zeros(0, np.intp))
+        return self._rest_st
 
     # ------------------------------------------------------------------ precomputation
 
@@ -175,42 +183,59 @@ class UltrasoundRenderer:
         dy = math.sqrt(1.0 / (2.0 * dens))
         dx = 2.0 * dy
         nx, ny = int(math.ceil((x1 - x0) / dx)), int(math.ceil((y1 - y0) / dy))
-        cx, cy = np.meshgrid(np.arange(nx), np.arange(ny))
         self._cells_x = nx
-        pos = np.stack([x0 + (cx.ravel() + rng.random(cx.size)) * dx,
-                        y0 + (cy.ravel() + rng.random(cy.size)) * dy], axis=1)
+        n = nx * ny
+        # in place on one buffer: the cells' corners plus a uniform draw, row of cells by row
+        pos = rng.random((2, n))  # the same stream as drawing x, then y
+        pos.shape = (2, ny, nx)
+        pos[0] += np.arange(nx)
+        pos[1] += np.arange(ny)[:, None]
+        pos[0] *= dx
+        pos[0] += x0
+        pos[1] *= dy
+        pos[1] += y0
+        pos = pos.reshape(2, n).T.copy()
         # circular complex Gaussian strengths (Rayleigh modulus, a phase of their own: each is an
         # unresolved cluster), on top of the round-trip phase 2ky. With one per cell this gives
         # exactly second-order Rayleigh statistics (<I^2>/<I>^2 = 2, Jakeman) at a few per
         # resolution cell; real Gaussian strengths would need ~10 per cell, too many to splat.
-        self.phases = rng.uniform(0.0, 2.0 * math.pi, len(pos)).astype(np.float32)
+        self.phases = rng.uniform(0.0, 2.0 * math.pi, n).astype(np.float32)
         power = 10.0 ** (us.echogenicity_db / 10.0) * dx * dy / self.px_mm**2
-        amp = np.sqrt(rng.exponential(power, len(pos)))
+        amp = rng.standard_exponential(n)
+        amp *= power
+        np.sqrt(amp, out=amp)
         if us.lesion_radius_mm > 0.0:
-            inside = np.hypot(*(pos - np.asarray(g.target_mm)).T) <= us.lesion_radius_mm
-            amp[inside] *= 10.0 ** (us.lesion_echogenicity_db / 20.0)
+            # only the rows of cells the lesion reaches are tested
+            r, (tx, ty) = us.lesion_radius_mm, g.target_mm
+            c0 = max(0, int((ty - r - y0) // dy)) * nx
+            c1 = max(c0, min(ny, int((ty + r - y0) // dy) + 1) * nx)
+            near = pos[c0:c1]
+            inside = np.hypot(near[:, 0] - tx, near[:, 1] - ty) <= r
+            amp[c0:c1][inside] *= 10.0 ** (us.lesion_echogenicity_db / 20.0)
         self.scatterers_rest_mm = pos
         self.amplitudes = amp
         self._amp_peak = (amp * self.field.ax_peak).astype(np.float32)
 
     def _static(self, idx: np.ndarray) -> _Static:
         """The cache for per-frame scatterers ``idx``: the others splatted at rest, their frame."""
-        n = len(self._amp_peak)
-        others = np.ones(n, bool)
-        others[idx] = False
+        amp = self._amp_peak.copy()
+        amp[idx] = 0.0  # the per-frame ones add zeros: no gathering of the others
         grid = np.zeros(self.grid_shape[0] * self.grid_shape[1], np.complex64)
-        if others.any():
-            s = self.field.entries(self.scatterers_rest_mm[others], self._amp_peak[others],
-                                   self.phases[others])
-            if s.idx.size != self.field.n_taps * int(others.sum()):
+        # in chunks that stay in cache (one pass over 1e5 scatterers page-faults and misses)
+        for i in range(0, len(amp), STATIC_CHUNK):
+            sel = slice(i, i + STATIC_CHUNK)
+            s = self.field.entries(self.scatterers_rest_mm[sel], amp[sel], self.phases[sel])
+            if not s.complete:
                 raise ValueError("scatterer set does not fit the grid")  # the margins guarantee it
             np.add.at(grid, s.idx, s.w)
         cell_row = idx // self._cells_x  # scatterers are made row of cells by row of cells
         chunks = np.flatnonzero(np.diff(cell_row, prepend=-1))
-        frame = np.zeros(self.shape, np.uint8)
-        for b, (_, _, i0, i1, _) in enumerate(self.field.bands):
-            if i0 < i1:
-                frame[i0:i1] = cv2.convertScaleAbs(self._grey(grid, [b], 0, self.shape[1]))
+        frame = np.empty(self.shape, np.uint8)
+        groups = [b for b, (_, _, i0, i1, _) in enumerate(self.field.bands) if i0 < i1]
+        for g in range(0, len(groups), GROUP_BANDS):
+            bands = groups[g:g + GROUP_BANDS]
+            i0, i1 = self.field.bands[bands[0]][2], self.field.bands[bands[-1]][3]
+            frame[i0:i1] = cv2.convertScaleAbs(self._grey(grid, bands, 0, self.shape[1]))
         return _Static(idx, self._amp_peak[idx], self.phases[idx], chunks, grid, frame)
 
     def _moved(self, pos: np.ndarray) -> np.ndarray:

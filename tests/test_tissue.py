@@ -124,6 +124,29 @@ def test_embedded_points_reproduce_linear_field():
     np.testing.assert_allclose(moved, pts + pts @ grad.T, atol=1e-12)
 
 
+@pytest.mark.parametrize("nodes", [(11, 24), (7, 5)])
+def test_embed_grid_lookup_matches_scipy_point_location(nodes):
+    # embed finds the triangle from the grid cell; scipy's find_simplex is the reference,
+    # on random points and on points exactly at, just inside and just outside nodes and edges
+    t = make(nodes_along=nodes[0], nodes_across=nodes[1])
+    rng = np.random.default_rng(7)
+    s = np.linspace(0.0, t.roi.length_mm, 4 * nodes[0])
+    w = np.linspace(-t.roi.width_mm / 2, t.roi.width_mm / 2, 3 * nodes[1])
+    grid = np.stack(np.meshgrid(s, w), axis=-1).reshape(-1, 2)
+    local = np.vstack([grid, grid * (1 + 1e-9), grid * (1 - 1e-9), t.nodes_local_mm])
+    pts = np.vstack([points_in_roi(t, rng, 4000, margin=2.0), t.roi.to_image(local)])
+    emb = t.embed(pts)
+    simplex = t._delaunay.find_simplex(t.roi.to_local(pts))
+    np.testing.assert_array_equal(emb.inside, simplex >= 0)
+    tr = t._delaunay.transform[simplex[emb.inside]]
+    b12 = np.einsum("kij,kj->ki", tr[:, :2], t.roi.to_local(pts[emb.inside]) - tr[:, 2])
+    ref = np.zeros((len(pts), t.n_nodes))
+    rows = np.flatnonzero(emb.inside)[:, None]
+    np.add.at(ref, (rows, t._delaunay.simplices[simplex[emb.inside]]),
+              np.column_stack([b12, 1.0 - b12.sum(axis=1)]))
+    np.testing.assert_allclose(emb.W.toarray(), ref, atol=1e-12)
+
+
 def test_target_moves_with_tissue():
     t = make()
     np.testing.assert_allclose(t.target_mm, GEOM.target_mm)

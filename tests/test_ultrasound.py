@@ -105,6 +105,26 @@ def test_same_seed_same_frame_bit_for_bit():
                               .render()[0])
 
 
+@pytest.mark.parametrize("target", [(6.0, 5.0), (6.0, 0.5), (1.0, 9.4)])
+def test_lesion_scales_exactly_the_scatterers_within_its_radius(target):
+    # the same seed draws the same speckle; the lesion (tested only near its rows) changes the
+    # amplitudes of the scatterers within its radius of the target and no others
+    geom = {**SMALL, "target_mm": list(target)}
+    plain = UltrasoundRenderer(load_config(medium="gelatin", geometry=geom,
+                                           ultrasound={"lesion_radius_mm": 0.0}),
+                               np.random.default_rng(3))
+    cfg = load_config(medium="gelatin", geometry=geom,
+                      ultrasound={"lesion_radius_mm": 2.0, "lesion_echogenicity_db": -6.0})
+    lesion = UltrasoundRenderer(cfg, np.random.default_rng(3))
+    np.testing.assert_array_equal(lesion.scatterers_rest_mm, plain.scatterers_rest_mm)
+    pos = plain.scatterers_rest_mm
+    inside = np.hypot(pos[:, 0] - target[0], pos[:, 1] - target[1]) <= 2.0
+    assert inside.sum() > 20
+    ratio = lesion.amplitudes / plain.amplitudes
+    np.testing.assert_allclose(ratio[inside], 10.0 ** (-6.0 / 20.0), rtol=1e-12)
+    np.testing.assert_array_equal(ratio[~inside], 1.0)
+
+
 def test_truth_in_plane_tip_is_visible():
     cfg = load_config()
     rend = UltrasoundRenderer(cfg, np.random.default_rng(0))
