@@ -12,6 +12,7 @@ out of range raises one ``ValueError`` naming the key, the value and what is all
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import os
 import typing
@@ -365,12 +366,18 @@ def _coerce(key: str, value: Any, tp: Any, meta: Mapping[str, Any]) -> Any:
     return _coerce_scalar(key, value, tp, meta)
 
 
+@functools.cache
+def _type_hints(cls: type) -> dict[str, Any]:
+    # resolving string annotations is most of the cost of building a config: do it once
+    return typing.get_type_hints(cls)
+
+
 def build_section(cls: type, values: Mapping[str, Any], prefix: str = "") -> Any:
     """Build and validate one stage dataclass from a mapping of its fields."""
     if not isinstance(values, Mapping):
         where = prefix.rstrip(".") or cls.__name__
         raise ValueError(f"{where}: expected a mapping, got {values!r}")
-    hints = typing.get_type_hints(cls)
+    hints = _type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(values) - set(fields))
     if unknown:
