@@ -134,7 +134,7 @@ env:
   overshoot_limit_mm: 5.0
   latency_frames: 1             # the pipeline returns a frame's result within one 50 ms period
   target_noise_mm: 0.1
-  opencv_threads: 1             # cv2.setNumThreads when an env is made (0: leave it as it is)
+  stage_threads: 1              # OpenCV and BLAS threads when an env is made (0: leave them)
   randomize_medium: false
   modulus_scale_range: [0.7, 1.3]   # times the medium's modulus
   poisson_range: [0.40, 0.49]

@@ -258,7 +258,9 @@ class EnvConfig:
     overshoot_limit_mm: float = bounded(5.0, 0.1, 100.0)
     latency_frames: int = bounded(1, 0, 100, doc="frames between capture and observation")
     target_noise_mm: float = bounded(0.1, 0.0, 10.0, doc="noise of the target as seen")
-    opencv_threads: int = bounded(1, 0, 64, doc="cv2.setNumThreads on creation; 0: leave it")
+    stage_threads: int = bounded(
+        1, 0, 64, doc="OpenCV and BLAS threads set when an env is made; 0: leave them"
+    )
     randomize_medium: bool = False
     modulus_scale_range: tuple[float, float] = bounded((0.7, 1.3), 0.01, 100.0)
     poisson_range: tuple[float, float] = bounded((0.40, 0.49), 0.0, 0.5, hi_open=True)

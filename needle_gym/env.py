@@ -33,16 +33,29 @@ emits NaN has failed, and silently clipping it would hide that.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import cv2
 import gymnasium as gym
 import numpy as np
+import threadpoolctl
 from gymnasium import spaces
 
 from needle_gym.config import SimConfig, load_config, medium_preset, merge
 from needle_gym.episode import Episode, draw_params
 from needle_gym.observation import OBS_HIGH, OBS_LOW
+
+
+def limit_stage_threads(n: int) -> None:
+    """Cap OpenCV's and the BLAS libraries' thread pools (process-wide).
+
+    The stages' filters and products are small: parallelism belongs to vector envs (one process
+    each). Idle BLAS threads spin between calls, and two vector workers each spinning a pool on
+    two cores measured 13 % slower (scripts/benchmark.py --speed).
+    """
+    cv2.setNumThreads(n)
+    threadpoolctl.threadpool_limits(n, user_api="blas")
 
 
 class NeedleInsertEnv(gym.Env):
@@ -80,10 +93,8 @@ class NeedleInsertEnv(gym.Env):
         self._configs: dict[str | None, SimConfig] = {}
         base = self._config_for(medium)
         self.base_config = base
-        if base.env.opencv_threads > 0:
-            # a process-wide setting: the stages' filters are small, and parallelism belongs to
-            # vector envs (one process each), which extra OpenCV threads would only oversubscribe
-            cv2.setNumThreads(base.env.opencv_threads)
+        if base.env.stage_threads > 0:
+            limit_stage_threads(base.env.stage_threads)
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": 1.0 / base.dt_s}
         self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
@@ -142,7 +153,8 @@ class NeedleInsertEnv(gym.Env):
             self.episode.close()
         self.episode = Episode(cfg, params, stage_seq)
         self.episode.observe_frame()
-        return self._observe(), self._info()
+        # the episode's drawn parameters: in the reset info only (constant over the episode)
+        return self._observe(), {**self._info(), "params": dataclasses.asdict(params)}
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         if self.episode is None:

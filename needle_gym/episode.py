@@ -329,11 +329,9 @@ class Episode:
             "forces_n": forces,
             "depth_mm": self.depth_mm,
             "speed_mm_s": 0.0 if s is None else float(s.speed_mm_s),
-            "velocity_input_mm_s": self._velocity_input(),
             "phase": self.phase,
             "is_success": bool(self.success),
             "failure": self.failure,
-            "params": dataclasses.asdict(self.params),
             "stage_ms": StageTimes(self.stage_ms),
         }
 
