@@ -19,9 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -33,6 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from needle_gym.config import MEDIA, load_config  # noqa: E402
 from needle_gym.geometry import ShaftGeometry, axis_direction  # noqa: E402
+from needle_gym.io import atomic_write  # noqa: E402
 from needle_gym.localizer import Localizer  # noqa: E402
 from needle_gym.ultrasound import UltrasoundRenderer  # noqa: E402
 
@@ -178,11 +177,7 @@ def _dump_row(mode: str, r: dict, pixel_mm: float) -> dict:
 
 def write_json_atomic(path: str, obj) -> None:
     """Write ``obj`` as JSON to ``path`` via a temporary file and a rename."""
-    dst = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=dst.parent if str(dst.parent) else ".", suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        json.dump(obj, fh)
-    os.replace(tmp, dst)
+    atomic_write(path, json.dumps(obj))
 
 
 def print_table(out: dict) -> None:

@@ -19,9 +19,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import os
 import sys
-import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -31,6 +29,7 @@ import numpy as np
 from tqdm import tqdm
 
 from needle_gym.config import LocalizerConfig
+from needle_gym.io import atomic_write_png
 from needle_gym.localizer import LocalizationResult, Localizer
 from needle_gym.pipeline import make_executor, pack_bins, time_steps
 
@@ -193,17 +192,6 @@ def draw_overlay(img: np.ndarray, res: LocalizationResult, truth: np.ndarray | N
     return out
 
 
-def write_png(path: Path, img: np.ndarray) -> None:
-    """Atomic write: encode, write a temporary file beside it, rename."""
-    ok, buf = cv2.imencode(".png", img)
-    if not ok:
-        raise OSError(f"could not encode {path}")
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".png.tmp")
-    with os.fdopen(fd, "wb") as fh:
-        fh.write(buf.tobytes())
-    os.replace(tmp, path)
-
-
 def run(args: argparse.Namespace) -> dict:
     if not args.paths and not args.video:
         _fail("give image files, folders, or --video FILE")
@@ -236,7 +224,7 @@ def run(args: argparse.Namespace) -> dict:
         if gt is not None and res.detected:
             row["error_px"] = round(float(np.linalg.norm(res.tip_px - gt)), 2)
         if out_dir:
-            write_png(out_dir / f"{Path(name).stem}_overlay.png", draw_overlay(img, res, gt))
+            atomic_write_png(out_dir / f"{Path(name).stem}_overlay.png", draw_overlay(img, res, gt))
         results.append(row)
     summary: dict = {"mode": args.mode, "angle": args.angle}
     if args.video:

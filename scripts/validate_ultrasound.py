@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import cv2
@@ -24,6 +22,7 @@ from tqdm import tqdm
 
 from needle_gym import ultrasound_checks as uc
 from needle_gym.config import MEDIA, load_config
+from needle_gym.io import atomic_write_png
 from needle_gym.ultrasound import UltrasoundRenderer
 
 CASES = (
@@ -87,12 +86,7 @@ def gallery(path: Path, scale: float = 0.5) -> None:
             tiles.append(cv2.resize(tile, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA))
         rows.append(np.hstack(tiles))
     img = np.vstack(rows)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=path.suffix or ".png", dir=path.parent)
-    os.close(fd)
-    if not cv2.imwrite(tmp, img):
-        raise OSError(f"could not write {path}")
-    os.replace(tmp, path)
+    atomic_write_png(path, img)
 
 
 def table(res: dict, notes: dict) -> str:

@@ -54,3 +54,24 @@ def test_format_table_aligns_columns():
     lines = format_table(("name", "v"), [("a", 1.23456), ("long", 2)]).splitlines()
     # the second column starts at the same place on every line
     assert lines[0].index("v") == lines[2].index("1.235") == lines[3].index("2")
+
+
+def test_written_files_get_the_usual_permissions_not_mkstemps_0600(tmp_path):
+    import os
+
+    mask = os.umask(0o022)
+    try:
+        path = atomic_write(tmp_path / "report.md", "x")
+    finally:
+        os.umask(mask)
+    assert path.stat().st_mode & 0o777 == 0o644
+
+
+def test_atomic_png_round_trip(tmp_path):
+    import cv2
+
+    from needle_gym.io import atomic_write_png
+
+    img = (np.arange(12 * 16) % 256).astype(np.uint8).reshape(12, 16)
+    path = atomic_write_png(tmp_path / "f.png", img)
+    np.testing.assert_array_equal(cv2.imread(str(path), cv2.IMREAD_GRAYSCALE), img)
