@@ -204,10 +204,10 @@ def is_deterministic(cfg: SimConfig | None = None, seed: int = 7) -> bool:
 def ms_per_frame(cfg: SimConfig | None = None, n: int = 200, subset: bool = False) -> float:
     """Median wall time of a frame in the environment's loop (one OpenCV thread).
 
-    As the env does it: the tissue of an :class:`InsertionSim` stepped at 5 mm/s carries the
-    scatterers (only those inside the mesh move), and each frame times
-    ``render(embedding.positions(u), sim.shaft())``, the positions included. ``subset``
-    instead passes only the inside scatterers with the ``movable`` mask (what the env can do).
+    The tissue of an :class:`InsertionSim` stepped at 5 mm/s carries the scatterers (only those
+    inside the mesh move), and each frame times ``render(embedding.positions(u), sim.shaft())``,
+    the positions included. ``subset`` passes only the inside scatterers with the ``movable``
+    mask, as the env does (needle_gym/episode.py).
     """
     cfg = cfg or load_config()
     cv2.setNumThreads(1)

@@ -4,9 +4,9 @@
 
 Prints a table; with ``--json`` the last stdout line is one JSON object with the keys of
 issue 3. ``ms_per_frame`` is the environment's case: a tissue stepped at 5 mm/s moves the
-scatterers inside its mesh (~20 %), and each frame times ``render(positions, shaft)``; the
-table adds notes (not JSON keys) with the time when only the inside scatterers are passed
-(with the ``movable`` mask) and when every scatterer moves. ``--gallery`` writes the five
+scatterers inside its mesh (~20 %), which are interpolated and passed with the ``movable``
+mask as needle_gym/episode.py does; the table adds notes (not JSON keys) with the time when all
+positions are passed and the moved ones found, and when every scatterer moves. ``--gallery`` writes the five
 media x (in plane, partly out of plane, misaligned).
 """
 
@@ -54,13 +54,15 @@ def measure(frames: int) -> tuple[dict, dict]:
     steps.update()
     out["deterministic"] = uc.is_deterministic()
     steps.update()
-    out["ms_per_frame"] = uc.ms_per_frame(n=frames)
+    # the env's loop: only the scatterers inside the mesh are interpolated and passed, with
+    # the movable mask (needle_gym/episode.py does exactly this)
+    out["ms_per_frame"] = uc.ms_per_frame(n=frames, subset=True)
     steps.update()
-    out["ms_per_frame_by_medium"] = {m: uc.ms_per_frame(load_config(medium=m), n=frames)
-                                     for m in MEDIA}
+    out["ms_per_frame_by_medium"] = {
+        m: uc.ms_per_frame(load_config(medium=m), n=frames, subset=True) for m in MEDIA
+    }
     steps.update()
-    notes = {"ms_per_frame, inside scatterers + movable mask": uc.ms_per_frame(n=frames,
-                                                                              subset=True)}
+    notes = {"ms_per_frame, all positions passed, moved ones found": uc.ms_per_frame(n=frames)}
     steps.update()
     notes["ms_per_frame, every scatterer moving"] = uc.ms_per_frame_all_moving(n=frames)
     steps.update()
@@ -99,8 +101,9 @@ def table(res: dict, notes: dict) -> str:
         elif isinstance(v, float):
             v = f"{v:.4f}"
         lines.append(f"{k:28s} {v}")
-    lines.append("ms_per_frame*: the env's loop, render(embedding.positions(u), sim.shaft()) of a "
-                 "tissue stepped at 5 mm/s (~20 % of the scatterers move), positions included")
+    lines.append("ms_per_frame*: the env's loop, render(rest_in + W_in @ u, sim.shaft(), "
+                 "movable=inside) of a tissue stepped at 5 mm/s (the ~20 % of the scatterers "
+                 "inside the mesh move), their interpolation included")
     lines += [f"  note: {k}: {v:.3f}" for k, v in notes.items()]
     return "\n".join(lines)
 
