@@ -126,12 +126,15 @@ class UltrasoundRenderer:
         self._work = np.empty(n_grid, np.complex64)  # mirrors one cache's grid between frames
         self._work_of: _Static | None = None
         self._shadow_buf = np.empty(self.shape, np.uint8)
+        self._needle_key: tuple | None = None  # the last shaft, and its needle work
+        self._needle_val: tuple = (None, None, None)
         self._some: list[tuple[np.ndarray, _Static]] = []  # (mask, cache) of recent subsets
         n = len(self._amp_peak)
         self._ne2, self._ne1 = np.empty((n, 2), bool), np.empty(n, bool)
 
     def __getstate__(self) -> dict:
-        drop = ("_work", "_work_of", "_shadow_buf", "_some", "_ne2", "_ne1", "_all", "_rest_st")
+        drop = ("_work", "_work_of", "_shadow_buf", "_some", "_ne2", "_ne1", "_all", "_rest_st",
+                "_needle_key", "_needle_val")
         return {k: v for k, v in self.__dict__.items() if k not in drop}
 
     def __setstate__(self, state: dict) -> None:
@@ -265,10 +268,10 @@ class UltrasoundRenderer:
     def _grey(self, grid: np.ndarray, bands: list[int], c0: int, c1: int) -> np.ndarray:
         """Grey levels (float32, >= 0) of the field of ``grid`` over consecutive bands."""
         i0, i1 = self.field.bands[bands[0]][2], self.field.bands[bands[-1]][3]
-        env = np.abs(self.field.field(grid, bands, c0, c1))
+        env = self.field.modulus(grid, bands, c0, c1)
         cv2.max(env, self.floor_map[i0:i1, c0:c1], dst=env)
         cv2.log(env, dst=env)
-        return cv2.scaleAdd(env, self.log_scale, self.offset_map[i0:i1, c0:c1])
+        return cv2.scaleAdd(env, self.log_scale, self.offset_map[i0:i1, c0:c1], dst=env)
 
     def _compose(
         self, st: _Static, splats: list[Splat], spans: Spans, shadow: Shadow | None
@@ -301,7 +304,8 @@ class UltrasoundRenderer:
         for bands in groups:
             c0, c1 = min(c0s[b] for b in bands), max(c1s[b] for b in bands)
             i0, i1 = f.bands[bands[0]][2], f.bands[bands[-1]][3]
-            frame[i0:i1, c0:c1] = cv2.convertScaleAbs(self._grey(self._work, bands, c0, c1))
+            view = frame[i0:i1, c0:c1]
+            cv2.convertScaleAbs(self._grey(self._work, bands, c0, c1), dst=view)
         for b, (r0, r1, _, _, _) in enumerate(f.bands):
             if g0s[b] < g1s[b]:  # undo this frame's entries: the work grid mirrors the cache
                 work2[r0:r1, g0s[b]:g1s[b]] = rest2[r0:r1, g0s[b]:g1s[b]]
@@ -310,6 +314,17 @@ class UltrasoundRenderer:
         return frame
 
     # ------------------------------------------------------------------ needle
+
+    def _needle(self, shaft: ShaftGeometry) -> tuple[Shadow | None, Splat | None, Spans | None]:
+        """The shaft's shadow, echoes and spans: reused while its endpoints stay exactly put."""
+        key = (np.asarray(shaft.base_mm, float).tobytes(),
+               np.asarray(shaft.tip_mm, float).tobytes(), float(shaft.diameter_mm))
+        if self._needle_key != key:
+            shadow = shadow_of(self.us, self.shape, self.px_mm, shaft, self.grey_per_db)
+            needle = needle_splat(self.us, self.field, shaft, shadow, self.grey_per_db)
+            ns = None if needle is None else self.field.spans(needle)
+            self._needle_key, self._needle_val = key, (shadow, needle, ns)
+        return self._needle_val
 
     def _up_normal(self, shaft: ShaftGeometry) -> np.ndarray:
         """In-plane unit normal of the shaft pointing toward the probe (negative y)."""
@@ -480,11 +495,9 @@ class UltrasoundRenderer:
             st = self._rest
         shadow = None
         if shaft is not None:
-            shadow = shadow_of(self.us, self.shape, self.px_mm, shaft, self.grey_per_db)
-            needle = needle_splat(self.us, self.field, shaft, shadow, self.grey_per_db)
+            shadow, needle, ns = self._needle(shaft)
             if needle is not None:
                 splats.append(needle)
-                ns = self.field.spans(needle)
                 spans = ns if spans is None else spans.union(ns)
         if spans is None:
             spans = self.field.empty_spans()

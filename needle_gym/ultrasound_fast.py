@@ -118,6 +118,7 @@ class FieldGrid:
         self._tap_strides = (wp * np.arange(self.n_taps, dtype=np.intp))[:, None]
         self.n_blocks = (wp >> BLOCK_SHIFT) + 1
         self._field_buf = np.empty(0, np.float32)
+        self._env_buf = np.empty(0, np.float32)
         # occupancy key of a tap row: band * n_blocks (a table: integer // is slow)
         band_of_row = (np.arange(hp) - self.band_base_row) // BAND_ROWS
         self._row_band = np.clip(band_of_row, 0, len(self.bands) - 1)
@@ -268,6 +269,15 @@ class FieldGrid:
             cv2.filter2D(src[i0 + self.pad_y:i1 + self.pad_y, s0:s1], cv2.CV_32F, k,
                          dst=out[i0 - r0:i1 - r0], borderType=cv2.BORDER_CONSTANT)
         return out.view(np.complex64)[:, half:half + c1 - c0, 0]
+
+    def modulus(self, grid: np.ndarray, bands: list[int], c0: int, c1: int) -> np.ndarray:
+        """``abs(field(...))`` into a reused float32 buffer (valid until the next call)."""
+        i0, i1 = self.bands[bands[0]][2], self.bands[bands[-1]][3]
+        size = (i1 - i0) * (c1 - c0)
+        if size > len(self._env_buf):  # reused: fresh large arrays page-fault
+            self._env_buf = np.empty(size, np.float32)
+        env = self._env_buf[:size].reshape(i1 - i0, c1 - c0)
+        return np.abs(self.field(grid, bands, c0, c1), out=env)
 
     def envelope(self, grid: np.ndarray) -> np.ndarray:
         """The modulus of the whole filtered field over the image, float32 (H, W)."""

@@ -56,10 +56,17 @@ class Shadow:
 
     def value_at(self, col: np.ndarray, row: np.ndarray) -> np.ndarray:
         """The shadow (grey levels) at pixel positions (floats)."""
-        c = np.clip(np.rint(col).astype(np.intp) - self.c0, 0, self.c1 - self.c0 - 1)
+        # minimum/maximum rather than np.clip: the same values, a fraction of the overhead
+        c = np.rint(col).astype(np.intp)
+        c -= self.c0
+        np.minimum(np.maximum(c, 0, out=c), self.c1 - self.c0 - 1, out=c)
         inside = (col >= self.c0 - 0.5) & (col < self.c1 - 0.5)
-        fade = np.clip((row - self.start[c]) / self.ramp_px, 0.0, 1.0)
-        return np.where(inside, self.full[c] * fade, 0.0)
+        fade = np.subtract(row, self.start[c])
+        fade /= self.ramp_px
+        np.minimum(np.maximum(fade, 0.0, out=fade), 1.0, out=fade)
+        fade *= self.full[c]
+        fade[~inside] = 0.0
+        return fade
 
     def draw(self, frame: np.ndarray, buf: np.ndarray) -> None:
         """Darken ``frame`` (uint8, in place) by the shadow, rounded to whole grey levels.
@@ -85,10 +92,12 @@ class Shadow:
                 x0, x1 = int(cross[0]), int(cross[-1]) + 1
                 rows = np.arange(a0, a1, dtype=np.float32)[:, None]
                 fade = (rows - self.start[x0:x1]) * np.float32(1.0 / self.ramp_px)
-                np.clip(fade, 0.0, 1.0, out=fade)
+                np.minimum(np.maximum(fade, 0.0, out=fade), 1.0, out=fade)
                 fade *= -self.full[x0:x1]
-                sub[q0:q1, x0:x1] = np.rint(fade)
-        frame[self.r0:, self.c0:self.c1] = cv2.subtract(frame[self.r0:, self.c0:self.c1], sub)
+                np.rint(fade, out=fade)
+                sub[q0:q1, x0:x1] = fade
+        view = frame[self.r0:, self.c0:self.c1]
+        cv2.subtract(view, sub, dst=view)  # in place: no temporary frame block
 
 
 def beam_shaft_deg(shaft: ShaftGeometry) -> float:

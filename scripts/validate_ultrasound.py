@@ -6,8 +6,8 @@ Prints a table; with ``--json`` the last stdout line is one JSON object with the
 issue 3. ``ms_per_frame`` is the environment's case: a tissue stepped at 5 mm/s moves the
 scatterers inside its mesh (~20 %), which are interpolated and passed with the ``movable``
 mask as needle_gym/episode.py does; the table adds notes (not JSON keys) with the time when all
-positions are passed and the moved ones found, and when every scatterer moves. ``--gallery`` writes the five
-media x (in plane, partly out of plane, misaligned).
+positions are passed and the moved ones found, and when every scatterer moves. ``--gallery``
+writes the five media x (in plane, partly out of plane, misaligned).
 """
 
 from __future__ import annotations

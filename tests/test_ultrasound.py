@@ -240,6 +240,22 @@ def test_frame_depends_on_the_state_only_not_on_earlier_frames():
     np.testing.assert_array_equal(fresh.render(pos, a_shaft)[0], first)
 
 
+def test_paused_needle_reuses_its_work_and_an_edited_shaft_is_redrawn():
+    cfg = _small_shadowed()
+    rend = UltrasoundRenderer(cfg, np.random.default_rng(8))
+    pos, inside = _partly_moved(rend)
+    shaft = uc.straight_shaft(cfg, length_mm=6.0)
+    rend.render(None, shaft)
+    paused = rend.render(pos, shaft, movable=inside)[0]  # the tissue moved, the needle did not
+    fresh = UltrasoundRenderer(cfg, np.random.default_rng(8))
+    np.testing.assert_array_equal(paused, fresh.render(pos, shaft, movable=inside)[0])
+    shaft.tip_mm[1] += 1.0  # the same object, edited in place: keyed by value, not identity
+    longer = ShaftGeometry(shaft.base_mm.copy(), shaft.tip_mm.copy(), shaft.diameter_mm)
+    edited = rend.render(pos, shaft, movable=inside)[0]
+    assert not np.array_equal(edited, paused)
+    np.testing.assert_array_equal(edited, fresh.render(pos, longer, movable=inside)[0])
+
+
 def test_movable_mask_and_the_movable_rows_alone_give_the_same_frame():
     cfg = _small_shadowed()
     rend = UltrasoundRenderer(cfg, np.random.default_rng(6))
