@@ -136,6 +136,7 @@ env:
   target_noise_mm: 0.1
   stage_threads: 1              # OpenCV and BLAS threads when an env is made (0: leave them)
   randomize_medium: false
+  render_mesh: false            # draw the deformed tissue mesh in render()
   modulus_scale_range: [0.7, 1.3]   # times the medium's modulus
   poisson_range: [0.40, 0.49]
   target_depth_range_mm: [15.0, 28.0]

@@ -262,6 +262,7 @@ class EnvConfig:
         1, 0, 64, doc="OpenCV and BLAS threads set when an env is made; 0: leave them"
     )
     randomize_medium: bool = False
+    render_mesh: bool = False  # draw the deformed tissue mesh in render()
     modulus_scale_range: tuple[float, float] = bounded((0.7, 1.3), 0.01, 100.0)
     poisson_range: tuple[float, float] = bounded((0.40, 0.49), 0.0, 0.5, hi_open=True)
     target_depth_range_mm: tuple[float, float] = bounded((15.0, 28.0), 1.0, 200.0)

@@ -178,7 +178,7 @@ class NeedleInsertEnv(gym.Env):
             raise RuntimeError("call reset() before render()")
         from needle_gym.overlay import draw_overlay
 
-        rgb = draw_overlay(self.episode.overlay_data())
+        rgb = draw_overlay(self.episode.overlay_data(), show_mesh=self.base_config.env.render_mesh)
         if self.render_mode == "human":
             from needle_gym.overlay import HumanWindow
 

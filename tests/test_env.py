@@ -229,3 +229,19 @@ def test_insert_retract_returns_to_the_entry():
     info = run_pd("insert_retract", seed=1)
     assert info["is_success"], info["failure"]
     assert info["phase"] == "retract" and info["depth_mm"] <= 1.0  # the default tolerance
+
+
+def test_render_can_draw_the_deformed_mesh():
+    plain = NeedleInsertEnv(render_mode="rgb_array")
+    meshed = NeedleInsertEnv(render_mode="rgb_array", env={"render_mesh": True})
+    plain.reset(seed=4)
+    meshed.reset(seed=4)
+    a, b = plain.render(), meshed.render()
+    assert a.shape == b.shape
+    differs = np.any(a != b, axis=2)
+    # the mesh lines are drawn inside the tissue ROI, not elsewhere
+    roi = plain.unwrapped.episode.sim.tissue.roi
+    ys, xs = np.nonzero(differs)
+    pts_mm = np.stack([xs, ys], axis=1) * plain.unwrapped.base_config.geometry.pixel_mm
+    assert differs.sum() > 500
+    assert roi.contains(pts_mm, tol_mm=0.5).mean() > 0.95
