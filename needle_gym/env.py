@@ -149,8 +149,6 @@ class NeedleInsertEnv(gym.Env):
         root = np.random.SeedSequence(int(self.np_random.integers(2**63)))
         params_rng, stage_seq = np.random.default_rng(root.spawn(1)[0]), root.spawn(1)[0]
         params, cfg = draw_params(self._config_for, self.base_config, params_rng, options)
-        if self.episode is not None:
-            self.episode.close()
         self.episode = Episode(cfg, params, stage_seq)
         self.episode.observe_frame()
         # the episode's drawn parameters: in the reset info only (constant over the episode)
@@ -191,8 +189,6 @@ class NeedleInsertEnv(gym.Env):
         if self._human is not None:
             self._human.close()
             self._human = None
-        if self.episode is not None:
-            self.episode.close()
 
     # ----------------------------------------------------------------------------- hooks
 

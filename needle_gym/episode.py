@@ -352,5 +352,3 @@ class Episode:
             "entry_mm": self.entry_mm,
         }
 
-    def close(self) -> None:
-        """Release resources (nothing threaded yet)."""

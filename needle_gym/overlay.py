@@ -12,13 +12,16 @@ from typing import Any
 import cv2
 import numpy as np
 
+from needle_gym.geometry import mm_to_px
+
 GREEN, YELLOW, CYAN, RED, MAGENTA, WHITE = (
     (0, 220, 0), (255, 220, 0), (0, 220, 255), (255, 40, 40), (255, 0, 255), (255, 255, 255),
 )  # fmt: skip  (RGB)
 
 
 def _px(points_mm: np.ndarray, pixel_mm: float) -> np.ndarray:
-    return np.round(np.asarray(points_mm, dtype=float) / pixel_mm).astype(np.int32)
+    """Integer pixel coordinates for drawing."""
+    return np.round(mm_to_px(points_mm, pixel_mm)).astype(np.int32)
 
 
 def dashed_polygon(img: np.ndarray, corners_px: np.ndarray, color, dash_px: int = 8) -> None:

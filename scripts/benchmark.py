@@ -51,6 +51,7 @@ class EpisodeLog:
     medium: str
     success: bool
     failure: str | None
+    tolerance_mm: float
     time_s: list[float] = field(default_factory=list)
     tip_error_mm: list[float] = field(default_factory=list)
     kalman_error_mm: list[float] = field(default_factory=list)
@@ -62,7 +63,9 @@ class EpisodeLog:
 
     @property
     def time_to_target_s(self) -> float:
-        hits = [t for t, e in zip(self.time_s, self.tip_error_mm, strict=True) if e <= 1.0]
+        """First time the tip came within the task's tolerance of the target."""
+        pairs = zip(self.time_s, self.tip_error_mm, strict=True)
+        hits = [t for t, e in pairs if e <= self.tolerance_mm]
         return hits[0] if hits else float("nan")
 
 
@@ -83,7 +86,8 @@ def make_agent(name: str, control_mode: str) -> Any:
 
 def run_episode(env: gym.Env, agent: Any, seed: int, record: bool = False) -> EpisodeLog:
     obs, info = env.reset(seed=seed)
-    log = EpisodeLog(medium=info["params"]["medium"], success=False, failure=None)
+    tolerance = env.unwrapped.base_config.env.tolerance_mm
+    log = EpisodeLog(info["params"]["medium"], False, None, tolerance)
     done = False
     while not done:
         action, _ = agent.predict(obs, deterministic=True)

@@ -31,6 +31,7 @@ from tqdm import tqdm
 from needle_gym.config import LocalizerConfig
 from needle_gym.io import atomic_write_png
 from needle_gym.localizer import LocalizationResult, Localizer
+from needle_gym.overlay import dashed_polygon
 from needle_gym.pipeline import make_executor, pack_bins, time_steps
 
 IMAGE_EXT = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm"}
@@ -171,13 +172,7 @@ def draw_overlay(img: np.ndarray, res: LocalizationResult, truth: np.ndarray | N
     """BGR overlay: ROI (dashed), axis, estimate '*' (red), ground truth '+' (green)."""
     out = cv2.cvtColor(_grey_u8(img), cv2.COLOR_GRAY2BGR)
     if res.roi_polygon_px is not None:
-        poly = res.roi_polygon_px
-        for a, b in zip(poly, np.roll(poly, -1, axis=0), strict=True):
-            for t in np.arange(0.0, 1.0, 0.1):  # dashed edges
-                p = a + (b - a) * t
-                q = a + (b - a) * min(t + 0.05, 1.0)
-                cv2.line(out, tuple(np.round(p).astype(int)), tuple(np.round(q).astype(int)),
-                         (0, 200, 255), 1, cv2.LINE_AA)
+        dashed_polygon(out, np.asarray(res.roi_polygon_px, dtype=float), (0, 200, 255))
     if res.detected:
         tip = res.tip_px
         back = tip - 80 * res.axis_direction
