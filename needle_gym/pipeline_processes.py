@@ -187,16 +187,21 @@ class ProcessExecutor(_Executor):
                     if taken is None:
                         break
                     seq, job = taken
+                    # counted as sent first: if the worker is already dead the send fails with
+                    # OSError, and the frame must be failed below rather than lost
+                    sent[seq] = job
                     try:
                         conn.send((seq, job.frame, dict(job.kwargs)))
-                        sent[seq] = job
                     except (EOFError, OSError):
                         raise
                     except Exception as exc:  # e.g. the frame cannot be pickled
+                        del sent[seq]
                         self._fail(seq, job, "send", exc)
                 if not sent:
                     return  # input ended, stopping, or an earlier frame failed
                 if not conn.poll(_POLL_S):
+                    if not proc.is_alive() and not conn.poll():  # died without a word
+                        raise EOFError(f"no answer from exited worker {proc.name}")
                     continue
                 seq, tag, payload = conn.recv()
                 job = sent.pop(seq)

@@ -491,3 +491,17 @@ def test_processes_reject_bad_settings_and_unpicklable_localizers():
     with pytest.raises(TypeError, match="pickle"):
         ProcessExecutor(unpicklable, workers_n=1).start()
     assert not mp.active_children()
+
+
+def test_processes_frame_sent_to_an_already_dead_worker_fails_instead_of_hanging():
+    # the race behind a flaky failure: the worker dies before its dispatcher sends the frame
+    loc, frames = FakeLocalizer(sleep_s=0.001), make_frames(2)
+    with pytest.raises(PipelineError) as info:  # noqa: PT012
+        with ProcessExecutor(loc, workers_n=1, result_timeout_s=TIMEOUT_S) as ex:
+            ex.start()
+            ex.processes[0].kill()
+            ex.processes[0].join(TIMEOUT_S)
+            ex.submit(frames[0], timeout_s=TIMEOUT_S)
+            ex.get()
+    assert (info.value.frame_index, info.value.step) == (0, "worker")
+    assert not mp.active_children()
