@@ -4,7 +4,7 @@ Threads overlap only while a step runs outside Python's lock. OpenCV's large fil
 (the faithful localizer), but the fast localizer's many small NumPy calls hold it, so only
 separate processes run its frames side by side. Each worker gets the pickled localizer once and
 runs whole frames; results come back in frame order through the same machinery as the thread
-executors (:mod:`needle_gym.pipeline`). Scripts that use it need an ``if __name__ ==
+executors (:mod:`needle_gym.pipeline_base`). Scripts that use it need an ``if __name__ ==
 "__main__":`` guard (processes are spawned).
 """
 
@@ -21,14 +21,8 @@ from typing import Any
 
 import cv2
 
-from needle_gym.pipeline import (
-    _POLL_S,
-    THREAD_PREFIX,
-    FrameResult,
-    StepLocalizer,
-    _Executor,
-    _Job,
-)
+from needle_gym.pipeline_base import _POLL_S, THREAD_PREFIX, FrameResult, _Executor, _Job
+from needle_gym.pipeline_packing import StepLocalizer
 
 
 def _portable_exception(exc: BaseException) -> BaseException:

@@ -1,0 +1,372 @@
+"""The twelve steps of the two-stage Gabor localizer (Table I) and their helpers.
+
+:class:`LocalizerStages` is the step half of :class:`needle_gym.localizer.Localizer`: stage 1
+(``_image_read`` .. ``_ransac_1``: the needle axis and ROI) and stage 2 (``_gabor_2`` ..
+``_tip_estimation``: the tip), each a method mutating only the :class:`FrameState` it is given.
+It is a mixin with no state of its own; ``Localizer`` supplies the configuration and the public
+API. Kept separate so that the API reads on its own and the image processing has room.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from needle_gym.config import LocalizerConfig
+from needle_gym.geometry import axis_direction
+from needle_gym.localizer_ops import (
+    _odd,
+    angle_diff,
+    as_grey,
+    band_maps,
+    bank_orientation,
+    frame_mask,
+    gabor_kernel,
+    gabor_response,
+    gabor_response_0,
+    gabor_response_direct,
+    histogram,
+    level_crossing,
+    line_element,
+    longest_run,
+    nonzero_points,
+    otsu_threshold,
+    ransac_line,
+    strip_matrix,
+    tip_probability,
+    to_u8,
+    tuned_alpha,
+)
+from needle_gym.localizer_types import FrameState
+
+
+class LocalizerStages:
+    """The steps over a :class:`FrameState`; mixed into ``Localizer``, which sets the fields."""
+
+    cfg: LocalizerConfig
+    mode: str
+    pixel_mm: float
+    kernel_px: int
+
+    # ------------------------------------------------------------------ helpers
+
+    @property
+    def _fast(self) -> bool:
+        return self.mode == "fast"
+
+    def _prior_ok(self, st: FrameState) -> bool:
+        pr = st.prior
+        return (self._fast and pr is not None and pr.detected and pr.axis_point_px is not None
+                and pr.axis_direction is not None)
+
+    def _median(self, img: np.ndarray, scale: int) -> np.ndarray:
+        k = self.cfg.fast_median_ksize_px if self._fast else self.cfg.median_ksize_px
+        return cv2.medianBlur(img, _odd(k // scale) if scale > 1 else k)  # never wider
+
+    def _binarize(self, st: FrameState) -> None:
+        st.img = cv2.threshold(st.img, st.threshold, 1, cv2.THRESH_BINARY)[1]  # img > threshold
+
+    def _valid_mask(self, shape: tuple[int, int], scale: int) -> np.ndarray:
+        """Pixels the line fit may use: not the frame-edge band, not the near field."""
+        return frame_mask(tuple(shape), self.cfg, self.pixel_mm * scale)
+
+    # ------------------------------------------------------------------ stage 1
+
+    def _image_read(self, st: FrameState) -> None:
+        img = as_grey(st.raw, keep_u8=self._fast)
+        h, w = img.shape
+        if min(h, w) < self.kernel_px:
+            st.reason = f"image {h}x{w} px is smaller than the Gabor kernel ({self.kernel_px} px)"
+            return
+        lo, hi, _, _ = cv2.minMaxLoc(img)
+        if hi - lo <= 1e-9 * max(1.0, abs(hi)):
+            st.reason = "constant image: no needle"
+            return
+        st.image = img
+        f = self.cfg.fast_scale if self._fast else 1
+        f = f if min(h, w) // f >= _odd(self.cfg.gabor_ksize_mm / (self.pixel_mm * f)) else 1
+        st.scale = f
+        work = img if f == 1 else cv2.resize(img, (w // f, h // f), interpolation=cv2.INTER_AREA)
+        st.work = work.astype(np.float32, copy=False)
+        st.work_m = np.array([[f, 0.0, (f - 1) / 2.0], [0.0, f, (f - 1) / 2.0]])
+
+    def _gabor_1(self, st: FrameState) -> None:
+        if st.reason:
+            return
+        if st.reference_angle_deg is not None:
+            st.angle_deg = st.reference_angle_deg
+        elif self._prior_ok(st) and st.prior.angle_deg is not None:
+            st.angle_deg = st.prior.angle_deg
+        else:
+            st.angle_deg = bank_orientation(st.image, self.cfg, self.pixel_mm)
+        if not (self._prior_ok(st) and self._band_gabor(st)):
+            self._frame_gabor(st)
+
+    def _frame_gabor(self, st: FrameState) -> None:
+        """Stage-1 Gabor on the whole (downscaled) frame."""
+        st.band, st.work_angle_deg = False, st.angle_deg
+        st.work_m = np.array([[st.scale, 0.0, (st.scale - 1) / 2.0],
+                              [0.0, st.scale, (st.scale - 1) / 2.0]])
+        if self._fast:
+            ker = gabor_kernel(self.cfg, st.angle_deg, self.pixel_mm * st.scale,
+                               self.cfg.fast_gabor_ksize_mm)
+            st.img = gabor_response_direct(st.work, ker)
+        else:
+            st.img = gabor_response(st.work, gabor_kernel(self.cfg, st.angle_deg, self.pixel_mm))
+        st.mask = self._valid_mask(st.img.shape, st.scale)
+
+    def _band_gabor(self, st: FrameState) -> bool:
+        """Stage-1 Gabor in the strip along the prior's axis; False when there is no band.
+
+        The strip (stage-1 resolution, columns along the prior's axis across the whole frame,
+        rows across it) makes the needle horizontal, so the Gabor is the separable 0-deg one.
+        """
+        cfg, pr, f = self.cfg, st.prior, st.scale
+        d = np.asarray(pr.axis_direction, float)
+        d = d / max(float(np.hypot(*d)), 1e-12)
+        band_deg = float(np.rad2deg(np.arctan2(d[1], d[0])))
+        if angle_diff(band_deg, st.angle_deg % 180.0) > cfg.angle_window_deg:
+            return False  # the prior disagrees with the reference: not this needle's axis
+        k = _odd(cfg.fast_gabor_ksize_mm / (self.pixel_mm * f))
+        maps = band_maps(np.asarray(pr.axis_point_px, float), d, st.image.shape,
+                         cfg.prior_window_mm / self.pixel_mm, k // 2 + 1, f,
+                         cfg.min_length_mm / self.pixel_mm)
+        if maps is None:
+            return False
+        to_full, to_work, size, pad = maps
+        flags = cv2.WARP_INVERSE_MAP
+        strip = cv2.warpAffine(st.work, to_work, size, flags=cv2.INTER_LINEAR | flags,
+                               borderMode=cv2.BORDER_REPLICATE)
+        mask = cv2.warpAffine(np.asarray(self._valid_mask(st.work.shape, f)), to_work, size,
+                              flags=cv2.INTER_NEAREST | flags, borderMode=cv2.BORDER_CONSTANT)
+        mask[:pad], mask[size[1] - pad:] = 0, 0  # only within prior_window_mm of the axis
+        resp = gabor_response_0(strip, cfg, self.pixel_mm * f, cfg.fast_gabor_ksize_mm)
+        st.img = cv2.multiply(resp, mask, dtype=cv2.CV_32F)
+        st.band, st.mask, st.work_m = True, mask, to_full
+        st.work_angle_deg = st.angle_deg - band_deg
+        return True
+
+    def _median_step(self, st: FrameState, scale: int) -> None:
+        if st.reason:
+            return
+        u8 = to_u8(st.img)
+        if u8 is None:
+            st.reason = "no oriented structure (flat Gabor response)"
+            return
+        sub = st.img[::3, ::3]
+        positive = sub[sub > 0]  # the speckle's typical response, in the uint8 units
+        st.background = float(np.median(positive)) * 255.0 / float(st.img.max())
+        st.img = st.med = self._median(u8, scale)
+
+    def _median_1(self, st: FrameState) -> None:
+        self._median_step(st, st.scale)
+
+    def _otsu(self, st: FrameState) -> None:
+        if st.reason:
+            return
+        st.hist = histogram(st.img)
+        st.otsu = otsu_threshold(st.hist)
+        if st.otsu <= 0:
+            st.reason = "no oriented structure (empty Otsu split)"
+
+    _otsu_1 = _otsu
+
+    def _tuning_1(self, st: FrameState) -> None:
+        if st.reason:
+            return
+        st.threshold = tuned_alpha(st.hist, st.otsu, self.cfg.alpha_range) * st.otsu
+        self._binarize(st)
+
+    def _erosion_1(self, st: FrameState) -> None:
+        if st.reason:
+            return
+        st.img = cv2.erode(st.img, line_element(st.work_angle_deg))
+        np.multiply(st.img, st.mask, out=st.img)
+
+    def _ransac_1(self, st: FrameState) -> None:
+        if st.reason:
+            return
+        fit = self._fit_stage_1(st)
+        if fit is None and st.band:  # the needle left the prior's band: search the frame
+            reason = st.reason
+            st.reason = ""
+            for step in (self._frame_gabor, self._median_1, self._otsu_1, self._tuning_1,
+                         self._erosion_1):
+                step(st)
+            fit = None if st.reason else self._fit_stage_1(st)
+            st.reason = st.reason or reason
+        if fit is None:
+            st.reason = st.reason or "RANSAC found no needle line"
+            return
+        st.reason = ""
+        start, direction, length = fit
+        st.axis_point, st.axis_dir, st.run_length_px = start, direction, length
+        st.angle_deg = float(np.rad2deg(np.arctan2(direction[1], direction[0])))
+        st.out_angle_deg = st.angle_deg
+        margin = self.cfg.roi_margin_mm / self.pixel_mm
+        st.roi = (start - margin * direction, direction, length + 2 * margin,
+                  self.cfg.roi_width_mm / self.pixel_mm)
+
+    def _fit_stage_1(self, st: FrameState):
+        """RANSAC on the stage-1 pixels (mapped to full px), as ``(start, direction, length)``."""
+        cfg = self.cfg
+        pix = nonzero_points(st.img)
+        rng = np.random.default_rng(cfg.ransac_seed)
+        if self._fast:
+            cap, n_iter = cfg.fast_ransac_max_points_n, cfg.fast_ransac_iterations_n
+            if len(pix) > cap:  # an even subsample keeps the needle's coverage along its length
+                pix = pix[np.linspace(0, len(pix) - 1, cap).astype(int)]
+        else:
+            cap, n_iter = cfg.ransac_max_points_n, cfg.ransac_iterations_n
+        pts = pix @ st.work_m[:, :2].T + st.work_m[:, 2]
+        if not self._fast and len(pts) > cap:
+            pts = pts[np.sort(rng.choice(len(pts), cap, replace=False))]
+        window = cfg.angle_window_deg
+        if st.reference_angle_deg is None and not self._prior_ok(st):
+            window = max(window, 180.0 / cfg.bank_orientations_n)
+        tol = max(cfg.ransac_inlier_px, 0.75 * st.scale)
+        min_pair = 0.5 * cfg.min_length_mm / self.pixel_mm if self._fast else 0.0
+        return self._fit_run(st, pts, window, tol, rng, n_iter, min_pair)
+
+    def _orient(self, st: FrameState, direction: np.ndarray) -> np.ndarray:
+        """Insertion direction: along the reference, else going deeper (+y)."""
+        ref = st.reference_angle_deg
+        if ref is None and self._prior_ok(st):
+            ref = st.prior.angle_deg
+        want = axis_direction(ref) if ref is not None else np.array([0.0, 1.0])
+        return direction if direction @ want >= 0 else -direction
+
+    def _line_contrast(self, st: FrameState, start: np.ndarray, direction: np.ndarray,
+                       length: float) -> float:
+        """Median filtered response along the run over the median positive Gabor response.
+
+        Scale-free: a needle is a coherent line, tens of times the speckle's response; a chain of
+        speckle blobs that RANSAC strings together is only a few times it.
+        """
+        med, inv = st.med, cv2.invertAffineTransform(st.work_m)
+        pts = start + np.arange(0.0, length + 1e-9, st.scale)[:, None] * direction
+        w = pts @ inv[:, :2].T + inv[:, 2]
+        c = np.clip(np.round(w[:, 0]).astype(int), 0, med.shape[1] - 1)
+        r = np.clip(np.round(w[:, 1]).astype(int), 0, med.shape[0] - 1)
+        return float(np.median(med[r, c])) / max(st.background, 1e-9)
+
+    def _fit_run(self, st: FrameState, pts: np.ndarray, window: float, tol: float,
+                 rng: np.random.Generator, n_iter: int, min_pair: float):
+        cfg = self.cfg
+        res = ransac_line(pts, st.angle_deg % 180.0, window, n_iter, tol, rng, min_pair,
+                          cfg.fast_ransac_preselect_n if self._fast else 0)
+        if res is None:
+            st.reason = "RANSAC found no line in the angle window"
+            return None
+        centre, direction, inl = res
+        direction = self._orient(st, direction)
+        s = (pts[inl] - centre) @ direction
+        gap = max(cfg.max_gap_mm / self.pixel_mm, 1.5 * st.scale)
+        s0, s1, _ = longest_run(s, gap, float(st.scale))
+        if s1 - s0 < cfg.min_length_mm / self.pixel_mm:  # speckle chains are short
+            st.reason = (f"no needle: line {(s1 - s0) * self.pixel_mm:.1f} mm < "
+                         f"min_length_mm={cfg.min_length_mm}")
+            return None
+        contrast = self._line_contrast(st, centre + s0 * direction, direction, s1 - s0)
+        if contrast < cfg.min_line_contrast:
+            st.reason = (f"no needle: line contrast {contrast:.1f} < "
+                         f"min_line_contrast={cfg.min_line_contrast}")
+            return None
+        st.contrast = contrast
+        return centre + s0 * direction, direction, s1 - s0
+
+    # ------------------------------------------------------------------ stage 2
+
+    def _gabor_2(self, st: FrameState) -> None:
+        if st.reason:
+            return
+        if self._fast:  # only the ROI, resampled to an axis-aligned strip: the needle is at 0 deg
+            st.strip_pad = self.kernel_px // 2 + self.cfg.median_ksize_px
+            pad, (_, _, length, width) = st.strip_pad, st.roi
+            size = (int(np.ceil(length)) + 1 + 2 * pad, int(np.ceil(width)) + 1 + 2 * pad)
+            strip = cv2.warpAffine(st.image, strip_matrix(st.roi, pad), size,
+                                   flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                   borderMode=cv2.BORDER_REPLICATE)
+            st.img = gabor_response_0(strip, self.cfg, self.pixel_mm)
+        else:
+            st.img = gabor_response(st.image, gabor_kernel(self.cfg, st.angle_deg, self.pixel_mm))
+
+    def _median_2(self, st: FrameState) -> None:
+        self._median_step(st, 1)
+
+    _otsu_2 = _otsu
+
+    def _tuning_2(self, st: FrameState) -> None:
+        if st.reason:
+            return
+        alpha = tuned_alpha(st.hist, st.otsu, self.cfg.alpha_range)
+        st.threshold = 0.5 * (st.otsu + alpha * st.otsu)
+        self._binarize(st)
+
+    def _crop_roi(self, st: FrameState) -> tuple[np.ndarray, np.ndarray]:
+        if self._fast:
+            p = st.strip_pad
+            return st.img[p:-p, p:-p], st.med[p:-p, p:-p]
+        _, _, length, width = st.roi
+        size = (int(np.ceil(length)) + 1, int(np.ceil(width)) + 1)
+        m = strip_matrix(st.roi, 0)
+        flags = cv2.WARP_INVERSE_MAP
+        binary = cv2.warpAffine(st.img, m, size, flags=cv2.INTER_NEAREST | flags)
+        med = cv2.warpAffine(st.med, m, size, flags=cv2.INTER_LINEAR | flags)
+        return binary, med
+
+    def _axis_rows(self, st: FrameState, binary: np.ndarray, med: np.ndarray) -> np.ndarray:
+        """Row of the axis in each strip column: the stage-1 axis, re-fitted in fast mode."""
+        centre = st.roi[3] / 2.0
+        cols = np.arange(binary.shape[1], dtype=float)
+        if not self._fast:
+            return np.full(cols.size, centre)
+        c, r = nonzero_points(binary).T
+        near = np.abs(r - centre) <= 3.0 * self.cfg.tip_sigma_mm / self.pixel_mm
+        if near.sum() < 10:
+            return np.full(cols.size, centre)
+        w = med[r[near], c[near]].astype(float) + 1.0
+        slope, icpt = np.polyfit(c[near].astype(float), r[near].astype(float), 1, w=np.sqrt(w))
+        return icpt + slope * cols
+
+    def _tip_estimation(self, st: FrameState) -> None:
+        if st.reason:
+            return
+        cfg = self.cfg
+        binary, med = self._crop_roi(st)
+        rows = self._axis_rows(st, binary, med)
+        window = max(2, int(round(cfg.tip_window_mm / self.pixel_mm)))
+        margin = cfg.roi_margin_mm / self.pixel_mm
+        first = int(margin + 0.5 * st.run_length_px)  # distal half of the stage-1 run onward
+        prob, end = tip_probability(binary, rows, cfg.tip_sigma_mm / self.pixel_mm, window, first)
+        if not prob.any():
+            st.reason = "no needle pixels in the ROI after stage 2"
+            return
+        u_best = int(np.unravel_index(np.argmax(prob), prob.shape)[1])
+        st.confidence = float(end[u_best]) * min(1.0, st.contrast / (2 * cfg.min_line_contrast))
+        if st.confidence < cfg.min_confidence:
+            st.reason = (f"no clear needle end (confidence {st.confidence:.2f} < "
+                         f"min_confidence={cfg.min_confidence})")
+            return
+        ri = np.clip(np.round(rows).astype(int), 1, med.shape[0] - 2)
+        cols = np.arange(med.shape[1])
+        profile = np.max([med[ri + k, cols] for k in (-1, 0, 1)], axis=0).astype(float)
+        u_tip = level_crossing(profile, u_best, window, cfg.tip_level)
+        m = strip_matrix(st.roi, 0)
+        row_tip = np.interp(u_tip, cols, rows)
+        st.tip_px = m @ np.array([u_tip, row_tip, 1.0]) + self._wall_shift(m)
+        if self._fast:  # the re-fitted axis gives the angle and the axis
+            p0, p1 = m @ np.array([0.0, rows[0], 1.0]), m @ np.array([cols[-1], rows[-1], 1.0])
+            d = (p1 - p0) / max(np.linalg.norm(p1 - p0), 1e-9)
+            st.axis_dir = d
+            st.out_angle_deg = float(np.rad2deg(np.arctan2(d[1], d[0])))
+        st.axis_point = st.axis_point + self._wall_shift(m)
+
+    def _wall_shift(self, m: np.ndarray) -> np.ndarray:
+        """From the bright front wall to the needle's axis: ``wall_offset_mm`` away from the probe.
+
+        The echo comes from the wall facing the transducer, half a diameter above the axis.
+        """
+        n = m[:, 1]  # the strip's across-axis direction in the image
+        n = n if n[1] >= 0 else -n
+        return n * (self.cfg.wall_offset_mm / self.pixel_mm)
