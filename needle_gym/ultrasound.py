@@ -125,7 +125,7 @@ class UltrasoundRenderer:
         n_grid = self.grid_shape[0] * self.grid_shape[1]
         self._work = np.empty(n_grid, np.complex64)  # mirrors one cache's grid between frames
         self._work_of: _Static | None = None
-        self._shadow_buf = np.empty(self.shape, np.uint8)
+        self._shadow_buf: np.ndarray | None = None  # Shadow.draw's work buffer
         self._needle_key: tuple | None = None  # the last shaft, and its needle work
         self._needle_val: tuple = (None, None, None)
         self._some: list[tuple[np.ndarray, _Static]] = []  # (mask, cache) of recent subsets
@@ -310,7 +310,7 @@ class UltrasoundRenderer:
             if g0s[b] < g1s[b]:  # undo this frame's entries: the work grid mirrors the cache
                 work2[r0:r1, g0s[b]:g1s[b]] = rest2[r0:r1, g0s[b]:g1s[b]]
         if shadow is not None:
-            shadow.draw(frame, self._shadow_buf)
+            self._shadow_buf = shadow.draw(frame, self._shadow_buf)
         return frame
 
     # ------------------------------------------------------------------ needle

@@ -22,7 +22,6 @@ ELEVATION_CUT = 1e-3  # elevation weights below this (-60 dB) are dropped: beyon
 NEEDLE_STEP_PX = 0.5  # sampling of the shaft's coherent line reflector
 SHADOW_BLUR_PX = 9  # lateral softness of the shadow (the beam width)
 SHADOW_RAMP_MIN_PX = 3.0  # the shadow fades in below the back wall over at least this depth
-SHADOW_CHUNK_ROWS = 64  # rows per step when drawing the shadow
 
 
 def elevation_weight(us: UltrasoundConfig, z_mm: np.ndarray | float) -> np.ndarray:
@@ -68,36 +67,63 @@ class Shadow:
         fade[~inside] = 0.0
         return fade
 
-    def draw(self, frame: np.ndarray, buf: np.ndarray) -> None:
+    def fade_at(self, rows: np.ndarray, cols: slice) -> np.ndarray:
+        """Shadow depth (grey levels, float32, rounded, >= 0) at integer ``rows`` of ``cols``.
+
+        ``rows`` broadcasts against the columns (e.g. (n, 1) or (n, k)); ``cols`` indexes the
+        shadow's own columns (0 = image column ``c0``).
+        """
+        fade = (rows - self.start[cols]) * np.float32(1.0 / self.ramp_px)
+        np.minimum(np.maximum(fade, 0.0, out=fade), 1.0, out=fade)
+        fade *= -self.full[cols]
+        return np.rint(fade, out=fade)
+
+    def draw(self, frame: np.ndarray, buf: np.ndarray | None = None) -> np.ndarray:
         """Darken ``frame`` (uint8, in place) by the shadow, rounded to whole grey levels.
 
-        The shadow map (rows [r0, H) x [c0, c1), in ``buf``) is filled in chunks of rows:
-        where the wall and its fade-in lie above the chunk, ``full`` per column; only where
-        they cross it, the fade itself. Both column sets are intervals (the wall is straight).
+        The map (rows [r0, H) x [c0, c1), in ``buf``) equals :meth:`fade_at` everywhere, built
+        without evaluating it everywhere: below its fade-in, a column is shadowed by its full
+        depth down to the bottom, so one filled polygon (its upper edge parallel to the straight
+        wall) capped by each column's depth covers that; then the fade-in band (a few rows per
+        column) is written exactly over the polygon's upper edge. A few passes over the region
+        instead of a per-pixel map.
+
+        Args:
+            frame: the uint8 (H, W) frame.
+            buf: a uint8 work buffer of at least (2 H + 3, W), reused between calls (one is
+                allocated when missing or too small).
+
+        Returns:
+            The work buffer (to pass again next time).
         """
-        h = frame.shape[0]
-        depth = np.rint(-self.full).astype(np.uint8)
-        end = self.start + self.ramp_px  # fully shadowed from this row on
-        sub = buf[:h - self.r0, :self.c1 - self.c0]
+        h, w = frame.shape
+        n_cols = self.c1 - self.c0
+        band = min(int(math.ceil(self.ramp_px)), h) + 3  # rows per column from floor(start)
+        if buf is None or buf.shape[0] < 2 * h + 3 or buf.shape[1] < w:
+            buf = np.empty((2 * h + 3, w), np.uint8)  # the band may run past the bottom
+        sub = buf[:h - self.r0, :n_cols]
         sub.fill(0)
-        for a0 in range(self.r0, h, SHADOW_CHUNK_ROWS):
-            a1 = min(a0 + SHADOW_CHUNK_ROWS, h)
-            q0, q1 = a0 - self.r0, a1 - self.r0
-            full = np.flatnonzero(end <= a0)
-            if len(full):
-                f0, f1 = int(full[0]), int(full[-1]) + 1
-                sub[q0:q1, f0:f1] = depth[f0:f1]
-            cross = np.flatnonzero((self.start < a1) & (end > a0))
-            if len(cross):
-                x0, x1 = int(cross[0]), int(cross[-1]) + 1
-                rows = np.arange(a0, a1, dtype=np.float32)[:, None]
-                fade = (rows - self.start[x0:x1]) * np.float32(1.0 / self.ramp_px)
-                np.minimum(np.maximum(fade, 0.0, out=fade), 1.0, out=fade)
-                fade *= -self.full[x0:x1]
-                np.rint(fade, out=fade)
-                sub[q0:q1, x0:x1] = fade
+        if band <= h:  # else the band reaches the bottom in every column: no polygon
+            # the upper edge runs mid-band: rasterised to +-1 column, i.e. +-(1 + |slope|) rows
+            # (the slope is at most ramp / SHADOW_BLUR_PX), the band covers it. Not clamped to
+            # the image (a clamped edge would no longer follow the wall): the fill clips.
+            e0, e1 = (float(self.start[i]) + band / 2.0 - self.r0 for i in (0, -1))
+            bottom = h - self.r0 - 1  # the last row of ``sub``
+            poly = np.array([[0, e0], [n_cols - 1, e1], [n_cols - 1, max(e1, bottom)],
+                             [0, max(e0, bottom)]]) * 16.0
+            cv2.fillConvexPoly(sub, np.rint(poly).astype(np.int32), 255, lineType=cv2.LINE_8,
+                               shift=4)
+            np.minimum(sub, np.rint(-self.full).astype(np.uint8), out=sub)
+        # the band, from each column's first row inside (rows below the frame land in the
+        # buffer's spare rows, never copied)
+        top = np.clip(np.floor(self.start), np.float32(self.r0), np.float32(h))
+        rows = top + np.arange(band, dtype=np.float32)[:, None]  # (band, n_cols)
+        flat = (top - self.r0).astype(np.intp) * buf.shape[1] + np.arange(n_cols)
+        flat = flat + (np.arange(band) * buf.shape[1])[:, None]
+        buf.reshape(-1)[flat] = self.fade_at(rows, slice(None))
         view = frame[self.r0:, self.c0:self.c1]
         cv2.subtract(view, sub, dst=view)  # in place: no temporary frame block
+        return buf
 
 
 def beam_shaft_deg(shaft: ShaftGeometry) -> float:
@@ -117,6 +143,23 @@ def up_normal(shaft: ShaftGeometry) -> np.ndarray:
     return n if n[1] <= 0 else -n
 
 
+def _line_samples(
+    us: UltrasoundConfig, shaft: ShaftGeometry, n_s: int
+) -> tuple[np.ndarray, np.ndarray | float]:
+    """Fractions along the shaft of its samples inside the slice, and their elevation weights.
+
+    An in-plane (or parallel-offset) shaft has one weight for all: no per-sample profile.
+    """
+    f = np.linspace(0.0, 1.0, n_s)
+    z0, z1 = float(shaft.base_mm[2]), float(shaft.tip_mm[2])
+    if z0 == z1:
+        w = float(elevation_weight(us, z0))
+        return (f, w) if w > 0.0 else (f[:0], 0.0)
+    w_el = elevation_weight(us, z0 + f * (z1 - z0))
+    keep = w_el > 0.0
+    return f[keep], w_el[keep]
+
+
 def needle_splat(
     us: UltrasoundConfig, fg: FieldGrid, shaft: ShaftGeometry, shadow: Shadow | None,
     grey_per_db: float,
@@ -132,14 +175,12 @@ def needle_splat(
     """
     px = fg.px_mm
     hp = fg.grid_shape[0]
-    length_px = float(np.linalg.norm(shaft.tip_mm[:2] - shaft.base_mm[:2])) / px
+    base2, tip2 = shaft.base_mm[:2], shaft.tip_mm[:2]
+    length_px = math.hypot(*(tip2 - base2)) / px
     n_s = max(2, int(math.ceil(length_px / NEEDLE_STEP_PX)) + 1)
-    pts = shaft.point_at(np.linspace(0.0, 1.0, n_s))
-    w_el = elevation_weight(us, pts[:, 2])
-    keep = w_el > 0.0
+    frac, w_el = _line_samples(us, shaft, n_s) if length_px > 0.0 else (np.zeros(0), 0.0)
     amp_line = needle_echo_amplitude(us, beam_shaft_deg(shaft))
-    n_line = int(keep.sum()) if length_px > 0.0 else 0
-    n_echo = us.reverb_count_n + 1
+    n_line, n_echo = len(frac), us.reverb_count_n + 1
     w_tip = float(elevation_weight(us, shaft.tip_mm[2]))
     n_all = n_line * n_echo + (w_tip > 0.0)
     if n_all == 0:
@@ -147,25 +188,33 @@ def needle_splat(
     pos, amp = np.empty((n_all, 2)), np.empty(n_all)
     if n_line:
         d = shaft.diameter_mm
-        front = pts[keep, :2] + up_normal(shaft) * (d / 2.0)
-        rows = np.rint(front[:, 1] / px).astype(np.intp) + fg.pad_y
-        base = w_el[keep] * (amp_line * length_px / (n_s - 1))
-        base /= fg.line_gain[np.minimum(np.maximum(rows, 0), hp - 1)]
+        front = frac[:, None] * (tip2 - base2)
+        front += base2 + up_normal(shaft) * (d / 2.0)
+        rows = np.rint(front[:, 1] * (1.0 / px)).astype(np.intp)
+        rows += fg.pad_y
+        np.minimum(np.maximum(rows, 0, out=rows), hp - 1, out=rows)
+        base = fg.line_gain[rows]
+        np.divide(w_el * (amp_line * length_px / (n_s - 1)), base, out=base)
         # the comet tail: echoes one diameter apart below the front wall, decaying
         loss = 10.0 ** (-np.arange(n_echo) * us.reverb_decay_db / 20.0)
         line_pos = pos[:n_line * n_echo].reshape(n_echo, n_line, 2)
         line_pos[:] = front
         line_pos[:, :, 1] += (np.arange(n_echo) * d)[:, None]
-        amp[:n_line * n_echo].reshape(n_echo, n_line)[:] = loss[:, None] * base
+        np.multiply(loss[:, None], base, out=amp[:n_line * n_echo].reshape(n_echo, n_line))
     if w_tip > 0.0:
         row = min(max(round(shaft.tip_mm[1] / px) + fg.pad_y, 0), hp - 1)
         pos[-1] = shaft.tip_mm[:2]
         amp[-1] = amp_line * 10.0 ** (us.tip_echo_db / 20.0) * w_tip / fg.point_gain[row]
-    if shadow is not None:
-        # the echoes ring inside the needle: the shadow drawn below must not dim them
-        sh = shadow.value_at(pos[:, 0] / px, pos[:, 1] / px)
-        amp *= 10.0 ** (sh * (-1.0 / (20.0 * grey_per_db)))
-    return fg.entries(pos, amp * fg.ax_peak)
+    if shadow is not None and n_echo > 1:
+        # the echoes ring inside the needle: the shadow drawn below must not dim them. The
+        # front wall (and the tip, on the axis) lie above the back wall: only the comet tail
+        # can fall in the shadow.
+        tail = slice(n_line, n_line * n_echo)
+        sh = shadow.value_at(pos[tail, 0] * (1.0 / px), pos[tail, 1] * (1.0 / px))
+        sh *= -math.log(10.0) / (20.0 * grey_per_db)
+        amp[tail] *= np.exp(sh, out=sh)
+    amp *= fg.ax_peak
+    return fg.entries(pos, amp)
 
 
 def shadow_of(

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from needle_gym import ultrasound_checks as uc
+from needle_gym import ultrasound_needle as nd
 from needle_gym.config import load_config
 from needle_gym.geometry import ShaftGeometry
 from needle_gym.ultrasound import UltrasoundRenderer, elevation_weight, needle_echo_amplitude
@@ -83,6 +84,36 @@ def test_shadow_darkens_tissue_beneath_the_shaft():
     below[300:400, 100:200] = True  # under the 30 deg shaft (x 8-16 mm, y 24-32 mm)
     diff_db = (plain[below].mean() - shaded[below].mean()) / rend.grey_per_db
     assert 7.0 < diff_db < 13.0
+
+
+def _random_shadow(rng: np.random.Generator) -> tuple[nd.Shadow | None, tuple[int, int]]:
+    us = load_config(ultrasound={"shadow_db": float(rng.uniform(1.0, 40.0))}).ultrasound
+    shape = (int(rng.integers(40, 300)), int(rng.integers(40, 400)))
+    px = 0.08
+    base = np.array([rng.uniform(-5, shape[1] * px + 5), rng.uniform(-5, shape[0] * px),
+                     rng.normal(0.0, 1.0)])
+    a = math.radians(rng.uniform(-89.9, 89.9))  # down to nearly vertical: ramps of 1000s of px
+    d = np.array([math.cos(a), math.sin(a), rng.normal(0.0, 0.05)])
+    shaft = ShaftGeometry(base, base + rng.uniform(0.0, 40.0) * d, 0.7)
+    return nd.shadow_of(us, shape, px, shaft, 255.0 / 70.0), shape
+
+
+def test_shadow_drawing_equals_its_per_pixel_definition():
+    # draw() builds the map from a polygon and a band; it must match fade_at at every pixel
+    rng = np.random.default_rng(0)
+    checked = 0
+    for _ in range(400):
+        shadow, shape = _random_shadow(rng)
+        if shadow is None:
+            continue
+        frame = rng.integers(0, 256, shape, dtype=np.uint8)
+        rows = np.arange(shadow.r0, shape[0], dtype=np.float32)[:, None]
+        want = frame.astype(int)
+        want[shadow.r0:, shadow.c0:shadow.c1] -= shadow.fade_at(rows, slice(None)).astype(int)
+        shadow.draw(frame)
+        np.testing.assert_array_equal(frame, np.maximum(want, 0))
+        checked += 1
+    assert checked > 250
 
 
 def test_speckle_moves_with_the_tissue():
