@@ -334,21 +334,21 @@ def _in_range(x: float, meta: Mapping[str, Any]) -> bool:
 
 
 def _coerce_scalar(key: str, value: Any, tp: type, meta: Mapping[str, Any]) -> Any:
-    allowed = _describe_range(meta)
     if tp is bool:
         if not isinstance(value, bool):
             raise ValueError(f"{key}={value!r}: expected a bool")
         return value
     if tp is str:
         if not isinstance(value, str) or (meta.get("choices") and value not in meta["choices"]):
-            raise ValueError(f"{key}={value!r}: expected {allowed}")
+            raise ValueError(f"{key}={value!r}: expected {_describe_range(meta)}")
         return value
     numeric = isinstance(value, int | float) and not isinstance(value, bool)
     if tp is int and not (numeric and float(value).is_integer()):
-        raise ValueError(f"{key}={value!r}: expected an integer in {allowed}")
+        raise ValueError(f"{key}={value!r}: expected an integer in {_describe_range(meta)}")
     if tp is float and not numeric:
-        raise ValueError(f"{key}={value!r}: expected a number in {allowed}")
+        raise ValueError(f"{key}={value!r}: expected a number in {_describe_range(meta)}")
     if not _in_range(float(value), meta):
+        allowed = _describe_range(meta)  # only when it is needed: most values are fine
         raise ValueError(f"{key}={value!r} is out of range: allowed {allowed}")
     return tp(value)
 

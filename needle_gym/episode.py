@@ -138,10 +138,9 @@ class Episode:
         self.sim = InsertionSim(cfg, np.random.default_rng(physics_seq))
         self.renderer = UltrasoundRenderer(cfg, np.random.default_rng(speckle_seq))
         # only the scatterers inside the mesh ever move: interpolate and render just those
-        embedding = self.sim.tissue.embed(self.renderer.scatterers_rest_mm)
-        self._movable = embedding.inside
-        self._w_movable = embedding.W[embedding.inside]
-        self._rest_movable = embedding.rest_mm[embedding.inside]
+        self._movable, embedding = self.sim.tissue.embed_inside(self.renderer.scatterers_rest_mm)
+        self._w_movable = embedding.W
+        self._rest_movable = embedding.rest_mm
         self.noise_rng = np.random.default_rng(noise_seq)
         self.localizer = Localizer(
             cfg.localizer,

@@ -33,30 +33,38 @@ import math
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import splu
-from scipy.spatial import Delaunay
 
 from needle_gym.config import GeometryConfig, TissueConfig
 from needle_gym.geometry import RotatedRect, tissue_roi
+from needle_gym.mesh import (
+    EMBED_PAD_MM,
+    EmbeddedPoints,
+    GridMesh,
+    as_points,
+    barycentric,
+    cached_grid_mesh,
+    grid_mesh,
+    local_coordinates,
+)
+
+__all__ = [
+    "EMBED_PAD_MM",
+    "EmbeddedPoints",
+    "GeneralizedAlpha",
+    "Tissue",
+    "assemble_stiffness",
+    "boundary_mask",
+    "elasticity_matrix",
+    "grid_mesh",
+    "lumped_mass_kg",
+    "signed_areas_mm2",
+]
 
 KPA_TO_N_MM2 = 1e-3
 KG_TO_N_S2_MM = 1e-3  # 1 kg = 1e-3 N s^2 / mm
 BOUNDARIES = ("fixed_far_and_sides", "fixed_far", "fixed_sides")
-EMBED_PAD_MM = 1e-6  # points farther than this outside the ROI rectangle are outside the mesh
 
 # ----------------------------------------------------------------------------- mesh and matrices
-
-
-def grid_mesh(
-    length_mm: float, width_mm: float, nodes_along: int, nodes_across: int
-) -> tuple[np.ndarray, Delaunay]:
-    """Equally spaced nodes in local ``(s, t)`` coordinates and their Delaunay triangulation."""
-    if nodes_along < 2 or nodes_across < 2:
-        raise ValueError(f"mesh needs at least 2x2 nodes, got {nodes_along}x{nodes_across}")
-    s = np.linspace(0.0, length_mm, nodes_along)
-    t = np.linspace(-width_mm / 2, width_mm / 2, nodes_across)
-    ss, tt = np.meshgrid(s, t, indexing="ij")
-    local = np.column_stack([ss.ravel(), tt.ravel()])
-    return local, Delaunay(local)
 
 
 def signed_areas_mm2(nodes_mm: np.ndarray, triangles: np.ndarray) -> np.ndarray:
@@ -237,52 +245,6 @@ class GeneralizedAlpha:
         self.a, self.f = a_new, np.array(f_new, dtype=float)
 
 
-# ----------------------------------------------------------------------------- embedded points
-
-
-class EmbeddedPoints:
-    """Points carried by the tissue through the barycentric coordinates of their rest triangle.
-
-    Attributes:
-        rest_mm: (k, 2) rest positions, image mm.
-        inside: (k,) True where the point lies in the mesh; the others never move.
-        W: (k, n) sparse CSR interpolation matrix; each inside row sums to 1, outside rows are 0.
-    """
-
-    def __init__(self, rest_mm: np.ndarray, inside: np.ndarray, w: sp.csr_matrix) -> None:
-        self.rest_mm = rest_mm
-        self.inside = inside
-        self.W = w
-
-    def __len__(self) -> int:
-        return len(self.rest_mm)
-
-    def displacements(self, u_mm: np.ndarray) -> np.ndarray:
-        """(k, 2) interpolated nodal field (displacement, or velocity) at the points."""
-        return np.asarray(self.W @ u_mm)
-
-    def positions(self, u_mm: np.ndarray) -> np.ndarray:
-        """(k, 2) current positions ``rest + W @ u`` for nodal displacements ``u_mm`` (n, 2)."""
-        return self.rest_mm + self.W @ u_mm
-
-
-def _as_points(points_mm: np.ndarray, name: str) -> np.ndarray:
-    p = np.asarray(points_mm, dtype=float)
-    if p.ndim == 1 and p.shape == (2,):
-        p = p[None]
-    if p.ndim != 2 or p.shape[1] != 2:
-        raise ValueError(f"{name}: expected shape (k, 2), got {np.shape(points_mm)}")
-    if not np.all(np.isfinite(p)):
-        raise ValueError(f"{name}: contains NaN or infinite values")
-    return p
-
-
-def _barycentric(tr: np.ndarray, s: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The first two barycentric coordinates of points (s, t) from Delaunay transforms (k, 3, 2)."""
-    ds, dt = s - tr[:, 2, 0], t - tr[:, 2, 1]
-    return tr[:, 0, 0] * ds + tr[:, 0, 1] * dt, tr[:, 1, 0] * ds + tr[:, 1, 1] * dt
-
-
 # ----------------------------------------------------------------------------- the tissue
 
 
@@ -295,9 +257,10 @@ class Tissue:
         dt_s: the step advanced by :meth:`step`.
 
     Attributes:
-        roi, nodes_rest_mm (n, 2), nodes_local_mm (n, 2: s, t), triangles (m, 3, CCW),
-        fixed (n,) bool, mass_kg (n,), stiffness (2n x 2n CSR, N/mm), target_points
-        (the embedded ``geom.target_mm``), time_s, is_fluid; ``u_mm`` (n, 2) and ``v_mm_s``
+        roi, nodes_rest_mm (n, 2), nodes_local_mm (n, 2: s, t; read-only, shared through
+        :func:`needle_gym.mesh.cached_grid_mesh`), triangles (m, 3, CCW), fixed (n,) bool,
+        mass_kg (n,), stiffness (2n x 2n CSR, N/mm), target_points (the embedded
+        ``geom.target_mm``), time_s, is_fluid; ``u_mm`` (n, 2) and ``v_mm_s``
         (n, 2) are read-only views of the state (change it with :meth:`set_state`).
     """
 
@@ -306,15 +269,16 @@ class Tissue:
             raise ValueError(f"dt_s={dt_s!r}: expected a positive finite time step")
         self.cfg, self.geom, self.dt_s = cfg, geom, float(dt_s)
         self.roi: RotatedRect = tissue_roi(geom)
-        self.nodes_local_mm, self._delaunay = grid_mesh(
+        # the triangulated grid depends on the ROI's size only: shared by equal geometries
+        self._mesh: GridMesh = cached_grid_mesh(
             self.roi.length_mm, self.roi.width_mm, cfg.nodes_along, cfg.nodes_across
         )
+        self.nodes_local_mm = self._mesh.local_mm
         self.nodes_rest_mm = self.roi.to_image(self.nodes_local_mm)
-        tri = self._delaunay.simplices.astype(np.int64)
+        tri = self._mesh.delaunay.simplices.astype(np.int64)
         flip = signed_areas_mm2(self.nodes_rest_mm, tri) < 0
         tri[flip] = tri[flip][:, [0, 2, 1]]
         self.triangles = tri
-        self._cells = self._cell_triangles()  # speeds up embed
         self.fixed = boundary_mask(cfg.nodes_along, cfg.nodes_across, cfg.boundary)
         self.is_fluid = cfg.material == "fluid"
         self.n_nodes = len(self.nodes_rest_mm)
@@ -414,74 +378,50 @@ class Tissue:
 
     # -- embedded points and loads
 
+    @property
+    def _delaunay(self):  # the triangulation of the rest mesh (scipy.spatial.Delaunay)
+        return self._mesh.delaunay
+
     def embed(self, points_mm: np.ndarray) -> EmbeddedPoints:
         """Embed (k, 2) image-mm points (or one (2,) point) in their rest triangles.
 
         Points are located in the rest configuration (small-displacement theory). A point outside
         the mesh gets ``inside = False`` and an empty row: it never moves.
         """
-        p = _as_points(points_mm, "points_mm")
-        local = self.roi.to_local(p)
-        simplex = self._locate(local)
-        inside = simplex >= 0
-        idx = simplex[inside]
-        bary = np.empty((len(idx), 3))
-        bary[:, 0], bary[:, 1] = _barycentric(
-            self._delaunay.transform[idx], local[inside, 0], local[inside, 1]
-        )
-        bary[:, 2] = 1.0 - bary[:, 0] - bary[:, 1]
+        p = as_points(points_mm, "points_mm")
+        rows, bary, cols = self._embed_rows(p)
+        inside = np.zeros(len(p), bool)
+        inside[rows] = True
         indptr = np.zeros(len(p) + 1, np.intp)
-        np.cumsum(inside * 3, out=indptr[1:])
-        cols = self._delaunay.simplices[idx].ravel()
-        w = sp.csr_matrix((bary.ravel(), cols, indptr), shape=(len(p), self.n_nodes))
+        indptr[rows + 1] = 3
+        np.cumsum(indptr, out=indptr)
+        w = sp.csr_matrix((bary.ravel(), cols.ravel(), indptr), shape=(len(p), self.n_nodes))
         return EmbeddedPoints(p, inside, w)
 
-    def _cell_triangles(self) -> np.ndarray | None:
-        """(cells, 2) the Delaunay triangles of each grid cell, or None if they do not tile them."""
-        c = self.cfg
-        local, tri = self.nodes_local_mm, self._delaunay.simplices
-        ds = self.roi.length_mm / (c.nodes_along - 1)
-        dt = self.roi.width_mm / (c.nodes_across - 1)
-        centre = local[tri].mean(axis=1)
-        i = np.floor(centre[:, 0] / ds).astype(np.intp)
-        j = np.floor((centre[:, 1] + self.roi.width_mm / 2) / dt).astype(np.intp)
-        n_cells = (c.nodes_along - 1) * (c.nodes_across - 1)
-        cell = i * (c.nodes_across - 1) + j
-        span = local[tri].max(axis=1) - local[tri].min(axis=1)
-        if len(tri) != 2 * n_cells or np.any(span > np.array([ds, dt]) * (1 + 1e-9)):
-            return None
-        order = np.argsort(cell, kind="stable")
-        if not np.array_equal(cell[order], np.repeat(np.arange(n_cells), 2)):
-            return None
-        return order.reshape(n_cells, 2)
+    def embed_inside(self, points_mm: np.ndarray) -> tuple[np.ndarray, EmbeddedPoints]:
+        """Embed only the points inside the mesh: cheap for many points mostly outside.
 
-    def _locate(self, local: np.ndarray) -> np.ndarray:
-        """The Delaunay simplex of each local (s, t) point, -1 outside (like ``find_simplex``).
-
-        The mesh is a regular grid whose cells are split in two: a point well inside the ROI is
-        in one of its cell's two triangles (no search). Points near the ROI's edges go to
-        scipy's point location, which settles the boundary; points well outside are outside.
+        Returns:
+            ``(inside, embedded)``: the (k,) mask of :meth:`embed` and the embedding of
+            ``points_mm[inside]``, whose ``W`` holds exactly the inside rows of ``embed``'s.
         """
-        if self._cells is None:
-            return self._delaunay.find_simplex(local)
-        c, length, half = self.cfg, self.roi.length_mm, self.roi.width_mm / 2
-        s, t = local[:, 0], local[:, 1]
-        pad = EMBED_PAD_MM
-        out = (s < -pad) | (s > length + pad) | (np.abs(t) > half + pad)
-        well = (s > pad) & (s < length - pad) & (np.abs(t) < half - pad)
-        simplex = np.full(len(local), -1, np.intp)
-        edge = np.flatnonzero(~out & ~well)
-        if len(edge):
-            simplex[edge] = self._delaunay.find_simplex(local[edge])
-        k = np.flatnonzero(well)
-        i = np.minimum((s[k] * ((c.nodes_along - 1) / length)).astype(np.intp), c.nodes_along - 2)
-        j = np.minimum(((t[k] + half) * ((c.nodes_across - 1) / (2 * half))).astype(np.intp),
-                       c.nodes_across - 2)
-        cand = self._cells[i * (c.nodes_across - 1) + j]  # (k, 2)
-        b0, b1 = _barycentric(self._delaunay.transform[cand[:, 0]], s[k], t[k])
-        lo = np.minimum(np.minimum(b0, b1), 1.0 - b0 - b1)
-        simplex[k] = np.where(lo >= -1e-12, cand[:, 0], cand[:, 1])
-        return simplex
+        p = as_points(points_mm, "points_mm")
+        rows, bary, cols = self._embed_rows(p)
+        inside = np.zeros(len(p), bool)
+        inside[rows] = True
+        indptr = np.arange(0, 3 * len(rows) + 1, 3, dtype=np.intp)
+        w = sp.csr_matrix((bary.ravel(), cols.ravel(), indptr), shape=(len(rows), self.n_nodes))
+        return inside, EmbeddedPoints(p[rows], np.ones(len(rows), bool), w)
+
+    def _embed_rows(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The inside points' indices (ascending), barycentric weights (m, 3) and nodes (m, 3)."""
+        s, t = local_coordinates(self.roi, p)
+        rows, simplex = self._mesh.locate(s, t)
+        tri = self._mesh.delaunay
+        bary = np.empty((len(rows), 3))
+        bary[:, 0], bary[:, 1] = barycentric(tri.transform[simplex], s[rows], t[rows])
+        bary[:, 2] = 1.0 - bary[:, 0] - bary[:, 1]
+        return rows, bary, tri.simplices[simplex]
 
     def nodal_forces_from_points(
         self, points_mm: np.ndarray | EmbeddedPoints, forces_n: np.ndarray
@@ -492,7 +432,7 @@ class Tissue:
         ``points_mm`` may be an :class:`EmbeddedPoints` to skip the point location.
         """
         emb = points_mm if isinstance(points_mm, EmbeddedPoints) else self.embed(points_mm)
-        f = _as_points(forces_n, "forces_n")
+        f = as_points(forces_n, "forces_n")
         if f.shape != emb.rest_mm.shape:
             raise ValueError(f"forces_n: expected shape {emb.rest_mm.shape}, got {f.shape}")
         return np.asarray(emb.W.T @ f)

@@ -230,7 +230,10 @@ def benchmark(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def speed(args: argparse.Namespace) -> dict[str, Any]:
-    """Environment steps per second: one env with the full image loop, and two async envs."""
+    """Environment steps per second: one env with the full image loop, and two async envs.
+
+    Also ``reset_ms``: the median wall time of 20 unseeded resets of the warm single env.
+    """
     cv2.setNumThreads(1)
     agent = make_agent("pd", args.control_mode)
     env = gym.make("NeedleInsert-v0", medium="gelatin", control_mode=args.control_mode)
@@ -246,6 +249,11 @@ def speed(args: argparse.Namespace) -> dict[str, Any]:
         if term or trunc:
             obs, _ = env.reset()
     steps_per_s = n / (time.perf_counter() - t0)
+    reset_ms = []
+    for _ in range(20):  # warm by now; unseeded, each draws a new episode as in training
+        t1 = time.perf_counter()
+        env.reset()
+        reset_ms.append((time.perf_counter() - t1) * 1e3)
     env.close()
     venv = gym.make_vec("NeedleInsert-v0", num_envs=2, vectorization_mode="async",
                         control_mode=args.control_mode)  # fmt: skip
@@ -261,8 +269,10 @@ def speed(args: argparse.Namespace) -> dict[str, Any]:
         "steps_per_s_vec2": steps_vec2,
         "vec2_ratio": steps_vec2 / steps_per_s,
         "stage_ms": {k: float(np.median(v)) for k, v in stage.items()},
+        "reset_ms": float(np.median(reset_ms)),
     }
     rows = [("steps_per_s", steps_per_s), ("steps_per_s_vec2", steps_vec2)]
+    rows += [("reset_ms", result["reset_ms"])]
     rows += [(f"stage_ms.{k}", v) for k, v in result["stage_ms"].items()]
     print(format_table(("figure", "value"), rows))
     return result

@@ -109,3 +109,4 @@ def test_bool_is_not_a_number():
 def test_missing_config_file_is_a_clear_error(tmp_path):
     with pytest.raises(FileNotFoundError, match="config file not found"):
         load_config(path=tmp_path / "nope.yaml")
+

@@ -393,3 +393,34 @@ def test_shaft_is_empty_when_retracted():
         sim.step(-10.0, "velocity")
     assert sim.depth_mm < 0
     assert sim.shaft().length_mm == 0.0
+
+
+# ----------------------------------------------------------------------------- episode reset
+
+
+def test_episode_reset_is_the_same_with_a_warm_or_a_cold_mesh_cache():
+    # a reset that repeats a geometry reuses the cached mesh: everything must stay bit for bit
+    from needle_gym import mesh
+    from needle_gym.episode import Episode, draw_params
+
+    base = load_config(medium="gelatin")
+    params, cfg = draw_params(lambda _m: base, base, np.random.default_rng(3))
+    runs = []
+    for warm in (False, True):
+        if not warm:
+            mesh.clear_mesh_cache()
+        ep = Episode(cfg, params, np.random.SeedSequence(7))
+        ep.observe_frame()
+        for action in (0.5, 1.0, 1.0):
+            ep.apply_action(action)
+            ep.observe_frame()
+        w = ep._w_movable
+        runs.append((ep._movable, w.data, w.indices, w.indptr, ep.frame.copy(),
+                     ep.sim.tissue.u_mm.copy(), ep.true_target_mm, ep.observation()["state"]))
+    for a, b in zip(*runs, strict=True):
+        np.testing.assert_array_equal(a, b)
+    # the scatterers' embedding is the inside rows of the plain embedding
+    full = ep.sim.tissue.embed(ep.renderer.scatterers_rest_mm)
+    np.testing.assert_array_equal(full.inside, ep._movable)
+    np.testing.assert_array_equal(full.W[full.inside].toarray(), ep._w_movable.toarray())
+    assert 0 < ep._movable.sum() < len(ep._movable)

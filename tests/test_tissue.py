@@ -9,8 +9,10 @@ import pickle
 import numpy as np
 import pytest
 
+from needle_gym import mesh
 from needle_gym import physics_checks as pc
 from needle_gym.config import GeometryConfig, TissueConfig, config_dir, read_yaml, to_dict
+from needle_gym.geometry import tissue_roi
 from needle_gym.tissue import Tissue, signed_areas_mm2
 
 GEOM = GeometryConfig()
@@ -59,8 +61,9 @@ def test_stable_at_50ms_over_moduli_and_poisson():
 
 
 def test_stability_criterion_is_not_vacuous():
-    assert not pc.tissue_stability(steps=5, moduli_kpa=(30.0,), poisson_ratios=(0.3,),
-                                   energy_factor=1e-3)
+    assert not pc.tissue_stability(
+        steps=5, moduli_kpa=(30.0,), poisson_ratios=(0.3,), energy_factor=1e-3
+    )
 
 
 def test_mesh_convergence():
@@ -142,9 +145,133 @@ def test_embed_grid_lookup_matches_scipy_point_location(nodes):
     b12 = np.einsum("kij,kj->ki", tr[:, :2], t.roi.to_local(pts[emb.inside]) - tr[:, 2])
     ref = np.zeros((len(pts), t.n_nodes))
     rows = np.flatnonzero(emb.inside)[:, None]
-    np.add.at(ref, (rows, t._delaunay.simplices[simplex[emb.inside]]),
-              np.column_stack([b12, 1.0 - b12.sum(axis=1)]))
+    np.add.at(
+        ref,
+        (rows, t._delaunay.simplices[simplex[emb.inside]]),
+        np.column_stack([b12, 1.0 - b12.sum(axis=1)]),
+    )
     np.testing.assert_allclose(emb.W.toarray(), ref, atol=1e-12)
+
+
+def reference_embedding(t: Tissue, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The straightforward embedding: ``roi.to_local``, scipy's ``find_simplex`` on every point
+    and its barycentric transform, as (k,) simplices and (k, 3) weights (0 outside)."""
+    local = t.roi.to_local(pts)
+    simplex = t._delaunay.find_simplex(local)
+    tr = t._delaunay.transform[np.maximum(simplex, 0)]
+    ds, dt = local[:, 0] - tr[:, 2, 0], local[:, 1] - tr[:, 2, 1]
+    b0, b1 = tr[:, 0, 0] * ds + tr[:, 0, 1] * dt, tr[:, 1, 0] * ds + tr[:, 1, 1] * dt
+    weights = np.column_stack([b0, b1, 1.0 - b0 - b1])
+    weights[simplex < 0] = 0.0
+    return simplex, weights
+
+
+@pytest.mark.parametrize("k", [1, 2, 3, 5, 7, 8, 9, 17, 1000, 102_145])
+def test_local_coordinates_are_to_local_bit_for_bit(k):
+    # the fast path feeds the same BLAS products as RotatedRect.to_local: no last-bit change,
+    # for every array length (BLAS kernels treat the tail of an array differently)
+    roi = tissue_roi(dataclasses.replace(GEOM, insertion_angle_deg=37.3))
+    pts = np.random.default_rng(k).uniform(-5.0, 60.0, (k, 2))
+    s, t = mesh.local_coordinates(roi, pts)
+    local = roi.to_local(pts)
+    np.testing.assert_array_equal(s, local[:, 0])
+    np.testing.assert_array_equal(t, local[:, 1])
+
+
+@pytest.mark.parametrize("nodes", [(11, 24), (7, 5)])
+def test_embed_is_the_straightforward_embedding_bit_for_bit(nodes):
+    # generic points (none on an edge, where two triangles are equally right): the grid lookup
+    # picks scipy's simplex and the weights are the same floating-point numbers
+    t = make(nodes_along=nodes[0], nodes_across=nodes[1])
+    pts = points_in_roi(t, np.random.default_rng(3), 20_000, margin=2.0)
+    simplex, weights = reference_embedding(t, pts)
+    emb = t.embed(pts)
+    np.testing.assert_array_equal(emb.inside, simplex >= 0)
+    assert 0 < emb.inside.sum() < len(pts)
+    rows = emb.W[emb.inside]
+    np.testing.assert_array_equal(
+        rows.indices.reshape(-1, 3), t._delaunay.simplices[simplex[emb.inside]]
+    )
+    np.testing.assert_array_equal(rows.data.reshape(-1, 3), weights[emb.inside])
+    assert emb.W[~emb.inside].nnz == 0
+
+
+def test_embed_inside_is_embed_without_the_outside_rows():
+    t = make()
+    rng = np.random.default_rng(5)
+    pts = np.vstack([points_in_roi(t, rng, 30_000, margin=15.0), t.nodes_rest_mm])
+    full = t.embed(pts)
+    inside, emb = t.embed_inside(pts)
+    np.testing.assert_array_equal(inside, full.inside)
+    np.testing.assert_array_equal(emb.rest_mm, pts[inside])
+    assert emb.inside.all() and len(emb) == inside.sum()
+    rows = full.W[full.inside]
+    for a in ("data", "indices", "indptr"):
+        np.testing.assert_array_equal(getattr(emb.W, a), getattr(rows, a))
+    u = rng.normal(0.0, 0.3, (t.n_nodes, 2))
+    np.testing.assert_array_equal(emb.positions(u), full.positions(u)[inside])
+
+
+def test_cached_mesh_is_the_mesh_built_afresh():
+    roi = tissue_roi(GEOM)
+    args = (roi.length_mm, roi.width_mm, 11, 24)
+    mesh.clear_mesh_cache()
+    cached = mesh.cached_grid_mesh(*args)
+    assert mesh.cached_grid_mesh(*args) is cached  # the same geometry shares it
+    fresh = mesh.GridMesh.build(*args)
+    local, tri = mesh.grid_mesh(*args)
+    for a, b in [
+        (cached.local_mm, local),
+        (cached.delaunay.simplices, tri.simplices),
+        (cached.delaunay.transform, tri.transform),
+        (cached.cells, fresh.cells),
+    ]:
+        np.testing.assert_array_equal(a, b)
+    assert not cached.local_mm.flags.writeable and not cached.delaunay.transform.flags.writeable
+
+
+def test_mesh_cache_follows_the_geometry_and_the_node_counts():
+    mesh.clear_mesh_cache()
+    base = make()
+    assert make()._mesh is base._mesh
+    deeper = Tissue(TissueConfig(), dataclasses.replace(GEOM, target_mm=(25.65, 16.6)), 0.05)
+    assert deeper._mesh is not base._mesh
+    assert deeper.roi.length_mm != base.roi.length_mm
+    np.testing.assert_array_equal(deeper.nodes_local_mm[-1], [deeper.roi.length_mm, 6.0])
+    finer = make(nodes_along=12)
+    assert finer._mesh is not base._mesh and finer.n_nodes == 12 * 24
+    big = mesh.cached_grid_mesh(30.0, 12.0, 70, 70)  # above MESH_CACHE_MAX_NODES: not kept
+    assert mesh.cached_grid_mesh(30.0, 12.0, 70, 70) is not big
+
+
+@pytest.mark.parametrize("material", ["elastic", "fluid"])
+def test_tissue_on_a_cached_mesh_is_the_tissue_built_afresh(material):
+    rng = np.random.default_rng(9)
+    pts = None
+    runs = []
+    for warm in (False, True):
+        if not warm:
+            mesh.clear_mesh_cache()
+        t = make(material=material, youngs_modulus_kpa=42.0, poisson_ratio=0.47)
+        pts = points_in_roi(t, rng, 5000, margin=1.0) if pts is None else pts
+        emb = t.embed(pts)
+        forces = t.nodal_forces_from_points(emb, np.tile([0.02, 0.01], (len(pts), 1)))
+        for _ in range(5):
+            t.step(forces)
+        runs.append(
+            (
+                t.triangles,
+                t.stiffness.data,
+                t.stiffness.indices,
+                t.mass_kg,
+                emb.W.data,
+                emb.W.indices,
+                t.u_mm.copy(),
+                t.target_mm,
+            )
+        )
+    for a, b in zip(*runs, strict=True):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_target_moves_with_tissue():
@@ -242,8 +369,13 @@ def test_reset_returns_to_rest():
 
 @pytest.mark.parametrize(
     "forces",
-    [np.zeros((5, 2)), np.zeros((264, 3)), np.zeros(528), np.full((264, 2), np.nan),
-     np.full((264, 2), np.inf)],
+    [
+        np.zeros((5, 2)),
+        np.zeros((264, 3)),
+        np.zeros(528),
+        np.full((264, 2), np.nan),
+        np.full((264, 2), np.inf),
+    ],
 )
 def test_bad_forces_raise(forces):
     t = make()
