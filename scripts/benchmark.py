@@ -31,6 +31,7 @@ import needle_gym  # noqa: E402, F401  (registers the environment)
 from agents.pd import PDAgent  # noqa: E402
 from needle_gym.config import MEDIA  # noqa: E402
 from needle_gym.io import atomic_savefig, atomic_write, format_table, json_line, new_run_dir  # noqa: E402
+from needle_gym.vector import make_vec  # noqa: E402
 
 METRICS = (
     "success_rate",
@@ -229,14 +230,30 @@ def benchmark(args: argparse.Namespace) -> dict[str, Any]:
     return {"by_medium": table, "overall": overall, "run_dir": str(out)}
 
 
+def vec_steps_per_s(venv: gym.vector.VectorEnv, agent: Any, args: argparse.Namespace) -> float:
+    """Environment steps per second of a vector env driven by ``agent`` (after a warm-up)."""
+    obs, _ = venv.reset(seed=args.seed)
+    for _ in range(10):  # the workers' first frames build their renderers' caches
+        obs, *_ = venv.step(agent.predict(obs)[0])
+    t0 = time.perf_counter()
+    for _ in range(args.speed_steps):
+        obs, *_ = venv.step(agent.predict(obs)[0])
+    rate = venv.num_envs * args.speed_steps / (time.perf_counter() - t0)
+    venv.close()
+    return rate
+
+
 def speed(args: argparse.Namespace) -> dict[str, Any]:
     """Environment steps per second: one env with the full image loop, and two async envs.
 
+    ``steps_per_s_vec2`` uses :func:`needle_gym.vector.make_vec` (AsyncVectorEnv with workers
+    that wait hot between steps), ``steps_per_s_vec2_plain`` gymnasium's ``make_vec`` as is.
     Also ``reset_ms``: the median wall time of 20 unseeded resets of the warm single env.
     """
     cv2.setNumThreads(1)
     agent = make_agent("pd", args.control_mode)
-    env = gym.make("NeedleInsert-v0", medium="gelatin", control_mode=args.control_mode)
+    kwargs = {"medium": "gelatin", "control_mode": args.control_mode}
+    env = gym.make("NeedleInsert-v0", **kwargs)
     obs, _ = env.reset(seed=args.seed)
     stage: dict[str, list[float]] = {}
     t0, n = time.perf_counter(), 0
@@ -255,24 +272,21 @@ def speed(args: argparse.Namespace) -> dict[str, Any]:
         env.reset()
         reset_ms.append((time.perf_counter() - t1) * 1e3)
     env.close()
-    venv = gym.make_vec("NeedleInsert-v0", num_envs=2, vectorization_mode="async",
-                        control_mode=args.control_mode)  # fmt: skip
-    obs, _ = venv.reset(seed=args.seed)
-    t0 = time.perf_counter()
-    for _ in range(args.speed_steps):
-        action, _ = agent.predict(obs)
-        obs, *_ = venv.step(action)
-    steps_vec2 = 2 * args.speed_steps / (time.perf_counter() - t0)
-    venv.close()
+    plain = vec_steps_per_s(
+        gym.make_vec("NeedleInsert-v0", 2, vectorization_mode="async", **kwargs), agent, args
+    )
+    hot = vec_steps_per_s(make_vec(2, **kwargs), agent, args)
     result = {
         "steps_per_s": steps_per_s,
-        "steps_per_s_vec2": steps_vec2,
-        "vec2_ratio": steps_vec2 / steps_per_s,
+        "steps_per_s_vec2": hot,
+        "vec2_ratio": hot / steps_per_s,
+        "steps_per_s_vec2_plain": plain,
+        "vec2_plain_ratio": plain / steps_per_s,
         "stage_ms": {k: float(np.median(v)) for k, v in stage.items()},
         "reset_ms": float(np.median(reset_ms)),
     }
-    rows = [("steps_per_s", steps_per_s), ("steps_per_s_vec2", steps_vec2)]
-    rows += [("reset_ms", result["reset_ms"])]
+    rows = [(k, result[k]) for k in ("steps_per_s", "steps_per_s_vec2", "vec2_ratio",
+                                     "steps_per_s_vec2_plain", "vec2_plain_ratio", "reset_ms")]
     rows += [(f"stage_ms.{k}", v) for k, v in result["stage_ms"].items()]
     print(format_table(("figure", "value"), rows))
     return result

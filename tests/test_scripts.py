@@ -119,3 +119,23 @@ def test_ultrasound_gallery_is_a_grid_of_the_five_media(tmp_path):
     assert img.shape[:2] == (5 * 120, 3 * 160)
     rows = img.reshape(5, 120, 3 * 160, 3).mean(axis=(1, 2, 3))
     assert rows[0] < rows[2]  # water is anechoic, gelatin is not
+
+
+def test_benchmark_writes_its_report_and_one_json_line(tmp_path):
+    proc = run_script("benchmark.py", "--episodes", "1", "--media", "water", "--out",
+                      str(tmp_path), "--json")
+    result = last_json(proc)
+    assert set(result["by_medium"]) == {"water"}
+    assert 0.0 <= result["overall"]["success_rate"] <= 1.0
+    run = Path(result["run_dir"])
+    for name in ("report.md", "tip_error_vs_time.png", "force_vs_depth.png", "episode.gif"):
+        assert (run / name).stat().st_size > 0, name
+    assert "water" in (run / "report.md").read_text()
+
+
+def test_benchmark_speed_reports_single_and_both_vector_rates():
+    result = last_json(run_script("benchmark.py", "--speed", "--speed-steps", "6", "--json"))
+    for key in ("steps_per_s", "steps_per_s_vec2", "steps_per_s_vec2_plain", "reset_ms"):
+        assert result[key] > 0.0, key
+    assert result["vec2_ratio"] == result["steps_per_s_vec2"] / result["steps_per_s"]
+    assert set(result["stage_ms"]) == {"physics", "render", "localize", "track"}
