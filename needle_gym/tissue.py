@@ -1,4 +1,4 @@
-"""Linear-elastic tissue: Delaunay mesh of the rotated ROI, CST elements, implicit dynamics.
+"""Linear-elastic tissue: grid mesh of the rotated ROI, CST elements, implicit dynamics.
 
 Units (consistent set, used everywhere inside): millimetres, newtons, seconds.
 
@@ -23,7 +23,8 @@ Element stiffness ``K_e = thickness * area * B^T D B``; lumped mass ``density * 
 only free degrees of freedom enter the solver, so fixed nodes stay exactly at zero.
 
 Nodes are numbered ``k = i * nodes_across + j`` with ``i`` along the insertion axis (``s``, from
-the entry surface ``s = 0``) and ``j`` across it (``t``, from ``-width / 2``).
+the entry surface ``s = 0``) and ``j`` across it (``t``, from ``-width / 2``); the triangles are
+the union-jack pattern of :mod:`needle_gym.mesh`.
 """
 
 from __future__ import annotations
@@ -41,8 +42,7 @@ from needle_gym.mesh import (
     EmbeddedPoints,
     GridMesh,
     as_points,
-    barycentric,
-    cached_grid_mesh,
+    entry_dofs,
     grid_mesh,
     local_coordinates,
 )
@@ -54,8 +54,10 @@ __all__ = [
     "Tissue",
     "assemble_stiffness",
     "boundary_mask",
+    "element_stiffness",
     "elasticity_matrix",
     "grid_mesh",
+    "grid_stiffness",
     "lumped_mass_kg",
     "signed_areas_mm2",
 ]
@@ -102,23 +104,42 @@ def _b_matrices(nodes_mm: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray
     return bm / (2.0 * area[:, None, None]), area
 
 
+def element_stiffness(
+    nodes_mm: np.ndarray, triangles: np.ndarray, d_n_mm2: np.ndarray, thickness_mm: float
+) -> np.ndarray:
+    """CST element matrices ``thickness * area * B^T D B`` (m, 6, 6), N/mm, of CCW triangles."""
+    bm, area = _b_matrices(nodes_mm, triangles)
+    if np.any(area <= 0):
+        raise ValueError("triangles must be counter-clockwise with positive area")
+    return (thickness_mm * area)[:, None, None] * (bm.transpose(0, 2, 1) @ (d_n_mm2 @ bm))
+
+
 def assemble_stiffness(
     nodes_mm: np.ndarray, triangles: np.ndarray, d_n_mm2: np.ndarray, thickness_mm: float
 ) -> sp.csr_matrix:
     """Global CST stiffness (2n x 2n, N/mm; dof ``2k`` is x of node k, ``2k + 1`` is y)."""
-    bm, area = _b_matrices(nodes_mm, triangles)
-    if np.any(area <= 0):
-        raise ValueError("triangles must be counter-clockwise with positive area")
-    ke = thickness_mm * area[:, None, None] * np.einsum("mki,kl,mlj->mij", bm, d_n_mm2, bm)
-    dofs = np.empty((len(triangles), 6), dtype=np.int64)
-    dofs[:, 0::2] = 2 * triangles
-    dofs[:, 1::2] = 2 * triangles + 1
-    rows = np.repeat(dofs, 6, axis=1).ravel()
-    cols = np.tile(dofs, (1, 6)).ravel()
+    ke = element_stiffness(nodes_mm, triangles, d_n_mm2, thickness_mm)
+    rows, cols = entry_dofs(triangles)
     n = 2 * len(nodes_mm)
     k = sp.coo_matrix((ke.ravel(), (rows, cols)), shape=(n, n)).tocsr()
     k.sum_duplicates()
     return k
+
+
+def grid_stiffness(
+    mesh: GridMesh, nodes_mm: np.ndarray, d_n_mm2: np.ndarray, thickness_mm: float
+) -> sp.csr_matrix:
+    """:func:`assemble_stiffness` of a grid mesh with nodes ``nodes_mm`` (its rest positions).
+
+    All cells of a grid are congruent, so its triangles are translates of four shapes (below
+    and above the diagonal, for either diagonal): four element matrices, summed into the CSR
+    structure of :class:`needle_gym.mesh.GridTopology` (which depends on the node counts only).
+    """
+    topo = mesh.topology
+    ke = element_stiffness(nodes_mm, topo.triangles[topo.first], d_n_mm2, thickness_mm)
+    data = np.bincount(topo.slot, weights=ke[topo.shape].ravel(), minlength=len(topo.indices))
+    n = 2 * len(nodes_mm)
+    return sp.csr_matrix((data, topo.indices, topo.indptr), shape=(n, n))
 
 
 def lumped_mass_kg(
@@ -257,8 +278,8 @@ class Tissue:
         dt_s: the step advanced by :meth:`step`.
 
     Attributes:
-        roi, nodes_rest_mm (n, 2), nodes_local_mm (n, 2: s, t; read-only, shared through
-        :func:`needle_gym.mesh.cached_grid_mesh`), triangles (m, 3, CCW), fixed (n,) bool,
+        roi, nodes_rest_mm (n, 2), nodes_local_mm (n, 2: s, t; read-only), triangles (m, 3,
+        CCW; read-only, shared by meshes of the same node counts), fixed (n,) bool,
         mass_kg (n,), stiffness (2n x 2n CSR, N/mm), target_points (the embedded
         ``geom.target_mm``), time_s, is_fluid; ``u_mm`` (n, 2) and ``v_mm_s``
         (n, 2) are read-only views of the state (change it with :meth:`set_state`).
@@ -269,21 +290,18 @@ class Tissue:
             raise ValueError(f"dt_s={dt_s!r}: expected a positive finite time step")
         self.cfg, self.geom, self.dt_s = cfg, geom, float(dt_s)
         self.roi: RotatedRect = tissue_roi(geom)
-        # the triangulated grid depends on the ROI's size only: shared by equal geometries
-        self._mesh: GridMesh = cached_grid_mesh(
+        self._mesh = GridMesh.build(
             self.roi.length_mm, self.roi.width_mm, cfg.nodes_along, cfg.nodes_across
         )
         self.nodes_local_mm = self._mesh.local_mm
         self.nodes_rest_mm = self.roi.to_image(self.nodes_local_mm)
-        tri = self._mesh.delaunay.simplices.astype(np.int64)
-        flip = signed_areas_mm2(self.nodes_rest_mm, tri) < 0
-        tri[flip] = tri[flip][:, [0, 2, 1]]
-        self.triangles = tri
+        # CCW in (s, t), and to_image is a rotation: CCW in the image too
+        self.triangles = tri = self._mesh.triangles
         self.fixed = boundary_mask(cfg.nodes_along, cfg.nodes_across, cfg.boundary)
         self.is_fluid = cfg.material == "fluid"
         self.n_nodes = len(self.nodes_rest_mm)
         d = elasticity_matrix(cfg.youngs_modulus_kpa * KPA_TO_N_MM2, cfg.poisson_ratio, cfg.plane)
-        self.stiffness = assemble_stiffness(self.nodes_rest_mm, tri, d, cfg.thickness_mm)
+        self.stiffness = grid_stiffness(self._mesh, self.nodes_rest_mm, d, cfg.thickness_mm)
         self.mass_kg = lumped_mass_kg(self.nodes_rest_mm, tri, cfg.density_kg_m3, cfg.thickness_mm)
         self._free = np.flatnonzero(~np.repeat(self.fixed, 2))
         self._k_free = self.stiffness[self._free][:, self._free].tocsr()
@@ -378,10 +396,6 @@ class Tissue:
 
     # -- embedded points and loads
 
-    @property
-    def _delaunay(self):  # the triangulation of the rest mesh (scipy.spatial.Delaunay)
-        return self._mesh.delaunay
-
     def embed(self, points_mm: np.ndarray) -> EmbeddedPoints:
         """Embed (k, 2) image-mm points (or one (2,) point) in their rest triangles.
 
@@ -416,12 +430,8 @@ class Tissue:
     def _embed_rows(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The inside points' indices (ascending), barycentric weights (m, 3) and nodes (m, 3)."""
         s, t = local_coordinates(self.roi, p)
-        rows, simplex = self._mesh.locate(s, t)
-        tri = self._mesh.delaunay
-        bary = np.empty((len(rows), 3))
-        bary[:, 0], bary[:, 1] = barycentric(tri.transform[simplex], s[rows], t[rows])
-        bary[:, 2] = 1.0 - bary[:, 0] - bary[:, 1]
-        return rows, bary, tri.simplices[simplex]
+        rows, triangle, bary = self._mesh.locate(s, t)
+        return rows, bary, self.triangles[triangle]
 
     def nodal_forces_from_points(
         self, points_mm: np.ndarray | EmbeddedPoints, forces_n: np.ndarray

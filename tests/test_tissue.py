@@ -13,7 +13,13 @@ from needle_gym import mesh
 from needle_gym import physics_checks as pc
 from needle_gym.config import GeometryConfig, TissueConfig, config_dir, read_yaml, to_dict
 from needle_gym.geometry import tissue_roi
-from needle_gym.tissue import Tissue, signed_areas_mm2
+from needle_gym.tissue import (
+    Tissue,
+    assemble_stiffness,
+    elasticity_matrix,
+    grid_stiffness,
+    signed_areas_mm2,
+)
 
 GEOM = GeometryConfig()
 
@@ -127,43 +133,197 @@ def test_embedded_points_reproduce_linear_field():
     np.testing.assert_allclose(moved, pts + pts @ grad.T, atol=1e-12)
 
 
-@pytest.mark.parametrize("nodes", [(11, 24), (7, 5)])
-def test_embed_grid_lookup_matches_scipy_point_location(nodes):
-    # embed finds the triangle from the grid cell; scipy's find_simplex is the reference,
-    # on random points and on points exactly at, just inside and just outside nodes and edges
-    t = make(nodes_along=nodes[0], nodes_across=nodes[1])
-    rng = np.random.default_rng(7)
-    s = np.linspace(0.0, t.roi.length_mm, 4 * nodes[0])
-    w = np.linspace(-t.roi.width_mm / 2, t.roi.width_mm / 2, 3 * nodes[1])
-    grid = np.stack(np.meshgrid(s, w), axis=-1).reshape(-1, 2)
-    local = np.vstack([grid, grid * (1 + 1e-9), grid * (1 - 1e-9), t.nodes_local_mm])
-    pts = np.vstack([points_in_roi(t, rng, 4000, margin=2.0), t.roi.to_image(local)])
-    emb = t.embed(pts)
-    simplex = t._delaunay.find_simplex(t.roi.to_local(pts))
-    np.testing.assert_array_equal(emb.inside, simplex >= 0)
-    tr = t._delaunay.transform[simplex[emb.inside]]
-    b12 = np.einsum("kij,kj->ki", tr[:, :2], t.roi.to_local(pts[emb.inside]) - tr[:, 2])
-    ref = np.zeros((len(pts), t.n_nodes))
-    rows = np.flatnonzero(emb.inside)[:, None]
-    np.add.at(
-        ref,
-        (rows, t._delaunay.simplices[simplex[emb.inside]]),
-        np.column_stack([b12, 1.0 - b12.sum(axis=1)]),
+def brute_force_weights(m: mesh.GridMesh, local: np.ndarray) -> np.ndarray:
+    """(k, triangles, 3) barycentric coordinates of every point in every triangle (2x2 solves,
+    independent of the grid lookup)."""
+    p = m.local_mm[m.triangles]
+    e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
+    det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    d = local[:, None, :] - p[None, :, 0]
+    l1 = (d[..., 0] * e2[:, 1] - d[..., 1] * e2[:, 0]) / det
+    l2 = (e1[:, 0] * d[..., 1] - e1[:, 1] * d[..., 0]) / det
+    return np.stack([1.0 - l1 - l2, l1, l2], axis=-1)
+
+
+def dense_rows(m: mesh.GridMesh, local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The located points' (k,) inside mask and (k, n) interpolation rows, in local coords."""
+    rows, tri, w = m.locate(local[:, 0], local[:, 1])
+    dense = np.zeros((len(local), len(m.local_mm)))
+    np.add.at(dense, (rows[:, None], m.triangles[tri]), w)
+    inside = np.zeros(len(local), bool)
+    inside[rows] = True
+    return inside, dense
+
+
+def cell_points(m: mesh.GridMesh, fractions: np.ndarray) -> np.ndarray:
+    """Local points at the given fractions of every cell, both ways (nodes, edges, diagonals)."""
+    ds = m.length_mm / (m.nodes_along - 1)
+    dt = m.width_mm / (m.nodes_across - 1)
+    s = (np.arange(m.nodes_along - 1)[:, None] + fractions).ravel() * ds
+    t = (np.arange(m.nodes_across - 1)[:, None] + fractions).ravel() * dt - m.width_mm / 2
+    ss, tt = np.meshgrid(s, t, indexing="ij")
+    return np.column_stack([ss.ravel(), tt.ravel()])
+
+
+MESHES = [(30.0, 12.0, 2, 2), (30.0, 12.0, 7, 5), (31.7, 12.0, 11, 24)]
+
+
+@pytest.mark.parametrize("args", MESHES)
+def test_location_is_the_brute_force_triangle(args):
+    # generic points: the one triangle that contains them, with the same weights
+    m = mesh.GridMesh.build(*args)
+    rng = np.random.default_rng(11)
+    local = np.column_stack(
+        [rng.uniform(-2.0, m.length_mm + 2.0, 3000), rng.uniform(-8.0, 8.0, 3000)]
     )
-    np.testing.assert_allclose(emb.W.toarray(), ref, atol=1e-12)
+    lam = brute_force_weights(m, local)
+    containing = lam.min(axis=-1) >= -1e-12
+    rows, tri, w = m.locate(local[:, 0], local[:, 1])
+    np.testing.assert_array_equal(rows, np.flatnonzero(containing.any(axis=1)))
+    assert 0 < len(rows) < len(local)
+    assert np.all(containing.sum(axis=1)[rows] == 1)  # no overlaps: exactly one triangle
+    np.testing.assert_array_equal(tri, np.argmax(containing[rows], axis=1))
+    np.testing.assert_allclose(w, lam[rows, tri], atol=1e-12)
 
 
-def reference_embedding(t: Tissue, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The straightforward embedding: ``roi.to_local``, scipy's ``find_simplex`` on every point
-    and its barycentric transform, as (k,) simplices and (k, 3) weights (0 outside)."""
-    local = t.roi.to_local(pts)
-    simplex = t._delaunay.find_simplex(local)
-    tr = t._delaunay.transform[np.maximum(simplex, 0)]
-    ds, dt = local[:, 0] - tr[:, 2, 0], local[:, 1] - tr[:, 2, 1]
-    b0, b1 = tr[:, 0, 0] * ds + tr[:, 0, 1] * dt, tr[:, 1, 0] * ds + tr[:, 1, 1] * dt
-    weights = np.column_stack([b0, b1, 1.0 - b0 - b1])
-    weights[simplex < 0] = 0.0
-    return simplex, weights
+@pytest.mark.parametrize("args", MESHES)
+def test_points_on_nodes_edges_and_diagonals_get_the_weights_of_every_triangle_there(args):
+    # on a shared edge two triangles (at a node up to eight) contain the point: whichever is
+    # picked, the interpolation row is the one of each of them
+    m = mesh.GridMesh.build(*args)
+    local = cell_points(m, np.array([0.0, 0.25, 0.5, 0.75, 1.0]))
+    inside, dense = dense_rows(m, local)
+    assert inside.all()
+    lam = brute_force_weights(m, local)
+    containing = lam.min(axis=-1) >= -1e-12
+    # union jack: an interior node with i + j even is a corner of 8 triangles (4 cells x 2)
+    interior = m.nodes_along > 2 and m.nodes_across > 2
+    assert containing.sum(axis=1).max() == (8 if interior else 2)
+    for k, tris in zip(*np.nonzero(containing), strict=True):
+        ref = np.zeros(len(m.local_mm))
+        ref[m.triangles[tris]] = lam[k, tris]
+        np.testing.assert_allclose(dense[k], ref, atol=1e-12)
+    assert np.all(dense >= 0.0) and np.all(dense <= 1.0)
+
+
+def test_weights_at_nodes_and_cell_centres():
+    m = mesh.GridMesh.build(31.7, 12.0, 11, 24)
+    inside, dense = dense_rows(m, m.local_mm)
+    assert inside.all()
+    np.testing.assert_allclose(dense, np.eye(len(m.local_mm)), atol=1e-14)
+    # a cell centre: half on each end of the cell's diagonal, which alternates (union jack)
+    inside, dense = dense_rows(m, cell_points(m, np.array([0.5])))
+    assert inside.all()
+    nc = m.nodes_across
+    i, j = np.divmod(np.arange(len(dense)), nc - 1)
+    k00 = i * nc + j
+    even = (i + j) % 2 == 0
+    ends = np.where(even[:, None], np.column_stack([k00, k00 + nc + 1]),
+                    np.column_stack([k00 + nc, k00 + 1]))  # fmt: skip
+    expected = np.zeros_like(dense)
+    np.put_along_axis(expected, ends, 0.5, axis=1)
+    np.testing.assert_allclose(dense, expected, atol=1e-14)
+
+
+def test_border_points_are_inside_and_beyond_the_rounding_pad_outside():
+    m = mesh.GridMesh.build(31.7, 12.0, 11, 24)
+    length, half, tiny = m.length_mm, m.width_mm / 2, mesh.EMBED_PAD_MM / 10
+    border = np.array([[0.0, 0.3], [length, -2.1], [7.3, half], [7.3, -half], [length, half]])
+    outward = np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, 1.0], [0.0, -1.0], [1.0, 1.0]])
+    on, on_rows = dense_rows(m, border)
+    near, near_rows = dense_rows(m, border + tiny * outward)
+    far, _ = dense_rows(m, border + 10 * mesh.EMBED_PAD_MM * outward)
+    assert on.all() and near.all() and not far.any()
+    np.testing.assert_allclose(near_rows, on_rows, atol=1e-12)  # projected on the border
+    np.testing.assert_allclose(on_rows @ m.local_mm, border, atol=1e-12)
+
+
+def test_embedded_points_reproduce_their_position_with_weights_summing_to_one():
+    t = make(youngs_modulus_kpa=10.0)  # the 30 deg ROI: points located through the rotation
+    pts = points_in_roi(t, np.random.default_rng(12), 20_000, margin=2.0)
+    emb = t.embed(pts)
+    assert 0 < emb.inside.sum() < len(pts)
+    w = emb.W[emb.inside]
+    assert np.all(np.diff(w.indptr) == 3)
+    assert np.all(w.data >= 0.0) and np.all(w.data <= 1.0)
+    np.testing.assert_allclose(np.asarray(w.sum(axis=1)).ravel(), 1.0, atol=1e-14)
+    np.testing.assert_allclose(w @ t.nodes_rest_mm, pts[emb.inside], atol=1e-12)
+
+
+@pytest.mark.parametrize(("na", "nc"), [(2, 2), (2, 5), (7, 7), (11, 24)])
+def test_triangulation_tiles_the_rectangle(na, nc):
+    m = mesh.GridMesh.build(25.0, 9.0, na, nc)
+    assert m.triangles.shape == (2 * (na - 1) * (nc - 1), 3)
+    areas = signed_areas_mm2(m.local_mm, m.triangles)
+    assert np.all(areas > 0)
+    assert areas.sum() == pytest.approx(25.0 * 9.0, rel=1e-12)
+    # every edge is shared by two triangles, except those on the border, which cover it once
+    edges = np.sort(m.triangles[:, [[0, 1], [1, 2], [2, 0]]].reshape(-1, 2), axis=1)
+    uniq, count = np.unique(edges, axis=0, return_counts=True)
+    assert set(count) <= {1, 2}
+    i, j = np.divmod(uniq[count == 1], nc)
+    on_border = ((i == 0) | (i == na - 1)).all(axis=1) | ((j == 0) | (j == nc - 1)).all(axis=1)
+    assert on_border.all() and len(i) == 2 * (na - 1) + 2 * (nc - 1)
+
+
+def test_mesh_depends_only_on_sizes_and_counts():
+    args = (31.7, 12.0, 11, 24)
+    a, b = mesh.GridMesh.build(*args), mesh.GridMesh.build(*args)
+    for x, y in [(a.local_mm, b.local_mm), (a.triangles, b.triangles)]:
+        np.testing.assert_array_equal(x, y)
+    other = mesh.GridMesh.build(27.3, 8.0, 11, 24)  # another size: the same triangles
+    np.testing.assert_array_equal(other.triangles, a.triangles)
+    mesh.clear_mesh_cache()
+    np.testing.assert_array_equal(mesh.GridMesh.build(*args).triangles, a.triangles)
+    # the tissue's mesh: not the material, the boundary, or where the ROI lies in the image
+    base = make()
+    moved = dataclasses.replace(
+        GEOM,
+        entry_mm=tuple(np.add(GEOM.entry_mm, (3.0, -1.5))),
+        target_mm=tuple(np.add(GEOM.target_mm, (3.0, -1.5))),
+    )
+    cfg = dataclasses.replace(TissueConfig(), youngs_modulus_kpa=80.0, boundary="fixed_far")
+    other = Tissue(cfg, moved, 0.05)
+    assert other.roi.length_mm == base.roi.length_mm
+    np.testing.assert_array_equal(other.nodes_local_mm, base.nodes_local_mm)
+    np.testing.assert_array_equal(other.triangles, base.triangles)
+
+
+def test_topology_is_cached_by_node_counts_and_read_only():
+    mesh.clear_mesh_cache()
+    base = make()
+    deeper = Tissue(TissueConfig(), dataclasses.replace(GEOM, target_mm=(25.65, 16.6)), 0.05)
+    assert deeper.roi.length_mm != base.roi.length_mm
+    assert deeper.triangles is base.triangles  # a new length only rescales the nodes
+    np.testing.assert_array_equal(deeper.nodes_local_mm[-1], [deeper.roi.length_mm, 6.0])
+    finer = make(nodes_along=12)
+    assert finer.triangles is not base.triangles and finer.n_nodes == 12 * 24
+    assert not base.triangles.flags.writeable and not base.nodes_local_mm.flags.writeable
+
+
+@pytest.mark.parametrize(("na", "nc"), [(2, 2), (3, 5), (11, 24)])
+def test_grid_stiffness_is_the_assembled_stiffness(na, nc):
+    t = make(nodes_along=na, nodes_across=nc, poisson_ratio=0.3)
+    d = elasticity_matrix(30.0 * pc.KPA_TO_N_MM2, 0.3, "strain")
+    fast = grid_stiffness(t._mesh, t.nodes_rest_mm, d, 7.0).toarray()
+    ref = assemble_stiffness(t.nodes_rest_mm, t.triangles, d, 7.0).toarray()
+    np.testing.assert_allclose(fast, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+    assert np.count_nonzero(ref) > 0
+
+
+def test_axial_load_on_a_symmetric_mesh_gives_a_mirror_symmetric_displacement():
+    # with an odd number of nodes across, the union-jack mesh is its own mirror image in the
+    # insertion axis: a load along the axis deforms the tissue symmetrically (one uniform diagonal
+    # would lean every element the same way and push it sideways)
+    na, nc = 9, 7
+    t = make(nodes_along=na, nodes_across=nc)
+    u = t.solve_static(pc.needle_like_load(t))
+    u_local = (u @ np.column_stack([t.roi.direction, t.roi.normal])).reshape(na, nc, 2)
+    mirror = u_local[:, ::-1] * [1.0, -1.0]
+    scale = np.abs(u_local).max()
+    assert scale > 0.01
+    np.testing.assert_allclose(u_local, mirror, rtol=0, atol=1e-9 * scale)
+    assert np.abs(u_local[:, nc // 2, 1]).max() < 1e-9 * scale  # the axis stays on the axis
 
 
 @pytest.mark.parametrize("k", [1, 2, 3, 5, 7, 8, 9, 17, 1000, 102_145])
@@ -176,24 +336,6 @@ def test_local_coordinates_are_to_local_bit_for_bit(k):
     local = roi.to_local(pts)
     np.testing.assert_array_equal(s, local[:, 0])
     np.testing.assert_array_equal(t, local[:, 1])
-
-
-@pytest.mark.parametrize("nodes", [(11, 24), (7, 5)])
-def test_embed_is_the_straightforward_embedding_bit_for_bit(nodes):
-    # generic points (none on an edge, where two triangles are equally right): the grid lookup
-    # picks scipy's simplex and the weights are the same floating-point numbers
-    t = make(nodes_along=nodes[0], nodes_across=nodes[1])
-    pts = points_in_roi(t, np.random.default_rng(3), 20_000, margin=2.0)
-    simplex, weights = reference_embedding(t, pts)
-    emb = t.embed(pts)
-    np.testing.assert_array_equal(emb.inside, simplex >= 0)
-    assert 0 < emb.inside.sum() < len(pts)
-    rows = emb.W[emb.inside]
-    np.testing.assert_array_equal(
-        rows.indices.reshape(-1, 3), t._delaunay.simplices[simplex[emb.inside]]
-    )
-    np.testing.assert_array_equal(rows.data.reshape(-1, 3), weights[emb.inside])
-    assert emb.W[~emb.inside].nnz == 0
 
 
 def test_embed_inside_is_embed_without_the_outside_rows():
@@ -210,38 +352,6 @@ def test_embed_inside_is_embed_without_the_outside_rows():
         np.testing.assert_array_equal(getattr(emb.W, a), getattr(rows, a))
     u = rng.normal(0.0, 0.3, (t.n_nodes, 2))
     np.testing.assert_array_equal(emb.positions(u), full.positions(u)[inside])
-
-
-def test_cached_mesh_is_the_mesh_built_afresh():
-    roi = tissue_roi(GEOM)
-    args = (roi.length_mm, roi.width_mm, 11, 24)
-    mesh.clear_mesh_cache()
-    cached = mesh.cached_grid_mesh(*args)
-    assert mesh.cached_grid_mesh(*args) is cached  # the same geometry shares it
-    fresh = mesh.GridMesh.build(*args)
-    local, tri = mesh.grid_mesh(*args)
-    for a, b in [
-        (cached.local_mm, local),
-        (cached.delaunay.simplices, tri.simplices),
-        (cached.delaunay.transform, tri.transform),
-        (cached.cells, fresh.cells),
-    ]:
-        np.testing.assert_array_equal(a, b)
-    assert not cached.local_mm.flags.writeable and not cached.delaunay.transform.flags.writeable
-
-
-def test_mesh_cache_follows_the_geometry_and_the_node_counts():
-    mesh.clear_mesh_cache()
-    base = make()
-    assert make()._mesh is base._mesh
-    deeper = Tissue(TissueConfig(), dataclasses.replace(GEOM, target_mm=(25.65, 16.6)), 0.05)
-    assert deeper._mesh is not base._mesh
-    assert deeper.roi.length_mm != base.roi.length_mm
-    np.testing.assert_array_equal(deeper.nodes_local_mm[-1], [deeper.roi.length_mm, 6.0])
-    finer = make(nodes_along=12)
-    assert finer._mesh is not base._mesh and finer.n_nodes == 12 * 24
-    big = mesh.cached_grid_mesh(30.0, 12.0, 70, 70)  # above MESH_CACHE_MAX_NODES: not kept
-    assert mesh.cached_grid_mesh(30.0, 12.0, 70, 70) is not big
 
 
 @pytest.mark.parametrize("material", ["elastic", "fluid"])
