@@ -7,7 +7,8 @@ step of the same environment ran 15-25 % slower after a 2 ms sleep than after a 
 (``scripts/benchmark.py --speed`` reports both vector variants). :func:`hot_wait_worker` polls
 its pipe for up to ``wait_s`` before blocking, yielding the CPU on every poll so the main process
 still gets it; after ``wait_s`` (e.g. while a learner updates its policy) it blocks as usual, so
-the cost is bounded by ``wait_s`` of spinning per pause.
+the cost is bounded by ``wait_s`` of spinning per pause. It pays where each worker has a core
+of its own; with more workers than free cores the spinning takes time from the others.
 
 Everything else is gymnasium's own worker (``_async_worker``): the same commands, autoreset,
 shared memory and error handling. Use :func:`make_vec`, or pass the worker yourself::
@@ -30,7 +31,7 @@ from gymnasium.vector.async_vector_env import _async_worker
 
 from needle_gym import ENV_ID
 
-HOT_WAIT_S = 0.005  # a little more than the usual lockstep gap between two workers' steps
+HOT_WAIT_S = 0.03  # longer than a reset (~25 ms), so a partner's reset does not cool a worker
 
 
 class HotWaitPipe:

@@ -243,12 +243,29 @@ def vec_steps_per_s(venv: gym.vector.VectorEnv, agent: Any, args: argparse.Names
     return rate
 
 
+def single_steps_per_s(
+    env: gym.Env, agent: Any, obs: np.ndarray, steps: int, stage: dict[str, list[float]]
+) -> tuple[float, np.ndarray]:
+    """Steps per second of one env driven by ``agent`` (resets included); collects stage times."""
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        obs, _, term, trunc, info = env.step(agent.predict(obs)[0])
+        for k, v in info["stage_ms"].items():
+            stage.setdefault(k, []).append(v)
+        if term or trunc:
+            obs, _ = env.reset()
+    return steps / (time.perf_counter() - t0), obs
+
+
 def speed(args: argparse.Namespace) -> dict[str, Any]:
     """Environment steps per second: one env with the full image loop, and two async envs.
 
     ``steps_per_s_vec2`` uses :func:`needle_gym.vector.make_vec` (AsyncVectorEnv with workers
     that wait hot between steps), ``steps_per_s_vec2_plain`` gymnasium's ``make_vec`` as is.
-    Also ``reset_ms``: the median wall time of 20 unseeded resets of the warm single env.
+    The three are measured in turn, ``--speed-rounds`` times; each figure is the median over the
+    rounds and each ratio the median of the rounds' own ratios (the machine's speed drifts, so
+    a ratio compares measurements taken seconds apart). ``reset_ms``: the median wall time of
+    20 unseeded resets of the warm single env.
     """
     cv2.setNumThreads(1)
     agent = make_agent("pd", args.control_mode)
@@ -256,32 +273,28 @@ def speed(args: argparse.Namespace) -> dict[str, Any]:
     env = gym.make("NeedleInsert-v0", **kwargs)
     obs, _ = env.reset(seed=args.seed)
     stage: dict[str, list[float]] = {}
-    t0, n = time.perf_counter(), 0
-    while n < args.speed_steps:
-        action, _ = agent.predict(obs)
-        obs, _, term, trunc, info = env.step(action)
-        for k, v in info["stage_ms"].items():
-            stage.setdefault(k, []).append(v)
-        n += 1
-        if term or trunc:
-            obs, _ = env.reset()
-    steps_per_s = n / (time.perf_counter() - t0)
+    rounds: list[tuple[float, float, float]] = []
+    for _ in tqdm(range(args.speed_rounds), desc="speed rounds"):
+        single, obs = single_steps_per_s(env, agent, obs, args.speed_steps, stage)
+        hot = vec_steps_per_s(make_vec(2, **kwargs), agent, args)
+        plain = vec_steps_per_s(
+            gym.make_vec("NeedleInsert-v0", 2, vectorization_mode="async", **kwargs), agent, args
+        )
+        rounds.append((single, hot, plain))
     reset_ms = []
     for _ in range(20):  # warm by now; unseeded, each draws a new episode as in training
         t1 = time.perf_counter()
         env.reset()
         reset_ms.append((time.perf_counter() - t1) * 1e3)
     env.close()
-    plain = vec_steps_per_s(
-        gym.make_vec("NeedleInsert-v0", 2, vectorization_mode="async", **kwargs), agent, args
-    )
-    hot = vec_steps_per_s(make_vec(2, **kwargs), agent, args)
+    r = np.array(rounds)
     result = {
-        "steps_per_s": steps_per_s,
-        "steps_per_s_vec2": hot,
-        "vec2_ratio": hot / steps_per_s,
-        "steps_per_s_vec2_plain": plain,
-        "vec2_plain_ratio": plain / steps_per_s,
+        "steps_per_s": float(np.median(r[:, 0])),
+        "steps_per_s_vec2": float(np.median(r[:, 1])),
+        "vec2_ratio": float(np.median(r[:, 1] / r[:, 0])),
+        "steps_per_s_vec2_plain": float(np.median(r[:, 2])),
+        "vec2_plain_ratio": float(np.median(r[:, 2] / r[:, 0])),
+        "rounds": [[round(float(x), 1) for x in row] for row in rounds],
         "stage_ms": {k: float(np.median(v)) for k, v in stage.items()},
         "reset_ms": float(np.median(reset_ms)),
     }
@@ -302,11 +315,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default="runs")
     p.add_argument("--no-gif", action="store_true")
     p.add_argument("--speed", action="store_true", help="measure steps per second instead")
-    p.add_argument("--speed-steps", type=int, default=400)
+    p.add_argument("--speed-steps", type=int, default=400, help="steps per env per round")
+    p.add_argument("--speed-rounds", type=int, default=3, help="single/vector rounds (--speed)")
     p.add_argument("--json", action="store_true", help="print one JSON object last")
     args = p.parse_args(argv)
-    if args.episodes < 1:
-        p.error("--episodes must be at least 1")
+    for name in ("episodes", "speed_steps", "speed_rounds"):
+        if getattr(args, name) < 1:
+            p.error(f"--{name.replace('_', '-')} must be at least 1")
     result = speed(args) if args.speed else benchmark(args)
     if args.json:
         print(json_line(result))

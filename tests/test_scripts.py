@@ -8,6 +8,9 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+import pytest
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -134,8 +137,11 @@ def test_benchmark_writes_its_report_and_one_json_line(tmp_path):
 
 
 def test_benchmark_speed_reports_single_and_both_vector_rates():
-    result = last_json(run_script("benchmark.py", "--speed", "--speed-steps", "6", "--json"))
+    result = last_json(run_script("benchmark.py", "--speed", "--speed-steps", "6",
+                                  "--speed-rounds", "2", "--json"))
+    assert len(result["rounds"]) == 2
     for key in ("steps_per_s", "steps_per_s_vec2", "steps_per_s_vec2_plain", "reset_ms"):
         assert result[key] > 0.0, key
-    assert result["vec2_ratio"] == result["steps_per_s_vec2"] / result["steps_per_s"]
+    single, hot = (np.array(result["rounds"])[:, i] for i in (0, 1))
+    assert result["vec2_ratio"] == pytest.approx(np.median(hot / single), rel=0.01)
     assert set(result["stage_ms"]) == {"physics", "render", "localize", "track"}
