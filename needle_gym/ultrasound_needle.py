@@ -31,6 +31,12 @@ def elevation_weight(us: UltrasoundConfig, z_mm: np.ndarray | float) -> np.ndarr
     return np.where(w >= ELEVATION_CUT, w, 0.0)
 
 
+def _elevation_weight_scalar(us: UltrasoundConfig, z_mm: float) -> float:
+    """:func:`elevation_weight` of one offset, in scalar math (the same value)."""
+    w = math.exp(-4.0 * math.log(2.0) * (z_mm / us.slice_thickness_mm) ** 2)
+    return w if w >= ELEVATION_CUT else 0.0
+
+
 def needle_echo_amplitude(us: UltrasoundConfig, beam_shaft_deg: float) -> float:
     """Linear peak echo of the shaft line: specular lobe plus a diffuse part; steeper is dimmer."""
     lobe = math.exp(-0.5 * (beam_shaft_deg / us.needle_specular_width_deg) ** 2)
@@ -136,11 +142,12 @@ def beam_shaft_deg(shaft: ShaftGeometry) -> float:
 
 def up_normal(shaft: ShaftGeometry) -> np.ndarray:
     """In-plane unit normal of the shaft pointing toward the probe (negative y)."""
-    u = shaft.in_plane_direction()
-    if not np.any(u):
+    dx, dy = float(shaft.tip_mm[0] - shaft.base_mm[0]), float(shaft.tip_mm[1] - shaft.base_mm[1])
+    n = math.hypot(dx, dy)
+    if n == 0.0:
         return np.array([0.0, -1.0])
-    n = np.array([-u[1], u[0]])
-    return n if n[1] <= 0 else -n
+    nx, ny = -dy / n, dx / n  # scalar math: called every frame for a 2-vector
+    return np.array([nx, ny]) if ny <= 0.0 else np.array([-nx, -ny])
 
 
 def _line_samples(
@@ -153,7 +160,7 @@ def _line_samples(
     f = np.linspace(0.0, 1.0, n_s)
     z0, z1 = float(shaft.base_mm[2]), float(shaft.tip_mm[2])
     if z0 == z1:
-        w = float(elevation_weight(us, z0))
+        w = _elevation_weight_scalar(us, z0)
         return (f, w) if w > 0.0 else (f[:0], 0.0)
     w_el = elevation_weight(us, z0 + f * (z1 - z0))
     keep = w_el > 0.0
@@ -181,7 +188,7 @@ def needle_splat(
     frac, w_el = _line_samples(us, shaft, n_s) if length_px > 0.0 else (np.zeros(0), 0.0)
     amp_line = needle_echo_amplitude(us, beam_shaft_deg(shaft))
     n_line, n_echo = len(frac), us.reverb_count_n + 1
-    w_tip = float(elevation_weight(us, shaft.tip_mm[2]))
+    w_tip = _elevation_weight_scalar(us, float(shaft.tip_mm[2]))
     n_all = n_line * n_echo + (w_tip > 0.0)
     if n_all == 0:
         return None
