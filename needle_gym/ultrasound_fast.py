@@ -167,12 +167,13 @@ class FieldGrid:
         """
         hp, wp = self.grid_shape
         nt = self.n_taps
-        xy = np.array(np.reshape(pos_mm, (-1, 2)).T, dtype=np.float32, order="C")  # (2, k)
-        n_in = xy.shape[1]
+        pos = np.reshape(pos_mm, (-1, 2))
+        n_in = len(pos)
         inv_px = np.float32(1.0 / self.px_mm)
-        col_f = xy[0] * inv_px
+        col_f = np.multiply(pos[:, 0], inv_px, dtype=np.float32)  # cast to float32, then scale
         col_f += np.float32(self.pad_x + 0.5)  # + 0.5: truncation rounds
-        row_f = xy[1] * inv_px
+        y = pos[:, 1].astype(np.float32)
+        row_f = y * inv_px
         row_f += np.float32(self.pad_y)
         amp32 = np.asarray(amp_peak, dtype=np.float32)
         top_f = np.floor(row_f)
@@ -180,21 +181,22 @@ class FieldGrid:
         if len(col_f) and (min(col_f.min(), top_f.min()) < 0.0 or col_f.max() >= wp
                            or top_f.max() > hp - nt):
             ok = (col_f >= 0) & (col_f < wp) & (top_f >= 0) & (top_f <= hp - nt)
-            col_f, row_f, top_f, amp32, xy = col_f[ok], row_f[ok], top_f[ok], amp32[ok], xy[:, ok]
+            col_f, row_f, top_f, amp32, y = col_f[ok], row_f[ok], top_f[ok], amp32[ok], y[ok]
             phase0 = None if phase0 is None else phase0[ok]
         k = len(amp32)
-        if phase0 is None or not k:
-            z = amp32.astype(np.complex64)
-        else:
-            phase = xy[1] * np.float32(self.k2_per_mm)
-            phase += phase0
-            re, im = cv2.polarToCart(amp32, phase)
-            z = cv2.merge((re, im)).view(np.complex64).ravel()
         taps = np.subtract(top_f, row_f)[None, :] + self._tap_offsets  # (n_taps, k): distance
         np.square(taps, out=taps)
         taps *= -self.ax_inv2var
         cv2.exp(taps, dst=taps)
-        w = np.multiply(taps, z).ravel()
+        if phase0 is None or not k:
+            w = np.multiply(taps, amp32).astype(np.complex64).ravel()
+        else:
+            phase = y * np.float32(self.k2_per_mm)
+            phase += phase0
+            re, im = cv2.polarToCart(amp32, phase)
+            # real and imaginary parts as two real products, interleaved by one merge: cheaper
+            # than a complex product with real taps (and the same values)
+            w = cv2.merge((taps * re.ravel(), taps * im.ravel())).view(np.complex64).ravel()
         flat = top_f.astype(np.intp)
         flat *= wp
         flat += col_f.astype(np.intp)
