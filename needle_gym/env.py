@@ -202,8 +202,8 @@ class NeedleInsertEnv(gym.Env):
 
     def _observe(self) -> Any:
         assert self.episode is not None
-        seen = self.episode.observation()
         mode = self.base_config.env.obs_mode
+        seen = self.episode.observation(("state", "image") if mode == "both" else (mode,))
         return seen if mode == "both" else seen[mode]
 
     def _reward(self) -> tuple[float, dict[str, float]]:

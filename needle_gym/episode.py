@@ -19,7 +19,7 @@ import numpy as np
 from needle_gym.config import MEDIA, SimConfig
 from needle_gym.geometry import axis_direction, insertion_roi
 from needle_gym.localizer import Localizer
-from needle_gym.needle import InsertionSim
+from needle_gym.needle import InsertionSim, NeedleForces
 from needle_gym.observation import MAX_FRAMES_SINCE, OBS_HIGH, OBS_LOW
 from needle_gym.tracking import KalmanTracker
 from needle_gym.ultrasound import UltrasoundRenderer
@@ -69,6 +69,7 @@ class EpisodeParams:
 
 
 OPTION_KEYS = tuple(f.name for f in dataclasses.fields(EpisodeParams))
+FORCE_FIELDS = tuple(f.name for f in dataclasses.fields(NeedleForces))  # info["forces_n"]
 
 
 def draw_params(
@@ -286,8 +287,8 @@ class Episode:
             float(angle),
         ]
 
-    def observation(self) -> dict[str, np.ndarray]:
-        """The state vector and the frame as the agent sees them now.
+    def observation(self, keys: tuple[str, ...] = ("state", "image")) -> dict[str, np.ndarray]:
+        """The state vector and/or the frame (``keys``) as the agent sees them now.
 
         What comes from the image is ``latency_frames`` old (the oldest queued frame, the
         first one repeated at the start); the encoder's depth and speed are current.
@@ -298,8 +299,10 @@ class Episode:
         encoder = [self.depth_mm, speed]
         vec = np.array([*v[:6], *encoder, *v[6:], float(self.phase == "retract")])
         vec = np.nan_to_num(vec, nan=0.0, posinf=0.0, neginf=0.0)  # belt and braces
-        state = np.clip(vec, OBS_LOW, OBS_HIGH).astype(np.float32)
-        return {"state": state, "image": delayed["image"].copy()}
+        seen = {"state": np.clip(vec, OBS_LOW, OBS_HIGH).astype(np.float32)}
+        if "image" in keys:  # a copy of the frame only for those who look at it
+            seen["image"] = delayed["image"].copy()
+        return seen
 
     # ----------------------------------------------------------------------------- reporting
 
@@ -307,7 +310,7 @@ class Episode:
         """Ground truth and diagnostics (not seen by the agent)."""
         loc, est, s = self.localization, self.estimate, self.state
         kalman_mm = np.asarray(est.position_mm, dtype=float)
-        forces = {} if s is None else dataclasses.asdict(s.forces)
+        forces = {} if s is None else {k: getattr(s.forces, k) for k in FORCE_FIELDS}
         return {
             "time_s": self.time_s,
             "true_tip_mm": self.true_tip_mm,
