@@ -220,11 +220,6 @@ class GridMesh:
         """(m, 3) CCW triangles (:attr:`GridTopology.triangles`)."""
         return self.topology.triangles
 
-    @property
-    def simplices(self) -> np.ndarray:
-        """The triangles under the name of scipy's Delaunay (read by :mod:`physics_checks`)."""
-        return self.triangles
-
     def locate(self, s: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The triangles and barycentric coordinates of local points, in closed form.
 

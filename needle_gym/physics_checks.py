@@ -46,7 +46,7 @@ def _grid(geom: GeometryConfig, nodes_along: int, nodes_across: int):
     roi = tissue_roi(geom)
     local, tri = grid_mesh(roi.length_mm, roi.width_mm, nodes_along, nodes_across)
     nodes = roi.to_image(local)
-    t = tri.simplices.astype(np.int64)
+    t = tri.triangles.astype(np.int64)
     p = nodes[t]
     e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
     flip = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0] < 0
