@@ -23,13 +23,18 @@ import functools
 import math
 import os
 import time
+import warnings
 from typing import Any
 
 import gymnasium as gym
 from gymnasium.vector import AsyncVectorEnv
-from gymnasium.vector.async_vector_env import _async_worker
 
 from needle_gym import ENV_ID
+
+try:  # gymnasium's own worker loop (private, but the documented model for custom workers)
+    from gymnasium.vector.async_vector_env import _async_worker
+except ImportError:  # pragma: no cover - a gymnasium without it: plain workers
+    _async_worker = None
 
 HOT_WAIT_S = 0.03  # longer than a reset (~25 ms), so a partner's reset does not cool a worker
 
@@ -81,7 +86,9 @@ def make_vec(
     if not (isinstance(hot_wait_s, int | float) and math.isfinite(hot_wait_s) and hot_wait_s >= 0):
         raise ValueError(f"hot_wait_s={hot_wait_s!r}: expected a finite number >= 0")
     kwargs = dict(vector_kwargs or {})
-    if hot_wait_s > 0:
+    if hot_wait_s > 0 and _async_worker is None:
+        warnings.warn("this gymnasium has no _async_worker: plain blocking workers", stacklevel=2)
+    elif hot_wait_s > 0:
         kwargs.setdefault("worker", functools.partial(hot_wait_worker, float(hot_wait_s)))
     return gym.make_vec(ENV_ID, num_envs, vectorization_mode="async", vector_kwargs=kwargs,
                         **env_kwargs)
