@@ -342,8 +342,8 @@ class LocalizerStages:
         if not prob.any():
             st.reason = "no needle pixels in the ROI after stage 2"
             return
-        u_best = int(np.unravel_index(np.argmax(prob), prob.shape)[1])
-        st.confidence = float(end[u_best]) * min(1.0, st.contrast / (2 * cfg.min_line_contrast))
+        u_best = self._best_end(st, prob, end, int(margin + st.run_length_px) + window)
+        st.confidence = float(end[u_best]) * self._contrast_factor(st)
         if st.confidence < cfg.min_confidence:
             st.reason = (f"no clear needle end (confidence {st.confidence:.2f} < "
                          f"min_confidence={cfg.min_confidence})")
@@ -361,6 +361,25 @@ class LocalizerStages:
             st.axis_dir = d
             st.out_angle_deg = float(np.rad2deg(np.arctan2(d[1], d[0])))
         st.axis_point = st.axis_point + self._wall_shift(m)
+
+    def _contrast_factor(self, st: FrameState) -> float:
+        """How much of the end score the line's contrast lets through into the confidence."""
+        return min(1.0, st.contrast / (2 * self.cfg.min_line_contrast))
+
+    def _best_end(self, st: FrameState, prob: np.ndarray, end: np.ndarray, last: int) -> int:
+        """The strip column of the most probable tip, preferring ends near stage 1's.
+
+        Ties in the end score go to the deepest end, so a fragment of speckle on the axis past the
+        tip (a dim, steep needle) can win over the shaft's own end; stage 1's line ends near the
+        tip. An end within a window past it is taken when its end score alone would pass
+        ``min_confidence`` (a faint one may then still be reported as not detected: better than
+        a confident tip millimetres off); otherwise (stage 1 stopped short) the most probable end
+        anywhere.
+        """
+        near = end[:last + 1]
+        if near.size and near.max() >= self.cfg.min_confidence:
+            prob = prob[:, :last + 1]
+        return int(np.unravel_index(np.argmax(prob), prob.shape)[1])
 
     def _wall_shift(self, m: np.ndarray) -> np.ndarray:
         """From the bright front wall to the needle's axis: ``wall_offset_mm`` away from the probe.

@@ -267,6 +267,21 @@ def test_tip_probability_ignores_ends_before_first_col():
     assert end[:40].max() == 0.0 and np.unravel_index(np.argmax(prob), prob.shape)[1] >= 40
 
 
+def test_tip_end_prefers_the_shaft_end_near_stage_1_over_a_fragment_past_it():
+    from needle_gym.localizer_types import FrameState
+
+    strip = np.zeros((21, 160), np.uint8)
+    strip[9:12, 10:90] = 1  # the shaft; stage 1's line ends at column 90
+    strip[9:12, 97:115] = 1  # a speckle fragment on the axis, past a short gap
+    prob, end = tip_probability(strip, np.full(160, 10.0), sigma_px=3.0, window_px=15)
+    assert np.unravel_index(np.argmax(prob), prob.shape)[1] == 114  # the deepest end wins alone
+    loc = Localizer(LocalizerConfig(), pixel_mm=PIXEL_MM)
+    st = FrameState(raw=strip, reference_angle_deg=None, prior=None)
+    assert loc._best_end(st, prob, end, last=90 + 15) == 89
+    # stage 1 stopped short (no clear end near it): the most probable end anywhere
+    assert loc._best_end(st, prob, end, last=40) == 114
+
+
 @pytest.mark.parametrize("mode", ["faithful", "fast"])
 def test_wall_offset_moves_the_tip_from_the_echo_to_the_axis(mode):
     angle, tip = 30.0, tip_for(30.0)
