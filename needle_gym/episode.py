@@ -149,6 +149,7 @@ class Episode:
             reference_angle_deg=params.insertion_angle_deg,
         )
         self.tracker = KalmanTracker(cfg.tracker, cfg.dt_s)
+        self._target_mm: np.ndarray | None = None  # see true_target_mm
         self.entry_mm = np.asarray(cfg.geometry.entry_mm, dtype=float)
         self.tracker.reset(initial_mm=self.entry_mm)
         self.axis = axis_direction(params.insertion_angle_deg)
@@ -183,7 +184,11 @@ class Episode:
 
     @property
     def true_target_mm(self) -> np.ndarray:
-        return np.asarray(self.sim.tissue.target_mm, dtype=float)
+        """The moving target (read-only; interpolated once per physics step, read many times)."""
+        if self._target_mm is None:
+            self._target_mm = np.asarray(self.sim.tissue.target_mm, dtype=float)
+            self._target_mm.flags.writeable = False
+        return self._target_mm
 
     @property
     def overshoot_mm(self) -> float:
@@ -210,6 +215,7 @@ class Episode:
         needle = self.cfg.needle
         limit = needle.max_speed_mm_s if mode == "velocity" else needle.max_force_n
         self.state = self.sim.step(action * limit, mode)
+        self._target_mm = None  # the tissue moved
         self.stage_ms = {"physics": (time.perf_counter() - t0) * 1e3}
         self.time_s = float(self.state.time_s)
         self.action_change, self.last_action = action - self.last_action, action
