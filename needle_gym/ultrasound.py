@@ -42,7 +42,6 @@ from needle_gym.ultrasound_needle import (
     needle_echo_amplitude,
     needle_splat,
     shadow_of,
-    up_normal,
 )
 
 __all__ = [
@@ -325,10 +324,6 @@ class UltrasoundRenderer:
             ns = None if needle is None else self.field.spans(needle)
             self._needle_key, self._needle_val = key, (shadow, needle, ns)
         return self._needle_val
-
-    def _up_normal(self, shaft: ShaftGeometry) -> np.ndarray:
-        """In-plane unit normal of the shaft pointing toward the probe (negative y)."""
-        return up_normal(shaft)
 
     # ------------------------------------------------------------------ truth
 

@@ -17,6 +17,7 @@ from needle_gym.config import MEDIA, SimConfig, load_config
 from needle_gym.geometry import ShaftGeometry, axis_direction
 from needle_gym.needle import InsertionSim
 from needle_gym.ultrasound import UltrasoundRenderer, axial_fwhm_mm, lateral_fwhm_mm
+from needle_gym.ultrasound_needle import up_normal
 
 RAYLEIGH_SNR = math.sqrt(math.pi / (4.0 - math.pi))  # 1.91
 
@@ -96,7 +97,7 @@ def needle_masks(rend: UltrasoundRenderer, shaft: ShaftGeometry) -> tuple[np.nda
     px = rend.px_mm
     yy, xx = np.mgrid[0:h, 0:w] * px
     u = shaft.in_plane_direction()
-    n = rend._up_normal(shaft)
+    n = up_normal(shaft)
     rel_x, rel_y = xx - shaft.base_mm[0], yy - shaft.base_mm[1]
     s = rel_x * u[0] + rel_y * u[1]
     t = rel_x * n[0] + rel_y * n[1]  # toward the probe
@@ -144,7 +145,7 @@ def reverb_spacing_mm(cfg: SimConfig | None = None) -> float:
     shaft = straight_shaft(cfg)
     frame, _ = rend.render(None, shaft)
     px, d = rend.px_mm, shaft.diameter_mm
-    mid = shaft.point_at(0.5)[:2] + rend._up_normal(shaft) * d / 2.0
+    mid = shaft.point_at(0.5)[:2] + up_normal(shaft) * d / 2.0
     col, row = int(round(mid[0] / px)), int(round(mid[1] / px))
     n_echo = cfg.ultrasound.reverb_count_n + 1
     prof = frame[max(0, row - int(d / px)): row + int((n_echo + 0.5) * d / px), col].astype(float)

@@ -179,9 +179,9 @@ def test_truth_misaligned_shows_the_crossing_segment():
     assert along[0] < along[2] < along[1] < shaft.length_mm
     # and the frame agrees: bright at the crossing, dark on the shaft near the true tip
     px = cfg.geometry.pixel_mm
-    near_tip = shaft.point_at(0.97)[:2] - rend._up_normal(shaft) * 0.0
-    at = [int(round(v / px)) for v in crossing[:2] + rend._up_normal(shaft) * 0.36]
-    tip_px = [int(round(v / px)) for v in near_tip + rend._up_normal(shaft) * 0.36]
+    near_tip = shaft.point_at(0.97)[:2]
+    at = [int(round(v / px)) for v in crossing[:2] + nd.up_normal(shaft) * 0.36]
+    tip_px = [int(round(v / px)) for v in near_tip + nd.up_normal(shaft) * 0.36]
     assert frame[at[1], at[0]] > frame[tip_px[1], tip_px[0]] + 40
 
 
