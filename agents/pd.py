@@ -21,8 +21,8 @@ from typing import Any
 import numpy as np
 
 from needle_gym.config import bounded, build_section, config_dir, read_yaml
-from needle_gym.observation import OBS_INDEX as IDX
-from needle_gym.observation import OBS_NAMES
+from needle_gym.envs.observation import OBS_INDEX as IDX
+from needle_gym.envs.observation import OBS_NAMES
 
 
 @dataclass(frozen=True)

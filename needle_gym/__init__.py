@@ -20,4 +20,4 @@ ENV_ID = "NeedleInsert-v0"
 
 # The entry point is a string, so the stages load only when an environment is made.
 if ENV_ID not in gym.registry:
-    gym.register(id=ENV_ID, entry_point="needle_gym.env:NeedleInsertEnv")
+    gym.register(id=ENV_ID, entry_point="needle_gym.envs:NeedleInsertEnv")

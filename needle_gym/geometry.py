@@ -106,7 +106,8 @@ class ShaftGeometry:
     """The inserted needle as a 3D segment (x, y in the image, z the elevation, all mm).
 
     ``base_mm`` is where the shaft enters the tissue (the entry point, at the needle's elevation
-    offset), ``tip_mm`` the true tip. Made by :mod:`needle_gym.needle`, drawn by the renderer.
+    offset), ``tip_mm`` the true tip. Made by the needle carriage
+    (:mod:`needle_gym.physics.needle`), drawn by the renderer.
     """
 
     base_mm: np.ndarray

@@ -30,8 +30,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import needle_gym  # noqa: E402, F401  (registers the environment)
 from agents.pd import PDAgent  # noqa: E402
 from needle_gym.config import MEDIA  # noqa: E402
+from needle_gym.envs.vector import make_vec  # noqa: E402
 from needle_gym.io import atomic_savefig, atomic_write, format_table, json_line, new_run_dir  # noqa: E402
-from needle_gym.vector import make_vec  # noqa: E402
 
 METRICS = (
     "success_rate",
@@ -260,7 +260,7 @@ def single_steps_per_s(
 def speed(args: argparse.Namespace) -> dict[str, Any]:
     """Environment steps per second: one env with the full image loop, and two async envs.
 
-    ``steps_per_s_vec2`` uses :func:`needle_gym.vector.make_vec` (AsyncVectorEnv with workers
+    ``steps_per_s_vec2`` uses :func:`needle_gym.envs.vector.make_vec` (AsyncVectorEnv with workers
     that wait hot between steps), ``steps_per_s_vec2_plain`` gymnasium's ``make_vec`` as is.
     The three are measured in turn, ``--speed-rounds`` times; each figure is the median over the
     rounds and each ratio the median of the rounds' own ratios (the machine's speed drifts, so

@@ -1,6 +1,6 @@
 """Accuracy and speed of the localizer on seeded rendered frames, both modes, all five media.
 
-Frames come from ``needle_gym.ultrasound.UltrasoundRenderer`` (a fresh seeded scatterer set per
+Frames come from ``needle_gym.imaging.UltrasoundRenderer`` (a fresh seeded scatterer set per
 frame): needles entering from the left (15-45 deg) or the right (135-165 deg), in plane or
 misaligned (the shaft leaves the image plane, scored against the visible tip), plus needle-free
 frames for the false-positive rate. The localizer gets the true insertion angle as its
@@ -31,9 +31,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from needle_gym.config import MEDIA, load_config  # noqa: E402
 from needle_gym.geometry import ShaftGeometry, axis_direction  # noqa: E402
+from needle_gym.imaging.renderer import UltrasoundRenderer  # noqa: E402
 from needle_gym.io import atomic_write  # noqa: E402
-from needle_gym.localizer import Localizer  # noqa: E402
-from needle_gym.ultrasound import UltrasoundRenderer  # noqa: E402
+from needle_gym.localization.localizer import Localizer  # noqa: E402
 
 KINDS = ("in_plane", "misaligned", "none")
 

@@ -29,10 +29,10 @@ import numpy as np
 from tqdm import tqdm
 
 from needle_gym.config import LocalizerConfig
+from needle_gym.envs.overlay import dashed_polygon
 from needle_gym.io import atomic_write_png
-from needle_gym.localizer import LocalizationResult, Localizer
-from needle_gym.overlay import dashed_polygon
-from needle_gym.pipeline import make_executor, pack_bins, time_steps
+from needle_gym.localization.localizer import LocalizationResult, Localizer
+from needle_gym.pipeline.executors import make_executor, pack_bins, time_steps
 
 IMAGE_EXT = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm"}
 

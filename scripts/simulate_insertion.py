@@ -22,7 +22,7 @@ from tqdm import tqdm  # noqa: E402
 
 from needle_gym.config import MEDIA, SimConfig, load_config  # noqa: E402
 from needle_gym.io import atomic_savefig, json_line, new_run_dir, write_csv  # noqa: E402
-from needle_gym.needle import InsertionSim  # noqa: E402
+from needle_gym.physics.needle import InsertionSim  # noqa: E402
 
 N_SNAPSHOTS = 6
 

@@ -27,7 +27,7 @@ from tqdm import tqdm
 
 from needle_gym.config import load_config
 from needle_gym.io import atomic_write, format_table, json_line
-from needle_gym.pipeline import (
+from needle_gym.pipeline.executors import (
     EXECUTORS,
     bin_of_step,
     bin_times,
@@ -73,7 +73,7 @@ def rendered_frames(n: int, rng: np.random.Generator, cfg: Any) -> list[np.ndarr
     """B-mode frames of an insertion from the project's renderer, or None if unavailable."""
     try:
         from needle_gym.geometry import ShaftGeometry
-        from needle_gym.ultrasound import UltrasoundRenderer
+        from needle_gym.imaging.renderer import UltrasoundRenderer
 
         renderer = UltrasoundRenderer(cfg, rng)
         if not hasattr(renderer, "render"):
@@ -101,7 +101,7 @@ def _ms_stats(values: list[float]) -> tuple[float, float]:
 def measure_mode(mode: str, frames: list[np.ndarray], bins_k: int, repeats: int,
                  cfg: Any) -> dict[str, Any]:
     """Table I, sequential and both executors for one localizer mode."""
-    from needle_gym.localizer import Localizer
+    from needle_gym.localization.localizer import Localizer
 
     loc = Localizer(cfg.localizer, pixel_mm=cfg.geometry.pixel_mm,
                     reference_angle_deg=cfg.geometry.insertion_angle_deg, mode=mode)

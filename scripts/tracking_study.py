@@ -31,9 +31,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from agents.pd import PDAgent  # noqa: E402
 from needle_gym.config import MEDIA, TrackerConfig  # noqa: E402
-from needle_gym.env import NeedleInsertEnv  # noqa: E402
+from needle_gym.envs.needle_insert import NeedleInsertEnv  # noqa: E402
 from needle_gym.io import atomic_savefig, atomic_write, format_table, json_line, new_run_dir  # noqa: E402
-from needle_gym.tracking import KalmanTracker  # noqa: E402
+from needle_gym.localization.tracking import KalmanTracker  # noqa: E402
 
 ACCEL_GRID = (1.0, 3.0, 10.0, 30.0, 100.0)
 STD_GRID = (0.05, 0.1, 0.2, 0.5, 1.0, 2.0)

@@ -17,10 +17,10 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from needle_gym import physics_checks as pc
 from needle_gym.config import load_config
 from needle_gym.io import format_table, json_line
-from needle_gym.needle import InsertionSim, constant_velocity_insertion
+from needle_gym.physics.needle import InsertionSim, constant_velocity_insertion
+from needle_gym.validation import physics as pc
 
 # (key, limit, how it is judged) — the limits of issue 2
 LIMITS = {

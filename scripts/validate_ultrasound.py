@@ -20,10 +20,10 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from needle_gym import ultrasound_checks as uc
 from needle_gym.config import MEDIA, load_config
+from needle_gym.imaging.renderer import UltrasoundRenderer
 from needle_gym.io import atomic_write_png
-from needle_gym.ultrasound import UltrasoundRenderer
+from needle_gym.validation import ultrasound as uc
 
 CASES = (
     ("in plane", {"offset_mm": 0.0, "tilt_deg": 0.0}),

@@ -13,8 +13,8 @@ from hypothesis import strategies as st
 
 import needle_gym  # noqa: F401  (registers the environment)
 from agents.pd import PDAgent
-from needle_gym.env import NeedleInsertEnv
-from needle_gym.observation import OBS_HIGH, OBS_INDEX, OBS_LOW
+from needle_gym.envs.needle_insert import NeedleInsertEnv
+from needle_gym.envs.observation import OBS_HIGH, OBS_INDEX, OBS_LOW
 
 MODES = [(c, o) for c in ("velocity", "force") for o in ("state", "image", "both")]
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from needle_gym.config import LocalizerConfig
-from needle_gym.localizer import (
+from needle_gym.localization.localizer import (
     STEP_NAMES,
     Localizer,
     gabor_kernel,
@@ -268,7 +268,7 @@ def test_tip_probability_ignores_ends_before_first_col():
 
 
 def test_tip_end_prefers_the_shaft_end_near_stage_1_over_a_fragment_past_it():
-    from needle_gym.localizer_types import FrameState
+    from needle_gym.localization.types import FrameState
 
     strip = np.zeros((21, 160), np.uint8)
     strip[9:12, 10:90] = 1  # the shaft; stage 1's line ends at column 90

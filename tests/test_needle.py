@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from needle_gym.config import OutOfPlaneConfig, load_config
-from needle_gym.needle import (
+from needle_gym.physics.needle import (
     InsertionSim,
     OutOfPlaneProcess,
     constant_velocity_insertion,
@@ -400,8 +400,8 @@ def test_shaft_is_empty_when_retracted():
 
 def test_episode_reset_is_the_same_with_a_warm_or_a_cold_mesh_cache():
     # a reset that repeats a geometry reuses the cached mesh: everything must stay bit for bit
-    from needle_gym import mesh
-    from needle_gym.episode import Episode, draw_params
+    from needle_gym.envs.episode import Episode, draw_params
+    from needle_gym.physics import mesh
 
     base = load_config(medium="gelatin")
     params, cfg = draw_params(lambda _m: base, base, np.random.default_rng(3))

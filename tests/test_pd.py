@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from agents.pd import IDX, PDAgent, PDGains, load_pd_config
-from needle_gym.observation import OBS_NAMES
+from needle_gym.envs.observation import OBS_NAMES
 
 
 def obs(tip=(10.0, 5.0), target=(20.0, 5.0), v=(0.0, 0.0), angle=0.0, depth=5.0, retract=0):

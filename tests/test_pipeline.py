@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 import pytest
 
-from needle_gym.pipeline import (
+from needle_gym.pipeline.executors import (
     EXECUTORS,
     THREAD_EXECUTORS,
     THREAD_PREFIX,
@@ -34,7 +34,7 @@ from needle_gym.pipeline import (
     run_sequential,
     time_steps,
 )
-from needle_gym.pipeline_processes import ProcessExecutor
+from needle_gym.pipeline.processes import ProcessExecutor
 
 TIMEOUT_S = 10.0
 _events = itertools.count()  # a global event clock: next() is atomic under the GIL
@@ -390,7 +390,7 @@ def test_results_equal_compares_arrays_exactly_and_ignores_named_fields():
 
 @pytest.mark.parametrize("mode", ["fast", "faithful"])
 def test_real_localizer_pipelined_equals_localize(mode):
-    from needle_gym.localizer import STEP_NAMES, Localizer
+    from needle_gym.localization.localizer import STEP_NAMES, Localizer
 
     rng = np.random.default_rng(3)
     frames = []

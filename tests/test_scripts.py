@@ -58,8 +58,8 @@ def rendered_video(path: Path, n_frames: int = 16) -> None:
     import numpy as np
 
     from needle_gym.config import load_config
-    from needle_gym.needle import InsertionSim
-    from needle_gym.ultrasound import UltrasoundRenderer
+    from needle_gym.imaging.renderer import UltrasoundRenderer
+    from needle_gym.physics.needle import InsertionSim
 
     cfg = load_config()
     sim = InsertionSim(cfg, np.random.default_rng(0))

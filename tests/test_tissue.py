@@ -9,17 +9,17 @@ import pickle
 import numpy as np
 import pytest
 
-from needle_gym import mesh
-from needle_gym import physics_checks as pc
 from needle_gym.config import GeometryConfig, TissueConfig, config_dir, read_yaml, to_dict
 from needle_gym.geometry import tissue_roi
-from needle_gym.tissue import (
+from needle_gym.physics import mesh
+from needle_gym.physics.tissue import (
     Tissue,
     assemble_stiffness,
     elasticity_matrix,
     grid_stiffness,
     signed_areas_mm2,
 )
+from needle_gym.validation import physics as pc
 
 GEOM = GeometryConfig()
 

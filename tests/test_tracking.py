@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from needle_gym.config import TrackerConfig
-from needle_gym.tracking import KalmanTracker
+from needle_gym.localization.tracking import KalmanTracker
 
 DT = 0.05
 

@@ -10,11 +10,11 @@ import cv2
 import numpy as np
 import pytest
 
-from needle_gym import ultrasound_checks as uc
-from needle_gym import ultrasound_needle as nd
 from needle_gym.config import load_config
 from needle_gym.geometry import ShaftGeometry
-from needle_gym.ultrasound import UltrasoundRenderer, elevation_weight, needle_echo_amplitude
+from needle_gym.imaging import needle_echo as nd
+from needle_gym.imaging.renderer import UltrasoundRenderer, elevation_weight, needle_echo_amplitude
+from needle_gym.validation import ultrasound as uc
 
 DATA = Path(__file__).parent / "data"
 SMALL = {"image_width_px": 160, "image_height_px": 120}  # 12.8 x 9.6 mm

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import needle_gym  # noqa: F401  (registers the env)
-from needle_gym.vector import HotWaitPipe, make_vec
+from needle_gym.envs.vector import HotWaitPipe, make_vec
 
 
 def rollout(venv: gym.vector.VectorEnv, steps: int) -> tuple[list, list]:

@@ -1,4 +1,4 @@
-"""Pure image and geometry operations of the needle localizer (``needle_gym.localizer``).
+"""Pure image and geometry operations of the needle localizer (:mod:`.localizer`).
 
 Filters (Gabor kernels, their separable and direct-convolution forms), thresholds (Otsu, and
 Kapur's entropy criterion that tunes alpha), the RANSAC line fit, the tip probability model and
@@ -23,7 +23,8 @@ _DFT_TAPS = 130
 # ----------------------------------------------------------------------------- filters
 
 
-def _odd(n: float, lo: int = 3) -> int:
+def odd_size(n: float, lo: int = 3) -> int:
+    """The odd kernel size nearest to ``n``, at least ``lo`` (OpenCV filters need odd sizes)."""
     k = max(lo, int(round(n)))
     return k if k % 2 else k + 1
 
@@ -45,7 +46,7 @@ def gabor_kernel(cfg: LocalizerConfig, angle_deg: float, px_mm: float,
 
     ``ksize_mm`` overrides ``cfg.gabor_ksize_mm`` (the fast mode's smaller stage-1 kernel).
     """
-    k = _odd((cfg.gabor_ksize_mm if ksize_mm is None else ksize_mm) / px_mm)
+    k = odd_size((cfg.gabor_ksize_mm if ksize_mm is None else ksize_mm) / px_mm)
     return _gabor(round(float(angle_deg) % 180.0, 1), cfg.gabor_wavelength_mm / px_mm,
                   cfg.gabor_sigma_mm / px_mm, cfg.gabor_gamma, k)
 
@@ -68,7 +69,7 @@ def gabor_response_0(image: np.ndarray, cfg: LocalizerConfig, px_mm: float,
 
     Equal to the 2D convolution up to float rounding, and several times cheaper (fast mode).
     """
-    k = _odd((cfg.gabor_ksize_mm if ksize_mm is None else ksize_mm) / px_mm)
+    k = odd_size((cfg.gabor_ksize_mm if ksize_mm is None else ksize_mm) / px_mm)
     kx, ky, box = _gabor_0_parts(cfg.gabor_wavelength_mm / px_mm, cfg.gabor_sigma_mm / px_mm,
                                  cfg.gabor_gamma, k)
     img = image.astype(np.float32, copy=False)
@@ -369,7 +370,7 @@ def bank_orientation(image: np.ndarray, cfg: LocalizerConfig, pixel_mm: float) -
     """
     h, w = image.shape
     f = max(2, min(h, w) // 120)
-    while f > 1 and min(h, w) // f < _odd(cfg.gabor_ksize_mm / (pixel_mm * f)):
+    while f > 1 and min(h, w) // f < odd_size(cfg.gabor_ksize_mm / (pixel_mm * f)):
         f -= 1
     img = cv2.resize(image, (w // f, h // f), interpolation=cv2.INTER_AREA)
     img = img.astype(np.float32, copy=False)

@@ -8,7 +8,7 @@ the state they are given, and ``finish(state)`` makes the result. A *job* is
 :func:`time_steps` times each step over N frames (Table I); :func:`pack_bins` splits the ordered
 steps into K contiguous bins minimizing the slowest bin, exactly (dynamic programming);
 :func:`run_sequential` is the single-threaded reference. This is plain computation with no
-threads, kept apart from the executors (:mod:`needle_gym.pipeline_base`) that run the bins.
+threads, kept apart from the executors (:mod:`needle_gym.pipeline.base`) that run the bins.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ Step = tuple[str, Callable[[Any], None]]
 
 
 class StepLocalizer(Protocol):
-    """What the executors need from a localizer (``needle_gym.localizer.Localizer`` fits)."""
+    """What the executors need from a localizer (:class:`needle_gym.localization.Localizer`)."""
 
     def start(self, image: Any, **kwargs: Any) -> Any: ...
 

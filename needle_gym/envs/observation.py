@@ -1,6 +1,6 @@
 """The layout of the state observation: names, units and finite bounds (no heavy imports).
 
-See the table in :mod:`needle_gym.env`. Agents index observations by these names.
+See the table in :mod:`needle_gym.envs.needle_insert`. Agents index observations by these names.
 """
 
 from __future__ import annotations

@@ -16,7 +16,7 @@ import numpy as np
 
 from needle_gym.config import UltrasoundConfig
 from needle_gym.geometry import ShaftGeometry
-from needle_gym.ultrasound_fast import FieldGrid, Splat
+from needle_gym.imaging.field import FieldGrid, Splat
 
 ELEVATION_CUT = 1e-3  # elevation weights below this (-60 dB) are dropped: beyond the slice
 NEEDLE_STEP_PX = 0.5  # sampling of the shaft's coherent line reflector

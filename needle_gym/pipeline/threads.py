@@ -5,7 +5,7 @@ through all bins, and a worker starts on the next frame once the previous frame 
 its first bin (a baton held for bin 1). :class:`StagePipeline` is the alternative: one thread
 per bin, frames handed on through bounded queues. Both only decide how worker threads walk the
 bins; everything else (ordering, backpressure, errors, lifecycle) is the shared
-:class:`~needle_gym.pipeline_base._Executor`.
+:class:`~needle_gym.pipeline.base._Executor`.
 """
 
 from __future__ import annotations
@@ -14,10 +14,10 @@ import queue
 import threading
 from typing import Any
 
-from needle_gym.pipeline_base import _END, _POLL_S, _Executor
+from needle_gym.pipeline.base import END_OF_STREAM, POLL_S, Executor
 
 
-class BinPackedExecutor(_Executor):
+class BinPackedExecutor(Executor):
     """The paper's executor: K threads, each runs whole frames; bin 1 is taken in turn.
 
     A worker holds a baton while it takes the next frame and runs its first bin, so frame n+1
@@ -30,7 +30,7 @@ class BinPackedExecutor(_Executor):
 
     def _make_threads(self) -> list[threading.Thread]:
         self._baton = threading.Lock()
-        return [self._thread(self._worker, str(i)) for i in range(len(self.bins))]
+        return [self.named_thread(self._worker, str(i)) for i in range(len(self.bins))]
 
     def _worker(self) -> None:
         while True:
@@ -44,7 +44,7 @@ class BinPackedExecutor(_Executor):
                 self._finish_job(seq, job, state)
 
 
-class StagePipeline(_Executor):
+class StagePipeline(Executor):
     """One thread per bin; frames pass from bin to bin through bounded queues (``queue_size``).
 
     At best one frame per slowest-bin time; like the paper's executor, capped by the cores.
@@ -60,12 +60,12 @@ class StagePipeline(_Executor):
 
     def _make_threads(self) -> list[threading.Thread]:
         self._queues = [queue.Queue(self.queue_size) for _ in self.bins[1:]]
-        return [self._thread(self._stage, f"bin{b}", b) for b in range(len(self.bins))]
+        return [self.named_thread(self._stage, f"bin{b}", b) for b in range(len(self.bins))]
 
     def _put(self, b: int, item: Any) -> bool:
         while not self._stop.is_set():
             try:
-                self._queues[b].put(item, timeout=_POLL_S)
+                self._queues[b].put(item, timeout=POLL_S)
                 return True
             except queue.Full:
                 continue
@@ -74,19 +74,19 @@ class StagePipeline(_Executor):
     def _next_item(self, b: int) -> Any:
         if b == 0:
             if (taken := self._take()) is None:
-                return _END
+                return END_OF_STREAM
             state = self._start_job(*taken)
             return None if state is None else (*taken, state)
         while not self._stop.is_set():
             try:
-                return self._queues[b - 1].get(timeout=_POLL_S)
+                return self._queues[b - 1].get(timeout=POLL_S)
             except queue.Empty:
                 continue
-        return _END
+        return END_OF_STREAM
 
     def _stage(self, b: int) -> None:
         last = b == len(self.bins) - 1
-        while (item := self._next_item(b)) is not _END:
+        while (item := self._next_item(b)) is not END_OF_STREAM:
             if item is None:  # start() failed; already recorded
                 continue
             seq, job, state = item
@@ -97,4 +97,4 @@ class StagePipeline(_Executor):
             elif not self._put(b, item):
                 return
         if not last:
-            self._put(b, _END)
+            self._put(b, END_OF_STREAM)

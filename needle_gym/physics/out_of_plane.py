@@ -2,7 +2,7 @@
 
 The needle's elevation offset (mm, z out of the image plane) and tilt (deg) are zero between
 events and follow smooth ramps into and out of each event. Used by
-:class:`needle_gym.needle.InsertionSim` (and re-exported there).
+:class:`needle_gym.physics.needle.InsertionSim` (and re-exported there).
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ the carriage body's position *is* the needle tip in image mm, sliding on a ``Gro
 the insertion axis through the entry point (infinite moment: it cannot rotate).
 
 Forces. The needle-tissue force model, the backward-Euler sub-step solve and the reported
-:class:`NeedleForces` are in :mod:`needle_gym.needle_forces` (re-exported here). Each sub-step's
+:class:`NeedleForces` are in :mod:`needle_gym.physics.forces` (re-exported here). Each sub-step's
 net impulse (net force * sub-step) is applied to the pymunk carriage, which then moves
 (semi-implicit Euler, as the solve assumes).
 
@@ -28,16 +28,16 @@ import pymunk
 
 from needle_gym.config import SimConfig
 from needle_gym.geometry import ShaftGeometry, axis_direction
-from needle_gym.needle_forces import (
+from needle_gym.physics.forces import (
+    Impulse,
     NeedleForces,
-    _clip,
-    _coulomb_for,
-    _Impulse,
-    _Resistance,
-    _solve_free,
+    Resistance,
+    clamp,
+    coulomb_for,
+    solve_free,
 )
-from needle_gym.out_of_plane import OutOfPlaneEvent, OutOfPlaneProcess
-from needle_gym.tissue import Tissue
+from needle_gym.physics.out_of_plane import OutOfPlaneEvent, OutOfPlaneProcess
+from needle_gym.physics.tissue import Tissue
 
 __all__ = [
     "PYMUNK_FORCE_PER_N",
@@ -210,22 +210,22 @@ class InsertionSim:
 
     # -- force law ---------------------------------------------------------------------------
 
-    def _law(self, x_mm: float) -> _Resistance:
+    def _law(self, x_mm: float) -> Resistance:
         n = self.ncfg
         inserted = max(x_mm, 0.0)
         b = n.axis_damping_n_s_per_mm
         if self.tissue.is_fluid:
             drag = n.fluid_drag_n_s_per_mm2 * inserted
-            return _Resistance(0.0, drag, n.axis_friction_n, 0.0, 0.0, b)
+            return Resistance(0.0, drag, n.axis_friction_n, 0.0, 0.0, b)
         if not self.punctured:
             k = n.surface_stiffness_n_mm if x_mm > 0.0 else 0.0
-            return _Resistance(k, 0.0, n.axis_friction_n, 0.0, 0.0, b)
+            return Resistance(k, 0.0, n.axis_friction_n, 0.0, 0.0, b)
         at_front = x_mm >= self.front_mm - 1e-9 and x_mm >= 0.0
         cut = n.cutting_force_n if at_front else 0.0
         shaft = n.friction_n_per_mm * inserted
-        return _Resistance(0.0, 0.0, n.axis_friction_n, shaft, cut, b)
+        return Resistance(0.0, 0.0, n.axis_friction_n, shaft, cut, b)
 
-    def _substep(self, mode: str, command: float, imp: _Impulse) -> bool:
+    def _substep(self, mode: str, command: float, imp: Impulse) -> bool:
         """One sub-step; returns True if the motor force or the speed saturated."""
         x0, v0 = self._x_mm, self._v_mm_s
         law = self._law(x0)
@@ -243,7 +243,7 @@ class InsertionSim:
         return limited
 
     def _solve(
-        self, mode: str, command: float, x0: float, v0: float, law: _Resistance
+        self, mode: str, command: float, x0: float, v0: float, law: Resistance
     ) -> tuple[float, float, float, bool]:
         """The sub-step's (v1, motor force, Coulomb force, saturated) for either mode.
 
@@ -254,29 +254,29 @@ class InsertionSim:
         n, h = self.ncfg, self.h_s
         if mode == "velocity":
             a_h = n.max_accel_mm_s2 * h
-            v1 = self._soft_limit(x0, v0 + _clip(command - v0, -a_h, a_h))
+            v1 = self._soft_limit(x0, v0 + clamp(command - v0, -a_h, a_h))
             return self._prescribed(x0, v0, v1, law)
-        v1, coulomb = _solve_free(x0, v0, command, n.carriage_mass_kg, h, law)
-        capped = self._soft_limit(x0, _clip(v1, -n.max_speed_mm_s, n.max_speed_mm_s))
+        v1, coulomb = solve_free(x0, v0, command, n.carriage_mass_kg, h, law)
+        capped = self._soft_limit(x0, clamp(v1, -n.max_speed_mm_s, n.max_speed_mm_s))
         if capped != v1:
             v1, motor, coulomb, _ = self._prescribed(x0, v0, capped, law)
             return v1, motor, coulomb, True
         return v1, command, coulomb, False
 
     def _prescribed(
-        self, x0: float, v0: float, v1: float, law: _Resistance
+        self, x0: float, v0: float, v1: float, law: Resistance
     ) -> tuple[float, float, float, bool]:
         """Motor force that gives velocity v1; if beyond ``max_force_n``, saturate and re-solve."""
         n, h = self.ncfg, self.h_s
         m_h = n.carriage_mass_kg * 1e-3 / h  # N per mm/s: kg/s * mm/s = 1e-3 N
         viscous = (law.drag_n_s_mm + law.axis_damping_n_s_mm) * v1
         rest = m_h * (v1 - v0) + law.k_n_mm * (x0 + h * v1) + viscous
-        coulomb = _coulomb_for(v1, rest, law)
+        coulomb = coulomb_for(v1, rest, law)
         motor = rest + coulomb
         if abs(motor) <= n.max_force_n * (1.0 + 1e-12):
             return v1, motor, coulomb, False
         drive = math.copysign(n.max_force_n, motor)
-        v_sat, coulomb = _solve_free(x0, v0, drive, n.carriage_mass_kg, h, law)
+        v_sat, coulomb = solve_free(x0, v0, drive, n.carriage_mass_kg, h, law)
         return self._soft_limit(x0, v_sat), drive, coulomb, True
 
     def _soft_limit(self, x0: float, v1: float) -> float:
@@ -308,8 +308,8 @@ class InsertionSim:
         """
         value = _check_command(command, mode)
         limit = self.ncfg.max_speed_mm_s if mode == "velocity" else self.ncfg.max_force_n
-        applied = _clip(value, -limit, limit)
-        imp, limited = _Impulse(), False
+        applied = clamp(value, -limit, limit)
+        imp, limited = Impulse(), False
         self._x_mm, self._v_mm_s = self._read_axis()
         for _ in range(self.n_sub):
             limited = self._substep(mode, applied, imp) or limited
@@ -342,7 +342,7 @@ class InsertionSim:
         if depth_mm <= n * ds:
             u = depth_mm / ds - 0.5
             j = int(min(max(math.floor(u), 0), n - 1))
-            f = _clip(u - j, 0.0, 1.0)
+            f = clamp(u - j, 0.0, 1.0)
             g[j] += tip_n * (1.0 - f)
             g[min(j + 1, n - 1)] += tip_n * f
         return g

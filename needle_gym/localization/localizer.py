@@ -9,9 +9,9 @@ pipeline can pack them into bins; each mutates only the :class:`FrameState` it i
 
 This module is the public face: :class:`Localizer` (configuration, input checks, ``start`` /
 ``steps`` / ``finish`` / ``localize``), and it re-exports the types and the ops other code uses.
-The per-frame types are in :mod:`needle_gym.localizer_types`, the twelve step implementations
-in :mod:`needle_gym.localizer_stages`, the pure operations they call in
-:mod:`needle_gym.localizer_ops`.
+The per-frame types are in :mod:`needle_gym.localization.types`, the twelve step implementations
+in :mod:`needle_gym.localization.stages`, the pure operations they call in
+:mod:`needle_gym.localization.ops`.
 
 Two modes: ``faithful`` runs every step on full frames as the paper does. ``fast`` runs stage 1
 on a frame downscaled by ``fast_scale`` (median scaled to match, the Gabor by direct convolution,
@@ -36,20 +36,20 @@ from collections.abc import Callable
 import numpy as np
 
 from needle_gym.config import LocalizerConfig
-from needle_gym.localizer_ops import (
-    _odd,
+from needle_gym.localization.ops import (
     gabor_kernel,
     gabor_response,
     gabor_response_0,
     gabor_response_direct,
     kapur_threshold,
     level_crossing,
+    odd_size,
     otsu_threshold,
     roi_corners,
     tip_probability,
 )
-from needle_gym.localizer_stages import LocalizerStages
-from needle_gym.localizer_types import STEP_NAMES, FrameState, LocalizationResult
+from needle_gym.localization.stages import LocalizerStages
+from needle_gym.localization.types import STEP_NAMES, FrameState, LocalizationResult
 
 __all__ = ["STEP_NAMES", "FrameState", "LocalizationResult", "Localizer", "gabor_kernel",
            "gabor_response", "gabor_response_0", "gabor_response_direct", "kapur_threshold",
@@ -76,7 +76,7 @@ class Localizer(LocalizerStages):
             raise ValueError(f"pixel_mm={pixel_mm!r}: expected a positive number")
         self.pixel_mm = float(pixel_mm)
         self.reference_angle_deg = self._check_angle(reference_angle_deg)
-        self.kernel_px = _odd(self.cfg.gabor_ksize_mm / self.pixel_mm)
+        self.kernel_px = odd_size(self.cfg.gabor_ksize_mm / self.pixel_mm)
 
     @staticmethod
     def _check_angle(angle: float | None) -> float | None:

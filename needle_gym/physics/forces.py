@@ -30,7 +30,7 @@ friction plus viscous drag. So the paper's identity holds by construction::
 
 ``motor_n`` is what the motor supplies: ``applied_n`` plus the carriage inertia and axis friction.
 
-:mod:`needle_gym.needle` builds the sub-step law (:class:`_Resistance`) from the needle and
+:mod:`needle_gym.physics.needle` builds the sub-step law (:class:`Resistance`) from the needle and
 contact state, applies the result to the pymunk carriage and loads the tissue.
 """
 
@@ -70,7 +70,7 @@ class NeedleForces:
 
 
 @dataclass
-class _Impulse:
+class Impulse:
     """Force components accumulated over the sub-steps of one step (N*s)."""
 
     stiffness: float = 0.0
@@ -117,7 +117,7 @@ class _Impulse:
 
 
 @dataclass(slots=True)
-class _Resistance:
+class Resistance:
     """The tissue and axis law for one sub-step: implicit spring/drag, Coulomb capacities."""
 
     k_n_mm: float  # implicit surface spring (0 after puncture, outside, or in fluid)
@@ -145,8 +145,8 @@ class _Resistance:
         return self.axis_n * r, self.shaft_n * r, cut
 
 
-def _solve_free(
-    x0: float, v0: float, drive_n: float, m_kg: float, h_s: float, law: _Resistance
+def solve_free(
+    x0: float, v0: float, drive_n: float, m_kg: float, h_s: float, law: Resistance
 ) -> tuple[float, float]:
     """Backward-Euler velocity and Coulomb force (N) under a given motor force.
 
@@ -163,15 +163,15 @@ def _solve_free(
     return 0.0, p  # stick: friction balances the rest
 
 
-def _coulomb_for(v1: float, rest_n: float, law: _Resistance) -> float:
+def coulomb_for(v1: float, rest_n: float, law: Resistance) -> float:
     """The Coulomb force for a prescribed velocity; at rest the least-effort static value."""
     if v1 > 0:
         return law.forward_n
     if v1 < 0:
         return -law.backward_n
-    return _clip(-rest_n, -law.backward_n, law.forward_n)
+    return clamp(-rest_n, -law.backward_n, law.forward_n)
 
 
-def _clip(x: float, lo: float, hi: float) -> float:
+def clamp(x: float, lo: float, hi: float) -> float:
     """Scalar clip (np.clip costs microseconds on Python floats)."""
     return lo if x < lo else hi if x > hi else x

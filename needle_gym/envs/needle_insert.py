@@ -43,8 +43,8 @@ import threadpoolctl
 from gymnasium import spaces
 
 from needle_gym.config import SimConfig, load_config, medium_preset, merge
-from needle_gym.episode import Episode, draw_params
-from needle_gym.observation import OBS_HIGH, OBS_LOW
+from needle_gym.envs.episode import Episode, draw_params
+from needle_gym.envs.observation import OBS_HIGH, OBS_LOW
 
 
 def limit_stage_threads(n: int) -> None:
@@ -142,7 +142,7 @@ class NeedleInsertEnv(gym.Env):
         """Start an episode: draw its parameters, build the stages, localize the first frame.
 
         ``options`` may fix any randomized parameter for this episode (see
-        :class:`needle_gym.episode.EpisodeParams`), e.g. ``{"medium": "agar",
+        :class:`needle_gym.envs.episode.EpisodeParams`), e.g. ``{"medium": "agar",
         "insertion_angle_deg": 30}``.
         """
         super().reset(seed=seed)
@@ -174,11 +174,11 @@ class NeedleInsertEnv(gym.Env):
         """The B-mode frame with the paper's Fig. 3 overlay (RGB uint8)."""
         if self.episode is None:
             raise RuntimeError("call reset() before render()")
-        from needle_gym.overlay import draw_overlay
+        from needle_gym.envs.overlay import draw_overlay
 
         rgb = draw_overlay(self.episode.overlay_data(), show_mesh=self.base_config.env.render_mesh)
         if self.render_mode == "human":
-            from needle_gym.overlay import HumanWindow
+            from needle_gym.envs.overlay import HumanWindow
 
             self._human = self._human or HumanWindow("NeedleInsert-v0")
             self._human.show(rgb)

@@ -4,7 +4,7 @@ Threads overlap only while a step runs outside Python's lock. OpenCV's large fil
 (the faithful localizer), but the fast localizer's many small NumPy calls hold it, so only
 separate processes run its frames side by side. Each worker gets the pickled localizer once and
 runs whole frames; results come back in frame order through the same machinery as the thread
-executors (:mod:`needle_gym.pipeline_base`). Scripts that use it need an ``if __name__ ==
+executors (:mod:`needle_gym.pipeline.base`). Scripts that use it need an ``if __name__ ==
 "__main__":`` guard (processes are spawned).
 """
 
@@ -21,8 +21,8 @@ from typing import Any
 
 import cv2
 
-from needle_gym.pipeline_base import _POLL_S, THREAD_PREFIX, FrameResult, _Executor, _Job
-from needle_gym.pipeline_packing import StepLocalizer
+from needle_gym.pipeline.base import POLL_S, THREAD_PREFIX, Executor, FrameResult, Job
+from needle_gym.pipeline.packing import StepLocalizer
 
 
 def _portable_exception(exc: BaseException) -> BaseException:
@@ -79,7 +79,7 @@ def _drain(conn: Any) -> None:
         pass
 
 
-class ProcessExecutor(_Executor):
+class ProcessExecutor(Executor):
     """``workers_n`` processes, each running whole frames through all the steps.
 
     Threads cannot speed up the fast localizer: its steps are many small NumPy calls that hold
@@ -134,7 +134,7 @@ class ProcessExecutor(_Executor):
 
     def _make_threads(self) -> list[threading.Thread]:
         self._spawn_workers()
-        return [self._thread(self._dispatch, f"proc{i}", i) for i in range(self.workers_n)]
+        return [self.named_thread(self._dispatch, f"proc{i}", i) for i in range(self.workers_n)]
 
     def _spawn_workers(self) -> None:
         ctx = mp.get_context(self.mp_context)
@@ -159,7 +159,7 @@ class ProcessExecutor(_Executor):
             if tag != "ready":
                 raise RuntimeError(f"a worker process failed to build the localizer: {exc!r}")
 
-    def _try_take(self) -> tuple[int, _Job] | None:
+    def _try_take(self) -> tuple[int, Job] | None:
         """A waiting frame if there is one and room for it, without blocking."""
         with self._cond:
             if self._stop.is_set() or self._error is not None:
@@ -173,7 +173,7 @@ class ProcessExecutor(_Executor):
     def _dispatch(self, i: int) -> None:
         """Keep up to ``prefetch_n`` frames queued at worker ``i`` and deliver its answers."""
         conn, proc = self._conns[i], self.processes[i]
-        sent: dict[int, _Job] = {}
+        sent: dict[int, Job] = {}
         try:
             while not self._stop.is_set():
                 while len(sent) < self.prefetch_n:  # the next frame waits in the pipe
@@ -193,7 +193,7 @@ class ProcessExecutor(_Executor):
                         self._fail(seq, job, "send", exc)
                 if not sent:
                     return  # input ended, stopping, or an earlier frame failed
-                if not conn.poll(_POLL_S):
+                if not conn.poll(POLL_S):
                     if not proc.is_alive() and not conn.poll():  # died without a word
                         raise EOFError(f"no answer from exited worker {proc.name}")
                     continue
@@ -227,7 +227,7 @@ class ProcessExecutor(_Executor):
         for proc, conn in zip(self.processes, self._conns, strict=True):
             while proc.is_alive() and time.monotonic() < deadline:
                 _drain(conn)  # a late answer must not block the worker's exit
-                proc.join(_POLL_S)
+                proc.join(POLL_S)
         for proc in self.processes:
             if proc.is_alive():  # stuck in a step: it has no result anyone waits for
                 proc.terminate()

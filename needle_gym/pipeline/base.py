@@ -1,7 +1,7 @@
 """The machinery shared by every executor: intake, flow control, ordered output, errors.
 
-:class:`_Executor` holds what the thread executors (:mod:`needle_gym.pipeline_threads`) and the
-process executor (:mod:`needle_gym.pipeline_processes`) have in common; a subclass only makes
+:class:`Executor` holds what the thread executors (:mod:`needle_gym.pipeline.threads`) and the
+process executor (:mod:`needle_gym.pipeline.processes`) have in common; a subclass only makes
 its worker threads. All executors give results in frame order, bound the frames in flight
 (backpressure on ``submit``), have a real-time mode dropping stale frames (``drop_stale=True``:
 the newest frame replaces the one still waiting), record arrival-to-result latency, re-raise
@@ -28,11 +28,11 @@ from typing import Any
 
 import cv2
 
-from needle_gym.pipeline_packing import StepLocalizer
+from needle_gym.pipeline.packing import StepLocalizer
 
 THREAD_PREFIX = "needle-pipeline"
-_POLL_S = 0.02  # how often blocked threads re-check the stop flag
-_END = object()  # end of input (process()) and of a stage queue
+POLL_S = 0.02  # how often blocked threads re-check the stop flag
+END_OF_STREAM = object()  # end of input (process()) and of a stage queue
 
 
 @dataclass(frozen=True)
@@ -59,7 +59,7 @@ class PipelineError(RuntimeError):
 
 
 @dataclass
-class _Job:
+class Job:
     index: int
     frame: Any
     kwargs: Mapping[str, Any]
@@ -75,7 +75,7 @@ def _validate_bins(bins: Sequence[Sequence[int]], n_steps: int) -> list[list[int
     return out
 
 
-class _Executor:
+class Executor:
     """Shared machinery: intake, flow control, ordered output, errors, lifecycle.
 
     Args:
@@ -115,7 +115,7 @@ class _Executor:
         self.result_timeout_s, self.join_timeout_s = result_timeout_s, join_timeout_s
         self._cond = threading.Condition()  # guards everything below
         self._stop = threading.Event()
-        self._pending: deque[_Job] = deque()
+        self._pending: deque[Job] = deque()
         self._outputs: dict[int, FrameResult | PipelineError] = {}  # by sequence number
         self._submitted_n = self._taken_n = self._consumed_n = self._dropped_n = 0
         self._error: PipelineError | None = None  # the failure of the earliest frame
@@ -125,7 +125,7 @@ class _Executor:
         self.threads: list[threading.Thread] = []
 
     # -- lifecycle
-    def start(self) -> _Executor:
+    def start(self) -> Executor:
         """Start the worker threads (done on first use; idempotent)."""
         with self._cond:
             if self._closed:
@@ -156,7 +156,7 @@ class _Executor:
         if alive := [t.name for t in self.threads if t.is_alive()]:
             warnings.warn(f"pipeline threads still running after close: {alive}", stacklevel=2)
 
-    def __enter__(self) -> _Executor:
+    def __enter__(self) -> Executor:
         return self.start()
 
     def __exit__(self, *exc: object) -> None:
@@ -185,10 +185,10 @@ class _Executor:
 
     def _wait(self, deadline: float | None) -> bool:
         """Wait on the condition (lock held); False once the deadline has passed."""
-        left = _POLL_S * 10 if deadline is None else deadline - time.monotonic()
+        left = POLL_S * 10 if deadline is None else deadline - time.monotonic()
         if left <= 0:
             return False
-        self._cond.wait(min(left, _POLL_S * 10))
+        self._cond.wait(min(left, POLL_S * 10))
         return True
 
     def _check_usable(self) -> None:
@@ -226,7 +226,7 @@ class _Executor:
             return self._push(frame, start_kwargs, arrival)
 
     def _push(self, frame: Any, kwargs: Mapping[str, Any] | None, arrival_s: float) -> int:
-        job = _Job(self._submitted_n, frame, dict(kwargs or {}), arrival_s)
+        job = Job(self._submitted_n, frame, dict(kwargs or {}), arrival_s)
         self._submitted_n += 1
         self._pending.append(job)
         self._cond.notify_all()
@@ -288,9 +288,9 @@ class _Executor:
         try:
             while True:
                 while it is not None and sent - got < self.max_in_flight:
-                    frame = next(it, _END)
+                    frame = next(it, END_OF_STREAM)
                     with self._cond:
-                        if frame is _END or self._error is not None:
+                        if frame is END_OF_STREAM or self._error is not None:
                             it = None  # exhausted, or failed: deliver up to the failure
                             break
                         self._check_usable()
@@ -328,7 +328,7 @@ class _Executor:
             self._cond.notify_all()
 
     # -- worker side
-    def _take(self) -> tuple[int, _Job] | None:
+    def _take(self) -> tuple[int, Job] | None:
         """Next frame for a worker: (sequence number, job), or None when it should exit."""
         with self._cond:
             while not (self._stop.is_set() or self._error is not None):
@@ -338,17 +338,17 @@ class _Executor:
                     return self._taken_n - 1, self._pending.popleft()
                 if self._input_closed and not self._pending:
                     break
-                self._cond.wait(_POLL_S * 10)
+                self._cond.wait(POLL_S * 10)
             return None
 
-    def _start_job(self, seq: int, job: _Job) -> Any | None:
+    def _start_job(self, seq: int, job: Job) -> Any | None:
         try:
             return self.localizer.start(job.frame, **job.kwargs)
         except BaseException as exc:  # a worker must never die silently
             self._fail(seq, job, "start", exc)
             return None
 
-    def _run_bin(self, b: int, seq: int, job: _Job, state: Any) -> bool:
+    def _run_bin(self, b: int, seq: int, job: Job, state: Any) -> bool:
         """Run bin ``b`` on ``state``; False on error or stop (the frame is then abandoned)."""
         for name, fn in self._bin_steps[b]:
             if self._stop.is_set():
@@ -360,7 +360,7 @@ class _Executor:
                 return False
         return True
 
-    def _finish_job(self, seq: int, job: _Job, state: Any) -> None:
+    def _finish_job(self, seq: int, job: Job, state: Any) -> None:
         try:
             out = FrameResult(job.index, self.localizer.finish(state), job.arrival_s,
                               time.perf_counter())
@@ -369,7 +369,7 @@ class _Executor:
             return
         self._deliver(seq, out)
 
-    def _fail(self, seq: int, job: _Job, step: str, exc: BaseException) -> None:
+    def _fail(self, seq: int, job: Job, step: str, exc: BaseException) -> None:
         err = PipelineError(job.index, step, exc)
         err.__cause__ = exc
         self._deliver(seq, err)
@@ -389,6 +389,6 @@ class _Executor:
     def _make_threads(self) -> list[threading.Thread]:
         raise NotImplementedError
 
-    def _thread(self, target: Callable[..., None], name: str, *args: Any) -> threading.Thread:
+    def named_thread(self, target: Callable[..., None], name: str, *args: Any) -> threading.Thread:
         name = f"{THREAD_PREFIX}-{self.kind}-{name}"
         return threading.Thread(target=target, args=args, name=name, daemon=True)

@@ -24,7 +24,7 @@ only free degrees of freedom enter the solver, so fixed nodes stay exactly at ze
 
 Nodes are numbered ``k = i * nodes_across + j`` with ``i`` along the insertion axis (``s``, from
 the entry surface ``s = 0``) and ``j`` across it (``t``, from ``-width / 2``); the triangles are
-the union-jack pattern of :mod:`needle_gym.mesh`.
+the union-jack pattern of :mod:`needle_gym.physics.mesh`.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ from scipy.sparse.linalg import splu
 
 from needle_gym.config import GeometryConfig, TissueConfig
 from needle_gym.geometry import RotatedRect, tissue_roi
-from needle_gym.mesh import (
+from needle_gym.physics.mesh import (
     EMBED_PAD_MM,
     EmbeddedPoints,
     GridMesh,
@@ -133,7 +133,8 @@ def grid_stiffness(
 
     All cells of a grid are congruent, so its triangles are translates of four shapes (below
     and above the diagonal, for either diagonal): four element matrices, summed into the CSR
-    structure of :class:`needle_gym.mesh.GridTopology` (which depends on the node counts only).
+    structure of :class:`~needle_gym.physics.mesh.GridTopology` (which depends on the node counts
+    only).
     """
     topo = mesh.topology
     ke = element_stiffness(nodes_mm, topo.triangles[topo.first], d_n_mm2, thickness_mm)

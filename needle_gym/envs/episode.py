@@ -1,7 +1,7 @@
 """One episode of needle insertion: the stages wired together, the task's state, the truth.
 
-Kept apart from :mod:`needle_gym.env` so that the loop can be driven without Gymnasium (and so
-that only env.py imports it). An :class:`Episode` owns the physics (:class:`InsertionSim`), the
+Kept apart from :mod:`needle_gym.envs.needle_insert` so that the loop can be driven without
+Gymnasium. An :class:`Episode` owns the physics (:class:`InsertionSim`), the
 renderer, the localizer and the Kalman tracker, each with its own random stream.
 """
 
@@ -17,12 +17,12 @@ from typing import Any
 import numpy as np
 
 from needle_gym.config import MEDIA, SimConfig
+from needle_gym.envs.observation import MAX_FRAMES_SINCE, OBS_HIGH, OBS_LOW
 from needle_gym.geometry import axis_direction, insertion_roi
-from needle_gym.localizer import Localizer
-from needle_gym.needle import InsertionSim, NeedleForces
-from needle_gym.observation import MAX_FRAMES_SINCE, OBS_HIGH, OBS_LOW
-from needle_gym.tracking import KalmanTracker
-from needle_gym.ultrasound import UltrasoundRenderer
+from needle_gym.imaging.renderer import UltrasoundRenderer
+from needle_gym.localization.localizer import Localizer
+from needle_gym.localization.tracking import KalmanTracker
+from needle_gym.physics.needle import InsertionSim, NeedleForces
 
 
 class StageTimes(Mapping[str, float]):
@@ -344,7 +344,7 @@ class Episode:
         }
 
     def overlay_data(self) -> dict[str, Any]:
-        """What :func:`needle_gym.overlay.draw_overlay` needs for the paper's Fig. 3 view."""
+        """What :func:`needle_gym.envs.overlay.draw_overlay` needs for the paper's Fig. 3 view."""
         return {
             "frame": self.frame,
             "pixel_mm": self.cfg.geometry.pixel_mm,

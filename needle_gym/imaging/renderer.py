@@ -8,7 +8,7 @@ acoustic shadow, elevation beam profile) complete the frame.
 
 Speed: a frame only recomputes the bands of rows and spans of columns that the moving
 scatterers, the needle and its shadow reach; the rest is copied from a cached frame of the
-scatterers that stay put (see :mod:`needle_gym.ultrasound_fast`). The frame is a function of
+scatterers that stay put (see :mod:`needle_gym.imaging.field`). The frame is a function of
 the positions (and ``movable``) alone: the caches never carry state from frame to frame.
 
 Levels are in dB relative to the rms envelope of 0 dB tissue (``echogenicity_db = 0``).
@@ -25,7 +25,7 @@ import numpy as np
 
 from needle_gym.config import SimConfig
 from needle_gym.geometry import ShaftGeometry, mm_to_px
-from needle_gym.ultrasound_fast import (
+from needle_gym.imaging.field import (
     FWHM_PER_SIGMA,
     FieldGrid,
     Spans,
@@ -34,7 +34,7 @@ from needle_gym.ultrasound_fast import (
     lateral_fwhm_mm,
     wavelength_mm,
 )
-from needle_gym.ultrasound_needle import (
+from needle_gym.imaging.needle_echo import (
     ELEVATION_CUT,
     Shadow,
     beam_shaft_deg,

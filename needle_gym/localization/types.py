@@ -1,6 +1,6 @@
 """The localizer's data: the step names of Table I, the per-frame state, the result.
 
-Kept apart from :mod:`needle_gym.localizer` (the API) and :mod:`needle_gym.localizer_stages`
+Kept apart from :mod:`.localizer` (the API) and :mod:`.stages`
 (the steps), which both build on them, so that neither has to import the other for its types.
 """
 

@@ -17,7 +17,7 @@ from scipy.sparse.linalg import spsolve
 
 from needle_gym.config import GeometryConfig, TissueConfig
 from needle_gym.geometry import tissue_roi
-from needle_gym.tissue import (
+from needle_gym.physics.tissue import (
     KPA_TO_N_MM2,
     Tissue,
     assemble_stiffness,

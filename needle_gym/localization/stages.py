@@ -1,6 +1,6 @@
 """The twelve steps of the two-stage Gabor localizer (Table I) and their helpers.
 
-:class:`LocalizerStages` is the step half of :class:`needle_gym.localizer.Localizer`: stage 1
+:class:`LocalizerStages` is the step half of :class:`.localizer.Localizer`: stage 1
 (``_image_read`` .. ``_ransac_1``: the needle axis and ROI) and stage 2 (``_gabor_2`` ..
 ``_tip_estimation``: the tip), each a method mutating only the :class:`FrameState` it is given.
 It is a mixin with no state of its own; ``Localizer`` supplies the configuration and the public
@@ -14,8 +14,7 @@ import numpy as np
 
 from needle_gym.config import LocalizerConfig
 from needle_gym.geometry import axis_direction
-from needle_gym.localizer_ops import (
-    _odd,
+from needle_gym.localization.ops import (
     angle_diff,
     as_grey,
     band_maps,
@@ -30,6 +29,7 @@ from needle_gym.localizer_ops import (
     line_element,
     longest_run,
     nonzero_points,
+    odd_size,
     otsu_threshold,
     ransac_line,
     strip_matrix,
@@ -37,7 +37,7 @@ from needle_gym.localizer_ops import (
     to_u8,
     tuned_alpha,
 )
-from needle_gym.localizer_types import FrameState
+from needle_gym.localization.types import FrameState
 
 
 class LocalizerStages:
@@ -61,7 +61,7 @@ class LocalizerStages:
 
     def _median(self, img: np.ndarray, scale: int) -> np.ndarray:
         k = self.cfg.fast_median_ksize_px if self._fast else self.cfg.median_ksize_px
-        return cv2.medianBlur(img, _odd(k // scale) if scale > 1 else k)  # never wider
+        return cv2.medianBlur(img, odd_size(k // scale) if scale > 1 else k)  # never wider
 
     def _binarize(self, st: FrameState) -> None:
         st.img = cv2.threshold(st.img, st.threshold, 1, cv2.THRESH_BINARY)[1]  # img > threshold
@@ -84,7 +84,7 @@ class LocalizerStages:
             return
         st.image = img
         f = self.cfg.fast_scale if self._fast else 1
-        f = f if min(h, w) // f >= _odd(self.cfg.gabor_ksize_mm / (self.pixel_mm * f)) else 1
+        f = f if min(h, w) // f >= odd_size(self.cfg.gabor_ksize_mm / (self.pixel_mm * f)) else 1
         st.scale = f
         work = img if f == 1 else cv2.resize(img, (w // f, h // f), interpolation=cv2.INTER_AREA)
         st.work = work.astype(np.float32, copy=False)
@@ -127,7 +127,7 @@ class LocalizerStages:
         band_deg = float(np.rad2deg(np.arctan2(d[1], d[0])))
         if angle_diff(band_deg, st.angle_deg % 180.0) > cfg.angle_window_deg:
             return False  # the prior disagrees with the reference: not this needle's axis
-        k = _odd(cfg.fast_gabor_ksize_mm / (self.pixel_mm * f))
+        k = odd_size(cfg.fast_gabor_ksize_mm / (self.pixel_mm * f))
         maps = band_maps(np.asarray(pr.axis_point_px, float), d, st.image.shape,
                          cfg.prior_window_mm / self.pixel_mm, k // 2 + 1, f,
                          cfg.min_length_mm / self.pixel_mm)

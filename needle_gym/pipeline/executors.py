@@ -1,19 +1,8 @@
-"""Bin packing (paper section V, Table I): the executors' entry point and their measurement.
+"""The executors by name, and their measurement.
 
-The pipeline is split by concern; this module is the one to import from, and re-exports the
-public names of the others:
-
-- :mod:`needle_gym.pipeline_packing`: the step protocol (:class:`StepLocalizer`), step timing
-  (:func:`time_steps`), the exact bin packing (:func:`pack_bins`), the sequential reference.
-- :mod:`needle_gym.pipeline_base`: what every executor shares (intake, backpressure,
-  ``drop_stale``, ordered results, :class:`PipelineError`, lifecycle, OpenCV's thread count).
-- :mod:`needle_gym.pipeline_threads`: :class:`BinPackedExecutor` (the paper's scheme) and
-  :class:`StagePipeline` (one thread per bin).
-- :mod:`needle_gym.pipeline_processes`: :class:`ProcessExecutor` (whole frames in processes).
-
-Here: :func:`make_executor` builds one by name (:data:`EXECUTORS`), and
-:func:`measure_throughput`, :func:`replay` (a live source at a frame rate) and
-:func:`results_equal` measure and check them.
+:func:`make_executor` builds one by name (:data:`EXECUTORS`); :func:`measure_throughput`,
+:func:`replay` (a live source at a frame rate) and :func:`results_equal` measure and check them.
+Import from :mod:`needle_gym.pipeline`, which re-exports the public names of its modules.
 """
 
 from __future__ import annotations
@@ -28,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from needle_gym.pipeline_base import _POLL_S, THREAD_PREFIX, FrameResult, PipelineError, _Executor
-from needle_gym.pipeline_packing import (
+from needle_gym.pipeline.base import POLL_S, THREAD_PREFIX, Executor, FrameResult, PipelineError
+from needle_gym.pipeline.packing import (
     Step,
     StepLocalizer,
     StepTiming,
@@ -39,8 +28,8 @@ from needle_gym.pipeline_packing import (
     run_sequential,
     time_steps,
 )
-from needle_gym.pipeline_processes import ProcessExecutor
-from needle_gym.pipeline_threads import BinPackedExecutor, StagePipeline
+from needle_gym.pipeline.processes import ProcessExecutor
+from needle_gym.pipeline.threads import BinPackedExecutor, StagePipeline
 
 __all__ = ["DEFAULT_EXECUTOR", "EXECUTORS", "THREAD_EXECUTORS", "THREAD_PREFIX",
            "BinPackedExecutor", "FrameResult", "PipelineError", "ProcessExecutor",
@@ -60,7 +49,7 @@ def make_executor(
     *,
     kind: str = DEFAULT_EXECUTOR,
     **kwargs: Any,
-) -> _Executor:
+) -> Executor:
     """Build the executor named ``kind`` (one of :data:`EXECUTORS`)."""
     classes = {"binpacked": BinPackedExecutor, "stage": StagePipeline,
                "processes": ProcessExecutor}
@@ -85,7 +74,7 @@ class Throughput:
     results: list[Any]
 
 
-def measure_throughput(executor: _Executor, frames: Sequence[Any]) -> Throughput:
+def measure_throughput(executor: Executor, frames: Sequence[Any]) -> Throughput:
     """Run ``frames`` through a not yet started ``executor`` (it is closed afterwards)."""
     if len(frames) == 0:
         raise ValueError("measure_throughput needs at least one frame")
@@ -100,7 +89,7 @@ def measure_throughput(executor: _Executor, frames: Sequence[Any]) -> Throughput
                       float(gaps_ms.std()), [o.result for o in outs])
 
 
-def replay(executor: _Executor, frames: Iterable[Any], fps: float) -> list[FrameResult]:
+def replay(executor: Executor, frames: Iterable[Any], fps: float) -> list[FrameResult]:
     """Feed ``frames`` to ``executor`` as a live source at ``fps`` and collect the results.
 
     A producer thread submits frame i at ``t0 + i / fps`` (its arrival time) and then ends the
@@ -119,10 +108,10 @@ def replay(executor: _Executor, frames: Iterable[Any], fps: float) -> list[Frame
         try:
             for i, frame in enumerate(frames):
                 while (wait_s := t0 + i / fps - time.perf_counter()) > 0 and not halt.is_set():
-                    time.sleep(min(wait_s, _POLL_S))
+                    time.sleep(min(wait_s, POLL_S))
                 while not halt.is_set():
                     try:
-                        executor.submit(frame, arrival_s=t0 + i / fps, timeout_s=_POLL_S)
+                        executor.submit(frame, arrival_s=t0 + i / fps, timeout_s=POLL_S)
                         break
                     except TimeoutError:
                         continue
@@ -133,7 +122,7 @@ def replay(executor: _Executor, frames: Iterable[Any], fps: float) -> list[Frame
         finally:
             executor.end_input()
 
-    producer = executor._thread(produce, "source")
+    producer = executor.named_thread(produce, "source")
     producer.start()
     try:
         outs = list(executor.results())

@@ -15,9 +15,9 @@ import numpy as np
 
 from needle_gym.config import MEDIA, SimConfig, load_config
 from needle_gym.geometry import ShaftGeometry, axis_direction
-from needle_gym.needle import InsertionSim
-from needle_gym.ultrasound import UltrasoundRenderer, axial_fwhm_mm, lateral_fwhm_mm
-from needle_gym.ultrasound_needle import up_normal
+from needle_gym.imaging.needle_echo import up_normal
+from needle_gym.imaging.renderer import UltrasoundRenderer, axial_fwhm_mm, lateral_fwhm_mm
+from needle_gym.physics.needle import InsertionSim
 
 RAYLEIGH_SNR = math.sqrt(math.pi / (4.0 - math.pi))  # 1.91
 

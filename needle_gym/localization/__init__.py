@@ -1,0 +1,16 @@
+"""Localization: the paper's two-stage Gabor needle localizer and the Kalman tip tracker.
+
+- :mod:`.localizer`: :class:`Localizer` (``faithful`` and ``fast`` modes).
+- :mod:`.stages`: the twelve steps of Table I; :mod:`.ops`: the image operations they call.
+- :mod:`.types`: the per-frame result and state types.
+- :mod:`.tracking`: :class:`KalmanTracker` (constant velocity, optional encoder velocity input).
+"""
+
+from __future__ import annotations
+
+from needle_gym.localization.localizer import Localizer
+from needle_gym.localization.tracking import KalmanTracker, TrackerEstimate
+from needle_gym.localization.types import STEP_NAMES, FrameState, LocalizationResult
+
+__all__ = ["STEP_NAMES", "FrameState", "KalmanTracker", "LocalizationResult", "Localizer",
+           "TrackerEstimate"]
