@@ -25,7 +25,7 @@ tissue:
   nodes_across: 24
   plane: strain                 # strain (thick block) | stress (thin slab of thickness_mm)
   boundary: fixed_far_and_sides # every edge but the entry surface is fixed
-  max_force_n: 8.0
+  damage_force_n: 8.0           # needle force that damages the tissue: the task fails
   integrator_rho_inf: 0.5       # generalized-alpha: 1 = Newmark average acceleration, 0 = damp
                                 # modes the 50 ms step cannot resolve within one step
 
@@ -37,7 +37,7 @@ needle:
   axis_damping_n_s_per_mm: 0.1  # viscous drive losses: what makes force control well damped
   max_speed_mm_s: 10.0
   max_accel_mm_s2: 100.0
-  max_force_n: 5.0
+  max_force_n: 5.0              # the actuator's force limit (force control: action 1 = this)
   surface_stiffness_n_mm: 0.3
   puncture_force_n: 1.0
   friction_n_per_mm: 0.01
@@ -137,6 +137,7 @@ env:
   stage_threads: 1              # OpenCV and BLAS threads when an env is made (0: leave them)
   randomize_medium: false
   render_mesh: false            # draw the deformed tissue mesh in render()
+  info_stage_ms: false          # info["stage_ms"]: wall time per stage (differs run to run)
   modulus_scale_range: [0.7, 1.3]   # times the medium's modulus
   poisson_range: [0.40, 0.49]
   target_depth_range_mm: [15.0, 28.0]

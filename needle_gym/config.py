@@ -77,7 +77,9 @@ class TissueConfig:
     boundary: str = bounded(
         "fixed_far_and_sides", choices=("fixed_far_and_sides", "fixed_far", "fixed_sides")
     )
-    max_force_n: float = bounded(8.0, 0.01, 1000.0, doc="force above which the tissue is damaged")
+    damage_force_n: float = bounded(
+        8.0, 0.01, 1000.0, doc="needle force above which the tissue is damaged (the task fails)"
+    )
     integrator_rho_inf: float = bounded(
         0.5, 0.0, 1.0, doc="generalized-alpha spectral radius at dt*omega -> inf (1 = Newmark)"
     )
@@ -96,7 +98,7 @@ class NeedleConfig:
     )
     max_speed_mm_s: float = bounded(10.0, 0.01, 1000.0)
     max_accel_mm_s2: float = bounded(100.0, 0.01, 1e5)
-    max_force_n: float = bounded(5.0, 0.01, 1000.0)
+    max_force_n: float = bounded(5.0, 0.01, 1000.0, doc="the actuator's force limit")
     surface_stiffness_n_mm: float = bounded(0.3, 0.0, 100.0, doc="pre-puncture spring")
     puncture_force_n: float = bounded(1.0, 0.0, 100.0)
     friction_n_per_mm: float = bounded(0.01, 0.0, 10.0, doc="shaft friction per inserted mm")
@@ -263,6 +265,9 @@ class EnvConfig:
     )
     randomize_medium: bool = False
     render_mesh: bool = False  # draw the deformed tissue mesh in render()
+    # info["stage_ms"]: wall time per stage. Off by default: timings differ from run to run, so
+    # an info holding them breaks "same seed and actions, same infos" (Gymnasium's env checker).
+    info_stage_ms: bool = False
     modulus_scale_range: tuple[float, float] = bounded((0.7, 1.3), 0.01, 100.0)
     poisson_range: tuple[float, float] = bounded((0.40, 0.49), 0.0, 0.5, hi_open=True)
     target_depth_range_mm: tuple[float, float] = bounded((15.0, 28.0), 1.0, 200.0)

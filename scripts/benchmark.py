@@ -270,7 +270,7 @@ def speed(args: argparse.Namespace) -> dict[str, Any]:
     cv2.setNumThreads(1)
     agent = make_agent("pd", args.control_mode)
     kwargs = {"medium": "gelatin", "control_mode": args.control_mode}
-    env = gym.make("NeedleInsert-v0", **kwargs)
+    env = gym.make("NeedleInsert-v0", env={"info_stage_ms": True}, **kwargs)
     obs, _ = env.reset(seed=args.seed)
     stage: dict[str, list[float]] = {}
     rounds: list[tuple[float, float, float]] = []

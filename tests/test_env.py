@@ -19,11 +19,6 @@ from needle_gym.envs.observation import OBS_HIGH, OBS_INDEX, OBS_LOW
 MODES = [(c, o) for c in ("velocity", "force") for o in ("state", "image", "both")]
 
 
-def strip_timing(info: dict) -> dict:
-    """Infos without wall-clock timings, which no two runs share."""
-    return dict(info)  # stage_ms compares by the stages timed, not the wall-clock values
-
-
 def assert_same(a, b) -> None:
     """Deep equality of observations and infos (arrays compared exactly)."""
     if isinstance(a, dict):
@@ -58,10 +53,10 @@ def test_sb3_env_checker_passes_without_warnings(control_mode, obs_mode):
 
 def run(env: gym.Env, seed: int, actions: list[float]):
     obs, info = env.reset(seed=seed)
-    trace = [(obs, 0.0, strip_timing(info), env.render())]
+    trace = [(obs, 0.0, info, env.render())]
     for a in actions:
         obs, r, term, trunc, info = env.step(np.array([a], np.float32))
-        trace.append((obs, r, strip_timing(info), env.render()))
+        trace.append((obs, r, info, env.render()))
         if term or trunc:
             break
     return trace
@@ -97,16 +92,65 @@ def test_env_pickles_and_continues_identically():
         assert r1 == r2
 
 
-def test_reward_terms_add_up_exactly_and_info_has_the_truth():
+def test_reward_terms_follow_from_the_truth_in_info():
+    """Each reward term recomputed by hand from the infos' truth and the actions sent."""
+    env = gym.make("NeedleInsert-v0")
+    _, info = env.reset(seed=0)
+    cfg = env.unwrapped.episode.cfg
+    e = cfg.env
+    axis = np.array([np.cos(np.deg2rad(info["params"]["insertion_angle_deg"])),
+                     np.sin(np.deg2rad(info["params"]["insertion_angle_deg"]))])
+    prev_dist = np.linalg.norm(info["true_tip_mm"] - info["true_target_mm"])
+    prev_action = 0.0
+    for action in [1.0, 1.0, 0.5, 0.5, -0.25, 0.75, 1.0, 1.0]:  # exact in float32
+        _, reward, _, _, info = env.step(np.array([action], np.float32))
+        dist = np.linalg.norm(info["true_tip_mm"] - info["true_target_mm"])
+        overshoot = (info["true_tip_mm"] - info["true_target_mm"]) @ axis
+        force = abs(info["forces_n"]["applied_n"])
+        expected = {
+            "progress": 1.0 * (prev_dist - dist),
+            "overshoot": -0.5 * max(0.0, overshoot),
+            "force": -0.2 * max(0.0, force - 0.5 * cfg.tissue.damage_force_n),
+            "jerk": -0.05 * (action - prev_action) ** 2,
+            "time": -0.1 * 0.05,
+            "success": 0.0,
+            "failure": 0.0,
+        }
+        assert (e.reward_progress_per_mm, e.reward_overshoot_per_mm, e.reward_force_per_n,
+                e.reward_jerk, e.reward_time_per_s) == (1.0, 0.5, 0.2, 0.05, 0.1)  # the defaults
+        for name, value in expected.items():
+            assert info["reward_terms"][name] == pytest.approx(value, abs=1e-12), name
+        assert reward == pytest.approx(sum(expected.values()), abs=1e-12)
+        assert expected["progress"] != 0.0  # the needle moved: the check is not vacuous
+        prev_dist, prev_action = dist, action
+
+
+def test_info_holds_the_truth_and_stage_times_only_when_asked():
     env = gym.make("NeedleInsert-v0")
     env.reset(seed=0)
-    for _ in range(20):
-        _, reward, _, _, info = env.step(np.array([1.0], np.float32))
-        assert reward == sum(info["reward_terms"].values())
+    _, _, _, _, info = env.step(np.array([1.0], np.float32))
     for key in ("true_tip_mm", "true_target_mm", "kalman_tip_mm", "kalman_error_mm",
-                "localizer", "forces_n", "target_shift_mm", "misaligned", "stage_ms"):  # fmt: skip
+                "localizer", "forces_n", "target_shift_mm", "misaligned", "phase",
+                "is_success", "failure"):  # fmt: skip
         assert key in info
-    assert info["reward_terms"]["progress"] > 0  # inserting toward the target
+    assert "stage_ms" not in info  # timings differ run to run: opt-in
+    timed = gym.make("NeedleInsert-v0", env={"info_stage_ms": True})
+    timed.reset(seed=0)
+    info = timed.step(np.array([1.0], np.float32))[-1]
+    assert type(info["stage_ms"]) is dict
+    assert set(info["stage_ms"]) == {"physics", "render", "localize", "track"}
+    assert all(v >= 0.0 for v in info["stage_ms"].values())
+
+
+def test_env_card_table_is_the_observation_module_s():
+    from needle_gym.envs import observation
+
+    card = "\n".join(line[4:] for line in NeedleInsertEnv.__doc__.splitlines())
+    assert observation.table() in card
+    assert all(f" {name} " in observation.table() for name in observation.OBS_NAMES)
+    space = gym.make("NeedleInsert-v0").observation_space
+    np.testing.assert_array_equal(space.low, OBS_LOW)
+    np.testing.assert_array_equal(space.high, OBS_HIGH)
 
 
 def test_observation_is_the_estimate_not_the_truth():

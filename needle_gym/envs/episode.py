@@ -1,8 +1,10 @@
-"""One episode of needle insertion: the stages wired together, the task's state, the truth.
+"""One episode of needle insertion: simulation and sensing, and the truth they leave.
 
-Kept apart from :mod:`needle_gym.envs.needle_insert` so that the loop can be driven without
-Gymnasium. An :class:`Episode` owns the physics (:class:`InsertionSim`), the
-renderer, the localizer and the Kalman tracker, each with its own random stream.
+An :class:`Episode` owns the physics (:class:`InsertionSim`), the renderer, the localizer and
+the Kalman tracker, each with its own random stream, and queues what the image tells for the
+latency. It neither judges (:mod:`needle_gym.envs.task`) nor assembles the observation
+(:mod:`needle_gym.envs.observation`); it can be driven without Gymnasium. The reset
+distributions (:func:`draw_params`) are here too.
 """
 
 from __future__ import annotations
@@ -17,41 +19,12 @@ from typing import Any
 import numpy as np
 
 from needle_gym.config import MEDIA, SimConfig
-from needle_gym.envs.observation import MAX_FRAMES_SINCE, OBS_HIGH, OBS_LOW
+from needle_gym.envs.observation import MAX_FRAMES_SINCE
 from needle_gym.geometry import axis_direction, insertion_roi
 from needle_gym.imaging.renderer import UltrasoundRenderer
 from needle_gym.localization.localizer import Localizer
 from needle_gym.localization.tracking import KalmanTracker
 from needle_gym.physics.needle import InsertionSim, NeedleForces
-
-
-class StageTimes(Mapping[str, float]):
-    """Wall-clock milliseconds per stage for one step (``info["stage_ms"]``).
-
-    Timings are measurements of the machine, not state of the simulation: two runs with the
-    same seed and actions have equal infos even though their timings differ, so equality
-    compares the stages timed, not the milliseconds.
-    """
-
-    def __init__(self, ms: Mapping[str, float]) -> None:
-        self._ms = dict(ms)
-
-    def __getitem__(self, key: str) -> float:
-        return self._ms[key]
-
-    def __iter__(self):
-        return iter(self._ms)
-
-    def __len__(self) -> int:
-        return len(self._ms)
-
-    def __eq__(self, other: object) -> bool:
-        return isinstance(other, StageTimes) and self._ms.keys() == other._ms.keys()
-
-    __hash__ = None  # type: ignore[assignment]
-
-    def __repr__(self) -> str:
-        return f"StageTimes({self._ms!r})"
 
 
 @dataclass(frozen=True)
@@ -131,7 +104,7 @@ def episode_config(cfg: SimConfig, p: EpisodeParams) -> SimConfig:
 
 
 class Episode:
-    """The stages of one episode and the task's bookkeeping."""
+    """The stages of one episode: physics, frame, localizer, tracker, and the latency queue."""
 
     def __init__(self, cfg: SimConfig, params: EpisodeParams, seed: np.random.SeedSequence):
         physics_seq, speckle_seq, noise_seq = seed.spawn(3)
@@ -156,17 +129,9 @@ class Episode:
         self.roi = insertion_roi(cfg.geometry)
         self.state = None  # InsertionState of the last physics step
         self.time_s = 0.0
-        self.phase = "insert"
-        self.dwell_steps = 0
-        self.success = False
-        self.failure: str | None = None
-        self.last_action = 0.0
-        self.action_change = 0.0
         self.frames_since = MAX_FRAMES_SINCE
-        self.progress_mm = 0.0
-        self._last_distance = self._goal_distance()
         self.stage_ms: dict[str, float] = {}
-        self._seen: deque[dict[str, Any]] = deque()
+        self._seen: deque[tuple[list[float], np.ndarray]] = deque()
         self.frame = None
         self.truth = None
         self.localization = None
@@ -183,6 +148,15 @@ class Episode:
         return 0.0 if self.state is None else float(self.state.depth_mm)
 
     @property
+    def speed_mm_s(self) -> float:
+        return 0.0 if self.state is None else float(self.state.speed_mm_s)
+
+    @property
+    def applied_force_n(self) -> float:
+        """The force the needle applies to the tissue in the last step (N)."""
+        return 0.0 if self.state is None else float(self.state.forces.applied_n)
+
+    @property
     def true_target_mm(self) -> np.ndarray:
         """The moving target (read-only; interpolated once per physics step, read many times)."""
         if self._target_mm is None:
@@ -190,61 +164,16 @@ class Episode:
             self._target_mm.flags.writeable = False
         return self._target_mm
 
-    @property
-    def overshoot_mm(self) -> float:
-        """How far the tip is past the target along the axis (negative: short of it)."""
-        return float((self.true_tip_mm - self.true_target_mm) @ self.axis)
-
-    @property
-    def excess_force_n(self) -> float:
-        """Needle force beyond half of the tissue's limit (the reward's comfort band)."""
-        if self.state is None:
-            return 0.0
-        return abs(self.state.forces.applied_n) - 0.5 * self.cfg.tissue.max_force_n
-
-    def _goal_distance(self) -> float:
-        goal = self.true_target_mm if self.phase == "insert" else self.entry_mm
-        return float(np.linalg.norm(self.true_tip_mm - goal))
-
     # ----------------------------------------------------------------------------- stepping
 
     def apply_action(self, action: float) -> None:
-        """Scale the action, step the physics, and update the task's state."""
+        """Scale the action in [-1, 1] to the control mode's command and step the physics."""
         t0 = time.perf_counter()
         mode = self.cfg.env.control_mode
-        needle = self.cfg.needle
-        limit = needle.max_speed_mm_s if mode == "velocity" else needle.max_force_n
-        self.state = self.sim.step(action * limit, mode)
+        self.state = self.sim.step(action * self.sim.command_limit(mode), mode)
         self._target_mm = None  # the tissue moved
         self.stage_ms = {"physics": (time.perf_counter() - t0) * 1e3}
         self.time_s = float(self.state.time_s)
-        self.action_change, self.last_action = action - self.last_action, action
-        self._update_task()
-
-    def _update_task(self) -> None:
-        env = self.cfg.env
-        distance = self._goal_distance()
-        self.progress_mm, self._last_distance = self._last_distance - distance, distance
-        if abs(self.state.forces.applied_n) > self.cfg.tissue.max_force_n:
-            self.failure = "force_limit"
-        elif self.overshoot_mm > env.overshoot_limit_mm:
-            self.failure = "overshoot"
-        elif self.depth_mm > self.roi.length_mm:
-            self.failure = "left_roi"
-        dwell_needed = max(1, round(env.dwell_s / self.cfg.dt_s))
-        if self.phase == "insert":
-            near = float(np.linalg.norm(self.true_tip_mm - self.true_target_mm)) <= env.tolerance_mm
-            self.dwell_steps = self.dwell_steps + 1 if near else 0
-            if self.dwell_steps >= dwell_needed:
-                if env.task == "reach":
-                    self.success = True
-                else:
-                    self.phase = "retract"
-                    self._last_distance = self._goal_distance()
-        elif self.depth_mm <= env.tolerance_mm:  # back at the entry
-            self.success = True
-        if self.failure is not None:
-            self.success = False
 
     def observe_frame(self) -> None:
         """Render, localize and track the current frame; queue what the image tells."""
@@ -266,7 +195,7 @@ class Episode:
         )
         detected = self.localization.detected
         self.frames_since = 0 if detected else min(MAX_FRAMES_SINCE, self.frames_since + 1)
-        self._seen.append({"vision": self._vision_entries(), "image": self.frame[:, :, None]})
+        self._seen.append((self._image_reading(), self.frame[:, :, None]))
         while len(self._seen) > self.cfg.env.latency_frames + 1:
             self._seen.popleft()
 
@@ -274,11 +203,10 @@ class Episode:
         """The robot's own tip velocity: encoder speed along the planned axis (rigid needle)."""
         if not self.cfg.tracker.robot_velocity_input:
             return None
-        speed = 0.0 if self.state is None else float(self.state.speed_mm_s)
-        return speed * self.axis
+        return self.speed_mm_s * self.axis
 
-    def _vision_entries(self) -> list[float]:
-        """The observation entries that come from the image (they arrive with the latency)."""
+    def _image_reading(self) -> list[float]:
+        """What the image tells now: :data:`~needle_gym.envs.observation.IMAGE_NAMES` in order."""
         seen_target = self.true_target_mm + self.noise_rng.normal(
             0.0, self.cfg.env.target_noise_mm, 2
         )
@@ -293,22 +221,12 @@ class Episode:
             float(angle),
         ]
 
-    def observation(self, keys: tuple[str, ...] = ("state", "image")) -> dict[str, np.ndarray]:
-        """The state vector and/or the frame (``keys``) as the agent sees them now.
+    def delayed_reading(self) -> tuple[list[float], np.ndarray]:
+        """The image reading and the frame (H, W, 1) that the agent sees now.
 
-        What comes from the image is ``latency_frames`` old (the oldest queued frame, the
-        first one repeated at the start); the encoder's depth and speed are current.
+        ``latency_frames`` old: the oldest queued frame, the first one repeated at the start.
         """
-        delayed = self._seen[0]
-        v = delayed["vision"]
-        speed = 0.0 if self.state is None else float(self.state.speed_mm_s)
-        encoder = [self.depth_mm, speed]
-        vec = np.array([*v[:6], *encoder, *v[6:], float(self.phase == "retract")])
-        vec = np.nan_to_num(vec, nan=0.0, posinf=0.0, neginf=0.0)  # belt and braces
-        seen = {"state": np.clip(vec, OBS_LOW, OBS_HIGH).astype(np.float32)}
-        if "image" in keys:  # a copy of the frame only for those who look at it
-            seen["image"] = delayed["image"].copy()
-        return seen
+        return self._seen[0]
 
     # ----------------------------------------------------------------------------- reporting
 
@@ -336,11 +254,8 @@ class Episode:
             "misaligned": bool(self.truth.misaligned),
             "forces_n": forces,
             "depth_mm": self.depth_mm,
-            "speed_mm_s": 0.0 if s is None else float(s.speed_mm_s),
-            "phase": self.phase,
-            "is_success": bool(self.success),
-            "failure": self.failure,
-            "stage_ms": StageTimes(self.stage_ms),
+            "speed_mm_s": self.speed_mm_s,
+            **({"stage_ms": dict(self.stage_ms)} if self.cfg.env.info_stage_ms else {}),
         }
 
     def overlay_data(self) -> dict[str, Any]:
@@ -359,4 +274,3 @@ class Episode:
             "mesh_triangles": self.sim.tissue.triangles,
             "entry_mm": self.entry_mm,
         }
-

@@ -10,21 +10,9 @@ One step (dt = 50 ms by default)::
 The agent observes the localizer's output smoothed by the Kalman filter, never the ground truth;
 the truth goes to the reward and to ``info``.
 
-State observation (``obs_mode="state"``, float32; every entry clipped to its bounds):
-
-=====  ======================  =======  ==========================================================
-index  name                    unit     meaning
-=====  ======================  =======  ==========================================================
-0, 1   tip_x_mm, tip_y_mm      mm       Kalman estimate of the tip, image frame (x right, y down)
-2, 3   tip_vx, tip_vy          mm/s     Kalman estimate of the tip velocity
-4, 5   target_x/y_mm           mm       the target as seen in the image (with target_noise_mm)
-6      depth_mm                mm       insertion depth from the robot's encoder
-7      speed_mm_s              mm/s     insertion speed from the encoder
-8      detected                0 or 1   the localizer found the needle in this frame
-9      frames_since_detection  frames   0 when detected now (capped at 100)
-10     angle_deg               deg      estimated insertion angle (the planned one until seen)
-11     retracting              0 or 1   insert_retract task: the dwell is done, go back out
-=====  ======================  =======  ==========================================================
+The state observation (``obs_mode="state"``, float32, every entry clipped to its bounds) is
+defined in :mod:`needle_gym.envs.observation`; its table is in :class:`NeedleInsertEnv`'s
+docstring, generated from that module.
 
 Actions: ``Box(-1, 1, (1,))`` scaled by ``needle.max_speed_mm_s`` (velocity mode) or
 ``needle.max_force_n`` (force mode). A NaN or infinite action raises ``ValueError``: a policy that
@@ -43,8 +31,9 @@ import threadpoolctl
 from gymnasium import spaces
 
 from needle_gym.config import SimConfig, load_config, medium_preset, merge
+from needle_gym.envs import observation
 from needle_gym.envs.episode import Episode, draw_params
-from needle_gym.envs.observation import OBS_HIGH, OBS_LOW
+from needle_gym.envs.task import Task
 
 
 def limit_stage_threads(n: int) -> None:
@@ -98,8 +87,12 @@ class NeedleInsertEnv(gym.Env):
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": 1.0 / base.dt_s}
         self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
-        self.observation_space = self._make_observation_space(base)
+        geometry = base.geometry
+        self.observation_space = observation.space(
+            base.env.obs_mode, (geometry.image_height_px, geometry.image_width_px)
+        )
         self.episode: Episode | None = None
+        self.task: Task | None = None
         self._human = None
 
     def _config_for(self, medium: str | None) -> SimConfig:
@@ -119,21 +112,6 @@ class NeedleInsertEnv(gym.Env):
             return cfg.replace(**merge(preset, self._sections))
         return load_config(medium=medium, path=self._config_source, **self._sections)
 
-    # ----------------------------------------------------------------------------- spaces
-
-    @staticmethod
-    def _make_observation_space(cfg: SimConfig) -> spaces.Space:
-        low, high = OBS_LOW, OBS_HIGH
-        state = spaces.Box(low, high, dtype=np.float32)
-        shape = (cfg.geometry.image_height_px, cfg.geometry.image_width_px, 1)
-        image = spaces.Box(0, 255, shape, dtype=np.uint8)
-        mode = cfg.env.obs_mode
-        if mode == "state":
-            return state
-        if mode == "image":
-            return image
-        return spaces.Dict({"state": state, "image": image})
-
     # ----------------------------------------------------------------------------- API
 
     def reset(
@@ -149,21 +127,30 @@ class NeedleInsertEnv(gym.Env):
         root = np.random.SeedSequence(int(self.np_random.integers(2**63)))
         params_rng, stage_seq = np.random.default_rng(root.spawn(1)[0]), root.spawn(1)[0]
         params, cfg = draw_params(self._config_for, self.base_config, params_rng, options)
-        self.episode = Episode(cfg, params, stage_seq)
-        self.episode.observe_frame()
+        self.episode = ep = Episode(cfg, params, stage_seq)
+        self.task = Task(cfg, ep.entry_mm, ep.axis, ep.roi.length_mm, ep.true_target_mm)
+        ep.observe_frame()
         # the episode's drawn parameters: in the reset info only (constant over the episode)
         return self._observe(), {**self._info(), "params": dataclasses.asdict(params)}
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
-        if self.episode is None:
+        if self.episode is None or self.task is None:
             raise RuntimeError("call reset() before step()")
         a = self._check_action(action)
         ep = self.episode
         ep.apply_action(a)
+        self.task.update(
+            tip_mm=ep.true_tip_mm,
+            target_mm=ep.true_target_mm,
+            depth_mm=ep.depth_mm,
+            applied_force_n=ep.applied_force_n,
+            action=a,
+            time_s=ep.time_s,
+        )
         ep.observe_frame()
         reward, terms = self._reward()
         terminated = self._terminated()
-        truncated = not terminated and ep.time_s >= self.base_config.env.time_limit_s - 1e-9
+        truncated = self.task.truncated
         info = self._info()
         info["reward_terms"] = terms
         if self.render_mode == "human":
@@ -176,7 +163,7 @@ class NeedleInsertEnv(gym.Env):
             raise RuntimeError("call reset() before render()")
         from needle_gym.envs.overlay import draw_overlay
 
-        rgb = draw_overlay(self.episode.overlay_data(), show_mesh=self.base_config.env.render_mesh)
+        rgb = draw_overlay(self.episode.overlay_data(), show_mesh=self.episode.cfg.env.render_mesh)
         if self.render_mode == "human":
             from needle_gym.envs.overlay import HumanWindow
 
@@ -201,30 +188,29 @@ class NeedleInsertEnv(gym.Env):
         return float(np.clip(a[0], -1.0, 1.0))
 
     def _observe(self) -> Any:
-        assert self.episode is not None
-        mode = self.base_config.env.obs_mode
-        seen = self.episode.observation(("state", "image") if mode == "both" else (mode,))
-        return seen if mode == "both" else seen[mode]
+        ep, task = self.episode, self.task
+        assert ep is not None and task is not None
+        reading, frame = ep.delayed_reading()
+        return observation.observe(
+            ep.cfg.env.obs_mode, reading, frame,
+            depth_mm=ep.depth_mm, speed_mm_s=ep.speed_mm_s, retracting=task.retracting,
+        )  # fmt: skip
 
     def _reward(self) -> tuple[float, dict[str, float]]:
-        ep, env = self.episode, self.base_config.env
-        assert ep is not None
-        terms = {
-            "progress": env.reward_progress_per_mm * ep.progress_mm,
-            "overshoot": -env.reward_overshoot_per_mm * max(0.0, ep.overshoot_mm),
-            "force": -env.reward_force_per_n * max(0.0, ep.excess_force_n),
-            "jerk": -env.reward_jerk * ep.action_change**2,
-            "time": -env.reward_time_per_s * self.base_config.dt_s,
-            "success": env.reward_success if ep.success else 0.0,
-            "failure": -env.reward_failure if ep.failure else 0.0,
-        }
-        return float(sum(terms.values())), terms
+        assert self.task is not None
+        return self.task.reward()
 
     def _terminated(self) -> bool:
-        ep = self.episode
-        assert ep is not None
-        return ep.success or ep.failure is not None
+        assert self.task is not None
+        return self.task.terminated
 
     def _info(self) -> dict[str, Any]:
-        assert self.episode is not None
-        return self.episode.info()
+        assert self.episode is not None and self.task is not None
+        return {**self.episode.info(), **self.task.info()}
+
+
+NeedleInsertEnv.__doc__ = (
+    f"{(NeedleInsertEnv.__doc__ or '').rstrip()}\n\n    State observation (``obs_mode=\"state\"``):\n\n"
+    + "\n".join("    " + line for line in observation.table().splitlines())
+    + "\n"
+)

@@ -1,20 +1,119 @@
-"""The layout of the state observation: names, units and finite bounds (no heavy imports).
+"""The observation: names, units, bounds, where each entry comes from, and its assembly.
 
-See the table in :mod:`needle_gym.envs.needle_insert`. Agents index observations by these names.
+One table (:data:`STATE_ENTRIES`) defines the state vector; the space (:func:`space`), the
+assembly (:func:`observe`) and the env card's table (:func:`table`) are all made from it, so
+they cannot drift apart. Agents index observations by name (:data:`OBS_INDEX`).
+
+Sources: ``image`` entries come from the localizer and the Kalman tracker and arrive
+``latency_frames`` late; ``encoder`` entries are the robot's own, current; ``task`` entries
+are the task's phase. Nothing in the observation is ground truth except, for now, the target
+as seen, which is the true target plus ``env.target_noise_mm`` of noise.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from dataclasses import dataclass
+
 import numpy as np
+from gymnasium import spaces
 
 MAX_FRAMES_SINCE = 100
 
-OBS_NAMES = (
-    "tip_x_mm", "tip_y_mm", "tip_vx_mm_s", "tip_vy_mm_s", "target_x_mm", "target_y_mm",
-    "depth_mm", "speed_mm_s", "detected", "frames_since_detection", "angle_deg", "retracting",
+
+@dataclass(frozen=True)
+class Entry:
+    """One entry of the state vector."""
+
+    name: str
+    unit: str
+    low: float
+    high: float
+    source: str  # "image", "encoder" or "task"
+    meaning: str
+
+
+STATE_ENTRIES: tuple[Entry, ...] = (
+    Entry("tip_x_mm", "mm", -200, 200, "image",
+          "Kalman estimate of the tip, image frame (x right)"),
+    Entry("tip_y_mm", "mm", -200, 200, "image", "Kalman estimate of the tip (y down, depth)"),
+    Entry("tip_vx_mm_s", "mm/s", -500, 500, "image", "Kalman estimate of the tip velocity, x"),
+    Entry("tip_vy_mm_s", "mm/s", -500, 500, "image", "Kalman estimate of the tip velocity, y"),
+    Entry("target_x_mm", "mm", -200, 200, "image", "the target as seen (with target_noise_mm)"),
+    Entry("target_y_mm", "mm", -200, 200, "image", "the target as seen, y"),
+    Entry("depth_mm", "mm", -200, 200, "encoder", "insertion depth from the robot's encoder"),
+    Entry("speed_mm_s", "mm/s", -1000, 1000, "encoder", "insertion speed from the encoder"),
+    Entry("detected", "0 or 1", 0, 1, "image", "the localizer found the needle in this frame"),
+    Entry("frames_since_detection", "frames", 0, MAX_FRAMES_SINCE, "image",
+          f"0 when detected now (capped at {MAX_FRAMES_SINCE})"),
+    Entry("angle_deg", "deg", 0, 180, "image",
+          "estimated insertion angle (the planned one until seen)"),
+    Entry("retracting", "0 or 1", 0, 1, "task", "insert_retract task: the dwell is done, go back"),
 )  # fmt: skip
+
+OBS_NAMES = tuple(e.name for e in STATE_ENTRIES)
 OBS_INDEX = {name: i for i, name in enumerate(OBS_NAMES)}
-OBS_LOW = np.array([-200, -200, -500, -500, -200, -200, -200, -1000, 0, 0, 0, 0], np.float32)
-OBS_HIGH = np.array(
-    [200, 200, 500, 500, 200, 200, 200, 1000, 1, MAX_FRAMES_SINCE, 180, 1], np.float32
-)
+OBS_LOW = np.array([e.low for e in STATE_ENTRIES], np.float32)
+OBS_HIGH = np.array([e.high for e in STATE_ENTRIES], np.float32)
+# The image entries, in the order a sensing reading holds them (see Episode.reading).
+IMAGE_NAMES = tuple(e.name for e in STATE_ENTRIES if e.source == "image")
+
+
+def state_space() -> spaces.Box:
+    return spaces.Box(OBS_LOW, OBS_HIGH, dtype=np.float32)
+
+
+def space(obs_mode: str, image_shape: tuple[int, int]) -> spaces.Space:
+    """The observation space of ``obs_mode`` (``state``, ``image`` or ``both``)."""
+    image = spaces.Box(0, 255, (*image_shape, 1), dtype=np.uint8)
+    if obs_mode == "state":
+        return state_space()
+    if obs_mode == "image":
+        return image
+    return spaces.Dict({"state": state_space(), "image": image})
+
+
+def state_vector(
+    image_reading: Sequence[float], depth_mm: float, speed_mm_s: float, retracting: bool
+) -> np.ndarray:
+    """The state vector from a (delayed) image reading, the encoder, and the task's phase.
+
+    ``image_reading`` holds the :data:`IMAGE_NAMES` entries in order. Every entry is finite
+    (a NaN would become 0) and clipped to its bounds.
+    """
+    values = dict(zip(IMAGE_NAMES, image_reading, strict=True))
+    values.update(depth_mm=depth_mm, speed_mm_s=speed_mm_s, retracting=float(retracting))
+    vec = np.array([values[name] for name in OBS_NAMES], dtype=np.float64)
+    vec = np.nan_to_num(vec, nan=0.0, posinf=0.0, neginf=0.0)  # belt and braces
+    return np.clip(vec, OBS_LOW, OBS_HIGH).astype(np.float32)
+
+
+def observe(
+    obs_mode: str,
+    image_reading: Sequence[float],
+    frame: np.ndarray,
+    *,
+    depth_mm: float,
+    speed_mm_s: float,
+    retracting: bool,
+) -> np.ndarray | dict[str, np.ndarray]:
+    """The observation of ``obs_mode``; ``frame`` is the (delayed) uint8 frame (H, W, 1)."""
+    if obs_mode == "image":
+        return frame.copy()
+    state = state_vector(image_reading, depth_mm, speed_mm_s, retracting)
+    if obs_mode == "state":
+        return state
+    return {"state": state, "image": frame.copy()}
+
+
+def table() -> str:
+    """The state observation's table (reStructuredText), for the env card."""
+    rows = [(str(i), e.name, e.unit, e.source, e.meaning) for i, e in enumerate(STATE_ENTRIES)]
+    header = ("index", "name", "unit", "source", "meaning")
+    widths = [max(len(r[c]) for r in (header, *rows)) for c in range(len(header))]
+    rule = "  ".join("=" * w for w in widths)
+
+    def line(cells: Sequence[str]) -> str:
+        return "  ".join(c.ljust(w) for c, w in zip(cells, widths, strict=True)).rstrip()
+
+    return "\n".join([rule, line(header), rule, *map(line, rows), rule])

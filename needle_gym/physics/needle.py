@@ -299,6 +299,10 @@ class InsertionSim:
 
     # -- step --------------------------------------------------------------------------------
 
+    def command_limit(self, mode: str) -> float:
+        """The actuator's limit in ``mode``: top speed (mm/s) or top force (N)."""
+        return self.ncfg.max_speed_mm_s if mode == "velocity" else self.ncfg.max_force_n
+
     def step(self, command: float, mode: str = "velocity") -> InsertionState:
         """Advance ``dt_s`` under a velocity (mm/s) or force (N) command along the axis.
 
@@ -307,7 +311,7 @@ class InsertionSim:
             TypeError: a command that is not a real number.
         """
         value = _check_command(command, mode)
-        limit = self.ncfg.max_speed_mm_s if mode == "velocity" else self.ncfg.max_force_n
+        limit = self.command_limit(mode)
         applied = clamp(value, -limit, limit)
         imp, limited = Impulse(), False
         self._x_mm, self._v_mm_s = self._read_axis()

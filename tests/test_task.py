@@ -1,0 +1,92 @@
+"""The task judged on scripted trajectories whose phases, rewards and ends are known by hand."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from needle_gym.config import load_config
+from needle_gym.envs.task import FAILURE_CAUSES, REWARD_TERMS, Task
+
+ENTRY = np.array([0.0, 0.0])
+AXIS = np.array([1.0, 0.0])  # along +x: depth is x, overshoot is x - target_x
+TARGET = np.array([10.0, 0.0])
+
+
+def make_task(**env) -> Task:
+    # round numbers: dt 0.1 s, dwell 0.3 s (3 steps), tolerance 1 mm, overshoot limit 2 mm
+    cfg = load_config(dt_s=0.1, env={"dwell_s": 0.3, "tolerance_mm": 1.0,
+                                     "overshoot_limit_mm": 2.0, "time_limit_s": 1.0, **env},
+                      tissue={"damage_force_n": 4.0})  # fmt: skip
+    return Task(cfg, ENTRY, AXIS, roi_length_mm=20.0, target_mm=TARGET)
+
+
+def step(task: Task, depth: float, *, force: float = 0.0, action: float = 0.5, t: float = 0.1):
+    task.update(tip_mm=ENTRY + depth * AXIS, target_mm=TARGET, depth_mm=depth,
+                applied_force_n=force, action=action, time_s=t)  # fmt: skip
+    return task.reward()
+
+
+def test_reward_terms_of_a_scripted_step_computed_by_hand():
+    task = make_task()
+    # from the entry (10 mm short) to 4 mm deep, 3 N, action 0.5 after 0
+    reward, terms = step(task, 4.0, force=3.0, action=0.5)
+    assert list(terms) == list(REWARD_TERMS)
+    assert terms["progress"] == pytest.approx(1.0 * (10.0 - 6.0))
+    assert terms["overshoot"] == 0.0  # 6 mm short of the target
+    assert terms["force"] == pytest.approx(-0.2 * (3.0 - 0.5 * 4.0))  # beyond the comfort band
+    assert terms["jerk"] == pytest.approx(-0.05 * 0.5**2)
+    assert terms["time"] == pytest.approx(-0.1 * 0.1)
+    assert terms["success"] == terms["failure"] == 0.0
+    assert reward == pytest.approx(4.0 - 0.2 - 0.0125 - 0.01)
+    # next: 1.5 mm past the target (no failure yet: the limit is 2 mm), same action, no force
+    _, terms = step(task, 11.5, action=0.5, t=0.2)
+    assert terms["progress"] == pytest.approx(6.0 - 1.5)
+    assert terms["overshoot"] == pytest.approx(-0.5 * 1.5)
+    assert terms["force"] == 0.0 and terms["jerk"] == 0.0
+    assert task.failure is None
+
+
+def test_success_after_exactly_the_dwell_within_tolerance():
+    task = make_task()
+    step(task, 9.5)  # in the zone: 1 of 3
+    step(task, 9.6)  # 2 of 3
+    step(task, 7.0)  # left the zone: the count starts again
+    assert task.dwell_steps == 0 and not task.success
+    for i in range(3):
+        reward, terms = step(task, 9.8, action=0.5)
+        assert task.success == (i == 2)
+    assert terms["success"] == 10.0 and task.terminated and not task.truncated
+    assert task.info() == {"phase": "insert", "is_success": True, "failure": None}
+
+
+@pytest.mark.parametrize(
+    ("depth", "force", "cause"),
+    [(8.0, 4.5, "force_limit"), (12.5, 0.0, "overshoot"), (20.5, 0.0, "left_roi")],
+)
+def test_each_failure_and_its_penalty(depth, force, cause):
+    task = make_task(overshoot_limit_mm=50.0) if cause == "left_roi" else make_task()
+    _, terms = step(task, depth, force=force)
+    assert task.failure == cause and cause in FAILURE_CAUSES
+    assert task.terminated and not task.success
+    assert terms["failure"] == -10.0 and terms["success"] == 0.0
+
+
+def test_insert_retract_goes_back_to_the_entry():
+    task = make_task(task="insert_retract")
+    for _ in range(3):
+        step(task, 10.0)
+    assert task.phase == "retract" and task.retracting and not task.success
+    # the goal is now the entry: progress is measured toward it
+    _, terms = step(task, 6.0)
+    assert terms["progress"] == pytest.approx(10.0 - 6.0)
+    step(task, 0.5)  # within the tolerance of the entry
+    assert task.success and task.info()["phase"] == "retract"
+
+
+def test_truncated_at_the_time_limit_unless_terminated():
+    task = make_task()
+    step(task, 3.0, t=0.9)
+    assert not task.truncated
+    step(task, 3.0, t=1.0)
+    assert task.truncated and not task.terminated
