@@ -18,7 +18,7 @@ lint: venv
 	.venv/bin/ruff check .
 
 test: lint
-	$(PY) -m pytest
+	$(PY) -m pytest --durations=15
 
 run: venv
 	$(PY) scripts/benchmark.py

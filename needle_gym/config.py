@@ -440,9 +440,15 @@ def merge(base: Mapping[str, Any], *overlays: Mapping[str, Any] | None) -> dict[
 
 
 def config_dir() -> Path:
-    """The folder of YAML configs: ``$NEEDLE_GYM_CONFIG_DIR`` or the repository's ``configs/``."""
+    """The folder of YAML configs.
+
+    ``$NEEDLE_GYM_CONFIG_DIR`` if set; else the copy inside an installed wheel
+    (``needle_gym/configs``); else the source checkout's top-level ``configs/``.
+    """
     env = os.environ.get("NEEDLE_GYM_CONFIG_DIR")
-    path = Path(env) if env else Path(__file__).resolve().parent.parent / "configs"
+    package = Path(__file__).resolve().parent
+    installed = package / "configs"
+    path = Path(env) if env else installed if installed.is_dir() else package.parent / "configs"
     if not (path / "default.yaml").is_file():
         raise FileNotFoundError(
             f"needle_gym configs not found in {path} (set NEEDLE_GYM_CONFIG_DIR to the folder "

@@ -235,6 +235,7 @@ def test_rgb_render_and_human_without_display(monkeypatch):
         human.render()
 
 
+@pytest.mark.slow
 def test_async_vector_env_and_sb3_subproc_run():
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import SubprocVecEnv

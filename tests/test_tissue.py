@@ -62,6 +62,7 @@ def test_bar_damping_check_detects_wrong_damping():
     assert zeta_err > 0.10
 
 
+@pytest.mark.slow
 def test_stable_at_50ms_over_moduli_and_poisson():
     assert pc.tissue_stability(steps=2000, rng=np.random.default_rng(3))
 

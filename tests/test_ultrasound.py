@@ -98,6 +98,7 @@ def _random_shadow(rng: np.random.Generator) -> tuple[nd.Shadow | None, tuple[in
     return nd.shadow_of(us, shape, px, shaft, 255.0 / 70.0), shape
 
 
+@pytest.mark.slow
 def test_shadow_drawing_equals_its_per_pixel_definition():
     # draw() builds the map from a polygon and a band; it must match fade_at at every pixel
     rng = np.random.default_rng(0)

@@ -209,8 +209,10 @@ class NeedleInsertEnv(gym.Env):
         return {**self.episode.info(), **self.task.info()}
 
 
-NeedleInsertEnv.__doc__ = (
-    f"{(NeedleInsertEnv.__doc__ or '').rstrip()}\n\n    State observation (``obs_mode=\"state\"``):\n\n"
-    + "\n".join("    " + line for line in observation.table().splitlines())
-    + "\n"
-)
+def _env_card(doc: str | None) -> str:
+    """The class docstring with the observation table appended (made from the one source)."""
+    table = "\n".join("    " + line for line in observation.table().splitlines())
+    return f"{(doc or '').rstrip()}\n\n    State observation (``obs_mode=\"state\"``):\n\n{table}\n"
+
+
+NeedleInsertEnv.__doc__ = _env_card(NeedleInsertEnv.__doc__)

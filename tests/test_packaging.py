@@ -1,0 +1,56 @@
+"""The package as a user installs it: a wheel, not a checkout, run from another folder."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from needle_gym.cli import COMMANDS
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_the_listed_packages_are_the_folders_of_the_tree():
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+                 ["packages"])  # fmt: skip
+    found = {
+        ".".join(p.parent.relative_to(ROOT).parts)
+        for top in ("needle_gym", "agents")
+        for p in (ROOT / top).rglob("__init__.py")
+    }
+    assert listed == found | {"needle_gym.configs"}  # the configs ship from the top level
+
+
+@pytest.mark.slow
+def test_wheel_installs_and_runs_from_another_folder(tmp_path):
+    wheels, site, elsewhere = tmp_path / "wheels", tmp_path / "site", tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    pip = [sys.executable, "-m", "pip", "--disable-pip-version-check", "-q"]
+    subprocess.run([*pip, "wheel", "--no-deps", "--no-build-isolation", "-w", str(wheels),
+                    str(ROOT)], check=True, capture_output=True, timeout=300)  # fmt: skip
+    (wheel,) = wheels.glob("needle_gym-*.whl")
+    subprocess.run([*pip, "install", "--no-deps", "--target", str(site), str(wheel)],
+                   check=True, capture_output=True, timeout=300)  # fmt: skip
+    # the wheel's copy first; the dependencies from this interpreter's environment
+    env = {**os.environ, "PYTHONPATH": str(site)}
+    env.pop("NEEDLE_GYM_CONFIG_DIR", None)
+    code = (
+        "import gymnasium as gym, needle_gym, needle_gym.config as c\n"
+        "obs, info = gym.make('NeedleInsert-v0').reset(seed=0)\n"
+        "print(needle_gym.__file__); print(c.config_dir()); print(obs.shape)\n"
+    )
+    run = subprocess.run([sys.executable, "-c", code], cwd=elsewhere, env=env, text=True,
+                         capture_output=True, timeout=300, check=True)  # fmt: skip
+    module_file, configs, shape = run.stdout.split("\n")[:3]
+    assert Path(module_file).is_relative_to(site) and Path(configs).is_relative_to(site)
+    assert shape == "(12,)"
+    script = site / "bin" / "needle-gym"  # the installed console entry point
+    helped = subprocess.run([str(script), "--help"], cwd=elsewhere, env=env, text=True,
+                            capture_output=True, timeout=120, check=True)  # fmt: skip
+    for name in COMMANDS:
+        assert name in helped.stdout
