@@ -40,8 +40,8 @@ def limit_stage_threads(n: int) -> None:
     """Cap OpenCV's and the BLAS libraries' thread pools (process-wide).
 
     The stages' filters and products are small: parallelism belongs to vector envs (one process
-    each). Idle BLAS threads spin between calls, and two vector workers each spinning a pool on
-    two cores measured 13 % slower (scripts/benchmark.py --speed).
+    each). Idle BLAS threads spin between calls, and two vector workers each spinning a pool
+    slow each other down (``needle-gym benchmark --speed`` measures it).
     """
     cv2.setNumThreads(n)
     threadpoolctl.threadpool_limits(n, user_api="blas")
