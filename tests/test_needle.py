@@ -92,7 +92,8 @@ def test_force_mode_below_puncture_rests_on_the_surface_spring():
     assert s.forces.motor_n == pytest.approx(force)
 
 
-def test_cutting_identity_and_momentum_balance_every_step():
+def test_momentum_balance_every_step():
+    # motor = hub force + axis friction + carriage inertia, the inertia from the encoder's speed
     rng = np.random.default_rng(3)
     for medium in ("gelatin", "agar", "water"):
         sim = _sim(medium)
@@ -103,14 +104,177 @@ def test_cutting_identity_and_momentum_balance_every_step():
             limit = n.max_speed_mm_s if mode == "velocity" else n.max_force_n
             s = sim.step(float(rng.uniform(-1.1, 1.1) * limit), mode)
             f = s.forces
-            assert f.cutting_n == pytest.approx(
-                f.applied_n - f.stiffness_n - f.damping_n, abs=1e-12
-            )
-            assert f.damping_n == pytest.approx(f.friction_n + f.drag_n, abs=1e-12)
             inertia_n = n.carriage_mass_kg * 1e-3 * (s.speed_mm_s - prev_v) / sim.dt_s
             assert f.motor_n == pytest.approx(f.applied_n + f.axis_friction_n + inertia_n, abs=1e-9)
             assert f.cutting_n >= -1e-12
             prev_v = s.speed_mm_s
+
+
+# Known answers for the force model. Each expected value is computed from the medium's own
+# config numbers (configs/media/*.yaml over configs/default.yaml), not from NeedleForces' sums.
+# A step's forces are means over its sub-steps, evaluated at depths up to one step's travel
+# (v * dt) behind the step's final depth: so the tolerance on a term proportional to the depth
+# is that term's coefficient times v * dt.
+
+
+def _steady(states, speed_mm_s: float):
+    """The states whose whole step ran at +-speed (the ramps and the turn left out)."""
+    return [
+        s
+        for s, prev in zip(states[1:], states[:-1], strict=True)
+        if abs(abs(s.speed_mm_s) - speed_mm_s) < 1e-9 and abs(s.speed_mm_s - prev.speed_mm_s) < 1e-9
+    ]
+
+
+def test_constant_speed_insertion_forces_by_hand(gelatin_run):
+    cfg, states = gelatin_run  # gelatin: k 0.25 N/mm, puncture 0.8 N, 0.008 N/mm, cutting 0.4 N
+    n, v, dt = cfg.needle, 5.0, cfg.dt_s
+    steady = _steady(states, v)
+    # before puncture: the surface spring alone, k * depth; no friction, no cutting, no damping
+    surface = [s for s in steady if not s.punctured and s.depth_mm > 0.0]
+    assert len(surface) >= 10
+    for s in surface:
+        f = s.forces
+        k_x = n.surface_stiffness_n_mm * s.depth_mm
+        assert f.applied_n == pytest.approx(k_x, abs=n.surface_stiffness_n_mm * v * dt)
+        assert f.stiffness_n == pytest.approx(f.applied_n, abs=1e-12)
+        assert f.friction_n == f.cutting_n == f.damping_n == 0.0
+    # the surface ruptures where k * depth reaches the puncture force: 0.8 / 0.25 = 3.2 mm
+    first = next(i for i, s in enumerate(states) if s.punctured)
+    x_puncture = n.puncture_force_n / n.surface_stiffness_n_mm
+    assert states[first - 1].depth_mm < x_puncture <= states[first].depth_mm + 1e-9
+    # after puncture, at constant speed: applied = friction per mm * inserted length + cutting
+    # (at 20 mm: 0.008 * 20 + 0.4 = 0.56 N); the damping is the shaft friction alone
+    inserting = [s for s in steady if s.punctured and s.speed_mm_s > 0 and s.depth_mm > 4.0]
+    assert len(inserting) > 50 and inserting[-1].depth_mm > 19.0
+    for s in inserting:
+        f = s.forces
+        mu_x = n.friction_n_per_mm * s.depth_mm
+        tol = n.friction_n_per_mm * v * dt
+        assert f.applied_n == pytest.approx(mu_x + n.cutting_force_n, abs=tol)
+        assert f.cutting_n == pytest.approx(n.cutting_force_n, abs=1e-12)
+        assert f.damping_n == pytest.approx(mu_x, abs=tol)
+        assert f.stiffness_n == 0.0
+    assert inserting[-1].forces.applied_n == pytest.approx(
+        n.friction_n_per_mm * 20.0 + n.cutting_force_n, abs=2 * n.friction_n_per_mm * v * dt
+    )
+    # retraction: friction reverses, nothing is cut: applied = -friction per mm * length
+    retracting = [s for s in steady if s.speed_mm_s < 0 and s.depth_mm > 0.5]
+    assert len(retracting) > 50
+    for s in retracting:
+        f = s.forces
+        mu_x = n.friction_n_per_mm * s.depth_mm
+        tol = n.friction_n_per_mm * v * dt
+        assert f.applied_n == pytest.approx(-mu_x, abs=tol)
+        assert f.damping_n == pytest.approx(-mu_x, abs=tol)
+        assert f.cutting_n == 0.0
+
+
+def test_reinsertion_cuts_only_past_the_deepest_point():
+    # agar: 0.012 N/mm, cutting 0.8 N. In to 15 mm, back to 10 mm, in again to 20 mm: between
+    # 10 and 15 mm the channel is already cut (applied = 0.012 * depth), past 15 mm the tip cuts
+    # again (applied = 0.012 * depth + 0.8)
+    sim = _sim("agar")
+    n, v, dt = sim.ncfg, 5.0, sim.dt_s
+    states = []
+    for command, stop in ((v, lambda d: d >= 15.0), (-v, lambda d: d <= 10.0),
+                          (v, lambda d: d >= 20.0)):
+        while not stop(sim.depth_mm):
+            states.append(sim.step(command, "velocity"))
+    tol = n.friction_n_per_mm * v * dt
+    again = [s for s in _steady(states, v) if s.speed_mm_s > 0 and s.time_s > 4.0]
+    recut = [s for s in again if 10.5 < s.depth_mm < 14.7]
+    fresh = [s for s in again if s.depth_mm > 15.5]
+    assert len(recut) >= 15 and len(fresh) >= 15
+    for s in recut:
+        assert s.forces.cutting_n == 0.0
+        assert s.forces.applied_n == pytest.approx(n.friction_n_per_mm * s.depth_mm, abs=tol)
+    for s in fresh:
+        assert s.forces.cutting_n == pytest.approx(n.cutting_force_n, abs=1e-12)
+        assert s.forces.applied_n == pytest.approx(
+            n.friction_n_per_mm * s.depth_mm + n.cutting_force_n, abs=tol
+        )
+
+
+def _insert_and_stop(sim: InsertionSim, depth_mm: float, speed_mm_s: float = 5.0):
+    while sim.depth_mm < depth_mm:
+        sim.step(speed_mm_s, "velocity")
+    for _ in range(5):  # 5 mm/s stops within one 50 ms step at 100 mm/s^2
+        s = sim.step(0.0, "velocity")
+    return s
+
+
+def test_at_rest_nothing_dissipates_and_coulomb_friction_sticks_below_breakaway():
+    sim = _sim("gelatin")
+    n = sim.ncfg
+    s = _insert_and_stop(sim, 10.0)
+    # at rest, held by the servo: no damping, no cutting, nothing at the hub
+    assert s.speed_mm_s == 0.0 and s.punctured
+    f = s.forces
+    assert f.damping_n == f.friction_n == f.cutting_n == f.applied_n == f.motor_n == 0.0
+    depth = s.depth_mm
+    # forward breakaway at the crack front: axis friction + friction per mm * length + cutting
+    # (0.1 + 0.008 * 10 + 0.4 = 0.58 N at 10 mm)
+    forward = n.axis_friction_n + n.friction_n_per_mm * depth + n.cutting_force_n
+    s = sim.step(0.95 * forward, "force")
+    assert s.speed_mm_s == 0.0 and s.depth_mm == depth  # it sticks
+    f = s.forces
+    assert f.motor_n == pytest.approx(0.95 * forward, abs=1e-12)
+    # static balance: the hub and the axis friction share the push (no inertia at rest)
+    assert f.applied_n + f.axis_friction_n == pytest.approx(0.95 * forward, abs=1e-12)
+    assert 0.0 < f.friction_n < n.friction_n_per_mm * depth
+    assert 0.0 < f.cutting_n < n.cutting_force_n
+    s = sim.step(1.05 * forward, "force")
+    assert s.speed_mm_s > 0.0 and s.depth_mm > depth  # it slips, and cuts with the full force
+    assert s.forces.cutting_n == pytest.approx(n.cutting_force_n, abs=1e-12)
+    assert s.forces.friction_n == pytest.approx(
+        n.friction_n_per_mm * depth, abs=n.friction_n_per_mm * (s.depth_mm - depth) + 1e-12
+    )
+    # backward breakaway: no cutting on the way out, axis friction + friction per mm * length
+    # (0.1 + 0.008 * 10 = 0.18 N), well below the forward 0.58 N
+    s = sim.step(0.0, "force")
+    for _ in range(5):
+        s = sim.step(0.0, "velocity")
+    assert s.speed_mm_s == 0.0
+    depth = s.depth_mm
+    backward = n.axis_friction_n + n.friction_n_per_mm * depth
+    s = sim.step(-0.95 * backward, "force")
+    assert s.speed_mm_s == 0.0 and s.depth_mm == depth
+    assert s.forces.cutting_n == 0.0
+    assert s.forces.applied_n + s.forces.axis_friction_n == pytest.approx(
+        -0.95 * backward, abs=1e-12
+    )
+    s = sim.step(-1.05 * backward, "force")
+    assert s.speed_mm_s < 0.0 and s.depth_mm < depth
+    assert s.forces.cutting_n == 0.0
+    assert s.forces.friction_n == pytest.approx(
+        -n.friction_n_per_mm * depth, abs=n.friction_n_per_mm * (depth - s.depth_mm) + 1e-12
+    )
+
+
+def test_fluid_damping_is_the_viscous_drag_and_zero_at_rest():
+    # water: drag = 1e-5 N s/mm^2 * inserted length * speed; no spring, friction or cutting
+    sim = _sim("water")
+    n, v, dt = sim.ncfg, 5.0, sim.dt_s
+    states = []
+    while sim.depth_mm < 20.0:
+        states.append(sim.step(v, "velocity"))
+    while sim.depth_mm > 5.0:
+        states.append(sim.step(-v, "velocity"))
+    steady = [s for s in _steady(states, v) if s.depth_mm > 1.0]
+    assert sum(s.speed_mm_s > 0 for s in steady) > 50 and sum(s.speed_mm_s < 0 for s in steady) > 30
+    for s in steady:
+        f = s.forces
+        c_x_v = n.fluid_drag_n_s_per_mm2 * s.depth_mm * s.speed_mm_s
+        tol = n.fluid_drag_n_s_per_mm2 * v * v * dt
+        assert f.drag_n == pytest.approx(c_x_v, abs=tol)
+        assert f.damping_n == pytest.approx(c_x_v, abs=tol)
+        assert f.applied_n == pytest.approx(c_x_v, abs=tol)
+        assert f.stiffness_n == f.friction_n == f.cutting_n == 0.0
+    for _ in range(5):
+        s = sim.step(0.0, "velocity")
+    assert s.speed_mm_s == 0.0
+    assert s.forces.damping_n == s.forces.drag_n == s.forces.applied_n == 0.0
 
 
 # ----------------------------------------------------------------------------- robot axis
