@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from needle_gym.config import bounded, build_section, config_dir, read_yaml
+from needle_gym.config import CONTROL_MODES, bounded, build_section, config_dir, read_yaml
 from needle_gym.envs.observation import OBS_INDEX as IDX
 from needle_gym.envs.observation import OBS_NAMES
 
@@ -61,8 +61,10 @@ class PDAgent:
     def from_config(
         cls, control_mode: str = "velocity", path: str | os.PathLike[str] | None = None
     ) -> PDAgent:
-        if control_mode not in ("velocity", "force"):
-            raise ValueError(f"control_mode={control_mode!r}: expected 'velocity' or 'force'")
+        if control_mode not in CONTROL_MODES:
+            raise ValueError(
+                f"control_mode={control_mode!r}: expected one of {', '.join(CONTROL_MODES)}"
+            )
         return cls(getattr(load_pd_config(path), control_mode))
 
     def command(self, obs: np.ndarray) -> np.ndarray:

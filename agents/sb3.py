@@ -25,12 +25,13 @@ from needle_gym.config import read_yaml
 from needle_gym.io import atomic_write
 
 ENV_ID = "needle_gym:NeedleInsert-v0"  # "module:id": subprocess workers import the package
+ALGORITHMS = ("ppo", "sac", "td3")  # the SB3 algorithms a training config may name
 
 
 def _algorithms() -> dict[str, type]:
     from stable_baselines3 import PPO, SAC, TD3
 
-    return {"ppo": PPO, "sac": SAC, "td3": TD3}
+    return dict(zip(ALGORITHMS, (PPO, SAC, TD3), strict=True))
 
 
 @dataclass(frozen=True)
@@ -45,8 +46,8 @@ class TrainConfig:
     hyperparams: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if self.algo not in ("ppo", "sac", "td3"):
-            raise ValueError(f"algo={self.algo!r}: expected one of 'ppo', 'sac', 'td3'")
+        if self.algo not in ALGORITHMS:
+            raise ValueError(f"algo={self.algo!r}: expected one of {', '.join(ALGORITHMS)}")
         if not (isinstance(self.total_timesteps, int) and self.total_timesteps >= 1):
             raise ValueError(f"total_timesteps={self.total_timesteps!r}: expected an int >= 1")
         if not (isinstance(self.n_envs, int) and 1 <= self.n_envs <= 64):

@@ -23,7 +23,15 @@ from typing import Any
 
 import yaml
 
-MEDIA = ("water", "water_ethanol", "gelatin", "agar", "gelatin_agar")
+# The choice lists, defined here once; every other module, agent and script refers to these.
+MEDIA = ("water", "water_ethanol", "gelatin", "agar", "gelatin_agar")  # the paper's five media
+MATERIALS = ("elastic", "fluid")  # tissue model: FEM block, or a liquid (drag only)
+PLANES = ("strain", "stress")  # 2D elasticity assumption
+BOUNDARIES = ("fixed_far_and_sides", "fixed_far", "fixed_sides")  # fixed edges of the tissue ROI
+LOCALIZER_MODES = ("fast", "faithful")
+CONTROL_MODES = ("velocity", "force")  # what the action commands along the insertion axis
+OBS_MODES = ("state", "image", "both")
+TASKS = ("reach", "insert_retract")
 
 
 def bounded(
@@ -62,7 +70,7 @@ class GeometryConfig:
 class TissueConfig:
     """Linear-elastic tissue block meshed inside the rotated insertion ROI."""
 
-    material: str = bounded("elastic", choices=("elastic", "fluid"))
+    material: str = bounded("elastic", choices=MATERIALS)
     youngs_modulus_kpa: float = bounded(30.0, 1.0, 500.0)
     poisson_ratio: float = bounded(0.45, 0.0, 0.5, hi_open=True)
     density_kg_m3: float = bounded(1050.0, 500.0, 3000.0)
@@ -73,10 +81,8 @@ class TissueConfig:
     rayleigh_beta_s: float = bounded(0.005, 0.0, 10.0)
     nodes_along: int = bounded(11, 2, 400)
     nodes_across: int = bounded(24, 2, 400)
-    plane: str = bounded("strain", choices=("strain", "stress"))
-    boundary: str = bounded(
-        "fixed_far_and_sides", choices=("fixed_far_and_sides", "fixed_far", "fixed_sides")
-    )
+    plane: str = bounded("strain", choices=PLANES)
+    boundary: str = bounded("fixed_far_and_sides", choices=BOUNDARIES)
     max_force_n: float = bounded(8.0, 0.01, 1000.0, doc="force above which the tissue is damaged")
     integrator_rho_inf: float = bounded(
         0.5, 0.0, 1.0, doc="generalized-alpha spectral radius at dt*omega -> inf (1 = Newmark)"
@@ -168,7 +174,7 @@ class UltrasoundConfig:
 class LocalizerConfig:
     """The paper's two-stage Gabor localizer (owned by needle_gym/localizer.py)."""
 
-    mode: str = bounded("fast", choices=("fast", "faithful"))
+    mode: str = bounded("fast", choices=LOCALIZER_MODES)
     gabor_wavelength_mm: float = bounded(1.0, 0.05, 20.0, doc="period across the needle")
     gabor_sigma_mm: float = bounded(0.5, 0.02, 20.0, doc="Gaussian envelope across the needle")
     gabor_gamma: float = bounded(0.5, 0.05, 1.0, doc="aspect ratio: envelope along = sigma/gamma")
@@ -249,9 +255,9 @@ class TrackerConfig:
 class EnvConfig:
     """The NeedleInsert-v0 task, its spaces, its reward and its per-episode randomization."""
 
-    control_mode: str = bounded("velocity", choices=("velocity", "force"))
-    obs_mode: str = bounded("state", choices=("state", "image", "both"))
-    task: str = bounded("reach", choices=("reach", "insert_retract"))
+    control_mode: str = bounded("velocity", choices=CONTROL_MODES)
+    obs_mode: str = bounded("state", choices=OBS_MODES)
+    task: str = bounded("reach", choices=TASKS)
     time_limit_s: float = bounded(20.0, 0.1, 3600.0)
     tolerance_mm: float = bounded(1.0, 0.01, 50.0)
     dwell_s: float = bounded(0.5, 0.0, 60.0)

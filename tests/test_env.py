@@ -13,10 +13,11 @@ from hypothesis import strategies as st
 
 import needle_gym  # noqa: F401  (registers the environment)
 from agents.pd import PDAgent
+from needle_gym.config import CONTROL_MODES, OBS_MODES
 from needle_gym.envs.needle_insert import NeedleInsertEnv
 from needle_gym.envs.observation import OBS_HIGH, OBS_INDEX, OBS_LOW
 
-MODES = [(c, o) for c in ("velocity", "force") for o in ("state", "image", "both")]
+MODES = [(c, o) for c in CONTROL_MODES for o in OBS_MODES]
 
 
 def strip_timing(info: dict) -> dict:
@@ -138,7 +139,7 @@ def test_nan_action_is_a_clear_error_and_huge_is_clipped():
         min_size=1,
         max_size=30,
     ),
-    control_mode=st.sampled_from(["velocity", "force"]),
+    control_mode=st.sampled_from(CONTROL_MODES),
     medium=st.sampled_from(["water", "gelatin", "agar"]),
     modulus=st.floats(1.0, 500.0),
 )

@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from needle_gym.config import LocalizerConfig
+from needle_gym.config import LOCALIZER_MODES, LocalizerConfig
 from needle_gym.localization.localizer import (
     STEP_NAMES,
     Localizer,
@@ -72,7 +72,7 @@ def tip_for(angle_deg):
 ANGLES = [8.0, 25.0, 40.0, 70.0, 110.0, 140.0, 160.0, 172.0]
 
 
-@pytest.mark.parametrize("mode", ["faithful", "fast"])
+@pytest.mark.parametrize("mode", LOCALIZER_MODES)
 @pytest.mark.parametrize("angle", ANGLES)
 def test_tip_and_angle_with_a_reference(mode, angle):
     rng = np.random.default_rng(int(angle))
@@ -89,7 +89,7 @@ def test_tip_and_angle_with_a_reference(mode, angle):
     assert 0.0 < res.confidence <= 1.0 and res.reason == ""
 
 
-@pytest.mark.parametrize("mode", ["faithful", "fast"])
+@pytest.mark.parametrize("mode", LOCALIZER_MODES)
 @pytest.mark.parametrize("angle", [30.0, 150.0, 172.0])
 def test_angle_estimated_by_the_gabor_bank_when_no_reference(mode, angle):
     rng = np.random.default_rng(100 + int(angle))
@@ -100,7 +100,7 @@ def test_angle_estimated_by_the_gabor_bank_when_no_reference(mode, angle):
     assert np.linalg.norm(res.tip_px - tip) < 5.0  # 0.4 mm
 
 
-@pytest.mark.parametrize("mode", ["faithful", "fast"])
+@pytest.mark.parametrize("mode", LOCALIZER_MODES)
 def test_needle_free_frames_are_not_detected(mode):
     loc = Localizer(CFG, mode=mode)
     for seed in range(4):
@@ -177,7 +177,7 @@ def test_supported_input_types_give_the_same_detection(convert):
     ids=["black", "white", "constant_rgb", "all_nan", "tiny"],
 )
 def test_degenerate_inputs_are_not_detected_with_a_reason(img, words):
-    for mode in ("fast", "faithful"):
+    for mode in LOCALIZER_MODES:
         res = Localizer(CFG, mode=mode).localize(img, 30.0)
         assert not res.detected and words in res.reason
         assert res.tip_px is None and res.angle_deg is None and res.confidence == 0.0
@@ -282,7 +282,7 @@ def test_tip_end_prefers_the_shaft_end_near_stage_1_over_a_fragment_past_it():
     assert loc._best_end(st, prob, end, last=40) == 114
 
 
-@pytest.mark.parametrize("mode", ["faithful", "fast"])
+@pytest.mark.parametrize("mode", LOCALIZER_MODES)
 def test_wall_offset_moves_the_tip_from_the_echo_to_the_axis(mode):
     angle, tip = 30.0, tip_for(30.0)
     img = frame(np.random.default_rng(15), angle, tip)  # the echo line ends at ``tip``

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from needle_gym.config import OutOfPlaneConfig, load_config
+from needle_gym.config import CONTROL_MODES, OutOfPlaneConfig, load_config
 from needle_gym.physics.needle import (
     InsertionSim,
     OutOfPlaneProcess,
@@ -192,7 +192,7 @@ def test_force_mode_respects_the_speed_limit():
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, np.float32("nan")])
-@pytest.mark.parametrize("mode", ["velocity", "force"])
+@pytest.mark.parametrize("mode", CONTROL_MODES)
 def test_non_finite_command_raises(bad, mode):
     sim = _sim("gelatin")
     with pytest.raises(ValueError, match="command"):

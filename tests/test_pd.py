@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
-from agents.pd import IDX, PDAgent, PDGains, load_pd_config
+from agents.pd import IDX, PDAgent, PDConfig, PDGains, load_pd_config
+from needle_gym.config import CONTROL_MODES
 from needle_gym.envs.observation import OBS_NAMES
 
 
@@ -18,6 +21,14 @@ def obs(tip=(10.0, 5.0), target=(20.0, 5.0), v=(0.0, 0.0), angle=0.0, depth=5.0,
     o[IDX["depth_mm"]] = depth
     o[IDX["retracting"]] = retract
     return o
+
+
+def test_one_set_of_gains_per_control_mode():
+    assert tuple(f.name for f in dataclasses.fields(PDConfig)) == CONTROL_MODES
+    for mode in CONTROL_MODES:
+        assert PDAgent.from_config(mode).gains == getattr(load_pd_config(), mode)
+    with pytest.raises(ValueError, match="control_mode='torque'"):
+        PDAgent.from_config("torque")
 
 
 def test_proportional_action_along_the_axis():

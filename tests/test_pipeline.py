@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 import pytest
 
+from needle_gym.config import LOCALIZER_MODES
 from needle_gym.pipeline.executors import (
     EXECUTORS,
     THREAD_EXECUTORS,
@@ -388,7 +389,7 @@ def test_results_equal_compares_arrays_exactly_and_ignores_named_fields():
     assert results_equal(R(None, float("nan"), {}), R(None, float("nan"), {}))
 
 
-@pytest.mark.parametrize("mode", ["fast", "faithful"])
+@pytest.mark.parametrize("mode", LOCALIZER_MODES)
 def test_real_localizer_pipelined_equals_localize(mode):
     from needle_gym.localization.localizer import STEP_NAMES, Localizer
 

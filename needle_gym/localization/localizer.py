@@ -35,7 +35,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from needle_gym.config import LocalizerConfig
+from needle_gym.config import LOCALIZER_MODES, LocalizerConfig
 from needle_gym.localization.ops import (
     gabor_kernel,
     gabor_response,
@@ -70,8 +70,8 @@ class Localizer(LocalizerStages):
                  reference_angle_deg: float | None = None, mode: str | None = None) -> None:
         self.cfg = cfg or LocalizerConfig()
         self.mode = mode or self.cfg.mode
-        if self.mode not in ("fast", "faithful"):
-            raise ValueError(f"mode={self.mode!r}: expected 'fast' or 'faithful'")
+        if self.mode not in LOCALIZER_MODES:
+            raise ValueError(f"mode={self.mode!r}: expected one of {', '.join(LOCALIZER_MODES)}")
         if not (np.isfinite(pixel_mm) and pixel_mm > 0):
             raise ValueError(f"pixel_mm={pixel_mm!r}: expected a positive number")
         self.pixel_mm = float(pixel_mm)

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import pymunk
 
-from needle_gym.config import SimConfig
+from needle_gym.config import CONTROL_MODES, SimConfig
 from needle_gym.geometry import ShaftGeometry, axis_direction
 from needle_gym.physics.forces import (
     Impulse,
@@ -50,7 +50,7 @@ __all__ = [
 ]
 
 PYMUNK_FORCE_PER_N = 1e3  # 1 N = 1 kg*m/s^2 = 1e3 kg*mm/s^2
-MODES = ("velocity", "force")
+MODES = CONTROL_MODES  # the physics package's name for the one list in config
 _SHAFT_SAMPLE_MM = 1.0  # spacing of the points that carry shaft friction to the tissue
 _GROOVE_MARGIN_MM = 1.0  # the pymunk groove extends past the soft limits: never hit
 

@@ -35,7 +35,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
-from needle_gym.config import GeometryConfig, TissueConfig
+from needle_gym.config import BOUNDARIES, PLANES, GeometryConfig, TissueConfig
 from needle_gym.geometry import RotatedRect, tissue_roi
 from needle_gym.physics.mesh import (
     EMBED_PAD_MM,
@@ -64,7 +64,6 @@ __all__ = [
 
 KPA_TO_N_MM2 = 1e-3
 KG_TO_N_S2_MM = 1e-3  # 1 kg = 1e-3 N s^2 / mm
-BOUNDARIES = ("fixed_far_and_sides", "fixed_far", "fixed_sides")
 
 # ----------------------------------------------------------------------------- mesh and matrices
 
@@ -86,7 +85,7 @@ def elasticity_matrix(youngs_n_mm2: float, nu: float, plane: str) -> np.ndarray:
         return c * np.array(
             [[1.0 - nu, nu, 0.0], [nu, 1.0 - nu, 0.0], [0.0, 0.0, (1.0 - 2.0 * nu) / 2]]
         )
-    raise ValueError(f"plane={plane!r}: expected 'stress' or 'strain'")
+    raise ValueError(f"plane={plane!r}: expected one of {', '.join(PLANES)}")
 
 
 def _b_matrices(nodes_mm: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

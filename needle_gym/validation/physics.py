@@ -15,7 +15,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import spsolve
 
-from needle_gym.config import GeometryConfig, TissueConfig
+from needle_gym.config import PLANES, GeometryConfig, TissueConfig
 from needle_gym.geometry import tissue_roi
 from needle_gym.physics.tissue import (
     KPA_TO_N_MM2,
@@ -81,7 +81,7 @@ def patch_test_max_err_mm() -> float:
     grad = np.array([[0.012, -0.004], [0.007, 0.009]])
     exact = (np.array([0.3, -0.2]) + nodes @ grad.T).reshape(-1)
     err = 0.0
-    for plane in ("stress", "strain"):
+    for plane in PLANES:
         d = elasticity_matrix(30.0 * KPA_TO_N_MM2, 0.45, plane)
         k = assemble_stiffness(nodes, tri, d, 10.0)
         u = _solve_constrained(k, np.zeros(k.shape[0]), bdofs, exact[bdofs])
@@ -113,7 +113,7 @@ def uniaxial_rel_errs(
     fixed = np.sort(np.concatenate([2 * np.flatnonzero(i == 0), 2 * np.flatnonzero(j == 0) + 1]))
     force, area, e = traction_n_mm2 * width * thick, width * thick, youngs_kpa * KPA_TO_N_MM2
     err_axial = err_lateral = 0.0
-    for plane in ("stress", "strain"):
+    for plane in PLANES:
         k = assemble_stiffness(nodes, tri, elasticity_matrix(e, nu, plane), thick)
         u = _solve_constrained(k, f, fixed, 0.0).reshape(-1, 2)
         delta = force * length / (e * area) * (1.0 if plane == "stress" else 1.0 - nu**2)
