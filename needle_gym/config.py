@@ -5,8 +5,11 @@ two equal); a medium preset (``configs/media/<name>.yaml``) and keyword override
 
     cfg = load_config(medium="agar", tissue={"youngs_modulus_kpa": 40})
 
-Every field carries its allowed range in its metadata. An unknown key, a wrong type or a value
-out of range raises one ``ValueError`` naming the key, the value and what is allowed.
+Every field carries its allowed range in its metadata. A pair field named ``*_range`` (or
+``*_range_<unit>``) is a ``[low, high]`` interval: two finite numbers, each in the field's range,
+with ``low <= high`` (``dynamic_range_db``, a single level in dB, is not a pair). An unknown key,
+a wrong type or a value out of range raises one ``ValueError`` naming the key, the value and what
+is allowed.
 """
 
 from __future__ import annotations
@@ -364,15 +367,28 @@ def _coerce(key: str, value: Any, tp: Any, meta: Mapping[str, Any]) -> Any:
         args = typing.get_args(tp)
         if not isinstance(value, list | tuple) or len(value) != len(args):
             raise ValueError(f"{key}={value!r}: expected a sequence of {len(args)} numbers")
-        items = tuple(
+        return tuple(
             _coerce_scalar(f"{key}[{i}]", v, a, meta)
             for i, (v, a) in enumerate(zip(value, args, strict=True))
         )
-        if "_range_" in key:
-            if items[0] > items[1]:
-                raise ValueError(f"{key}={value!r}: the low end must not exceed the high end")
-        return items
     return _coerce_scalar(key, value, tp, meta)
+
+
+def _is_range_field(name: str, tp: Any) -> bool:
+    # a [low, high] interval: a tuple field named *_range or *_range_<unit> (duration_range_s);
+    # the type tells dynamic_range_db, a scalar, apart
+    return typing.get_origin(tp) is tuple and (name.endswith("_range") or "_range_" in name)
+
+
+def _check_range(key: str, value: Any) -> None:
+    """The one rule of every ``*_range`` field: two finite numbers with low <= high."""
+    rule = "expected [low, high], two finite numbers with low <= high"
+    pair = isinstance(value, list | tuple) and len(value) == 2
+    numbers = pair and all(
+        isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in value
+    )
+    if not numbers or value[0] > value[1]:
+        raise ValueError(f"{key}={value!r}: {rule}")
 
 
 @functools.cache
@@ -401,6 +417,8 @@ def build_section(cls: type, values: Mapping[str, Any], prefix: str = "") -> Any
             kwargs[name] = build_section(hints[name], value, f"{prefix}{name}.")
         else:
             kwargs[name] = _coerce(f"{prefix}{name}", value, hints[name], f.metadata)
+            if _is_range_field(name, hints[name]):
+                _check_range(f"{prefix}{name}", value)
     return cls(**kwargs)
 
 

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import re
+import typing
 
 import pytest
 
@@ -82,7 +84,7 @@ def test_replace_validates_too():
         ({"needle": {"max_speed_mm_s": "fast"}}, "needle.max_speed_mm_s", "number"),
         ({"needle": {"puncture_force_n": float("nan")}}, "needle.puncture_force_n", "range"),
         ({"geometry": {"entry_mm": [1.0]}}, "geometry.entry_mm", "2 numbers"),
-        ({"out_of_plane": {"duration_range_s": [3.0, 1.0]}}, "duration_range_s", "low end"),
+        ({"out_of_plane": {"duration_range_s": [3.0, 1.0]}}, "duration_range_s", "low <= high"),
         ({"tissue": {"material": True}}, "tissue.material", "one of"),
         ({"dt_s": 0.0}, "dt_s", "out of range"),
     ],
@@ -92,6 +94,51 @@ def test_bad_values_raise_one_clear_error(overrides, key, fragment):
         load_config(**overrides)
     assert key in str(err.value)
     assert fragment in str(err.value)
+
+
+# fields whose name reads like a range but that hold one number (a display's dynamic range)
+SCALARS_NAMED_RANGE = {("ultrasound", "dynamic_range_db")}
+
+
+def _range_fields() -> list[tuple[str, str]]:
+    """Every (section, field) named as a [low, high] pair: *_range or *_range_<unit>."""
+    return [
+        (section, f.name)
+        for section, cls in STAGES.items()
+        for f in dataclasses.fields(cls)
+        if re.search(r"_range(_|$)", f.name) and (section, f.name) not in SCALARS_NAMED_RANGE
+    ]
+
+
+RANGE_FIELDS = _range_fields()
+
+
+def test_range_fields_are_found_by_their_names():
+    named = {("env", "modulus_scale_range"), ("env", "poisson_range"), ("localizer", "alpha_range")}
+    assert named <= set(RANGE_FIELDS)
+    assert ("out_of_plane", "duration_range_s") in RANGE_FIELDS
+    for section, name in SCALARS_NAMED_RANGE:
+        assert typing.get_type_hints(STAGES[section])[name] is float
+
+
+@pytest.mark.parametrize(("section", "name"), RANGE_FIELDS, ids=[n for _, n in RANGE_FIELDS])
+def test_every_range_is_a_pair_of_numbers_with_a_proper_default(section, name):
+    # a new *_range field typed as a scalar would escape the low <= high check: caught here
+    assert typing.get_type_hints(STAGES[section])[name] == tuple[float, float]
+    low, high = getattr(getattr(SimConfig(), section), name)
+    assert low < high
+
+
+@pytest.mark.parametrize(("section", "name"), RANGE_FIELDS, ids=[n for _, n in RANGE_FIELDS])
+def test_reversed_range_raises_naming_the_key_the_value_and_the_rule(section, name):
+    low, high = getattr(getattr(SimConfig(), section), name)
+    same = load_config(**{section: {name: [low, low]}})  # equal ends are a valid range
+    assert getattr(getattr(same, section), name) == (low, low)
+    with pytest.raises(ValueError) as err:
+        load_config(**{section: {name: [high, low]}})
+    message = str(err.value)
+    assert f"{section}.{name}={[high, low]!r}" in message
+    assert "low <= high" in message
 
 
 def test_unknown_section_and_medium_are_rejected():
