@@ -23,6 +23,7 @@ import numpy as np
 from needle_gym.config import CONTROL_MODES, bounded, build_section, config_dir, read_yaml
 from needle_gym.envs.observation import OBS_INDEX as IDX
 from needle_gym.envs.observation import OBS_NAMES
+from needle_gym.geometry import axis_direction
 
 
 @dataclass(frozen=True)
@@ -69,8 +70,7 @@ class PDAgent:
 
     def command(self, obs: np.ndarray) -> np.ndarray:
         """Physical command (mm/s or N) for a batch of state observations (n, len(OBS_NAMES))."""
-        angle = np.deg2rad(obs[:, IDX["angle_deg"]])
-        axis = np.stack([np.cos(angle), np.sin(angle)], axis=1)
+        axis = axis_direction(obs[:, IDX["angle_deg"]])
         tip = obs[:, [IDX["tip_x_mm"], IDX["tip_y_mm"]]]
         target = obs[:, [IDX["target_x_mm"], IDX["target_y_mm"]]]
         velocity = obs[:, [IDX["tip_vx_mm_s"], IDX["tip_vy_mm_s"]]]

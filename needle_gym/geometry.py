@@ -15,10 +15,16 @@ import numpy as np
 from needle_gym.config import GeometryConfig
 
 
-def axis_direction(angle_deg: float) -> np.ndarray:
-    """Unit vector of an insertion angle (degrees from +x toward +y)."""
+def axis_direction(angle_deg: float | np.ndarray) -> np.ndarray:
+    """Unit vector of an insertion angle (degrees from +x toward +y).
+
+    A scalar angle gives a (2,) vector; an array of angles, shape (...), gives (..., 2), in
+    the angles' float dtype.
+    """
     a = np.deg2rad(angle_deg)
-    return np.array([np.cos(a), np.sin(a)])
+    if np.ndim(a) == 0:
+        return np.array([np.cos(a), np.sin(a)])
+    return np.stack([np.cos(a), np.sin(a)], axis=-1)
 
 
 def angle_of(direction: np.ndarray) -> float:

@@ -26,6 +26,16 @@ def test_axis_direction_round_trips_through_angle_of(angle):
     assert angle_of(d) == pytest.approx(angle)
 
 
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_axis_direction_of_an_array_stacks_the_vectors(dtype):
+    angles = np.array([15.0, 30.0, 90.0, 172.0], dtype)
+    batch = axis_direction(angles)
+    assert batch.shape == (4, 2) and batch.dtype == dtype
+    for row, angle in zip(batch, angles, strict=True):
+        np.testing.assert_allclose(row, axis_direction(angle), rtol=0, atol=4 * np.finfo(dtype).eps)
+    assert axis_direction(angles.reshape(2, 2)).shape == (2, 2, 2)
+
+
 def test_deeper_is_positive_y_for_both_sides():
     assert axis_direction(30.0)[1] > 0 and axis_direction(30.0)[0] > 0
     assert axis_direction(150.0)[1] > 0 and axis_direction(150.0)[0] < 0

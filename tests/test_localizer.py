@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from needle_gym.config import LOCALIZER_MODES, LocalizerConfig
+from needle_gym.geometry import axis_direction
 from needle_gym.localization.localizer import (
     STEP_NAMES,
     Localizer,
@@ -53,7 +54,7 @@ def frame(rng, angle_deg, tip, length_px=220.0, contrast=1.0, needle=True, shape
     speck = np.abs(rng.normal(size=shape) + 1j * rng.normal(size=shape)).astype(np.float32)
     img = 80.0 * cv2.GaussianBlur(speck, (0, 0), 1.2)
     if needle:
-        d = np.array([np.cos(np.deg2rad(angle_deg)), np.sin(np.deg2rad(angle_deg))])
+        d = axis_direction(angle_deg)
         yy, xx = np.mgrid[0:h, 0:w].astype(float)
         up = np.array([-d[1], d[0]]) * (1.0 if d[0] < 0 else -1.0)  # normal toward -y
         wall = np.asarray(tip, float) + WALL_PX * up
@@ -204,7 +205,7 @@ def test_gabor_kernel_responds_most_along_its_angle():
     img = np.zeros((101, 101), np.float32)
     for angle in (20.0, 100.0, 172.0):
         img[:] = 0
-        d = np.array([np.cos(np.deg2rad(angle)), np.sin(np.deg2rad(angle))])
+        d = axis_direction(angle)
         p0, p1 = 50 - 40 * d, 50 + 40 * d
         cv2.line(img, tuple(np.round(p0).astype(int)), tuple(np.round(p1).astype(int)), 1.0, 2)
         scores = {a: gabor_response(img, gabor_kernel(LocalizerConfig(), a, PIXEL_MM))[50, 50]
@@ -291,7 +292,7 @@ def test_wall_offset_moves_the_tip_from_the_echo_to_the_axis(mode):
     moved = Localizer(LocalizerConfig(wall_offset_mm=off_mm), mode=mode).localize(img, angle)
     assert base.detected and moved.detected
     shift = (moved.tip_px - base.tip_px) * PIXEL_MM
-    d = np.array([np.cos(np.deg2rad(angle)), np.sin(np.deg2rad(angle))])
+    d = axis_direction(angle)
     away = np.array([-d[1], d[0]])  # the normal pointing deeper (+y), away from the probe
     assert away[1] > 0 and abs(shift @ away - off_mm) < 0.02 and abs(shift @ d) < 0.02
 
@@ -315,7 +316,7 @@ def _run_state(loc, img, ref, prior):
 
 def test_prior_band_follows_an_insertion_frame_by_frame():
     angle, loc = 32.0, Localizer(CFG, mode="fast")
-    d = np.array([np.cos(np.deg2rad(angle)), np.sin(np.deg2rad(angle))])
+    d = axis_direction(angle)
     entry = np.array([60.0, 40.0])
     prior = None
     for k, depth in enumerate((200.0, 230.0, 260.0, 290.0)):  # the needle advances
