@@ -134,7 +134,7 @@ class OutOfPlaneConfig:
 
 @dataclass(frozen=True)
 class UltrasoundConfig:
-    """Probe and B-mode renderer (owned by needle_gym/ultrasound.py; medium appearance too)."""
+    """Probe and B-mode renderer (read by :mod:`needle_gym.imaging`; medium appearance too)."""
 
     # probe (GE 11L-like linear array; the paper's LOGIQ P5)
     center_frequency_mhz: float = bounded(10.0, 1.0, 30.0)
@@ -175,7 +175,7 @@ class UltrasoundConfig:
 
 @dataclass(frozen=True)
 class LocalizerConfig:
-    """The paper's two-stage Gabor localizer (owned by needle_gym/localizer.py)."""
+    """The paper's two-stage Gabor localizer (read by :mod:`needle_gym.localization`)."""
 
     mode: str = bounded("fast", choices=LOCALIZER_MODES)
     gabor_wavelength_mm: float = bounded(1.0, 0.05, 20.0, doc="period across the needle")
@@ -234,7 +234,7 @@ class LocalizerConfig:
 
 @dataclass(frozen=True)
 class TrackerConfig:
-    """Kalman tip tracker (owned by needle_gym/tracking.py)."""
+    """Kalman tip tracker (read by :mod:`needle_gym.localization.tracking`)."""
 
     gate_chi2: float = bounded(13.8, 0.1, 1e6, doc="Mahalanobis^2 gate (2 dof, p=0.999)")
     process_accel_mm_s2: float = bounded(

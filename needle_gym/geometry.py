@@ -1,9 +1,9 @@
 """Frames, units and shapes shared by every stage.
 
-Conventions (see DESIGN.md): image millimetres with x to the right (columns) and y down (rows,
-depth); z is the elevation, out of the image plane (z = 0 is the plane). Angles in degrees from
-+x toward +y. Pixel ``(col, row)`` has its centre at ``(col * pixel_mm, row * pixel_mm)``: pixels
-appear only at the image boundary, through :func:`mm_to_px` and :func:`px_to_mm`.
+Conventions: image millimetres with x to the right (columns) and y down (rows, depth); z is
+the elevation, out of the image plane (z = 0 is the plane). Angles in degrees from +x toward +y.
+Pixel ``(col, row)`` has its centre at ``(col * pixel_mm, row * pixel_mm)``: pixels appear only
+at the image boundary, through :func:`mm_to_px` and :func:`px_to_mm`.
 """
 
 from __future__ import annotations

@@ -465,8 +465,8 @@ class UltrasoundRenderer:
                 ``inside``). Only their positions are read: the others are taken at rest, not
                 checked, and ``scatterers_mm`` may then hold just those M rows, (M, 2) in index
                 order. Without it the moved ones are found by comparing with the rest set
-                (~0.15 ms). Pass the same mask every frame: it keys a cache that costs about
-                a full frame to build.
+                (every frame). Pass the same mask every frame: it keys a cache whose build
+                costs about as much as rendering a frame.
 
         Returns:
             The uint8 (H, W) frame and its :class:`RenderTruth`.

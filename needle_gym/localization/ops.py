@@ -17,7 +17,7 @@ from needle_gym.config import LocalizerConfig
 from needle_gym.geometry import axis_direction
 
 # OpenCV's filter2D switches from direct convolution to a DFT at this many float32 taps; for the
-# stage-1 kernels on a half-size frame the DFT is ~3x slower than the direct path.
+# stage-1 kernels on a half-size frame the DFT is slower than the direct path.
 _DFT_TAPS = 130
 
 # ----------------------------------------------------------------------------- filters
@@ -99,9 +99,9 @@ def gabor_response_direct(image: np.ndarray, kernel: np.ndarray) -> np.ndarray:
     """:func:`gabor_response` computed by direct convolution, whatever the kernel's size.
 
     OpenCV convolves float kernels of ``_DFT_TAPS`` taps or more through a DFT, which for a
-    13x13 kernel on a 320x240 frame costs ~3x the direct sum. Here such a kernel is split into
-    its upper and lower halves (each under the limit), convolved directly and summed: the same
-    response up to float rounding.
+    13x13 kernel on a 320x240 frame costs more than the direct sum. Here such a kernel is split
+    into its upper and lower halves (each under the limit), convolved directly and summed: the
+    same response up to float rounding.
     """
     k = kernel.shape[0]
     if kernel.size < _DFT_TAPS or (k // 2 + 1) * k >= _DFT_TAPS or kernel.shape[1] != k:
@@ -434,7 +434,7 @@ def compose(outer: np.ndarray, inner: np.ndarray) -> np.ndarray:
 def nonzero_points(binary: np.ndarray) -> np.ndarray:
     """(col, row) of the non-zero pixels of a uint8 image, row-major order, as an (n, 2) array.
 
-    The order and values of ``np.nonzero``, ~30x faster (cv2.findNonZero).
+    The order and values of ``np.nonzero``, through the much faster ``cv2.findNonZero``.
     """
     pts = cv2.findNonZero(binary)
     return np.empty((0, 2), np.int32) if pts is None else pts.reshape(-1, 2)

@@ -173,5 +173,5 @@ def coulomb_for(v1: float, rest_n: float, law: Resistance) -> float:
 
 
 def clamp(x: float, lo: float, hi: float) -> float:
-    """Scalar clip (np.clip costs microseconds on Python floats)."""
+    """Scalar clip (np.clip's per-call overhead dwarfs two comparisons on Python floats)."""
     return lo if x < lo else hi if x > hi else x

@@ -1,6 +1,6 @@
 """Analytic checks of the tissue FEM; each builds its own small problem and returns plain floats.
 
-Used by ``tests/test_tissue.py`` (with the tolerances of issue 2) and
+Used by ``tests/test_tissue.py`` (which sets the tolerances) and
 ``scripts/validate_physics.py``. Axis-aligned problems (block, bar) use a geometry with
 insertion angle 0, so the ROI's ``s`` is image ``x`` and ``t`` is image ``y``.
 """

@@ -208,7 +208,7 @@ def ms_per_frame(cfg: SimConfig | None = None, n: int = 200, subset: bool = Fals
     The tissue of an :class:`InsertionSim` stepped at 5 mm/s carries the scatterers (only those
     inside the mesh move), and each frame times ``render(embedding.positions(u), sim.shaft())``,
     the positions included. ``subset`` passes only the inside scatterers with the ``movable``
-    mask, as the env does (needle_gym/episode.py).
+    mask, as the environment's episode does.
     """
     cfg = cfg or load_config()
     cv2.setNumThreads(1)
