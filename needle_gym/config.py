@@ -5,8 +5,11 @@ two equal); a medium preset (``configs/media/<name>.yaml``) and keyword override
 
     cfg = load_config(medium="agar", tissue={"youngs_modulus_kpa": 40})
 
-Every field carries its allowed range in its metadata. An unknown key, a wrong type or a value
-out of range raises one ``ValueError`` naming the key, the value and what is allowed.
+Every field carries its allowed range in its metadata. A pair field named ``*_range`` (or
+``*_range_<unit>``) is a ``[low, high]`` interval: two finite numbers, each in the field's range,
+with ``low <= high`` (``dynamic_range_db``, a single level in dB, is not a pair). An unknown key,
+a wrong type or a value out of range raises one ``ValueError`` naming the key, the value and what
+is allowed.
 """
 
 from __future__ import annotations
@@ -23,7 +26,15 @@ from typing import Any
 
 import yaml
 
-MEDIA = ("water", "water_ethanol", "gelatin", "agar", "gelatin_agar")
+# The choice lists, defined here once; every other module, agent and script refers to these.
+MEDIA = ("water", "water_ethanol", "gelatin", "agar", "gelatin_agar")  # the paper's five media
+MATERIALS = ("elastic", "fluid")  # tissue model: FEM block, or a liquid (drag only)
+PLANES = ("strain", "stress")  # 2D elasticity assumption
+BOUNDARIES = ("fixed_far_and_sides", "fixed_far", "fixed_sides")  # fixed edges of the tissue ROI
+LOCALIZER_MODES = ("fast", "faithful")
+CONTROL_MODES = ("velocity", "force")  # what the action commands along the insertion axis
+OBS_MODES = ("state", "image", "both")
+TASKS = ("reach", "insert_retract")
 
 
 def bounded(
@@ -62,7 +73,7 @@ class GeometryConfig:
 class TissueConfig:
     """Linear-elastic tissue block meshed inside the rotated insertion ROI."""
 
-    material: str = bounded("elastic", choices=("elastic", "fluid"))
+    material: str = bounded("elastic", choices=MATERIALS)
     youngs_modulus_kpa: float = bounded(30.0, 1.0, 500.0)
     poisson_ratio: float = bounded(0.45, 0.0, 0.5, hi_open=True)
     density_kg_m3: float = bounded(1050.0, 500.0, 3000.0)
@@ -73,10 +84,8 @@ class TissueConfig:
     rayleigh_beta_s: float = bounded(0.005, 0.0, 10.0)
     nodes_along: int = bounded(11, 2, 400)
     nodes_across: int = bounded(24, 2, 400)
-    plane: str = bounded("strain", choices=("strain", "stress"))
-    boundary: str = bounded(
-        "fixed_far_and_sides", choices=("fixed_far_and_sides", "fixed_far", "fixed_sides")
-    )
+    plane: str = bounded("strain", choices=PLANES)
+    boundary: str = bounded("fixed_far_and_sides", choices=BOUNDARIES)
     damage_force_n: float = bounded(
         8.0, 0.01, 1000.0, doc="needle force above which the tissue is damaged (the task fails)"
     )
@@ -127,7 +136,7 @@ class OutOfPlaneConfig:
 
 @dataclass(frozen=True)
 class UltrasoundConfig:
-    """Probe and B-mode renderer (owned by needle_gym/ultrasound.py; medium appearance too)."""
+    """Probe and B-mode renderer (read by :mod:`needle_gym.imaging`; medium appearance too)."""
 
     # probe (GE 11L-like linear array; the paper's LOGIQ P5)
     center_frequency_mhz: float = bounded(10.0, 1.0, 30.0)
@@ -168,9 +177,9 @@ class UltrasoundConfig:
 
 @dataclass(frozen=True)
 class LocalizerConfig:
-    """The paper's two-stage Gabor localizer (owned by needle_gym/localizer.py)."""
+    """The paper's two-stage Gabor localizer (read by :mod:`needle_gym.localization`)."""
 
-    mode: str = bounded("fast", choices=("fast", "faithful"))
+    mode: str = bounded("fast", choices=LOCALIZER_MODES)
     gabor_wavelength_mm: float = bounded(1.0, 0.05, 20.0, doc="period across the needle")
     gabor_sigma_mm: float = bounded(0.5, 0.02, 20.0, doc="Gaussian envelope across the needle")
     gabor_gamma: float = bounded(0.5, 0.05, 1.0, doc="aspect ratio: envelope along = sigma/gamma")
@@ -227,7 +236,7 @@ class LocalizerConfig:
 
 @dataclass(frozen=True)
 class TrackerConfig:
-    """Kalman tip tracker (owned by needle_gym/tracking.py)."""
+    """Kalman tip tracker (read by :mod:`needle_gym.localization.tracking`)."""
 
     gate_chi2: float = bounded(13.8, 0.1, 1e6, doc="Mahalanobis^2 gate (2 dof, p=0.999)")
     process_accel_mm_s2: float = bounded(
@@ -251,9 +260,9 @@ class TrackerConfig:
 class EnvConfig:
     """The NeedleInsert-v0 task, its spaces, its reward and its per-episode randomization."""
 
-    control_mode: str = bounded("velocity", choices=("velocity", "force"))
-    obs_mode: str = bounded("state", choices=("state", "image", "both"))
-    task: str = bounded("reach", choices=("reach", "insert_retract"))
+    control_mode: str = bounded("velocity", choices=CONTROL_MODES)
+    obs_mode: str = bounded("state", choices=OBS_MODES)
+    task: str = bounded("reach", choices=TASKS)
     time_limit_s: float = bounded(20.0, 0.1, 3600.0)
     tolerance_mm: float = bounded(1.0, 0.01, 50.0)
     dwell_s: float = bounded(0.5, 0.0, 60.0)
@@ -363,15 +372,28 @@ def _coerce(key: str, value: Any, tp: Any, meta: Mapping[str, Any]) -> Any:
         args = typing.get_args(tp)
         if not isinstance(value, list | tuple) or len(value) != len(args):
             raise ValueError(f"{key}={value!r}: expected a sequence of {len(args)} numbers")
-        items = tuple(
+        return tuple(
             _coerce_scalar(f"{key}[{i}]", v, a, meta)
             for i, (v, a) in enumerate(zip(value, args, strict=True))
         )
-        if "_range_" in key:
-            if items[0] > items[1]:
-                raise ValueError(f"{key}={value!r}: the low end must not exceed the high end")
-        return items
     return _coerce_scalar(key, value, tp, meta)
+
+
+def _is_range_field(name: str, tp: Any) -> bool:
+    # a [low, high] interval: a tuple field named *_range or *_range_<unit> (duration_range_s);
+    # the type tells dynamic_range_db, a scalar, apart
+    return typing.get_origin(tp) is tuple and (name.endswith("_range") or "_range_" in name)
+
+
+def _check_range(key: str, value: Any) -> None:
+    """The one rule of every ``*_range`` field: two finite numbers with low <= high."""
+    rule = "expected [low, high], two finite numbers with low <= high"
+    pair = isinstance(value, list | tuple) and len(value) == 2
+    numbers = pair and all(
+        isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in value
+    )
+    if not numbers or value[0] > value[1]:
+        raise ValueError(f"{key}={value!r}: {rule}")
 
 
 @functools.cache
@@ -400,6 +422,8 @@ def build_section(cls: type, values: Mapping[str, Any], prefix: str = "") -> Any
             kwargs[name] = build_section(hints[name], value, f"{prefix}{name}.")
         else:
             kwargs[name] = _coerce(f"{prefix}{name}", value, hints[name], f.metadata)
+            if _is_range_field(name, hints[name]):
+                _check_range(f"{prefix}{name}", value)
     return cls(**kwargs)
 
 

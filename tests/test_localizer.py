@@ -9,7 +9,8 @@ import cv2
 import numpy as np
 import pytest
 
-from needle_gym.config import LocalizerConfig
+from needle_gym.config import LOCALIZER_MODES, LocalizerConfig
+from needle_gym.geometry import axis_direction
 from needle_gym.localization.localizer import (
     STEP_NAMES,
     Localizer,
@@ -53,7 +54,7 @@ def frame(rng, angle_deg, tip, length_px=220.0, contrast=1.0, needle=True, shape
     speck = np.abs(rng.normal(size=shape) + 1j * rng.normal(size=shape)).astype(np.float32)
     img = 80.0 * cv2.GaussianBlur(speck, (0, 0), 1.2)
     if needle:
-        d = np.array([np.cos(np.deg2rad(angle_deg)), np.sin(np.deg2rad(angle_deg))])
+        d = axis_direction(angle_deg)
         yy, xx = np.mgrid[0:h, 0:w].astype(float)
         up = np.array([-d[1], d[0]]) * (1.0 if d[0] < 0 else -1.0)  # normal toward -y
         wall = np.asarray(tip, float) + WALL_PX * up
@@ -72,7 +73,7 @@ def tip_for(angle_deg):
 ANGLES = [8.0, 25.0, 40.0, 70.0, 110.0, 140.0, 160.0, 172.0]
 
 
-@pytest.mark.parametrize("mode", ["faithful", "fast"])
+@pytest.mark.parametrize("mode", LOCALIZER_MODES)
 @pytest.mark.parametrize("angle", ANGLES)
 def test_tip_and_angle_with_a_reference(mode, angle):
     rng = np.random.default_rng(int(angle))
@@ -89,7 +90,7 @@ def test_tip_and_angle_with_a_reference(mode, angle):
     assert 0.0 < res.confidence <= 1.0 and res.reason == ""
 
 
-@pytest.mark.parametrize("mode", ["faithful", "fast"])
+@pytest.mark.parametrize("mode", LOCALIZER_MODES)
 @pytest.mark.parametrize("angle", [30.0, 150.0, 172.0])
 def test_angle_estimated_by_the_gabor_bank_when_no_reference(mode, angle):
     rng = np.random.default_rng(100 + int(angle))
@@ -100,7 +101,7 @@ def test_angle_estimated_by_the_gabor_bank_when_no_reference(mode, angle):
     assert np.linalg.norm(res.tip_px - tip) < 5.0  # 0.4 mm
 
 
-@pytest.mark.parametrize("mode", ["faithful", "fast"])
+@pytest.mark.parametrize("mode", LOCALIZER_MODES)
 def test_needle_free_frames_are_not_detected(mode):
     loc = Localizer(CFG, mode=mode)
     for seed in range(4):
@@ -177,7 +178,7 @@ def test_supported_input_types_give_the_same_detection(convert):
     ids=["black", "white", "constant_rgb", "all_nan", "tiny"],
 )
 def test_degenerate_inputs_are_not_detected_with_a_reason(img, words):
-    for mode in ("fast", "faithful"):
+    for mode in LOCALIZER_MODES:
         res = Localizer(CFG, mode=mode).localize(img, 30.0)
         assert not res.detected and words in res.reason
         assert res.tip_px is None and res.angle_deg is None and res.confidence == 0.0
@@ -204,7 +205,7 @@ def test_gabor_kernel_responds_most_along_its_angle():
     img = np.zeros((101, 101), np.float32)
     for angle in (20.0, 100.0, 172.0):
         img[:] = 0
-        d = np.array([np.cos(np.deg2rad(angle)), np.sin(np.deg2rad(angle))])
+        d = axis_direction(angle)
         p0, p1 = 50 - 40 * d, 50 + 40 * d
         cv2.line(img, tuple(np.round(p0).astype(int)), tuple(np.round(p1).astype(int)), 1.0, 2)
         scores = {a: gabor_response(img, gabor_kernel(LocalizerConfig(), a, PIXEL_MM))[50, 50]
@@ -282,7 +283,7 @@ def test_tip_end_prefers_the_shaft_end_near_stage_1_over_a_fragment_past_it():
     assert loc._best_end(st, prob, end, last=40) == 114
 
 
-@pytest.mark.parametrize("mode", ["faithful", "fast"])
+@pytest.mark.parametrize("mode", LOCALIZER_MODES)
 def test_wall_offset_moves_the_tip_from_the_echo_to_the_axis(mode):
     angle, tip = 30.0, tip_for(30.0)
     img = frame(np.random.default_rng(15), angle, tip)  # the echo line ends at ``tip``
@@ -291,7 +292,7 @@ def test_wall_offset_moves_the_tip_from_the_echo_to_the_axis(mode):
     moved = Localizer(LocalizerConfig(wall_offset_mm=off_mm), mode=mode).localize(img, angle)
     assert base.detected and moved.detected
     shift = (moved.tip_px - base.tip_px) * PIXEL_MM
-    d = np.array([np.cos(np.deg2rad(angle)), np.sin(np.deg2rad(angle))])
+    d = axis_direction(angle)
     away = np.array([-d[1], d[0]])  # the normal pointing deeper (+y), away from the probe
     assert away[1] > 0 and abs(shift @ away - off_mm) < 0.02 and abs(shift @ d) < 0.02
 
@@ -315,7 +316,7 @@ def _run_state(loc, img, ref, prior):
 
 def test_prior_band_follows_an_insertion_frame_by_frame():
     angle, loc = 32.0, Localizer(CFG, mode="fast")
-    d = np.array([np.cos(np.deg2rad(angle)), np.sin(np.deg2rad(angle))])
+    d = axis_direction(angle)
     entry = np.array([60.0, 40.0])
     prior = None
     for k, depth in enumerate((200.0, 230.0, 260.0, 290.0)):  # the needle advances
