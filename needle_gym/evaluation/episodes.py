@@ -1,0 +1,253 @@
+"""Seeded episodes of an agent in the env, what each leaves behind, and their summary.
+
+    agent = make_agent("pd", "velocity")
+    logs = run_episodes(agent, media=("gelatin", "agar"), episodes=8, seed=0)
+    table = summarize_by_medium(logs)  # one row per medium, plus "overall"
+
+The episode of medium ``m`` numbered ``i`` is seeded with :func:`episode_seed`, so a medium's
+episodes are the same whichever other media run with it.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from tqdm import tqdm
+
+import needle_gym  # noqa: F401  (registers the environment)
+from needle_gym.config import MEDIA
+
+# The figures of a summary, in the report's column order.
+METRICS = (
+    "success_rate",
+    "final_error_mm_median",
+    "final_error_mm_p95",
+    "tracking_rmse_mm",
+    "time_to_target_s_median",
+    "peak_force_n_median",
+    "misaligned_frames",
+    "episodes",
+)
+
+
+@dataclass
+class EpisodeLog:
+    """What one episode leaves for the report: one entry per step in each list.
+
+    Attributes:
+        medium: The medium preset of the episode.
+        success: Whether the episode ended in success.
+        failure: The failure cause, or None.
+        tolerance_mm: The task's tolerance on the tip-to-target distance.
+        time_s: Simulated time after each step.
+        tip_error_mm: True tip to true target distance.
+        kalman_error_mm: Kalman estimate to true tip distance.
+        raw_error_mm: Localizer tip to true tip distance (NaN when not detected).
+        misaligned: Whether the needle was out of the image plane.
+        depth_mm: Insertion depth from the encoder.
+        force_n: Applied force along the axis.
+        frames: Rendered frames (only when recorded).
+    """
+
+    medium: str
+    success: bool
+    failure: str | None
+    tolerance_mm: float
+    time_s: list[float] = field(default_factory=list)
+    tip_error_mm: list[float] = field(default_factory=list)
+    kalman_error_mm: list[float] = field(default_factory=list)
+    raw_error_mm: list[float] = field(default_factory=list)
+    misaligned: list[bool] = field(default_factory=list)
+    depth_mm: list[float] = field(default_factory=list)
+    force_n: list[float] = field(default_factory=list)
+    frames: list[np.ndarray] = field(default_factory=list)
+
+    @property
+    def time_to_target_s(self) -> float:
+        """First time the tip came within the task's tolerance of the target (NaN if never)."""
+        pairs = zip(self.time_s, self.tip_error_mm, strict=True)
+        hits = [t for t, e in pairs if e <= self.tolerance_mm]
+        return hits[0] if hits else float("nan")
+
+
+def make_agent(name: str, control_mode: str) -> Any:
+    """An agent with the stable-baselines3 ``predict`` interface, by name.
+
+    Args:
+        name: ``pd`` (the PD baseline) or ``sb3:PATH.zip`` (a policy saved by ``needle-gym
+            train``).
+        control_mode: ``velocity`` or ``force``; a saved policy must have been trained with it.
+
+    Returns:
+        The agent.
+
+    Raises:
+        ValueError: For an unknown name, or a policy trained with another control mode.
+    """
+    if name == "pd":
+        from agents.pd import PDAgent
+
+        return PDAgent.from_config(control_mode)
+    if name.startswith("sb3:"):
+        from agents.sb3 import load
+
+        model, meta = load(name[4:])
+        trained_mode = meta["env"].get("control_mode", "velocity")
+        if trained_mode != control_mode:
+            raise ValueError(f"{name} was trained with control_mode={trained_mode!r}")
+        return model
+    raise ValueError(f"--agent {name!r}: expected 'pd' or 'sb3:PATH.zip'")
+
+
+def run_episode(env: gym.Env, agent: Any, seed: int, record: bool = False) -> EpisodeLog:
+    """Run one deterministic episode of ``agent`` in ``env`` from ``reset(seed=seed)``.
+
+    Args:
+        env: A NeedleInsert-v0 env (with ``render_mode="rgb_array"`` if ``record``).
+        agent: Anything with ``predict(obs, deterministic=True) -> (action, state)``.
+        seed: The reset seed.
+        record: Keep every step's rendered frame in the log.
+
+    Returns:
+        The episode's log.
+    """
+    obs, info = env.reset(seed=seed)
+    tolerance = env.unwrapped.base_config.env.tolerance_mm
+    log = EpisodeLog(info["params"]["medium"], False, None, tolerance)
+    done = False
+    while not done:
+        action, _ = agent.predict(obs, deterministic=True)
+        obs, _reward, terminated, truncated, info = env.step(action)
+        done = terminated or truncated
+        loc = info["localizer"]
+        log.time_s.append(info["time_s"])
+        log.tip_error_mm.append(info["tip_error_mm"])
+        log.kalman_error_mm.append(info["kalman_error_mm"])
+        raw = np.nan
+        if loc["detected"]:
+            raw = float(np.linalg.norm(loc["tip_mm"] - info["true_tip_mm"]))
+        log.raw_error_mm.append(raw)
+        log.misaligned.append(info["misaligned"])
+        log.depth_mm.append(info["depth_mm"])
+        log.force_n.append(info["forces_n"].get("applied_n", 0.0))
+        if record:
+            log.frames.append(env.render())
+    log.success, log.failure = bool(info["is_success"]), info["failure"]
+    return log
+
+
+def episode_seed(seed: int, medium: str, index: int) -> int:
+    """The reset seed of episode ``index`` of ``medium`` in a benchmark seeded with ``seed``."""
+    return seed + 1000 * MEDIA.index(medium) + index
+
+
+def run_episodes(
+    agent: Any,
+    media: Sequence[str] = MEDIA,
+    episodes: int = 8,
+    *,
+    seed: int = 0,
+    control_mode: str = "velocity",
+    record_first: bool = False,
+    progress: bool = True,
+) -> dict[str, list[EpisodeLog]]:
+    """Run ``episodes`` seeded episodes of ``agent`` in each medium.
+
+    Args:
+        agent: Anything with ``predict(obs, deterministic=True)`` (see :func:`make_agent`).
+        media: The medium presets, in order.
+        episodes: Episodes per medium.
+        seed: The benchmark's seed (see :func:`episode_seed`).
+        control_mode: The env's control mode.
+        record_first: Keep the frames of the first episode of the first medium.
+        progress: Show a progress bar on stderr.
+
+    Returns:
+        The logs per medium, in the order of ``media``.
+    """
+    logs_by_medium: dict[str, list[EpisodeLog]] = {}
+    bar = tqdm(total=len(media) * episodes, desc="episodes", file=sys.stderr, disable=not progress)
+    for medium in media:
+        env = gym.make("NeedleInsert-v0", medium=medium, control_mode=control_mode,
+                       render_mode="rgb_array")  # fmt: skip
+        logs = []
+        for i in range(episodes):
+            record = record_first and medium == media[0] and i == 0
+            logs.append(run_episode(env, agent, episode_seed(seed, medium, i), record))
+            bar.update()
+        env.close()
+        logs_by_medium[medium] = logs
+    bar.close()
+    return logs_by_medium
+
+
+def summarize(logs: Sequence[EpisodeLog]) -> dict[str, float]:
+    """The report's figures (:data:`METRICS`) over a set of episodes.
+
+    ``tracking_rmse_mm`` pools the in-plane steps of all episodes; ``time_to_target_s_median``
+    is over the episodes that reached the target (None if none did).
+    """
+    final = np.array([lg.tip_error_mm[-1] for lg in logs])
+    inplane = np.concatenate(
+        [np.asarray(lg.kalman_error_mm)[~np.asarray(lg.misaligned, dtype=bool)] for lg in logs]
+    )
+    ttt = np.array([lg.time_to_target_s for lg in logs])
+    return {
+        "success_rate": float(np.mean([lg.success for lg in logs])),
+        "final_error_mm_median": float(np.median(final)),
+        "final_error_mm_p95": float(np.percentile(final, 95)),
+        "tracking_rmse_mm": float(np.sqrt(np.mean(inplane**2))) if inplane.size else float("nan"),
+        "time_to_target_s_median": float(np.nanmedian(ttt)) if np.isfinite(ttt).any() else None,
+        "peak_force_n_median": float(np.median([max(np.abs(lg.force_n)) for lg in logs])),
+        "misaligned_frames": int(sum(sum(lg.misaligned) for lg in logs)),
+        "episodes": len(logs),
+    }
+
+
+def summarize_by_medium(
+    logs_by_medium: Mapping[str, Sequence[EpisodeLog]],
+) -> dict[str, dict[str, float]]:
+    """:func:`summarize` per medium, then over all episodes under the key ``"overall"``."""
+    table = {m: summarize(logs) for m, logs in logs_by_medium.items()}
+    table["overall"] = summarize([lg for logs in logs_by_medium.values() for lg in logs])
+    return table
+
+
+def benchmark_report(
+    table: Mapping[str, Mapping[str, Any]],
+    *,
+    agent: str,
+    control_mode: str,
+    episodes: int,
+    seed: int,
+) -> str:
+    """The benchmark's report.md: a Markdown table of :data:`METRICS`, one row per medium.
+
+    Args:
+        table: A summary per row name (as :func:`summarize_by_medium` returns).
+        agent: The agent's name, for the title.
+        control_mode: The env's control mode, for the title.
+        episodes: Episodes per medium.
+        seed: The benchmark's seed.
+
+    Returns:
+        The Markdown text.
+    """
+
+    def cell(v: Any) -> str:
+        return f"{v:.3g}" if isinstance(v, float) else str(v)
+
+    header = "| medium | " + " | ".join(METRICS) + " |"
+    sep = "|" + "---|" * (len(METRICS) + 1)
+    lines = [f"# Benchmark: agent `{agent}`, {control_mode} control", "",
+             f"{episodes} seeded episodes per medium (seed {seed}).", "", header, sep]  # fmt: skip
+    lines += ["| " + " | ".join(cell(c) for c in [m, *[table[m][k] for k in METRICS]]) + " |"
+              for m in table]  # fmt: skip
+    lines += ["", "Plots: tip_error_vs_time.png, force_vs_depth.png, success_by_medium.png; "
+              "one episode: episode.gif."]  # fmt: skip
+    return "\n".join(lines) + "\n"
