@@ -1,0 +1,137 @@
+"""The ``needle-gym`` command line: its subcommands, its exit codes, one run end to end."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from needle_gym.cli import COMMANDS, run_command
+
+ROOT = Path(__file__).resolve().parent.parent
+MINE = ("benchmark", "tracking-study", "simulate", "train")  # the evaluation subcommands
+
+
+def needle_gym(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "needle_gym", *args], capture_output=True,
+                          text=True, cwd=cwd, timeout=300, check=False)  # fmt: skip
+
+
+def last_json(text: str) -> dict:
+    return json.loads(text.strip().splitlines()[-1])
+
+
+def test_help_lists_every_subcommand():
+    proc = needle_gym("--help")
+    assert proc.returncode == 0
+    listed = [line.split()[0] for line in proc.stdout.split("commands:")[1].strip().splitlines()]
+    assert listed == list(COMMANDS)
+
+
+def test_an_unknown_command_exits_2_with_the_usage():
+    proc = needle_gym("bogus")
+    assert proc.returncode == 2
+    assert "unknown command 'bogus'" in proc.stderr and "benchmark" in proc.stderr
+    assert needle_gym().returncode == 2  # no command at all
+    with pytest.raises(ValueError, match="unknown command"):
+        run_command("bogus")
+
+
+@pytest.mark.parametrize("name", MINE)
+def test_subcommand_help_names_the_program_and_shows_defaults(name, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        run_command(name, ["--help"])
+    assert exit_.value.code == 0
+    out = capsys.readouterr().out
+    assert out.startswith(f"usage: needle-gym {name} ")
+    assert "(default: runs)" in out  # every one writes a run folder under --out
+
+
+def test_benchmark_help_shows_its_defaults(capsys):
+    with pytest.raises(SystemExit):
+        run_command("benchmark", ["--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    assert "episodes per medium (default: 8)" in out
+    assert "steps per env per round (default: 400)" in out
+
+
+@pytest.mark.parametrize(("name", "args", "message"), [
+    ("benchmark", ["--episodes", "0"], "--episodes must be at least 1"),
+    ("tracking-study", ["--runs", "0"], "--runs must be at least 1"),
+    ("train", ["--config", "/no/such/train.yaml"], "not found"),
+])  # fmt: skip
+def test_bad_arguments_exit_2_and_say_why(name, args, message, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        run_command(name, [*args, "--out", str(tmp_path)])
+    assert exit_.value.code == 2
+    assert message in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())
+
+
+def test_simulate_writes_plots_and_trajectory_end_to_end(tmp_path):
+    proc = needle_gym("simulate", "--out", str(tmp_path), "--speed", "8", "--json")
+    assert proc.returncode == 0, proc.stderr
+    summary = last_json(proc.stdout)
+    run_dir = Path(summary["run_dir"])
+    assert run_dir.parent == tmp_path
+    for name in ("mesh_snapshots.png", "forces.png", "trajectory.csv"):
+        assert (run_dir / name).stat().st_size > 0
+        assert f"wrote {run_dir / name}" in proc.stdout
+    rows = list(csv.DictReader((run_dir / "trajectory.csv").open()))
+    assert len(rows) == summary["steps"]
+    depths = [float(r["depth_mm"]) for r in rows]
+    # to the target (25 mm along the default axis) and back out
+    assert max(depths) > 24.0 and depths[-1] < 1.0
+    assert summary["max_depth_mm"] == max(depths)
+    assert {r["phase"] for r in rows} == {"insert", "retract"}
+    assert not list(run_dir.glob(".*tmp*"))  # no temp files left behind
+
+
+def test_simulate_rejects_a_bad_speed(tmp_path):
+    proc = needle_gym("simulate", "--out", str(tmp_path), "--speed", "-3")
+    assert proc.returncode == 2
+    assert "--speed must be in (0, " in proc.stderr
+    assert not any(tmp_path.iterdir())
+
+
+def test_benchmark_writes_its_report_and_one_json_line(tmp_path, capsys):
+    assert run_command("benchmark", ["--episodes", "1", "--media", "water", "--out",
+                                     str(tmp_path), "--json"]) == 0  # fmt: skip
+    result = last_json(capsys.readouterr().out)
+    assert set(result["by_medium"]) == {"water"}
+    assert result["overall"] == result["by_medium"]["water"]  # one medium: the same figures
+    assert result["overall"]["episodes"] == 1
+    run = Path(result["run_dir"])
+    for name in ("report.md", "tip_error_vs_time.png", "force_vs_depth.png",
+                 "success_by_medium.png", "episode.gif"):  # fmt: skip
+        assert (run / name).stat().st_size > 0, name
+    report = (run / "report.md").read_text()
+    assert "| water |" in report and "| overall |" in report
+
+
+def test_tracking_study_tunes_and_writes_its_outputs(tmp_path, capsys):
+    assert run_command("tracking-study", ["--runs", "1", "--out", str(tmp_path), "--json"]) == 0
+    summary = last_json(capsys.readouterr().out)
+    run_dir = Path(summary["run_dir"])
+    assert (run_dir / "tracking_grid.png").stat().st_size > 0
+    tuned = yaml.safe_load((run_dir / "tracker_tuned.yaml").read_text())
+    assert tuned == {"tracker": {"process_accel_mm_s2": summary["best_process_accel_mm_s2"],
+                                 "measurement_std_mm": summary["best_measurement_std_mm"]}}
+    study = json.loads((run_dir / "study.json").read_text())
+    assert study == {k: v for k, v in summary.items() if k != "run_dir"}
+    assert summary["frames"] > 50 and summary["runs"] == 1
+
+
+@pytest.mark.parametrize("script", ["benchmark.py", "tracking_study.py",
+                                    "simulate_insertion.py", "train.py"])  # fmt: skip
+def test_scripts_are_wrappers_over_the_subcommands(script, tmp_path):
+    """``make run`` calls scripts/benchmark.py: run from any folder, it finds the checkout."""
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / script), "--help"],
+                          capture_output=True, text=True, cwd=tmp_path, timeout=60)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith("usage: needle-gym ")
