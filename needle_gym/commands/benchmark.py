@@ -14,16 +14,10 @@ import argparse
 from typing import Any
 
 from needle_gym.config import MEDIA
-from needle_gym.evaluation import (
-    METRICS,
-    SPEED_FIGURES,
-    benchmark_report,
-    make_agent,
-    measure_speed,
-    run_episodes,
-    summarize_by_medium,
-)
 from needle_gym.io import atomic_write, format_table, json_line, new_run_dir
+
+# The library (the env, OpenCV, filterpy, matplotlib) is imported once the arguments parse, so
+# that --help and argument errors are quick.
 
 
 def parser(prog: str | None = None) -> argparse.ArgumentParser:
@@ -47,7 +41,14 @@ def parser(prog: str | None = None) -> argparse.ArgumentParser:
 
 def benchmark(args: argparse.Namespace) -> dict[str, Any]:
     """Run the episodes, write the run folder, print the table; returns the JSON result."""
-    from needle_gym.evaluation import plots
+    from needle_gym.evaluation import (
+        METRICS,
+        benchmark_report,
+        make_agent,
+        plots,
+        run_episodes,
+        summarize_by_medium,
+    )
 
     agent = make_agent(args.agent, args.control_mode)
     logs_by_medium = run_episodes(agent, args.media, args.episodes, seed=args.seed,
@@ -73,6 +74,8 @@ def benchmark(args: argparse.Namespace) -> dict[str, Any]:
 
 def speed(args: argparse.Namespace) -> dict[str, Any]:
     """Measure the env's speed and print it; returns the JSON result."""
+    from needle_gym.evaluation.speed import SPEED_FIGURES, measure_speed
+
     result = measure_speed(control_mode=args.control_mode, seed=args.seed,
                            steps=args.speed_steps, rounds=args.speed_rounds)  # fmt: skip
     rows = [(k, result[k]) for k in SPEED_FIGURES]

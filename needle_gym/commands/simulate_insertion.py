@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 
 from needle_gym.config import MEDIA, load_config
-from needle_gym.evaluation import simulate, trajectory_summary
 from needle_gym.io import json_line, new_run_dir, write_csv
 
 
@@ -30,10 +29,11 @@ def parser(prog: str | None = None) -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     """Run ``needle-gym simulate`` with ``argv``; returns the exit code."""
-    from needle_gym.evaluation.plots import plot_insertion_forces, plot_mesh_snapshots
-
     p = parser(prog)
     args = p.parse_args(argv)
+    from needle_gym.evaluation.insertion import simulate, trajectory_summary
+    from needle_gym.evaluation.plots import plot_insertion_forces, plot_mesh_snapshots
+
     cfg = load_config(medium=args.medium)
     try:
         run = simulate(cfg, args.speed, args.seed)

@@ -15,7 +15,6 @@ import json
 import yaml
 
 from needle_gym.config import MEDIA
-from needle_gym.evaluation import tracking_study, tuned_tracker
 from needle_gym.io import atomic_write, format_table, json_line, new_run_dir
 
 
@@ -33,12 +32,13 @@ def parser(prog: str | None = None) -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     """Run ``needle-gym tracking-study`` with ``argv``; returns the exit code."""
-    from needle_gym.evaluation.plots import plot_tracking_grid
-
     p = parser(prog)
     args = p.parse_args(argv)
     if args.runs < 1:
         p.error("--runs must be at least 1")
+    from needle_gym.evaluation.plots import plot_tracking_grid
+    from needle_gym.evaluation.tracking import tracking_study, tuned_tracker
+
     result = tracking_study(args.medium, args.runs, args.seed)
     out = new_run_dir(args.out)
     plot_tracking_grid(result, out / "tracking_grid.png")

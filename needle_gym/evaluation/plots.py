@@ -8,14 +8,16 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from matplotlib.figure import Figure
 
-from needle_gym.config import SimConfig
-from needle_gym.evaluation.episodes import EpisodeLog
 from needle_gym.io import atomic_savefig, atomic_write
+
+if TYPE_CHECKING:
+    from needle_gym.config import SimConfig
+    from needle_gym.evaluation.episodes import EpisodeLog
 
 PathLike = str | os.PathLike[str]
 
