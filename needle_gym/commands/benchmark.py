@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from needle_gym.commands.options import add_output_options, new_parser
 from needle_gym.config import MEDIA
 from needle_gym.io import atomic_write, format_table, json_line, new_run_dir
 
@@ -20,22 +21,20 @@ from needle_gym.io import atomic_write, format_table, json_line, new_run_dir
 # that --help and argument errors are quick.
 
 
-def parser(prog: str | None = None) -> argparse.ArgumentParser:
+def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     """The command line of ``needle-gym benchmark``."""
-    p = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)  # fmt: skip
+    p = new_parser(prog, __doc__.splitlines()[0])
     p.add_argument("--agent", default="pd", help="pd, or sb3:PATH.zip from needle-gym train")
     p.add_argument("--control-mode", choices=("velocity", "force"), default="velocity",
                    help="what the action commands")  # fmt: skip
     p.add_argument("--episodes", type=int, default=8, help="episodes per medium")
     p.add_argument("--media", nargs="+", choices=MEDIA, default=list(MEDIA), help="media to run")
     p.add_argument("--seed", type=int, default=0, help="seed of the first episode")
-    p.add_argument("--out", default="runs", help="parent folder of the run folder")
     p.add_argument("--no-gif", action="store_true", help="do not record episode.gif")
     p.add_argument("--speed", action="store_true", help="measure steps per second instead")
     p.add_argument("--speed-steps", type=int, default=400, help="steps per env per round")
     p.add_argument("--speed-rounds", type=int, default=3, help="single/vector rounds (--speed)")
-    p.add_argument("--json", action="store_true", help="print one JSON object last")
+    add_output_options(p)
     return p
 
 
@@ -86,7 +85,7 @@ def speed(args: argparse.Namespace) -> dict[str, Any]:
 
 def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     """Run ``needle-gym benchmark`` with ``argv``; returns the exit code."""
-    p = parser(prog)
+    p = build_parser(prog)
     args = p.parse_args(argv)
     for name in ("episodes", "speed_steps", "speed_rounds"):
         if getattr(args, name) < 1:

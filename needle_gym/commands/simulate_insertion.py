@@ -10,26 +10,25 @@ from __future__ import annotations
 
 import argparse
 
+from needle_gym.commands.options import add_output_options, new_parser
 from needle_gym.config import MEDIA, load_config
 from needle_gym.io import json_line, new_run_dir, write_csv
 
 
-def parser(prog: str | None = None) -> argparse.ArgumentParser:
+def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     """The command line of ``needle-gym simulate``."""
-    p = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)  # fmt: skip
+    p = new_parser(prog, __doc__.splitlines()[0])
     p.add_argument("--medium", choices=MEDIA, default=None,
                    help="the medium preset (none: the config's own)")  # fmt: skip
     p.add_argument("--speed", type=float, default=5.0, help="insertion speed, mm/s")
     p.add_argument("--seed", type=int, default=0, help="seed of the simulation")
-    p.add_argument("--out", default="runs", help="parent folder of the run folder")
-    p.add_argument("--json", action="store_true", help="print one JSON object last")
+    add_output_options(p)
     return p
 
 
 def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     """Run ``needle-gym simulate`` with ``argv``; returns the exit code."""
-    p = parser(prog)
+    p = build_parser(prog)
     args = p.parse_args(argv)
     from needle_gym.evaluation.insertion import simulate, trajectory_summary
     from needle_gym.evaluation.plots import plot_insertion_forces, plot_mesh_snapshots

@@ -14,25 +14,24 @@ import json
 
 import yaml
 
+from needle_gym.commands.options import add_output_options, new_parser
 from needle_gym.config import MEDIA
 from needle_gym.io import atomic_write, format_table, json_line, new_run_dir
 
 
-def parser(prog: str | None = None) -> argparse.ArgumentParser:
+def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     """The command line of ``needle-gym tracking-study``."""
-    p = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)  # fmt: skip
+    p = new_parser(prog, __doc__.splitlines()[0])
     p.add_argument("--runs", type=int, default=50, help="recorded insert-retract episodes")
     p.add_argument("--medium", choices=MEDIA, default="gelatin", help="the medium preset")
     p.add_argument("--seed", type=int, default=0, help="seed of the first run")
-    p.add_argument("--out", default="runs", help="parent folder of the run folder")
-    p.add_argument("--json", action="store_true", help="print one JSON object last")
+    add_output_options(p)
     return p
 
 
 def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     """Run ``needle-gym tracking-study`` with ``argv``; returns the exit code."""
-    p = parser(prog)
+    p = build_parser(prog)
     args = p.parse_args(argv)
     if args.runs < 1:
         p.error("--runs must be at least 1")

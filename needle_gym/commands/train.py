@@ -10,26 +10,25 @@ from __future__ import annotations
 
 import argparse
 
+from needle_gym.commands.options import add_output_options, new_parser
 from needle_gym.io import json_line, new_run_dir
 
 
-def parser(prog: str | None = None) -> argparse.ArgumentParser:
+def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     """The command line of ``needle-gym train``."""
-    p = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)  # fmt: skip
+    p = new_parser(prog, __doc__.splitlines()[0])
     p.add_argument("--config", required=True, help="a configs/train/*.yaml file")
     p.add_argument("--timesteps", type=int, default=None,
                    help="override the config's total_timesteps")  # fmt: skip
     p.add_argument("--seed", type=int, default=None, help="override the config's seed")
     p.add_argument("--eval-episodes", type=int, default=5, help="evaluation episodes")
-    p.add_argument("--out", default="runs", help="parent folder of the run folder")
-    p.add_argument("--json", action="store_true", help="print one JSON object last")
+    add_output_options(p)
     return p
 
 
 def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     """Run ``needle-gym train`` with ``argv``; returns the exit code."""
-    p = parser(prog)
+    p = build_parser(prog)
     args = p.parse_args(argv)
     from agents.sb3 import evaluate, load, load_train_config, train
 
