@@ -105,7 +105,7 @@ def measure_mode(mode: str, frames: list[np.ndarray], bins_k: int, repeats: int,
 
     loc = Localizer(cfg.localizer, pixel_mm=cfg.geometry.pixel_mm,
                     reference_angle_deg=cfg.geometry.insertion_angle_deg, mode=mode)
-    timings = time_steps(loc, frames, warmup_n=2)
+    timings = time_steps(loc, frames, n_warmup=2)
     bins = pack_bins([t.mean_ms for t in timings], bins_k)
     reference = [loc.localize(f) for f in frames]
     seq_ms, frame_ms, runs = [], [], {k: [] for k in EXECUTORS}
@@ -136,7 +136,7 @@ def measure_mode(mode: str, frames: list[np.ndarray], bins_k: int, repeats: int,
     # measure the queue that max_in_flight allows.
     with make_executor(loc, bins, kind=best, drop_stale=True, cv2_threads=1) as ex:
         paced = replay(ex, frames, fps=PACED_FRACTION * 1e3 / bp)
-        paced_dropped = ex.dropped_n
+        paced_dropped = ex.n_dropped
     identical &= all(results_equal(o.result, reference[o.index], ignore=("step_ms",))
                      for o in paced)
     paced_ms = [o.latency_s * 1e3 for o in paced]

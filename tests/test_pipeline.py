@@ -161,9 +161,9 @@ def test_time_steps_reports_every_step_and_sees_a_slow_one():
             return [*super().steps(), ("nap", lambda s: time.sleep(0.004))]
 
     loc = Slow()
-    timings = time_steps(loc, make_frames(6), warmup_n=1)
+    timings = time_steps(loc, make_frames(6), n_warmup=1)
     assert [t.name for t in timings] == [n for n, _ in loc.steps()]
-    assert all(t.samples_n == 6 and t.std_ms >= 0 for t in timings)
+    assert all(t.n_samples == 6 and t.std_ms >= 0 for t in timings)
     assert timings[-1].mean_ms >= 4.0  # sleep never returns early
     with pytest.raises(ValueError, match="frame"):
         time_steps(loc, [])
@@ -273,7 +273,7 @@ def test_break_or_failing_source_inside_with_block_leaves_executor_reusable():
         with pytest.raises(OSError, match="unplugged"):
             list(ex.map(source()))
         assert list(ex.map(frames[:6])) == run_sequential(loc, frames[:6])
-        assert ex.outstanding_n == 0
+        assert ex.n_outstanding == 0
 
 
 def test_backpressure_bounds_frames_in_flight():
@@ -282,7 +282,7 @@ def test_backpressure_bounds_frames_in_flight():
 
     class Counting(FakeLocalizer):
         def start(self, image, gain=1.0):
-            seen.append(box["ex"].outstanding_n)
+            seen.append(box["ex"].n_outstanding)
             return super().start(image, gain)
 
     loc, frames = Counting(sleep_s=0.001), make_frames(40)
@@ -293,13 +293,13 @@ def test_backpressure_bounds_frames_in_flight():
             ex.submit(f, timeout_s=TIMEOUT_S)
         with pytest.raises(TimeoutError, match="backpressure"):  # nobody is consuming
             ex.submit(frames[4], timeout_s=0.2)
-        assert ex.outstanding_n == 4
+        assert ex.n_outstanding == 4
         outs = []
         consumer = threading.Thread(target=lambda: outs.extend(ex.get() for _ in range(39)))
         consumer.start()
         for f in frames[5:]:  # a producer faster than the pipeline is held back
             ex.submit(f, timeout_s=TIMEOUT_S)
-            seen.append(ex.outstanding_n)
+            seen.append(ex.n_outstanding)
         consumer.join(TIMEOUT_S)
     assert not consumer.is_alive()
     assert len(seen) == 39 + 35 and max(seen) <= 4
@@ -317,7 +317,7 @@ def test_real_time_mode_drops_stale_frames(kind):
             ex.submit(f, timeout_s=0.5)
         ex.end_input()
         outs = list(ex.results())
-        dropped = ex.dropped_n
+        dropped = ex.n_dropped
     idx = [o.index for o in outs]
     assert idx == sorted(set(idx)) and idx[-1] == 59  # in order, and the newest frame is kept
     assert dropped > 0 and dropped + len(outs) == 60
@@ -361,12 +361,12 @@ def test_replay_paces_a_live_source_and_measures_latency():
     ex = BinPackedExecutor(loc, bins, drop_stale=True, result_timeout_s=TIMEOUT_S)
     with ex:
         outs = replay(ex, frames, fps=2000.0)  # far faster than 10 ms of sleeps per frame
-    assert outs[-1].index == 29 and len(outs) + ex.dropped_n == 30
+    assert outs[-1].index == 29 and len(outs) + ex.n_dropped == 30
     assert all(o.result == expected[o.index] and o.latency_s > 0 for o in outs)
     slow = BinPackedExecutor(loc, bins, drop_stale=True, result_timeout_s=TIMEOUT_S)
     with slow:
         outs = replay(slow, frames[:5], fps=20.0)  # slower than the pipeline: nothing dropped
-    assert [o.index for o in outs] == list(range(5)) and slow.dropped_n == 0
+    assert [o.index for o in outs] == list(range(5)) and slow.n_dropped == 0
     with pytest.raises(ValueError, match="fps"):
         replay(slow, frames, fps=0.0)
 
@@ -417,7 +417,7 @@ def test_real_localizer_pipelined_equals_localize(mode):
 def test_processes_equal_sequential_in_order_and_leave_no_child():
     loc, frames = FakeLocalizer(), make_frames(30)
     expected = run_sequential(loc, frames, start_kwargs={"gain": 0.5})
-    with ProcessExecutor(loc, workers_n=2, result_timeout_s=TIMEOUT_S) as ex:
+    with ProcessExecutor(loc, n_workers=2, result_timeout_s=TIMEOUT_S) as ex:
         assert len(ex.processes) == 2 and all(p.is_alive() for p in ex.processes)
         outs = list(ex.process(frames, start_kwargs={"gain": 0.5}))
         again = list(ex.map(frames[:4]))  # reusable, and the kwargs are per call
@@ -431,7 +431,7 @@ def test_processes_exception_carries_frame_index_and_stops_children():
     loc, frames = FakeLocalizer(fail_on=7), make_frames(20)
     got = []
     with pytest.raises(PipelineError) as info:  # noqa: PT012
-        with ProcessExecutor(loc, workers_n=2, result_timeout_s=TIMEOUT_S) as ex:
+        with ProcessExecutor(loc, n_workers=2, result_timeout_s=TIMEOUT_S) as ex:
             for r in ex.map(frames):
                 got.append(r)
     assert (info.value.frame_index, info.value.step) == (7, "boom")
@@ -442,19 +442,19 @@ def test_processes_exception_carries_frame_index_and_stops_children():
 
 def test_processes_break_interrupt_and_a_killed_worker_leave_no_child():
     loc, frames = FakeLocalizer(sleep_s=0.002), make_frames(30)
-    ex = ProcessExecutor(loc, workers_n=2, result_timeout_s=TIMEOUT_S)
+    ex = ProcessExecutor(loc, n_workers=2, result_timeout_s=TIMEOUT_S)
     for _ in ex.map(frames):  # not in a with block: map() owns the workers
         break
     assert ex.processes and not mp.active_children()
     with pytest.raises(KeyboardInterrupt):  # noqa: PT012
-        with ProcessExecutor(loc, workers_n=2, result_timeout_s=TIMEOUT_S) as ex2:
+        with ProcessExecutor(loc, n_workers=2, result_timeout_s=TIMEOUT_S) as ex2:
             for i, _ in enumerate(ex2.map(frames)):
                 if i == 3:
                     raise KeyboardInterrupt
     assert not mp.active_children()
     slow = FakeLocalizer(sleep_s=0.05)
     with pytest.raises(PipelineError) as info:  # noqa: PT012
-        with ProcessExecutor(slow, workers_n=1, result_timeout_s=TIMEOUT_S) as ex3:
+        with ProcessExecutor(slow, n_workers=1, result_timeout_s=TIMEOUT_S) as ex3:
             ex3.submit(frames[0], timeout_s=TIMEOUT_S)
             ex3.processes[0].kill()  # the frame in it can never come back
             ex3.get()
@@ -464,16 +464,16 @@ def test_processes_break_interrupt_and_a_killed_worker_leave_no_child():
 
 def test_processes_backpressure_bounds_frames_in_flight():
     loc, frames = FakeLocalizer(sleep_s=0.001), make_frames(12)
-    with ProcessExecutor(loc, workers_n=2, max_in_flight=3, result_timeout_s=TIMEOUT_S) as ex:
+    with ProcessExecutor(loc, n_workers=2, max_in_flight=3, result_timeout_s=TIMEOUT_S) as ex:
         for f in frames[:3]:
             ex.submit(f, timeout_s=TIMEOUT_S)
         with pytest.raises(TimeoutError, match="backpressure"):  # nobody is consuming
             ex.submit(frames[3], timeout_s=0.3)
-        assert ex.outstanding_n == 3
+        assert ex.n_outstanding == 3
         outs = [ex.get()]
         for f in frames[3:]:  # each frame in needs one out
             ex.submit(f, timeout_s=TIMEOUT_S)
-            assert ex.outstanding_n <= 3
+            assert ex.n_outstanding <= 3
             outs.append(ex.get())
         ex.end_input()
         outs.extend(ex.results())
@@ -483,13 +483,13 @@ def test_processes_backpressure_bounds_frames_in_flight():
 
 def test_processes_reject_bad_settings_and_unpicklable_localizers():
     loc = FakeLocalizer()
-    for bad in ({"workers_n": 0}, {"mp_context": "fork"}, {"prefetch_n": 0}):
+    for bad in ({"n_workers": 0}, {"mp_context": "fork"}, {"n_prefetch": 0}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             ProcessExecutor(loc, **bad)
     unpicklable = FakeLocalizer()
     unpicklable.lock = threading.Lock()
     with pytest.raises(TypeError, match="pickle"):
-        ProcessExecutor(unpicklable, workers_n=1).start()
+        ProcessExecutor(unpicklable, n_workers=1).start()
     assert not mp.active_children()
 
 
@@ -497,7 +497,7 @@ def test_processes_frame_sent_to_an_already_dead_worker_fails_instead_of_hanging
     # the race behind a flaky failure: the worker dies before its dispatcher sends the frame
     loc, frames = FakeLocalizer(sleep_s=0.001), make_frames(2)
     with pytest.raises(PipelineError) as info:  # noqa: PT012
-        with ProcessExecutor(loc, workers_n=1, result_timeout_s=TIMEOUT_S) as ex:
+        with ProcessExecutor(loc, n_workers=1, result_timeout_s=TIMEOUT_S) as ex:
             ex.start()
             ex.processes[0].kill()
             ex.processes[0].join(TIMEOUT_S)

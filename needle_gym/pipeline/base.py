@@ -86,7 +86,7 @@ class Executor:
             ``submit`` blocks beyond it. Default: twice the number of bins, or the number of
             bins with ``drop_stale``.
         drop_stale: real-time mode: ``submit`` never blocks, a new frame replaces the one still
-            waiting for a worker (latest-frame semantics), and ``dropped_n`` counts them.
+            waiting for a worker (latest-frame semantics), and ``n_dropped`` counts them.
         cv2_threads: OpenCV's thread count while running (restored on close); None: untouched.
         result_timeout_s: default timeout of :meth:`get` (None: wait for ever).
         join_timeout_s: how long :meth:`close` waits for each thread.
@@ -105,8 +105,8 @@ class Executor:
         self.bins = _validate_bins([list(range(len(steps)))] if bins is None else bins, len(steps))
         self._bin_steps = [[steps[i] for i in b] for b in self.bins]
         # Real time keeps no more frames than threads (more would only wait and add latency).
-        default_n = len(self.bins) * (1 if drop_stale else 2)
-        self.max_in_flight = default_n if max_in_flight is None else int(max_in_flight)
+        default_in_flight = len(self.bins) * (1 if drop_stale else 2)
+        self.max_in_flight = default_in_flight if max_in_flight is None else int(max_in_flight)
         if self.max_in_flight < 1:
             raise ValueError(f"max_in_flight must be >= 1, got {max_in_flight}")
         if cv2_threads is not None and cv2_threads < 0:
@@ -117,7 +117,7 @@ class Executor:
         self._stop = threading.Event()
         self._pending: deque[Job] = deque()
         self._outputs: dict[int, FrameResult | PipelineError] = {}  # by sequence number
-        self._submitted_n = self._taken_n = self._consumed_n = self._dropped_n = 0
+        self._n_submitted = self._n_taken = self._n_consumed = self._n_dropped = 0
         self._error: PipelineError | None = None  # the failure of the earliest frame
         self._abandoned: set[int] = set()  # running frames whose results are to be thrown away
         self._input_closed = self._started = self._closed = False
@@ -164,23 +164,23 @@ class Executor:
 
     # -- counters (the lock guards multi-field reads)
     @property
-    def dropped_n(self) -> int:
+    def n_dropped(self) -> int:
         """Frames never processed: stale ones (``drop_stale``), waiting ones on early exit."""
-        return self._dropped_n
+        return self._n_dropped
 
     @property
-    def submitted_n(self) -> int:
-        return self._submitted_n
+    def n_submitted(self) -> int:
+        return self._n_submitted
 
     @property
-    def outstanding_n(self) -> int:
+    def n_outstanding(self) -> int:
         """Frames submitted and neither consumed nor dropped."""
         with self._cond:
-            return len(self._pending) + self._taken_n - self._consumed_n
+            return len(self._pending) + self._n_taken - self._n_consumed
 
     def _room(self, pending: bool) -> bool:
         """Whether one more frame may be held (running abandoned frames count too)."""
-        held = self._taken_n - self._consumed_n + len(self._abandoned)
+        held = self._n_taken - self._n_consumed + len(self._abandoned)
         return held + (len(self._pending) if pending else 0) < self.max_in_flight
 
     def _wait(self, deadline: float | None) -> bool:
@@ -221,13 +221,13 @@ class Executor:
                     raise TimeoutError(f"no room for a frame within {timeout_s} s (backpressure)")
                 self._check_usable()
             if self.drop_stale:
-                self._dropped_n += len(self._pending)
+                self._n_dropped += len(self._pending)
                 self._pending.clear()
             return self._push(frame, start_kwargs, arrival)
 
     def _push(self, frame: Any, kwargs: Mapping[str, Any] | None, arrival_s: float) -> int:
-        job = Job(self._submitted_n, frame, dict(kwargs or {}), arrival_s)
-        self._submitted_n += 1
+        job = Job(self._n_submitted, frame, dict(kwargs or {}), arrival_s)
+        self._n_submitted += 1
         self._pending.append(job)
         self._cond.notify_all()
         return job.index
@@ -250,17 +250,17 @@ class Executor:
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         with self._cond:
             while True:
-                out = self._outputs.get(self._consumed_n)
+                out = self._outputs.get(self._n_consumed)
                 if isinstance(out, PipelineError):
                     raise out
                 if out is not None:
-                    del self._outputs[self._consumed_n]
-                    self._consumed_n += 1
+                    del self._outputs[self._n_consumed]
+                    self._n_consumed += 1
                     self._cond.notify_all()
                     return out
                 if self._stop.is_set():
                     raise RuntimeError(f"{type(self).__name__} closed while waiting")
-                if self._input_closed and not self._pending and self._consumed_n == self._taken_n:
+                if self._input_closed and not self._pending and self._n_consumed == self._n_taken:
                     return None
                 if not self._wait(deadline):
                     raise TimeoutError(f"no result within {timeout_s} s")
@@ -282,7 +282,7 @@ class Executor:
         self.start()
         with self._cond:
             self._check_usable()
-            if self._pending or self._taken_n != self._consumed_n:
+            if self._pending or self._n_taken != self._n_consumed:
                 raise RuntimeError("process()/map() need an idle executor (frames outstanding)")
         it, sent, got = iter(frames), 0, 0
         try:
@@ -319,12 +319,12 @@ class Executor:
     def _discard_outstanding(self) -> None:
         """Early exit of process(): drop waiting frames, throw away the started ones' results."""
         with self._cond:
-            self._dropped_n += len(self._pending)
+            self._n_dropped += len(self._pending)
             self._pending.clear()
-            for seq in range(self._consumed_n, self._taken_n):
+            for seq in range(self._n_consumed, self._n_taken):
                 if self._outputs.pop(seq, None) is None:
                     self._abandoned.add(seq)
-            self._consumed_n = self._taken_n
+            self._n_consumed = self._n_taken
             self._cond.notify_all()
 
     # -- worker side
@@ -333,9 +333,9 @@ class Executor:
         with self._cond:
             while not (self._stop.is_set() or self._error is not None):
                 if self._pending and self._room(pending=False):
-                    self._taken_n += 1
+                    self._n_taken += 1
                     self._cond.notify_all()
-                    return self._taken_n - 1, self._pending.popleft()
+                    return self._n_taken - 1, self._pending.popleft()
                 if self._input_closed and not self._pending:
                     break
                 self._cond.wait(POLL_S * 10)

@@ -39,7 +39,7 @@ __all__ = ["DEFAULT_EXECUTOR", "EXECUTORS", "THREAD_EXECUTORS", "THREAD_PREFIX",
 
 THREAD_EXECUTORS = ("binpacked", "stage")
 EXECUTORS = (*THREAD_EXECUTORS, "processes")
-# Measured with scripts/timing.py on the 2-core dev machine: the faster of the two (see README).
+# The default executor; `needle-gym timing` measures which one is fastest on a machine.
 DEFAULT_EXECUTOR = "binpacked"
 
 
@@ -94,7 +94,7 @@ def replay(executor: Executor, frames: Iterable[Any], fps: float) -> list[FrameR
 
     A producer thread submits frame i at ``t0 + i / fps`` (its arrival time) and then ends the
     input; the calling thread consumes. Use ``drop_stale=True`` for latest-frame semantics (the
-    executor's ``dropped_n`` then counts the frames it skipped), otherwise a source faster than
+    executor's ``n_dropped`` then counts the frames it skipped), otherwise a source faster than
     the pipeline is held back and its frames arrive late (latency then grows).
     """
     if not (math.isfinite(fps) and fps > 0):

@@ -41,28 +41,28 @@ class StepTiming:
     name: str
     mean_ms: float
     std_ms: float
-    samples_n: int
+    n_samples: int
 
 
 def time_steps(
     localizer: StepLocalizer,
     frames: Sequence[Any],
     *,
-    warmup_n: int = 1,
+    n_warmup: int = 1,
     start_kwargs: Mapping[str, Any] | None = None,
 ) -> list[StepTiming]:
-    """Time each step of ``localizer`` over ``frames`` (after ``warmup_n`` untimed frames).
+    """Time each step of ``localizer`` over ``frames`` (after ``n_warmup`` untimed frames).
 
     Returns:
         One :class:`StepTiming` per step, in step order (std is the population std).
     """
     if len(frames) == 0:
         raise ValueError("time_steps needs at least one frame")
-    if warmup_n < 0:
-        raise ValueError(f"warmup_n must be >= 0, got {warmup_n}")
+    if n_warmup < 0:
+        raise ValueError(f"n_warmup must be >= 0, got {n_warmup}")
     steps = list(localizer.steps())
     kwargs = dict(start_kwargs or {})
-    for frame in frames[: min(warmup_n, len(frames))]:
+    for frame in frames[: min(n_warmup, len(frames))]:
         _run_job(localizer, steps, frame, kwargs)
     samples = np.zeros((len(frames), len(steps)))
     for i, frame in enumerate(frames):

@@ -80,7 +80,7 @@ def _drain(conn: Any) -> None:
 
 
 class ProcessExecutor(Executor):
-    """``workers_n`` processes, each running whole frames through all the steps.
+    """``n_workers`` processes, each running whole frames through all the steps.
 
     Threads cannot speed up the fast localizer: its steps are many small NumPy calls that hold
     the GIL between them. Processes each have their own interpreter (and GIL), so frames really
@@ -91,33 +91,33 @@ class ProcessExecutor(Executor):
     ``bins`` is accepted for a uniform signature but unused (no frame is split across processes).
 
     Args:
-        workers_n: worker processes (default ``os.cpu_count()``).
+        n_workers: worker processes (default ``os.cpu_count()``).
         mp_context: multiprocessing start method, ``"spawn"`` or ``"forkserver"`` (no fork:
             forking a process with running threads and OpenCV's pool is unsafe).
         start_timeout_s: how long :meth:`start` waits for the workers to be ready.
-        prefetch_n: frames sent ahead to each worker (default 2; 1 with ``drop_stale``).
+        n_prefetch: frames sent ahead to each worker (default 2; 1 with ``drop_stale``).
         Others as in the thread executors; ``cv2_threads`` (default 1) also applies in workers.
     """
 
     kind = "processes"
 
     def __init__(self, localizer: StepLocalizer, bins: Sequence[Sequence[int]] | None = None, *,
-                 workers_n: int | None = None, mp_context: str = "spawn",
-                 start_timeout_s: float = 60.0, prefetch_n: int | None = None,
+                 n_workers: int | None = None, mp_context: str = "spawn",
+                 start_timeout_s: float = 60.0, n_prefetch: int | None = None,
                  max_in_flight: int | None = None, **kwargs: Any) -> None:
-        n = (os.cpu_count() or 1) if workers_n is None else workers_n
+        n = (os.cpu_count() or 1) if n_workers is None else n_workers
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-            raise ValueError(f"workers_n must be an int >= 1, got {workers_n!r}")
+            raise ValueError(f"n_workers must be an int >= 1, got {n_workers!r}")
         if mp_context not in ("spawn", "forkserver"):
             raise ValueError(f"mp_context must be 'spawn' or 'forkserver', got {mp_context!r}")
-        self.workers_n, self.mp_context, self.start_timeout_s = n, mp_context, start_timeout_s
+        self.n_workers, self.mp_context, self.start_timeout_s = n, mp_context, start_timeout_s
         # Batch: a second frame waits in each worker's pipe, so no worker idles while a result
         # travels back. Real time: one, since a queued frame would only age.
         drop = bool(kwargs.get("drop_stale", False))
-        self.prefetch_n = (1 if drop else 2) if prefetch_n is None else int(prefetch_n)
-        if self.prefetch_n < 1:
-            raise ValueError(f"prefetch_n must be >= 1, got {prefetch_n!r}")
-        in_flight = n * (self.prefetch_n + (0 if drop else 1))
+        self.n_prefetch = (1 if drop else 2) if n_prefetch is None else int(n_prefetch)
+        if self.n_prefetch < 1:
+            raise ValueError(f"n_prefetch must be >= 1, got {n_prefetch!r}")
+        in_flight = n * (self.n_prefetch + (0 if drop else 1))
         in_flight = in_flight if max_in_flight is None else max_in_flight
         super().__init__(localizer, bins, max_in_flight=in_flight, **kwargs)
         self.processes: list[Any] = []
@@ -134,15 +134,15 @@ class ProcessExecutor(Executor):
 
     def _make_threads(self) -> list[threading.Thread]:
         self._spawn_workers()
-        return [self.named_thread(self._dispatch, f"proc{i}", i) for i in range(self.workers_n)]
+        return [self.named_thread(self._dispatch, f"proc{i}", i) for i in range(self.n_workers)]
 
     def _spawn_workers(self) -> None:
         ctx = mp.get_context(self.mp_context)
         blob = pickle.dumps(self.localizer)  # fails here, clearly, if the localizer cannot
-        threads_n = 1 if not self.cv2_threads else self.cv2_threads
-        for i in range(self.workers_n):
+        n_threads = 1 if not self.cv2_threads else self.cv2_threads
+        for i in range(self.n_workers):
             parent, child = ctx.Pipe()
-            proc = ctx.Process(target=_process_worker, args=(child, blob, threads_n),
+            proc = ctx.Process(target=_process_worker, args=(child, blob, n_threads),
                                name=f"{THREAD_PREFIX}-worker{i}", daemon=True)
             proc.start()
             child.close()  # the parent sees EOF if the worker dies
@@ -165,18 +165,18 @@ class ProcessExecutor(Executor):
             if self._stop.is_set() or self._error is not None:
                 return None
             if self._pending and self._room(pending=False):
-                self._taken_n += 1
+                self._n_taken += 1
                 self._cond.notify_all()
-                return self._taken_n - 1, self._pending.popleft()
+                return self._n_taken - 1, self._pending.popleft()
             return None
 
     def _dispatch(self, i: int) -> None:
-        """Keep up to ``prefetch_n`` frames queued at worker ``i`` and deliver its answers."""
+        """Keep up to ``n_prefetch`` frames queued at worker ``i`` and deliver its answers."""
         conn, proc = self._conns[i], self.processes[i]
         sent: dict[int, Job] = {}
         try:
             while not self._stop.is_set():
-                while len(sent) < self.prefetch_n:  # the next frame waits in the pipe
+                while len(sent) < self.n_prefetch:  # the next frame waits in the pipe
                     taken = self._take() if not sent else self._try_take()
                     if taken is None:
                         break

@@ -5,7 +5,7 @@ through all bins, and a worker starts on the next frame once the previous frame 
 its first bin (a baton held for bin 1). :class:`StagePipeline` is the alternative: one thread
 per bin, frames handed on through bounded queues. Both only decide how worker threads walk the
 bins; everything else (ordering, backpressure, errors, lifecycle) is the shared
-:class:`~needle_gym.pipeline.base._Executor`.
+:class:`~needle_gym.pipeline.base.Executor`.
 """
 
 from __future__ import annotations
