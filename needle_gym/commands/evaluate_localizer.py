@@ -1,0 +1,77 @@
+"""``needle-gym evaluate-localizer``: localizer accuracy and speed on seeded rendered frames.
+
+Both modes, all five media, in plane, misaligned and needle-free frames
+(:func:`needle_gym.evaluation.localizer.evaluate`), and the fast mode along seeded insertions
+with the previous frame's result as its prior (:func:`~needle_gym.evaluation.localizer.
+evaluate_prior_path`).
+
+With ``--json`` the last stdout line is one JSON object: ``by_medium`` (fast mode),
+``faithful_by_medium``, ``misaligned`` (fast) and ``faithful_misaligned``, ``ms_per_frame_fast``,
+``ms_per_frame_faithful`` and ``fast_speedup``; and ``prior_path``: accuracy along the
+insertions, the fraction of frames whose stage 1 ran in the prior's band, and the ms per frame
+with and without the prior on the same frames.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+from needle_gym.evaluation.localizer import evaluate, evaluate_prior_path
+from needle_gym.io import atomic_write
+
+COLUMNS = ("detection_rate", "false_positive_rate", "tip_rmse_mm", "tip_median_mm",
+           "tip_p95_mm", "angle_mae_deg")
+
+
+def print_table(out: dict[str, Any]) -> None:
+    """The per-group table of both modes, the speeds, and the prior path's line."""
+    print(f"{'mode':<9} {'group':<14} {'n':>4} " + " ".join(f"{c[:12]:>12}" for c in COLUMNS))
+    for mode, key in (("fast", ""), ("faithful", "faithful_")):
+        groups = {**out[f"{key}by_medium"], "misaligned": out[f"{key}misaligned"]}
+        for name, s in groups.items():
+            vals = " ".join(f"{'-' if s[c] is None else s[c]:>12}" for c in COLUMNS)
+            print(f"{mode:<9} {name:<14} {s['frames']:>4} {vals}")
+    print(f"ms/frame faithful {out['ms_per_frame_faithful']}, fast {out['ms_per_frame_fast']}, "
+          f"speedup {out['fast_speedup']}")
+    pp = out.get("prior_path")
+    if pp:
+        print(f"prior path ({pp['frames']} frames in sequence): detection {pp['detection_rate']}, "
+              f"tip RMS {pp['tip_rmse_mm']} mm, median {pp['tip_median_mm']} mm, angle MAE "
+              f"{pp['angle_mae_deg']}, band {pp['band_rate']}; ms/frame fast with prior "
+              f"{pp['ms_per_frame_fast_prior']}, without {pp['ms_per_frame_fast_no_prior']}")
+
+
+def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
+    """The command's options."""
+    p = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--n", type=int, default=300, help="number of frames")
+    p.add_argument("--seed", type=int, default=0, help="root seed of the cases")
+    p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    p.add_argument("--sequences", type=int, default=10,
+                   help="insertions for the prior-path evaluation (0: skip it)")
+    p.add_argument("--sequence-frames", type=int, default=10,
+                   help="frames per insertion (at least 2)")
+    p.add_argument("--dump", help="write every frame's result (both modes) to this JSON file")
+    return p
+
+
+def main(argv: list[str] | None = None, prog: str | None = None) -> int:
+    """Run the evaluation; returns the exit code."""
+    p = build_parser(prog)
+    args = p.parse_args(argv)
+    if args.n < 1:
+        p.error("--n must be at least 1")
+    records: list[dict[str, Any]] | None = [] if args.dump else None
+    out = evaluate(args.n, args.seed, records)
+    if args.sequences > 0:
+        out["prior_path"] = evaluate_prior_path(args.sequences, max(2, args.sequence_frames),
+                                                args.seed)
+    if args.dump:
+        atomic_write(args.dump, json.dumps(records))
+    print_table(out)
+    if args.json:
+        print(json.dumps(out))
+    return 0
