@@ -1,4 +1,4 @@
-"""``needle-gym evaluate-localizer``: localizer accuracy and speed on seeded rendered frames.
+"""Localizer accuracy and speed on seeded rendered frames: `needle-gym evaluate-localizer`.
 
 Both modes, all five media, in plane, misaligned and needle-free frames
 (:func:`needle_gym.evaluation.localizer.evaluate`), and the fast mode along seeded insertions
@@ -24,6 +24,8 @@ from needle_gym.io import atomic_write
 COLUMNS = ("detection_rate", "false_positive_rate", "tip_rmse_mm", "tip_median_mm",
            "tip_p95_mm", "angle_mae_deg")
 
+DESCRIPTION = "Localizer accuracy and speed on seeded rendered frames."
+
 
 def print_table(out: dict[str, Any]) -> None:
     """The per-group table of both modes, the speeds, and the prior path's line."""
@@ -45,7 +47,7 @@ def print_table(out: dict[str, Any]) -> None:
 
 def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     """The command's options."""
-    p = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n")[0],
+    p = argparse.ArgumentParser(prog=prog, description=DESCRIPTION,
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--n", type=int, default=300, help="number of frames")
     p.add_argument("--seed", type=int, default=0, help="root seed of the cases")

@@ -1,4 +1,4 @@
-"""``needle-gym timing``: Table I and the bin-packing speed-up (paper section V) on this machine.
+"""Table I and the bin-packing speed-up (paper section V) on this machine: `needle-gym timing`.
 
 For the faithful and the fast localizer: each step's time over N frames, the packing into K bins,
 and the wall time per frame sequentially and through every executor
@@ -41,6 +41,8 @@ WHY_NOTE = (
     "suffice there; the fast steps are many small NumPy calls on downscaled images that hold the "
     "GIL, so only worker processes (one interpreter and GIL each) run its frames side by side.")
 
+DESCRIPTION = "Table I and the bin-packing speed-up (paper section V) on this machine."
+
 
 def print_mode(mode: str, res: dict[str, Any]) -> None:
     """Table I of one mode against the paper's, then the executors' rates and latency."""
@@ -78,7 +80,7 @@ def print_mode(mode: str, res: dict[str, Any]) -> None:
 
 def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     """The command's options."""
-    ap = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0],
+    ap = argparse.ArgumentParser(prog=prog, description=DESCRIPTION,
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     ap.add_argument("--frames", type=int, default=112, help="frames timed (the paper: 112)")
     ap.add_argument("--bins", type=int, default=4, help="bins K (the paper: 4)")
