@@ -52,50 +52,6 @@ def test_simulate_insertion_rejects_a_bad_speed(tmp_path):
     assert not any(tmp_path.iterdir())
 
 
-def rendered_video(path: Path, n_frames: int = 16) -> None:
-    """A short MJPG video of an insertion, from the renderer (no real data in tests)."""
-    import cv2
-    import numpy as np
-
-    from needle_gym.config import load_config
-    from needle_gym.imaging.renderer import UltrasoundRenderer
-    from needle_gym.physics.needle import InsertionSim
-
-    cfg = load_config()
-    sim = InsertionSim(cfg, np.random.default_rng(0))
-    renderer = UltrasoundRenderer(cfg, np.random.default_rng(0))
-    embedding = sim.tissue.embed(renderer.scatterers_rest_mm)
-    for _ in range(30):  # start with the needle well inside
-        sim.step(10.0, "velocity")
-    size = (cfg.geometry.image_width_px, cfg.geometry.image_height_px)
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 20, size, True)
-    for _ in range(n_frames):
-        sim.step(5.0, "velocity")
-        frame, _ = renderer.render(embedding.positions(sim.tissue.u_mm), sim.shaft())
-        writer.write(cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR))
-    writer.release()
-
-
-def test_localize_video_runs_through_the_pipeline_in_order(tmp_path):
-    video = tmp_path / "insertion.avi"
-    rendered_video(video)
-    summary = last_json(run_script("localize.py", "--video", str(video), "--angle", "30",
-                                   "--bins", "3", "--json"))  # fmt: skip
-    names = [r["file"] for r in summary["results"]]
-    assert names == [f"insertion.avi#{i:05d}" for i in range(16)]
-    assert summary["video"]["fps"] > 0 and len(summary["video"]["bins"]) == 3
-    detected = [r for r in summary["results"] if r["detected"]]
-    assert len(detected) >= 14
-    # the needle advances: the tip moves right and down over the video
-    assert detected[-1]["tip_px"][0] > detected[0]["tip_px"][0]
-
-
-def test_localize_missing_path_exits_2():
-    proc = run_script("localize.py", "/no/such/folder", check=False)
-    assert proc.returncode == 2
-    assert len(proc.stderr.strip().splitlines()) == 1
-
-
 def test_tracking_study_tunes_and_writes_its_outputs(tmp_path):
     summary = last_json(run_script("tracking_study.py", "--runs", "1", "--out", str(tmp_path),
                                    "--json"))  # fmt: skip

@@ -23,6 +23,7 @@ import cv2
 import numpy as np
 
 from needle_gym.config import load_config
+from needle_gym.evaluation.localizer import LOCALIZER_MODES
 from needle_gym.evaluation.timing import (
     PAPER_BINPACKED_MS,
     PAPER_REDUCTION_PCT,
@@ -85,8 +86,8 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     ap.add_argument("--frames", type=int, default=112, help="frames timed (the paper: 112)")
     ap.add_argument("--bins", type=int, default=4, help="bins K (the paper: 4)")
     ap.add_argument("--repeats", type=int, default=3, help="interleaved repeats (median kept)")
-    ap.add_argument("--modes", nargs="+", default=["faithful", "fast"],
-                    choices=["faithful", "fast"], help="localizer modes timed")
+    ap.add_argument("--modes", nargs="+", default=list(LOCALIZER_MODES), choices=LOCALIZER_MODES,
+                    help="localizer modes timed")
     ap.add_argument("--seed", type=int, default=0, help="seed of the frames")
     ap.add_argument("--synthetic", action="store_true",
                     help="synthetic speckle frames instead of the B-mode renderer's")

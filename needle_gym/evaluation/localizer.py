@@ -33,7 +33,7 @@ from needle_gym.imaging import RenderTruth, UltrasoundRenderer
 from needle_gym.localization import LocalizationResult, Localizer
 
 KINDS = ("in_plane", "misaligned", "none")
-MODES = ("faithful", "fast")
+LOCALIZER_MODES = ("faithful", "fast")  # the localizer modes, in the order they are run
 # The needle's entry (mm from the image's left or right edge, and depth) and the margin the
 # tip keeps inside the frame.
 ENTRY_INSET_MM = (4.0, 3.0)
@@ -197,7 +197,7 @@ def evaluate(n: int, seed: int, records: list[dict[str, Any]] | None = None,
     for case in tqdm(cases, desc="evaluate", file=sys.stderr, disable=not progress):
         img, truth, pixel_mm = render_case(case)
         target = truth.visible_tip_px if case["kind"] != "none" else None
-        for mode in MODES:
+        for mode in LOCALIZER_MODES:
             loc = Localizer(mode=mode, pixel_mm=pixel_mm)
             t0 = time.perf_counter()
             res = loc.localize(img, case["angle_deg"])

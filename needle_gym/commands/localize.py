@@ -1,0 +1,168 @@
+"""The needle localizer on image files, folders or a video: `needle-gym localize`.
+
+Examples::
+
+    needle-gym localize ../shared/data/real-phantom-xgts/images --angle 172 \\
+        --ground-truth ../shared/data/real-phantom-xgts/ground_truth.csv --out /tmp/ov --json
+    needle-gym localize --video run.mp4 --mode faithful
+
+A video runs through the bin-packed pipeline (:mod:`needle_gym.pipeline`) and reports frames per
+second (``video.fps`` in the JSON). The work is :mod:`needle_gym.evaluation.frames`; this module
+adds the options, the table, and the overlay PNGs of ``--out``.
+
+With ``--json`` the last stdout line is one JSON object: ``mode``, ``angle``, ``results`` (per
+frame: file, detected, tip_px, angle_deg, ms, and error_px with ground truth), ``video`` with
+``--video``, and with ``--ground-truth`` ``tip_error_px_median``, ``tip_error_px_p90``,
+``detected`` and ``total``. Bad input exits with 2 and one line on stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+from needle_gym.config import GeometryConfig, LocalizerConfig, build_section
+from needle_gym.envs.overlay import dashed_polygon
+from needle_gym.evaluation.frames import (
+    InputError,
+    collect_images,
+    localize_files,
+    localize_video,
+    read_ground_truth,
+    score,
+)
+from needle_gym.evaluation.localizer import LOCALIZER_MODES
+from needle_gym.io import atomic_write_png
+from needle_gym.localization import LocalizationResult, Localizer
+
+DESCRIPTION = "Run the needle localizer on image files, folders or a video; optionally score it."
+AXIS_DRAWN_PX = 80  # length of the axis drawn back from the tip in an overlay
+
+
+def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
+    """The command's options."""
+    p = argparse.ArgumentParser(prog=prog, description=DESCRIPTION,
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("paths", nargs="*", help="image files or folders of images")
+    p.add_argument("--video", help="a video file, read with OpenCV")
+    p.add_argument("--angle", type=float, default=None,
+                   help="reference insertion angle in degrees (omitted: estimated per frame)")
+    p.add_argument("--pixel-mm", type=float, default=GeometryConfig().pixel_mm,
+                   help="pixel spacing (mm/px)")
+    p.add_argument("--mode", choices=LOCALIZER_MODES, default="fast", help="localizer mode")
+    p.add_argument("--wall-offset-mm", type=float, default=0.0,
+                   help="move the tip this far from the echo away from the probe (0: report "
+                        "the echo, as hand-labelled frames mark it; the env uses diameter/2)")
+    p.add_argument("--tip-level", type=float, default=0.5,
+                   help="tip where the axis profile falls to this fraction (0.5: symmetric "
+                        "blur; the env's rendered frames are calibrated to 0.35)")
+    p.add_argument("--bins", type=int, default=4, help="pipeline bins for --video")
+    p.add_argument("--out", help="folder for overlay PNGs")
+    p.add_argument("--ground-truth", help="CSV with columns image, tip_x_px, tip_y_px")
+    p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    return p
+
+
+def _grey_u8(img: np.ndarray) -> np.ndarray:
+    g = img if img.ndim == 2 else cv2.cvtColor(img[..., :3].astype(np.float32), cv2.COLOR_RGB2GRAY)
+    g = np.nan_to_num(g.astype(np.float32))
+    lo, hi = float(g.min()), float(g.max())
+    return ((g - lo) * (255.0 / max(hi - lo, 1e-9))).astype(np.uint8)
+
+
+def draw_overlay(img: np.ndarray, res: LocalizationResult, truth: np.ndarray | None) -> np.ndarray:
+    """BGR overlay: ROI (dashed), axis, estimate '*' (red), ground truth '+' (green)."""
+    out = cv2.cvtColor(_grey_u8(img), cv2.COLOR_GRAY2BGR)
+    if res.roi_polygon_px is not None:
+        dashed_polygon(out, np.asarray(res.roi_polygon_px, dtype=float), (0, 200, 255))
+    if res.detected:
+        tip = res.tip_px
+        back = tip - AXIS_DRAWN_PX * res.axis_direction
+        cv2.line(out, tuple(np.round(back).astype(int)), tuple(np.round(tip).astype(int)),
+                 (255, 160, 0), 1, cv2.LINE_AA)
+        cv2.drawMarker(out, tuple(np.round(tip).astype(int)), (0, 0, 255), cv2.MARKER_STAR, 12)
+    if truth is not None:
+        cv2.drawMarker(out, tuple(np.round(truth).astype(int)), (0, 255, 0), cv2.MARKER_CROSS, 12)
+    label = "detected" if res.detected else f"not detected: {res.reason}"
+    cv2.putText(out, label[:80], (5, out.shape[0] - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
+                (255, 255, 255), 1, cv2.LINE_AA)
+    return out
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    """Localize what the options name; returns the JSON summary.
+
+    Raises:
+        InputError: bad input, found before any frame is localized.
+    """
+    if not args.paths and not args.video:
+        raise InputError("give image files, folders, or --video FILE")
+    if args.video and not Path(args.video).exists():
+        raise InputError(f"no such video: {args.video}")
+    if args.bins < 1:
+        raise InputError(f"--bins must be at least 1, got {args.bins}")
+    files = collect_images(args.paths)
+    truth = read_ground_truth(args.ground_truth) if args.ground_truth else None
+    try:
+        cfg = build_section(LocalizerConfig, {"mode": args.mode, "tip_level": args.tip_level,
+                                              "wall_offset_mm": args.wall_offset_mm})
+    except ValueError as exc:
+        raise InputError(str(exc)) from exc
+    out_dir = Path(args.out) if args.out else None
+    if out_dir:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    cv2.setNumThreads(1)
+    loc = Localizer(cfg, pixel_mm=args.pixel_mm)
+    results = []
+    frames = localize_files(files, loc, args.angle, truth)
+    for frame in tqdm(frames, total=len(files), desc="localize", file=sys.stderr):
+        if out_dir and frame.result is not None:
+            atomic_write_png(out_dir / f"{Path(frame.name).stem}_overlay.png",
+                             draw_overlay(frame.image, frame.result, frame.truth_px))
+        results.append(frame.row)
+    summary: dict[str, Any] = {"mode": args.mode, "angle": args.angle}
+    if args.video:
+        video_rows, summary["video"] = localize_video(args.video, loc, args.angle, args.bins)
+        v = summary["video"]
+        print(f"{v['frames']} frames in {v['frames'] / v['fps']:.2f} s through {len(v['bins'])} "
+              f"bins: {v['fps']:.1f} frames/s", file=sys.stderr)
+        results += video_rows
+    summary["results"] = results
+    if truth is not None:
+        summary.update(score(results, truth))
+    return summary
+
+
+def print_table(summary: dict[str, Any]) -> None:
+    """One line per frame, then the score against the ground truth if there is one."""
+    print(f"{'file':<28} {'det':>4} {'tip_x':>8} {'tip_y':>8} {'angle':>8} {'ms':>7} {'err':>6}")
+    for r in summary["results"]:
+        tip = r["tip_px"] or [float("nan")] * 2
+        ang = r["angle_deg"] if r["angle_deg"] is not None else float("nan")
+        err = r.get("error_px", float("nan"))
+        print(f"{r['file']:<28} {int(r['detected']):>4} {tip[0]:>8.1f} {tip[1]:>8.1f} "
+              f"{ang:>8.2f} {r['ms']:>7.1f} {err:>6.2f}  {r.get('reason', r.get('error', ''))}")
+    if "total" in summary:
+        print(f"detected {summary['detected']}/{summary['total']}; tip error px median "
+              f"{summary['tip_error_px_median']}, p90 {summary['tip_error_px_p90']}")
+
+
+def main(argv: list[str] | None = None, prog: str | None = None) -> int:
+    """Localize and print; returns 0, or 2 on bad input (one line on stderr)."""
+    args = build_parser(prog).parse_args(argv)
+    try:
+        summary = run(args)
+    except InputError as exc:
+        print(f"{prog or 'localize'}: {exc}", file=sys.stderr)
+        return 2
+    print_table(summary)
+    if args.json:
+        print(json.dumps(summary))
+    return 0
