@@ -63,23 +63,6 @@ def test_tracking_study_tunes_and_writes_its_outputs(tmp_path):
     assert summary["frames"] > 50 and summary["runs"] == 1
 
 
-def test_ultrasound_gallery_is_a_grid_of_the_five_media(tmp_path):
-    import importlib.util
-
-    import cv2
-
-    spec = importlib.util.spec_from_file_location("vu", ROOT / "scripts" / "validate_ultrasound.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    path = tmp_path / "gallery.png"
-    module.gallery(path, scale=0.25)
-    img = cv2.imread(str(path))
-    # five media as rows, three needle states as columns, each tile a quarter of 640 x 480
-    assert img.shape[:2] == (5 * 120, 3 * 160)
-    rows = img.reshape(5, 120, 3 * 160, 3).mean(axis=(1, 2, 3))
-    assert rows[0] < rows[2]  # water is anechoic, gelatin is not
-
-
 def test_benchmark_writes_its_report_and_one_json_line(tmp_path):
     proc = run_script("benchmark.py", "--episodes", "1", "--media", "water", "--out",
                       str(tmp_path), "--json")

@@ -1,8 +1,8 @@
 """Analytic checks of the tissue FEM; each builds its own small problem and returns plain floats.
 
-Used by ``tests/test_tissue.py`` (with the tolerances of issue 2) and
-``scripts/validate_physics.py``. Axis-aligned problems (block, bar) use a geometry with
-insertion angle 0, so the ROI's ``s`` is image ``x`` and ``t`` is image ``y``.
+Used by ``tests/test_tissue.py`` and ``needle-gym validate-physics`` (the limits are
+:data:`needle_gym.validation.coupled.LIMITS`). Axis-aligned problems (block, bar) use a
+geometry with insertion angle 0, so the ROI's ``s`` is image ``x`` and ``t`` is image ``y``.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Validation measurements of the B-mode renderer, shared by tests and scripts/validate_ultrasound.
+"""Checks of the B-mode renderer, for the tests and `needle-gym validate-ultrasound`.
 
 Each function builds its own renderer from a config and measures one property against what the
 physics predicts (speckle statistics, PSF widths, reverberation spacing) or against ground truth
@@ -8,10 +8,14 @@ physics predicts (speckle statistics, PSF widths, reverberation spacing) or agai
 from __future__ import annotations
 
 import math
+import sys
 import time
+from collections.abc import Callable
+from typing import Any
 
 import cv2
 import numpy as np
+from tqdm import tqdm
 
 from needle_gym.config import MEDIA, SimConfig, load_config
 from needle_gym.geometry import ShaftGeometry, axis_direction
@@ -208,7 +212,7 @@ def ms_per_frame(cfg: SimConfig | None = None, n: int = 200, subset: bool = Fals
     The tissue of an :class:`InsertionSim` stepped at 5 mm/s carries the scatterers (only those
     inside the mesh move), and each frame times ``render(embedding.positions(u), sim.shaft())``,
     the positions included. ``subset`` passes only the inside scatterers with the ``movable``
-    mask, as the env does (needle_gym/episode.py).
+    mask, as the env does (:mod:`needle_gym.envs.episode`).
     """
     cfg = cfg or load_config()
     cv2.setNumThreads(1)
@@ -244,3 +248,84 @@ def ms_per_frame_all_moving(cfg: SimConfig | None = None, n: int = 100) -> float
         rend.render(pos, shaft)
         times.append(time.perf_counter() - t0)
     return float(np.median(times) * 1e3)
+
+
+def run_checks(frames: int = 200, progress: bool = True) -> tuple[dict[str, Any], dict[str, float]]:
+    """Every renderer check, and timing notes that are not part of the results.
+
+    ``ms_per_frame`` is the environment's case (:func:`ms_per_frame` with ``subset=True``: the
+    scatterers inside the mesh of a tissue stepped at 5 mm/s, with the ``movable`` mask); the
+    notes time the frame when all positions are passed and the moved ones found, and when every
+    scatterer moves.
+
+    Args:
+        frames: frames timed per speed measurement.
+        progress: show a progress bar on stderr.
+
+    Returns:
+        ``(results, notes)``: ``speckle_snr``, ``psf_axial_fwhm_rel_err``,
+        ``psf_lateral_fwhm_rel_err``, ``needle_cnr_by_medium``, ``cnr_vs_offset``,
+        ``cnr_beyond_slice`` (the needle's contrast two slice thicknesses out of plane),
+        ``reverb_spacing_rel_err``, ``speckle_shift_ncc``, ``deterministic``, ``ms_per_frame``
+        and ``ms_per_frame_by_medium``; and the notes, by description.
+    """
+    slice_mm = load_config().ultrasound.slice_thickness_mm
+    checks: list[tuple[str, Callable[[], Any]]] = [
+        ("speckle_snr", speckle_snr),
+        ("psf_fwhm_rel_err", psf_fwhm_rel_err),
+        ("needle_cnr_by_medium", needle_cnr_by_medium),
+        ("cnr_vs_offset", cnr_vs_offset),
+        ("cnr_beyond_slice", lambda: needle_cnr(load_config(), (2.0 * slice_mm,))[0]),
+        ("reverb_spacing_rel_err", reverb_spacing_rel_err),
+        ("speckle_shift_ncc", speckle_shift_ncc),
+        ("deterministic", is_deterministic),
+        ("ms_per_frame", lambda: ms_per_frame(n=frames, subset=True)),
+        ("ms_per_frame_by_medium", lambda: {
+            m: ms_per_frame(load_config(medium=m), n=frames, subset=True) for m in MEDIA}),
+        ("ms_per_frame, all positions passed, moved ones found", lambda: ms_per_frame(n=frames)),
+        ("ms_per_frame, every scatterer moving", lambda: ms_per_frame_all_moving(n=frames)),
+    ]
+    values = {}
+    for key, check in tqdm(checks, desc="validate", leave=False, file=sys.stderr,
+                           disable=not progress):
+        values[key] = check()
+    out: dict[str, Any] = {}
+    for key, value in values.items():
+        if key == "psf_fwhm_rel_err":
+            out["psf_axial_fwhm_rel_err"], out["psf_lateral_fwhm_rel_err"] = value
+        elif not key.startswith("ms_per_frame,"):
+            out[key] = value
+    notes = {k: v for k, v in values.items() if k.startswith("ms_per_frame,")}
+    return out, notes
+
+
+# The columns of the gallery: a label and the shaft's elevation (straight_shaft's arguments).
+GALLERY_CASES = (
+    ("in plane", {"offset_mm": 0.0, "tilt_deg": 0.0}),
+    ("partly out of plane (tilt 8 deg)", {"offset_mm": 0.0, "tilt_deg": 8.0}),
+    ("misaligned (offset -3 mm, tilt 15 deg)", {"offset_mm": -3.0, "tilt_deg": 15.0}),
+)
+
+
+def gallery(scale: float = 0.5, seed: int = 0) -> np.ndarray:
+    """The five media (rows) x :data:`GALLERY_CASES` (columns), labelled, as one BGR image.
+
+    Each tile is a frame of :func:`straight_shaft` with the visible tip marked, resized by
+    ``scale``; each medium's renderer is seeded with ``seed``.
+    """
+    rows = []
+    for m in MEDIA:
+        cfg = load_config(medium=m)
+        rend = UltrasoundRenderer(cfg, np.random.default_rng(seed))
+        tiles = []
+        for label, kw in GALLERY_CASES:
+            frame, truth = rend.render(None, straight_shaft(cfg, **kw))
+            tile = cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR)
+            if truth.visible_tip_px is not None:
+                c, r = (int(round(v)) for v in truth.visible_tip_px)
+                cv2.drawMarker(tile, (c, r), (0, 200, 255), cv2.MARKER_CROSS, 14, 1)
+            cv2.putText(tile, f"{m}: {label}", (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6,
+                        (0, 255, 0), 1)
+            tiles.append(cv2.resize(tile, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA))
+        rows.append(np.hstack(tiles))
+    return np.vstack(rows)
