@@ -103,7 +103,7 @@ def render_case(case: Mapping[str, Any]) -> tuple[np.ndarray, RenderTruth, float
     return img, truth, g.pixel_mm
 
 
-def result_row(case: Mapping[str, Any], res: LocalizationResult, truth_px: np.ndarray | None,
+def case_row(case: Mapping[str, Any], res: LocalizationResult, truth_px: np.ndarray | None,
                pixel_mm: float) -> dict[str, Any]:
     """A case with the localizer's answer on its frame: one row for :func:`stats`.
 
@@ -130,7 +130,7 @@ def stats(rows: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
     """Detection, false positives, tip error (mm) and angle error of one group of frames.
 
     Args:
-        rows: rows as :func:`result_row` makes them: ``kind``, ``detected``, ``tip_px``,
+        rows: rows as :func:`case_row` makes them: ``kind``, ``detected``, ``tip_px``,
             ``truth_px``, ``angle``, ``ref`` (degrees) and ``pixel_mm``.
 
     Returns:
@@ -202,7 +202,7 @@ def evaluate(n: int, seed: int, records: list[dict[str, Any]] | None = None,
             t0 = time.perf_counter()
             res = loc.localize(img, case["angle_deg"])
             ms[mode].append((time.perf_counter() - t0) * 1e3)
-            rows[mode].append(result_row(case, res, target, pixel_mm))
+            rows[mode].append(case_row(case, res, target, pixel_mm))
     if records is not None:
         records.extend(frame_record(mode, r) for mode in rows for r in rows[mode])
     out: dict[str, Any] = {"n_frames": n, "seed": seed}
@@ -258,7 +258,7 @@ def evaluate_prior_path(n_sequences: int, n_steps: int, seed: int,
             ms["no_prior"].append((t1 - t0) * 1e3)
             ms["prior"].append((t2 - t1) * 1e3)
             banded += bool(state.band)
-            rows.append(result_row(case, res, truth.visible_tip_px, pixel_mm))
+            rows.append(case_row(case, res, truth.visible_tip_px, pixel_mm))
             prior = res if res.detected else None
     out = stats(rows)
     out["band_rate"] = round(banded / max(1, len(rows)), 4)
