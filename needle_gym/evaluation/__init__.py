@@ -5,6 +5,10 @@
 - :mod:`.speed`: the env's steps per second, single and vectorized (:func:`measure_speed`).
 - :mod:`.tracking`: the paper's Kalman tracking study, Q/R tuning (:func:`tracking_study`).
 - :mod:`.insertion`: one insertion and retraction without the image loop (:func:`simulate`).
+- :mod:`.localizer`: the localizer on seeded rendered frames (:func:`evaluate_localizer`).
+- :mod:`.frames`: the localizer on your own files or video (:func:`localize_files`,
+  :func:`localize_video`), scored against a ground-truth CSV (:func:`score`).
+- :mod:`.timing`: Table I, step times and bin packing (:func:`measure_mode`).
 - :mod:`.plots`: the reports' figures (imported on its own: it loads matplotlib).
 
 Every function takes plain arguments; the ``needle-gym`` subcommands (:mod:`needle_gym.commands`)
@@ -29,13 +33,24 @@ from needle_gym.evaluation.episodes import (
     summarize,
     summarize_by_medium,
 )
+from needle_gym.evaluation.frames import (
+    InputError,
+    LocalizedFrame,
+    localize_files,
+    localize_video,
+    read_ground_truth,
+    score,
+)
 from needle_gym.evaluation.insertion import (
     InsertionRun,
     simulate,
     target_depth_mm,
     trajectory_summary,
 )
+from needle_gym.evaluation.localizer import evaluate as evaluate_localizer
+from needle_gym.evaluation.localizer import evaluate_prior_path
 from needle_gym.evaluation.speed import SPEED_FIGURES, measure_speed
+from needle_gym.evaluation.timing import measure_mode, timing_report
 from needle_gym.evaluation.tracking import (
     ACCEL_GRID,
     STD_GRID,
@@ -56,24 +71,34 @@ __all__ = [
     "SPEED_FIGURES",
     "STD_GRID",
     "EpisodeLog",
+    "InputError",
     "InsertionRun",
+    "LocalizedFrame",
     "RecordedRun",
     "benchmark_report",
     "env_tracker_config",
     "episode_seed",
+    "evaluate_localizer",
+    "evaluate_prior_path",
+    "localize_files",
+    "localize_video",
     "make_agent",
+    "measure_mode",
     "measure_speed",
+    "read_ground_truth",
     "record_run",
     "record_runs",
     "replay",
     "rms",
     "run_episode",
     "run_episodes",
+    "score",
     "simulate",
     "study",
     "summarize",
     "summarize_by_medium",
     "target_depth_mm",
+    "timing_report",
     "tracking_study",
     "trajectory_summary",
     "tuned_tracker",
