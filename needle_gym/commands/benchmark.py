@@ -14,7 +14,7 @@ import argparse
 from typing import Any
 
 from needle_gym.commands.options import add_output_options, new_parser
-from needle_gym.config import MEDIA
+from needle_gym.config import CONTROL_MODES, MEDIA
 from needle_gym.io import atomic_write, format_table, json_line, new_run_dir
 
 # The library (the env, OpenCV, filterpy, matplotlib) is imported once the arguments parse, so
@@ -25,7 +25,7 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     """The command line of ``needle-gym benchmark``."""
     p = new_parser(prog, __doc__.splitlines()[0])
     p.add_argument("--agent", default="pd", help="pd, or sb3:PATH.zip from needle-gym train")
-    p.add_argument("--control-mode", choices=("velocity", "force"), default="velocity",
+    p.add_argument("--control-mode", choices=CONTROL_MODES, default="velocity",
                    help="what the action commands")  # fmt: skip
     p.add_argument("--episodes", type=int, default=8, help="episodes per medium")
     p.add_argument("--media", nargs="+", choices=MEDIA, default=list(MEDIA), help="media to run")

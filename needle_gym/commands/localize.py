@@ -28,7 +28,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from needle_gym.config import GeometryConfig, LocalizerConfig, build_section
+from needle_gym.config import LOCALIZER_MODES, GeometryConfig, LocalizerConfig, build_section
 from needle_gym.envs.overlay import dashed_polygon
 from needle_gym.evaluation.frames import (
     InputError,
@@ -38,7 +38,6 @@ from needle_gym.evaluation.frames import (
     read_ground_truth,
     score,
 )
-from needle_gym.evaluation.localizer import LOCALIZER_MODES
 from needle_gym.io import atomic_write_png
 from needle_gym.localization import LocalizationResult, Localizer
 

@@ -22,8 +22,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from needle_gym.config import load_config
-from needle_gym.evaluation.localizer import LOCALIZER_MODES
+from needle_gym.config import LOCALIZER_MODES, load_config
 from needle_gym.evaluation.timing import (
     PAPER_BINPACKED_MS,
     PAPER_REDUCTION_PCT,

@@ -27,13 +27,12 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from needle_gym.config import MEDIA, load_config
+from needle_gym.config import LOCALIZER_MODES, MEDIA, load_config
 from needle_gym.geometry import ShaftGeometry, axis_direction
 from needle_gym.imaging import RenderTruth, UltrasoundRenderer
 from needle_gym.localization import LocalizationResult, Localizer
 
 KINDS = ("in_plane", "misaligned", "none")
-LOCALIZER_MODES = ("faithful", "fast")  # the localizer modes, in the order they are run
 # The needle's entry (mm from the image's left or right edge, and depth) and the margin the
 # tip keeps inside the frame.
 ENTRY_INSET_MM = (4.0, 3.0)

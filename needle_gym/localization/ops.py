@@ -309,7 +309,7 @@ def level_crossing(profile: np.ndarray, u0: int, window_px: int, level: float = 
 
     A symmetric blur of a step puts the end at level 0.5; on rendered B-mode frames the log
     compression and the clipped Gabor response put the true end lower (``tip_level`` in the
-    config, calibrated by scripts/evaluate_localizer.py).
+    config, calibrated with ``needle-gym evaluate-localizer``).
     """
     n = profile.size
     shaft = profile[max(0, u0 - window_px): u0 + 1]
