@@ -26,6 +26,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "simulate": ("simulate_insertion", "one insertion and retraction: mesh, forces, trajectory"),
     "validate-physics": ("validate_physics", "FEM and coupling checks against analytic answers"),
     "validate-ultrasound": ("validate_ultrasound", "renderer checks: speckle, PSF, needle echo"),
+    "sweep-constant": ("sweep_constant", "how often a blind constant action succeeds"),
     "train": ("train", "train a stable-baselines3 policy (needs the 'rl' extra)"),
 }
 

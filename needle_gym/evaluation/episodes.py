@@ -75,33 +75,82 @@ class EpisodeLog:
         return hits[0] if hits else float("nan")
 
 
+AGENT_FORMS = ("pd", "constant:VALUE", "sb3:PATH.zip", "module:Class", "module:function")
+
+
 def make_agent(name: str, control_mode: str) -> Any:
     """An agent with the stable-baselines3 ``predict`` interface, by name.
 
     Args:
-        name: ``pd`` (the PD baseline) or ``sb3:PATH.zip`` (a policy saved by ``needle-gym
-            train``).
+        name: one of :data:`AGENT_FORMS`: ``pd`` (the PD baseline); ``constant:VALUE`` (the same
+            action every step); ``sb3:PATH.zip`` (a policy saved by ``needle-gym train``);
+            ``module:Name`` for your own controller, where ``Name`` is an object with
+            ``predict(obs, deterministic=...)``, a class that makes one (called with
+            ``control_mode=`` if it takes it, else with no arguments), or a plain function
+            ``obs -> action``.
         control_mode: ``velocity`` or ``force``; a saved policy must have been trained with it.
 
     Returns:
         The agent.
 
     Raises:
-        ValueError: For an unknown name, or a policy trained with another control mode.
+        ValueError: For an unknown or unloadable name, or a policy trained with another
+            control mode.
     """
     if name == "pd":
         from agents.pd import PDAgent
 
         return PDAgent.from_config(control_mode)
-    if name.startswith("sb3:"):
+    kind, _, rest = name.partition(":")
+    if kind == "constant" and rest:
+        from agents.constant import ConstantAgent
+
+        try:
+            return ConstantAgent(float(rest))
+        except ValueError as exc:
+            raise ValueError(f"agent {name!r}: {exc}") from None
+    if kind == "sb3" and rest:
         from agents.sb3 import load
 
-        model, meta = load(name[4:])
+        model, meta = load(rest)
         trained_mode = meta["env"].get("control_mode", "velocity")
         if trained_mode != control_mode:
             raise ValueError(f"{name} was trained with control_mode={trained_mode!r}")
         return model
-    raise ValueError(f"--agent {name!r}: expected 'pd' or 'sb3:PATH.zip'")
+    if kind and rest:
+        return _plugin_agent(kind, rest, control_mode)
+    raise ValueError(f"agent {name!r}: expected one of {', '.join(AGENT_FORMS)}")
+
+
+class FunctionAgent:
+    """A plain function ``obs -> action`` with the ``predict`` interface."""
+
+    def __init__(self, policy: Any) -> None:
+        self.policy = policy
+
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, None]:  # fmt: skip
+        action = np.asarray(self.policy(observation), dtype=np.float32).reshape(-1)
+        return action, None
+
+
+def _plugin_agent(module_name: str, attr: str, control_mode: str) -> Any:
+    """``module:attr`` as an agent (see :func:`make_agent`)."""
+    import importlib
+    import inspect
+
+    try:
+        obj = getattr(importlib.import_module(module_name), attr)
+    except (ImportError, AttributeError) as exc:
+        raise ValueError(f"agent '{module_name}:{attr}' could not be loaded: {exc}") from None
+    if inspect.isclass(obj):
+        takes_mode = "control_mode" in inspect.signature(obj).parameters
+        obj = obj(control_mode=control_mode) if takes_mode else obj()
+    if hasattr(obj, "predict"):
+        return obj
+    if callable(obj):
+        return FunctionAgent(obj)
+    raise ValueError(f"agent '{module_name}:{attr}' has no predict() and is not callable")
 
 
 def run_episode(env: gym.Env, agent: Any, seed: int, record: bool = False) -> EpisodeLog:
