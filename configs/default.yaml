@@ -130,7 +130,8 @@ env:
   task: reach                   # reach | insert_retract (the paper's retraction after the dwell)
   time_limit_s: 20.0
   tolerance_mm: 1.0             # of the true, moving target
-  dwell_s: 0.5
+  dwell_s: 0.5                  # held within the tolerance, at rest, this long: success
+  rest_speed_mm_s: 0.5          # at rest below this needle speed (a moving tip is no success)
   overshoot_limit_mm: 5.0
   latency_frames: 1             # the pipeline returns a frame's result within one 50 ms period
   target_noise_mm: 0.1

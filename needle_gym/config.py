@@ -265,7 +265,10 @@ class EnvConfig:
     task: str = bounded("reach", choices=TASKS)
     time_limit_s: float = bounded(20.0, 0.1, 3600.0)
     tolerance_mm: float = bounded(1.0, 0.01, 50.0)
-    dwell_s: float = bounded(0.5, 0.0, 60.0)
+    dwell_s: float = bounded(0.5, 0.0, 60.0, doc="how long the tip must rest on the target")
+    rest_speed_mm_s: float = bounded(
+        0.5, 0.0, 100.0, doc="the needle counts as at rest below this speed (success needs it)"
+    )
     overshoot_limit_mm: float = bounded(5.0, 0.1, 100.0)
     latency_frames: int = bounded(1, 0, 100, doc="frames between capture and observation")
     target_noise_mm: float = bounded(0.1, 0.0, 10.0, doc="noise of the target as seen")

@@ -115,3 +115,15 @@ def format_table(headers: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
     out = [fmt.format(*cells[0]), fmt.format(*("-" * w for w in widths))]
     out += [fmt.format(*r) for r in cells[1:]]
     return "\n".join(out)
+
+
+def rst_table(headers: Sequence[str], rows: Iterable[Sequence[str]]) -> str:
+    """A reStructuredText simple table (for docstrings: the env card)."""
+    cells = [list(headers), *([str(c) for c in row] for row in rows)]
+    widths = [max(len(r[i]) for r in cells) for i in range(len(headers))]
+    rule = "  ".join("=" * w for w in widths)
+
+    def line(row: Sequence[str]) -> str:
+        return "  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)).rstrip()
+
+    return "\n".join([rule, line(cells[0]), rule, *map(line, cells[1:]), rule])

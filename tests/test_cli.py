@@ -114,6 +114,26 @@ def test_benchmark_writes_its_report_and_one_json_line(tmp_path, capsys):
     assert "| water |" in report and "| overall |" in report
 
 
+def test_benchmark_runs_a_user_controller_from_the_tests_folder(tmp_path, capsys):
+    assert run_command("benchmark", ["--agent", "tests.toy_agents:HalfSpeed", "--episodes", "1",
+                                     "--media", "water", "--no-gif", "--out", str(tmp_path),
+                                     "--json"]) == 0  # fmt: skip
+    result = last_json(capsys.readouterr().out)
+    assert result["overall"]["success_rate"] == 0.0  # it stops 5 mm in, short of the target
+    assert "tests.toy_agents:HalfSpeed" in (Path(result["run_dir"]) / "report.md").read_text()
+
+
+def test_sweep_constant_prints_a_rate_per_constant_and_medium(capsys):
+    assert run_command("sweep-constant", ["--constants", "0.3", "1.0", "--media", "water",
+                                          "--episodes", "2", "--workers", "1", "--json"]) == 0
+    result = last_json(capsys.readouterr().out)
+    assert list(result["success_rate"]) == ["0.3", "1"]
+    assert set(result["success_rate"]["0.3"]) == {"water", "overall"}
+    # 3 mm/s passes through the zone without stopping, full speed overshoots: neither succeeds
+    assert result["success_rate"]["0.3"]["water"] == 0.0
+    assert result["success_rate"]["1"]["water"] == 0.0
+
+
 def test_tracking_study_tunes_and_writes_its_outputs(tmp_path, capsys):
     assert run_command("tracking-study", ["--runs", "1", "--out", str(tmp_path), "--json"]) == 0
     summary = last_json(capsys.readouterr().out)

@@ -126,28 +126,52 @@ def test_reward_terms_follow_from_the_truth_in_info():
         prev_dist, prev_action = dist, action
 
 
-def test_info_holds_the_truth_and_stage_times_only_when_asked():
+def test_info_keys_are_the_documented_ones_and_stage_times_only_when_asked():
+    from needle_gym.envs.info import expected_keys
+
     env = gym.make("NeedleInsert-v0")
-    env.reset(seed=0)
+    _, info = env.reset(seed=0)
+    assert set(info) == expected_keys("reset")
     _, _, _, _, info = env.step(np.array([1.0], np.float32))
-    for key in ("true_tip_mm", "true_target_mm", "kalman_tip_mm", "kalman_error_mm",
-                "localizer", "forces_n", "target_shift_mm", "misaligned", "phase",
-                "is_success", "failure"):  # fmt: skip
-        assert key in info
-    assert "stage_ms" not in info  # timings differ run to run: opt-in
+    assert set(info) == expected_keys("step")  # no stage_ms: timings differ run to run
     timed = gym.make("NeedleInsert-v0", env={"info_stage_ms": True})
     timed.reset(seed=0)
     info = timed.step(np.array([1.0], np.float32))[-1]
+    assert set(info) == expected_keys("step", stage_ms=True)
     assert type(info["stage_ms"]) is dict
     assert set(info["stage_ms"]) == {"physics", "render", "localize", "track"}
     assert all(v >= 0.0 for v in info["stage_ms"].values())
+    # the names say what they are: the task's distance and the sensing error
+    assert info["target_distance_mm"] == pytest.approx(
+        np.linalg.norm(info["true_tip_mm"] - info["true_target_mm"]))
+    assert info["tip_estimate_error_mm"] == pytest.approx(
+        np.linalg.norm(info["kalman_tip_mm"] - info["true_tip_mm"]))
 
 
-def test_env_card_table_is_the_observation_module_s():
-    from needle_gym.envs import observation
+def test_step_after_the_end_raises_until_reset():
+    env = gym.make("NeedleInsert-v0", env={"time_limit_s": 0.1})
+    env.reset(seed=0)
+    env.step(np.array([0.5], np.float32))
+    *_, truncated, _ = env.step(np.array([0.5], np.float32))
+    assert truncated
+    with pytest.raises(RuntimeError, match="call reset"):
+        env.step(np.array([0.5], np.float32))
+    env.reset(seed=1)
+    env.step(np.array([0.5], np.float32))  # a new episode steps again
+
+
+def test_render_returns_none_without_a_render_mode():
+    env = gym.make("NeedleInsert-v0")
+    env.reset(seed=0)
+    assert env.render() is None
+
+
+def test_env_card_tables_are_the_observation_and_info_modules_s():
+    from needle_gym.envs import info, observation
 
     card = "\n".join(line[4:] for line in NeedleInsertEnv.__doc__.splitlines())
     assert observation.table() in card
+    assert info.table() in card
     assert all(f" {name} " in observation.table() for name in observation.OBS_NAMES)
     space = gym.make("NeedleInsert-v0").observation_space
     np.testing.assert_array_equal(space.low, OBS_LOW)
@@ -268,7 +292,8 @@ def run_pd(task: str, seed: int) -> dict:
 def test_pd_reaches_the_moving_target_in_gelatin():
     info = run_pd("reach", seed=0)
     assert info["is_success"], info["failure"]
-    assert info["tip_error_mm"] <= 1.0
+    assert info["target_distance_mm"] <= 1.0
+    assert info["at_rest"]
 
 
 def test_insert_retract_returns_to_the_entry():

@@ -43,9 +43,9 @@ def log(tip, kalman, misaligned, force, success=True, medium="water", time_s=Non
         failure=None if success else "timeout",
         tolerance_mm=1.0,
         time_s=time_s or [0.05 * (k + 1) for k in range(n)],
-        tip_error_mm=tip,
-        kalman_error_mm=kalman,
-        raw_error_mm=[np.nan] * n,
+        target_distance_mm=tip,
+        tip_estimate_error_mm=kalman,
+        localizer_error_mm=[np.nan] * n,
         misaligned=misaligned,
         depth_mm=[float(k) for k in range(n)],
         force_n=force,
@@ -112,9 +112,36 @@ def test_episode_seeds_are_disjoint_across_media():
 
 
 def test_make_agent_rejects_an_unknown_name():
-    with pytest.raises(ValueError, match="expected 'pd' or 'sb3:PATH.zip'"):
+    with pytest.raises(ValueError, match="expected one of pd, constant:VALUE, sb3:PATH.zip"):
         make_agent("random", "velocity")
+    with pytest.raises(ValueError, match="in \\[-1, 1\\]"):
+        make_agent("constant:1.5", "velocity")
+    with pytest.raises(ValueError, match="could not be loaded"):
+        make_agent("no_such_module:Agent", "velocity")
+    with pytest.raises(ValueError, match="no predict"):
+        make_agent("tests.toy_agents:NOT_AN_AGENT", "velocity")
     assert hasattr(make_agent("pd", "force"), "predict")
+
+
+def test_a_user_controller_runs_through_the_benchmark_by_module_and_name():
+    from tests.toy_agents import HalfSpeed
+
+    agent = make_agent("tests.toy_agents:HalfSpeed", "velocity")
+    assert isinstance(agent, HalfSpeed)
+    assert make_agent("tests.toy_agents:ModeAware", "force").control_mode == "force"
+    action, _ = make_agent("tests.toy_agents:creep", "velocity").predict(np.zeros(12))
+    assert action.dtype == np.float32 and action.tolist() == pytest.approx([0.1])
+    logs = run_episodes(agent, media=("water",), episodes=1, progress=False)
+    (log,) = logs["water"]
+    # half of 10 mm/s until 5 mm, then stop: the encoder depth ends just past 5 mm
+    assert 5.0 <= log.depth_mm[-1] <= 5.0 + 0.5 * 10.0 * 0.05 + 0.2
+    assert not log.success  # it stops short of the target
+
+
+def test_constant_agent_is_blind():
+    agent = make_agent("constant:-0.25", "velocity")
+    for obs in (np.zeros(12), np.full(12, 7.0)):
+        assert agent.predict(obs)[0].tolist() == [-0.25]
 
 
 def test_run_episodes_is_seeded_and_records_the_first_episode():
@@ -125,9 +152,9 @@ def test_run_episodes_is_seeded_and_records_the_first_episode():
     assert first.medium == "water" and first.success
     assert len(first.frames) == len(first.time_s) > 10
     assert first.frames[0].shape == (480, 640, 3) and not second.frames
-    assert first.tip_error_mm != second.tip_error_mm  # two seeds, two episodes
+    assert first.target_distance_mm != second.target_distance_mm  # two seeds, two episodes
     again = run_episodes(agent, ["water"], 1, seed=3, progress=False)["water"][0]
-    assert again.tip_error_mm == first.tip_error_mm
+    assert again.target_distance_mm == first.target_distance_mm
     assert again.force_n == first.force_n
 
 

@@ -21,9 +21,10 @@ def make_task(**env) -> Task:
     return Task(cfg, ENTRY, AXIS, roi_length_mm=20.0, target_mm=TARGET)
 
 
-def step(task: Task, depth: float, *, force: float = 0.0, action: float = 0.5, t: float = 0.1):
+def step(task: Task, depth: float, *, force: float = 0.0, action: float = 0.5, t: float = 0.1,
+         speed: float = 0.0):
     task.update(tip_mm=ENTRY + depth * AXIS, target_mm=TARGET, depth_mm=depth,
-                applied_force_n=force, action=action, time_s=t)  # fmt: skip
+                speed_mm_s=speed, applied_force_n=force, action=action, time_s=t)  # fmt: skip
     return task.reward()
 
 
@@ -57,7 +58,19 @@ def test_success_after_exactly_the_dwell_within_tolerance():
         reward, terms = step(task, 9.8, action=0.5)
         assert task.success == (i == 2)
     assert terms["success"] == 10.0 and task.terminated and not task.truncated
-    assert task.info() == {"phase": "insert", "is_success": True, "failure": None}
+    assert task.info() == {"at_rest": True, "phase": "insert", "is_success": True,
+                           "failure": None}
+
+
+def test_a_tip_moving_through_the_zone_never_succeeds():
+    task = make_task()  # rest below 0.5 mm/s (the default)
+    for depth in np.arange(9.1, 10.9, 0.1):  # 18 steps in the zone at 1 mm/s
+        step(task, depth, speed=1.0)
+        assert not task.success and task.dwell_steps == 0 and not task.at_rest
+    # it stops in the zone: the dwell counts from there
+    for i in range(3):
+        step(task, 10.5, speed=-0.4 if i == 0 else 0.0)
+    assert task.success and task.at_rest
 
 
 @pytest.mark.parametrize(

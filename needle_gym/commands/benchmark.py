@@ -24,7 +24,10 @@ from needle_gym.io import atomic_write, format_table, json_line, new_run_dir
 def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     """The command line of ``needle-gym benchmark``."""
     p = new_parser(prog, __doc__.splitlines()[0])
-    p.add_argument("--agent", default="pd", help="pd, or sb3:PATH.zip from needle-gym train")
+    p.add_argument("--agent", default="pd",
+                   help="pd, constant:VALUE, sb3:PATH.zip (from needle-gym train), or "
+                        "module:Name for your own controller (an object with predict(), a "
+                        "class that makes one, or a function obs -> action)")  # fmt: skip
     p.add_argument("--control-mode", choices=CONTROL_MODES, default="velocity",
                    help="what the action commands")  # fmt: skip
     p.add_argument("--episodes", type=int, default=8, help="episodes per medium")

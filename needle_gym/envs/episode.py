@@ -240,7 +240,7 @@ class Episode:
             "true_tip_mm": self.true_tip_mm,
             "true_target_mm": self.true_target_mm,
             "target_shift_mm": float(self.sim.tissue.target_shift_mm),
-            "tip_error_mm": float(np.linalg.norm(self.true_tip_mm - self.true_target_mm)),
+            "target_distance_mm": float(np.linalg.norm(self.true_tip_mm - self.true_target_mm)),
             "localizer": {
                 "detected": bool(loc.detected),
                 "tip_mm": None if loc.tip_mm is None else np.asarray(loc.tip_mm),
@@ -249,7 +249,7 @@ class Episode:
                 "reason": loc.reason,
             },
             "kalman_tip_mm": kalman_mm,
-            "kalman_error_mm": float(np.linalg.norm(kalman_mm - self.true_tip_mm)),
+            "tip_estimate_error_mm": float(np.linalg.norm(kalman_mm - self.true_tip_mm)),
             "detected": bool(loc.detected),
             "misaligned": bool(self.truth.misaligned),
             "forces_n": forces,

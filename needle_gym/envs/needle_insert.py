@@ -31,6 +31,7 @@ import threadpoolctl
 from gymnasium import spaces
 
 from needle_gym.config import SimConfig, load_config, medium_preset, merge
+from needle_gym.envs import info as info_fields
 from needle_gym.envs import observation
 from needle_gym.envs.episode import Episode, draw_params
 from needle_gym.envs.task import Task
@@ -93,6 +94,7 @@ class NeedleInsertEnv(gym.Env):
         )
         self.episode: Episode | None = None
         self.task: Task | None = None
+        self._ended = False  # terminated or truncated: step() needs a reset() first
         self._human = None
 
     def _config_for(self, medium: str | None) -> SimConfig:
@@ -130,12 +132,15 @@ class NeedleInsertEnv(gym.Env):
         self.episode = ep = Episode(cfg, params, stage_seq)
         self.task = Task(cfg, ep.entry_mm, ep.axis, ep.roi.length_mm, ep.true_target_mm)
         ep.observe_frame()
+        self._ended = False
         # the episode's drawn parameters: in the reset info only (constant over the episode)
         return self._observe(), {**self._info(), "params": dataclasses.asdict(params)}
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         if self.episode is None or self.task is None:
             raise RuntimeError("call reset() before step()")
+        if self._ended:
+            raise RuntimeError("the episode has ended (terminated or truncated): call reset()")
         a = self._check_action(action)
         ep = self.episode
         ep.apply_action(a)
@@ -143,6 +148,7 @@ class NeedleInsertEnv(gym.Env):
             tip_mm=ep.true_tip_mm,
             target_mm=ep.true_target_mm,
             depth_mm=ep.depth_mm,
+            speed_mm_s=ep.speed_mm_s,
             applied_force_n=ep.applied_force_n,
             action=a,
             time_s=ep.time_s,
@@ -151,6 +157,7 @@ class NeedleInsertEnv(gym.Env):
         reward, terms = self._reward()
         terminated = self._terminated()
         truncated = self.task.truncated
+        self._ended = terminated or truncated
         info = self._info()
         info["reward_terms"] = terms
         if self.render_mode == "human":
@@ -158,7 +165,13 @@ class NeedleInsertEnv(gym.Env):
         return self._observe(), reward, terminated, truncated, info
 
     def render(self) -> np.ndarray | None:
-        """The B-mode frame with the paper's Fig. 3 overlay (RGB uint8)."""
+        """The B-mode frame with the paper's Fig. 3 overlay (RGB uint8), as ``render_mode`` says.
+
+        ``"rgb_array"``: returns the frame; ``"human"``: shows it in a window, returns None;
+        ``None`` (the default): returns None, as Gymnasium specifies.
+        """
+        if self.render_mode is None:
+            return None
         if self.episode is None:
             raise RuntimeError("call reset() before render()")
         from needle_gym.envs.overlay import draw_overlay
@@ -210,9 +223,16 @@ class NeedleInsertEnv(gym.Env):
 
 
 def _env_card(doc: str | None) -> str:
-    """The class docstring with the observation table appended (made from the one source)."""
-    table = "\n".join("    " + line for line in observation.table().splitlines())
-    return f"{(doc or '').rstrip()}\n\n    State observation (``obs_mode=\"state\"``):\n\n{table}\n"
+    """The class docstring with the observation's and the info's tables (from their modules)."""
+
+    def indented(table: str) -> str:
+        return "\n".join("    " + line for line in table.splitlines())
+
+    return (
+        f"{(doc or '').rstrip()}\n\n    State observation (``obs_mode=\"state\"``):\n\n"
+        f"{indented(observation.table())}\n\n    Info (the truth; never observed):\n\n"
+        f"{indented(info_fields.table())}\n"
+    )
 
 
 NeedleInsertEnv.__doc__ = _env_card(NeedleInsertEnv.__doc__)

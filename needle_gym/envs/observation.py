@@ -18,6 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 from gymnasium import spaces
 
+from needle_gym.io import rst_table
+
 MAX_FRAMES_SINCE = 100
 
 
@@ -109,11 +111,4 @@ def observe(
 def table() -> str:
     """The state observation's table (reStructuredText), for the env card."""
     rows = [(str(i), e.name, e.unit, e.source, e.meaning) for i, e in enumerate(STATE_ENTRIES)]
-    header = ("index", "name", "unit", "source", "meaning")
-    widths = [max(len(r[c]) for r in (header, *rows)) for c in range(len(header))]
-    rule = "  ".join("=" * w for w in widths)
-
-    def line(cells: Sequence[str]) -> str:
-        return "  ".join(c.ljust(w) for c, w in zip(cells, widths, strict=True)).rstrip()
-
-    return "\n".join([rule, line(header), rule, *map(line, rows), rule])
+    return rst_table(("index", "name", "unit", "source", "meaning"), rows)

@@ -5,11 +5,13 @@ config, the episode's. The episode (:mod:`needle_gym.envs.episode`) simulates an
 task judges. Kept free of the stages so that a reward can be checked by hand:
 :meth:`Task.update` takes plain numbers.
 
-Phases: ``insert`` (reach the target and hold the tip within ``tolerance_mm`` of it for
-``dwell_s``); for ``task="insert_retract"`` then ``retract`` (back to within ``tolerance_mm`` of
-the entry, the paper's simulation study). Failure, checked every step: the needle force beyond
-the tissue's damage limit (``force_limit``), the tip more than ``overshoot_limit_mm`` past the
-target along the axis (``overshoot``), the tip beyond the tissue ROI (``left_roi``).
+Phases: ``insert`` (reach the target and hold the tip there: within ``tolerance_mm`` of it and
+at rest, slower than ``rest_speed_mm_s``, for ``dwell_s``; a tip that passes through the zone
+does not count, so a blind constant speed cannot succeed); for ``task="insert_retract"`` then
+``retract`` (back to within ``tolerance_mm`` of the entry, the paper's simulation study).
+Failure, checked every step: the needle force beyond the tissue's damage limit
+(``force_limit``), the tip more than ``overshoot_limit_mm`` past the target along the axis
+(``overshoot``), the tip beyond the tissue ROI (``left_roi``).
 """
 
 from __future__ import annotations
@@ -63,6 +65,7 @@ class Task:
         self.overshoot_mm = float((self.entry_mm - target_mm) @ self.axis)
         self.excess_force_n = -FORCE_COMFORT_FRACTION * self.damage_force_n
         self.time_s = 0.0
+        self.at_rest = True
         self._last_distance = self._goal_distance(self.entry_mm, target_mm)
 
     @property
@@ -79,12 +82,14 @@ class Task:
         tip_mm: np.ndarray,
         target_mm: np.ndarray,
         depth_mm: float,
+        speed_mm_s: float,
         applied_force_n: float,
         action: float,
         time_s: float,
     ) -> None:
         """Judge one physics step from the truth after it and the action that drove it."""
         self.time_s = float(time_s)
+        self.at_rest = abs(speed_mm_s) <= self.env.rest_speed_mm_s
         self.action_change, self.last_action = action - self.last_action, action
         distance = self._goal_distance(tip_mm, target_mm)
         self.progress_mm, self._last_distance = self._last_distance - distance, distance
@@ -98,7 +103,7 @@ class Task:
             self.failure = "left_roi"
         if self.phase == "insert":
             near = float(np.linalg.norm(tip_mm - target_mm)) <= self.env.tolerance_mm
-            self.dwell_steps = self.dwell_steps + 1 if near else 0
+            self.dwell_steps = self.dwell_steps + 1 if near and self.at_rest else 0
             if self.dwell_steps >= self.dwell_needed:
                 if self.env.task == "reach":
                     self.success = True
@@ -135,4 +140,5 @@ class Task:
         return not self.terminated and self.time_s >= self.env.time_limit_s - 1e-9
 
     def info(self) -> dict[str, Any]:
-        return {"phase": self.phase, "is_success": bool(self.success), "failure": self.failure}
+        return {"at_rest": self.at_rest, "phase": self.phase, "is_success": bool(self.success),
+                "failure": self.failure}

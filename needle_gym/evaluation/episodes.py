@@ -45,9 +45,9 @@ class EpisodeLog:
         failure: The failure cause, or None.
         tolerance_mm: The task's tolerance on the tip-to-target distance.
         time_s: Simulated time after each step.
-        tip_error_mm: True tip to true target distance.
-        kalman_error_mm: Kalman estimate to true tip distance.
-        raw_error_mm: Localizer tip to true tip distance (NaN when not detected).
+        target_distance_mm: True tip to true target distance.
+        tip_estimate_error_mm: Kalman estimate to true tip distance.
+        localizer_error_mm: Localizer tip to true tip distance (NaN when not detected).
         misaligned: Whether the needle was out of the image plane.
         depth_mm: Insertion depth from the encoder.
         force_n: Applied force along the axis.
@@ -59,9 +59,9 @@ class EpisodeLog:
     failure: str | None
     tolerance_mm: float
     time_s: list[float] = field(default_factory=list)
-    tip_error_mm: list[float] = field(default_factory=list)
-    kalman_error_mm: list[float] = field(default_factory=list)
-    raw_error_mm: list[float] = field(default_factory=list)
+    target_distance_mm: list[float] = field(default_factory=list)
+    tip_estimate_error_mm: list[float] = field(default_factory=list)
+    localizer_error_mm: list[float] = field(default_factory=list)
     misaligned: list[bool] = field(default_factory=list)
     depth_mm: list[float] = field(default_factory=list)
     force_n: list[float] = field(default_factory=list)
@@ -70,7 +70,7 @@ class EpisodeLog:
     @property
     def time_to_target_s(self) -> float:
         """First time the tip came within the task's tolerance of the target (NaN if never)."""
-        pairs = zip(self.time_s, self.tip_error_mm, strict=True)
+        pairs = zip(self.time_s, self.target_distance_mm, strict=True)
         hits = [t for t, e in pairs if e <= self.tolerance_mm]
         return hits[0] if hits else float("nan")
 
@@ -175,12 +175,12 @@ def run_episode(env: gym.Env, agent: Any, seed: int, record: bool = False) -> Ep
         done = terminated or truncated
         loc = info["localizer"]
         log.time_s.append(info["time_s"])
-        log.tip_error_mm.append(info["tip_error_mm"])
-        log.kalman_error_mm.append(info["kalman_error_mm"])
+        log.target_distance_mm.append(info["target_distance_mm"])
+        log.tip_estimate_error_mm.append(info["tip_estimate_error_mm"])
         raw = np.nan
         if loc["detected"]:
             raw = float(np.linalg.norm(loc["tip_mm"] - info["true_tip_mm"]))
-        log.raw_error_mm.append(raw)
+        log.localizer_error_mm.append(raw)
         log.misaligned.append(info["misaligned"])
         log.depth_mm.append(info["depth_mm"])
         log.force_n.append(info["forces_n"].get("applied_n", 0.0))
@@ -241,10 +241,11 @@ def summarize(logs: Sequence[EpisodeLog]) -> dict[str, float]:
     ``tracking_rmse_mm`` pools the in-plane steps of all episodes; ``time_to_target_s_median``
     is over the episodes that reached the target (None if none did).
     """
-    final = np.array([lg.tip_error_mm[-1] for lg in logs])
-    inplane = np.concatenate(
-        [np.asarray(lg.kalman_error_mm)[~np.asarray(lg.misaligned, dtype=bool)] for lg in logs]
-    )
+    final = np.array([lg.target_distance_mm[-1] for lg in logs])
+    inplane = np.concatenate([
+        np.asarray(lg.tip_estimate_error_mm)[~np.asarray(lg.misaligned, dtype=bool)]
+        for lg in logs
+    ])  # fmt: skip
     ttt = np.array([lg.time_to_target_s for lg in logs])
     return {
         "success_rate": float(np.mean([lg.success for lg in logs])),

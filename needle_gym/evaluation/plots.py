@@ -30,8 +30,8 @@ def plot_tip_error(logs_by_medium: Mapping[str, Sequence[EpisodeLog]], path: Pat
     for ax, (medium, logs) in zip(axes[:, 0], logs_by_medium.items(), strict=True):
         lg = logs[0]
         t = np.asarray(lg.time_s)
-        ax.plot(t, lg.raw_error_mm, "+", ms=4, color="tab:grey", label="localizer '*'")
-        ax.plot(t, lg.kalman_error_mm, "-", color="tab:blue", label="Kalman 'o'")
+        ax.plot(t, lg.localizer_error_mm, "+", ms=4, color="tab:grey", label="localizer '*'")
+        ax.plot(t, lg.tip_estimate_error_mm, "-", color="tab:blue", label="Kalman 'o'")
         mis = np.asarray(lg.misaligned, dtype=bool)
         if mis.any():
             ax.fill_between(t, 0, 1, where=mis, transform=ax.get_xaxis_transform(),

@@ -1,0 +1,33 @@
+"""Toy controllers for the plug-in agent tests (``tests.toy_agents:Name``)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from needle_gym.envs.observation import OBS_INDEX
+
+
+class HalfSpeed:
+    """Half the full-scale action until the encoder reads 5 mm, then stop."""
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        action = 0.5 if obs[OBS_INDEX["depth_mm"]] < 5.0 else 0.0
+        return np.array([action], np.float32), None
+
+
+class ModeAware:
+    """Built with the control mode it is run in."""
+
+    def __init__(self, control_mode: str) -> None:
+        self.control_mode = control_mode
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        return np.array([0.1], np.float32), None
+
+
+def creep(obs):
+    """A plain function policy: a tenth of full scale."""
+    return [0.1]
+
+
+NOT_AN_AGENT = 42
