@@ -29,7 +29,7 @@ import numpy as np
 from tqdm import tqdm
 
 from needle_gym.config import LOCALIZER_MODES, GeometryConfig, LocalizerConfig, build_section
-from needle_gym.envs.overlay import dashed_polygon
+from needle_gym.envs.overlay import MARKS, dashed_polygon, draw_legend, draw_mark
 from needle_gym.evaluation.frames import (
     InputError,
     collect_images,
@@ -77,22 +77,23 @@ def _grey_u8(img: np.ndarray) -> np.ndarray:
 
 
 def draw_overlay(img: np.ndarray, res: LocalizationResult, truth: np.ndarray | None) -> np.ndarray:
-    """BGR overlay: ROI (dashed), axis, estimate '*' (red), ground truth '+' (green)."""
-    out = cv2.cvtColor(_grey_u8(img), cv2.COLOR_GRAY2BGR)
+    """BGR overlay in the env's picture language: ROI, axis, localizer tip, true tip, legend."""
+    out = cv2.cvtColor(_grey_u8(img), cv2.COLOR_GRAY2RGB)
     if res.roi_polygon_px is not None:
-        dashed_polygon(out, np.asarray(res.roi_polygon_px, dtype=float), (0, 200, 255))
+        dashed_polygon(out, np.asarray(res.roi_polygon_px, dtype=float), MARKS["roi"].colour)
     if res.detected:
         tip = res.tip_px
         back = tip - AXIS_DRAWN_PX * res.axis_direction
         cv2.line(out, tuple(np.round(back).astype(int)), tuple(np.round(tip).astype(int)),
-                 (255, 160, 0), 1, cv2.LINE_AA)
-        cv2.drawMarker(out, tuple(np.round(tip).astype(int)), (0, 0, 255), cv2.MARKER_STAR, 12)
+                 MARKS["axis"].colour, 1, cv2.LINE_AA)  # fmt: skip
+        draw_mark(out, "estimate", tip)
     if truth is not None:
-        cv2.drawMarker(out, tuple(np.round(truth).astype(int)), (0, 255, 0), cv2.MARKER_CROSS, 12)
+        draw_mark(out, "true_tip", truth)
     label = "detected" if res.detected else f"not detected: {res.reason}"
     cv2.putText(out, label[:80], (5, out.shape[0] - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
                 (255, 255, 255), 1, cv2.LINE_AA)
-    return out
+    draw_legend(out, ("roi", "axis", "estimate", *(("true_tip",) if truth is not None else ())))
+    return cv2.cvtColor(out, cv2.COLOR_RGB2BGR)  # PNGs are written in OpenCV's order
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
