@@ -134,6 +134,7 @@ env:
   rest_speed_mm_s: 0.5          # at rest below this needle speed (a moving tip is no success)
   overshoot_limit_mm: 5.0
   latency_frames: 1             # the pipeline returns a frame's result within one 50 ms period
+  image_obs_size_px: [0, 0]     # [width, height] of obs_mode image/both; e.g. [84, 84] for CNNs
   target_noise_mm: 0.1
   stage_threads: 1              # OpenCV and BLAS threads when an env is made (0: leave them)
   randomize_medium: false

@@ -271,6 +271,9 @@ class EnvConfig:
     )
     overshoot_limit_mm: float = bounded(5.0, 0.1, 100.0)
     latency_frames: int = bounded(1, 0, 100, doc="frames between capture and observation")
+    image_obs_size_px: tuple[int, int] = bounded(
+        (0, 0), 0, 4096, doc="[width, height] of the image observation (0, 0: the frame's own)"
+    )
     target_noise_mm: float = bounded(0.1, 0.0, 10.0, doc="noise of the target as seen")
     stage_threads: int = bounded(
         1, 0, 64, doc="OpenCV and BLAS threads set when an env is made; 0: leave them"

@@ -316,3 +316,27 @@ def test_render_can_draw_the_deformed_mesh():
     pts_mm = np.stack([xs, ys], axis=1) * plain.unwrapped.base_config.geometry.pixel_mm
     assert differs.sum() > 500
     assert roi.contains(pts_mm, tol_mm=0.5).mean() > 0.95
+
+
+@pytest.mark.parametrize("size", [(84, 84), (128, 96)])
+def test_image_observation_resized_once_to_the_asked_size(size):
+    import cv2
+
+    env = gym.make("NeedleInsert-v0", obs_mode="both", env={"image_obs_size_px": list(size),
+                                                            "latency_frames": 0})  # fmt: skip
+    obs, _ = env.reset(seed=0)
+    w, h = size
+    assert env.observation_space["image"].shape == (h, w, 1)
+    for _ in range(5):
+        obs, *_ = env.step(np.array([1.0], np.float32))
+        assert env.observation_space.contains(obs)
+    # the frame of this step, area-averaged: the same pixels, the same mean brightness
+    frame = env.unwrapped.episode.frame
+    expected = cv2.resize(frame, (w, h), interpolation=cv2.INTER_AREA)
+    np.testing.assert_array_equal(obs["image"][:, :, 0], expected)
+    assert abs(float(obs["image"].mean()) - float(frame.mean())) < 1.0
+
+
+def test_image_observation_size_must_name_both_sides():
+    with pytest.raises(ValueError, match="image_obs_size_px"):
+        gym.make("NeedleInsert-v0", obs_mode="image", env={"image_obs_size_px": [84, 0]})

@@ -164,6 +164,8 @@ def test_measure_speed_reports_single_and_both_vector_rates():
     for key in ("steps_per_s", "steps_per_s_vec2", "steps_per_s_vec2_plain", "reset_ms"):
         assert result[key] > 0.0, key
     assert set(result["stage_ms"]) == {"physics", "render", "localize", "track"}
+    assert set(result["image_obs_ms"]) == {"native", "84x84", "128x128"}
+    assert all(v >= 0.0 for v in result["image_obs_ms"].values())
 
 
 def moving_run(n: int = 20, dt: float = 0.05, detect_every: int = 0) -> RecordedRun:

@@ -82,6 +82,7 @@ def speed(args: argparse.Namespace) -> dict[str, Any]:
                            steps=args.speed_steps, rounds=args.speed_rounds)  # fmt: skip
     rows = [(k, result[k]) for k in SPEED_FIGURES]
     rows += [(f"stage_ms.{k}", v) for k, v in result["stage_ms"].items()]
+    rows += [(f"image_obs_ms.{k}", v) for k, v in result["image_obs_ms"].items()]
     print(format_table(("figure", "value"), rows))
     return result
 

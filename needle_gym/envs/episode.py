@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from needle_gym.config import MEDIA, SimConfig
-from needle_gym.envs.observation import MAX_FRAMES_SINCE
+from needle_gym.envs.observation import MAX_FRAMES_SINCE, image_observation, image_shape
 from needle_gym.geometry import axis_direction, insertion_roi
 from needle_gym.imaging.renderer import UltrasoundRenderer
 from needle_gym.localization.localizer import Localizer
@@ -131,7 +131,10 @@ class Episode:
         self.time_s = 0.0
         self.frames_since = MAX_FRAMES_SINCE
         self.stage_ms: dict[str, float] = {}
-        self._seen: deque[tuple[list[float], np.ndarray]] = deque()
+        self._seen: deque[tuple[list[float], np.ndarray | None]] = deque()
+        frame_shape = (cfg.geometry.image_height_px, cfg.geometry.image_width_px)
+        self._image_shape = image_shape(frame_shape, cfg.env.image_obs_size_px)
+        self._shows_image = cfg.env.obs_mode != "state"
         self.frame = None
         self.truth = None
         self.localization = None
@@ -195,7 +198,9 @@ class Episode:
         )
         detected = self.localization.detected
         self.frames_since = 0 if detected else min(MAX_FRAMES_SINCE, self.frames_since + 1)
-        self._seen.append((self._image_reading(), self.frame[:, :, None]))
+        # the image observation is made once per frame, and only where the agent sees it
+        image = image_observation(self.frame, self._image_shape) if self._shows_image else None
+        self._seen.append((self._image_reading(), image))
         while len(self._seen) > self.cfg.env.latency_frames + 1:
             self._seen.popleft()
 
@@ -221,10 +226,11 @@ class Episode:
             float(angle),
         ]
 
-    def delayed_reading(self) -> tuple[list[float], np.ndarray]:
-        """The image reading and the frame (H, W, 1) that the agent sees now.
+    def delayed_reading(self) -> tuple[list[float], np.ndarray | None]:
+        """The image reading and the image observation (H, W, 1) that the agent sees now.
 
         ``latency_frames`` old: the oldest queued frame, the first one repeated at the start.
+        The image is None when the observation mode shows none (``obs_mode="state"``).
         """
         return self._seen[0]
 

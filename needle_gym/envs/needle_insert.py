@@ -89,9 +89,9 @@ class NeedleInsertEnv(gym.Env):
         self.metadata = {**self.metadata, "render_fps": 1.0 / base.dt_s}
         self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
         geometry = base.geometry
-        self.observation_space = observation.space(
-            base.env.obs_mode, (geometry.image_height_px, geometry.image_width_px)
-        )
+        frame_shape = (geometry.image_height_px, geometry.image_width_px)
+        image_shape = observation.image_shape(frame_shape, base.env.image_obs_size_px)
+        self.observation_space = observation.space(base.env.obs_mode, image_shape)
         self.episode: Episode | None = None
         self.task: Task | None = None
         self._ended = False  # terminated or truncated: step() needs a reset() first

@@ -15,6 +15,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from gymnasium import spaces
 
@@ -65,8 +66,37 @@ def state_space() -> spaces.Box:
     return spaces.Box(OBS_LOW, OBS_HIGH, dtype=np.float32)
 
 
+def image_shape(frame_shape: tuple[int, int], size_px: Sequence[int]) -> tuple[int, int]:
+    """(height, width) of the image observation: ``size_px`` = [width, height], or the frame's.
+
+    Raises:
+        ValueError: only one of width and height is 0.
+    """
+    width, height = (int(v) for v in size_px)
+    if (width == 0) != (height == 0):
+        raise ValueError(
+            f"env.image_obs_size_px={list(size_px)!r}: expected [width, height], both positive, "
+            "or [0, 0] for the frame's own size"
+        )
+    return (int(frame_shape[0]), int(frame_shape[1])) if width == 0 else (height, width)
+
+
+def image_observation(frame: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """The frame as the image observation (H, W, 1): resized to ``shape`` by area averaging.
+
+    Area averaging keeps the speckle's mean brightness, where nearest-neighbour sampling would
+    alias it. At the frame's own size this is a view, not a copy.
+    """
+    if frame.shape[:2] != shape:
+        frame = cv2.resize(frame, (shape[1], shape[0]), interpolation=cv2.INTER_AREA)
+    return frame[:, :, None]
+
+
 def space(obs_mode: str, image_shape: tuple[int, int]) -> spaces.Space:
-    """The observation space of ``obs_mode`` (``state``, ``image`` or ``both``)."""
+    """The observation space of ``obs_mode`` (``state``, ``image`` or ``both``).
+
+    ``image_shape`` is the image observation's (height, width) (see :func:`image_shape`).
+    """
     image = spaces.Box(0, 255, (*image_shape, 1), dtype=np.uint8)
     if obs_mode == "state":
         return state_space()
@@ -93,13 +123,17 @@ def state_vector(
 def observe(
     obs_mode: str,
     image_reading: Sequence[float],
-    frame: np.ndarray,
+    frame: np.ndarray | None,
     *,
     depth_mm: float,
     speed_mm_s: float,
     retracting: bool,
 ) -> np.ndarray | dict[str, np.ndarray]:
-    """The observation of ``obs_mode``; ``frame`` is the (delayed) uint8 frame (H, W, 1)."""
+    """The observation of ``obs_mode``; ``frame`` is the (delayed) image observation (H, W, 1).
+
+    The image is copied: the queue may hand the same frame out twice (at the start, with the
+    latency), and an agent may keep what it was given.
+    """
     if obs_mode == "image":
         return frame.copy()
     state = state_vector(image_reading, depth_mm, speed_mm_s, retracting)

@@ -19,6 +19,7 @@ import numpy as np
 from tqdm import tqdm
 
 import needle_gym  # noqa: F401  (registers the environment)
+from needle_gym.envs.observation import image_observation
 from needle_gym.envs.vector import make_vec
 from needle_gym.evaluation.episodes import make_agent
 
@@ -131,6 +132,7 @@ def measure_speed(
         t1 = time.perf_counter()
         env.reset()
         reset_ms.append((time.perf_counter() - t1) * 1e3)
+    frame = env.unwrapped.episode.frame
     env.close()
     r = np.array(measured)
     return {
@@ -142,4 +144,26 @@ def measure_speed(
         "rounds": [[round(float(x), 1) for x in row] for row in measured],
         "stage_ms": {k: float(np.median(v)) for k, v in stage.items()},
         "reset_ms": float(np.median(reset_ms)),
+        "image_obs_ms": image_obs_ms(frame),
     }
+
+
+IMAGE_OBS_SIZES = ((84, 84), (128, 128))  # [width, height]: the usual CNN policy inputs
+
+
+def image_obs_ms(frame: np.ndarray, sizes=IMAGE_OBS_SIZES, repeats: int = 200) -> dict[str, float]:
+    """Median milliseconds to make the image observation of ``frame`` at each size, per step.
+
+    The cost that ``env.image_obs_size_px`` adds to a step (once per frame); ``native`` is the
+    frame's own size (a view, no resize).
+    """
+    cases = {"native": frame.shape[:2], **{f"{w}x{h}": (h, w) for w, h in sizes}}
+    out = {}
+    for name, shape in cases.items():
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            image_observation(frame, shape)
+            times.append((time.perf_counter() - t0) * 1e3)
+        out[name] = float(np.median(times))
+    return out
