@@ -132,8 +132,9 @@ def measure_speed(
         t1 = time.perf_counter()
         env.reset()
         reset_ms.append((time.perf_counter() - t1) * 1e3)
-    frame = env.unwrapped.episode.frame
     env.close()
+    # a frame as the agent would see it, through the API
+    frame = gym.make("NeedleInsert-v0", obs_mode="image", **kwargs).reset(seed=seed)[0][:, :, 0]
     r = np.array(measured)
     return {
         "steps_per_s": float(np.median(r[:, 0])),
