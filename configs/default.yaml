@@ -124,6 +124,11 @@ tracker:
   input_position_std_mm: 0.05
   input_velocity_std_mm_s: 1.0
 
+calibration:                    # robot-to-image calibration error, drawn at reset (Gaussian stds)
+  lateral_std_mm: 1.0           # Welch et al. 2013 (N-wire, handheld linear probe): 1.21 +- 0.88 mm
+  axial_std_mm: 1.5             # ... and 2.44 +- 1.44 mm axial; "about 1 mm and 1 deg" realistic
+  rotation_std_deg: 1.0
+
 env:
   control_mode: velocity        # velocity (mm/s) | force (N) along the insertion axis
   obs_mode: state               # state | image | both

@@ -257,6 +257,25 @@ class TrackerConfig:
 
 
 @dataclass(frozen=True)
+class CalibrationConfig:
+    """The robot-to-image calibration's error, drawn at reset (robot frame vs image frame).
+
+    The robot knows its entry point and planned axis in its own frame and maps them into the
+    image through a calibration (probe calibration and hand-eye calibration). Its error is a
+    rigid transform: a rotation about the image origin and a translation, each component
+    Gaussian with these standard deviations. Sources: N-wire calibration of a handheld linear
+    probe, distance from ground truth 2.44 +- 1.44 mm axial, 1.21 +- 0.88 mm lateral (Welch et
+    al., SPIE Medical Imaging 2013); freehand cross-wire reproducibility 1.50 +- 1.08 mm (J.
+    Healthcare Eng. 2018); "about 1 mm and 1 deg" is a realistic default, with the axial error
+    the larger. Zero everywhere: a perfect calibration (the robot's belief is the truth).
+    """
+
+    lateral_std_mm: float = bounded(1.0, 0.0, 50.0, doc="image x (lateral) translation error std")
+    axial_std_mm: float = bounded(1.5, 0.0, 50.0, doc="image y (depth) translation error std")
+    rotation_std_deg: float = bounded(1.0, 0.0, 45.0, doc="in-plane rotation error std")
+
+
+@dataclass(frozen=True)
 class EnvConfig:
     """The NeedleInsert-v0 task, its spaces, its reward and its per-episode randomization."""
 
@@ -311,6 +330,7 @@ class SimConfig:
     ultrasound: UltrasoundConfig = field(default_factory=UltrasoundConfig)
     localizer: LocalizerConfig = field(default_factory=LocalizerConfig)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
     env: EnvConfig = field(default_factory=EnvConfig)
 
     def replace(self, **sections: Mapping[str, Any] | Any) -> SimConfig:

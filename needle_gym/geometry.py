@@ -27,6 +27,17 @@ def axis_direction(angle_deg: float | np.ndarray) -> np.ndarray:
     return np.stack([np.cos(a), np.sin(a)], axis=-1)
 
 
+def rigid_transform(
+    points_mm: np.ndarray, rotation_deg: float, offset_mm: np.ndarray | tuple[float, float]
+) -> np.ndarray:
+    """Points (..., 2) rotated about the image origin by ``rotation_deg`` (from +x toward +y),
+    then shifted by ``offset_mm``: how a calibration error maps a frame onto another."""
+    c, s = axis_direction(rotation_deg)
+    p = np.asarray(points_mm, dtype=float)
+    rotated = np.stack([c * p[..., 0] - s * p[..., 1], s * p[..., 0] + c * p[..., 1]], axis=-1)
+    return rotated + np.asarray(offset_mm, dtype=float)
+
+
 def angle_of(direction: np.ndarray) -> float:
     """Angle in degrees, in [0, 360), of a 2D direction."""
     return float(np.rad2deg(np.arctan2(direction[1], direction[0])) % 360.0)

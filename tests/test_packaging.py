@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from needle_gym.cli import COMMANDS
+from needle_gym.envs.observation import OBS_NAMES
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -48,7 +49,7 @@ def test_wheel_installs_and_runs_from_another_folder(tmp_path):
                          capture_output=True, timeout=300, check=True)  # fmt: skip
     module_file, configs, shape = run.stdout.split("\n")[:3]
     assert Path(module_file).is_relative_to(site) and Path(configs).is_relative_to(site)
-    assert shape == "(12,)"
+    assert shape == f"({len(OBS_NAMES)},)"
     script = site / "bin" / "needle-gym"  # the installed console entry point
     helped = subprocess.run([str(script), "--help"], cwd=elsewhere, env=env, text=True,
                             capture_output=True, timeout=120, check=True)  # fmt: skip

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from agents.sb3 import TrainConfig, load, load_train_config, train
+from needle_gym.envs.observation import OBS_NAMES
 
 
 def test_train_config_rejects_bad_values(tmp_path):
@@ -32,7 +33,7 @@ def test_tiny_ppo_trains_saves_loads_and_predicts(tmp_path):
     assert path.is_file() and path.with_suffix(".json").is_file()
     model, meta = load(path)
     assert meta["algo"] == "ppo" and meta["env"] == {"medium": "water"}
-    action, _ = model.predict(np.zeros(12, np.float32), deterministic=True)
+    action, _ = model.predict(np.zeros(len(OBS_NAMES), np.float32), deterministic=True)
     assert action.shape == (1,) and -1.0 <= float(action[0]) <= 1.0
     with pytest.raises(FileNotFoundError, match="no saved policy"):
         load(tmp_path / "missing.zip")

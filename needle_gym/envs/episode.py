@@ -20,7 +20,7 @@ import numpy as np
 
 from needle_gym.config import MEDIA, SimConfig
 from needle_gym.envs.observation import MAX_FRAMES_SINCE, image_observation, image_shape
-from needle_gym.geometry import axis_direction, insertion_roi
+from needle_gym.geometry import axis_direction, insertion_roi, rigid_transform
 from needle_gym.imaging.renderer import UltrasoundRenderer
 from needle_gym.localization.localizer import Localizer
 from needle_gym.localization.tracking import KalmanTracker
@@ -39,6 +39,9 @@ class EpisodeParams:
     lesion_radius_mm: float
     insertion_angle_deg: float
     misalignment: bool = True
+    # the robot-to-image calibration's error (see CalibrationConfig): image x, y and rotation
+    calibration_offset_mm: tuple[float, float] = (0.0, 0.0)
+    calibration_rotation_deg: float = 0.0
 
 
 OPTION_KEYS = tuple(f.name for f in dataclasses.fields(EpisodeParams))
@@ -71,10 +74,15 @@ def draw_params(
         "lesion_radius_mm": rng.uniform(*env.lesion_radius_range_mm),
         "insertion_angle_deg": rng.uniform(*env.insertion_angle_range_deg),
     }
+    calibration_z = rng.standard_normal(3)  # drawn last: the draws above are as before
     medium = options.get("medium", drawn["medium"])
     cfg = config_for(medium)
     e_kpa = float(np.clip(cfg.tissue.youngs_modulus_kpa * drawn.pop("modulus_scale"), 1.0, 500.0))
-    values = {**drawn, "medium": medium, "youngs_modulus_kpa": e_kpa, "misalignment": True}
+    cal = cfg.calibration
+    dx, dy, rot = calibration_z * (cal.lateral_std_mm, cal.axial_std_mm, cal.rotation_std_deg)
+    values = {**drawn, "medium": medium, "youngs_modulus_kpa": e_kpa, "misalignment": True,
+              "calibration_offset_mm": (float(dx), float(dy)),
+              "calibration_rotation_deg": float(rot)}  # fmt: skip
     values.update(options)
     params = EpisodeParams(**values)
     return params, episode_config(cfg, params)
@@ -116,16 +124,24 @@ class Episode:
         self._w_movable = embedding.W
         self._rest_movable = embedding.rest_mm
         self.noise_rng = np.random.default_rng(noise_seq)
+        self._target_mm: np.ndarray | None = None  # see true_target_mm
+        self.entry_mm = np.asarray(cfg.geometry.entry_mm, dtype=float)
+        self.axis = axis_direction(params.insertion_angle_deg)
+        # What the robot believes, in the image frame: its entry point and planned axis mapped
+        # through its calibration, which is off by the drawn error. The localizer's planned
+        # angle and the tracker's encoder input come through it, as on a real robot.
+        rotation = params.calibration_rotation_deg
+        self.planned_entry_mm = rigid_transform(self.entry_mm, rotation,
+                                                params.calibration_offset_mm)  # fmt: skip
+        self.planned_angle_deg = params.insertion_angle_deg + rotation
+        self.planned_axis = axis_direction(self.planned_angle_deg)
         self.localizer = Localizer(
             cfg.localizer,
             pixel_mm=cfg.geometry.pixel_mm,
-            reference_angle_deg=params.insertion_angle_deg,
+            reference_angle_deg=self.planned_angle_deg,
         )
         self.tracker = KalmanTracker(cfg.tracker, cfg.dt_s)
-        self._target_mm: np.ndarray | None = None  # see true_target_mm
-        self.entry_mm = np.asarray(cfg.geometry.entry_mm, dtype=float)
-        self.tracker.reset(initial_mm=self.entry_mm)
-        self.axis = axis_direction(params.insertion_angle_deg)
+        self.tracker.reset(initial_mm=self.planned_entry_mm)
         self.roi = insertion_roi(cfg.geometry)
         self.state = None  # InsertionState of the last physics step
         self.time_s = 0.0
@@ -205,10 +221,11 @@ class Episode:
             self._seen.popleft()
 
     def _velocity_input(self) -> np.ndarray | None:
-        """The robot's own tip velocity: encoder speed along the planned axis (rigid needle)."""
+        """The robot's own tip velocity: encoder speed along its planned axis, as it believes it
+        to lie in the image (through the calibration)."""
         if not self.cfg.tracker.robot_velocity_input:
             return None
-        return self.speed_mm_s * self.axis
+        return self.speed_mm_s * self.planned_axis
 
     def _image_reading(self) -> list[float]:
         """What the image tells now: :data:`~needle_gym.envs.observation.IMAGE_NAMES` in order."""
@@ -216,7 +233,7 @@ class Episode:
             0.0, self.cfg.env.target_noise_mm, 2
         )
         loc = self.localization
-        angle = loc.angle_deg if loc.detected else self.params.insertion_angle_deg
+        angle = loc.angle_deg if loc.detected else self.planned_angle_deg
         return [
             *self.estimate.position_mm,
             *self.estimate.velocity_mm_s,
@@ -225,6 +242,16 @@ class Episode:
             float(self.frames_since),
             float(angle),
         ]
+
+    def robot_reading(self) -> dict[str, float]:
+        """What the robot knows now: the encoder, and its plan as it believes it in the image."""
+        return {
+            "depth_mm": self.depth_mm,
+            "speed_mm_s": self.speed_mm_s,
+            "planned_entry_x_mm": float(self.planned_entry_mm[0]),
+            "planned_entry_y_mm": float(self.planned_entry_mm[1]),
+            "planned_angle_deg": float(self.planned_angle_deg),
+        }
 
     def delayed_reading(self) -> tuple[list[float], np.ndarray | None]:
         """The image reading and the image observation (H, W, 1) that the agent sees now.

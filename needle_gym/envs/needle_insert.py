@@ -204,10 +204,8 @@ class NeedleInsertEnv(gym.Env):
         ep, task = self.episode, self.task
         assert ep is not None and task is not None
         reading, frame = ep.delayed_reading()
-        return observation.observe(
-            ep.cfg.env.obs_mode, reading, frame,
-            depth_mm=ep.depth_mm, speed_mm_s=ep.speed_mm_s, retracting=task.retracting,
-        )  # fmt: skip
+        now = {**ep.robot_reading(), "retracting": float(task.retracting)}
+        return observation.observe(ep.cfg.env.obs_mode, reading, frame, now)
 
     def _reward(self) -> tuple[float, dict[str, float]]:
         assert self.task is not None

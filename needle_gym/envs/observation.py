@@ -5,14 +5,16 @@ assembly (:func:`observe`) and the env card's table (:func:`table`) are all made
 they cannot drift apart. Agents index observations by name (:data:`OBS_INDEX`).
 
 Sources: ``image`` entries come from the localizer and the Kalman tracker and arrive
-``latency_frames`` late; ``encoder`` entries are the robot's own, current; ``task`` entries
-are the task's phase. Nothing in the observation is ground truth except, for now, the target
-as seen, which is the true target plus ``env.target_noise_mm`` of noise.
+``latency_frames`` late; ``encoder`` entries are the robot's own, current; ``robot`` entries
+are its plan (entry point and axis) mapped into the image through its calibration, which is
+off by the error drawn at reset; ``task`` entries are the task's phase. Nothing in the
+observation is ground truth except, for now, the target as seen, which is the true target plus
+``env.target_noise_mm`` of noise.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -46,6 +48,11 @@ STATE_ENTRIES: tuple[Entry, ...] = (
     Entry("target_y_mm", "mm", -200, 200, "image", "the target as seen, y"),
     Entry("depth_mm", "mm", -200, 200, "encoder", "insertion depth from the robot's encoder"),
     Entry("speed_mm_s", "mm/s", -1000, 1000, "encoder", "insertion speed from the encoder"),
+    Entry("planned_entry_x_mm", "mm", -200, 200, "robot",
+          "the robot's entry point in the image, through its calibration"),
+    Entry("planned_entry_y_mm", "mm", -200, 200, "robot", "the same, y"),
+    Entry("planned_angle_deg", "deg", 0, 180, "robot",
+          "the robot's planned insertion angle in the image, through its calibration"),
     Entry("detected", "0 or 1", 0, 1, "image", "the localizer found the needle in this frame"),
     Entry("frames_since_detection", "frames", 0, MAX_FRAMES_SINCE, "image",
           f"0 when detected now (capped at {MAX_FRAMES_SINCE})"),
@@ -60,6 +67,7 @@ OBS_LOW = np.array([e.low for e in STATE_ENTRIES], np.float32)
 OBS_HIGH = np.array([e.high for e in STATE_ENTRIES], np.float32)
 # The image entries, in the order a sensing reading holds them (see Episode.reading).
 IMAGE_NAMES = tuple(e.name for e in STATE_ENTRIES if e.source == "image")
+CURRENT_NAMES = tuple(e.name for e in STATE_ENTRIES if e.source != "image")
 
 
 def state_space() -> spaces.Box:
@@ -105,16 +113,15 @@ def space(obs_mode: str, image_shape: tuple[int, int]) -> spaces.Space:
     return spaces.Dict({"state": state_space(), "image": image})
 
 
-def state_vector(
-    image_reading: Sequence[float], depth_mm: float, speed_mm_s: float, retracting: bool
-) -> np.ndarray:
-    """The state vector from a (delayed) image reading, the encoder, and the task's phase.
+def state_vector(image_reading: Sequence[float], now: Mapping[str, float]) -> np.ndarray:
+    """The state vector from a (delayed) image reading and the current non-image entries.
 
-    ``image_reading`` holds the :data:`IMAGE_NAMES` entries in order. Every entry is finite
-    (a NaN would become 0) and clipped to its bounds.
+    ``image_reading`` holds the :data:`IMAGE_NAMES` entries in order; ``now`` the others by
+    name (:data:`CURRENT_NAMES`: the encoder, the robot's plan, the task). Every entry is
+    finite (a NaN would become 0) and clipped to its bounds.
     """
     values = dict(zip(IMAGE_NAMES, image_reading, strict=True))
-    values.update(depth_mm=depth_mm, speed_mm_s=speed_mm_s, retracting=float(retracting))
+    values.update(now)
     vec = np.array([values[name] for name in OBS_NAMES], dtype=np.float64)
     vec = np.nan_to_num(vec, nan=0.0, posinf=0.0, neginf=0.0)  # belt and braces
     return np.clip(vec, OBS_LOW, OBS_HIGH).astype(np.float32)
@@ -124,10 +131,7 @@ def observe(
     obs_mode: str,
     image_reading: Sequence[float],
     frame: np.ndarray | None,
-    *,
-    depth_mm: float,
-    speed_mm_s: float,
-    retracting: bool,
+    now: Mapping[str, float],
 ) -> np.ndarray | dict[str, np.ndarray]:
     """The observation of ``obs_mode``; ``frame`` is the (delayed) image observation (H, W, 1).
 
@@ -136,7 +140,7 @@ def observe(
     """
     if obs_mode == "image":
         return frame.copy()
-    state = state_vector(image_reading, depth_mm, speed_mm_s, retracting)
+    state = state_vector(image_reading, now)
     if obs_mode == "state":
         return state
     return {"state": state, "image": frame.copy()}

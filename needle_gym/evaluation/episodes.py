@@ -75,14 +75,18 @@ class EpisodeLog:
         return hits[0] if hits else float("nan")
 
 
-AGENT_FORMS = ("pd", "constant:VALUE", "sb3:PATH.zip", "module:Class", "module:function")
+AGENT_FORMS = (
+    "pd", "encoder_only", "constant:VALUE", "sb3:PATH.zip", "module:Class", "module:function",
+)
 
 
 def make_agent(name: str, control_mode: str) -> Any:
     """An agent with the stable-baselines3 ``predict`` interface, by name.
 
     Args:
-        name: one of :data:`AGENT_FORMS`: ``pd`` (the PD baseline); ``constant:VALUE`` (the same
+        name: one of :data:`AGENT_FORMS`: ``pd`` (the PD baseline); ``encoder_only`` (the PD
+            law on the encoder's idea of the tip, never the needle in the image);
+            ``constant:VALUE`` (the same
             action every step); ``sb3:PATH.zip`` (a policy saved by ``needle-gym train``);
             ``module:Name`` for your own controller, where ``Name`` is an object with
             ``predict(obs, deterministic=...)``, a class that makes one (called with
@@ -101,6 +105,10 @@ def make_agent(name: str, control_mode: str) -> Any:
         from agents.pd import PDAgent
 
         return PDAgent.from_config(control_mode)
+    if name == "encoder_only":
+        from agents.encoder_only import EncoderOnlyAgent
+
+        return EncoderOnlyAgent.from_config(control_mode)
     kind, _, rest = name.partition(":")
     if kind == "constant" and rest:
         from agents.constant import ConstantAgent
