@@ -40,7 +40,7 @@ class PDConfig:
     """Gains for each control mode (configs/agents/pd.yaml)."""
 
     velocity: PDGains = PDGains()
-    force: PDGains = PDGains(kp=1.5, kd=0.2, limit=5.0)
+    force: PDGains = PDGains(kp=1.0, kd=0.0, limit=5.0)
 
 
 def load_pd_config(path: str | os.PathLike[str] | None = None) -> PDConfig:

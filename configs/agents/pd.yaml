@@ -5,10 +5,12 @@ velocity:
   kd: 0.0      # the acceleration limit already smooths the motion
   limit: 10.0
 force:
-  # The axis behaves like v = (F - R) / (b + kd) with drive damping b = 0.1 N/(mm/s) and
-  # resistance R (friction + cutting, about 0.7 N in gelatin): kp sets the resting error R/kp
-  # (under 0.5 mm), kd slows the loop to (b + kd)/kp = 0.2 s so that one frame of latency and a
-  # 50 ms step keep it stable.
-  kp: 1.5      # N per mm
-  kd: 0.2      # N per mm/s, on the measured tip speed
+  # The carriage is light (0.5 kg) and the drive's damping b = 0.1 N/(mm/s) is all that slows
+  # it: a force F drives it at about (F - R) / b within one 50 ms step (R: friction and cutting).
+  # So the loop is discrete: the error shrinks by kp * dt / b per step (0.5 at kp = 1), and a
+  # derivative term acts on a speed one step old, which with kd > b flips sign every step (a
+  # limit cycle at full speed: the needle never rests, measured with the at-rest success). The
+  # axis's Coulomb friction (0.1 N) holds the needle once kp * error falls below it.
+  kp: 1.0      # N per mm
+  kd: 0.0      # N per mm/s
   limit: 5.0
