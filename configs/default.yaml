@@ -71,6 +71,8 @@ ultrasound:                      # generic soft tissue; each medium preset overr
   scatterer_margin_mm: 1.0
   lesion_radius_mm: 3.0
   lesion_echogenicity_db: -6.0
+  bead_density_per_mm2: 0.0       # the target as a bright bead (fluid media); 0: none
+  bead_echogenicity_db: 6.0
   needle_echo_db: 30.0            # needle echo
   needle_specular_width_deg: 20.0
   needle_diffuse_frac: 0.15

@@ -162,6 +162,10 @@ class UltrasoundConfig:
     scatterer_margin_mm: float = bounded(1.0, 0.0, 50.0, doc="scatterers beyond the image edge")
     lesion_radius_mm: float = bounded(3.0, 0.0, 50.0, doc="suspicious region around the target")
     lesion_echogenicity_db: float = bounded(-6.0, -60.0, 30.0, doc="relative to the background")
+    bead_density_per_mm2: float = bounded(
+        0.0, 0.0, 400.0, doc="a bright bead of lesion_radius_mm at the target (0: none)"
+    )
+    bead_echogenicity_db: float = bounded(6.0, -60.0, 40.0, doc="the bead vs 0 dB tissue")
     # needle echo
     needle_echo_db: float = bounded(30.0, -20.0, 80.0, doc="shaft echo at normal incidence")
     needle_specular_width_deg: float = bounded(

@@ -10,8 +10,8 @@ needle:
   cutting_force_n: 0.0
   surface_stiffness_n_mm: 0.0
   fluid_drag_n_s_per_mm2: 0.00001
-# Ultrasound appearance: anechoic (no scatterers, no lesion to see). Sound speed 1497 m/s at
-# 25 C; attenuation 0.0022 dB/cm/MHz^2 (Duck, Physical Properties of Tissue, 1990), i.e. about
+# Ultrasound appearance: anechoic (no scatterers; the target is a bead, below). Sound speed
+# 1497 m/s at 25 C; attenuation 0.0022 dB/cm/MHz^2 (Duck, Physical Properties of Tissue, 1990), i.e. about
 # 0.02 dB/cm/MHz at 10 MHz. Against black, the needle is very bright and rings strongly (the
 # comet tail is strongest in water: Huang et al., J Ultrasound Med 26, 2007); no shadow to see.
 ultrasound:
@@ -19,7 +19,15 @@ ultrasound:
   scatterer_density_per_mm2: 0.0
   echogenicity_db: -60.0
   attenuation_db_cm_mhz: 0.02
-  lesion_radius_mm: 0.0
+  # The target: no tissue to hold a hypoechoic lesion, so, as a water-tank phantom holds its
+  # target, a bead of scattering gel (agar with a graphite or glass-bead scatterer, as in
+  # tissue-mimicking inclusions: Madsen et al., Ultrasound Med Biol 31(1), 2005; Culjat et al.
+  # 2010) suspended at the target: a disk of lesion_radius_mm (the env draws it) filled with
+  # fully developed speckle 6 dB above 0 dB tissue, bright against the black fluid. Its
+  # scatterers move like the others (a fluid does not deform: they stay put).
+  lesion_radius_mm: 3.0
+  bead_density_per_mm2: 50.0
+  bead_echogenicity_db: 6.0
   needle_echo_db: 40.0
   reverb_count_n: 8
   reverb_decay_db: 6.0             # 9 lines fading: the deep ones are gone

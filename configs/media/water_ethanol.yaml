@@ -18,7 +18,15 @@ ultrasound:
   scatterer_density_per_mm2: 0.5
   echogenicity_db: -12.0
   attenuation_db_cm_mhz: 0.03
-  lesion_radius_mm: 0.0
+  # The target: no tissue to hold a hypoechoic lesion, so, as a water-tank phantom holds its
+  # target, a bead of scattering gel (agar with a graphite or glass-bead scatterer, as in
+  # tissue-mimicking inclusions: Madsen et al., Ultrasound Med Biol 31(1), 2005; Culjat et al.
+  # 2010) suspended at the target: a disk of lesion_radius_mm (the env draws it) filled with
+  # fully developed speckle 6 dB above 0 dB tissue, bright against the black fluid. Its
+  # scatterers move like the others (a fluid does not deform: they stay put).
+  lesion_radius_mm: 3.0
+  bead_density_per_mm2: 50.0
+  bead_echogenicity_db: 6.0
   needle_echo_db: 38.0
   reverb_count_n: 6
   reverb_decay_db: 4.0
