@@ -126,6 +126,19 @@ tracker:
   input_position_std_mm: 0.05
   input_velocity_std_mm_s: 1.0
 
+target_detector:                # the target (lesion or bead) in the frame, and its tracker
+  work_pixel_mm: 0.32           # area-averaged to about this pixel (speckle smoothed, fast)
+  default_radius_mm: 3.0        # expected radius when detect() is given none
+  surround_frac: 1.7            # surround ring out to 1.7 radii
+  min_contrast_grey: 8.0        # ring vs disk mean grey levels (about 2 dB at 70 dB / 255)
+  min_snr: 6.0                  # that contrast over its speckle noise
+  radius_range_frac: [0.5, 1.6] # measured / expected radius accepted
+  search_radius_mm: 6.0         # with a prior: centres only this near it
+  track_process_std_mm_s: 2.0   # constant-position Kalman: random-walk speed of the target
+  track_measurement_std_mm: 0.3
+  track_gate_chi2: 13.8         # Mahalanobis^2 gate, 2 dof, p = 0.999
+  track_max_rejections_n: 5     # consecutive gated detections: restart there
+
 env:
   control_mode: velocity        # velocity (mm/s) | force (N) along the insertion axis
   obs_mode: state               # state | image | both

@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "benchmark": ("benchmark", "benchmark agents in the five media, or the env's speed (--speed)"),
     "localize": ("localize", "localize the needle in your own frames or video"),
     "evaluate-localizer": ("evaluate_localizer", "localizer accuracy and speed on rendered frames"),
+    "evaluate-target": ("evaluate_target", "target detector accuracy per medium on frames"),
     "timing": ("timing", "Table I: step times, bin packing and executor throughput"),
     "tracking-study": ("tracking_study", "the paper's Kalman tracking study (Q/R tuning)"),
     "simulate": ("simulate_insertion", "one insertion and retraction: mesh, forces, trajectory"),

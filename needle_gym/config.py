@@ -260,6 +260,38 @@ class TrackerConfig:
     )
 
 
+POLARITIES = ("dark", "bright")  # a hypoechoic lesion, or a bright bead (fluid media)
+
+
+@dataclass(frozen=True)
+class TargetDetectorConfig:
+    """Target (lesion or bead) detector and its tracker (:mod:`needle_gym.localization.target`)."""
+
+    work_pixel_mm: float = bounded(
+        0.32, 0.005, 10.0, doc="the frame is area-averaged down to about this pixel size"
+    )
+    default_radius_mm: float = bounded(3.0, 0.1, 50.0, doc="expected radius when none is given")
+    surround_frac: float = bounded(
+        1.7, 1.1, 5.0, lo_open=True, doc="outer radius of the surround ring / the radius"
+    )
+    min_contrast_grey: float = bounded(
+        8.0, 0.0, 255.0, doc="ring vs disk mean grey difference below which: not detected"
+    )
+    min_snr: float = bounded(6.0, 0.0, 1e6, doc="contrast over its speckle noise: below, missed")
+    radius_range_frac: tuple[float, float] = bounded(
+        (0.5, 1.6), 0.05, 10.0, doc="measured radius / expected: outside, not detected"
+    )
+    search_radius_mm: float = bounded(6.0, 0.1, 1000.0, doc="centres searched this near a prior")
+    track_process_std_mm_s: float = bounded(
+        2.0, 1e-6, 1e4, doc="tracker: random-walk speed of the target (tissue motion)"
+    )
+    track_measurement_std_mm: float = bounded(0.3, 1e-6, 1e3, doc="tracker: R = std^2 I")
+    track_gate_chi2: float = bounded(13.8, 0.1, 1e6, doc="tracker: Mahalanobis^2 gate (2 dof)")
+    track_max_rejections_n: int = bounded(
+        5, 1, 100000, doc="tracker: consecutive gated detections after which it restarts there"
+    )
+
+
 @dataclass(frozen=True)
 class EnvConfig:
     """The NeedleInsert-v0 task, its spaces, its reward and its per-episode randomization."""
@@ -315,6 +347,7 @@ class SimConfig:
     ultrasound: UltrasoundConfig = field(default_factory=UltrasoundConfig)
     localizer: LocalizerConfig = field(default_factory=LocalizerConfig)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    target_detector: TargetDetectorConfig = field(default_factory=TargetDetectorConfig)
     env: EnvConfig = field(default_factory=EnvConfig)
 
     def replace(self, **sections: Mapping[str, Any] | Any) -> SimConfig:

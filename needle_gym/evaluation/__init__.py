@@ -6,6 +6,7 @@
 - :mod:`.tracking`: the paper's Kalman tracking study, Q/R tuning (:func:`tracking_study`).
 - :mod:`.insertion`: one insertion and retraction without the image loop (:func:`simulate`).
 - :mod:`.localizer`: the localizer on seeded rendered frames (:func:`evaluate_localizer`).
+- :mod:`.target`: the target detector on seeded rendered frames (:func:`evaluate_target`).
 - :mod:`.frames`: the localizer on your own files or video (:func:`localize_files`,
   :func:`localize_video`), scored against a ground-truth CSV (:func:`score`).
 - :mod:`.timing`: Table I, step times and bin packing (:func:`measure_mode`).
@@ -50,6 +51,7 @@ from needle_gym.evaluation.insertion import (
 from needle_gym.evaluation.localizer import evaluate as evaluate_localizer
 from needle_gym.evaluation.localizer import evaluate_prior_path
 from needle_gym.evaluation.speed import SPEED_FIGURES, measure_speed
+from needle_gym.evaluation.target import evaluate_target
 from needle_gym.evaluation.timing import measure_mode, timing_report
 from needle_gym.evaluation.tracking import (
     ACCEL_GRID,
@@ -80,6 +82,7 @@ __all__ = [
     "episode_seed",
     "evaluate_localizer",
     "evaluate_prior_path",
+    "evaluate_target",
     "localize_files",
     "localize_video",
     "make_agent",

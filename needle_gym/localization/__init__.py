@@ -4,13 +4,22 @@
 - :mod:`.stages`: the twelve steps of Table I; :mod:`.ops`: the image operations they call.
 - :mod:`.types`: the per-frame result and state types.
 - :mod:`.tracking`: :class:`KalmanTracker` (constant velocity, optional encoder velocity input).
+- :mod:`.target`: :class:`TargetDetector` (the lesion or bead in the frame) and
+  :class:`TargetTracker` (constant position, gated).
 """
 
 from __future__ import annotations
 
 from needle_gym.localization.localizer import Localizer
+from needle_gym.localization.target import (
+    TargetDetection,
+    TargetDetector,
+    TargetEstimate,
+    TargetTracker,
+)
 from needle_gym.localization.tracking import KalmanTracker, TrackerEstimate
 from needle_gym.localization.types import STEP_NAMES, FrameState, LocalizationResult
 
 __all__ = ["STEP_NAMES", "FrameState", "KalmanTracker", "LocalizationResult", "Localizer",
+           "TargetDetection", "TargetDetector", "TargetEstimate", "TargetTracker",
            "TrackerEstimate"]
