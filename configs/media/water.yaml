@@ -23,11 +23,13 @@ ultrasound:
   # target, a bead of scattering gel (agar with a graphite or glass-bead scatterer, as in
   # tissue-mimicking inclusions: Madsen et al., Ultrasound Med Biol 31(1), 2005; Culjat et al.
   # 2010) suspended at the target: a disk of lesion_radius_mm (the env draws it) filled with
-  # fully developed speckle 6 dB above 0 dB tissue, bright against the black fluid. Its
-  # scatterers move like the others (a fluid does not deform: they stay put).
+  # fully developed speckle 6 dB below 0 dB tissue: still about 24 dB above the black fluid,
+  # and dim enough beside the 40 dB needle that the needle localizer does not take the bead
+  # for the shaft (at +6 dB PD's success in water fell to about half). Its scatterers move
+  # like the others (a fluid does not deform: they stay put).
   lesion_radius_mm: 3.0
   bead_density_per_mm2: 50.0
-  bead_echogenicity_db: 6.0
+  bead_echogenicity_db: -6.0
   needle_echo_db: 40.0
   reverb_count_n: 8
   reverb_decay_db: 6.0             # 9 lines fading: the deep ones are gone
