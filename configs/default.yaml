@@ -71,6 +71,8 @@ ultrasound:                      # generic soft tissue; each medium preset overr
   scatterer_margin_mm: 1.0
   lesion_radius_mm: 3.0
   lesion_echogenicity_db: -6.0
+  bead_density_per_mm2: 0.0       # the target as a bright bead (fluid media); 0: none
+  bead_echogenicity_db: 6.0
   needle_echo_db: 30.0            # needle echo
   needle_specular_width_deg: 20.0
   needle_diffuse_frac: 0.15
@@ -128,6 +130,19 @@ calibration:                    # robot-to-image calibration error, drawn at res
   lateral_std_mm: 1.0           # Welch et al. 2013 (N-wire, handheld linear probe): 1.21 +- 0.88 mm
   axial_std_mm: 1.5             # ... and 2.44 +- 1.44 mm axial; "about 1 mm and 1 deg" realistic
   rotation_std_deg: 1.0
+
+target_detector:                # the target (lesion or bead) in the frame, and its tracker
+  work_pixel_mm: 0.32           # area-averaged to about this pixel (speckle smoothed, fast)
+  default_radius_mm: 3.0        # expected radius when detect() is given none
+  surround_frac: 1.7            # surround ring out to 1.7 radii
+  min_contrast_grey: 8.0        # ring vs disk mean grey levels (about 2 dB at 70 dB / 255)
+  min_snr: 6.0                  # that contrast over its speckle noise
+  radius_range_frac: [0.5, 1.6] # measured / expected radius accepted
+  search_radius_mm: 6.0         # with a prior: centres only this near it
+  track_process_std_mm_s: 2.0   # constant-position Kalman: random-walk speed of the target
+  track_measurement_std_mm: 0.3
+  track_gate_chi2: 13.8         # Mahalanobis^2 gate, 2 dof, p = 0.999
+  track_max_rejections_n: 5     # consecutive gated detections: restart there
 
 env:
   control_mode: velocity        # velocity (mm/s) | force (N) along the insertion axis
