@@ -34,6 +34,7 @@ BOUNDARIES = ("fixed_far_and_sides", "fixed_far", "fixed_sides")  # fixed edges 
 LOCALIZER_MODES = ("fast", "faithful")
 CONTROL_MODES = ("velocity", "force")  # what the action commands along the insertion axis
 OBS_MODES = ("state", "image", "both")
+TARGET_SENSING = ("image", "truth")  # where the target in the observation comes from
 TASKS = ("reach", "insert_retract")
 
 
@@ -329,7 +330,12 @@ class EnvConfig:
     image_obs_size_px: tuple[int, int] = bounded(
         (0, 0), 0, 4096, doc="[width, height] of the image observation (0, 0: the frame's own)"
     )
-    target_noise_mm: float = bounded(0.1, 0.0, 10.0, doc="noise of the target as seen")
+    target_sensing: str = bounded(
+        "image", choices=TARGET_SENSING, doc="image: the detector finds the target in the frame"
+    )
+    target_noise_mm: float = bounded(
+        0.1, 0.0, 10.0, doc="noise of the target at planning, and of target_sensing=truth"
+    )
     stage_threads: int = bounded(
         1, 0, 64, doc="OpenCV and BLAS threads set when an env is made; 0: leave them"
     )

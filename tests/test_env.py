@@ -139,7 +139,7 @@ def test_info_keys_are_the_documented_ones_and_stage_times_only_when_asked():
     info = timed.step(np.array([1.0], np.float32))[-1]
     assert set(info) == expected_keys("step", stage_ms=True)
     assert type(info["stage_ms"]) is dict
-    assert set(info["stage_ms"]) == {"physics", "render", "localize", "track"}
+    assert set(info["stage_ms"]) == {"physics", "render", "localize", "track", "target"}
     assert all(v >= 0.0 for v in info["stage_ms"].values())
     # the names say what they are: the task's distance and the sensing error
     assert info["target_distance_mm"] == pytest.approx(

@@ -163,7 +163,7 @@ def test_measure_speed_reports_single_and_both_vector_rates():
     assert len(result["rounds"]) == 2 and all(len(r) == 3 for r in result["rounds"])
     for key in ("steps_per_s", "steps_per_s_vec2", "steps_per_s_vec2_plain", "reset_ms"):
         assert result[key] > 0.0, key
-    assert set(result["stage_ms"]) == {"physics", "render", "localize", "track"}
+    assert set(result["stage_ms"]) == {"physics", "render", "localize", "track", "target"}
     assert set(result["image_obs_ms"]) == {"native", "84x84", "128x128"}
     assert all(v >= 0.0 for v in result["image_obs_ms"].values())
 

@@ -23,6 +23,7 @@ from needle_gym.envs.observation import MAX_FRAMES_SINCE, image_observation, ima
 from needle_gym.geometry import axis_direction, insertion_roi, rigid_transform
 from needle_gym.imaging.renderer import UltrasoundRenderer
 from needle_gym.localization.localizer import Localizer
+from needle_gym.localization.target import TargetDetector, TargetTracker
 from needle_gym.localization.tracking import KalmanTracker
 from needle_gym.physics.needle import InsertionSim, NeedleForces
 
@@ -142,12 +143,18 @@ class Episode:
         )
         self.tracker = KalmanTracker(cfg.tracker, cfg.dt_s)
         self.tracker.reset(initial_mm=self.planned_entry_mm)
+        # the target: marked in the first image at planning (with target_noise_mm), then found
+        # frame by frame by the detector and tracked (or, with target_sensing=truth, the truth)
+        self.target_detector = TargetDetector.for_config(cfg)
+        self.target_tracker = TargetTracker(cfg.target_detector, cfg.dt_s)
+        self.target_tracker.reset(initial_mm=self._noisy(self.true_target_mm))
+        self.target_detection = None
         self.roi = insertion_roi(cfg.geometry)
         self.state = None  # InsertionState of the last physics step
         self.time_s = 0.0
         self.frames_since = MAX_FRAMES_SINCE
         self.stage_ms: dict[str, float] = {}
-        self._seen: deque[tuple[list[float], np.ndarray | None]] = deque()
+        self._seen: deque[tuple[dict[str, float], np.ndarray | None]] = deque()
         frame_shape = (cfg.geometry.image_height_px, cfg.geometry.image_width_px)
         self._image_shape = image_shape(frame_shape, cfg.env.image_obs_size_px)
         self._shows_image = cfg.env.obs_mode != "state"
@@ -209,9 +216,10 @@ class Episode:
         measured = self.localization.tip_mm if self.localization.detected else None
         self.estimate = self.tracker.step(measured, self._velocity_input())
         t3 = time.perf_counter()
-        self.stage_ms.update(
-            {"render": (t1 - t0) * 1e3, "localize": (t2 - t1) * 1e3, "track": (t3 - t2) * 1e3}
-        )
+        self._sense_target()
+        t4 = time.perf_counter()
+        self.stage_ms.update({"render": (t1 - t0) * 1e3, "localize": (t2 - t1) * 1e3,
+                              "track": (t3 - t2) * 1e3, "target": (t4 - t3) * 1e3})  # fmt: skip
         detected = self.localization.detected
         self.frames_since = 0 if detected else min(MAX_FRAMES_SINCE, self.frames_since + 1)
         # the image observation is made once per frame, and only where the agent sees it
@@ -227,21 +235,32 @@ class Episode:
             return None
         return self.speed_mm_s * self.planned_axis
 
-    def _image_reading(self) -> list[float]:
-        """What the image tells now: :data:`~needle_gym.envs.observation.IMAGE_NAMES` in order."""
-        seen_target = self.true_target_mm + self.noise_rng.normal(
-            0.0, self.cfg.env.target_noise_mm, 2
-        )
-        loc = self.localization
-        angle = loc.angle_deg if loc.detected else self.planned_angle_deg
-        return [
-            *self.estimate.position_mm,
-            *self.estimate.velocity_mm_s,
-            *seen_target,
-            float(loc.detected),
-            float(self.frames_since),
-            float(angle),
-        ]
+    def _noisy(self, point_mm: np.ndarray) -> np.ndarray:
+        return point_mm + self.noise_rng.normal(0.0, self.cfg.env.target_noise_mm, 2)
+
+    def _sense_target(self) -> None:
+        """The target in this frame: detected near its track and tracked, or the noisy truth."""
+        if self.cfg.env.target_sensing == "truth":
+            self.seen_target_mm, self.target_detected = self._noisy(self.true_target_mm), True
+            return
+        d = self.target_detector.detect(self.frame, prior_mm=self.target_tracker.position_mm,
+                                        expected_radius_mm=self.params.lesion_radius_mm)  # fmt: skip
+        estimate = self.target_tracker.step(d.centre_mm if d.detected else None)
+        self.target_detection = d
+        self.seen_target_mm, self.target_detected = estimate.position_mm, bool(d.detected)
+
+    def _image_reading(self) -> dict[str, float]:
+        """What the image tells now: the observation's ``image`` entries by name."""
+        loc, est = self.localization, self.estimate
+        (tip_x, tip_y), (tip_vx, tip_vy) = est.position_mm, est.velocity_mm_s
+        return {
+            "tip_x_mm": tip_x, "tip_y_mm": tip_y, "tip_vx_mm_s": tip_vx, "tip_vy_mm_s": tip_vy,
+            "target_x_mm": self.seen_target_mm[0], "target_y_mm": self.seen_target_mm[1],
+            "target_detected": float(self.target_detected),
+            "detected": float(loc.detected),
+            "frames_since_detection": float(self.frames_since),
+            "angle_deg": float(loc.angle_deg if loc.detected else self.planned_angle_deg),
+        }  # fmt: skip
 
     def robot_reading(self) -> dict[str, float]:
         """What the robot knows now: the encoder, and its plan as it believes it in the image."""
@@ -253,7 +272,7 @@ class Episode:
             "planned_angle_deg": float(self.planned_angle_deg),
         }
 
-    def delayed_reading(self) -> tuple[list[float], np.ndarray | None]:
+    def delayed_reading(self) -> tuple[dict[str, float], np.ndarray | None]:
         """The image reading and the image observation (H, W, 1) that the agent sees now.
 
         ``latency_frames`` old: the oldest queued frame, the first one repeated at the start.

@@ -8,8 +8,9 @@ Sources: ``image`` entries come from the localizer and the Kalman tracker and ar
 ``latency_frames`` late; ``encoder`` entries are the robot's own, current; ``robot`` entries
 are its plan (entry point and axis) mapped into the image through its calibration, which is
 off by the error drawn at reset; ``task`` entries are the task's phase. Nothing in the
-observation is ground truth except, for now, the target as seen, which is the true target plus
-``env.target_noise_mm`` of noise.
+observation is ground truth: the target comes from the target detector and its tracker
+(``env.target_sensing="image"``, the default), started where the target was marked at planning;
+``"truth"`` gives the true target plus ``env.target_noise_mm`` of noise instead.
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ STATE_ENTRIES: tuple[Entry, ...] = (
     Entry("tip_vy_mm_s", "mm/s", -500, 500, "image", "Kalman estimate of the tip velocity, y"),
     Entry("target_x_mm", "mm", -200, 200, "image", "the target as seen (with target_noise_mm)"),
     Entry("target_y_mm", "mm", -200, 200, "image", "the target as seen, y"),
+    Entry("target_detected", "0 or 1", 0, 1, "image", "the target detector found it this frame"),
     Entry("depth_mm", "mm", -200, 200, "encoder", "insertion depth from the robot's encoder"),
     Entry("speed_mm_s", "mm/s", -1000, 1000, "encoder", "insertion speed from the encoder"),
     Entry("planned_entry_x_mm", "mm", -200, 200, "robot",
@@ -113,15 +115,17 @@ def space(obs_mode: str, image_shape: tuple[int, int]) -> spaces.Space:
     return spaces.Dict({"state": state_space(), "image": image})
 
 
-def state_vector(image_reading: Sequence[float], now: Mapping[str, float]) -> np.ndarray:
+def state_vector(image_reading: Mapping[str, float], now: Mapping[str, float]) -> np.ndarray:
     """The state vector from a (delayed) image reading and the current non-image entries.
 
-    ``image_reading`` holds the :data:`IMAGE_NAMES` entries in order; ``now`` the others by
-    name (:data:`CURRENT_NAMES`: the encoder, the robot's plan, the task). Every entry is
-    finite (a NaN would become 0) and clipped to its bounds.
+    ``image_reading`` holds the :data:`IMAGE_NAMES` entries, ``now`` the others
+    (:data:`CURRENT_NAMES`: the encoder, the robot's plan, the task), each by name. Every entry
+    is finite (a NaN would become 0) and clipped to its bounds.
+
+    Raises:
+        KeyError: an entry is missing.
     """
-    values = dict(zip(IMAGE_NAMES, image_reading, strict=True))
-    values.update(now)
+    values = {**image_reading, **now}
     vec = np.array([values[name] for name in OBS_NAMES], dtype=np.float64)
     vec = np.nan_to_num(vec, nan=0.0, posinf=0.0, neginf=0.0)  # belt and braces
     return np.clip(vec, OBS_LOW, OBS_HIGH).astype(np.float32)
@@ -129,7 +133,7 @@ def state_vector(image_reading: Sequence[float], now: Mapping[str, float]) -> np
 
 def observe(
     obs_mode: str,
-    image_reading: Sequence[float],
+    image_reading: Mapping[str, float],
     frame: np.ndarray | None,
     now: Mapping[str, float],
 ) -> np.ndarray | dict[str, np.ndarray]:

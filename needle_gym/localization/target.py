@@ -157,10 +157,20 @@ class TargetDetector:
                            f"radius {r_mm:g} mm")
         if float(img.max()) == float(img.min()):
             return _missed("constant frame (no contrast)")
+        # with a prior only its neighbourhood is searched: crop it (on the work grid) first
+        origin_px = np.zeros(2)
+        if prior is not None:
+            x0, y0, x1, y1 = self._window(prior, r_px * self.cfg.surround_frac, s, img.shape)
+            img, origin_px = img[y0:y1, x0:x1], np.array([x0, y0], float)
+            h, w = img.shape[0] // s, img.shape[1] // s
+            if min(h, w) < 2 * int(math.ceil(r)) + 1:
+                return _missed("the prior is too far outside the frame")
         work = cv2.resize(img[:h * s, :w * s], (w, h), interpolation=cv2.INTER_AREA)
         # work pixel i holds full pixels i s .. i s + s - 1: its centre is (i + 0.5) s - 0.5
         reach = self.cfg.search_radius_mm / (s * self.pixel_mm)
-        near = None if prior is None else ((prior / self.pixel_mm + 0.5) / s - 0.5, reach)
+        near = None
+        if prior is not None:
+            near = (((prior / self.pixel_mm - origin_px) + 0.5) / s - 0.5, reach)
         cands = self._candidates(work, r, outer, near)
         if not cands:
             return _missed("no place for the target near the prior" if prior is not None
@@ -170,10 +180,22 @@ class TargetDetector:
         if not hits:  # the reason of the strongest candidate
             return max(tried, key=lambda t: t[1])[0]
         (det, _, centre, radius) = max(hits, key=lambda t: t[1])  # the strongest contrast
-        centre_px = (centre + 0.5) * s - 0.5  # work pixel centres -> full-resolution pixels
+        centre_px = (centre + 0.5) * s - 0.5 + origin_px  # work pixel centres -> frame pixels
         return TargetDetection(True, centre_px * self.pixel_mm, centre_px,
                                float(radius * s * self.pixel_mm), det.confidence,
                                det.contrast_grey, det.snr, "")
+
+    def _window(self, prior_mm: np.ndarray, outer_px: float, s: int,
+                shape: tuple[int, ...]) -> tuple[int, int, int, int]:
+        """The frame's pixels a search near the prior can use: the reach, the target's ring and
+        a margin, on multiples of the work scale ``s``; (x0, y0, x1, y1)."""
+        half = self.cfg.search_radius_mm / self.pixel_mm + outer_px + 2 * s
+        c = prior_mm / self.pixel_mm
+        x0 = max(0, int((c[0] - half) // s) * s)
+        y0 = max(0, int((c[1] - half) // s) * s)
+        x1 = min(shape[1], int(math.ceil((c[0] + half) / s)) * s)
+        y1 = min(shape[0], int(math.ceil((c[1] + half) / s)) * s)
+        return x0, y0, max(x0, x1), max(y0, y1)
 
     def _try(self, work: np.ndarray, c: tuple[int, int], r: float, outer: float
              ) -> tuple[TargetDetection, float, np.ndarray | None, float]:
