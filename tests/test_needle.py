@@ -579,8 +579,9 @@ def test_episode_reset_is_the_same_with_a_warm_or_a_cold_mesh_cache():
             ep.apply_action(action)
             ep.observe_frame()
         w = ep._w_movable
+        reading = list(ep.delayed_reading()[0].values())
         runs.append((ep._movable, w.data, w.indices, w.indptr, ep.frame.copy(),
-                     ep.sim.tissue.u_mm.copy(), ep.true_target_mm, list(ep.delayed_reading()[0].values())))
+                     ep.sim.tissue.u_mm.copy(), ep.true_target_mm, reading))
     for a, b in zip(*runs, strict=True):
         np.testing.assert_array_equal(a, b)
     # the scatterers' embedding is the inside rows of the plain embedding

@@ -243,7 +243,8 @@ class Episode:
         if self.cfg.env.target_sensing == "truth":
             self.seen_target_mm, self.target_detected = self._noisy(self.true_target_mm), True
             return
-        d = self.target_detector.detect(self.frame, prior_mm=self.target_tracker.position_mm,
+        prior = self.target_tracker.position_mm
+        d = self.target_detector.detect(self.frame, prior_mm=prior,
                                         expected_radius_mm=self.params.lesion_radius_mm)  # fmt: skip
         estimate = self.target_tracker.step(d.centre_mm if d.detected else None)
         self.target_detection = d

@@ -43,8 +43,8 @@ INFO_FIELDS: tuple[InfoField, ...] = (
     InfoField("failure", "str or None", "force_limit, overshoot or left_roi; None otherwise"),
     InfoField("params", "dict", "the episode's drawn parameters (EpisodeParams)", "reset"),
     InfoField("reward_terms", "dict", "the reward's terms; they add up to the reward", "step"),
-    InfoField("stage_ms", "ms (dict)", "wall time per stage: physics, render, localize, track, target "
-              "(env.info_stage_ms)", "opt-in"),
+    InfoField("stage_ms", "ms (dict)", "wall time per stage: physics, render, localize, "
+              "track, target (env.info_stage_ms)", "opt-in"),
 )  # fmt: skip
 
 INFO_NAMES = tuple(f.name for f in INFO_FIELDS)
