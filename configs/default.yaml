@@ -45,6 +45,7 @@ needle:
   fluid_drag_n_s_per_mm2: 0.0001
   retract_limit_mm: 10.0        # the tip may retract this far behind the entry surface
   substep_s: 0.01               # needle sub-step (implicit: for accuracy, not stability)
+  bevel_curvature_per_m: 0.0    # 1/R of the bevel tip's arc; 0 = straight (media set theirs)
 
 out_of_plane:
   event_rate_per_s: 0.05

@@ -121,6 +121,10 @@ class NeedleConfig:
     substep_s: float = bounded(
         0.01, 1e-5, 1.0, doc="longest needle sub-step (accuracy; stable at any value)"
     )
+    bevel_curvature_per_m: float = bounded(
+        0.0, 0.0, 100.0,
+        doc="curvature 1/R of the bevel tip's path (Webster et al. 2006); 0 = straight",
+    )
 
 
 @dataclass(frozen=True)

@@ -108,31 +108,143 @@ def tissue_roi(geom: GeometryConfig) -> RotatedRect:
 
 
 @dataclass(frozen=True)
+class ArcPath:
+    """The needle's path in the image plane: a circular arc from the entry, constant curvature.
+
+    The kinematic model of a bevel-tip needle (Webster et al., IJRR 2006, "follow the leader"):
+    the tip moves along a circle of radius ``1 / curvature_per_mm`` that leaves the entry
+    tangent to ``direction`` (the planned insertion axis) and bends toward ``sign * normal``
+    (``normal`` is ``direction`` rotated +90 deg, as :attr:`RotatedRect.normal`); the shaft
+    follows the tip's path, so a retraction goes back along it. ``s`` is the arc length from
+    the entry (the encoder depth); behind the entry (``s < 0``, outside the medium) the needle
+    is on the straight axis. ``curvature_per_mm == 0`` is the straight needle, computed as
+    ``entry + s * direction`` exactly.
+    """
+
+    entry_mm: np.ndarray
+    direction: np.ndarray
+    curvature_per_mm: float = 0.0
+    sign: int = 1
+
+    @property
+    def normal(self) -> np.ndarray:
+        """The side the bevel pushes toward: ``sign`` times ``direction`` rotated +90 deg."""
+        return self.sign * np.array([-self.direction[1], self.direction[0]])
+
+    def _along_lateral(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        k = self.curvature_per_mm
+        a = k * np.maximum(s, 0.0)
+        # 2 sin^2(a/2) = 1 - cos(a), without its cancellation at small a
+        return np.sin(a) / k + np.minimum(s, 0.0), 2.0 * np.sin(0.5 * a) ** 2 / k
+
+    def point(self, s_mm: np.ndarray | float) -> np.ndarray:
+        """The path at arc lengths ``s_mm``: (2,) for a scalar, (..., 2) for an array."""
+        s = np.asarray(s_mm, dtype=float)
+        if self.curvature_per_mm == 0.0:
+            return self.entry_mm + s[..., None] * self.direction
+        along, lateral = self._along_lateral(s)
+        return (self.entry_mm + along[..., None] * self.direction
+                + lateral[..., None] * self.normal).reshape(*s.shape, 2)
+
+    def lateral_mm(self, s_mm: np.ndarray | float) -> np.ndarray:
+        """The drift from the planned axis toward the bevel side, ``(1 - cos(k s)) / k`` (>= 0).
+
+        To first order ``s^2 / (2 R)``: the lateral error the insertion axis cannot correct.
+        """
+        s = np.asarray(s_mm, dtype=float)
+        if self.curvature_per_mm == 0.0:
+            return np.zeros_like(s)
+        return self._along_lateral(s)[1]
+
+    def tangent(self, s_mm: np.ndarray | float) -> np.ndarray:
+        """Unit tangents (direction of travel) at arc lengths ``s_mm``, shaped as :meth:`point`."""
+        s = np.asarray(s_mm, dtype=float)
+        if self.curvature_per_mm == 0.0:
+            return np.broadcast_to(self.direction, (*s.shape, 2)).copy()
+        a = self.curvature_per_mm * np.maximum(s, 0.0)
+        return np.cos(a)[..., None] * self.direction + np.sin(a)[..., None] * self.normal
+
+
+@dataclass(frozen=True)
 class ShaftGeometry:
-    """The inserted needle as a 3D segment (x, y in the image, z the elevation, all mm).
+    """The inserted needle as a 3D segment or polyline (x, y in the image, z the elevation, mm).
 
     ``base_mm`` is where the shaft enters the tissue (the entry point, at the needle's elevation
-    offset), ``tip_mm`` the true tip. Made by the needle carriage
-    (:mod:`needle_gym.physics.needle`), drawn by the renderer.
+    offset), ``tip_mm`` the true tip. A bent needle (:class:`ArcPath`) is a polyline: its
+    interior vertices ``bends_mm`` (k, 3), from base to tip, each straight piece short enough
+    that it stays far within a pixel of the arc; None (or k = 0) is the straight segment.
+    The elevation varies linearly along the shaft's length (the needle's tilt is one angle), so
+    every method that works with fractions of the length (0 = base, 1 = tip) holds for both.
+    Made by the needle carriage (:mod:`needle_gym.physics.needle`), drawn by the renderer.
     """
 
     base_mm: np.ndarray
     tip_mm: np.ndarray
     diameter_mm: float
+    bends_mm: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.bends_mm is None:
+            return
+        bends = np.asarray(self.bends_mm, dtype=float)
+        if bends.size == 0:
+            object.__setattr__(self, "bends_mm", None)
+            return
+        if bends.ndim != 2 or bends.shape[1] != 3:
+            raise ValueError(f"bends_mm must be (k, 3) points, got shape {bends.shape}")
+        object.__setattr__(self, "bends_mm", bends)
+        f = self.vertex_fractions()[1:-1]
+        z0, z1 = float(self.base_mm[2]), float(self.tip_mm[2])
+        if not np.allclose(bends[:, 2], z0 + f * (z1 - z0), rtol=0.0, atol=1e-6):
+            raise ValueError("bends_mm: the elevation z must vary linearly along the shaft")
+
+    @property
+    def is_straight(self) -> bool:
+        return self.bends_mm is None
+
+    def vertices_mm(self) -> np.ndarray:
+        """(k + 2, 3): base, the bends, tip."""
+        if self.bends_mm is None:
+            return np.stack([self.base_mm, self.tip_mm]).astype(float)
+        return np.vstack([self.base_mm, self.bends_mm, self.tip_mm]).astype(float)
+
+    def vertex_fractions(self) -> np.ndarray:
+        """The fraction of the shaft's length at each vertex (0 at the base, 1 at the tip)."""
+        if self.bends_mm is None:
+            return np.array([0.0, 1.0])
+        cum = np.concatenate([[0.0], np.cumsum(self._piece_lengths())])
+        return cum / cum[-1] if cum[-1] > 0 else np.linspace(0.0, 1.0, len(cum))
+
+    def _piece_lengths(self) -> np.ndarray:
+        return np.linalg.norm(np.diff(self.vertices_mm(), axis=0), axis=1)
+
+    def segments(self) -> list[ShaftGeometry]:
+        """The straight pieces, base to tip (a straight shaft is its only piece)."""
+        if self.bends_mm is None:
+            return [self]
+        v = self.vertices_mm()
+        return [ShaftGeometry(v[i], v[i + 1], self.diameter_mm) for i in range(len(v) - 1)]
 
     @property
     def length_mm(self) -> float:
-        return float(np.linalg.norm(self.tip_mm - self.base_mm))
+        if self.bends_mm is None:
+            return float(np.linalg.norm(self.tip_mm - self.base_mm))
+        return float(self._piece_lengths().sum())
 
     def in_plane_direction(self) -> np.ndarray:
+        """Unit direction of the chord, base to tip, in the plane."""
         d = (self.tip_mm - self.base_mm)[:2]
         n = np.linalg.norm(d)
         return d / n if n > 0 else d
 
     def point_at(self, fraction: np.ndarray | float) -> np.ndarray:
         """Points on the shaft at fractions of its length (0 = base, 1 = tip)."""
-        f = np.asarray(fraction, dtype=float)[..., None]
-        return self.base_mm + f * (self.tip_mm - self.base_mm)
+        if self.bends_mm is None:
+            f = np.asarray(fraction, dtype=float)[..., None]
+            return self.base_mm + f * (self.tip_mm - self.base_mm)
+        f = np.asarray(fraction, dtype=float)
+        fv, v = self.vertex_fractions(), self.vertices_mm()
+        return np.stack([np.interp(f, fv, v[:, i]) for i in range(3)], axis=-1)
 
     def plane_crossing_mm(self) -> np.ndarray | None:
         """Where the shaft crosses the image plane z = 0, or None if it does not."""

@@ -522,8 +522,9 @@ def test_out_of_plane_rate_zero_never_misaligns():
 # ----------------------------------------------------------------------------- shaft geometry
 
 
-def test_shaft_crosses_the_image_plane_where_the_tilt_says():
-    sim = _sim("gelatin")
+@pytest.mark.parametrize("curvature_per_m", [0.0, 1.25])
+def test_shaft_crosses_the_image_plane_where_the_tilt_says(curvature_per_m):
+    sim = _sim("gelatin", needle={"bevel_curvature_per_m": curvature_per_m})
     for _ in range(60):
         sim.step(10.0, "velocity")
     depth = sim.depth_mm
@@ -531,18 +532,21 @@ def test_shaft_crosses_the_image_plane_where_the_tilt_says():
     oop.offset_mm, oop.tilt_deg = 1.0, -3.0
     shaft = sim.shaft()
     entry = np.asarray(sim.cfg.geometry.entry_mm)
+    # straight: exactly on the axis; bent: on the arc at that arc length (the polyline's pieces
+    # stray from it by their sagitta, under a tenth of a pixel)
+    on_path = (lambda s: entry + s * sim.direction) if curvature_per_m == 0 else sim.path.point
+    tol = 1e-9 if curvature_per_m == 0 else 0.1 * sim.cfg.geometry.pixel_mm
+    assert shaft.is_straight == (curvature_per_m == 0)
     np.testing.assert_allclose(shaft.base_mm, [*entry, 1.0])
-    tip_xy = entry + depth * sim.direction
+    tip_xy = on_path(depth)
     np.testing.assert_allclose(shaft.tip_mm, [*tip_xy, 1.0 + depth * math.tan(math.radians(-3))])
     cross_depth = 1.0 / math.tan(math.radians(3.0))  # 19.08 mm
     assert depth > cross_depth
     cross = shaft.plane_crossing_mm()
-    np.testing.assert_allclose(cross, [*(entry + cross_depth * sim.direction), 0.0], atol=1e-9)
+    np.testing.assert_allclose(cross, [*on_path(cross_depth), 0.0], atol=tol)
     # the visible tip within a 1 mm slice is the deepest point with |z| <= 0.5
     vis = shaft.visible_tip_mm(0.5)
-    np.testing.assert_allclose(
-        vis[:2], entry + (1.5 / math.tan(math.radians(3.0))) * sim.direction, atol=1e-9
-    )
+    np.testing.assert_allclose(vis[:2], on_path(1.5 / math.tan(math.radians(3.0))), atol=tol)
     oop.offset_mm, oop.tilt_deg = 0.2, 0.0
     assert sim.shaft().plane_crossing_mm() is None
     np.testing.assert_allclose(sim.shaft().visible_tip_mm(0.5), [*tip_xy, 0.2])

@@ -13,6 +13,11 @@ needle:
   friction_n_per_mm: 0.012
   cutting_force_n: 0.8
   surface_stiffness_n_mm: 0.6
+  # Bevel-tip deflection (Webster et al., IJRR 2006): how the radius is chosen and bounded by
+  # the task is in gelatin.yaml (stiff end of the 500-800 mm band, R >= 750 mm).
+  # R = 750 mm: the stiffest, toughest gel here bends the most; the radius falls as the
+  # medium's stiffness and toughness rise (Misra et al., IJRR 29(13), 2010).
+  bevel_curvature_per_m: 1.33
 # Ultrasound appearance: agar tissue-mimicking material with scatterers; denser, brighter speckle
 # and about 0.5 dB/cm/MHz (Madsen et al., Ultrasound Med Biol 24, 1998; Culjat et al. 2010), so
 # the needle stands out less than in gelatin.

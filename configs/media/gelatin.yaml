@@ -15,6 +15,15 @@ needle:
   friction_n_per_mm: 0.008
   cutting_force_n: 0.4
   surface_stiffness_n_mm: 0.25
+  # Bevel-tip deflection: a constant-curvature arc toward the bevel (Webster et al., IJRR 25(5),
+  # 2006). Published radii: tens of mm for flexible nitinol or articulated tips, 500-800 mm for
+  # stiffer needles in phantoms; a 22 G stainless needle in gel sits at that stiff end, about
+  # 1 mm of drift over a few cm (issue 12). Drift at depth s is (1 - cos(s/R)) R ~ s^2 / (2 R).
+  # Bounded by the task: targets 15-28 mm deep, up to 0.4 mm off the axis, 1 mm tolerance; the
+  # worst case (bevel away from the target's side) misses by 0.4 + s^2 / (2 R) and must stay
+  # under 1 mm with room for the image's error, so R >= 750 mm here (drift(28) <= 0.52 mm).
+  # R = 800 mm: the softest gel, the stiff end of the band; 1 mm at 40 mm.
+  bevel_curvature_per_m: 1.25
 # Ultrasound appearance: gelatin phantoms with a scatterer additive (flour, cellulose or
 # graphite) give fully developed but moderately dark speckle; attenuation about 0.1-0.5
 # dB/cm/MHz by additive (Culjat et al., "A review of tissue substitutes for ultrasound

@@ -12,6 +12,10 @@ needle:
   friction_n_per_mm: 0.01
   cutting_force_n: 0.6
   surface_stiffness_n_mm: 0.4
+  # Bevel-tip deflection (Webster et al., IJRR 2006): how the radius is chosen and bounded by
+  # the task is in gelatin.yaml (stiff end of the 500-800 mm band, R >= 750 mm).
+  # R = 775 mm: between gelatin and agar (stiffer gels bend more).
+  bevel_curvature_per_m: 1.29
 # Ultrasound appearance: Madsen et al. 2005 agar/gelatin TMM with glass-bead scatterers: the
 # densest, most echogenic speckle of the five, attenuation about 0.5-0.7 dB/cm/MHz; the lowest
 # needle contrast.

@@ -10,6 +10,7 @@ needle:
   cutting_force_n: 0.0
   surface_stiffness_n_mm: 0.0
   fluid_drag_n_s_per_mm2: 0.00001
+  bevel_curvature_per_m: 0.0       # a fluid has no tissue to push the bevel: straight
 # Ultrasound appearance: anechoic (no scatterers, no lesion to see). Sound speed 1497 m/s at
 # 25 C; attenuation 0.0022 dB/cm/MHz^2 (Duck, Physical Properties of Tissue, 1990), i.e. about
 # 0.02 dB/cm/MHz at 10 MHz. Against black, the needle is very bright and rings strongly (the

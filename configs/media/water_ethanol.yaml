@@ -10,6 +10,7 @@ needle:
   cutting_force_n: 0.0
   surface_stiffness_n_mm: 0.0
   fluid_drag_n_s_per_mm2: 0.000015
+  bevel_curvature_per_m: 0.0       # a fluid has no tissue to push the bevel: straight
 # Ultrasound appearance: nearly anechoic; a few specks (micro-bubbles and impurities left by
 # mixing) at a density far too low for speckle. 1540 m/s (see above); attenuation close to
 # water's (Duck 1990). A very bright needle with strong reverberation, slightly less than water.

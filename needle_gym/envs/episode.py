@@ -144,7 +144,8 @@ class Episode:
 
     @property
     def true_tip_mm(self) -> np.ndarray:
-        return self.entry_mm + self.depth_mm * self.axis
+        """The simulator's tip: on the needle's (bevel-bent) path, not on the planned axis."""
+        return self.sim.tip_mm
 
     @property
     def depth_mm(self) -> float:

@@ -3,7 +3,10 @@
 The shaft is a coherent line reflector (its front wall) sampled finely, with reverberation
 echoes repeating one diameter below it and a brighter bevel tip; the elevation beam profile
 weights every part by its offset from the image plane. The acoustic shadow is drawn in grey
-levels beneath the back wall, column by column.
+levels beneath the back wall, column by column. A bent shaft (a polyline of short straight
+pieces, :class:`~needle_gym.geometry.ShaftGeometry`) is drawn piece by piece with the same
+straight-segment machinery: each piece's echo at its own beam angle, one tip, one shadow whose
+wall follows the pieces.
 """
 
 from __future__ import annotations
@@ -49,7 +52,8 @@ class Shadow:
     """The acoustic shadow in grey levels over image columns [c0, c1), per column.
 
     Beneath the back wall (row ``start`` of each column, a straight line) it fades in over
-    ``ramp_px`` rows to ``full`` (<= 0); ``r0`` is the first row with any shadow.
+    ``ramp_px`` rows to ``full`` (<= 0); ``r0`` is the first row with any shadow. A bent wall
+    (a polyline) lists the columns (from ``c0``) where it bends in ``knots``.
     """
 
     c0: int
@@ -58,6 +62,7 @@ class Shadow:
     ramp_px: float
     full: np.ndarray
     r0: int
+    knots: np.ndarray | None = None
 
     def value_at(self, col: np.ndarray, row: np.ndarray) -> np.ndarray:
         """The shadow (grey levels) at pixel positions (floats)."""
@@ -113,12 +118,21 @@ class Shadow:
             # the upper edge runs mid-band: rasterised to +-1 column, i.e. +-(1 + |slope|) rows
             # (the slope is at most ramp / SHADOW_BLUR_PX), the band covers it. Not clamped to
             # the image (a clamped edge would no longer follow the wall): the fill clips.
-            e0, e1 = (float(self.start[i]) + band / 2.0 - self.r0 for i in (0, -1))
             bottom = h - self.r0 - 1  # the last row of ``sub``
-            poly = np.array([[0, e0], [n_cols - 1, e1], [n_cols - 1, max(e1, bottom)],
-                             [0, max(e0, bottom)]]) * 16.0
-            cv2.fillConvexPoly(sub, np.rint(poly).astype(np.int32), 255, lineType=cv2.LINE_8,
-                               shift=4)
+            if self.knots is None:
+                e0, e1 = (float(self.start[i]) + band / 2.0 - self.r0 for i in (0, -1))
+                poly = np.array([[0, e0], [n_cols - 1, e1], [n_cols - 1, max(e1, bottom)],
+                                 [0, max(e0, bottom)]]) * 16.0
+                cv2.fillConvexPoly(sub, np.rint(poly).astype(np.int32), 255,
+                                   lineType=cv2.LINE_8, shift=4)
+            else:  # the upper edge bends with the wall (not convex in general)
+                cols = np.concatenate([[0], self.knots, [n_cols - 1]])
+                edge = self.start[cols].astype(float) + band / 2.0 - self.r0
+                poly = np.concatenate([np.column_stack([cols, edge]),
+                                       [[n_cols - 1, max(edge[-1], bottom)],
+                                        [0, max(edge[0], bottom)]]]) * 16.0
+                cv2.fillPoly(sub, [np.rint(poly).astype(np.int32)], 255, lineType=cv2.LINE_8,
+                             shift=4)
             np.minimum(sub, np.rint(-self.full).astype(np.uint8), out=sub)
         # the band, from each column's first row inside (rows below the frame land in the
         # buffer's spare rows, never copied)
@@ -167,11 +181,35 @@ def _line_samples(
     return f[keep], w_el[keep]
 
 
+def _front_wall(
+    us: UltrasoundConfig, fg: FieldGrid, piece: ShaftGeometry, keep_end: bool
+) -> tuple[np.ndarray, np.ndarray | float, float]:
+    """One straight piece's front-wall samples inside the slice: positions (n, 2), their line
+    weights (before the line gain; one scalar when all share it), and the piece's echo amplitude.
+
+    ``keep_end`` False drops the sample at the piece's end (the next piece starts there).
+    """
+    base2, tip2 = piece.base_mm[:2], piece.tip_mm[:2]
+    length_px = math.hypot(*(tip2 - base2)) / fg.px_mm
+    n_s = max(2, int(math.ceil(length_px / NEEDLE_STEP_PX)) + 1)
+    frac, w_el = _line_samples(us, piece, n_s) if length_px > 0.0 else (np.zeros(0), 0.0)
+    amp_line = needle_echo_amplitude(us, beam_shaft_deg(piece))
+    if not keep_end and len(frac) and frac[-1] == 1.0:
+        frac = frac[:-1]
+        w_el = w_el[:-1] if np.ndim(w_el) else w_el
+    front = frac[:, None] * (tip2 - base2)
+    front += base2 + up_normal(piece) * (piece.diameter_mm / 2.0)
+    return front, w_el * (amp_line * length_px / (n_s - 1)), amp_line
+
+
 def needle_splat(
     us: UltrasoundConfig, fg: FieldGrid, shaft: ShaftGeometry, shadow: Shadow | None,
     grey_per_db: float,
 ) -> Splat | None:
     """The shaft's front-wall echo, its reverberations, and the bevel tip, as reflectors.
+
+    A bent shaft's pieces each echo at their own beam angle; the tip echoes once, at the
+    last piece's angle.
 
     Args:
         us: probe and needle echo settings.
@@ -182,12 +220,15 @@ def needle_splat(
     """
     px = fg.px_mm
     hp = fg.grid_shape[0]
-    base2, tip2 = shaft.base_mm[:2], shaft.tip_mm[:2]
-    length_px = math.hypot(*(tip2 - base2)) / px
-    n_s = max(2, int(math.ceil(length_px / NEEDLE_STEP_PX)) + 1)
-    frac, w_el = _line_samples(us, shaft, n_s) if length_px > 0.0 else (np.zeros(0), 0.0)
-    amp_line = needle_echo_amplitude(us, beam_shaft_deg(shaft))
-    n_line, n_echo = len(frac), us.reverb_count_n + 1
+    pieces = shaft.segments()
+    walls = [_front_wall(us, fg, p, i == len(pieces) - 1) for i, p in enumerate(pieces)]
+    if len(walls) == 1:
+        front, w_line, amp_line = walls[0]
+    else:
+        front = np.concatenate([w[0] for w in walls])
+        w_line = np.concatenate([np.broadcast_to(w[1], len(w[0])) for w in walls])
+        amp_line = walls[-1][2]
+    n_line, n_echo = len(front), us.reverb_count_n + 1
     w_tip = _elevation_weight_scalar(us, float(shaft.tip_mm[2]))
     n_all = n_line * n_echo + (w_tip > 0.0)
     if n_all == 0:
@@ -195,13 +236,11 @@ def needle_splat(
     pos, amp = np.empty((n_all, 2)), np.empty(n_all)
     if n_line:
         d = shaft.diameter_mm
-        front = frac[:, None] * (tip2 - base2)
-        front += base2 + up_normal(shaft) * (d / 2.0)
         rows = np.rint(front[:, 1] * (1.0 / px)).astype(np.intp)
         rows += fg.pad_y
         np.minimum(np.maximum(rows, 0, out=rows), hp - 1, out=rows)
         base = fg.line_gain[rows]
-        np.divide(w_el * (amp_line * length_px / (n_s - 1)), base, out=base)
+        np.divide(w_line, base, out=base)
         # the comet tail: echoes one diameter apart below the front wall, decaying
         loss = 10.0 ** (-np.arange(n_echo) * us.reverb_decay_db / 20.0)
         line_pos = pos[:n_line * n_echo].reshape(n_echo, n_line, 2)
@@ -224,6 +263,46 @@ def needle_splat(
     return fg.entries(pos, amp)
 
 
+def _extrapolate(x: np.ndarray, xp: np.ndarray, fp: np.ndarray) -> np.ndarray:
+    """Piecewise-linear ``fp(xp)`` at ``x`` (``xp`` increasing), extended by its end pieces."""
+    y = np.interp(x, xp, fp)
+    lo, hi = x < xp[0], x > xp[-1]
+    y[lo] = fp[0] + (x[lo] - xp[0]) * (fp[1] - fp[0]) / (xp[1] - xp[0])
+    y[hi] = fp[-1] + (x[hi] - xp[-1]) * (fp[-1] - fp[-2]) / (xp[-1] - xp[-2])
+    return y
+
+
+def _wall(shaft: ShaftGeometry, px: float, cols: np.ndarray) -> tuple | None:
+    """The back wall's row, the elevation and "under the shaft" at image columns ``cols``.
+
+    Returns ``(start, z, on, slope, knots)`` (``knots``: the columns where a bent wall bends,
+    None when straight), or None for a wall that does not advance across the columns (a
+    vertical shaft, or a bent one that turns back).
+    """
+    back = -up_normal(shaft) * (shaft.diameter_mm / 2.0)
+    if shaft.is_straight:
+        a, b = (shaft.base_mm[:2] + back) / px, (shaft.tip_mm[:2] + back) / px  # (col, row)
+        dx, dy = float(b[0] - a[0]), float(b[1] - a[1])
+        frac = (cols - a[0]) / dx
+        z = shaft.base_mm[2] + frac * (shaft.tip_mm[2] - shaft.base_mm[2])
+        on = (frac >= 0.0) & (frac <= 1.0)
+        return a[1] + frac * dy, z, on, abs(dy / dx), None
+    # the pieces' back walls, offset along the chord's normal (the pieces turn by a few
+    # degrees at most: the offset differs by far less than a pixel)
+    v = shaft.vertices_mm()
+    wall = (v[:, :2] + back) / px
+    if wall[-1, 0] < wall[0, 0]:
+        wall, v = wall[::-1], v[::-1]
+    step = np.diff(wall[:, 0])
+    if np.any(step < 1e-6):
+        return None
+    start = _extrapolate(cols, wall[:, 0], wall[:, 1])
+    z = np.interp(cols, wall[:, 0], v[:, 2])
+    on = (cols >= wall[0, 0]) & (cols <= wall[-1, 0])
+    slope = float(np.max(np.abs(np.diff(wall[:, 1]) / step)))
+    return start, z, on, slope, np.rint(wall[1:-1, 0])
+
+
 def shadow_of(
     us: UltrasoundConfig, shape_px: tuple[int, int], pixel_mm: float, shaft: ShaftGeometry,
     grey_per_db: float,
@@ -235,8 +314,7 @@ def shadow_of(
         return None
     back = -up_normal(shaft) * (shaft.diameter_mm / 2.0)
     a, b = (shaft.base_mm[:2] + back) / px, (shaft.tip_mm[:2] + back) / px  # (col, row)
-    dx, dy = float(b[0] - a[0]), float(b[1] - a[1])
-    if abs(dx) < 1e-6:
+    if abs(float(b[0] - a[0])) < 1e-6:
         return None  # a vertical shaft shadows (nearly) nothing beside itself
     half = SHADOW_BLUR_PX // 2
     lo, hi = math.ceil(min(a[0], b[0])), math.floor(max(a[0], b[0]))
@@ -244,20 +322,25 @@ def shadow_of(
     if c0 >= c1:
         return None
     cols = np.arange(lo - half, hi + half + 1, dtype=float)
-    frac = (cols - a[0]) / dx
-    z = shaft.base_mm[2] + frac * (shaft.tip_mm[2] - shaft.base_mm[2])
-    on = (frac >= 0.0) & (frac <= 1.0)
+    wall = _wall(shaft, px, cols)
+    if wall is None:  # a bent shaft that turns back across the beam: its chord's shadow
+        return shadow_of(us, shape_px, px, ShaftGeometry(shaft.base_mm, shaft.tip_mm,
+                                                         shaft.diameter_mm), grey_per_db)
+    start, z, on, slope, knots = wall
     v = np.where(on, -us.shadow_db * grey_per_db * elevation_weight(us, z), 0.0)
     if not v.any():
         return None
     # the beam has a finite width: the shadow's lateral edges are soft, not a cut
     full = np.convolve(v, np.full(SHADOW_BLUR_PX, 1.0 / SHADOW_BLUR_PX), mode="same")
     sel = slice(c0 - (lo - half), c1 - (lo - half))
-    start = (a[1] + frac * dy)[sel]
+    start = start[sel]
     full = full[sel].astype(np.float32)
     # the same softness across a sloped wall fades the shadow in with depth
-    ramp_px = max(SHADOW_RAMP_MIN_PX, SHADOW_BLUR_PX * abs(dy / dx))
+    ramp_px = max(SHADOW_RAMP_MIN_PX, SHADOW_BLUR_PX * slope)
     r0 = max(0, math.floor(start.min()))
     if r0 >= h:
         return None
-    return Shadow(c0, c1, start.astype(np.float32), ramp_px, full, r0)
+    if knots is not None:
+        knots = knots.astype(np.intp) - c0
+        knots = np.unique(knots[(knots > 0) & (knots < c1 - c0 - 1)])
+    return Shadow(c0, c1, start.astype(np.float32), ramp_px, full, r0, knots)

@@ -315,9 +315,10 @@ class UltrasoundRenderer:
     # ------------------------------------------------------------------ needle
 
     def _needle(self, shaft: ShaftGeometry) -> tuple[Shadow | None, Splat | None, Spans | None]:
-        """The shaft's shadow, echoes and spans: reused while its endpoints stay exactly put."""
+        """The shaft's shadow, echoes and spans: reused while its vertices stay exactly put."""
+        bends = b"" if shaft.bends_mm is None else np.asarray(shaft.bends_mm, float).tobytes()
         key = (np.asarray(shaft.base_mm, float).tobytes(),
-               np.asarray(shaft.tip_mm, float).tobytes(), float(shaft.diameter_mm))
+               np.asarray(shaft.tip_mm, float).tobytes(), bends, float(shaft.diameter_mm))
         if self._needle_key != key:
             shadow = shadow_of(self.us, self.shape, self.px_mm, shaft, self.grey_per_db)
             needle = needle_splat(self.us, self.field, shaft, shadow, self.grey_per_db)
@@ -345,9 +346,25 @@ class UltrasoundRenderer:
         return min(cut, us.slice_thickness_mm * math.sqrt(math.log(1.0 / ratio) / k))
 
     def _clip_to_image(self, shaft: ShaftGeometry, f0: float, f1: float) -> tuple | None:
-        """Liang-Barsky clip of the shaft fractions [f0, f1] to the image rectangle."""
+        """Clip the shaft fractions [f0, f1] to the image rectangle (a bent shaft piece by piece:
+        the span from the first to the last fraction inside)."""
+        if shaft.is_straight:
+            return self._clip_segment(shaft.base_mm[:2], shaft.tip_mm[:2], f0, f1)
+        fv, v = shaft.vertex_fractions(), shaft.vertices_mm()[:, :2]
+        inside = []
+        for i in range(len(fv) - 1):
+            lo, hi = max(f0, fv[i]), min(f1, fv[i + 1])
+            span = fv[i + 1] - fv[i]
+            if lo > hi or span <= 0.0:
+                continue
+            clip = self._clip_segment(v[i], v[i + 1], (lo - fv[i]) / span, (hi - fv[i]) / span)
+            if clip is not None:
+                inside += [fv[i] + clip[0] * span, fv[i] + clip[1] * span]
+        return (min(inside), max(inside)) if inside else None
+
+    def _clip_segment(self, p0: np.ndarray, p1: np.ndarray, f0: float, f1: float) -> tuple | None:
+        """Liang-Barsky clip of the segment fractions [f0, f1] to the image rectangle."""
         h, w = self.shape
-        p0, p1 = shaft.base_mm[:2], shaft.tip_mm[:2]
         d = p1 - p0
         hi = np.array([w - 1, h - 1]) * self.px_mm
         for axis in (0, 1):
@@ -383,6 +400,8 @@ class UltrasoundRenderer:
             vals = np.concatenate([np.ravel(shaft.base_mm), np.ravel(shaft.tip_mm)])
             if vals.size != 6 or not np.isfinite(vals).all():
                 raise ValueError(f"shaft base/tip must be finite 3D points, got {vals}")
+            if shaft.bends_mm is not None and not np.isfinite(shaft.bends_mm).all():
+                raise ValueError("shaft bends_mm must be finite 3D points")
             if not (math.isfinite(shaft.diameter_mm) and shaft.diameter_mm > 0):
                 raise ValueError(f"shaft diameter_mm={shaft.diameter_mm!r} must be > 0")
 

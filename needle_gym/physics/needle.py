@@ -2,8 +2,17 @@
 
 Units. Millimetres, kilograms and seconds throughout, in pymunk too: its forces are then
 kg*mm/s^2 = 1e-3 N (:data:`PYMUNK_FORCE_PER_N` converts). The pymunk world is the image frame:
-the carriage body's position *is* the needle tip in image mm, sliding on a ``GrooveJoint`` along
-the insertion axis through the entry point (infinite moment: it cannot rotate).
+the carriage body slides on a ``GrooveJoint`` along the planned insertion axis through the entry
+point (infinite moment: it cannot rotate); its travel past the entry is the encoder depth.
+
+Bevel-tip deflection. The tip does not stay on that axis: it follows a constant-curvature arc
+toward its bevel (Webster et al., IJRR 2006; :class:`~needle_gym.geometry.ArcPath`), whose arc
+length is the encoder depth ("follow the leader": the shaft stays on the tip's path, and a
+retraction goes back along it). The curvature is the medium's ``bevel_curvature_per_m`` (0:
+straight, the carriage's position is then the tip exactly); the bevel's side, ``bevel_sign``,
+is drawn at each reset and fixed for the episode (steering by rotating the needle about its
+axis is not modelled yet). The force law stays one-dimensional along the path; its reaction on
+the tissue acts along the path's local tangent.
 
 Forces. The needle-tissue force model, the backward-Euler sub-step solve and the reported
 :class:`NeedleForces` are in :mod:`needle_gym.physics.forces` (re-exported here). Each sub-step's
@@ -27,7 +36,7 @@ import numpy as np
 import pymunk
 
 from needle_gym.config import CONTROL_MODES, SimConfig
-from needle_gym.geometry import ShaftGeometry, axis_direction
+from needle_gym.geometry import ArcPath, ShaftGeometry, axis_direction
 from needle_gym.physics.forces import (
     Impulse,
     NeedleForces,
@@ -53,6 +62,7 @@ PYMUNK_FORCE_PER_N = 1e3  # 1 N = 1 kg*m/s^2 = 1e3 kg*mm/s^2
 MODES = CONTROL_MODES  # the physics package's name for the one list in config
 _SHAFT_SAMPLE_MM = 1.0  # spacing of the points that carry shaft friction to the tissue
 _GROOVE_MARGIN_MM = 1.0  # the pymunk groove extends past the soft limits: never hit
+_SAGITTA_PX = 0.1  # a bent shaft is drawn in straight pieces that stray at most this from the arc
 
 
 # ----------------------------------------------------------------------------- insertion
@@ -62,8 +72,10 @@ _GROOVE_MARGIN_MM = 1.0  # the pymunk groove extends past the soft limits: never
 class InsertionState:
     """What one step of :class:`InsertionSim` produced (ground truth).
 
-    ``depth_mm`` is the robot encoder: the tip past the entry surface along the axis (< 0 when
-    retracted out of the tissue). ``target_shift_mm`` is the distance the target moved from rest.
+    ``depth_mm`` is the robot encoder: the needle's length past the entry surface, the arc
+    length of its path (< 0 when retracted out of the tissue). ``tip_mm`` is the true tip, on
+    that path (bent toward the bevel; on the axis when the needle is straight).
+    ``target_shift_mm`` is the distance the target moved from rest.
     ``clipped`` says the command exceeded its limit and ``command_applied`` is what was used;
     ``force_limited`` says the motor force (velocity mode) or the speed (force mode) saturated.
     ``phase`` is "outside", "surface" (pushing, pre-puncture), "inserted" or "fluid".
@@ -104,10 +116,16 @@ def _check_command(command: float, mode: str) -> float:
 class InsertionSim:
     """The robot axis, the needle in the tissue, and the out-of-plane state, stepped together.
 
+    The bevel's side (``bevel_sign``: +1 bends toward the axis direction rotated +90 deg, the
+    insertion ROI's +normal, -1 the other way) is drawn from a child of ``rng``
+    (``rng.spawn``), so the misalignment draws are the same whatever the curvature: with
+    ``bevel_curvature_per_m = 0`` everything is as for the straight needle, bit for bit. It is
+    fixed for the episode: steering by rotating the needle comes later.
+
     Args:
         cfg: the whole configuration (``needle``, ``tissue``, ``geometry``, ``out_of_plane``,
             ``dt_s``).
-        rng: the generator of the misalignment process.
+        rng: the generator of the misalignment process and of the bevel's side.
     """
 
     def __init__(self, cfg: SimConfig, rng: np.random.Generator) -> None:
@@ -124,7 +142,8 @@ class InsertionSim:
         self.tissue = Tissue(cfg.tissue, cfg.geometry, self.dt_s)
         self.out_of_plane = OutOfPlaneProcess(cfg.out_of_plane, self.dt_s, rng)
         self._target_rest_mm = np.array(self.tissue.target_mm, dtype=float)
-        self._embed_shaft()
+        self.curvature_per_mm = self.ncfg.bevel_curvature_per_m * 1e-3
+        self._draw_bevel(rng)
         self._reset_mechanics()  # the process above has drawn its first gap already
 
     # -- pymunk ------------------------------------------------------------------------------
@@ -174,7 +193,19 @@ class InsertionSim:
         generator then runs bit for bit the same); without, it continues its own generator.
         """
         self.out_of_plane.reset(rng)
+        self._draw_bevel(self.out_of_plane.rng if rng is None else rng)
         self._reset_mechanics()
+
+    def _draw_bevel(self, rng: np.random.Generator) -> None:
+        """Draw the bevel's side from a child of ``rng``; the path and its load points follow."""
+        sign = 1 if rng.spawn(1)[0].random() < 0.5 else -1
+        same = getattr(self, "path", None) is not None and (
+            sign == self.bevel_sign or self.curvature_per_mm == 0.0
+        )
+        self.bevel_sign = sign
+        self.path = ArcPath(self.entry_mm, self.direction, self.curvature_per_mm, sign)
+        if not same:  # else the same points on the same path: the embedding stays
+            self._embed_shaft()
 
     def _reset_mechanics(self) -> None:
         self.tissue.reset()
@@ -190,23 +221,43 @@ class InsertionSim:
     def depth_mm(self) -> float:
         return self._read_axis()[0]
 
-    def shaft(self) -> ShaftGeometry:
-        """The needle inside the medium as a 3D segment: entry (z = offset) to the tip.
+    @property
+    def tip_mm(self) -> np.ndarray:
+        """The true tip in the image plane (mm): on the path, at arc length = the encoder depth."""
+        return self.path.point(self.depth_mm)
 
-        The needle is rigid and straight; in plane the tip is ``entry + depth * direction``, and
-        its elevation is ``offset + depth * tan(tilt)``. Retracted out (depth <= 0): a
-        zero-length segment at the tip.
+    def shaft(self) -> ShaftGeometry:
+        """The needle inside the medium in 3D: entry (z = offset) to the tip, along its path.
+
+        In plane the shaft lies on the path (:attr:`path`: straight, ``entry + depth *
+        direction`` at the tip, or the bevel's arc, then a polyline of equal pieces whose
+        sagitta stays under a tenth of a pixel); its elevation is ``offset + s * tan(tilt)`` at
+        arc length ``s``. Retracted out (depth <= 0): a zero-length segment at the tip.
         """
         depth = self.depth_mm
         oop = self.out_of_plane
-        tip_xy = self.entry_mm + depth * self.direction
+        tip_xy = self.path.point(depth)
         if depth <= 0.0:
             tip = np.array([tip_xy[0], tip_xy[1], oop.offset_mm])
             return ShaftGeometry(tip.copy(), tip, self.ncfg.diameter_mm)
-        z_tip = oop.offset_mm + depth * math.tan(math.radians(oop.tilt_deg))
+        slope = math.tan(math.radians(oop.tilt_deg))
+        z_tip = oop.offset_mm + depth * slope
         base = np.array([self.entry_mm[0], self.entry_mm[1], oop.offset_mm])
         tip = np.array([tip_xy[0], tip_xy[1], z_tip])
-        return ShaftGeometry(base, tip, self.ncfg.diameter_mm)
+        n = self._pieces(depth)
+        if n == 1:
+            return ShaftGeometry(base, tip, self.ncfg.diameter_mm)
+        s = depth * np.arange(1, n) / n
+        bends = np.column_stack([self.path.point(s), oop.offset_mm + s * slope])
+        return ShaftGeometry(base, tip, self.ncfg.diameter_mm, bends)
+
+    def _pieces(self, depth_mm: float) -> int:
+        """Straight pieces for ``depth_mm`` of arc: each one's sagitta l^2 / (8 R) is small."""
+        if self.curvature_per_mm == 0.0:
+            return 1
+        sagitta = _SAGITTA_PX * self.cfg.geometry.pixel_mm
+        longest = math.sqrt(8.0 * sagitta / self.curvature_per_mm)
+        return max(1, math.ceil(depth_mm / longest))
 
     # -- force law ---------------------------------------------------------------------------
 
@@ -326,12 +377,22 @@ class InsertionSim:
         return self.state
 
     def _embed_shaft(self) -> None:
-        """Embed sample points along the axis inside the tissue once; loads go through them."""
+        """Embed sample points along the path inside the tissue once; loads go through them.
+
+        The path is known at reset (the bevel's side is drawn then), so the points are embedded
+        once per path; each carries its load along the path's tangent there.
+        """
         roi = self.tissue.roi
         self._n_shaft = max(1, math.ceil(roi.length_mm / _SHAFT_SAMPLE_MM))
         self._ds_mm = roi.length_mm / self._n_shaft
         centres = (np.arange(self._n_shaft) + 0.5) * self._ds_mm
-        self._shaft_pts = self.tissue.embed(self.entry_mm + centres[:, None] * self.direction)
+        self._shaft_pts = self.tissue.embed(self.path.point(centres))
+        self._shaft_dirs = self.path.tangent(centres)
+
+    @property
+    def load_points_mm(self) -> np.ndarray:
+        """(n, 2) the rest positions of the points that carry the needle's loads to the tissue."""
+        return np.asarray(self._shaft_pts.rest_mm, dtype=float).copy()
 
     def _load_weights(self, depth_mm: float, shaft_n: float, tip_n: float) -> np.ndarray:
         """Point loads (N along +axis) on the samples: a uniform line load and a tip load.
@@ -359,7 +420,7 @@ class InsertionSim:
             self.tissue.step(None)
             return
         g = self._load_weights(depth, forces.damping_n, tip_n)
-        loads = g[:, None] * self.direction[None, :]
+        loads = g[:, None] * self._shaft_dirs
         self.tissue.step(self.tissue.nodal_forces_from_points(self._shaft_pts, loads))
 
     def _state(
@@ -378,7 +439,7 @@ class InsertionSim:
             time_s=self.time_s,
             depth_mm=x,
             speed_mm_s=v,
-            tip_mm=self.entry_mm + x * self.direction,
+            tip_mm=self.path.point(x),
             punctured=self.punctured,
             forces=forces,
             clipped=clipped,
