@@ -175,7 +175,9 @@ class ShaftGeometry:
     that it stays far within a pixel of the arc; None (or k = 0) is the straight segment.
     The elevation varies linearly along the shaft's length (the needle's tilt is one angle), so
     every method that works with fractions of the length (0 = base, 1 = tip) holds for both.
-    Made by the needle carriage (:mod:`needle_gym.physics.needle`), drawn by the renderer.
+    A bent shaft is a value: its vertices are read once, at construction (make a new one
+    rather than editing its arrays in place). Made by the needle carriage
+    (:mod:`needle_gym.physics.needle`), drawn by the renderer.
     """
 
     base_mm: np.ndarray
@@ -193,9 +195,14 @@ class ShaftGeometry:
         if bends.ndim != 2 or bends.shape[1] != 3:
             raise ValueError(f"bends_mm must be (k, 3) points, got shape {bends.shape}")
         object.__setattr__(self, "bends_mm", bends)
-        f = self.vertex_fractions()[1:-1]
-        z0, z1 = float(self.base_mm[2]), float(self.tip_mm[2])
-        if not np.allclose(bends[:, 2], z0 + f * (z1 - z0), rtol=0.0, atol=1e-6):
+        v = np.vstack([self.base_mm, bends, self.tip_mm]).astype(float)
+        cum = np.concatenate([[0.0], np.cumsum(np.sqrt((np.diff(v, axis=0) ** 2).sum(axis=1)))])
+        f = cum / cum[-1] if cum[-1] > 0 else np.linspace(0.0, 1.0, len(cum))
+        object.__setattr__(self, "_vertices", v)
+        object.__setattr__(self, "_fractions", f)
+        object.__setattr__(self, "_length", float(cum[-1]))
+        z0, z1 = v[0, 2], v[-1, 2]
+        if np.max(np.abs(v[:, 2] - (z0 + f * (z1 - z0)))) > 1e-6:
             raise ValueError("bends_mm: the elevation z must vary linearly along the shaft")
 
     @property
@@ -206,30 +213,26 @@ class ShaftGeometry:
         """(k + 2, 3): base, the bends, tip."""
         if self.bends_mm is None:
             return np.stack([self.base_mm, self.tip_mm]).astype(float)
-        return np.vstack([self.base_mm, self.bends_mm, self.tip_mm]).astype(float)
+        return self._vertices.copy()
 
     def vertex_fractions(self) -> np.ndarray:
         """The fraction of the shaft's length at each vertex (0 at the base, 1 at the tip)."""
         if self.bends_mm is None:
             return np.array([0.0, 1.0])
-        cum = np.concatenate([[0.0], np.cumsum(self._piece_lengths())])
-        return cum / cum[-1] if cum[-1] > 0 else np.linspace(0.0, 1.0, len(cum))
-
-    def _piece_lengths(self) -> np.ndarray:
-        return np.linalg.norm(np.diff(self.vertices_mm(), axis=0), axis=1)
+        return self._fractions.copy()
 
     def segments(self) -> list[ShaftGeometry]:
         """The straight pieces, base to tip (a straight shaft is its only piece)."""
         if self.bends_mm is None:
             return [self]
-        v = self.vertices_mm()
+        v = self._vertices
         return [ShaftGeometry(v[i], v[i + 1], self.diameter_mm) for i in range(len(v) - 1)]
 
     @property
     def length_mm(self) -> float:
         if self.bends_mm is None:
             return float(np.linalg.norm(self.tip_mm - self.base_mm))
-        return float(self._piece_lengths().sum())
+        return self._length
 
     def in_plane_direction(self) -> np.ndarray:
         """Unit direction of the chord, base to tip, in the plane."""
@@ -243,7 +246,7 @@ class ShaftGeometry:
             f = np.asarray(fraction, dtype=float)[..., None]
             return self.base_mm + f * (self.tip_mm - self.base_mm)
         f = np.asarray(fraction, dtype=float)
-        fv, v = self.vertex_fractions(), self.vertices_mm()
+        fv, v = self._fractions, self._vertices
         return np.stack([np.interp(f, fv, v[:, i]) for i in range(3)], axis=-1)
 
     def plane_crossing_mm(self) -> np.ndarray | None:

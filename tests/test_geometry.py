@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
 
 from needle_gym.config import GeometryConfig
 from needle_gym.geometry import (
+    ArcPath,
     ShaftGeometry,
     angle_of,
     axis_direction,
@@ -90,3 +92,84 @@ def test_offset_shaft_vanishes():
     assert shaft.plane_crossing_mm() is None
     assert shaft.segment_in_slice(0.5) is None
     assert shaft.visible_tip_mm(0.5) is None
+
+
+# ----------------------------------------------------------------------------- bent needle
+
+
+def _arc(sign: int = 1, r_mm: float = 100.0) -> ArcPath:
+    return ArcPath(np.array([4.0, 4.0]), axis_direction(30.0), 1.0 / r_mm, sign)
+
+
+def test_arc_path_known_answers():
+    r, path = 100.0, _arc()
+    u = axis_direction(30.0)
+    n = np.array([-u[1], u[0]])
+    for s in (0.0, 1.0, 17.5, 40.0):
+        p = path.point(s)
+        # the chord 2 R sin(s / 2R); the lateral drift R (1 - cos(s / R)) ~ s^2 / (2R)
+        assert np.linalg.norm(p - path.entry_mm) == pytest.approx(2 * r * math.sin(s / (2 * r)),
+                                                                  abs=1e-12)
+        assert (p - path.entry_mm) @ n == pytest.approx(r * (1 - math.cos(s / r)), abs=1e-12)
+        assert path.lateral_mm(s) == pytest.approx(r * (1 - math.cos(s / r)), abs=1e-12)
+        t = path.tangent(s)
+        assert float(np.linalg.norm(t)) == pytest.approx(1.0, abs=1e-12)
+        assert angle_of(t) == pytest.approx(30.0 + math.degrees(s / r), abs=1e-9)
+    np.testing.assert_allclose(_arc(-1).point(20.0) - path.entry_mm,
+                               (path.point(20.0) - path.entry_mm) - 2 * path.lateral_mm(20.0) * n,
+                               atol=1e-12)  # the other side: mirrored about the axis
+    # behind the entry, outside the medium: the straight axis
+    np.testing.assert_allclose(path.point(-3.0), path.entry_mm - 3.0 * u, atol=1e-12)
+    np.testing.assert_allclose(path.tangent(-3.0), u, atol=1e-12)
+
+
+def test_arc_path_arrays_and_the_straight_case():
+    path = _arc()
+    s = np.array([[0.0, 5.0], [10.0, 20.0]])
+    pts = path.point(s)
+    assert pts.shape == (2, 2, 2) and path.tangent(s).shape == (2, 2, 2)
+    np.testing.assert_allclose(pts[1, 1], path.point(20.0), atol=0)
+    straight = ArcPath(np.array([4.0, 4.0]), axis_direction(30.0))
+    for v in (-2.0, 0.0, 13.3):  # entry + s * direction, bit for bit
+        assert np.array_equal(straight.point(v), np.array([4.0, 4.0]) + v * axis_direction(30.0))
+    assert np.array_equal(straight.lateral_mm(s), np.zeros_like(s))
+
+
+def _polyline(z0: float = 0.0, z1: float = 0.0, pieces: int = 4) -> ShaftGeometry:
+    path = _arc()
+    s = np.linspace(0.0, 30.0, pieces + 1)
+    xy = path.point(s)
+    z = z0 + (z1 - z0) * s / 30.0
+    v = np.column_stack([xy, z])
+    return ShaftGeometry(v[0], v[-1], 0.7, v[1:-1])
+
+
+def test_polyline_shaft_fractions_follow_its_length():
+    shaft = _polyline()
+    assert not shaft.is_straight and len(shaft.segments()) == 4
+    np.testing.assert_allclose(shaft.vertex_fractions(), [0, 0.25, 0.5, 0.75, 1.0], atol=1e-12)
+    np.testing.assert_allclose(shaft.point_at(0.5), shaft.vertices_mm()[2], atol=1e-12)
+    np.testing.assert_allclose(shaft.point_at(1.0), shaft.tip_mm, atol=1e-12)
+    chords = np.linalg.norm(np.diff(shaft.vertices_mm(), axis=0), axis=1)
+    assert shaft.length_mm == pytest.approx(chords.sum())
+    assert shaft.length_mm < 30.0 < shaft.length_mm + 1e-2  # the polyline hugs the arc
+    assert ShaftGeometry(shaft.base_mm, shaft.tip_mm, 0.7, np.zeros((0, 3))).is_straight
+
+
+def test_polyline_shaft_crosses_the_plane_on_the_path():
+    shaft = _polyline(1.0, -1.0)  # crosses z = 0 at half the length
+    cross = shaft.plane_crossing_mm()
+    np.testing.assert_allclose(cross, [*_arc().point(15.0), 0.0], atol=1e-12)  # a vertex
+    f0, f1 = shaft.segment_in_slice(0.5)
+    assert (f0, f1) == pytest.approx((0.25, 0.75))
+    np.testing.assert_allclose(shaft.visible_tip_mm(0.5)[:2], _arc().point(22.5), atol=1e-12)
+
+
+def test_polyline_elevation_must_be_linear():
+    shaft = _polyline()
+    bends = shaft.bends_mm.copy()
+    bends[1, 2] = 0.5
+    with pytest.raises(ValueError, match="linearly"):
+        ShaftGeometry(shaft.base_mm, shaft.tip_mm, 0.7, bends)
+    with pytest.raises(ValueError, match=r"\(k, 3\)"):
+        ShaftGeometry(shaft.base_mm, shaft.tip_mm, 0.7, bends[:, :2])

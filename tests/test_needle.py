@@ -592,3 +592,186 @@ def test_episode_reset_is_the_same_with_a_warm_or_a_cold_mesh_cache():
     np.testing.assert_array_equal(full.inside, ep._movable)
     np.testing.assert_array_equal(full.W[full.inside].toarray(), ep._w_movable.toarray())
     assert 0 < ep._movable.sum() < len(ep._movable)
+
+
+# ----------------------------------------------------------------------------- bevel tip
+
+
+def _bent(seed: int = 0, curvature_per_m: float = 5.0, medium: str = "gelatin") -> InsertionSim:
+    # a strong curvature (R = 200 mm) so that the bend is far above rounding
+    return _sim(medium, seed, needle={"bevel_curvature_per_m": curvature_per_m},
+                out_of_plane={"event_rate_per_s": 0.0})
+
+
+def _sign_seeds() -> dict[int, int]:
+    """A seed for each bevel side."""
+    seeds: dict[int, int] = {}
+    for seed in range(40):
+        seeds.setdefault(_bent(seed).bevel_sign, seed)
+        if len(seeds) == 2:
+            return seeds
+    raise AssertionError("40 seeds all drew the same bevel side")
+
+
+def _arc(sim: InsertionSim, s: float) -> np.ndarray:
+    """The known answer: entry + R sin(s/R) u + sign R (1 - cos(s/R)) n."""
+    r = 1.0 / sim.curvature_per_mm
+    u = sim.direction
+    n = np.array([-u[1], u[0]]) * sim.bevel_sign
+    return sim.entry_mm + r * math.sin(s / r) * u + r * (1.0 - math.cos(s / r)) * n
+
+
+def test_tip_follows_the_arc_of_its_curvature():
+    sim = _bent()
+    r = 200.0
+    for _ in range(80):
+        state = sim.step(8.0, "velocity")
+        s = state.depth_mm
+        np.testing.assert_allclose(state.tip_mm, _arc(sim, s), rtol=0, atol=1e-9)
+        np.testing.assert_allclose(sim.tip_mm, state.tip_mm, rtol=0, atol=0)
+        # the chord from the entry is 2 R sin(s / 2R); the drift s^2 / (2R) to first order
+        chord = float(np.linalg.norm(state.tip_mm - sim.entry_mm))
+        assert chord == pytest.approx(2 * r * math.sin(s / (2 * r)), abs=1e-9)
+        normal = np.array([-sim.direction[1], sim.direction[0]]) * sim.bevel_sign
+        drift = float((state.tip_mm - sim.entry_mm) @ normal)
+        assert drift == pytest.approx(s * s / (2 * r), rel=(s / r) ** 2 / 12 + 1e-12)
+    assert sim.depth_mm > 25.0  # 1.6 mm of drift at 25 mm: well resolved
+
+
+def test_zero_curvature_is_the_straight_needle_exactly():
+    sim = _bent(curvature_per_m=0.0)
+    for i in range(120):
+        state = sim.step(8.0 if i < 70 else -8.0, "velocity")
+        expected = sim.entry_mm + state.depth_mm * sim.direction  # today's formula, bit for bit
+        assert np.array_equal(state.tip_mm, expected)
+        assert sim.shaft().is_straight
+
+
+def test_curvature_leaves_the_misalignment_draws_alone():
+    events = []
+    for k in (0.0, 5.0):
+        sim = _sim("gelatin", 7, needle={"bevel_curvature_per_m": k},
+                   out_of_plane={"event_rate_per_s": 2.0})
+        offsets = [sim.step(5.0, "velocity").offset_mm for _ in range(100)]
+        events.append((offsets, sim.out_of_plane.events))
+    assert events[0] == events[1] and any(events[0][0])
+
+
+def test_retraction_retraces_the_path():
+    cfg = load_config(medium="gelatin", needle={"bevel_curvature_per_m": 5.0},
+                      out_of_plane={"event_rate_per_s": 0.0})
+    states = constant_velocity_insertion(cfg, 8.0, 25.0, np.random.default_rng(3))
+    sim = InsertionSim(cfg, np.random.default_rng(3))  # the same seed: the same bevel side
+    r = 200.0
+    centre = sim.entry_mm + r * sim.bevel_sign * np.array([-sim.direction[1], sim.direction[0]])
+    back = [s for s in states if s.speed_mm_s < 0]
+    assert back and min(s.depth_mm for s in back) <= 0.0
+    for s in states:
+        if s.depth_mm > 0:  # on the circle, at the arc length the encoder says
+            assert float(np.linalg.norm(s.tip_mm - centre)) == pytest.approx(r, abs=1e-9)
+            np.testing.assert_allclose(s.tip_mm, _arc(sim, s.depth_mm), rtol=0, atol=1e-9)
+        else:  # behind the entry: on the straight axis
+            np.testing.assert_allclose(s.tip_mm, sim.entry_mm + s.depth_mm * sim.direction,
+                                       rtol=0, atol=1e-12)
+
+
+def test_bevel_side_is_seeded_and_flips_the_drift():
+    seeds = _sign_seeds()
+    drifts = {}
+    for sign, seed in seeds.items():
+        assert _bent(seed).bevel_sign == sign  # same seed, same side
+        sim = _bent(seed)
+        for _ in range(50):
+            sim.step(8.0, "velocity")
+        normal = np.array([-sim.direction[1], sim.direction[0]])
+        drifts[sign] = float((sim.tip_mm - sim.entry_mm) @ normal)
+    assert drifts[1] > 0.5 and drifts[-1] < -0.5
+    assert drifts[1] == pytest.approx(-drifts[-1], abs=1e-9)  # same depth, mirrored
+
+
+def test_reset_redraws_the_bevel_side_reproducibly():
+    a, b = _bent(0), _bent(0)
+    signs_a, signs_b = [], []
+    for seed in range(6):
+        a.reset(np.random.default_rng(seed))
+        b.reset(np.random.default_rng(seed))
+        signs_a.append(a.bevel_sign)
+        signs_b.append(b.bevel_sign)
+        assert a.bevel_sign == _bent(seed).bevel_sign  # as a fresh sim with that generator
+    assert signs_a == signs_b
+    a.reset()  # no generator: continues its own, still reproducibly
+    b.reset()
+    assert a.bevel_sign == b.bevel_sign
+    np.testing.assert_array_equal(a.load_points_mm, b.load_points_mm)
+
+
+def test_load_points_lie_on_the_arc_and_push_along_its_tangent():
+    seeds = _sign_seeds()
+    for seed in seeds.values():
+        sim = _bent(seed)
+        r = 200.0
+        u, n = sim.direction, sim.bevel_sign * np.array([-sim.direction[1], sim.direction[0]])
+        centre = sim.entry_mm + r * n
+        pts = sim.load_points_mm
+        np.testing.assert_allclose(np.linalg.norm(pts - centre, axis=1), r, rtol=0, atol=1e-9)
+        s = np.arange(len(pts)) * sim._ds_mm + sim._ds_mm / 2
+        np.testing.assert_allclose(pts, np.array([_arc(sim, v) for v in s]), atol=1e-9)
+        # tangents: unit, perpendicular to the radius
+        t = sim._shaft_dirs
+        np.testing.assert_allclose(np.linalg.norm(t, axis=1), 1.0, atol=1e-12)
+        np.testing.assert_allclose(np.einsum("ij,ij->i", t, pts - centre), 0.0, atol=1e-9)
+        assert np.all(t @ u > 0)
+
+
+def test_tissue_load_follows_the_tangent_and_keeps_its_total():
+    sim = _bent(seed=1)
+    for _ in range(60):
+        sim.step(8.0, "velocity")
+    captured = {}
+    real = sim.tissue.nodal_forces_from_points
+
+    def spy(points, loads):
+        captured["loads"] = np.asarray(loads)
+        return real(points, loads)
+
+    sim.tissue.nodal_forces_from_points = spy
+    state = sim.step(8.0, "velocity")
+    loads = captured["loads"]
+    mag = np.linalg.norm(loads, axis=1)
+    on = mag > 0
+    np.testing.assert_allclose(loads[on] / mag[on, None], sim._shaft_dirs[on], atol=1e-12)
+    total = state.forces.damping_n + state.forces.stiffness_n + state.forces.cutting_n
+    assert mag.sum() == pytest.approx(total, rel=1e-9)
+
+
+def test_bent_shaft_is_a_polyline_on_the_arc():
+    sim = _bent()
+    for _ in range(60):
+        sim.step(8.0, "velocity")
+    shaft = sim.shaft()
+    v = shaft.vertices_mm()
+    assert not shaft.is_straight and len(v) > 3
+    r = 200.0
+    centre = sim.entry_mm + r * sim.bevel_sign * np.array([-sim.direction[1], sim.direction[0]])
+    np.testing.assert_allclose(np.linalg.norm(v[:, :2] - centre, axis=1), r, atol=1e-9)
+    np.testing.assert_allclose(v[-1, :2], sim.tip_mm, atol=0)
+    # each piece strays from the arc by its sagitta, under a tenth of a pixel
+    piece = np.linalg.norm(np.diff(v[:, :2], axis=0), axis=1)
+    assert np.all(piece**2 / (8 * r) <= 0.1 * sim.cfg.geometry.pixel_mm)
+    np.testing.assert_allclose(piece, piece[0], rtol=1e-9)  # equal pieces
+
+
+def test_deflection_per_medium_is_the_model_and_fluids_stay_straight():
+    from needle_gym.validation.deflection import deflection_table, tip_deflection
+
+    res = tip_deflection(media=("water", "gelatin", "agar"), to_depth_mm=30.0)
+    table = deflection_table(res)
+    assert table["water"]["drift_20mm"] == pytest.approx(0.0, abs=1e-12)
+    for medium in ("gelatin", "agar"):
+        d = res[medium]
+        r = d.radius_mm
+        exact = r * (1.0 - np.cos(d.depth_mm / r))
+        np.testing.assert_allclose(d.drift_mm, exact, atol=1e-9)  # measured = the arc
+        # the task's reach: 0.4 mm target offset + the drift at 28 mm within the 1 mm tolerance
+        assert 500.0 <= r <= 800.0 and 0.4 + d.at(28.0) < 0.95
+        assert d.at(28.0) == pytest.approx(d.model_mm(28.0), rel=1e-3)

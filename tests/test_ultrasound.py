@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from needle_gym.config import load_config
-from needle_gym.geometry import ShaftGeometry
+from needle_gym.geometry import ArcPath, ShaftGeometry, axis_direction
 from needle_gym.imaging import needle_echo as nd
 from needle_gym.imaging.renderer import UltrasoundRenderer, elevation_weight, needle_echo_amplitude
 from needle_gym.validation import ultrasound as uc
@@ -346,3 +346,103 @@ def test_golden_frames(name):
     assert ref is not None, f"missing golden {path}"
     diff = np.abs(frame.astype(int) - ref.astype(int))
     assert diff.max() <= 1 and (diff > 0).mean() <= 0.005
+
+
+# ----------------------------------------------------------------------------- bent shaft
+
+
+def _bent_shaft(cfg, r_mm: float = 100.0, length_mm: float = 30.0, pieces: int = 16,
+                z0: float = 0.0, z1: float = 0.0, sign: int = 1) -> tuple[ShaftGeometry, object]:
+    g = cfg.geometry
+    path = ArcPath(np.asarray(g.entry_mm, float), axis_direction(g.insertion_angle_deg),
+                   1.0 / r_mm if r_mm else 0.0, sign)
+    s = np.linspace(0.0, length_mm, pieces + 1)
+    v = np.column_stack([path.point(s), z0 + (z1 - z0) * s / length_mm])
+    return ShaftGeometry(v[0], v[-1], cfg.needle.diameter_mm, v[1:-1]), path
+
+
+def _echo_offset_px(frame, path, d_mm, px, length_mm=30.0):
+    """Per column under the shaft: the brightest row minus the front wall's row on ``path``."""
+    s = np.linspace(0.0, length_mm, 3001)
+    line, t = path.point(s), path.tangent(s)
+    front = line - (d_mm / 2) * np.column_stack([-t[:, 1], t[:, 0]])  # toward the probe
+    cols = np.arange(int(line[0, 0] / px) + 15, int(line[-1, 0] / px) - 15)
+    wall = np.interp(cols * px, front[:, 0], front[:, 1]) / px
+    chord = np.interp(cols * px, front[[0, -1], 0], front[[0, -1], 1]) / px
+    return np.argmax(frame[:, cols], axis=0) - wall, wall - chord
+
+
+@pytest.mark.parametrize("sign", [1, -1])
+def test_bent_shaft_echo_lies_along_the_arc(sign):
+    cfg = load_config(medium="water")  # nothing but the needle in the frame
+    rend = UltrasoundRenderer(cfg, np.random.default_rng(0))
+    px, d = cfg.geometry.pixel_mm, cfg.needle.diameter_mm
+    # the renderer's own bias: the brightest row of a straight line's echo sits a pixel or so
+    # above its front wall (the tilted PSF)
+    straight, line = _bent_shaft(cfg, r_mm=0.0)
+    bias = float(np.median(_echo_offset_px(rend.render(None, straight)[0], line, d, px)[0]))
+    assert abs(bias) < 2.0
+    shaft, path = _bent_shaft(cfg, r_mm=200.0, sign=sign)  # its sagitta: 7 px over 30 mm
+    frame, truth = rend.render(None, shaft)
+    off, sagitta = _echo_offset_px(frame, path, d, px)
+    assert np.percentile(np.abs(off - bias), 95) <= 1.5
+    assert np.max(np.abs(off - bias)) <= 2.5
+    assert np.max(np.abs(sagitta)) > 6.0  # and the straight chord would be far off
+    assert truth.tip_visible and not truth.misaligned
+    np.testing.assert_allclose(truth.visible_tip_mm, shaft.tip_mm[:2])
+
+
+def test_bent_shaft_in_straight_pieces_renders_as_the_straight_shaft():
+    cfg = load_config(medium="gelatin")
+    rend = UltrasoundRenderer(cfg, np.random.default_rng(0))
+    straight = uc.straight_shaft(cfg, length_mm=30.0)
+    pieces, _ = _bent_shaft(cfg, r_mm=0.0)  # collinear bends: the same line in 16 pieces
+    assert not pieces.is_straight
+    a, _ = rend.render(None, straight)
+    b, _ = rend.render(None, pieces)
+    diff = np.abs(a.astype(int) - b.astype(int))
+    assert diff.mean() < 0.05 and np.percentile(diff, 99.9) <= 3
+
+
+def test_bent_shaft_misaligned_truth_and_cache_by_value():
+    cfg = load_config(medium="gelatin")
+    rend = UltrasoundRenderer(cfg, np.random.default_rng(0))
+    shaft, path = _bent_shaft(cfg, z0=-3.0, z1=3.0)  # crosses the plane half way
+    frame, truth = rend.render(None, shaft)
+    assert truth.misaligned and truth.needle_visible and not truth.tip_visible
+    seg = truth.visible_segment_mm
+    np.testing.assert_allclose(shaft.plane_crossing_mm()[:2], path.point(15.0), atol=1e-9)
+    ends = [float(np.linalg.norm(p - path.entry_mm)) for p in seg]
+    assert ends[0] < float(np.linalg.norm(path.point(15.0) - path.entry_mm)) < ends[1]
+    # the needle cache is keyed by the bends too: same ends, other bends, another frame
+    flat, _ = _bent_shaft(cfg)
+    first, _ = rend.render(None, flat)
+    moved = flat.bends_mm.copy()
+    moved[:, 1] += 0.3
+    other, _ = rend.render(None, ShaftGeometry(flat.base_mm, flat.tip_mm, flat.diameter_mm,
+                                               moved))
+    assert not np.array_equal(first, other)
+    np.testing.assert_array_equal(rend.render(None, flat)[0], first)
+
+
+def test_bent_shaft_shadow_follows_the_wall():
+    cfg = load_config(medium="agar")
+    us, px = cfg.ultrasound, cfg.geometry.pixel_mm
+    shaft, path = _bent_shaft(cfg)
+    h = (cfg.geometry.image_height_px, cfg.geometry.image_width_px)
+    rend = UltrasoundRenderer(cfg, np.random.default_rng(0))
+    sh = nd.shadow_of(us, h, px, shaft, rend.grey_per_db)
+    assert sh is not None and sh.knots is not None and len(sh.knots) > 5
+    s = np.linspace(0.0, 30.0, 3001)
+    arc, t = path.point(s), path.tangent(s)
+    back = arc + (cfg.needle.diameter_mm / 2) * np.column_stack([-t[:, 1], t[:, 0]])
+    cols = np.arange(sh.c0, sh.c1)
+    inside = (cols * px > back[0, 0]) & (cols * px < back[-1, 0])
+    expected = np.interp(cols[inside] * px, back[:, 0], back[:, 1]) / px
+    np.testing.assert_allclose(sh.start[inside], expected, atol=0.1)
+    # drawn: the map equals fade_at everywhere below r0 (the straight shadow's invariant)
+    frame = np.full(h, 200, np.uint8)
+    sh.draw(frame)
+    rows = np.arange(sh.r0, h[0], dtype=np.float32)[:, None]
+    want = 200 - sh.fade_at(np.broadcast_to(rows, (len(rows), sh.c1 - sh.c0)), slice(None))
+    np.testing.assert_array_equal(frame[sh.r0:, sh.c0:sh.c1], want.astype(np.uint8))

@@ -182,24 +182,51 @@ def _line_samples(
 
 
 def _front_wall(
-    us: UltrasoundConfig, fg: FieldGrid, piece: ShaftGeometry, keep_end: bool
+    us: UltrasoundConfig, fg: FieldGrid, shaft: ShaftGeometry
 ) -> tuple[np.ndarray, np.ndarray | float, float]:
-    """One straight piece's front-wall samples inside the slice: positions (n, 2), their line
-    weights (before the line gain; one scalar when all share it), and the piece's echo amplitude.
+    """The front-wall samples inside the slice: positions (n, 2), their line weights (before the
+    line gain; one scalar when all share it), and the echo amplitude at the tip.
 
-    ``keep_end`` False drops the sample at the piece's end (the next piece starts there).
+    A bent shaft is sampled piece by piece, as the straight one, in one pass: each piece at its
+    own beam angle and normal, without its end sample (the next piece starts there).
     """
-    base2, tip2 = piece.base_mm[:2], piece.tip_mm[:2]
-    length_px = math.hypot(*(tip2 - base2)) / fg.px_mm
-    n_s = max(2, int(math.ceil(length_px / NEEDLE_STEP_PX)) + 1)
-    frac, w_el = _line_samples(us, piece, n_s) if length_px > 0.0 else (np.zeros(0), 0.0)
-    amp_line = needle_echo_amplitude(us, beam_shaft_deg(piece))
-    if not keep_end and len(frac) and frac[-1] == 1.0:
-        frac = frac[:-1]
-        w_el = w_el[:-1] if np.ndim(w_el) else w_el
-    front = frac[:, None] * (tip2 - base2)
-    front += base2 + up_normal(piece) * (piece.diameter_mm / 2.0)
-    return front, w_el * (amp_line * length_px / (n_s - 1)), amp_line
+    if shaft.is_straight:
+        base2, tip2 = shaft.base_mm[:2], shaft.tip_mm[:2]
+        length_px = math.hypot(*(tip2 - base2)) / fg.px_mm
+        n_s = max(2, int(math.ceil(length_px / NEEDLE_STEP_PX)) + 1)
+        frac, w_el = _line_samples(us, shaft, n_s) if length_px > 0.0 else (np.zeros(0), 0.0)
+        amp_line = needle_echo_amplitude(us, beam_shaft_deg(shaft))
+        front = frac[:, None] * (tip2 - base2)
+        front += base2 + up_normal(shaft) * (shaft.diameter_mm / 2.0)
+        return front, w_el * (amp_line * length_px / (n_s - 1)), amp_line
+    v = shaft.vertices_mm()
+    pieces = shaft.segments()  # a handful: per-piece scalars in plain math
+    n_s = [max(2, int(math.ceil(p.length_mm / fg.px_mm / NEEDLE_STEP_PX)) + 1) for p in pieces]
+    amps = [needle_echo_amplitude(us, beam_shaft_deg(p)) for p in pieces]
+    w_piece = [a * math.hypot(*(p.tip_mm[:2] - p.base_mm[:2])) / fg.px_mm / (n - 1)
+               for a, p, n in zip(amps, pieces, n_s, strict=True)]
+    ups = np.array([up_normal(p) for p in pieces]) * (shaft.diameter_mm / 2.0)
+    count = np.array(n_s) - 1
+    count[-1] += 1  # the last piece keeps its end: the tip
+    piece = np.repeat(np.arange(len(pieces)), count)
+    frac = np.arange(len(piece), dtype=float)
+    frac -= np.repeat(np.cumsum(count) - count, count)
+    frac /= (np.array(n_s) - 1)[piece]
+    w_line = np.repeat(w_piece, count)
+    z = v[:, 2]
+    if z[0] == z[-1]:  # z is linear along the shaft: all at one offset
+        w_el = _elevation_weight_scalar(us, float(z[0]))
+        keep = slice(None) if w_el > 0.0 else slice(0)
+        w_line *= w_el
+    else:
+        el = elevation_weight(us, z[piece] + frac * (z[piece + 1] - z[piece]))
+        keep = el > 0.0
+        w_line = (w_line * el)[keep]
+    piece, frac = piece[keep], frac[keep]
+    xy = v[:, :2]
+    front = xy[piece] + frac[:, None] * (xy[piece + 1] - xy[piece])
+    front += ups[piece]
+    return front, w_line, amps[-1]
 
 
 def needle_splat(
@@ -220,14 +247,7 @@ def needle_splat(
     """
     px = fg.px_mm
     hp = fg.grid_shape[0]
-    pieces = shaft.segments()
-    walls = [_front_wall(us, fg, p, i == len(pieces) - 1) for i, p in enumerate(pieces)]
-    if len(walls) == 1:
-        front, w_line, amp_line = walls[0]
-    else:
-        front = np.concatenate([w[0] for w in walls])
-        w_line = np.concatenate([np.broadcast_to(w[1], len(w[0])) for w in walls])
-        amp_line = walls[-1][2]
+    front, w_line, amp_line = _front_wall(us, fg, shaft)
     n_line, n_echo = len(front), us.reverb_count_n + 1
     w_tip = _elevation_weight_scalar(us, float(shaft.tip_mm[2]))
     n_all = n_line * n_echo + (w_tip > 0.0)

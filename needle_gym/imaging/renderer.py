@@ -351,6 +351,9 @@ class UltrasoundRenderer:
         if shaft.is_straight:
             return self._clip_segment(shaft.base_mm[:2], shaft.tip_mm[:2], f0, f1)
         fv, v = shaft.vertex_fractions(), shaft.vertices_mm()[:, :2]
+        hi = (np.array(self.shape[::-1]) - 1) * self.px_mm
+        if np.all((v >= 0.0) & (v <= hi)):  # all in the image (convex): nothing to clip
+            return (f0, f1) if f0 <= f1 else None
         inside = []
         for i in range(len(fv) - 1):
             lo, hi = max(f0, fv[i]), min(f1, fv[i + 1])

@@ -6,4 +6,6 @@
   its limit.
 - :mod:`.ultrasound`: speckle statistics, PSF widths, needle contrast, reverberation spacing,
   :func:`~.ultrasound.run_checks` and the media gallery.
+- :mod:`.deflection`: the bevel tip's lateral drift against depth per medium, measured on the
+  simulator, and its figure against the published anchors (``docs/tip_deflection.png``).
 """
