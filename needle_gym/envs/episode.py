@@ -167,7 +167,8 @@ class Episode:
 
     @property
     def true_tip_mm(self) -> np.ndarray:
-        return self.entry_mm + self.depth_mm * self.axis
+        """The simulator's tip: on the needle's (bevel-bent) path, not on the planned axis."""
+        return self.sim.tip_mm
 
     @property
     def depth_mm(self) -> float:
@@ -244,8 +245,8 @@ class Episode:
             self.seen_target_mm, self.target_detected = self._noisy(self.true_target_mm), True
             return
         prior = self.target_tracker.position_mm
-        d = self.target_detector.detect(self.frame, prior_mm=prior,
-                                        expected_radius_mm=self.params.lesion_radius_mm)  # fmt: skip
+        radius = self.params.lesion_radius_mm
+        d = self.target_detector.detect(self.frame, prior_mm=prior, expected_radius_mm=radius)
         estimate = self.target_tracker.step(d.centre_mm if d.detected else None)
         self.target_detection = d
         self.seen_target_mm, self.target_detected = estimate.position_mm, bool(d.detected)
