@@ -156,6 +156,7 @@ env:
   overshoot_limit_mm: 5.0
   latency_frames: 1             # the pipeline returns a frame's result within one 50 ms period
   image_obs_size_px: [0, 0]     # [width, height] of obs_mode image/both; e.g. [84, 84] for CNNs
+  tip_sensing: image            # image: the localizer's tip | oracle: the true tip, same Kalman
   target_sensing: image          # image: the target detector on the frame | truth (+ noise)
   target_noise_mm: 0.1          # the target as marked at planning; and truth sensing's noise
   stage_threads: 1              # OpenCV and BLAS threads when an env is made (0: leave them)

@@ -34,6 +34,7 @@ BOUNDARIES = ("fixed_far_and_sides", "fixed_far", "fixed_sides")  # fixed edges 
 LOCALIZER_MODES = ("fast", "faithful")
 CONTROL_MODES = ("velocity", "force")  # what the action commands along the insertion axis
 OBS_MODES = ("state", "image", "both")
+TIP_SENSING = ("image", "oracle")  # what the Kalman tip tracker is fed
 TARGET_SENSING = ("image", "truth")  # where the target in the observation comes from
 TASKS = ("reach", "insert_retract")
 
@@ -333,6 +334,9 @@ class EnvConfig:
     latency_frames: int = bounded(1, 0, 100, doc="frames between capture and observation")
     image_obs_size_px: tuple[int, int] = bounded(
         (0, 0), 0, 4096, doc="[width, height] of the image observation (0, 0: the frame's own)"
+    )
+    tip_sensing: str = bounded(
+        "image", choices=TIP_SENSING, doc="image: the localizer's tip; oracle: the true tip"
     )
     target_sensing: str = bounded(
         "image", choices=TARGET_SENSING, doc="image: the detector finds the target in the frame"

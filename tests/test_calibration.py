@@ -78,3 +78,17 @@ def test_encoder_only_tip_is_the_plan_plus_the_depth():
     assert agent.command(obs[None])[0] == pytest.approx(gains.kp * 2.5 - gains.kd * 1.0)
     obs[OBS_INDEX["tip_x_mm"]] = 99.0  # the needle in the image: ignored
     assert agent.command(obs[None])[0] == pytest.approx(gains.kp * 2.5 - gains.kd * 1.0)
+
+
+def test_oracle_tip_sensing_feeds_the_kalman_filter_the_truth():
+    import gymnasium as gym
+
+    import needle_gym  # noqa: F401
+
+    env = gym.make("NeedleInsert-v0", env={"tip_sensing": "oracle", "latency_frames": 0})
+    obs, _ = env.reset(seed=0)
+    for _ in range(20):
+        obs, *_, info = env.step(np.array([0.8], np.float32))
+        assert obs[OBS_INDEX["detected"]] == 1.0  # the oracle always measures
+    # with exact measurements the filter converges onto the true tip
+    assert info["tip_estimate_error_mm"] < 0.05

@@ -159,6 +159,7 @@ class Episode:
         self._image_shape = image_shape(frame_shape, cfg.env.image_obs_size_px)
         self._shows_image = cfg.env.obs_mode != "state"
         self.frame = None
+        self.tip_measured = False
         self.truth = None
         self.localization = None
         self.estimate = None
@@ -214,20 +215,27 @@ class Episode:
         prior = last if last is not None and last.detected else None
         self.localization = self.localizer.localize(self.frame, prior=prior)
         t2 = time.perf_counter()
-        measured = self.localization.tip_mm if self.localization.detected else None
+        measured = self._tip_measurement()
         self.estimate = self.tracker.step(measured, self._velocity_input())
         t3 = time.perf_counter()
         self._sense_target()
         t4 = time.perf_counter()
         self.stage_ms.update({"render": (t1 - t0) * 1e3, "localize": (t2 - t1) * 1e3,
                               "track": (t3 - t2) * 1e3, "target": (t4 - t3) * 1e3})  # fmt: skip
-        detected = self.localization.detected
-        self.frames_since = 0 if detected else min(MAX_FRAMES_SINCE, self.frames_since + 1)
+        self.tip_measured = measured is not None
+        self.frames_since = 0 if self.tip_measured else min(MAX_FRAMES_SINCE, self.frames_since + 1)
         # the image observation is made once per frame, and only where the agent sees it
         image = image_observation(self.frame, self._image_shape) if self._shows_image else None
         self._seen.append((self._image_reading(), image))
         while len(self._seen) > self.cfg.env.latency_frames + 1:
             self._seen.popleft()
+
+    def _tip_measurement(self) -> np.ndarray | None:
+        """What the Kalman filter is fed: the localizer's tip (``tip_sensing=image``), or the
+        true tip (``oracle``: the reference that says what the image loop costs)."""
+        if self.cfg.env.tip_sensing == "oracle":
+            return self.true_tip_mm.copy()
+        return self.localization.tip_mm if self.localization.detected else None
 
     def _velocity_input(self) -> np.ndarray | None:
         """The robot's own tip velocity: encoder speed along its planned axis, as it believes it
@@ -259,7 +267,7 @@ class Episode:
             "tip_x_mm": tip_x, "tip_y_mm": tip_y, "tip_vx_mm_s": tip_vx, "tip_vy_mm_s": tip_vy,
             "target_x_mm": self.seen_target_mm[0], "target_y_mm": self.seen_target_mm[1],
             "target_detected": float(self.target_detected),
-            "detected": float(loc.detected),
+            "detected": float(self.tip_measured),
             "frames_since_detection": float(self.frames_since),
             "angle_deg": float(loc.angle_deg if loc.detected else self.planned_angle_deg),
         }  # fmt: skip
