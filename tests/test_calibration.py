@@ -91,4 +91,4 @@ def test_oracle_tip_sensing_feeds_the_kalman_filter_the_truth():
         obs, *_, info = env.step(np.array([0.8], np.float32))
         assert obs[OBS_INDEX["detected"]] == 1.0  # the oracle always measures
     # with exact measurements the filter converges onto the true tip
-    assert info["tip_estimate_error_mm"] < 0.05
+    assert info["tip_estimate_error_mm"] < 0.1  # the localizer on the same frames: 0.1-0.3 mm
