@@ -140,10 +140,11 @@ target_detector:                # the target (lesion or bead) in the frame, and 
   min_snr: 6.0                  # that contrast over its speckle noise
   radius_range_frac: [0.5, 1.6] # measured / expected radius accepted
   search_radius_mm: 6.0         # with a prior: centres only this near it
+  needle_exclusion_mm: 1.5      # no centre this near the needle (+ radius): its echo looks like one
   track_process_std_mm_s: 2.0   # constant-position Kalman: random-walk speed of the target
   track_measurement_std_mm: 0.3
   track_gate_chi2: 13.8         # Mahalanobis^2 gate, 2 dof, p = 0.999
-  track_max_rejections_n: 5     # consecutive gated detections: restart there
+  track_max_rejections_n: 400   # a target does not jump: gated detections are the needle's echo
 
 env:
   control_mode: velocity        # velocity (mm/s) | force (N) along the insertion axis

@@ -288,13 +288,19 @@ class TargetDetectorConfig:
         (0.5, 1.6), 0.05, 10.0, doc="measured radius / expected: outside, not detected"
     )
     search_radius_mm: float = bounded(6.0, 0.1, 1000.0, doc="centres searched this near a prior")
+    needle_exclusion_mm: float = bounded(
+        1.5, 0.0, 100.0, doc="centres kept this far beyond the target radius from the needle"
+    )
     track_process_std_mm_s: float = bounded(
         2.0, 1e-6, 1e4, doc="tracker: random-walk speed of the target (tissue motion)"
     )
     track_measurement_std_mm: float = bounded(0.3, 1e-6, 1e3, doc="tracker: R = std^2 I")
     track_gate_chi2: float = bounded(13.8, 0.1, 1e6, doc="tracker: Mahalanobis^2 gate (2 dof)")
+    # A target does not jump: a run of gated detections elsewhere is the needle's echo (its
+    # reverberation and comet tail look like a bead in a fluid), and restarting there loses the
+    # target for good. 400 frames (20 s, the episode) in a row: in practice never.
     track_max_rejections_n: int = bounded(
-        5, 1, 100000, doc="tracker: consecutive gated detections after which it restarts there"
+        400, 1, 100000, doc="tracker: consecutive gated detections after which it restarts there"
     )
 
 

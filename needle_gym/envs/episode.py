@@ -254,7 +254,10 @@ class Episode:
             return
         prior = self.target_tracker.position_mm
         radius = self.params.lesion_radius_mm
-        d = self.target_detector.detect(self.frame, prior_mm=prior, expected_radius_mm=radius)
+        # the needle as the robot knows it from the image: its entry and the Kalman tip
+        needle = (self.planned_entry_mm, np.asarray(self.estimate.position_mm, dtype=float))
+        d = self.target_detector.detect(self.frame, prior_mm=prior, expected_radius_mm=radius,
+                                        needle_mm=needle)  # fmt: skip
         estimate = self.target_tracker.step(d.centre_mm if d.detected else None)
         self.target_detection = d
         self.seen_target_mm, self.target_detected = estimate.position_mm, bool(d.detected)

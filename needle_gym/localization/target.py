@@ -94,6 +94,14 @@ def _disk(radius: float) -> np.ndarray:
     return (np.hypot(x, y) <= radius).astype(np.float32)
 
 
+def _distance_to_segment(x: np.ndarray, y: np.ndarray, a: np.ndarray, b: np.ndarray
+                         ) -> np.ndarray:
+    """Distance of the points (x, y) to the segment from ``a`` to ``b``."""
+    d = b - a
+    t = np.clip(((x - a[0]) * d[0] + (y - a[1]) * d[1]) / max(float(d @ d), 1e-12), 0.0, 1.0)
+    return np.hypot(x - (a[0] + t * d[0]), y - (a[1] + t * d[1]))
+
+
 class TargetDetector:
     """Finds the target disk in a frame (see the module docstring).
 
@@ -123,7 +131,8 @@ class TargetDetector:
     # ------------------------------------------------------------------ detect
 
     def detect(self, frame_u8: np.ndarray, prior_mm: np.ndarray | None = None,
-               expected_radius_mm: float | None = None) -> TargetDetection:
+               expected_radius_mm: float | None = None,
+               needle_mm: tuple[np.ndarray, np.ndarray] | None = None) -> TargetDetection:
         """The target in one frame, or a clear "not detected" with its reason.
 
         Args:
@@ -131,6 +140,11 @@ class TargetDetector:
             prior_mm: where the target is expected (x, y mm); centres are searched only within
                 ``search_radius_mm`` of it. None: the whole frame.
             expected_radius_mm: the target's radius; None: ``default_radius_mm``.
+            needle_mm: the needle as a segment (entry, tip) in mm, if known: no centre is taken
+                within the target's radius plus ``needle_exclusion_mm`` of it, where the
+                needle's echo, reverberation and comet tail look like a target; and when the
+                prior itself lies that near the needle (the needle has reached the target, and
+                its echo hides it) the answer is "not detected", so that a tracker holds on.
 
         Raises:
             ValueError: a non-positive or non-finite expected radius, or a malformed prior.
@@ -146,6 +160,11 @@ class TargetDetector:
         img, why = _as_grey(frame_u8)
         if img is None:
             return _missed(why)
+        clear_mm = r_mm + self.cfg.needle_exclusion_mm
+        if needle_mm is not None and prior is not None:
+            a, b = (np.asarray(p, dtype=float) for p in needle_mm)
+            if float(_distance_to_segment(prior[0], prior[1], a, b)) <= clear_mm:
+                return _missed("the needle covers the target (its echo hides it)")
         r_px = r_mm / self.pixel_mm
         s = max(1, min(round(self.cfg.work_pixel_mm / self.pixel_mm),
                        int(r_px // MIN_WORK_RADIUS_PX)))
@@ -171,7 +190,11 @@ class TargetDetector:
         near = None
         if prior is not None:
             near = (((prior / self.pixel_mm - origin_px) + 0.5) / s - 0.5, reach)
-        cands = self._candidates(work, r, outer, near)
+        avoid = None
+        if needle_mm is not None:
+            ends = (np.asarray(needle_mm, dtype=float) / self.pixel_mm - origin_px + 0.5) / s - 0.5
+            avoid = (ends, clear_mm / (s * self.pixel_mm))
+        cands = self._candidates(work, r, outer, near, avoid)
         if not cands:
             return _missed("no place for the target near the prior" if prior is not None
                            else "no place for the target in the frame")
@@ -224,10 +247,12 @@ class TargetDetector:
     # ------------------------------------------------------------------ steps
 
     def _candidates(self, work: np.ndarray, r: float, outer: float,
-                    near: tuple[np.ndarray, float] | None) -> list[tuple[int, int]]:
+                    near: tuple[np.ndarray, float] | None,
+                    avoid: tuple[np.ndarray, float] | None = None) -> list[tuple[int, int]]:
         """The best local extrema (col, row) of the plain disk-vs-ring contrast.
 
-        ``near``: the prior (work px) and the search radius (work px), or None.
+        ``near``: the prior (work px) and the search radius (work px), or None; ``avoid``: a
+        segment's two ends (work px) and the distance from it (work px) to keep clear, or None.
         """
         h, w = work.shape
         disk_k, outer_k = _disk(r), _disk(outer)
@@ -246,10 +271,13 @@ class TargetDetector:
         valid = np.zeros((h, w), bool)
         m = int(math.ceil(r))
         valid[m:h - m, m:w - m] = True
+        rows, cols = np.mgrid[0:h, 0:w]
         if near is not None:
             (px, py), reach = near
-            rows, cols = np.mgrid[0:h, 0:w]
             valid &= np.hypot(cols - px, rows - py) <= reach
+        if avoid is not None:
+            (a, b), clear = avoid
+            valid &= _distance_to_segment(cols, rows, a, b) > clear
         if not valid.any():
             return []
         resp = np.where(valid, resp, -np.inf).astype(np.float32)
