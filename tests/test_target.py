@@ -122,3 +122,24 @@ def test_command_runs_end_to_end(capsys):
     assert main(["--n", "5", "--json"]) == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out["n_frames"] == 5 and "by_medium" in out and "by_medium_no_prior" in out
+
+
+def test_the_needle_s_echo_is_no_target():
+    centre = np.array([400.0, 260.0])
+    frame = speckle_disk(centre, 2.5 / PX, 120.0, 0.0).astype(float)
+    # a needle ending 5 mm short of the bead, its bright echo a blob as wide as the bead
+    yy, xx = np.mgrid[0:480, 0:640]
+    tip = centre - [5.0 / PX, 0.0]
+    blob = np.hypot(xx - tip[0], yy - tip[1]) <= 2.5 / PX
+    frame = np.clip(frame + 200.0 * blob, 0, 255).astype(np.uint8)
+    det = TargetDetector(pixel_mm=PX, polarity="bright")
+    prior = (centre + [0.5 / PX, 0.0]) * PX  # both within the 6 mm reach of the prior
+    fooled = det.detect(frame, prior_mm=prior, expected_radius_mm=2.5)
+    assert np.linalg.norm(fooled.centre_px - centre) > 20  # the brighter needle wins alone
+    needle = (np.array([50.0, tip[1]]) * PX, tip * PX)
+    found = det.detect(frame, prior_mm=prior, expected_radius_mm=2.5, needle_mm=needle)
+    assert found.detected and np.linalg.norm(found.centre_px - centre) < 3.0  # 0.24 mm
+    # once the needle reaches the tracked target, its echo hides it: not detected, and why
+    inside = (np.array([50.0, centre[1]]) * PX, centre * PX)
+    hidden = det.detect(frame, prior_mm=centre * PX, expected_radius_mm=2.5, needle_mm=inside)
+    assert not hidden.detected and "needle covers" in hidden.reason
