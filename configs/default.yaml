@@ -128,8 +128,8 @@ tracker:
   input_velocity_std_mm_s: 1.0
 
 calibration:                    # robot-to-image calibration error, drawn at reset (Gaussian stds)
-  lateral_std_mm: 1.0           # Welch et al. 2013 (N-wire, handheld linear probe): 1.21 +- 0.88 mm
-  axial_std_mm: 1.5             # ... and 2.44 +- 1.44 mm axial; "about 1 mm and 1 deg" realistic
+  lateral_std_mm: 1.5           # mean |error| 0.8 std = 1.2 mm: Welch et al. 2013, 1.21 +- 0.88 mm
+  axial_std_mm: 2.5             # 2.0 mm mean: Welch's 2.44 +- 1.44 axial, freehand 1.50 +- 1.08
   rotation_std_deg: 1.0
 
 target_detector:                # the target (lesion or bead) in the frame, and its tracker

@@ -314,12 +314,14 @@ class CalibrationConfig:
     Gaussian with these standard deviations. Sources: N-wire calibration of a handheld linear
     probe, distance from ground truth 2.44 +- 1.44 mm axial, 1.21 +- 0.88 mm lateral (Welch et
     al., SPIE Medical Imaging 2013); freehand cross-wire reproducibility 1.50 +- 1.08 mm (J.
-    Healthcare Eng. 2018); "about 1 mm and 1 deg" is a realistic default, with the axial error
-    the larger. Zero everywhere: a perfect calibration (the robot's belief is the truth).
+    Healthcare Eng. 2018). A Gaussian error of std s has a mean magnitude of 0.8 s: the defaults
+    (1.5 mm lateral, 2.5 mm axial, 1 deg) give mean errors of 1.2 mm lateral (Welch's 1.21) and
+    2.0 mm axial (between the freehand 1.5 and Welch's 2.44). Zero everywhere: a perfect
+    calibration (the robot's belief is the truth).
     """
 
-    lateral_std_mm: float = bounded(1.0, 0.0, 50.0, doc="image x (lateral) translation error std")
-    axial_std_mm: float = bounded(1.5, 0.0, 50.0, doc="image y (depth) translation error std")
+    lateral_std_mm: float = bounded(1.5, 0.0, 50.0, doc="image x (lateral) translation error std")
+    axial_std_mm: float = bounded(2.5, 0.0, 50.0, doc="image y (depth) translation error std")
     rotation_std_deg: float = bounded(1.0, 0.0, 45.0, doc="in-plane rotation error std")
 
 
