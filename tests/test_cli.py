@@ -123,6 +123,15 @@ def test_benchmark_runs_a_user_controller_from_the_tests_folder(tmp_path, capsys
     assert "tests.toy_agents:HalfSpeed" in (Path(result["run_dir"]) / "report.md").read_text()
 
 
+def test_benchmark_with_the_oracle_tip_tracks_the_truth(tmp_path, capsys):
+    assert run_command("benchmark", ["--episodes", "1", "--media", "gelatin", "--no-gif",
+                                     "--tip-sensing", "oracle", "--out", str(tmp_path),
+                                     "--json"]) == 0  # fmt: skip
+    result = last_json(capsys.readouterr().out)
+    assert result["tip_sensing"] == "oracle" and result["target_sensing"] == "image"
+    assert result["overall"]["tracking_rmse_mm"] < 0.2  # the Kalman filter fed the truth
+
+
 def test_sweep_constant_prints_a_rate_per_constant_and_medium(capsys):
     assert run_command("sweep-constant", ["--constants", "0.3", "1.0", "--media", "water",
                                           "--episodes", "2", "--workers", "1", "--json"]) == 0

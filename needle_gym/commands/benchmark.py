@@ -14,7 +14,7 @@ import argparse
 from typing import Any
 
 from needle_gym.commands.options import add_output_options, new_parser
-from needle_gym.config import CONTROL_MODES, MEDIA
+from needle_gym.config import CONTROL_MODES, MEDIA, TARGET_SENSING, TIP_SENSING
 from needle_gym.io import atomic_write, format_table, json_line, new_run_dir
 
 # The library (the env, OpenCV, filterpy, matplotlib) is imported once the arguments parse, so
@@ -31,6 +31,10 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--control-mode", choices=CONTROL_MODES, default="velocity",
                    help="what the action commands")  # fmt: skip
     p.add_argument("--episodes", type=int, default=8, help="episodes per medium")
+    p.add_argument("--tip-sensing", choices=TIP_SENSING, default="image",
+                   help="what the Kalman tip tracker is fed: the localizer, or the true tip")
+    p.add_argument("--target-sensing", choices=TARGET_SENSING, default="image",
+                   help="the target from the detector, or the truth plus noise")  # fmt: skip
     p.add_argument("--media", nargs="+", choices=MEDIA, default=list(MEDIA), help="media to run")
     p.add_argument("--seed", type=int, default=0, help="seed of the first episode")
     p.add_argument("--no-gif", action="store_true", help="do not record episode.gif")
@@ -53,9 +57,10 @@ def benchmark(args: argparse.Namespace) -> dict[str, Any]:
     )
 
     agent = make_agent(args.agent, args.control_mode)
+    sensing = {"tip_sensing": args.tip_sensing, "target_sensing": args.target_sensing}
     logs_by_medium = run_episodes(agent, args.media, args.episodes, seed=args.seed,
                                   control_mode=args.control_mode,
-                                  record_first=not args.no_gif)  # fmt: skip
+                                  record_first=not args.no_gif, env_overrides=sensing)  # fmt: skip
     table = summarize_by_medium(logs_by_medium)
     out = new_run_dir(args.out)
     plots.plot_tip_error(logs_by_medium, out / "tip_error_vs_time.png")
@@ -71,7 +76,8 @@ def benchmark(args: argparse.Namespace) -> dict[str, Any]:
     print(format_table(("medium", *METRICS), [[m, *table[m].values()] for m in table]))
     print(f"wrote {out}/ (report.md, plots, episode.gif)")
     overall = table.pop("overall")
-    return {"by_medium": table, "overall": overall, "run_dir": str(out)}
+    return {"by_medium": table, "overall": overall, "agent": args.agent, **sensing,
+            "run_dir": str(out)}
 
 
 def speed(args: argparse.Namespace) -> dict[str, Any]:

@@ -142,7 +142,11 @@ class Episode:
             reference_angle_deg=self.planned_angle_deg,
         )
         self.tracker = KalmanTracker(cfg.tracker, cfg.dt_s)
-        self.tracker.reset(initial_mm=self.planned_entry_mm)
+        # the robot's entry is known only through its calibration: the tracker starts that unsure
+        cal = cfg.calibration
+        start_std = np.maximum(cfg.tracker.measurement_std_mm,
+                               (cal.lateral_std_mm, cal.axial_std_mm))  # fmt: skip
+        self.tracker.reset(initial_mm=self.planned_entry_mm, initial_std_mm=start_std)
         # the target: marked in the first image at planning (with target_noise_mm), then found
         # frame by frame by the detector and tracked (or, with target_sensing=truth, the truth)
         self.target_detector = TargetDetector.for_config(cfg)

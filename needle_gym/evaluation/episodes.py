@@ -212,6 +212,7 @@ def run_episodes(
     control_mode: str = "velocity",
     record_first: bool = False,
     progress: bool = True,
+    env_overrides: Mapping[str, Any] | None = None,
 ) -> dict[str, list[EpisodeLog]]:
     """Run ``episodes`` seeded episodes of ``agent`` in each medium.
 
@@ -223,6 +224,8 @@ def run_episodes(
         control_mode: The env's control mode.
         record_first: Keep the frames of the first episode of the first medium.
         progress: Show a progress bar on stderr.
+        env_overrides: Values of the env's ``env`` config section, e.g. ``{"tip_sensing":
+            "oracle"}``.
 
     Returns:
         The logs per medium, in the order of ``media``.
@@ -231,7 +234,7 @@ def run_episodes(
     bar = tqdm(total=len(media) * episodes, desc="episodes", file=sys.stderr, disable=not progress)
     for medium in media:
         env = gym.make("NeedleInsert-v0", medium=medium, control_mode=control_mode,
-                       render_mode="rgb_array")  # fmt: skip
+                       render_mode="rgb_array", env=dict(env_overrides or {}))  # fmt: skip
         logs = []
         for i in range(episodes):
             record = record_first and medium == media[0] and i == 0

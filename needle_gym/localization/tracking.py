@@ -70,13 +70,20 @@ class KalmanTracker:
         self._consecutive_rejections = 0
         self._initialized = False
 
-    def reset(self, initial_mm: np.ndarray | None = None) -> None:
-        """Forget the track; start at ``initial_mm`` (at rest) if given, else at the next fix."""
+    def reset(
+        self, initial_mm: np.ndarray | None = None, initial_std_mm: np.ndarray | None = None
+    ) -> None:
+        """Forget the track; start at ``initial_mm`` (at rest) if given, else at the next fix.
+
+        ``initial_std_mm`` (x, y): how uncertain that start is (default: the measurement std);
+        a start known only through an uncertain calibration must say so, or the gate rejects
+        the first true fixes.
+        """
         self.rejected_count = 0
         self._consecutive_rejections = 0
         self._initialized = False
         if initial_mm is not None:
-            self._start(self._check(initial_mm))
+            self._start(self._check(initial_mm), initial_std_mm)
 
     @staticmethod
     def _check(z: np.ndarray) -> np.ndarray:
@@ -85,10 +92,11 @@ class KalmanTracker:
             raise ValueError(f"measurement_mm={z!r}: expected 2 finite numbers (x, y in mm)")
         return z
 
-    def _start(self, z: np.ndarray) -> None:
+    def _start(self, z: np.ndarray, std_mm: np.ndarray | None = None) -> None:
         self.kf.x = np.array([z[0], z[1], 0.0, 0.0])
         v = self.cfg.initial_velocity_std_mm_s**2
-        self.kf.P = np.diag([self.cfg.measurement_std_mm**2] * 2 + [v, v])
+        pos = np.full(2, self.cfg.measurement_std_mm) if std_mm is None else np.asarray(std_mm)
+        self.kf.P = np.diag([*(pos.astype(float) ** 2), v, v])
         self._initialized = True
 
     def _estimate(self, updated: bool, gated: bool, d2: float | None) -> TrackerEstimate:
