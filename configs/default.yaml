@@ -132,6 +132,11 @@ calibration:                    # robot-to-image calibration error, drawn at res
   axial_std_mm: 2.5             # 2.0 mm mean: Welch's 2.44 +- 1.44 axial, freehand 1.50 +- 1.08
   rotation_std_deg: 1.0
 
+probe_motion:                   # the probe moves, the image frame with it (off: all zero)
+  drift_std_mm_s: 0.0           # std of a constant drift velocity drawn at reset, per axis
+  breathing_amplitude_mm: [0.0, 0.0]  # [lateral, axial]; e.g. [0.5, 1.5]
+  breathing_frequency_hz: 0.25  # respiration 0.2-0.33 Hz
+
 target_detector:                # the target (lesion or bead) in the frame, and its tracker
   work_pixel_mm: 0.32           # area-averaged to about this pixel (speckle smoothed, fast)
   default_radius_mm: 3.0        # expected radius when detect() is given none

@@ -326,6 +326,28 @@ class CalibrationConfig:
 
 
 @dataclass(frozen=True)
+class ProbeMotionConfig:
+    """Motion of the probe during an episode: the image frame moves against the robot's.
+
+    Held by hand or carried by breathing, the probe moves while the robot and the tissue stay:
+    the whole image shifts, and the robot's calibration (fixed at reset) goes stale by as much.
+    A drift at a constant velocity drawn at reset (each component Gaussian) plus a breathing-like
+    oscillation (respiration is 0.2-0.33 Hz) with a random phase; offsets start at 0. Off by
+    default (all zero): the frame is then rendered as is, without resampling.
+    """
+
+    drift_std_mm_s: float = bounded(0.0, 0.0, 10.0, doc="std of the drift velocity per axis")
+    breathing_amplitude_mm: tuple[float, float] = bounded(
+        (0.0, 0.0), 0.0, 20.0, doc="[lateral, axial] amplitude of the breathing-like motion"
+    )
+    breathing_frequency_hz: float = bounded(0.25, 0.01, 5.0, doc="breathing: 0.2-0.33 Hz")
+
+    @property
+    def moves(self) -> bool:
+        return self.drift_std_mm_s > 0.0 or any(a > 0.0 for a in self.breathing_amplitude_mm)
+
+
+@dataclass(frozen=True)
 class EnvConfig:
     """The NeedleInsert-v0 task, its spaces, its reward and its per-episode randomization."""
 
@@ -389,6 +411,7 @@ class SimConfig:
     localizer: LocalizerConfig = field(default_factory=LocalizerConfig)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
+    probe_motion: ProbeMotionConfig = field(default_factory=ProbeMotionConfig)
     target_detector: TargetDetectorConfig = field(default_factory=TargetDetectorConfig)
     env: EnvConfig = field(default_factory=EnvConfig)
 

@@ -21,6 +21,7 @@ import numpy as np
 from needle_gym.config import MEDIA, SimConfig
 from needle_gym.envs.observation import MAX_FRAMES_SINCE, image_observation, image_shape
 from needle_gym.geometry import axis_direction, insertion_roi, rigid_transform
+from needle_gym.imaging.probe import probe_offset_mm, shift_frame
 from needle_gym.imaging.renderer import UltrasoundRenderer
 from needle_gym.localization.localizer import Localizer
 from needle_gym.localization.target import TargetDetector, TargetTracker
@@ -43,6 +44,9 @@ class EpisodeParams:
     # the robot-to-image calibration's error (see CalibrationConfig): image x, y and rotation
     calibration_offset_mm: tuple[float, float] = (0.0, 0.0)
     calibration_rotation_deg: float = 0.0
+    # the probe's motion (see ProbeMotionConfig): its drift velocity and breathing phase
+    probe_drift_mm_s: tuple[float, float] = (0.0, 0.0)
+    probe_phase_rad: float = 0.0
 
 
 OPTION_KEYS = tuple(f.name for f in dataclasses.fields(EpisodeParams))
@@ -76,14 +80,17 @@ def draw_params(
         "insertion_angle_deg": rng.uniform(*env.insertion_angle_range_deg),
     }
     calibration_z = rng.standard_normal(3)  # drawn last: the draws above are as before
+    drift_z, phase = rng.standard_normal(2), rng.uniform(0.0, 2.0 * np.pi)
     medium = options.get("medium", drawn["medium"])
     cfg = config_for(medium)
     e_kpa = float(np.clip(cfg.tissue.youngs_modulus_kpa * drawn.pop("modulus_scale"), 1.0, 500.0))
-    cal = cfg.calibration
+    cal, probe = cfg.calibration, cfg.probe_motion
     dx, dy, rot = calibration_z * (cal.lateral_std_mm, cal.axial_std_mm, cal.rotation_std_deg)
     values = {**drawn, "medium": medium, "youngs_modulus_kpa": e_kpa, "misalignment": True,
               "calibration_offset_mm": (float(dx), float(dy)),
-              "calibration_rotation_deg": float(rot)}  # fmt: skip
+              "calibration_rotation_deg": float(rot),
+              "probe_drift_mm_s": tuple(float(v) for v in drift_z * probe.drift_std_mm_s),
+              "probe_phase_rad": float(phase)}  # fmt: skip
     values.update(options)
     params = EpisodeParams(**values)
     return params, episode_config(cfg, params)
@@ -164,6 +171,7 @@ class Episode:
         self._shows_image = cfg.env.obs_mode != "state"
         self.frame = None
         self.tip_measured = False
+        self.probe_offset_mm = np.zeros(2)  # the image frame against the world (reset's)
         self.truth = None
         self.localization = None
         self.estimate = None
@@ -213,6 +221,7 @@ class Episode:
         moving = self._rest_movable + self._w_movable @ self.sim.tissue.u_mm
         shaft = self.sim.shaft()
         self.frame, self.truth = self.renderer.render(moving, shaft, movable=self._movable)
+        self._move_probe()
         t1 = time.perf_counter()
         # the previous detection narrows the fast mode's search (it falls back to the full frame)
         last = self.localization
@@ -234,11 +243,27 @@ class Episode:
         while len(self._seen) > self.cfg.env.latency_frames + 1:
             self._seen.popleft()
 
+    def _move_probe(self) -> None:
+        """Where the probe is now, and the frame as it sees it (see imaging.probe)."""
+        motion = self.cfg.probe_motion
+        if not motion.moves:
+            return
+        p = self.params
+        self.probe_offset_mm = probe_offset_mm(
+            self.time_s, p.probe_drift_mm_s, motion.breathing_amplitude_mm,
+            motion.breathing_frequency_hz, p.probe_phase_rad,
+        )  # fmt: skip
+        self.frame = shift_frame(self.frame, -self.probe_offset_mm / self.cfg.geometry.pixel_mm)
+
+    def to_image(self, world_mm: np.ndarray) -> np.ndarray:
+        """World (reset's image frame) millimetres in the current image frame."""
+        return np.asarray(world_mm, dtype=float) - self.probe_offset_mm
+
     def _tip_measurement(self) -> np.ndarray | None:
         """What the Kalman filter is fed: the localizer's tip (``tip_sensing=image``), or the
         true tip (``oracle``: the reference that says what the image loop costs)."""
         if self.cfg.env.tip_sensing == "oracle":
-            return self.true_tip_mm.copy()
+            return self.to_image(self.true_tip_mm)
         return self.localization.tip_mm if self.localization.detected else None
 
     def _velocity_input(self) -> np.ndarray | None:
@@ -254,7 +279,8 @@ class Episode:
     def _sense_target(self) -> None:
         """The target in this frame: detected near its track and tracked, or the noisy truth."""
         if self.cfg.env.target_sensing == "truth":
-            self.seen_target_mm, self.target_detected = self._noisy(self.true_target_mm), True
+            self.seen_target_mm = self._noisy(self.to_image(self.true_target_mm))
+            self.target_detected = True
             return
         prior = self.target_tracker.position_mm
         radius = self.params.lesion_radius_mm
@@ -302,7 +328,7 @@ class Episode:
     def info(self) -> dict[str, Any]:
         """Ground truth and diagnostics (not seen by the agent)."""
         loc, est, s = self.localization, self.estimate, self.state
-        kalman_mm = np.asarray(est.position_mm, dtype=float)
+        kalman_mm, tip = np.asarray(est.position_mm, dtype=float), self.true_tip_mm
         forces = {} if s is None else {k: getattr(s.forces, k) for k in FORCE_FIELDS}
         return {
             "time_s": self.time_s,
@@ -318,7 +344,8 @@ class Episode:
                 "reason": loc.reason,
             },
             "kalman_tip_mm": kalman_mm,
-            "tip_estimate_error_mm": float(np.linalg.norm(kalman_mm - self.true_tip_mm)),
+            "tip_estimate_error_mm": float(np.linalg.norm(kalman_mm - self.to_image(tip))),
+            "probe_offset_mm": self.probe_offset_mm.copy(),
             "detected": bool(loc.detected),
             "misaligned": bool(self.truth.misaligned),
             "forces_n": forces,
@@ -332,14 +359,14 @@ class Episode:
         return {
             "frame": self.frame,
             "pixel_mm": self.cfg.geometry.pixel_mm,
-            "roi_corners_mm": self.roi.corners_mm(),
-            "true_tip_mm": self.true_tip_mm,
+            "roi_corners_mm": self.to_image(self.roi.corners_mm()),
+            "true_tip_mm": self.to_image(self.true_tip_mm),
             "estimate": self.localization,
             "kalman_mm": np.asarray(self.estimate.position_mm),
-            "target_mm": self.true_target_mm,
+            "target_mm": self.to_image(self.true_target_mm),
             "lesion_radius_mm": self.params.lesion_radius_mm,
             "misaligned": bool(self.truth.misaligned),
-            "mesh_nodes_mm": self.sim.tissue.node_positions_mm,
+            "mesh_nodes_mm": self.to_image(self.sim.tissue.node_positions_mm),
             "mesh_triangles": self.sim.tissue.triangles,
-            "entry_mm": self.entry_mm,
+            "entry_mm": self.to_image(self.entry_mm),
         }

@@ -30,7 +30,10 @@ INFO_FIELDS: tuple[InfoField, ...] = (
     InfoField("localizer", "dict", "this frame's raw localizer output: detected, tip_mm, "
               "angle_deg, confidence, reason (why not detected)"),
     InfoField("kalman_tip_mm", "mm (2,)", "the Kalman tracker's tip estimate (current frame)"),
-    InfoField("tip_estimate_error_mm", "mm", "Kalman tip estimate to true tip: the sensing error"),
+    InfoField("tip_estimate_error_mm", "mm", "Kalman tip estimate to true tip (in the image "
+              "frame): the sensing error"),
+    InfoField("probe_offset_mm", "mm (2,)", "the probe's displacement: image = world - offset "
+              "(world: the image frame at reset; the truth above is in it)"),
     InfoField("detected", "bool", "the localizer found the needle in this frame"),
     InfoField("misaligned", "bool", "the needle is out of the image plane in this frame"),
     InfoField("forces_n", "N (dict)", "needle-tissue forces of the step: applied_n, "
