@@ -43,6 +43,7 @@ from needle_gym.imaging.needle_echo import (
     needle_splat,
     shadow_of,
 )
+from needle_gym.imaging.scatterers import bead_scatterers, medium_scatterers
 
 __all__ = [
     "RenderTruth", "UltrasoundRenderer", "axial_fwhm_mm", "elevation_weight", "lateral_fwhm_mm",
@@ -172,10 +173,11 @@ class UltrasoundRenderer:
         m = us.scatterer_margin_mm
         x0, x1 = -m, (w - 1) * self.px_mm + m
         y0, y1 = 0.0, (h + self.field.tap_pad - 3) * self.px_mm  # probe face at y = 0
-        pos, amp, phases, nx = self._medium_scatterers(rng, (x0, x1, y0, y1))
+        box, target = (x0, x1, y0, y1), self.cfg.geometry.target_mm
+        pos, amp, phases, nx = medium_scatterers(us, target, self.px_mm, rng, box)
         if us.bead_density_per_mm2 > 0.0 and us.lesion_radius_mm > 0.0:
             # drawn after the medium's: the medium's stream, and so its speckle, is unchanged
-            b_pos, b_amp, b_phases = self._bead_scatterers(rng, (x0, x1, y0, y1))
+            b_pos, b_amp, b_phases = bead_scatterers(us, target, self.px_mm, rng, box)
             pos, amp = np.concatenate([pos, b_pos]), np.concatenate([amp, b_amp])
             phases = np.concatenate([phases, b_phases])
         self._cells_x = nx
@@ -183,78 +185,6 @@ class UltrasoundRenderer:
         self.amplitudes = amp
         self.phases = phases
         self._amp_peak = (amp * self.field.ax_peak).astype(np.float32)
-
-    def _medium_scatterers(
-        self, rng: np.random.Generator, box: tuple[float, float, float, float]
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-        """The medium's scatterers over ``box`` (x0, x1, y0, y1), the lesion's scaled.
-
-        Returns positions (N, 2), amplitudes, phases (float32) and the cells per row.
-        """
-        us, g = self.us, self.cfg.geometry
-        x0, x1, y0, y1 = box
-        dens = us.scatterer_density_per_mm2
-        if dens <= 0.0:
-            return np.zeros((0, 2)), np.zeros(0), np.zeros(0, np.float32), 1
-        # stratified: one scatterer at a random place in each cell (2:1 like the PSF), so the
-        # speckle is fully developed at a few scatterers per resolution cell
-        dy = math.sqrt(1.0 / (2.0 * dens))
-        dx = 2.0 * dy
-        nx, ny = int(math.ceil((x1 - x0) / dx)), int(math.ceil((y1 - y0) / dy))
-        n = nx * ny
-        # in place on one buffer: the cells' corners plus a uniform draw, row of cells by row
-        pos = rng.random((2, n))  # the same stream as drawing x, then y
-        pos.shape = (2, ny, nx)
-        pos[0] += np.arange(nx)
-        pos[1] += np.arange(ny)[:, None]
-        pos[0] *= dx
-        pos[0] += x0
-        pos[1] *= dy
-        pos[1] += y0
-        pos = pos.reshape(2, n).T.copy()
-        # circular complex Gaussian strengths (Rayleigh modulus, a phase of their own: each is an
-        # unresolved cluster), on top of the round-trip phase 2ky. With one per cell this gives
-        # exactly second-order Rayleigh statistics (<I^2>/<I>^2 = 2, Jakeman) at a few per
-        # resolution cell; real Gaussian strengths would need ~10 per cell, too many to splat.
-        phases = rng.uniform(0.0, 2.0 * math.pi, n).astype(np.float32)
-        power = 10.0 ** (us.echogenicity_db / 10.0) * dx * dy / self.px_mm**2
-        amp = rng.standard_exponential(n)
-        amp *= power
-        np.sqrt(amp, out=amp)
-        if us.lesion_radius_mm > 0.0:
-            # only the rows of cells the lesion reaches are tested
-            r, (tx, ty) = us.lesion_radius_mm, g.target_mm
-            c0 = max(0, int((ty - r - y0) // dy)) * nx
-            c1 = max(c0, min(ny, int((ty + r - y0) // dy) + 1) * nx)
-            near = pos[c0:c1]
-            inside = np.hypot(near[:, 0] - tx, near[:, 1] - ty) <= r
-            amp[c0:c1][inside] *= 10.0 ** (us.lesion_echogenicity_db / 20.0)
-        return pos, amp, phases, nx
-
-    def _bead_scatterers(
-        self, rng: np.random.Generator, box: tuple[float, float, float, float]
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The bright bead: a disk of ``lesion_radius_mm`` about the target, filled with
-        scatterers (``bead_density_per_mm2``, stratified like the medium's) at
-        ``bead_echogenicity_db`` (vs 0 dB tissue), ordered row of cells by row; only those
-        inside ``box`` (the medium's scatterer area: a bead off the image is cut there).
-        """
-        us = self.us
-        r, (tx, ty) = us.lesion_radius_mm, self.cfg.geometry.target_mm
-        dy = math.sqrt(1.0 / (2.0 * us.bead_density_per_mm2))
-        dx = 2.0 * dy
-        nx, ny = int(math.ceil(2.0 * r / dx)), int(math.ceil(2.0 * r / dy))
-        jit = rng.random((2, ny, nx))
-        x = tx - r + (np.arange(nx) + jit[0]) * dx
-        y = ty - r + (np.arange(ny)[:, None] + jit[1]) * dy
-        pos = np.stack([x.ravel(), y.ravel()], axis=1)
-        phases = rng.uniform(0.0, 2.0 * math.pi, len(pos)).astype(np.float32)
-        power = 10.0 ** (us.bead_echogenicity_db / 10.0) * dx * dy / self.px_mm**2
-        amp = np.sqrt(rng.standard_exponential(len(pos)) * power)
-        x0, x1, y0, y1 = box
-        inside = (np.hypot(pos[:, 0] - tx, pos[:, 1] - ty) <= r) & (pos[:, 0] >= x0) & (
-            pos[:, 0] <= x1) & (pos[:, 1] >= y0) & (pos[:, 1] <= y1)
-        return pos[inside], amp[inside], phases[inside]
 
     def _static(self, idx: np.ndarray) -> _Static:
         """The cache for per-frame scatterers ``idx``: the others splatted at rest, their frame."""
