@@ -10,6 +10,8 @@
 - :mod:`.frames`: the localizer on your own files or video (:func:`localize_files`,
   :func:`localize_video`), scored against a ground-truth CSV (:func:`score`).
 - :mod:`.timing`: Table I, step times and bin packing (:func:`measure_mode`).
+- :mod:`.statistics`: Wilson and bootstrap intervals, IQM, probability of improvement,
+  stratified bootstrap and the Mann-Whitney U test (:func:`wilson_interval`, ...).
 - :mod:`.plots`: the reports' figures (imported on its own: it loads matplotlib).
 
 Every function takes plain arguments; the ``needle-gym`` subcommands (:mod:`needle_gym.commands`)
@@ -51,6 +53,17 @@ from needle_gym.evaluation.insertion import (
 from needle_gym.evaluation.localizer import evaluate as evaluate_localizer
 from needle_gym.evaluation.localizer import evaluate_prior_path
 from needle_gym.evaluation.speed import SPEED_FIGURES, measure_speed
+from needle_gym.evaluation.statistics import (
+    bootstrap_ci,
+    interquartile_mean,
+    interquartile_mean_difference,
+    mann_whitney_u,
+    mean_probability_of_improvement,
+    pooled_interquartile_mean,
+    probability_of_improvement,
+    stratified_bootstrap_ci,
+    wilson_interval,
+)
 from needle_gym.evaluation.target import evaluate_target
 from needle_gym.evaluation.timing import measure_mode, timing_report
 from needle_gym.evaluation.tracking import (
@@ -78,16 +91,23 @@ __all__ = [
     "LocalizedFrame",
     "RecordedRun",
     "benchmark_report",
+    "bootstrap_ci",
     "env_tracker_config",
     "episode_seed",
     "evaluate_localizer",
     "evaluate_prior_path",
     "evaluate_target",
+    "interquartile_mean",
+    "interquartile_mean_difference",
     "localize_files",
     "localize_video",
     "make_agent",
+    "mann_whitney_u",
+    "mean_probability_of_improvement",
     "measure_mode",
     "measure_speed",
+    "pooled_interquartile_mean",
+    "probability_of_improvement",
     "read_ground_truth",
     "record_run",
     "record_runs",
@@ -97,6 +117,7 @@ __all__ = [
     "run_episodes",
     "score",
     "simulate",
+    "stratified_bootstrap_ci",
     "study",
     "summarize",
     "summarize_by_medium",
@@ -105,4 +126,5 @@ __all__ = [
     "tracking_study",
     "trajectory_summary",
     "tuned_tracker",
+    "wilson_interval",
 ]
