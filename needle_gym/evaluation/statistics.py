@@ -217,7 +217,7 @@ def probability_of_improvement(x: Any, y: Any) -> float:
     return float(wins / (xs.size * ys.size))
 
 
-def mann_whitney_u(x: Any, y: Any) -> dict[str, float]:
+def mann_whitney_u(x: Any, y: Any) -> dict[str, float | int]:
     """Two-sided Mann-Whitney U test of ``x`` against ``y`` (``scipy.stats.mannwhitneyu``).
 
     Tests whether one sample tends to take larger values than the other, without assuming
@@ -244,8 +244,8 @@ def mann_whitney_u(x: Any, y: Any) -> dict[str, float]:
         "statistic": float(result.statistic),
         "p_value": p_value,
         "probability_of_improvement": float(result.statistic) / (xs.size * ys.size),
-        "n_x": float(xs.size),
-        "n_y": float(ys.size),
+        "n_x": int(xs.size),
+        "n_y": int(ys.size),
     }
 
 
