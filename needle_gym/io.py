@@ -105,10 +105,16 @@ def json_line(obj: Mapping[str, Any]) -> str:
     return json.dumps(_plain(obj), separators=(", ", ": "))
 
 
+def _cell(value: Any) -> str:
+    if isinstance(value, list | tuple):  # an interval
+        return "[" + ", ".join(_cell(v) for v in value) + "]"
+    return f"{value:.4g}" if isinstance(value, float) else str(value)
+
+
 def format_table(headers: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
     """A plain fixed-width text table."""
     cells = [[str(h) for h in headers]] + [
-        [f"{c:.4g}" if isinstance(c, float) else str(c) for c in row] for row in rows
+        [_cell(c) for c in row] for row in rows
     ]
     widths = [max(len(r[i]) for r in cells) for i in range(len(headers))]
     fmt = "  ".join(f"{{:<{w}}}" for w in widths)

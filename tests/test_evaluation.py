@@ -68,6 +68,11 @@ def test_summarize_gives_the_hand_computed_figures():
     s = summarize([A, B, C])
     assert list(s) == list(METRICS)
     assert s["success_rate"] == pytest.approx(2 / 3)
+    # Wilson 95 %: (p + z^2/2n -+ z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n), p = 2/3, n = 3
+    z, p, n = 1.959964, 2 / 3, 3
+    centre, half = (p + z * z / (2 * n)), z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    np.testing.assert_allclose(s["success_ci95"], [(centre - half) / (1 + z * z / n),
+                                                   (centre + half) / (1 + z * z / n)], rtol=1e-5)
     assert s["final_error_mm_median"] == pytest.approx(1.1)  # of 0.5, 2.0, 1.1
     assert s["final_error_mm_p95"] == pytest.approx(1.91)  # 1.1 + 0.9 * (2.0 - 1.1)
     assert s["tracking_rmse_mm"] == pytest.approx(5.0)  # in-plane steps only: 1 and 7
@@ -100,7 +105,7 @@ def test_benchmark_report_is_a_markdown_row_per_medium():
     assert lines[0] == "# Benchmark: agent `pd`, force control"
     assert "3 seeded episodes per medium (seed 7)." in lines
     assert "| medium | " + " | ".join(METRICS) + " |" in lines
-    assert "| water | 0.667 | 1.1 | 1.91 | 5 | 0.125 | 1 | 8 | 3 |" in lines
+    assert "| water | 0.667 | [0.208, 0.939] | 1.1 | 1.91 | 5 | 0.125 | 1 | 8 | 3 |" in lines
     assert "| overall | 0.667 |" in text
 
 

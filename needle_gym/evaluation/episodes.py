@@ -25,6 +25,7 @@ from needle_gym.config import MEDIA
 # The figures of a summary, in the report's column order.
 METRICS = (
     "success_rate",
+    "success_ci95",
     "final_error_mm_median",
     "final_error_mm_p95",
     "tracking_rmse_mm",
@@ -249,9 +250,12 @@ def run_episodes(
 def summarize(logs: Sequence[EpisodeLog]) -> dict[str, float]:
     """The report's figures (:data:`METRICS`) over a set of episodes.
 
-    ``tracking_rmse_mm`` pools the in-plane steps of all episodes; ``time_to_target_s_median``
-    is over the episodes that reached the target (None if none did).
+    ``success_ci95`` is the Wilson 95 % interval of the success rate; ``tracking_rmse_mm``
+    pools the in-plane steps of all episodes; ``time_to_target_s_median`` is over the episodes
+    that reached the target (None if none did).
     """
+    from needle_gym.evaluation.statistics import wilson_interval
+
     final = np.array([lg.target_distance_mm[-1] for lg in logs])
     inplane = np.concatenate([
         np.asarray(lg.tip_estimate_error_mm)[~np.asarray(lg.misaligned, dtype=bool)]
@@ -260,6 +264,7 @@ def summarize(logs: Sequence[EpisodeLog]) -> dict[str, float]:
     ttt = np.array([lg.time_to_target_s for lg in logs])
     return {
         "success_rate": float(np.mean([lg.success for lg in logs])),
+        "success_ci95": list(wilson_interval(sum(lg.success for lg in logs), len(logs))),
         "final_error_mm_median": float(np.median(final)),
         "final_error_mm_p95": float(np.percentile(final, 95)),
         "tracking_rmse_mm": float(np.sqrt(np.mean(inplane**2))) if inplane.size else float("nan"),
@@ -301,6 +306,8 @@ def benchmark_report(
     """
 
     def cell(v: Any) -> str:
+        if isinstance(v, list | tuple):
+            return "[" + ", ".join(f"{x:.3g}" for x in v) + "]"
         return f"{v:.3g}" if isinstance(v, float) else str(v)
 
     header = "| medium | " + " | ".join(METRICS) + " |"
