@@ -340,3 +340,15 @@ def test_image_observation_resized_once_to_the_asked_size(size):
 def test_image_observation_size_must_name_both_sides():
     with pytest.raises(ValueError, match="image_obs_size_px"):
         gym.make("NeedleInsert-v0", obs_mode="image", env={"image_obs_size_px": [84, 0]})
+
+
+def test_the_episode_s_readings_are_exactly_the_observation_s_sources():
+    from needle_gym.envs.observation import CURRENT_NAMES, IMAGE_NAMES
+
+    env = gym.make("NeedleInsert-v0")
+    env.reset(seed=0)
+    env.step(np.array([0.5], np.float32))
+    ep = env.unwrapped.episode
+    image_reading, _ = ep.delayed_reading()
+    assert tuple(image_reading) == IMAGE_NAMES  # what the image tells, in the table's order
+    assert set(ep.robot_reading()) | {"retracting"} == set(CURRENT_NAMES)

@@ -18,8 +18,9 @@ import argparse
 import json
 from typing import Any
 
+from needle_gym.commands.options import new_parser
 from needle_gym.evaluation.localizer import evaluate, evaluate_prior_path
-from needle_gym.io import atomic_write
+from needle_gym.io import atomic_write, json_line
 
 COLUMNS = ("detection_rate", "false_positive_rate", "tip_rmse_mm", "tip_median_mm",
            "tip_p95_mm", "angle_mae_deg")
@@ -47,8 +48,7 @@ def print_table(out: dict[str, Any]) -> None:
 
 def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     """The command's options."""
-    p = argparse.ArgumentParser(prog=prog, description=DESCRIPTION,
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p = new_parser(prog, DESCRIPTION)
     p.add_argument("--n", type=int, default=300, help="number of frames")
     p.add_argument("--seed", type=int, default=0, help="root seed of the cases")
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
@@ -75,5 +75,5 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         atomic_write(args.dump, json.dumps(records))
     print_table(out)
     if args.json:
-        print(json.dumps(out))
+        print(json_line(out))
     return 0

@@ -14,10 +14,11 @@ shadowed), centre error median and p95 (mm), radius error and false detections; 
 from __future__ import annotations
 
 import argparse
-import json
 from typing import Any
 
+from needle_gym.commands.options import new_parser
 from needle_gym.evaluation.target import evaluate_target
+from needle_gym.io import json_line
 
 COLUMNS = ("frames_visible", "detection_rate", "detection_rate_shadowed", "centre_median_mm",
            "centre_p95_mm", "false_detections")
@@ -37,8 +38,7 @@ def print_table(out: dict[str, Any]) -> None:
 
 def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     """The command's options."""
-    p = argparse.ArgumentParser(prog=prog, description=DESCRIPTION,
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p = new_parser(prog, DESCRIPTION)
     p.add_argument("--n", type=int, default=500, help="number of frames (100 per medium)")
     p.add_argument("--seed", type=int, default=0, help="root seed of the cases")
     p.add_argument("--prior-std-mm", type=float, default=1.0,
@@ -58,5 +58,5 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     out = evaluate_target(args.n, args.seed, args.prior_std_mm)
     print_table(out)
     if args.json:
-        print(json.dumps(out))
+        print(json_line(out))
     return 0

@@ -19,7 +19,6 @@ frame: file, detected, tip_px, angle_deg, ms, and error_px with ground truth), `
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -28,6 +27,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
+from needle_gym.commands.options import new_parser
 from needle_gym.config import LOCALIZER_MODES, GeometryConfig, LocalizerConfig, build_section
 from needle_gym.envs.overlay import MARKS, dashed_polygon, draw_legend, draw_mark
 from needle_gym.evaluation.frames import (
@@ -38,7 +38,7 @@ from needle_gym.evaluation.frames import (
     read_ground_truth,
     score,
 )
-from needle_gym.io import atomic_write_png
+from needle_gym.io import atomic_write_png, json_line
 from needle_gym.localization import LocalizationResult, Localizer
 
 DESCRIPTION = "Run the needle localizer on image files, folders or a video; optionally score it."
@@ -47,8 +47,7 @@ AXIS_DRAWN_PX = 80  # length of the axis drawn back from the tip in an overlay
 
 def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     """The command's options."""
-    p = argparse.ArgumentParser(prog=prog, description=DESCRIPTION,
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p = new_parser(prog, DESCRIPTION)
     p.add_argument("paths", nargs="*", help="image files or folders of images")
     p.add_argument("--video", help="a video file, read with OpenCV")
     p.add_argument("--angle", type=float, default=None,
@@ -164,5 +163,5 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         return 2
     print_table(summary)
     if args.json:
-        print(json.dumps(summary))
+        print(json_line(summary))
     return 0

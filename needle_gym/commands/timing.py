@@ -22,6 +22,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from needle_gym.commands.options import new_parser
 from needle_gym.config import LOCALIZER_MODES, load_config
 from needle_gym.evaluation.timing import (
     PAPER_BINPACKED_MS,
@@ -80,8 +81,7 @@ def print_mode(mode: str, res: dict[str, Any]) -> None:
 
 def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     """The command's options."""
-    ap = argparse.ArgumentParser(prog=prog, description=DESCRIPTION,
-                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap = new_parser(prog, DESCRIPTION)
     ap.add_argument("--frames", type=int, default=112, help="frames timed (the paper: 112)")
     ap.add_argument("--bins", type=int, default=4, help="bins K (the paper: 4)")
     ap.add_argument("--repeats", type=int, default=3, help="interleaved repeats (median kept)")

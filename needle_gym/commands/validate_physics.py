@@ -14,6 +14,7 @@ import argparse
 
 import cv2
 
+from needle_gym.commands.options import new_parser
 from needle_gym.io import format_table, json_line
 from needle_gym.validation.coupled import LIMITS, run_checks, verdict
 
@@ -22,8 +23,7 @@ DESCRIPTION = "Validate the tissue FEM and the needle model against analytic sol
 
 def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     """The command's options."""
-    parser = argparse.ArgumentParser(prog=prog, description=DESCRIPTION,
-                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser = new_parser(prog, DESCRIPTION)
     parser.add_argument("--json", action="store_true", help="print one JSON object last")
     parser.add_argument("--stability-steps", type=int, default=10_000,
                         help="steps per case of the coupled stability check")

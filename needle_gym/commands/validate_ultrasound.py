@@ -14,11 +14,11 @@ plane, misaligned).
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
 
-from needle_gym.io import atomic_write_png
+from needle_gym.commands.options import new_parser
+from needle_gym.io import atomic_write_png, json_line
 from needle_gym.validation.ultrasound import gallery, run_checks
 
 DESCRIPTION = "Validate the B-mode renderer against its physics, and draw a gallery of the media."
@@ -44,8 +44,7 @@ def table(res: dict[str, Any], notes: dict[str, float]) -> str:
 
 def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     """The command's options."""
-    ap = argparse.ArgumentParser(prog=prog, description=DESCRIPTION,
-                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap = new_parser(prog, DESCRIPTION)
     ap.add_argument("--json", action="store_true", help="print one JSON object last")
     ap.add_argument("--gallery", type=Path, help="write the media x cases gallery PNG here")
     ap.add_argument("--frames", type=int, default=200, help="frames timed per measurement")
@@ -64,5 +63,5 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         atomic_write_png(args.gallery, gallery())
         print(f"gallery written to {args.gallery}")
     if args.json:
-        print(json.dumps(res))
+        print(json_line(res))
     return 0
