@@ -11,7 +11,7 @@ venv: $(STAMP)
 $(STAMP): pyproject.toml
 	test -x $(PY) || python3 -m venv .venv
 	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -e ".[rl,dev]"
+	$(PY) -m pip install --quiet -e ".[rl,dev,ray,stats]"
 	touch $(STAMP)
 
 lint: venv
@@ -20,8 +20,9 @@ lint: venv
 test: lint
 	$(PY) -m pytest --durations=15
 
+# the benchmark suite on PD: every scenario, 20 episodes each, on one worker per core
 run: venv
-	$(PY) scripts/benchmark.py
+	$(PY) scripts/benchmark.py --scenarios all --agents pd --episodes 20
 
 clean:
 	rm -rf .venv runs .pytest_cache .ruff_cache

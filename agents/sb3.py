@@ -22,6 +22,7 @@ from typing import Any
 from tqdm import tqdm
 
 from needle_gym.config import read_yaml
+from needle_gym.evaluation.runner import EVAL_SEED_BASE
 from needle_gym.io import atomic_write
 
 ENV_ID = "needle_gym:NeedleInsert-v0"  # "module:id": subprocess workers import the package
@@ -52,6 +53,12 @@ class TrainConfig:
             raise ValueError(f"total_timesteps={self.total_timesteps!r}: expected an int >= 1")
         if not (isinstance(self.n_envs, int) and 1 <= self.n_envs <= 64):
             raise ValueError(f"n_envs={self.n_envs!r}: expected an int in [1, 64]")
+        # training and its evaluations (seed + 10_000, see needle-gym train) stay below the
+        # benchmark's evaluation seeds
+        limit = EVAL_SEED_BASE - 20_000
+        if not (isinstance(self.seed, int) and 0 <= self.seed < limit):
+            raise ValueError(f"seed={self.seed!r}: training seeds are 0..{limit - 1} (the "
+                             "benchmark evaluates on seeds from 1,000,000,000)")  # fmt: skip
 
 
 def load_train_config(path: str | os.PathLike[str], **overrides: Any) -> TrainConfig:

@@ -137,6 +137,12 @@ probe_motion:                   # the probe moves, the image frame with it (off:
   breathing_amplitude_mm: [0.0, 0.0]  # [lateral, axial]; e.g. [0.5, 1.5]
   breathing_frequency_hz: 0.25  # respiration 0.2-0.33 Hz
 
+tissue_motion:                  # respiration-like motion of the tissue's supports (off: zero)
+  amplitude_mm: [0.0, 0.0]      # [lateral x, axial y] peak to peak; e.g. [1.0, 3.0]
+  frequency_range_hz: [0.2, 0.33]  # drawn at reset (respiration 0.2-0.33 Hz)
+  frequency_hz: 0.25            # the episode's (set at reset)
+  phase_deg: 0.0                # the episode's (set at reset)
+
 target_detector:                # the target (lesion or bead) in the frame, and its tracker
   work_pixel_mm: 0.32           # area-averaged to about this pixel (speckle smoothed, fast)
   default_radius_mm: 3.0        # expected radius when detect() is given none
@@ -161,6 +167,9 @@ env:
   rest_speed_mm_s: 0.5          # at rest below this needle speed (a moving tip is no success)
   overshoot_limit_mm: 5.0
   latency_frames: 1             # the pipeline returns a frame's result within one 50 ms period
+  latency_spread_frames: 0      # each episode's latency: latency_frames + [0, this], drawn
+  frame_drop_prob: 0.0          # a frame is lost: nothing localized, the trackers predict
+  localizer_miss_prob: 0.0      # a detection is discarded on a frame that arrived
   image_obs_size_px: [0, 0]     # [width, height] of obs_mode image/both; e.g. [84, 84] for CNNs
   tip_sensing: image            # image: the localizer's tip | oracle: the true tip, same Kalman
   target_sensing: image          # image: the target detector on the frame | truth (+ noise)

@@ -334,6 +334,35 @@ class ProbeMotionConfig:
 
 
 @dataclass(frozen=True)
+class TissueMotionConfig:
+    """Physiological (respiration-like) motion of the tissue, off by default.
+
+    The tissue mesh's supported edges (the far and side boundaries) are displaced together by
+    ``g(t) = A * (sin^2(pi f t + phase) - sin^2(phase))``: the surrounding anatomy moves and
+    drags the block, which follows through its own elastic dynamics; the target and the speckle,
+    embedded in the mesh, move with it and the frames show it (see
+    :func:`needle_gym.physics.tissue.boundary_motion`). The needle stays on the robot's
+    axis, so the target drifts off and along it. ``sin^2`` is the Lujan breathing shape (n = 1);
+    ``g(0) = 0``: the tissue starts at rest where it was planned. Respiration is 0.2-0.33 Hz;
+    the frequency and phase are drawn at each reset (:attr:`frequency_hz` and
+    :attr:`phase_deg` hold the episode's).
+    """
+
+    amplitude_mm: tuple[float, float] = bounded(
+        (0.0, 0.0), -30.0, 30.0, doc="[lateral x, axial y] peak-to-peak boundary displacement"
+    )
+    frequency_range_hz: tuple[float, float] = bounded(
+        (0.2, 0.33), 0.01, 5.0, doc="drawn at reset; respiration 0.2-0.33 Hz"
+    )
+    frequency_hz: float = bounded(0.25, 0.01, 5.0, doc="the episode's (set at reset)")
+    phase_deg: float = bounded(0.0, -360.0, 360.0, doc="the episode's (set at reset)")
+
+    @property
+    def moves(self) -> bool:
+        return any(a != 0.0 for a in self.amplitude_mm)
+
+
+@dataclass(frozen=True)
 class EnvConfig:
     """The NeedleInsert-v0 task, its spaces, its reward and its per-episode randomization."""
 
@@ -348,6 +377,15 @@ class EnvConfig:
     )
     overshoot_limit_mm: float = bounded(5.0, 0.1, 100.0)
     latency_frames: int = bounded(1, 0, 100, doc="frames between capture and observation")
+    latency_spread_frames: int = bounded(
+        0, 0, 100, doc="each episode's latency is drawn from latency_frames + [0, this]"
+    )
+    frame_drop_prob: float = bounded(
+        0.0, 0.0, 1.0, doc="a frame is lost (nothing localized, the trackers predict)"
+    )
+    localizer_miss_prob: float = bounded(
+        0.0, 0.0, 1.0, doc="the localizer's detection is discarded (a miss on a good frame)"
+    )
     image_obs_size_px: tuple[int, int] = bounded(
         (0, 0), 0, 4096, doc="[width, height] of the image observation (0, 0: the frame's own)"
     )
@@ -398,6 +436,7 @@ class SimConfig:
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
     probe_motion: ProbeMotionConfig = field(default_factory=ProbeMotionConfig)
+    tissue_motion: TissueMotionConfig = field(default_factory=TissueMotionConfig)
     target_detector: TargetDetectorConfig = field(default_factory=TargetDetectorConfig)
     env: EnvConfig = field(default_factory=EnvConfig)
 

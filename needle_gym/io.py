@@ -87,22 +87,27 @@ def write_csv(path: str | os.PathLike[str], rows: Sequence[Mapping[str, Any]]) -
     return atomic_write(path, "".join(lines))
 
 
-def _plain(value: Any) -> Any:
+def plain(value: Any) -> Any:
     """JSON-safe plain values: numpy scalars/arrays to Python, non-finite floats to None."""
     if hasattr(value, "tolist"):
         value = value.tolist()
     if isinstance(value, float):
         return value if math.isfinite(value) else None
     if isinstance(value, Mapping):
-        return {str(k): _plain(v) for k, v in value.items()}
+        return {str(k): plain(v) for k, v in value.items()}
     if isinstance(value, Iterable) and not isinstance(value, str | bytes):
-        return [_plain(v) for v in value]
+        return [plain(v) for v in value]
     return value
+
+
+def write_json(path: str | os.PathLike[str], obj: Mapping[str, Any]) -> Path:
+    """Write ``obj`` as indented JSON of plain values (see :func:`plain`), atomically."""
+    return atomic_write(path, json.dumps(plain(obj), indent=1) + "\n")
 
 
 def json_line(obj: Mapping[str, Any]) -> str:
     """One compact JSON line of plain values (what scripts print last with ``--json``)."""
-    return json.dumps(_plain(obj), separators=(", ", ": "))
+    return json.dumps(plain(obj), separators=(", ", ": "))
 
 
 def _cell(value: Any) -> str:

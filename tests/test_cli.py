@@ -56,12 +56,15 @@ def test_benchmark_help_shows_its_defaults(capsys):
     with pytest.raises(SystemExit):
         run_command("benchmark", ["--help"])
     out = " ".join(capsys.readouterr().out.split())
-    assert "episodes per medium (default: 8)" in out
+    assert "--backend {serial,processes,ray}" in out and "(default: processes)" in out
     assert "steps per env per round (default: 400)" in out
 
 
 @pytest.mark.parametrize(("name", "args", "message"), [
     ("benchmark", ["--episodes", "0"], "--episodes must be at least 1"),
+    ("benchmark", ["--scenarios", "moving_targte"], "expected one of default"),
+    ("benchmark", ["--seed", "10000"], "--seed must be in 0..9999"),
+    ("benchmark", ["--workers", "0"], "--workers must be at least 1"),
     ("tracking-study", ["--runs", "0"], "--runs must be at least 1"),
     ("train", ["--config", "/no/such/train.yaml"], "not found"),
 ])  # fmt: skip
@@ -100,36 +103,54 @@ def test_simulate_rejects_a_bad_speed(tmp_path):
 
 
 def test_benchmark_writes_its_report_and_one_json_line(tmp_path, capsys):
-    assert run_command("benchmark", ["--episodes", "1", "--media", "water", "--out",
-                                     str(tmp_path), "--json"]) == 0  # fmt: skip
-    result = last_json(capsys.readouterr().out)
-    assert set(result["by_medium"]) == {"water"}
-    assert result["overall"] == result["by_medium"]["water"]  # one medium: the same figures
-    assert result["overall"]["episodes"] == 1
-    run = Path(result["run_dir"])
-    for name in ("report.md", "tip_error_vs_time.png", "force_vs_depth.png",
-                 "success_by_medium.png", "episode.gif"):  # fmt: skip
-        assert (run / name).stat().st_size > 0, name
-    report = (run / "report.md").read_text()
-    assert "| water |" in report and "| overall |" in report
-
-
-def test_benchmark_runs_a_user_controller_from_the_tests_folder(tmp_path, capsys):
-    assert run_command("benchmark", ["--agent", "tests.toy_agents:HalfSpeed", "--episodes", "1",
-                                     "--media", "water", "--no-gif", "--out", str(tmp_path),
+    assert run_command("benchmark", ["--scenarios", "default,latency", "--episodes", "1",
+                                     "--backend", "serial", "--out", str(tmp_path),
                                      "--json"]) == 0  # fmt: skip
     result = last_json(capsys.readouterr().out)
-    assert result["overall"]["success_rate"] == 0.0  # it stops 5 mm in, short of the target
+    assert list(result["scenarios"]) == ["default", "latency"]
+    pd = result["scenarios"]["default"]["pd"]
+    for key in ("success_rate", "success_ci95", "final_error_mm_median", "final_error_mm_ci95"):
+        assert key in pd
+    assert pd["episodes"] == 1 and result["backend"] == "serial"
+    assert len(result["records_digest"]) == 64
+    run = Path(result["run_dir"])
+    for name in ("report.md", "results.json", "records.csv", "success.png", "final_error.png",
+                 "tip_error_vs_time.png", "performance_profile.png"):  # fmt: skip
+        assert (run / name).stat().st_size > 0, name
+    assert json.loads((run / "results.json").read_text())["records_digest"] == \
+        result["records_digest"]  # fmt: skip
+    assert len((run / "records.csv").read_text().splitlines()) == 1 + 2
+    report = (run / "report.md").read_text()
+    assert "| default | pd |" in report and "**latency** (v1)" in report
+
+
+def test_benchmark_compares_agents_and_runs_a_user_controller(tmp_path, capsys):
+    assert run_command("benchmark", ["--agents", "pd,tests.toy_agents:HalfSpeed", "--episodes",
+                                     "1", "--scenarios", "default", "--backend", "serial",
+                                     "--no-plots", "--out", str(tmp_path),
+                                     "--json"]) == 0  # fmt: skip
+    result = last_json(capsys.readouterr().out)
+    toy = result["scenarios"]["default"]["tests.toy_agents:HalfSpeed"]
+    assert toy["success_rate"] == 0.0  # it stops 5 mm in, short of the target
+    c = result["comparisons"]["default"]["tests.toy_agents:HalfSpeed_vs_pd"]
+    assert c["probability_of_improvement"] < 0.5
     assert "tests.toy_agents:HalfSpeed" in (Path(result["run_dir"]) / "report.md").read_text()
 
 
 def test_benchmark_with_the_oracle_tip_tracks_the_truth(tmp_path, capsys):
-    assert run_command("benchmark", ["--episodes", "1", "--media", "gelatin", "--no-gif",
-                                     "--tip-sensing", "oracle", "--out", str(tmp_path),
-                                     "--json"]) == 0  # fmt: skip
+    assert run_command("benchmark", ["--episodes", "1", "--scenarios", "default", "--no-plots",
+                                     "--backend", "serial", "--tip-sensing", "oracle", "--out",
+                                     str(tmp_path), "--json"]) == 0  # fmt: skip
     result = last_json(capsys.readouterr().out)
-    assert result["tip_sensing"] == "oracle" and result["target_sensing"] == "image"
-    assert result["overall"]["tracking_rmse_mm"] < 0.2  # the Kalman filter fed the truth
+    assert result["scenarios"]["default"]["pd"]["tracking_rmse_mm_median"] < 0.2
+
+
+def test_benchmark_lists_its_scenarios(capsys):
+    assert run_command("benchmark", ["--list-scenarios", "--json"]) == 0
+    out = capsys.readouterr().out
+    listed = last_json(out)["scenarios"]
+    assert "moving_target" in listed and listed["force"]["control_mode"] == "force"
+    assert "Respiration" in out
 
 
 def test_sweep_constant_prints_a_rate_per_constant_and_medium(capsys):

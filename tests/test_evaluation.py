@@ -15,7 +15,6 @@ from needle_gym.evaluation import (
     STD_GRID,
     EpisodeLog,
     RecordedRun,
-    benchmark_report,
     episode_seed,
     make_agent,
     measure_speed,
@@ -96,17 +95,6 @@ def test_summarize_by_medium_adds_overall_over_all_episodes():
     assert table["water"]["episodes"] == 2 and table["water"]["success_rate"] == 0.5
     assert table["agar"]["final_error_mm_median"] == pytest.approx(1.1)
     assert table["overall"] == summarize([A, B, C])
-
-
-def test_benchmark_report_is_a_markdown_row_per_medium():
-    table = summarize_by_medium({"water": [A, B, C]})
-    text = benchmark_report(table, agent="pd", control_mode="force", episodes=3, seed=7)
-    lines = text.splitlines()
-    assert lines[0] == "# Benchmark: agent `pd`, force control"
-    assert "3 seeded episodes per medium (seed 7)." in lines
-    assert "| medium | " + " | ".join(METRICS) + " |" in lines
-    assert "| water | 0.667 | [0.208, 0.939] | 1.1 | 1.91 | 5 | 0.125 | 1 | 8 | 3 |" in lines
-    assert "| overall | 0.667 |" in text
 
 
 def test_episode_seeds_are_disjoint_across_media():

@@ -14,6 +14,8 @@ def test_train_config_rejects_bad_values(tmp_path):
         TrainConfig(algo="dqn", total_timesteps=10)
     with pytest.raises(ValueError, match="total_timesteps"):
         TrainConfig(algo="ppo", total_timesteps=0)
+    with pytest.raises(ValueError, match="training seeds"):  # evaluation seeds are the benchmark's
+        TrainConfig(algo="ppo", total_timesteps=10, seed=1_000_000_000)
     path = tmp_path / "t.yaml"
     path.write_text("algo: ppo\ntotal_timesteps: 10\nlearning_rate: 0.1\n")
     with pytest.raises(ValueError, match="unknown key 'learning_rate'"):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 from needle_gym.envs.observation import OBS_INDEX
@@ -31,3 +33,19 @@ def creep(obs):
 
 
 NOT_AN_AGENT = 42
+
+
+class DiesInWorker:
+    """Kills its process on the first action (a segfault or the OOM killer, as a worker sees it)."""
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        os._exit(3)
+
+
+class RaisesOnDeepTip:
+    """Pushes at full speed, and raises once the encoder passes 5 mm (a buggy controller)."""
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        if observation[OBS_INDEX["depth_mm"]] > 5.0:
+            raise RuntimeError("controller bug")
+        return np.array([1.0], np.float32), None

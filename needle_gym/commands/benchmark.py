@@ -1,11 +1,15 @@
-"""Benchmark insertion agents in the paper's five media, or measure the environment's speed.
+"""Benchmark insertion agents in named scenarios, or measure the environment's speed.
 
-    needle-gym benchmark [--agent pd] [--episodes 8] [--media gelatin agar ...] [--json]
+    needle-gym benchmark [--scenarios all] [--agents pd,encoder_only] [--episodes 100]
+                         [--backend processes|serial|ray] [--json]
+    needle-gym benchmark --list-scenarios
     needle-gym benchmark --speed [--json]
 
-Writes ``runs/<timestamp>/``: report.md (a table per medium), tip_error_vs_time.png (as the
-paper's Fig. 4), force_vs_depth.png, success_by_medium.png and episode.gif (one episode with the
-Fig. 3 overlay). With ``--json`` the last stdout line is one JSON object.
+Writes ``runs/<timestamp>/``: report.md (the table with intervals, the scenarios, the
+comparisons), results.json, records.csv (one row per episode), success.png, final_error.png,
+tip_error_vs_time.png (the paper's Fig. 4) and performance_profile.png. With ``--json`` the last
+stdout line is results.json's object: ``scenarios.<name>.<agent>.success_rate`` ...,
+``backend``, ``records_digest``.
 """
 
 from __future__ import annotations
@@ -14,70 +18,91 @@ import argparse
 from typing import Any
 
 from needle_gym.commands.options import add_output_options, new_parser
-from needle_gym.config import CONTROL_MODES, MEDIA, TARGET_SENSING, TIP_SENSING
-from needle_gym.io import atomic_write, format_table, json_line, new_run_dir
+from needle_gym.config import CONTROL_MODES, TARGET_SENSING, TIP_SENSING
+from needle_gym.io import format_table, json_line, new_run_dir
 
 # The library (the env, OpenCV, filterpy, matplotlib) is imported once the arguments parse, so
 # that --help and argument errors are quick.
+BACKENDS = ("serial", "processes", "ray")
 
 
 def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     """The command line of ``needle-gym benchmark``."""
     p = new_parser(prog, __doc__.splitlines()[0])
-    p.add_argument("--agent", default="pd",
-                   help="pd, constant:VALUE, sb3:PATH.zip (from needle-gym train), or "
+    p.add_argument("--scenarios", default="all",
+                   help="'all' or a comma-separated list of scenario names or YAML paths")
+    p.add_argument("--agents", "--agent", default="pd",
+                   help="comma-separated: pd, encoder_only, constant:VALUE, sb3:PATH.zip, or "
                         "module:Name for your own controller (an object with predict(), a "
                         "class that makes one, or a function obs -> action)")  # fmt: skip
-    p.add_argument("--control-mode", choices=CONTROL_MODES, default="velocity",
-                   help="what the action commands")  # fmt: skip
-    p.add_argument("--episodes", type=int, default=8, help="episodes per medium")
-    p.add_argument("--tip-sensing", choices=TIP_SENSING, default="image",
-                   help="what the Kalman tip tracker is fed: the localizer, or the true tip")
-    p.add_argument("--target-sensing", choices=TARGET_SENSING, default="image",
-                   help="the target from the detector, or the truth plus noise")  # fmt: skip
-    p.add_argument("--media", nargs="+", choices=MEDIA, default=list(MEDIA), help="media to run")
-    p.add_argument("--seed", type=int, default=0, help="seed of the first episode")
-    p.add_argument("--no-gif", action="store_true", help="do not record episode.gif")
+    p.add_argument("--episodes", type=int, default=None,
+                   help="episodes per scenario and agent (default: each scenario's own)")
+    p.add_argument("--seed", type=int, default=0, help="the benchmark's seed (0-9999)")
+    p.add_argument("--backend", choices=BACKENDS, default="processes",
+                   help="where episodes run: here, one process per core, or Ray")
+    p.add_argument("--workers", type=int, default=None,
+                   help="worker processes or Ray CPUs (default: one per core)")
+    p.add_argument("--ray-address", default=None,
+                   help="join this Ray cluster ('auto', 'ray://host:10001') instead of a local one")
+    p.add_argument("--tip-sensing", choices=TIP_SENSING, default=None,
+                   help="override every scenario's: the localizer, or the true tip")
+    p.add_argument("--target-sensing", choices=TARGET_SENSING, default=None,
+                   help="override every scenario's: the detector, or the truth plus noise")
+    p.add_argument("--no-plots", action="store_true", help="write no figures")
+    p.add_argument("--list-scenarios", action="store_true", help="list the scenarios and exit")
     p.add_argument("--speed", action="store_true", help="measure steps per second instead")
+    p.add_argument("--control-mode", choices=CONTROL_MODES, default="velocity",
+                   help="control mode of --speed")  # fmt: skip
     p.add_argument("--speed-steps", type=int, default=400, help="steps per env per round")
     p.add_argument("--speed-rounds", type=int, default=3, help="single/vector rounds (--speed)")
     add_output_options(p)
     return p
 
 
+def scenario_list(text: str) -> list[str]:
+    """The scenarios of ``--scenarios``: ``all`` or a comma-separated list."""
+    from needle_gym.envs.scenarios import get_scenario, scenario_names
+
+    names = [s.strip() for s in text.split(",") if s.strip()]
+    names = list(scenario_names()) if names == ["all"] else names
+    for name in names:
+        get_scenario(name)  # an unknown name or a bad file fails here, before any work
+    return names
+
+
+def list_scenarios() -> dict[str, Any]:
+    """Print the shipped scenarios; returns them for the JSON line."""
+    from needle_gym.envs.scenarios import get_scenario, scenario_names
+
+    rows = []
+    for name in scenario_names():
+        s = get_scenario(name)
+        rows.append((s.name, s.version, s.control_mode, s.episodes, s.summary))
+    print(format_table(("scenario", "version", "control", "episodes", "what makes it hard"), rows))
+    return {"scenarios": {r[0]: {"version": r[1], "control_mode": r[2], "episodes": r[3],
+                                 "summary": r[4]} for r in rows}}  # fmt: skip
+
+
 def benchmark(args: argparse.Namespace) -> dict[str, Any]:
-    """Run the episodes, write the run folder, print the table; returns the JSON result."""
-    from needle_gym.evaluation import (
-        METRICS,
-        benchmark_report,
-        make_agent,
-        plots,
-        run_episodes,
-        summarize_by_medium,
+    """Run the benchmark, write the run folder, print the table; returns the JSON result."""
+    from needle_gym.evaluation.report import (
+        RESULT_HEADERS,
+        results_rows,
+        run_benchmark,
+        write_report,
     )
 
-    agent = make_agent(args.agent, args.control_mode)
-    sensing = {"tip_sensing": args.tip_sensing, "target_sensing": args.target_sensing}
-    logs_by_medium = run_episodes(agent, args.media, args.episodes, seed=args.seed,
-                                  control_mode=args.control_mode,
-                                  record_first=not args.no_gif, env_overrides=sensing)  # fmt: skip
-    table = summarize_by_medium(logs_by_medium)
-    out = new_run_dir(args.out)
-    plots.plot_tip_error(logs_by_medium, out / "tip_error_vs_time.png")
-    plots.plot_force(logs_by_medium, out / "force_vs_depth.png")
-    plots.plot_success({m: table[m] for m in logs_by_medium}, out / "success_by_medium.png",
-                       agent="PD" if args.agent == "pd" else args.agent)  # fmt: skip
-    first = logs_by_medium[args.media[0]][0]
-    if first.frames:
-        plots.write_gif(first.frames, out / "episode.gif", fps=20.0)
-    report = benchmark_report(table, agent=args.agent, control_mode=args.control_mode,
-                              episodes=args.episodes, seed=args.seed)  # fmt: skip
-    atomic_write(out / "report.md", report)
-    print(format_table(("medium", *METRICS), [[m, *table[m].values()] for m in table]))
-    print(f"wrote {out}/ (report.md, plots, episode.gif)")
-    overall = table.pop("overall")
-    return {"by_medium": table, "overall": overall, "agent": args.agent, **sensing,
-            "run_dir": str(out)}
+    sensing = {k: v for k, v in (("tip_sensing", args.tip_sensing),
+                                 ("target_sensing", args.target_sensing)) if v}  # fmt: skip
+    agents = [a.strip() for a in args.agents.split(",") if a.strip()]
+    result = run_benchmark(scenario_list(args.scenarios), agents, args.episodes, args.seed,
+                           args.backend, workers=args.workers, ray_address=args.ray_address,
+                           env_overrides={"env": sensing} if sensing else None)  # fmt: skip
+    out = write_report(result, new_run_dir(args.out), plots=not args.no_plots)
+    print(format_table(RESULT_HEADERS, results_rows(result.table)))
+    print(f"{len(result.records)} episodes in {result.wall_s:.0f} s on {args.backend}; "
+          f"wrote {out}/ (report.md, results.json, records.csv, plots)")
+    return {**result.to_json(), "run_dir": str(out)}
 
 
 def speed(args: argparse.Namespace) -> dict[str, Any]:
@@ -97,10 +122,20 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     """Run ``needle-gym benchmark`` with ``argv``; returns the exit code."""
     p = build_parser(prog)
     args = p.parse_args(argv)
-    for name in ("episodes", "speed_steps", "speed_rounds"):
-        if getattr(args, name) < 1:
+    for name in ("episodes", "workers", "speed_steps", "speed_rounds"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
             p.error(f"--{name.replace('_', '-')} must be at least 1")
-    result = speed(args) if args.speed else benchmark(args)
+    if not 0 <= args.seed <= 9999:
+        p.error("--seed must be in 0..9999 (evaluation seeds are derived from it)")
+    try:
+        if args.list_scenarios:
+            result = list_scenarios()
+        else:
+            scenario_list(args.scenarios)
+            result = speed(args) if args.speed else benchmark(args)
+    except (ValueError, FileNotFoundError, ImportError) as exc:
+        p.error(str(exc))
     if args.json:
         print(json_line(result))
     return 0

@@ -26,6 +26,7 @@ from needle_gym.imaging.renderer import UltrasoundRenderer
 from needle_gym.localization.localizer import Localizer
 from needle_gym.localization.target import TargetDetector, TargetTracker
 from needle_gym.localization.tracking import KalmanTracker
+from needle_gym.localization.types import LocalizationResult
 from needle_gym.physics.needle import InsertionSim, NeedleForces
 
 
@@ -47,6 +48,11 @@ class EpisodeParams:
     # the probe's motion (see ProbeMotionConfig): its drift velocity and breathing phase
     probe_drift_mm_s: tuple[float, float] = (0.0, 0.0)
     probe_phase_rad: float = 0.0
+    # the tissue's motion (see TissueMotionConfig): its frequency and phase
+    tissue_motion_frequency_hz: float = 0.25
+    tissue_motion_phase_deg: float = 0.0
+    # frames between capture and observation (env.latency_frames + [0, latency_spread_frames])
+    latency_frames: int = 1
 
 
 OPTION_KEYS = tuple(f.name for f in dataclasses.fields(EpisodeParams))
@@ -81,8 +87,11 @@ def draw_params(
     }
     calibration_z = rng.standard_normal(3)  # drawn last: the draws above are as before
     drift_z, phase = rng.standard_normal(2), rng.uniform(0.0, 2.0 * np.pi)
+    motion_u, motion_phase, latency_u = rng.uniform(size=3)  # last again: the others stay
     medium = options.get("medium", drawn["medium"])
     cfg = config_for(medium)
+    f_lo, f_hi = cfg.tissue_motion.frequency_range_hz
+    latency = cfg.env.latency_frames + int(latency_u * (cfg.env.latency_spread_frames + 1))
     e_kpa = float(np.clip(cfg.tissue.youngs_modulus_kpa * drawn.pop("modulus_scale"), 1.0, 500.0))
     cal, probe = cfg.calibration, cfg.probe_motion
     dx, dy, rot = calibration_z * (cal.lateral_std_mm, cal.axial_std_mm, cal.rotation_std_deg)
@@ -90,7 +99,10 @@ def draw_params(
               "calibration_offset_mm": (float(dx), float(dy)),
               "calibration_rotation_deg": float(rot),
               "probe_drift_mm_s": tuple(float(v) for v in drift_z * probe.drift_std_mm_s),
-              "probe_phase_rad": float(phase)}  # fmt: skip
+              "probe_phase_rad": float(phase),
+              "tissue_motion_frequency_hz": float(f_lo + motion_u * (f_hi - f_lo)),
+              "tissue_motion_phase_deg": float(360.0 * motion_phase - 180.0),
+              "latency_frames": latency}  # fmt: skip
     values.update(options)
     params = EpisodeParams(**values)
     return params, episode_config(cfg, params)
@@ -116,14 +128,24 @@ def episode_config(cfg: SimConfig, p: EpisodeParams) -> SimConfig:
         },
         ultrasound={"lesion_radius_mm": p.lesion_radius_mm},
         out_of_plane=oop,
+        tissue_motion={"frequency_hz": p.tissue_motion_frequency_hz,
+                       "phase_deg": p.tissue_motion_phase_deg},
+        env={"latency_frames": p.latency_frames},
     )
+
+
+def not_detected(reason: str) -> LocalizationResult:
+    """A localizer result that found nothing, for ``reason``."""
+    return LocalizationResult(False, None, None, None, None, None, None, 0.0, reason, {})
 
 
 class Episode:
     """The stages of one episode: physics, frame, localizer, tracker, and the latency queue."""
 
     def __init__(self, cfg: SimConfig, params: EpisodeParams, seed: np.random.SeedSequence):
-        physics_seq, speckle_seq, noise_seq = seed.spawn(3)
+        # a fourth child leaves the first three as they were: faults are an addition
+        physics_seq, speckle_seq, noise_seq, fault_seq = seed.spawn(4)
+        self.fault_rng = np.random.default_rng(fault_seq)
         self.cfg, self.params = cfg, params
         self.sim = InsertionSim(cfg, np.random.default_rng(physics_seq))
         self.renderer = UltrasoundRenderer(cfg, np.random.default_rng(speckle_seq))
@@ -131,6 +153,7 @@ class Episode:
         self._movable, embedding = self.sim.tissue.embed_inside(self.renderer.scatterers_rest_mm)
         self._w_movable = embedding.W
         self._rest_movable = embedding.rest_mm
+        self._all_movable = np.ones(len(self._movable), bool)
         self.noise_rng = np.random.default_rng(noise_seq)
         self._target_mm: np.ndarray | None = None  # see true_target_mm
         self.entry_mm = np.asarray(cfg.geometry.entry_mm, dtype=float)
@@ -216,22 +239,32 @@ class Episode:
         self.time_s = float(self.state.time_s)
 
     def observe_frame(self) -> None:
-        """Render, localize and track the current frame; queue what the image tells."""
+        """Render, localize and track the current frame; queue what the image tells.
+
+        A lost frame (``env.frame_drop_prob``) is neither rendered nor localized: the trackers
+        predict and the agent sees the last image again. A miss (``env.localizer_miss_prob``)
+        discards the localizer's detection on a frame that arrived.
+        """
+        env = self.cfg.env
+        # both draws every frame, whatever the probabilities: one fault does not shift the other
+        lost, missed = self.fault_rng.uniform(size=2) < (env.frame_drop_prob,
+                                                         env.localizer_miss_prob)  # fmt: skip
+        lost = bool(lost) and self.frame is not None  # the reset's frame always arrives
         t0 = time.perf_counter()
-        moving = self._rest_movable + self._w_movable @ self.sim.tissue.u_mm
         shaft = self.sim.shaft()
-        self.frame, self.truth = self.renderer.render(moving, shaft, movable=self._movable)
-        self._move_probe()
+        if lost:
+            self.truth = self.renderer.truth(shaft)
+        else:
+            positions, movable = self._scatterers()
+            self.frame, self.truth = self.renderer.render(positions, shaft, movable=movable)
+            self._move_probe()
         t1 = time.perf_counter()
-        # the previous detection narrows the fast mode's search (it falls back to the full frame)
-        last = self.localization
-        prior = last if last is not None and last.detected else None
-        self.localization = self.localizer.localize(self.frame, prior=prior)
+        self.localization = self._localize(lost, bool(missed))
         t2 = time.perf_counter()
         measured = self._tip_measurement()
         self.estimate = self.tracker.step(measured, self._velocity_input())
         t3 = time.perf_counter()
-        self._sense_target()
+        self._sense_target(lost)
         t4 = time.perf_counter()
         self.stage_ms.update({"render": (t1 - t0) * 1e3, "localize": (t2 - t1) * 1e3,
                               "track": (t3 - t2) * 1e3, "target": (t4 - t3) * 1e3})  # fmt: skip
@@ -239,9 +272,38 @@ class Episode:
         self.frames_since = 0 if self.tip_measured else min(MAX_FRAMES_SINCE, self.frames_since + 1)
         # the image observation is made once per frame, and only where the agent sees it
         image = image_observation(self.frame, self._image_shape) if self._shows_image else None
+        if lost and self._seen:
+            image = self._seen[-1][1]  # nothing new arrived: the last image stays on screen
         self._seen.append((self._image_reading(), image))
-        while len(self._seen) > self.cfg.env.latency_frames + 1:
+        while len(self._seen) > env.latency_frames + 1:
             self._seen.popleft()
+
+    def _scatterers(self) -> tuple[np.ndarray, np.ndarray]:
+        """The speckle where the tissue is now, and which of it may move (the renderer's mask).
+
+        Only the mesh deforms; when the tissue moves (``tissue_motion``) the anatomy around the
+        mesh moves with its supports, so that the speckle has no seam at the mesh's edge (the
+        localizer would take a straight seam for a needle).
+        """
+        tissue = self.sim.tissue
+        inside = self._rest_movable + self._w_movable @ tissue.u_mm
+        if not self.cfg.tissue_motion.moves:
+            return inside, self._movable
+        everywhere = self.renderer.scatterers_rest_mm + tissue.boundary_mm
+        everywhere[self._movable] = inside
+        return everywhere, self._all_movable
+
+    def _localize(self, lost: bool, missed: bool) -> LocalizationResult:
+        """The localizer's result on this frame, or a not-detected one with the fault's reason."""
+        if lost:
+            return not_detected("frame lost")
+        # the previous detection narrows the fast mode's search (it falls back to the full frame)
+        last = self.localization
+        prior = last if last is not None and last.detected else None
+        result = self.localizer.localize(self.frame, prior=prior)
+        if missed and result.detected:
+            return not_detected("detection discarded (localizer_miss_prob)")
+        return result
 
     def _move_probe(self) -> None:
         """Where the probe is now, and the frame as it sees it (see imaging.probe)."""
@@ -276,8 +338,14 @@ class Episode:
     def _noisy(self, point_mm: np.ndarray) -> np.ndarray:
         return point_mm + self.noise_rng.normal(0.0, self.cfg.env.target_noise_mm, 2)
 
-    def _sense_target(self) -> None:
-        """The target in this frame: detected near its track and tracked, or the noisy truth."""
+    def _sense_target(self, lost: bool = False) -> None:
+        """The target in this frame: detected near its track and tracked, or the noisy truth;
+        on a lost frame the tracker predicts (the truth sensing holds its last value)."""
+        if lost:
+            if self.cfg.env.target_sensing != "truth":
+                self.seen_target_mm = self.target_tracker.step(None).position_mm
+            self.target_detected = False
+            return
         if self.cfg.env.target_sensing == "truth":
             self.seen_target_mm = self._noisy(self.to_image(self.true_target_mm))
             self.target_detected = True

@@ -34,6 +34,7 @@ from needle_gym.config import SimConfig, load_config, medium_preset, merge
 from needle_gym.envs import info as info_fields
 from needle_gym.envs import observation
 from needle_gym.envs.episode import Episode, draw_params
+from needle_gym.envs.scenarios import Scenario, get_scenario
 from needle_gym.envs.task import Task
 
 
@@ -56,6 +57,9 @@ class NeedleInsertEnv(gym.Env):
         medium: one of the paper's five media; ``None`` keeps the config's.
         control_mode, obs_mode, task: shortcuts for the ``env`` config section.
         config: a YAML path or a ready :class:`SimConfig`.
+        scenario: a benchmark scenario by name (``"moving_target"``; see
+            :mod:`needle_gym.envs.scenarios`), a path to a scenario YAML, or a
+            :class:`~needle_gym.envs.scenarios.Scenario`; its overrides go under the others.
         **sections: per-stage overrides, e.g. ``tissue={"youngs_modulus_kpa": 40}``.
     """
 
@@ -69,6 +73,7 @@ class NeedleInsertEnv(gym.Env):
         obs_mode: str | None = None,
         task: str | None = None,
         config: str | SimConfig | None = None,
+        scenario: str | Scenario | None = None,
         **sections: Any,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -76,6 +81,12 @@ class NeedleInsertEnv(gym.Env):
                 f"render_mode={render_mode!r}: expected None or one of "
                 f"{self.metadata['render_modes']}"
             )
+        self.scenario = None if scenario is None else get_scenario(scenario)
+        if self.scenario is not None:
+            sections = merge(self.scenario.overrides, sections)
+        if "medium" in sections:  # a scenario's (or a user's) medium: the keyword's default
+            chosen = sections.pop("medium")
+            medium = chosen if medium is None else medium
         shortcuts = {"control_mode": control_mode, "obs_mode": obs_mode, "task": task}
         env_over = {k: v for k, v in shortcuts.items() if v is not None}
         sections["env"] = {**sections.get("env", {}), **env_over}

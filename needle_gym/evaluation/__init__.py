@@ -1,7 +1,11 @@
 """Evaluation: what users call from Python to run, measure and summarize the environment.
 
-- :mod:`.episodes`: seeded episodes of an agent (:func:`run_episodes`), :class:`EpisodeLog`,
-  :func:`summarize` and the benchmark's report.
+- :mod:`.runner`: the benchmark's episodes in a scenario, one :class:`EpisodeRecord` each
+  (:func:`evaluate`), on the backends of :mod:`.backends` (serial, processes, Ray).
+- :mod:`.summary` and :mod:`.report`: figures with intervals, agent comparisons, the run folder
+  (:func:`summarize_records`, :func:`compare_agents`, :func:`run_benchmark`, :func:`write_report`).
+- :mod:`.episodes`: the agents by name (:func:`make_agent`), seeded episodes per medium
+  (:func:`run_episodes`), :class:`EpisodeLog` and :func:`summarize`.
 - :mod:`.speed`: the env's steps per second, single and vectorized (:func:`measure_speed`).
 - :mod:`.tracking`: the paper's Kalman tracking study, Q/R tuning (:func:`tracking_study`).
 - :mod:`.insertion`: one insertion and retraction without the image loop (:func:`simulate`).
@@ -28,7 +32,6 @@ from __future__ import annotations
 from needle_gym.evaluation.episodes import (
     METRICS,
     EpisodeLog,
-    benchmark_report,
     episode_seed,
     make_agent,
     run_episode,
@@ -52,6 +55,14 @@ from needle_gym.evaluation.insertion import (
 )
 from needle_gym.evaluation.localizer import evaluate as evaluate_localizer
 from needle_gym.evaluation.localizer import evaluate_prior_path
+from needle_gym.evaluation.report import BenchmarkResult, run_benchmark, write_report
+from needle_gym.evaluation.runner import (
+    EVAL_SEED_BASE,
+    EpisodeRecord,
+    evaluate,
+    evaluation_seed,
+    records_digest,
+)
 from needle_gym.evaluation.speed import SPEED_FIGURES, measure_speed
 from needle_gym.evaluation.statistics import (
     bootstrap_ci,
@@ -64,6 +75,7 @@ from needle_gym.evaluation.statistics import (
     stratified_bootstrap_ci,
     wilson_interval,
 )
+from needle_gym.evaluation.summary import compare_agents, summarize_records
 from needle_gym.evaluation.target import evaluate_target
 from needle_gym.evaluation.timing import measure_mode, timing_report
 from needle_gym.evaluation.tracking import (
@@ -81,6 +93,16 @@ from needle_gym.evaluation.tracking import (
 )
 
 __all__ = [
+    "EVAL_SEED_BASE",
+    "BenchmarkResult",
+    "EpisodeRecord",
+    "compare_agents",
+    "evaluate",
+    "evaluation_seed",
+    "records_digest",
+    "run_benchmark",
+    "summarize_records",
+    "write_report",
     "ACCEL_GRID",
     "METRICS",
     "SPEED_FIGURES",
@@ -90,7 +112,6 @@ __all__ = [
     "InsertionRun",
     "LocalizedFrame",
     "RecordedRun",
-    "benchmark_report",
     "bootstrap_ci",
     "env_tracker_config",
     "episode_seed",

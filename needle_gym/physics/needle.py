@@ -46,7 +46,7 @@ from needle_gym.physics.forces import (
     solve_free,
 )
 from needle_gym.physics.out_of_plane import OutOfPlaneEvent, OutOfPlaneProcess
-from needle_gym.physics.tissue import Tissue
+from needle_gym.physics.tissue import Tissue, boundary_motion
 
 __all__ = [
     "PYMUNK_FORCE_PER_N",
@@ -413,15 +413,20 @@ class InsertionSim:
         return g
 
     def _load_tissue(self, forces: NeedleForces) -> None:
-        """Equal and opposite reaction: shaft friction along the shaft, the rest at the tip."""
+        """Equal and opposite reaction: shaft friction along the shaft, the rest at the tip;
+        the supports where the tissue's motion has them at the end of the step."""
+        boundary = {}
+        if self.cfg.tissue_motion.moves:
+            g, g_dot = boundary_motion(self.cfg.tissue_motion, self.time_s + self.dt_s)
+            boundary = {"boundary_mm": g, "boundary_velocity_mm_s": g_dot}
         depth = self._x_mm
         tip_n = forces.stiffness_n + forces.cutting_n
         if self.tissue.is_fluid or depth <= 0.0 or (forces.damping_n == 0.0 and tip_n == 0.0):
-            self.tissue.step(None)
+            self.tissue.step(None, **boundary)
             return
-        g = self._load_weights(depth, forces.damping_n, tip_n)
-        loads = g[:, None] * self._shaft_dirs
-        self.tissue.step(self.tissue.nodal_forces_from_points(self._shaft_pts, loads))
+        w = self._load_weights(depth, forces.damping_n, tip_n)
+        loads = w[:, None] * self._shaft_dirs
+        self.tissue.step(self.tissue.nodal_forces_from_points(self._shaft_pts, loads), **boundary)
 
     def _state(
         self, forces: NeedleForces, clipped: bool, command: float, mode: str, limited: bool

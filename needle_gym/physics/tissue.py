@@ -35,7 +35,13 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
-from needle_gym.config import BOUNDARIES, PLANES, GeometryConfig, TissueConfig
+from needle_gym.config import (
+    BOUNDARIES,
+    PLANES,
+    GeometryConfig,
+    TissueConfig,
+    TissueMotionConfig,
+)
 from needle_gym.geometry import RotatedRect, tissue_roi
 from needle_gym.physics.mesh import (
     EMBED_PAD_MM,
@@ -53,6 +59,7 @@ __all__ = [
     "GeneralizedAlpha",
     "Tissue",
     "assemble_stiffness",
+    "boundary_motion",
     "boundary_mask",
     "element_stiffness",
     "elasticity_matrix",
@@ -167,6 +174,18 @@ def boundary_mask(nodes_along: int, nodes_across: int, boundary: str) -> np.ndar
 
 
 # ----------------------------------------------------------------------------- time integration
+
+
+def boundary_motion(cfg: TissueMotionConfig, time_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The supported boundary's displacement (2,) mm and velocity (2,) mm/s at ``time_s``.
+
+    ``g(t) = A (sin^2(pi f t + phase) - sin^2(phase))`` (see :class:`TissueMotionConfig`).
+    """
+    amp = np.asarray(cfg.amplitude_mm, dtype=float)
+    w, phase = math.pi * cfg.frequency_hz, math.radians(cfg.phase_deg)
+    arg = w * time_s + phase
+    shape = math.sin(arg) ** 2 - math.sin(phase) ** 2
+    return amp * shape, amp * (w * math.sin(2.0 * arg))
 
 
 class GeneralizedAlpha:
@@ -305,6 +324,15 @@ class Tissue:
         self.mass_kg = lumped_mass_kg(self.nodes_rest_mm, tri, cfg.density_kg_m3, cfg.thickness_mm)
         self._free = np.flatnonzero(~np.repeat(self.fixed, 2))
         self._k_free = self.stiffness[self._free][:, self._free].tocsr()
+        # a rigid translation g of the supports loads the free dofs with -K_fb g (and the
+        # Rayleigh part -beta K_fb g'; the lumped mass couples nothing): K_fb E, E = the
+        # (fixed dofs x 2) map of g to every supported node
+        fixed_dofs = np.flatnonzero(np.repeat(self.fixed, 2))
+        translation = np.tile(np.eye(2), (int(self.fixed.sum()), 1))
+        self._k_fb_translation = np.asarray(
+            self.stiffness[self._free][:, fixed_dofs] @ translation
+        )
+        self._fixed_dofs = fixed_dofs
         self._static_lu = None
         self._int: GeneralizedAlpha | None = None
         if not self.is_fluid:  # water: nothing deforms, nothing to factorize
@@ -319,6 +347,7 @@ class Tissue:
         self._u = np.zeros(2 * self.n_nodes)
         self._v = np.zeros(2 * self.n_nodes)
         self._make_views()
+        self.boundary_mm = np.zeros(2)  # where the supports are (see step)
         self.time_s = 0.0
         self.target_points = self.embed(np.asarray(geom.target_mm, dtype=float))
 
@@ -343,6 +372,7 @@ class Tissue:
         """Back to rest at time 0."""
         self._u[:] = 0.0
         self._v[:] = 0.0
+        self.boundary_mm = np.zeros(2)
         self.time_s = 0.0
         if self._int is not None:
             self._int.reset()
@@ -370,19 +400,45 @@ class Tissue:
         self._int.set_state(u.reshape(-1)[self._free], v.reshape(-1)[self._free])
         self._u[:], self._v[:] = u.reshape(-1), v.reshape(-1)
 
-    def step(self, nodal_forces_n: np.ndarray | None = None) -> None:
-        """Advance ``dt_s`` under nodal forces (n, 2) in N (None: no load); fluid: no motion.
+    def step(
+        self,
+        nodal_forces_n: np.ndarray | None = None,
+        boundary_mm: np.ndarray | None = None,
+        boundary_velocity_mm_s: np.ndarray | None = None,
+    ) -> None:
+        """Advance ``dt_s`` under nodal forces (n, 2) in N (None: no load).
 
-        Forces on fixed nodes go into the supports. Raises ValueError on a wrong shape or NaN.
+        Args:
+            nodal_forces_n: forces on the nodes; those on fixed nodes go into the supports.
+            boundary_mm: where the supports are at the end of the step: a rigid translation
+                (2,) of every fixed node (None: at rest). The free nodes follow through the
+                elastic dynamics; a fluid (nothing deforms) moves with it as a whole.
+            boundary_velocity_mm_s: the supports' velocity (2,) then (for Rayleigh damping).
+
+        Raises:
+            ValueError: a wrong shape or NaN.
         """
         f = None if nodal_forces_n is None else self._check_field(nodal_forces_n, "nodal_forces_n")
+        g = np.zeros(2) if boundary_mm is None else np.asarray(boundary_mm, dtype=float)
+        g_dot = (np.zeros(2) if boundary_velocity_mm_s is None
+                 else np.asarray(boundary_velocity_mm_s, dtype=float))  # fmt: skip
+        if g.shape != (2,) or g_dot.shape != (2,) or not np.isfinite([*g, *g_dot]).all():
+            raise ValueError("boundary_mm and boundary_velocity_mm_s: expected finite (2,) values")
         self.time_s += self.dt_s
-        if self._int is None:
+        self.boundary_mm = g
+        if self._int is None:  # a fluid: carried along as a whole, nothing deforms
+            self._u[:] = np.tile(g, self.n_nodes)
+            self._v[:] = np.tile(g_dot, self.n_nodes)
             return
         f_free = np.zeros(self._free.size) if f is None else f.reshape(-1)[self._free]
+        if boundary_mm is not None:
+            f_free = f_free - self._k_fb_translation @ (g + self.cfg.rayleigh_beta_s * g_dot)
         self._int.step(f_free)
         self._u[self._free] = self._int.u
         self._v[self._free] = self._int.v
+        self._u[self._fixed_dofs] = np.tile(g, self._fixed_dofs.size // 2)
+        self._v[self._fixed_dofs] = np.tile(g_dot, self._fixed_dofs.size // 2)
+        self.boundary_mm = g
 
     def solve_static(self, nodal_forces_n: np.ndarray) -> np.ndarray:
         """The static displacement (n, 2) mm under nodal forces (n, 2) N; the state is unchanged."""

@@ -1,0 +1,113 @@
+"""Scenarios: the shipped registry, user files, and what gym.make does with them."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import needle_gym  # noqa: F401
+from needle_gym.envs.scenarios import Scenario, get_scenario, scenario_dir, scenario_names
+
+REQUIRED = ("default", "force", "moving_target", "misaligned", "latency", "dropout", "stiff",
+            "steep", "insert_retract", "hard")  # fmt: skip
+
+
+def test_the_registry_holds_the_required_scenarios_each_explained():
+    assert set(REQUIRED) <= set(scenario_names())
+    assert {p.stem for p in scenario_dir().glob("*.yaml")} - {"index"} == set(scenario_names())
+    for name in scenario_names():
+        s = get_scenario(name)
+        assert s.name == name and s.version >= 1 and s.episodes >= 100
+        assert len(s.summary.split()) >= 12, f"{name}: say which mechanism makes it hard"
+
+
+@pytest.mark.parametrize("name", REQUIRED)
+def test_every_shipped_scenario_makes_an_env_that_resets_and_steps(name):
+    env = gym.make("NeedleInsert-v0", scenario=name)
+    obs, info = env.reset(seed=1)
+    obs, *_ = env.step(env.action_space.sample() * 0 + 0.5)
+    assert np.all(np.isfinite(obs)) and env.observation_space.contains(obs)
+    cfg = env.unwrapped.episode.cfg
+    assert cfg.env.control_mode == get_scenario(name).control_mode
+    env.close()
+
+
+def test_scenarios_set_what_their_names_say():
+    def cfg(name):
+        env = gym.make("NeedleInsert-v0", scenario=name)
+        env.reset(seed=0)
+        return env.unwrapped.episode.cfg
+
+    assert cfg("moving_target").tissue_motion.moves
+    assert not cfg("default").tissue_motion.moves
+    assert cfg("force").env.control_mode == "force"
+    assert 2 <= cfg("latency").env.latency_frames <= 4
+    assert cfg("dropout").env.frame_drop_prob > 0 and cfg("dropout").env.localizer_miss_prob > 0
+    assert cfg("steep").geometry.insertion_angle_deg >= 45
+    assert cfg("insert_retract").env.task == "insert_retract"
+    assert cfg("stiff").medium == "agar"
+    hard = cfg("hard")
+    assert hard.tissue_motion.moves and hard.env.frame_drop_prob > 0
+    assert hard.out_of_plane.event_rate_per_s == cfg("misaligned").out_of_plane.event_rate_per_s
+
+
+def test_keyword_overrides_go_over_the_scenario():
+    env = gym.make("NeedleInsert-v0", scenario="latency", env={"latency_frames": 7,
+                                                                "latency_spread_frames": 0})
+    env.reset(seed=0)
+    assert env.unwrapped.episode.cfg.env.latency_frames == 7
+    assert env.unwrapped.episode.cfg.env.randomize_medium  # the rest of the scenario stays
+
+
+def _write(path: Path, text: str) -> str:
+    path.write_text(text)
+    return str(path)
+
+
+def test_a_user_file_can_build_on_shipped_scenarios(tmp_path):
+    path = _write(tmp_path / "deep.yaml", "name: deep\nversion: 3\nepisodes: 150\n"
+                  "summary: deep targets behind a moving lesion\nbase: [moving_target]\n"
+                  "overrides:\n  env: {target_depth_range_mm: [26.0, 30.0]}\n")  # fmt: skip
+    s = get_scenario(path)
+    assert (s.label, s.episodes) == ("deep@v3", 150)
+    assert s.overrides["tissue_motion"] == get_scenario("moving_target").overrides["tissue_motion"]
+    env = gym.make("NeedleInsert-v0", scenario=path)
+    _, info = env.reset(seed=0)
+    assert 26.0 <= info["params"]["target_depth_mm"] <= 30.0
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("name: x\nflavour: 1\n", "unknown key 'flavour'"),
+    ("name: x\nversion: 0\n", "version=0"),
+    ("name: x\noverrides:\n  tissue: {youngs_modulus_kpa: -3}\n", "youngs_modulus_kpa"),
+    ("name: x\noverrides:\n  tisue: {youngs_modulus_kpa: 3}\n", "tisue"),
+    ("name: x\nbase: [no_such_scenario]\n", "no_such_scenario"),
+])  # fmt: skip
+def test_bad_scenario_files_name_the_file_and_the_problem(tmp_path, text, message):
+    path = _write(tmp_path / "bad.yaml", text)
+    with pytest.raises(ValueError, match=message):
+        get_scenario(path)
+
+
+def test_a_cycle_of_bases_is_refused(tmp_path):
+    _write(tmp_path / "a.yaml", f"name: a\nbase: [{tmp_path / 'b.yaml'}]\n")
+    _write(tmp_path / "b.yaml", f"name: b\nbase: [{tmp_path / 'a.yaml'}]\n")
+    with pytest.raises(ValueError, match="cycle"):
+        get_scenario(str(tmp_path / "a.yaml"))
+
+
+def test_unknown_names_and_missing_files_give_clear_errors(tmp_path):
+    with pytest.raises(ValueError, match="expected one of default"):
+        gym.make("NeedleInsert-v0", scenario="moving_targte")
+    with pytest.raises(FileNotFoundError, match="nothere.yaml"):
+        get_scenario(str(tmp_path / "nothere.yaml"))
+
+
+def test_a_scenario_object_passes_through():
+    s = Scenario("mine", 1, "a test scenario", {"env": {"latency_frames": 3}})
+    env = gym.make("NeedleInsert-v0", scenario=s)
+    env.reset(seed=0)
+    assert env.unwrapped.scenario is s and env.unwrapped.episode.cfg.env.latency_frames == 3
