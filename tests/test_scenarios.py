@@ -48,7 +48,7 @@ def test_scenarios_set_what_their_names_say():
     assert cfg("dropout").env.frame_drop_prob > 0 and cfg("dropout").env.localizer_miss_prob > 0
     assert cfg("steep").geometry.insertion_angle_deg >= 45
     assert cfg("insert_retract").env.task == "insert_retract"
-    assert cfg("stiff").medium == "agar"
+    assert cfg("stiff").medium == "agar" and cfg("stiff").env.control_mode == "force"
     hard = cfg("hard")
     assert hard.tissue_motion.moves and hard.env.frame_drop_prob > 0
     assert hard.out_of_plane.event_rate_per_s == cfg("misaligned").out_of_plane.event_rate_per_s
