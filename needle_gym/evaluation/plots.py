@@ -146,3 +146,49 @@ def plot_insertion_forces(rows: Sequence[Mapping[str, Any]], path: PathLike) -> 
     ax.legend(ncol=2, fontsize=8)
     ax.set_title("Needle forces against depth (insertion solid, retraction dashed)")
     atomic_savefig(fig, path, dpi=110)
+
+
+def plot_rms_surface(
+    surface: Mapping[str, Sequence[Any]], best: tuple[float, float], path: PathLike,
+    labels: tuple[str, str] = ("process noise: acceleration std, Q (mm/s²)",
+                               "measurement noise std, R (mm)"),
+) -> None:  # fmt: skip
+    """Kalman RMS around the tuned optimum (``surface``: what ``tracking_tuning.surface`` gives)."""
+    q, r, value = np.array(surface["q"]), np.array(surface["r"]), np.array(surface["value"])
+    fig = Figure(figsize=(7, 5))
+    ax = fig.subplots()
+    mesh = ax.pcolormesh(r, q, value, cmap="viridis_r", shading="nearest")
+    levels = np.nanmin(value) * np.array([1.02, 1.05, 1.1, 1.25, 1.5, 2.0])
+    cs = ax.contour(r, q, value, levels=levels, colors="w", linewidths=0.8)
+    ax.clabel(cs, fmt="%.2f", fontsize=7)
+    ax.plot(best[1], best[0], "r*", ms=12, label=f"optimum: Q {best[0]:.3g}, R {best[1]:.3g}")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel(labels[1])
+    ax.set_ylabel(labels[0])
+    ax.legend(loc="upper left", fontsize=8)
+    fig.colorbar(mesh, ax=ax, label="Kalman RMS error (mm)")
+    ax.set_title("Kalman RMS around the optimum (all runs)")
+    atomic_savefig(fig, path, dpi=100)
+
+
+def plot_tip_error_runs(series: Sequence[Mapping[str, Any]], path: PathLike) -> None:
+    """Raw measurement and Kalman tip error against time, one row per run (the paper's Fig. 4)."""
+    fig = Figure(figsize=(9, 2.2 * len(series)))
+    axes = fig.subplots(len(series), 1, sharex=True, squeeze=False)[:, 0]
+    for ax, s in zip(axes, series, strict=True):
+        t = np.asarray(s["time_s"])
+        raw = np.where(s["detected"], s["raw_error_mm"], np.nan)
+        ax.plot(t, raw, "+", ms=4, color="tab:grey", label="measurement '*'")
+        ax.plot(t, s["kalman_error_mm"], "-", color="tab:blue", label="Kalman 'o'")
+        mis = np.asarray(s["misaligned"], dtype=bool)
+        if mis.any():
+            ax.fill_between(t, 0, 1, where=mis, transform=ax.get_xaxis_transform(),
+                            color="tab:red", alpha=0.15, label="misaligned")  # fmt: skip
+        ax.axvline(t[len(t) // 2 - 1], color="k", lw=0.6, ls="--")
+        ax.set_ylabel("error (mm)")
+        ax.set_ylim(bottom=0)
+        ax.set_title(s["label"], fontsize=9, loc="left")
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("time (s): insertion, then retraction (dashed line)")
+    atomic_savefig(fig, path, dpi=100)

@@ -42,6 +42,7 @@ class RecordedRun:
         velocity_input: (n, 2) the tip velocity from the robot's encoder, mm/s.
         success: Whether the episode ended in success.
         dt_s: The frame period.
+        start_mm: Where the track starts (the true entry point); None: ``truth[0]``.
     """
 
     measured: np.ndarray
@@ -50,6 +51,7 @@ class RecordedRun:
     velocity_input: np.ndarray
     success: bool
     dt_s: float
+    start_mm: np.ndarray | None = None
 
     @property
     def frames(self) -> int:
@@ -103,10 +105,10 @@ def replay(run: RecordedRun, cfg: TrackerConfig) -> np.ndarray:
 
     With ``cfg.robot_velocity_input`` the encoder's velocity is the known input, as in the env;
     without it, the paper's constant-velocity model. The tracker starts at the true entry point
-    (the robot knows it).
+    (the robot knows it): ``run.start_mm``, or the first frame's.
     """
     tracker = KalmanTracker(cfg, run.dt_s)
-    tracker.reset(initial_mm=run.truth[0])
+    tracker.reset(initial_mm=run.truth[0] if run.start_mm is None else run.start_mm)
     errors = np.empty(len(run.truth))
     rows = zip(run.measured, run.truth, run.velocity_input, strict=True)
     for k, (z, true, u) in enumerate(rows):
