@@ -144,7 +144,8 @@ def test_sweep_constant_prints_a_rate_per_constant_and_medium(capsys):
 
 
 def test_tracking_study_tunes_and_writes_its_outputs(tmp_path, capsys):
-    assert run_command("tracking-study", ["--runs", "1", "--out", str(tmp_path), "--json"]) == 0
+    argv = ["--protocol", "grid", "--runs", "1", "--out", str(tmp_path), "--json"]
+    assert run_command("tracking-study", argv) == 0
     summary = last_json(capsys.readouterr().out)
     run_dir = Path(summary["run_dir"])
     assert (run_dir / "tracking_grid.png").stat().st_size > 0

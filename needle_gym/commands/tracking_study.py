@@ -1,16 +1,24 @@
 """The paper's tracking simulation: tune the Kalman Q and R on simulated PD insertions.
 
-    needle-gym tracking-study [--runs 50] [--medium gelatin] [--json]
+    needle-gym tracking-study [--protocol paper] [--sensing oracle] [--runs 50] [--json]
 
-See :mod:`needle_gym.evaluation.tracking` for the study. Writes ``runs/<timestamp>/``:
-tracking_grid.png (RMS over the grid), tracker_tuned.yaml (the best Q and R) and study.json.
-With ``--json`` the last stdout line is one JSON object.
+``--protocol paper`` (the default; :mod:`needle_gym.evaluation.paper_protocol`): the paper's
+50 runs of 111 PD frames in and 111 out at dt 50 ms, the tip measured through a noise model
+(``--sensing oracle``: Gaussian, ``--noise-mm`` 2D RMS, the bench's 1.17 mm; misaligned frames
+``--misalignment drop|jump|none``) or by the image localizer (``--sensing image``); Q and R
+tuned by an optimizer, RMS held out. Writes ``runs/<timestamp>/``: rms_surface.png (RMS around
+the optimum), tip_error.png (the paper's Fig. 4), tracker_tuned.yaml (each model's Q and R)
+and study.json. ``--protocol grid``: the older study, the env's own insert-retract episodes
+replayed over a fixed Q/R grid (tracking_grid.png). With ``--json`` the last stdout line is
+one JSON object.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
+from typing import Any
 
 import yaml
 
@@ -18,15 +26,71 @@ from needle_gym.commands.options import add_output_options, new_parser
 from needle_gym.config import MEDIA
 from needle_gym.io import atomic_write, format_table, json_line, new_run_dir
 
+PROTOCOLS = ("paper", "grid")
+SHOWN = ("frames", "runs", "run_rmse_min_mm", "run_rmse_max_mm", "rmse_mm", "best_q", "best_r",
+         "optimum_inside_range", "rmse_mm_detected", "raw_measurement_rmse_mm_all_frames",
+         "raw_measurement_rmse_mm_detected")  # fmt: skip
+
 
 def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     """The command line of ``needle-gym tracking-study``."""
+    from needle_gym.evaluation.paper_protocol import BENCH_TIP_RMS_MM, MISALIGNMENT, SENSING
+
     p = new_parser(prog, __doc__.splitlines()[0])
-    p.add_argument("--runs", type=int, default=50, help="recorded insert-retract episodes")
+    p.add_argument("--protocol", choices=PROTOCOLS, default="paper",
+                   help="paper: 222-frame runs, tuned Q/R; grid: env episodes, a Q/R grid")
+    p.add_argument("--sensing", choices=SENSING, default="oracle",
+                   help="paper: the tip noise model (oracle) or the image localizer")
+    p.add_argument("--noise-mm", type=float, default=BENCH_TIP_RMS_MM,
+                   help="oracle: 2D RMS of the Gaussian tip noise (the bench's 1.17 mm)")
+    p.add_argument("--misalignment", choices=MISALIGNMENT, default="drop",
+                   help="oracle: what a misaligned frame measures")
+    p.add_argument("--runs", type=int, default=50, help="recorded runs")
     p.add_argument("--medium", choices=MEDIA, default="gelatin", help="the medium preset")
-    p.add_argument("--seed", type=int, default=0, help="seed of the first run")
+    p.add_argument("--seed", type=int, default=0, help="seed of the first run (and the noise)")
     add_output_options(p)
     return p
+
+
+def _grid(args: argparse.Namespace, out: Path) -> dict[str, Any]:
+    from needle_gym.evaluation.plots import plot_tracking_grid
+    from needle_gym.evaluation.tracking import tracking_study, tuned_tracker
+
+    result = tracking_study(args.medium, args.runs, args.seed)
+    plot_tracking_grid(result, out / "tracking_grid.png")
+    atomic_write(out / "tracker_tuned.yaml", yaml.safe_dump(tuned_tracker(result)))
+    atomic_write(out / "study.json", json.dumps(result, indent=1))
+    print(format_table(("figure", "value"), [(k, v) for k, v in result.items()
+                                             if not k.startswith("grid")]))  # fmt: skip
+    print(f"wrote {out}/ (tracking_grid.png, tracker_tuned.yaml, study.json)")
+    return result
+
+
+def _model_rows(summary: dict[str, Any]) -> list[tuple[Any, ...]]:
+    return [(m, f"{r['best_q']:.4g} ({r['q_name']})", f"{r['best_r']:.3g}", r["rmse_mm"],
+             f"{r['run_rmse_min_mm']:.3f}-{r['run_rmse_max_mm']:.3f}", r["rmse_mm_detected"],
+             r["optimum_inside_range"]) for m, r in summary["models"].items()]  # fmt: skip
+
+
+def _paper(args: argparse.Namespace, out: Path) -> dict[str, Any]:
+    from needle_gym.evaluation.paper_protocol import TipNoise
+    from needle_gym.evaluation.paper_study import paper_tracking_study, tuned_trackers
+    from needle_gym.evaluation.plots import plot_rms_surface, plot_tip_error_runs
+
+    noise = TipNoise(args.noise_mm, args.misalignment)
+    study = paper_tracking_study(args.medium, args.runs, args.seed, args.sensing, noise)
+    s = study.summary
+    plot_rms_surface(study.surface, (s["best_q"], s["best_r"]), out / "rms_surface.png")
+    plot_tip_error_runs(study.series, out / "tip_error.png")
+    atomic_write(out / "tracker_tuned.yaml", yaml.safe_dump(tuned_trackers(s)))
+    atomic_write(out / "study.json", json.dumps({**s, "rms_surface": study.surface}, indent=1))
+    print(format_table(("figure", "value"), [(k, s[k]) for k in SHOWN if k in s]
+                       + [(k, v) for k, v in s.items() if k.startswith("raw_localizer")]))
+    print(format_table(("model", "Q", "R (mm)", "RMS (mm)", "runs (mm)", "detected (mm)",
+                        "inside"), _model_rows(s)))  # fmt: skip
+    print("paper: Kalman RMS between 0.25 and 0.84 mm over 50 runs, 11,100 frames")
+    print(f"wrote {out}/ (rms_surface.png, tip_error.png, tracker_tuned.yaml, study.json)")
+    return s
 
 
 def main(argv: list[str] | None = None, prog: str | None = None) -> int:
@@ -35,18 +99,13 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     args = p.parse_args(argv)
     if args.runs < 1:
         p.error("--runs must be at least 1")
-    from needle_gym.evaluation.plots import plot_tracking_grid
-    from needle_gym.evaluation.tracking import tracking_study, tuned_tracker
+    if not args.noise_mm >= 0:
+        p.error("--noise-mm must be at least 0")
+    import cv2
 
-    result = tracking_study(args.medium, args.runs, args.seed)
+    cv2.setNumThreads(1)
     out = new_run_dir(args.out)
-    plot_tracking_grid(result, out / "tracking_grid.png")
-    atomic_write(out / "tracker_tuned.yaml", yaml.safe_dump(tuned_tracker(result)))
-    atomic_write(out / "study.json", json.dumps(result, indent=1))
-    rows = [(k, result[k]) for k in result if not k.startswith("grid")]
-    print(format_table(("figure", "value"), rows))
-    print("paper: Kalman RMS between 0.25 and 0.84 mm over 50 runs, 11,100 frames")
-    print(f"wrote {out}/ (tracking_grid.png, tracker_tuned.yaml, study.json)")
+    result = (_paper if args.protocol == "paper" else _grid)(args, out)
     if args.json:
         print(json_line({**result, "run_dir": str(out)}))
     return 0

@@ -157,8 +157,10 @@ def plot_rms_surface(
     q, r, value = np.array(surface["q"]), np.array(surface["r"]), np.array(surface["value"])
     fig = Figure(figsize=(7, 5))
     ax = fig.subplots()
-    mesh = ax.pcolormesh(r, q, value, cmap="viridis_r", shading="nearest")
-    levels = np.nanmin(value) * np.array([1.02, 1.05, 1.1, 1.25, 1.5, 2.0])
+    low = float(np.nanmin(value))
+    mesh = ax.pcolormesh(r, q, value, cmap="viridis_r", shading="nearest", vmin=low,
+                         vmax=3 * low)  # fmt: skip
+    levels = low * np.array([1.02, 1.05, 1.1, 1.25, 1.5, 2.0])
     cs = ax.contour(r, q, value, levels=levels, colors="w", linewidths=0.8)
     ax.clabel(cs, fmt="%.2f", fontsize=7)
     ax.plot(best[1], best[0], "r*", ms=12, label=f"optimum: Q {best[0]:.3g}, R {best[1]:.3g}")
@@ -167,8 +169,8 @@ def plot_rms_surface(
     ax.set_xlabel(labels[1])
     ax.set_ylabel(labels[0])
     ax.legend(loc="upper left", fontsize=8)
-    fig.colorbar(mesh, ax=ax, label="Kalman RMS error (mm)")
-    ax.set_title("Kalman RMS around the optimum (all runs)")
+    fig.colorbar(mesh, ax=ax, label="Kalman RMS error (mm), clipped at 3x the least")
+    ax.set_title("Kalman RMS around the optimum (all runs); contours at 1.02-2x the least")
     atomic_savefig(fig, path, dpi=100)
 
 
