@@ -92,7 +92,8 @@ def record_paper_run(medium: str, seed: int, sensing: str = "oracle") -> Recorde
     """One paper run from ``reset(seed=seed)``: 111 PD frames in, 111 out (module docstring).
 
     The rows are the 222 frames after each step; ``start_mm`` is the reset's true tip (the
-    entry point, where the robot starts the track).
+    entry point, where the robot starts the track); ``success``: the run went all 222 frames
+    without a failure (force limit, overshoot, leaving the ROI).
     """
     from agents.pd import PDAgent
 

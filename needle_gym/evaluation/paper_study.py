@@ -170,7 +170,7 @@ def model_report(runs: Sequence[RecordedRun], base: TrackerConfig, model: str) -
         "run_rmse_max_mm": max(per_run), "run_rmse_mm": per_run,
         "rmse_mm_detected": _masked_rms(errors, detected),
         "rmse_mm_undetected": _masked_rms(errors, [~m for m in detected]),
-        "folds": folds, "_errors": errors,
+        "folds": folds, "held_out": len(folds) > 1, "_errors": errors,
     }  # fmt: skip
 
 
@@ -279,7 +279,7 @@ def _summary(
 ) -> dict[str, Any]:  # fmt: skip
     keys = ("run_rmse_min_mm", "run_rmse_max_mm", "rmse_mm", "best_q", "best_r",
             "optimum_inside_range", "rmse_mm_detected", "rmse_mm_undetected", "q_name",
-            "r_name", "in_sample_rmse_mm", "search_range_log10")  # fmt: skip
+            "r_name", "in_sample_rmse_mm", "search_range_log10", "held_out")  # fmt: skip
     out: dict[str, Any] = {
         "protocol": "paper", "sensing": sensing,
         "noise_model": dataclasses.asdict(noise) | {"seed": seed} if sensing == "oracle" else None,

@@ -170,7 +170,8 @@ def plot_rms_surface(
     ax.set_ylabel(labels[0])
     ax.legend(loc="upper left", fontsize=8)
     fig.colorbar(mesh, ax=ax, label="Kalman RMS error (mm), clipped at 3x the least")
-    ax.set_title("Kalman RMS around the optimum (all runs); contours at 1.02-2x the least")
+    ax.set_title("Kalman RMS around the optimum (all runs)\ncontours at 1.02, 1.05, 1.1, 1.25, "
+                 "1.5 and 2 x the least", fontsize=10)  # fmt: skip
     atomic_savefig(fig, path, dpi=100)
 
 
