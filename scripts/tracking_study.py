@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """The paper's Kalman tracking study (Q/R tuning): ``needle-gym tracking-study``.
 
-    python scripts/tracking_study.py [--runs 50] [--medium gelatin] [--json]
+    python scripts/tracking_study.py [--protocol paper|grid] [--sensing oracle|image] [--json]
 
 A thin wrapper over :mod:`needle_gym.commands.tracking_study` (``--help`` for the options).
 """

@@ -1,9 +1,14 @@
-"""The paper's tracking simulation (section VI.B.1): tune the Kalman Q and R on PD insertions.
+"""The grid tracking study: the env's insert-retract episodes, the Kalman Q and R on a grid.
+
+The paper's own protocol (222-frame runs, a tip noise model, Q and R tuned by an optimizer,
+held-out runs) is :mod:`.paper_protocol` and :mod:`.paper_study`; this module keeps the
+recorded-run type and the frame-by-frame replay they build on.
 
     result = tracking_study("gelatin", runs=50, seed=0)
     result["best_process_accel_mm_s2"], result["best_measurement_std_mm"], result["best_rmse_mm"]
 
-A PD-controlled insertion then a retraction of equal duration (``task="insert_retract"``),
+A PD-controlled insertion, the dwell on the target, then a retraction until the tip is back
+(``task="insert_retract"``: phases as long as the task makes them, about 112 frames a run),
 dt = 50 ms, repeated with misalignments and tissue deformation. Every frame's localizer
 measurement and true tip are recorded once (:func:`record_run`); the Kalman tracker is then
 replayed offline (:func:`replay`) over a grid of process noise (white-noise acceleration std, Q)
