@@ -1,9 +1,14 @@
-"""The paper's tracking simulation (section VI.B.1): tune the Kalman Q and R on PD insertions.
+"""The grid tracking study: the env's insert-retract episodes, the Kalman Q and R on a grid.
+
+The paper's own protocol (222-frame runs, a tip noise model, Q and R tuned by an optimizer,
+held-out runs) is :mod:`.paper_protocol` and :mod:`.paper_study`; this module keeps the
+recorded-run type and the frame-by-frame replay they build on.
 
     result = tracking_study("gelatin", runs=50, seed=0)
     result["best_process_accel_mm_s2"], result["best_measurement_std_mm"], result["best_rmse_mm"]
 
-A PD-controlled insertion then a retraction of equal duration (``task="insert_retract"``),
+A PD-controlled insertion, the dwell on the target, then a retraction until the tip is back
+(``task="insert_retract"``: phases as long as the task makes them, about 112 frames a run),
 dt = 50 ms, repeated with misalignments and tissue deformation. Every frame's localizer
 measurement and true tip are recorded once (:func:`record_run`); the Kalman tracker is then
 replayed offline (:func:`replay`) over a grid of process noise (white-noise acceleration std, Q)
@@ -42,6 +47,7 @@ class RecordedRun:
         velocity_input: (n, 2) the tip velocity from the robot's encoder, mm/s.
         success: Whether the episode ended in success.
         dt_s: The frame period.
+        start_mm: Where the track starts (the true entry point); None: ``truth[0]``.
     """
 
     measured: np.ndarray
@@ -50,6 +56,7 @@ class RecordedRun:
     velocity_input: np.ndarray
     success: bool
     dt_s: float
+    start_mm: np.ndarray | None = None
 
     @property
     def frames(self) -> int:
@@ -103,10 +110,10 @@ def replay(run: RecordedRun, cfg: TrackerConfig) -> np.ndarray:
 
     With ``cfg.robot_velocity_input`` the encoder's velocity is the known input, as in the env;
     without it, the paper's constant-velocity model. The tracker starts at the true entry point
-    (the robot knows it).
+    (the robot knows it): ``run.start_mm``, or the first frame's.
     """
     tracker = KalmanTracker(cfg, run.dt_s)
-    tracker.reset(initial_mm=run.truth[0])
+    tracker.reset(initial_mm=run.truth[0] if run.start_mm is None else run.start_mm)
     errors = np.empty(len(run.truth))
     rows = zip(run.measured, run.truth, run.velocity_input, strict=True)
     for k, (z, true, u) in enumerate(rows):
