@@ -44,10 +44,14 @@ def test_wheel_installs_and_runs_from_another_folder(tmp_path):
         "import gymnasium as gym, needle_gym, needle_gym.config as c\n"
         "obs, info = gym.make('NeedleInsert-v0').reset(seed=0)\n"
         "print(needle_gym.__file__); print(c.config_dir()); print(obs.shape)\n"
+        "from needle_gym.envs.scenarios import scenario_names\n"
+        "env = gym.make('NeedleInsert-v0', scenario='moving_target'); env.reset(seed=0)\n"
+        "print(','.join(scenario_names()), env.unwrapped.episode.cfg.tissue_motion.moves)\n"
     )
     run = subprocess.run([sys.executable, "-c", code], cwd=elsewhere, env=env, text=True,
                          capture_output=True, timeout=300, check=True)  # fmt: skip
-    module_file, configs, shape = run.stdout.split("\n")[:3]
+    module_file, configs, shape, scenarios = run.stdout.split("\n")[:4]
+    assert scenarios.startswith("default,force,moving_target") and scenarios.endswith("True")
     assert Path(module_file).is_relative_to(site) and Path(configs).is_relative_to(site)
     assert shape == f"({len(OBS_NAMES)},)"
     script = site / "bin" / "needle-gym"  # the installed console entry point

@@ -43,3 +43,11 @@ def test_readme_python_examples_run():
     for code in blocks:
         subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True, timeout=300,
                        capture_output=True)  # fmt: skip
+
+
+def test_readme_lists_every_scenario_with_its_summary():
+    from needle_gym.envs.scenarios import get_scenario, scenario_names
+
+    header = "| scenario | what makes it hard (the mechanism) |"
+    assert table_column(header, 0) == list(scenario_names())
+    assert table_column(header, 1) == [get_scenario(n).summary for n in scenario_names()]
