@@ -100,3 +100,10 @@ def test_the_traces_follow_the_episode():
 def test_ray_gives_the_same_records(ray_session, serial_records):
     again = evaluate("pd", "default", episodes=2, seed=3, backend="ray", progress=False)
     assert records_digest(again) == records_digest(serial_records)
+
+
+def test_insert_retract_records_the_targeting_error_not_the_distance_back_home():
+    (record,), (trace,) = evaluate("pd", "insert_retract", episodes=1, backend="serial",
+                                   progress=False, with_traces=True)  # fmt: skip
+    assert record.success and record.final_error_mm <= 1.0
+    assert trace.target_distance_mm[-1] > 10.0  # the tip went back to the entry

@@ -61,7 +61,8 @@ class EpisodeRecord:
         success: Whether it ended in success.
         failure: The failure cause (``overshoot``, ``damage``, ...), ``timeout`` when time ran
             out, ``error`` when the episode raised; empty on success.
-        final_error_mm: True tip to true target at the end.
+        final_error_mm: True tip to true target at the end (with ``task="insert_retract"``:
+            when the retraction began, the targeting error; the end is back at the entry).
         time_to_target_s: First time within the tolerance (NaN if never).
         peak_force_n: Largest magnitude of the needle's applied force.
         tracking_rmse_mm: RMS of the Kalman tip error over the in-plane steps.
@@ -174,11 +175,12 @@ def _play(env: gym.Env, agent: Any, seed: int, record: EpisodeRecord, trace: Epi
         depths.append(float(info["depth_mm"]))
         forces.append(abs(float(info["forces_n"].get("applied_n", 0.0))))
         detected.append(bool(info["detected"]))
+        if info["phase"] != "retract":  # insert_retract: the targeting error is before it
+            record.final_error_mm = float(info["target_distance_mm"])
         if not info["misaligned"]:
             inplane_err.append(float(info["tip_estimate_error_mm"]))
     record.success = bool(info["is_success"])
     record.failure = "" if record.success else (info["failure"] or "timeout")
-    record.final_error_mm = float(info["target_distance_mm"])
     pairs = zip(trace.time_s, trace.target_distance_mm, strict=True)
     hits = [t for t, e in pairs if e <= tolerance]
     record.time_to_target_s = hits[0] if hits else math.nan

@@ -62,6 +62,7 @@ class EmbeddedPoints:
         self.rest_mm = rest_mm
         self.inside = inside
         self.W = w
+        self.W_T = w.T.tocsr()  # lumping loads to nodes every step: transposed once, here
 
     def __len__(self) -> int:
         return len(self.rest_mm)

@@ -501,7 +501,7 @@ class Tissue:
         f = as_points(forces_n, "forces_n")
         if f.shape != emb.rest_mm.shape:
             raise ValueError(f"forces_n: expected shape {emb.rest_mm.shape}, got {f.shape}")
-        return np.asarray(emb.W.T @ f)
+        return np.asarray(emb.W_T @ f)
 
     # -- outputs
 
