@@ -91,7 +91,7 @@ def plot_tip_error(traces: Mapping[str, EpisodeTrace], path: PathLike) -> None:
     axes[0, 0].legend(fontsize=7, loc="upper right")
     axes[-1, 0].set_xlabel("time (s)")
     fig.suptitle("Tip error against time, first episode per scenario (mm; cf. Fig. 4)")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.98))  # room for the title
     atomic_savefig(fig, path, dpi=100)
 
 
