@@ -1,32 +1,34 @@
 """Train, save, load and evaluate stable-baselines3 policies on NeedleInsert-v0.
 
-Needs the ``rl`` extra (stable-baselines3, torch). A training config (``configs/train/*.yaml``)
-names the algorithm, the environment's keyword arguments and the algorithm's hyperparameters::
+Needs the ``rl`` extra (stable-baselines3, torch). A training config names the algorithm, the
+env's keyword arguments (``scenario`` among them), the evaluation env, the hyperparameters and
+how often to evaluate and checkpoint; the shipped ones are ``configs/train/<algo>/<scenario>.yaml``
+(rl-zoo style, :func:`resolve_train_config`)::
 
-    from agents.sb3 import load_train_config, train
-    model_path = train(load_train_config("configs/train/ppo.yaml"), "runs/ppo")
+    from agents.sb3 import resolve_train_config, train
+    model_path = train(resolve_train_config("ppo", "moving_target"), "runs/ppo")
 
-A saved policy is a zip that SB3 reads, plus ``<name>.json`` beside it recording the algorithm
-and the environment it was trained on, so that :func:`load` and the benchmark rebuild both.
+A saved policy is a zip that SB3 reads, plus ``<name>.json`` beside it recording the algorithm,
+the env it was trained on (``env``, with ``control_mode``), the resolved config, the command
+line, the git commit, versions, steps and wall time, so that :func:`load` and the benchmark
+rebuild both. The run folder's other files are described in :mod:`agents.training`.
 """
 
 from __future__ import annotations
 
-import json
+import copy
 import os
-import sys
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from tqdm import tqdm
-
-from needle_gym.config import read_yaml
+from agents.callbacks import CheckpointSettings, EvalSettings
+from needle_gym.config import config_dir, read_yaml
 from needle_gym.evaluation.runner import EVAL_SEED_BASE
-from needle_gym.io import atomic_write
 
 ENV_ID = "needle_gym:NeedleInsert-v0"  # "module:id": subprocess workers import the package
 ALGORITHMS = ("ppo", "sac", "td3")  # the SB3 algorithms a training config may name
+EVAL_SEED_OFFSET = 10_000  # in-training evaluation seeds: seed + 10_000 + episode
 
 
 def _algorithms() -> dict[str, type]:
@@ -37,13 +39,34 @@ def _algorithms() -> dict[str, type]:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """What to train: algorithm, length, parallel envs, the env's kwargs, hyperparameters."""
+    """What to train: algorithm, length, envs, evaluation, checkpoints, hyperparameters.
+
+    Attributes:
+        algo: ``ppo``, ``sac`` or ``td3``.
+        total_timesteps: Training steps, all envs together.
+        n_envs: Parallel training envs (one process each when more than one).
+        seed: The training seed (0 .. 999,979,999: the benchmark owns the seeds from 1e9).
+        env: ``gym.make`` keyword arguments of the training env (``scenario``, ``medium``, ...).
+        eval_env: Those of the evaluation env; None: the image loop of ``env``
+            (:func:`image_loop_kwargs`).
+        policy: The SB3 policy class name.
+        normalize: Wrap the training envs in ``VecNormalize`` (True, or its keyword arguments).
+        eval: :class:`~agents.callbacks.EvalSettings` as a mapping (``freq``, ``episodes``, ...).
+        checkpoint: :class:`~agents.callbacks.CheckpointSettings` as a mapping (``freq``, ``keep``).
+        hyperparams: The algorithm's keyword arguments (``policy_kwargs.activation_fn`` may be a
+            name: ``tanh``, ``relu``, ...).
+    """
 
     algo: str
     total_timesteps: int
     n_envs: int = 1
     seed: int = 0
     env: dict[str, Any] = field(default_factory=dict)
+    eval_env: dict[str, Any] | None = None
+    policy: str = "MlpPolicy"
+    normalize: bool | dict[str, Any] = False
+    eval: dict[str, Any] = field(default_factory=dict)
+    checkpoint: dict[str, Any] = field(default_factory=dict)
     hyperparams: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -53,23 +76,106 @@ class TrainConfig:
             raise ValueError(f"total_timesteps={self.total_timesteps!r}: expected an int >= 1")
         if not (isinstance(self.n_envs, int) and 1 <= self.n_envs <= 64):
             raise ValueError(f"n_envs={self.n_envs!r}: expected an int in [1, 64]")
-        # training and its evaluations (seed + 10_000, see needle-gym train) stay below the
-        # benchmark's evaluation seeds
-        limit = EVAL_SEED_BASE - 20_000
+        # training and its evaluations (seed + 10_000 + i) stay below the benchmark's seeds
+        limit = EVAL_SEED_BASE - 2 * EVAL_SEED_OFFSET
         if not (isinstance(self.seed, int) and 0 <= self.seed < limit):
             raise ValueError(f"seed={self.seed!r}: training seeds are 0..{limit - 1} (the "
                              "benchmark evaluates on seeds from 1,000,000,000)")  # fmt: skip
+        for name in ("env", "hyperparams", "eval", "checkpoint"):
+            if not isinstance(getattr(self, name), dict):
+                raise ValueError(f"{name}={getattr(self, name)!r}: expected a mapping")
+        if self.eval_env is not None and not isinstance(self.eval_env, dict):
+            raise ValueError(f"eval_env={self.eval_env!r}: expected a mapping or null")
+        if not isinstance(self.normalize, bool | dict):
+            raise ValueError(f"normalize={self.normalize!r}: expected true, false or a mapping")
+        EvalSettings.from_dict(self.eval)  # raises on a bad key or value
+        CheckpointSettings.from_dict(self.checkpoint)
+
+    @property
+    def eval_settings(self) -> EvalSettings:
+        """The ``eval:`` section, validated."""
+        return EvalSettings.from_dict(self.eval)
+
+    @property
+    def checkpoint_settings(self) -> CheckpointSettings:
+        """The ``checkpoint:`` section, validated."""
+        return CheckpointSettings.from_dict(self.checkpoint)
+
+    @property
+    def eval_env_kwargs(self) -> dict[str, Any]:
+        """The evaluation env's keyword arguments (the image loop of ``env`` by default)."""
+        return copy.deepcopy(self.eval_env) if self.eval_env is not None else image_loop_kwargs(
+            self.env)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data, as a training YAML holds it."""
+        return asdict(self)
+
+
+def image_loop_kwargs(env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """The same env with the default sensing (the image loop): ``sensing`` keys dropped."""
+    out = copy.deepcopy(env_kwargs)
+    out.pop("sensing", None)
+    if isinstance(out.get("env"), dict):
+        out["env"].pop("sensing", None)
+    return out
 
 
 def load_train_config(path: str | os.PathLike[str], **overrides: Any) -> TrainConfig:
-    """Read a training YAML; keyword overrides replace top-level keys."""
+    """Read a training YAML; keyword overrides (not None) replace top-level keys."""
     data = {**read_yaml(path), **{k: v for k, v in overrides.items() if v is not None}}
     allowed = set(TrainConfig.__dataclass_fields__)
     unknown = sorted(set(data) - allowed)
     if unknown:
         keys = ", ".join(sorted(allowed))
         raise ValueError(f"{path}: unknown key {unknown[0]!r}; allowed: {keys}")
-    return TrainConfig(**data)
+    try:
+        return TrainConfig(**data)
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"{path}: {exc}") from None
+
+
+def train_config_dir() -> Path:
+    """The folder of the shipped training configs (``configs/train``)."""
+    return config_dir() / "train"
+
+
+def train_config_path(algo: str, scenario: str = "default") -> Path:
+    """``configs/train/<algo>/<scenario>.yaml``, or the algorithm's default.yaml when the
+    scenario has no file of its own (:func:`resolve_train_config` then sets the scenario).
+
+    Raises:
+        ValueError: an unknown algorithm, or an algorithm without a default.yaml.
+    """
+    if algo not in ALGORITHMS:
+        raise ValueError(f"algo={algo!r}: expected one of {', '.join(ALGORITHMS)}")
+    own = train_config_dir() / algo / f"{scenario}.yaml"
+    if own.is_file():
+        return own
+    default = train_config_dir() / algo / "default.yaml"
+    if not default.is_file():
+        raise ValueError(f"no training config for algo={algo!r}: {default} is missing")
+    return default
+
+
+def resolve_train_config(algo: str, scenario: str = "default", **overrides: Any) -> TrainConfig:
+    """The shipped training config of ``algo`` for ``scenario`` (a name or a scenario YAML).
+
+    A scenario without its own file gets ``<algo>/default.yaml`` with ``env.scenario`` (and
+    ``eval_env.scenario``, if set) replaced by it.
+
+    Raises:
+        ValueError: an unknown algorithm or scenario (the message lists the known ones).
+    """
+    from needle_gym.envs.scenarios import get_scenario
+
+    get_scenario(scenario)  # an unknown name fails here, listing the shipped ones
+    path = train_config_path(algo, scenario)
+    cfg = load_train_config(path, **overrides)
+    if path.stem == scenario:
+        return cfg
+    eval_env = None if cfg.eval_env is None else {**cfg.eval_env, "scenario": scenario}
+    return replace(cfg, env={**cfg.env, "scenario": scenario}, eval_env=eval_env)
 
 
 def make_vec_env(env_kwargs: dict[str, Any], n_envs: int, seed: int) -> Any:
@@ -82,48 +188,76 @@ def make_vec_env(env_kwargs: dict[str, Any], n_envs: int, seed: int) -> Any:
                             vec_env_cls=vec_cls)  # fmt: skip
 
 
-def _progress_callback(total: int) -> Any:
-    from stable_baselines3.common.callbacks import BaseCallback
+def train(cfg: TrainConfig, out_dir: str | os.PathLike[str],
+          command: list[str] | None = None) -> Path:  # fmt: skip
+    """Train a policy and save it as ``out_dir/<algo>.zip`` with its ``.json`` metadata.
 
-    class TqdmCallback(BaseCallback):
-        def _on_training_start(self) -> None:
-            self.bar = tqdm(total=total, desc="training", unit="step", file=sys.stderr)
+    Evaluates at ``cfg.eval`` intervals (and at the end) on the evaluation env, keeping
+    ``best_model.zip``; checkpoints at ``cfg.checkpoint`` intervals (and at the end).
 
-        def _on_step(self) -> bool:
-            self.bar.n = self.num_timesteps
-            self.bar.refresh()
-            return True
+    Args:
+        cfg: What to train.
+        out_dir: The run folder (created if missing).
+        command: The command line to record (``sys.argv`` by default).
+    """
+    from agents.trainer import Trainer
 
-        def _on_training_end(self) -> None:
-            self.bar.close()
-
-    return TqdmCallback()
+    return Trainer(cfg, Path(out_dir), command).run()
 
 
-def train(cfg: TrainConfig, out_dir: str | os.PathLike[str]) -> Path:
-    """Train a policy and save it as ``out_dir/<algo>.zip`` with its ``.json`` metadata."""
-    algo_cls = _algorithms()[cfg.algo]
-    venv = make_vec_env(cfg.env, cfg.n_envs, cfg.seed)
-    try:
-        model = algo_cls("MlpPolicy", venv, seed=cfg.seed, device="cpu", **cfg.hyperparams)
-        model.learn(total_timesteps=cfg.total_timesteps,
-                    callback=_progress_callback(cfg.total_timesteps))  # fmt: skip
-    finally:
-        venv.close()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / f"{cfg.algo}.zip"
-    tmp = out / f".{cfg.algo}.tmp.zip"
-    model.save(tmp)
-    os.replace(tmp, path)
-    meta = {"algo": cfg.algo, "env": cfg.env, "total_timesteps": cfg.total_timesteps,
-            "seed": cfg.seed}  # fmt: skip
-    atomic_write(path.with_suffix(".json"), json.dumps(meta, indent=1))
-    return path
+def resume(run_dir: str | os.PathLike[str], total_timesteps: int | None = None,
+           command: list[str] | None = None) -> Path:  # fmt: skip
+    """Continue a run from its last checkpoint to its total steps (or ``total_timesteps``).
+
+    Reads ``run_dir/config.yaml``; the model, the replay buffer (SAC, TD3) and the VecNormalize
+    statistics come from the checkpoint, the evaluation log and the best model are kept. The
+    training envs restart with fresh episodes (a seed drawn from the config's and the step
+    count), so a resumed run is not bit-identical to an uninterrupted one.
+
+    Raises:
+        FileNotFoundError: no config.yaml or no checkpoint in ``run_dir``.
+        ValueError: the checkpoint is already at the total steps.
+    """
+    from agents.trainer import Trainer
+    from agents.training import latest_checkpoint
+
+    run_dir = Path(run_dir)
+    config = run_dir / "config.yaml"
+    if not config.is_file():
+        raise FileNotFoundError(f"{config} is missing: is {run_dir} a needle-gym train run?")
+    cfg = load_train_config(config, total_timesteps=total_timesteps)
+    last = latest_checkpoint(run_dir, cfg.algo)
+    if last is None:
+        raise FileNotFoundError(f"no checkpoint in {run_dir / 'checkpoints'} to resume from")
+    if last.steps >= cfg.total_timesteps:
+        raise ValueError(f"{run_dir} is at {last.steps} steps already (total_timesteps="
+                         f"{cfg.total_timesteps}); pass a larger --timesteps to go on")  # fmt: skip
+    return Trainer(cfg, run_dir, command).run(last)
+
+
+class NormalizedPolicy:
+    """A policy trained under ``VecNormalize``: normalizes observations, then predicts."""
+
+    def __init__(self, model: Any, vec_normalize: Any) -> None:
+        self.model, self.vec_normalize = model, vec_normalize
+
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[Any, Any]:  # fmt: skip
+        obs = self.vec_normalize.normalize_obs(observation)
+        return self.model.predict(obs, state, episode_start, deterministic)
+
+    def __getattr__(self, name: str) -> Any:  # policy, observation_space, ...
+        return getattr(self.model, name)
 
 
 def load(path: str | os.PathLike[str]) -> tuple[Any, dict[str, Any]]:
-    """Load a saved policy and its metadata (algorithm, env kwargs)."""
+    """Load a saved policy and its metadata (algorithm, env kwargs, ...).
+
+    A policy trained with ``normalize`` comes back as a :class:`NormalizedPolicy` that applies
+    the saved observation statistics.
+    """
+    import json
+
     path = Path(path)
     meta_path = path.with_suffix(".json")
     if not path.is_file():
@@ -131,7 +265,19 @@ def load(path: str | os.PathLike[str]) -> tuple[Any, dict[str, Any]]:
     if not meta_path.is_file():
         raise FileNotFoundError(f"{meta_path} is missing: it says which algorithm made {path}")
     meta = json.loads(meta_path.read_text())
-    return _algorithms()[meta["algo"]].load(path, device="cpu"), meta
+    model = _algorithms()[meta["algo"]].load(path, device="cpu")
+    if meta.get("vecnormalize"):
+        model = NormalizedPolicy(model, _load_obs_statistics(path.parent / meta["vecnormalize"]))
+    return model, meta
+
+
+def _load_obs_statistics(path: Path) -> Any:
+    import pickle
+
+    with open(path, "rb") as fh:
+        vec_normalize = pickle.load(fh)  # VecNormalize.save pickles it without its venv
+    vec_normalize.training = False
+    return vec_normalize
 
 
 def evaluate(model: Any, env_kwargs: dict[str, Any], n_episodes: int, seed: int = 0):

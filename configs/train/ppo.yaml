@@ -12,3 +12,6 @@ hyperparams:
   gamma: 0.99
   learning_rate: 0.0003
   ent_coef: 0.0
+eval:                     # in the image loop of `env`, on training-range seeds (seed + 10,000 + i)
+  freq: 20000
+  episodes: 5

@@ -11,3 +11,6 @@ hyperparams:
   buffer_size: 200000
   batch_size: 256
   gamma: 0.99
+eval:                     # in the image loop of `env`, on training-range seeds (seed + 10,000 + i)
+  freq: 10000
+  episodes: 5

@@ -1,46 +1,96 @@
-"""Train a stable-baselines3 policy on NeedleInsert-v0 and evaluate it (needs the 'rl' extra).
+"""Train a stable-baselines3 policy on NeedleInsert-v0, evaluated in the image loop (needs 'rl').
 
+    needle-gym train --algo ppo [--scenario moving_target]    # configs/train/ppo/<scenario>.yaml
     needle-gym train --config configs/train/ppo.yaml [--timesteps 20000] [--json]
+    needle-gym train --resume runs/<timestamp> [--timesteps 400000]
 
-Saves ``runs/<timestamp>/<algo>.zip`` (+ ``.json``); evaluate it against PD with
-``needle-gym benchmark --agent sb3:runs/<timestamp>/<algo>.zip``.
+Saves ``runs/<timestamp>/<algo>.zip`` (+ ``.json``: config, command line, git commit, versions,
+steps, wall time), ``best_model.zip``, ``evaluations.csv``, ``training_curve.png`` and
+checkpoints; evaluate it against PD with ``needle-gym benchmark --agents pd,sb3:PATH.zip``.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
 
 from needle_gym.commands.options import add_output_options, new_parser
 from needle_gym.io import json_line, new_run_dir
+
+ALGOS = ("ppo", "sac", "td3")  # agents.sb3.ALGORITHMS, without importing torch for --help
 
 
 def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     """The command line of ``needle-gym train``."""
     p = new_parser(prog, __doc__.splitlines()[0])
-    p.add_argument("--config", required=True, help="a configs/train/*.yaml file")
+    what = p.add_mutually_exclusive_group(required=True)
+    what.add_argument("--algo", choices=ALGOS, help="a shipped config: configs/train/ALGO/")
+    what.add_argument("--config", help="a training YAML file (e.g. configs/train/ppo.yaml)")
+    what.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its last checkpoint")
+    p.add_argument("--scenario", default=None,
+                   help="with --algo: a scenario name or YAML (default: default)")  # fmt: skip
     p.add_argument("--timesteps", type=int, default=None,
                    help="override the config's total_timesteps")  # fmt: skip
     p.add_argument("--seed", type=int, default=None, help="override the config's seed")
-    p.add_argument("--eval-episodes", type=int, default=5, help="evaluation episodes")
+    p.add_argument("--n-envs", type=int, default=None, help="override the config's n_envs")
+    p.add_argument("--eval-freq", type=int, default=None,
+                   help="override eval.freq (steps between evaluations; 0: at the end)")
+    p.add_argument("--eval-episodes", type=int, default=None,
+                   help="override eval.episodes: episodes per evaluation")  # fmt: skip
     add_output_options(p)
     return p
+
+
+def _config(args: argparse.Namespace, p: argparse.ArgumentParser) -> Any:
+    from agents.sb3 import load_train_config, resolve_train_config
+
+    top = {"total_timesteps": args.timesteps, "seed": args.seed, "n_envs": args.n_envs}
+    if args.scenario is not None and args.algo is None:
+        p.error("--scenario goes with --algo (a --config file names its own scenario)")
+    if args.config is not None and not Path(args.config).is_file():
+        p.error(f"--config {args.config}: not found")
+    try:
+        if args.algo is not None:
+            cfg = resolve_train_config(args.algo, args.scenario or "default", **top)
+        else:
+            cfg = load_train_config(args.config, **top)
+        evals = {"freq": args.eval_freq, "episodes": args.eval_episodes}
+        evals = {**cfg.eval, **{k: v for k, v in evals.items() if v is not None}}
+        return replace(cfg, eval=evals)
+    except (FileNotFoundError, ValueError) as exc:
+        p.error(str(exc))
 
 
 def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     """Run ``needle-gym train`` with ``argv``; returns the exit code."""
     p = build_parser(prog)
     args = p.parse_args(argv)
-    from agents.sb3 import evaluate, load, load_train_config, train
+    command = [prog or "needle-gym train", *(sys.argv[1:] if argv is None else argv)]
+    from agents.sb3 import load, resume, train
 
-    try:
-        cfg = load_train_config(args.config, total_timesteps=args.timesteps, seed=args.seed)
-    except (FileNotFoundError, ValueError) as exc:
-        p.error(str(exc))
-    path = train(cfg, new_run_dir(args.out))
-    model, meta = load(path)
-    mean, std = evaluate(model, meta["env"], args.eval_episodes, seed=cfg.seed + 10_000)
-    print(f"saved {path}")
-    print(f"evaluation over {args.eval_episodes} episodes: return {mean:.2f} +- {std:.2f}")
+    if args.resume is not None:
+        if args.seed is not None or args.n_envs is not None or args.scenario is not None:
+            p.error("--resume takes the run's own config; only --timesteps may change")
+        try:
+            path = resume(args.resume, total_timesteps=args.timesteps, command=command)
+        except (FileNotFoundError, ValueError) as exc:
+            p.error(str(exc))
+    else:
+        path = train(_config(args, p), new_run_dir(args.out), command=command)
+    _, meta = load(path)
+    last, best = meta["evaluation"], meta["best_evaluation"]
+    print(f"saved {path} ({meta['steps']} steps, {meta['wall_time_s']:.0f} s, "
+          f"{meta['steps_per_s']:.0f} steps/s)")  # fmt: skip
+    for name, row in (("last", last), ("best", best)):
+        print(f"{name} evaluation at {row['timesteps']} steps ({meta['eval_env']}): return "
+              f"{row['return_mean']:.2f} +- {row['return_std']:.2f}, success "
+              f"{row['success_rate']:.2f}")  # fmt: skip
     if args.json:
-        print(json_line({"model": str(path), "return_mean": mean, "return_std": std}))
+        print(json_line({"model": str(path), "best_model": str(path.with_name("best_model.zip")),
+                         "return_mean": last["return_mean"], "return_std": last["return_std"],
+                         "success_rate": last["success_rate"], "best": best,
+                         "steps": meta["steps"], "wall_time_s": meta["wall_time_s"]}))  # fmt: skip
     return 0

@@ -1,0 +1,107 @@
+"""A training progress display that does not flood a log file.
+
+On a terminal it is a tqdm bar redrawn at most every ``min_interval_s`` (2 s); when the stream
+is not a terminal (``needle-gym train ... 2> train.log``, a CI job) it prints a plain line each
+``every_pct`` per cent of the steps or each ``every_s`` seconds, whichever comes first, and no
+carriage returns.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+from typing import Any, TextIO
+
+from tqdm import tqdm
+
+
+class ProgressReporter:
+    """Shows how many of ``total`` steps are done.
+
+    Args:
+        total: The step count at the end.
+        initial: Steps already done (a resumed run).
+        stream: Where to write; stderr by default.
+        min_interval_s: Terminal: the shortest time between two redraws.
+        every_pct: Not a terminal: a line each time this share of ``total`` is crossed.
+        every_s: Not a terminal: a line at least this often while steps advance.
+        clock: The time source (seconds); for tests.
+    """
+
+    def __init__(self, total: int, initial: int = 0, stream: TextIO | None = None,
+                 min_interval_s: float = 2.0, every_pct: float = 10.0, every_s: float = 30.0,
+                 clock: Callable[[], float] = time.monotonic) -> None:  # fmt: skip
+        self.total, self.n = total, initial
+        self.stream = sys.stderr if stream is None else stream
+        self.every_pct, self.every_s, self.clock = every_pct, every_s, clock
+        self._start = self._last_time = clock()
+        self._start_n = self._printed_n = initial
+        self._next_pct = self._pct_after(initial)
+        self.bar: Any = None
+        if _is_tty(self.stream):
+            self.bar = tqdm(total=total, initial=initial, desc="training", unit="step",
+                            file=self.stream, mininterval=min_interval_s)  # fmt: skip
+
+    def _pct_after(self, n: int) -> float:
+        done = 100.0 * n / self.total
+        return (int(done // self.every_pct) + 1) * self.every_pct
+
+    def update(self, n: int) -> None:
+        """Record that ``n`` steps (a running total) are done."""
+        if n <= self.n:
+            return
+        self.n = n
+        if self.bar is not None:
+            self.bar.update(n - self.bar.n)  # tqdm redraws only after mininterval
+            return
+        now = self.clock()
+        pct = 100.0 * n / self.total
+        if pct >= self._next_pct or now - self._last_time >= self.every_s:
+            self._line(now)
+
+    def _line(self, now: float) -> None:
+        elapsed = max(now - self._start, 1e-9)
+        rate = (self.n - self._start_n) / elapsed
+        eta = (self.total - self.n) / rate if rate > 0 else float("inf")
+        self.stream.write(f"training: {self.n}/{self.total} steps "
+                          f"({100.0 * self.n / self.total:.0f}%), {rate:.0f} steps/s, "
+                          f"elapsed {elapsed:.0f} s, eta {eta:.0f} s\n")  # fmt: skip
+        self.stream.flush()
+        self._last_time, self._printed_n = now, self.n
+        self._next_pct = self._pct_after(self.n)
+
+    def close(self) -> None:
+        """End the display (a last line if the last one is not at the end)."""
+        if self.bar is not None:
+            self.bar.close()
+        elif self._printed_n != self.n:
+            self._line(self.clock())
+
+
+def _is_tty(stream: TextIO) -> bool:
+    isatty = getattr(stream, "isatty", None)
+    try:
+        return bool(isatty and isatty())
+    except ValueError:  # a closed stream
+        return False
+
+
+def progress_callback(total: int, stream: TextIO | None = None) -> Any:
+    """An SB3 callback that drives a :class:`ProgressReporter` on the model's step count."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class ProgressCallback(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.reporter = ProgressReporter(total, initial=self.model.num_timesteps,
+                                             stream=stream)  # fmt: skip
+
+        def _on_step(self) -> bool:
+            self.reporter.update(self.num_timesteps)
+            return True
+
+        def _on_training_end(self) -> None:
+            self.reporter.update(self.num_timesteps)
+            self.reporter.close()
+
+    return ProgressCallback()

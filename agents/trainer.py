@@ -1,0 +1,229 @@
+"""One training run, new or resumed: envs, model, callbacks, and the files of the run folder.
+
+Use it through :func:`agents.sb3.train` and :func:`agents.sb3.resume`; the folder's layout is
+in :mod:`agents.training`.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from agents.callbacks import checkpoint_callback, eval_callback, run_episodes
+from agents.progress import progress_callback
+from agents.sb3 import ENV_ID, EVAL_SEED_OFFSET, TrainConfig, _algorithms, make_vec_env
+from agents.training import (
+    BEST,
+    Checkpoint,
+    EvaluationLog,
+    command_line,
+    git_state,
+    save_checkpoint,
+    save_policy,
+    versions,
+)
+from agents.training_plots import plot_training_curve
+from needle_gym.evaluation.runner import EVAL_SEED_BASE
+from needle_gym.io import atomic_write
+
+ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU"}
+
+
+def tensorboard_available() -> bool:
+    """Whether TensorBoard is installed (SB3 then also logs there)."""
+    try:
+        import tensorboard  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def hyperparams_for_sb3(hyperparams: dict[str, Any]) -> dict[str, Any]:
+    """YAML hyperparameters as SB3 takes them: an activation by name, ``train_freq`` a tuple."""
+    out = copy.deepcopy(hyperparams)
+    policy_kwargs = out.get("policy_kwargs")
+    if isinstance(policy_kwargs, dict) and isinstance(policy_kwargs.get("activation_fn"), str):
+        import torch.nn
+
+        name = policy_kwargs["activation_fn"]
+        if name not in ACTIVATIONS:
+            raise ValueError(f"policy_kwargs.activation_fn={name!r}: expected one of "
+                             f"{', '.join(ACTIVATIONS)}")  # fmt: skip
+        policy_kwargs["activation_fn"] = getattr(torch.nn, ACTIVATIONS[name])
+    if isinstance(out.get("train_freq"), list):
+        out["train_freq"] = tuple(out["train_freq"])
+    return out
+
+
+def resume_seed(seed: int, steps: int) -> int:
+    """The training envs' seed when a run resumes at ``steps``: fresh episodes, in range."""
+    state = np.random.SeedSequence([seed, steps]).generate_state(1)[0]
+    return int(state) % (EVAL_SEED_BASE // 2)
+
+
+def sensing_of(env_kwargs: dict[str, Any]) -> str:
+    """The sensing mode the env kwargs ask for (``image`` unless they say otherwise)."""
+    section = env_kwargs.get("env") if isinstance(env_kwargs.get("env"), dict) else {}
+    return str(env_kwargs.get("sensing", section.get("sensing", "image")))
+
+
+class Trainer:
+    """Trains ``cfg`` into ``run_dir``.
+
+    Args:
+        cfg: What to train.
+        run_dir: The run folder.
+        command: The command line to record (``sys.argv`` by default).
+    """
+
+    def __init__(self, cfg: TrainConfig, run_dir: Path, command: list[str] | None = None) -> None:
+        self.cfg, self.run_dir = cfg, Path(run_dir)
+        self.command = command_line(command)
+        self.git = git_state()
+        self.vec_normalize: Any = None
+        self.control_mode = "velocity"
+        self.wall_before = 0.0
+        self.start = time.monotonic()
+
+    def wall_time_s(self) -> float:
+        """Wall time of the run so far, over all its sessions."""
+        return self.wall_before + time.monotonic() - self.start
+
+    def run(self, checkpoint: Checkpoint | None = None) -> Path:
+        """Train (from ``checkpoint`` if given) to the total steps; the final policy's path."""
+        import gymnasium as gym
+
+        self.start = time.monotonic()
+        self.wall_before = checkpoint.wall_time_s if checkpoint else 0.0
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self._write_config()
+        venv = self._venv(checkpoint)
+        eval_env = None
+        try:
+            model = self._model(venv, checkpoint)
+            model.set_logger(self._logger(checkpoint))
+            self.log = EvaluationLog(self.run_dir, checkpoint.steps if checkpoint else None)
+            eval_env = gym.make(ENV_ID, **self.cfg.eval_env_kwargs)
+            model.learn(total_timesteps=self.cfg.total_timesteps - model.num_timesteps,
+                        callback=self._callbacks(eval_env),
+                        reset_num_timesteps=checkpoint is None)  # fmt: skip
+        finally:
+            venv.close()
+            if eval_env is not None:
+                eval_env.close()
+        extra = {"evaluation": self.log.rows[-1] if self.log.rows else None,
+                 "best_evaluation": self.log.best}  # fmt: skip
+        path = self.run_dir / f"{self.cfg.algo}.zip"
+        return save_policy(model, path, self.metadata(model, extra), self.vec_normalize)
+
+    def _write_config(self) -> None:
+        head = f"# resolved training config of {self.run_dir} ({' '.join(self.command)})\n"
+        text = yaml.safe_dump(self.cfg.to_dict(), sort_keys=False)
+        atomic_write(self.run_dir / "config.yaml", head + text)
+
+    def _venv(self, checkpoint: Checkpoint | None) -> Any:
+        cfg = self.cfg
+        seed = cfg.seed if checkpoint is None else resume_seed(cfg.seed, checkpoint.steps)
+        venv = make_vec_env(cfg.env, cfg.n_envs, seed)
+        self.control_mode = str(venv.get_attr("base_config", [0])[0].env.control_mode)
+        if not cfg.normalize:
+            return venv
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        if checkpoint is not None and checkpoint.vec_normalize is not None:
+            venv = VecNormalize.load(str(checkpoint.vec_normalize), venv)
+        else:
+            kwargs = cfg.normalize if isinstance(cfg.normalize, dict) else {}
+            kwargs = {"gamma": cfg.hyperparams.get("gamma", 0.99), **kwargs}
+            venv = VecNormalize(venv, **kwargs)
+        self.vec_normalize = venv
+        return venv
+
+    def _model(self, venv: Any, checkpoint: Checkpoint | None) -> Any:
+        cfg, algo_cls = self.cfg, _algorithms()[self.cfg.algo]
+        if checkpoint is None:
+            return algo_cls(cfg.policy, venv, seed=cfg.seed, device="cpu",
+                            **hyperparams_for_sb3(cfg.hyperparams))  # fmt: skip
+        model = algo_cls.load(checkpoint.model, env=venv, device="cpu")
+        if checkpoint.replay_buffer is not None:
+            model.load_replay_buffer(checkpoint.replay_buffer)
+        model.set_random_seed(resume_seed(cfg.seed, checkpoint.steps))
+        return model
+
+    def _logger(self, checkpoint: Checkpoint | None) -> Any:
+        from stable_baselines3.common.logger import configure
+
+        folder = self.run_dir / "logs"
+        if checkpoint is not None:  # SB3's CSV writer starts its file afresh
+            folder = folder / f"resumed_at_{checkpoint.steps}"
+        formats = ["csv"] + (["tensorboard"] if tensorboard_available() else [])
+        return configure(str(folder), formats)
+
+    def _callbacks(self, eval_env: Any) -> list[Any]:
+        evals, ckpt = self.cfg.eval_settings, self.cfg.checkpoint_settings
+
+        def evaluate(model: Any) -> dict[str, Any]:
+            return self.evaluate(model, eval_env)
+
+        def save(model: Any) -> None:
+            save_checkpoint(model, self.run_dir, self.cfg.algo, self.wall_time_s(),
+                            self.vec_normalize, ckpt.keep)  # fmt: skip
+
+        return [progress_callback(self.cfg.total_timesteps),
+                eval_callback(evaluate, evals.freq, self._on_evaluation),
+                checkpoint_callback(ckpt.freq, save)]  # fmt: skip
+
+    def evaluate(self, model: Any, env: Any) -> dict[str, Any]:
+        """One evaluation of ``model`` on ``env``, on the run's fixed evaluation seeds."""
+        settings, norm = self.cfg.eval_settings, self.vec_normalize
+
+        def predict(obs: Any) -> Any:
+            obs = norm.normalize_obs(obs) if norm is not None else obs
+            return model.predict(obs, deterministic=settings.deterministic)[0]
+
+        first = self.cfg.seed + EVAL_SEED_OFFSET
+        row = run_episodes(predict, env, range(first, first + settings.episodes))
+        recent = [float(ep["r"]) for ep in (model.ep_info_buffer or [])]
+        row["train_return_mean"] = float(np.mean(recent)) if recent else None
+        row["wall_time_s"] = self.wall_time_s()
+        return row
+
+    def _on_evaluation(self, model: Any, row: dict[str, Any]) -> None:
+        if self.log.add(row):
+            save_policy(model, self.run_dir / f"{BEST}.zip",
+                        self.metadata(model, {"evaluation": row}), self.vec_normalize)  # fmt: skip
+        scenario = self.cfg.env.get("scenario") or "NeedleInsert-v0"
+        title = f"{self.cfg.algo} on {scenario} (evaluated in the image loop)"
+        plot_training_curve(self.log.rows, self.run_dir / "training_curve.png", title)
+
+    def metadata(self, model: Any, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+        """What is saved beside a policy (``load()`` reads ``algo`` and ``env``)."""
+        cfg, steps, wall = self.cfg, int(model.num_timesteps), self.wall_time_s()
+        return {
+            "algo": cfg.algo,
+            "env": {**cfg.env, "control_mode": self.control_mode},
+            "eval_env": cfg.eval_env_kwargs,
+            "scenario": cfg.env.get("scenario"),
+            "sensing": sensing_of(cfg.env),
+            "policy": cfg.policy,
+            "normalize": bool(cfg.normalize),
+            "steps": steps,
+            "total_timesteps": cfg.total_timesteps,
+            "seed": cfg.seed,
+            "wall_time_s": wall,
+            "steps_per_s": steps / wall if wall > 0 else None,
+            "n_envs": cfg.n_envs,
+            "config": cfg.to_dict(),
+            "command": self.command,
+            "git": self.git,
+            "versions": versions(),
+            "tensorboard": tensorboard_available(),
+            "saved_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+            **(extra or {}),
+        }
