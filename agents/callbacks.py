@@ -151,7 +151,11 @@ def eval_callback(evaluate: Callable[[Any], dict[str, Any]], freq: int,
 
 
 def checkpoint_callback(freq: int, save: Callable[[Any], None]) -> Any:
-    """An SB3 callback: ``save(model)`` each ``freq`` steps and at the end of training."""
+    """An SB3 callback: ``save(model)`` each ``freq`` steps and at the end of training.
+
+    It saves at the end of a rollout (PPO: every ``n_steps`` per env; SAC/TD3: every
+    ``train_freq``), when the replay buffer holds the last step's transition.
+    """
 
     class CheckpointCallback(_base_callback()):
         def _on_training_start(self) -> None:
@@ -159,11 +163,14 @@ def checkpoint_callback(freq: int, save: Callable[[Any], None]) -> Any:
             self.last_at = self.model.num_timesteps
 
         def _on_step(self) -> bool:
-            if self.num_timesteps >= self.next_at:
-                self.next_at = _next_multiple(self.num_timesteps, freq)
-                self.last_at = self.num_timesteps
-                save(self.model)
             return True
+
+        def _on_rollout_end(self) -> None:  # an off-policy step's transition is stored by now
+            steps = self.model.num_timesteps
+            if steps >= self.next_at:
+                self.next_at = _next_multiple(steps, freq)
+                self.last_at = steps
+                save(self.model)
 
         def _on_training_end(self) -> None:
             if self.last_at != self.model.num_timesteps:
