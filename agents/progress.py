@@ -56,14 +56,15 @@ class ProgressReporter:
             self.bar.update(n - self.bar.n)  # tqdm redraws only after mininterval
             return
         now = self.clock()
-        pct = 100.0 * n / self.total
-        if pct >= self._next_pct or now - self._last_time >= self.every_s:
+        # PPO may pass the total to finish its rollout: past it, a line every every_s only
+        crossed = self._next_pct <= min(100.0 * n / self.total, 100.0)
+        if crossed or now - self._last_time >= self.every_s:
             self._line(now)
 
     def _line(self, now: float) -> None:
         elapsed = max(now - self._start, 1e-9)
         rate = (self.n - self._start_n) / elapsed
-        eta = (self.total - self.n) / rate if rate > 0 else float("inf")
+        eta = max(self.total - self.n, 0) / rate if rate > 0 else float("inf")
         self.stream.write(f"training: {self.n}/{self.total} steps "
                           f"({100.0 * self.n / self.total:.0f}%), {rate:.0f} steps/s, "
                           f"elapsed {elapsed:.0f} s, eta {eta:.0f} s\n")  # fmt: skip

@@ -88,7 +88,7 @@ class Trainer:
         self.git = git_state()
         self.vec_normalize: Any = None
         self.control_mode = "velocity"
-        self.wall_before = 0.0
+        self.wall_before = self.eval_time_s = 0.0
         self.start = time.monotonic()
 
     def wall_time_s(self) -> float:
@@ -101,6 +101,7 @@ class Trainer:
 
         self.start = time.monotonic()
         self.wall_before = checkpoint.wall_time_s if checkpoint else 0.0
+        self.eval_time_s = checkpoint.eval_time_s if checkpoint else 0.0
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self._write_config()
         venv = self._venv(checkpoint)
@@ -173,7 +174,7 @@ class Trainer:
 
         def save(model: Any) -> None:
             save_checkpoint(model, self.run_dir, self.cfg.algo, self.wall_time_s(),
-                            self.vec_normalize, ckpt.keep)  # fmt: skip
+                            self.vec_normalize, ckpt.keep, self.eval_time_s)  # fmt: skip
 
         return [progress_callback(self.cfg.total_timesteps),
                 eval_callback(evaluate, evals.freq, self._on_evaluation),
@@ -187,8 +188,9 @@ class Trainer:
             obs = norm.normalize_obs(obs) if norm is not None else obs
             return model.predict(obs, deterministic=settings.deterministic)[0]
 
-        first = self.cfg.seed + EVAL_SEED_OFFSET
+        first, start = self.cfg.seed + EVAL_SEED_OFFSET, time.monotonic()
         row = run_episodes(predict, env, range(first, first + settings.episodes))
+        self.eval_time_s += time.monotonic() - start
         recent = [float(ep["r"]) for ep in (model.ep_info_buffer or [])]
         row["train_return_mean"] = float(np.mean(recent)) if recent else None
         row["wall_time_s"] = self.wall_time_s()
@@ -205,6 +207,7 @@ class Trainer:
     def metadata(self, model: Any, extra: dict[str, Any] | None = None) -> dict[str, Any]:
         """What is saved beside a policy (``load()`` reads ``algo`` and ``env``)."""
         cfg, steps, wall = self.cfg, int(model.num_timesteps), self.wall_time_s()
+        training_s = wall - self.eval_time_s
         return {
             "algo": cfg.algo,
             "env": {**cfg.env, "control_mode": self.control_mode},
@@ -217,7 +220,8 @@ class Trainer:
             "total_timesteps": cfg.total_timesteps,
             "seed": cfg.seed,
             "wall_time_s": wall,
-            "steps_per_s": steps / wall if wall > 0 else None,
+            "eval_time_s": self.eval_time_s,  # of wall_time_s: the evaluations
+            "steps_per_s": steps / training_s if training_s > 0 else None,  # without them
             "n_envs": cfg.n_envs,
             "config": cfg.to_dict(),
             "command": self.command,

@@ -96,6 +96,7 @@ class Checkpoint:
     replay_buffer: Path | None
     vec_normalize: Path | None
     wall_time_s: float
+    eval_time_s: float = 0.0
 
 
 def _stem(run_dir: Path, algo: str, steps: int) -> Path:
@@ -103,8 +104,12 @@ def _stem(run_dir: Path, algo: str, steps: int) -> Path:
 
 
 def save_checkpoint(model: Any, run_dir: Path, algo: str, wall_time_s: float,
-                    vec_normalize: Any = None, keep: int = 2) -> Checkpoint:  # fmt: skip
-    """Save the model, the replay buffer (off-policy algorithms) and the obs statistics."""
+                    vec_normalize: Any = None, keep: int = 2,
+                    eval_time_s: float = 0.0) -> Checkpoint:  # fmt: skip
+    """Save the model, the replay buffer (off-policy algorithms) and the obs statistics.
+
+    ``wall_time_s`` and ``eval_time_s`` (the part spent evaluating) go into its ``.json``.
+    """
     stem = _stem(run_dir, algo, int(model.num_timesteps))
     replay = norm = None
     if hasattr(model, "replay_buffer") and model.replay_buffer is not None:
@@ -113,11 +118,11 @@ def save_checkpoint(model: Any, run_dir: Path, algo: str, wall_time_s: float,
         norm = atomic_save(vec_normalize.save, Path(f"{stem}_vecnormalize.pkl"))
     path = atomic_save(model.save, Path(f"{stem}.zip"))
     info = {"steps": int(model.num_timesteps), "model": path.name, "wall_time_s": wall_time_s,
-            "replay_buffer": replay and replay.name,
+            "eval_time_s": eval_time_s, "replay_buffer": replay and replay.name,
             "vecnormalize": norm and norm.name}  # fmt: skip
     write_json(Path(f"{stem}.json"), info)
     _prune(run_dir, algo, keep)
-    return Checkpoint(info["steps"], path, replay, norm, wall_time_s)
+    return Checkpoint(info["steps"], path, replay, norm, wall_time_s, eval_time_s)
 
 
 def checkpoints(run_dir: str | os.PathLike[str], algo: str) -> list[Checkpoint]:
@@ -131,7 +136,8 @@ def checkpoints(run_dir: str | os.PathLike[str], algo: str) -> list[Checkpoint]:
             return folder / info[key] if info.get(key) else None
 
         found.append(Checkpoint(int(info["steps"]), folder / info["model"], file("replay_buffer"),
-                                file("vecnormalize"), float(info["wall_time_s"])))  # fmt: skip
+                                file("vecnormalize"), float(info["wall_time_s"]),
+                                float(info.get("eval_time_s", 0.0))))  # fmt: skip
     return sorted(found, key=lambda c: c.steps)
 
 

@@ -89,7 +89,8 @@ def test_tiny_ppo_trains_saves_loads_and_predicts(tmp_path):
     with pytest.raises(FileNotFoundError, match="no saved policy"):
         load(tmp_path / "missing.zip")
     # beside the model: what made it
-    assert meta["steps"] == 64 and meta["seed"] == 0 and meta["wall_time_s"] > 0
+    assert meta["steps"] == 64 and meta["seed"] == 0
+    assert 0 < meta["eval_time_s"] < meta["wall_time_s"] and meta["steps_per_s"] > 0
     assert meta["command"] == ["needle-gym", "train", "--test"]
     assert meta["config"] == cfg.to_dict() and meta["sensing"] == "image"
     assert len(meta["git"]["commit"]) == 40 and isinstance(meta["git"]["dirty"], bool)
@@ -120,3 +121,15 @@ def test_a_force_policy_records_its_control_mode_for_the_benchmark(tmp_path):
     with pytest.raises(ValueError, match="control_mode='force'"):
         make_agent(f"sb3:{path}", "velocity")
 
+
+
+def test_the_wheel_ships_every_training_config():
+    import tomllib
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    setuptools = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]
+    patterns = [Path(p) for p in setuptools["package-data"]["needle_gym.configs"]]
+    for path in (root / "configs" / "train").rglob("*.yaml"):
+        rel = path.relative_to(root / "configs")
+        assert any(len(rel.parts) == len(p.parts) and rel.match(str(p)) for p in patterns), rel

@@ -188,3 +188,15 @@ def test_train_command_trains_from_a_config_and_resumes(tmp_path, capsys):
     assert meta["config"]["eval"] == {"episodes": 2}
     assert run_command("train", ["--resume", str(run_dir), "--timesteps", "64"]) == 0
     assert "saved" in capsys.readouterr().out and load(run_dir / "ppo.zip")[1]["steps"] == 64
+
+
+def test_progress_past_the_total_does_not_print_per_cent_lines():
+    out, clock = io.StringIO(), FakeClock()
+    bar = ProgressReporter(100, stream=out, clock=clock)
+    for n in range(1, 2049):  # PPO finishing a 2,048-step rollout for a 100-step run
+        clock.t += 0.001
+        bar.update(n)
+    bar.close()
+    lines = out.getvalue().splitlines()
+    assert len(lines) == 11 and lines[-1].startswith("training: 2048/100 steps")
+    assert "eta 0 s" in lines[-1]

@@ -69,6 +69,7 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     p = build_parser(prog)
     args = p.parse_args(argv)
     command = [prog or "needle-gym train", *(sys.argv[1:] if argv is None else argv)]
+    from agents.callbacks import EvalSettings
     from agents.sb3 import load, resume, train
 
     if args.resume is not None:
@@ -82,12 +83,15 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         path = train(_config(args, p), new_run_dir(args.out), command=command)
     _, meta = load(path)
     last, best = meta["evaluation"], meta["best_evaluation"]
-    print(f"saved {path} ({meta['steps']} steps, {meta['wall_time_s']:.0f} s, "
-          f"{meta['steps_per_s']:.0f} steps/s)")  # fmt: skip
+    print(f"saved {path} ({meta['steps']} steps in {meta['wall_time_s']:.0f} s, of which "
+          f"evaluations {meta['eval_time_s']:.0f} s; training {meta['steps_per_s']:.0f} "
+          "steps/s)")  # fmt: skip
+    episodes = EvalSettings.from_dict(meta["config"]["eval"]).episodes
     for name, row in (("last", last), ("best", best)):
-        print(f"{name} evaluation at {row['timesteps']} steps ({meta['eval_env']}): return "
-              f"{row['return_mean']:.2f} +- {row['return_std']:.2f}, success "
-              f"{row['success_rate']:.2f}")  # fmt: skip
+        print(f"{name} evaluation at {row['timesteps']} steps ({episodes} episodes, "
+              f"{meta['eval_env']}): return {row['return_mean']:.2f} +- {row['return_std']:.2f}, "
+              f"success {row['success_rate']:.2f} [{row['success_ci95_low']:.2f}, "
+              f"{row['success_ci95_high']:.2f}]")  # fmt: skip
     if args.json:
         print(json_line({"model": str(path), "best_model": str(path.with_name("best_model.zip")),
                          "return_mean": last["return_mean"], "return_std": last["return_std"],
