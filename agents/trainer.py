@@ -111,6 +111,7 @@ class Trainer:
             model.set_logger(self._logger(checkpoint))
             self.log = EvaluationLog(self.run_dir, checkpoint.steps if checkpoint else None)
             eval_env = gym.make(ENV_ID, **self.cfg.eval_env_kwargs)
+            self._check_eval_env(eval_env)
             model.learn(total_timesteps=self.cfg.total_timesteps - model.num_timesteps,
                         callback=self._callbacks(eval_env),
                         reset_num_timesteps=checkpoint is None)  # fmt: skip
@@ -122,6 +123,12 @@ class Trainer:
                  "best_evaluation": self.log.best}  # fmt: skip
         path = self.run_dir / f"{self.cfg.algo}.zip"
         return save_policy(model, path, self.metadata(model, extra), self.vec_normalize)
+
+    def _check_eval_env(self, eval_env: Any) -> None:
+        mode = str(eval_env.unwrapped.base_config.env.control_mode)
+        if mode != self.control_mode:
+            raise ValueError(f"eval_env has control_mode={mode!r}, the training env "
+                             f"{self.control_mode!r}: a policy acts in one of them")  # fmt: skip
 
     def _write_config(self) -> None:
         head = f"# resolved training config of {self.run_dir} ({' '.join(self.command)})\n"

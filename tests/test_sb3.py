@@ -3,6 +3,7 @@ save/load, and the benchmark's loader."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 
 import numpy as np
@@ -106,6 +107,9 @@ def test_tiny_ppo_trains_saves_loads_and_predicts(tmp_path):
     assert best_meta["evaluation"] == meta["best_evaluation"] and best_meta["algo"] == "ppo"
     assert (tmp_path / "training_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert (tmp_path / "logs" / "progress.csv").is_file()
+    # TensorBoard events exactly when tensorboard is installed
+    assert meta["tensorboard"] == (importlib.util.find_spec("tensorboard") is not None)
+    assert bool(list((tmp_path / "logs").glob("events.out.tfevents*"))) == meta["tensorboard"]
     assert not list(tmp_path.rglob(".*tmp*")) and not list(tmp_path.rglob(".ppo.*"))
 
 
@@ -120,6 +124,9 @@ def test_a_force_policy_records_its_control_mode_for_the_benchmark(tmp_path):
     assert hasattr(make_agent(f"sb3:{path}", "force"), "predict")
     with pytest.raises(ValueError, match="control_mode='force'"):
         make_agent(f"sb3:{path}", "velocity")
+    mixed = TrainConfig(algo="ppo", total_timesteps=32, env=env, eval_env=SHORT)
+    with pytest.raises(ValueError, match="eval_env has control_mode='velocity'"):
+        train(mixed, tmp_path / "mixed")
 
 
 

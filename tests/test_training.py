@@ -172,6 +172,13 @@ def test_train_command_errors_are_clear(args, message, tmp_path, capsys):
     assert not any(tmp_path.iterdir())
 
 
+def test_the_command_offers_the_algorithms_of_the_library():
+    from agents.sb3 import ALGORITHMS
+    from needle_gym.commands.train import ALGOS
+
+    assert ALGOS == ALGORITHMS
+
+
 def test_train_command_trains_from_a_config_and_resumes(tmp_path, capsys):
     config = tmp_path / "tiny.yaml"
     cfg = TrainConfig(algo="ppo", total_timesteps=32, env=SHORT, eval={"episodes": 1},
