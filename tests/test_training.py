@@ -97,6 +97,17 @@ def test_the_same_seed_trains_the_same_policy(tmp_path):
     assert evals[0]["rows"][-1]["return_mean"] == evals[1]["rows"][-1]["return_mean"]
 
 
+def test_the_same_seed_trains_the_same_policy_in_one_update(tmp_path):
+    """The quick version of the test above (one 32-step rollout, one update)."""
+    def run(seed, name):
+        cfg = TrainConfig(algo="ppo", total_timesteps=32, seed=seed, env=SHORT,
+                          eval={"episodes": 1}, hyperparams=TINY_PPO)  # fmt: skip
+        return _parameters(train(cfg, tmp_path / name))
+
+    first = run(7, "a")
+    assert _same(first, run(7, "b")) and not _same(first, run(8, "c"))
+
+
 def test_resume_continues_from_the_last_checkpoint_to_the_total(tmp_path):
     cfg = TrainConfig(algo="ppo", total_timesteps=64, env=SHORT, eval={"freq": 32, "episodes": 1},
                       checkpoint={"freq": 32, "keep": 2}, hyperparams=TINY_PPO)  # fmt: skip
@@ -185,16 +196,18 @@ def test_train_command_trains_from_a_config_and_resumes(tmp_path, capsys):
                       hyperparams=TINY_PPO)  # fmt: skip
     config.write_text(json_line(cfg.to_dict()))  # JSON is YAML
     out = tmp_path / "runs"
-    assert run_command("train", ["--config", str(config), "--eval-episodes", "2", "--out",
-                                 str(out), "--json"]) == 0  # fmt: skip
-    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert run_command("train", ["--config", str(config), "--eval-episodes", "2", "--timesteps",
+                                 "40", "--out", str(out), "--json"]) == 0  # fmt: skip
+    printed = capsys.readouterr()
+    summary = json.loads(printed.out.strip().splitlines()[-1])
+    assert "whole rollouts of 32 steps (n_steps x n_envs): it trains 64 steps" in printed.err
     (run_dir,) = out.iterdir()
-    assert summary["model"] == str(run_dir / "ppo.zip") and summary["steps"] == 32
+    assert summary["model"] == str(run_dir / "ppo.zip") and summary["steps"] == 64
     meta = json.loads((run_dir / "ppo.json").read_text())
-    assert meta["command"][-5:] == ["--eval-episodes", "2", "--out", str(out), "--json"]
+    assert meta["command"][-5:] == ["--timesteps", "40", "--out", str(out), "--json"]
     assert meta["config"]["eval"] == {"episodes": 2}
-    assert run_command("train", ["--resume", str(run_dir), "--timesteps", "64"]) == 0
-    assert "saved" in capsys.readouterr().out and load(run_dir / "ppo.zip")[1]["steps"] == 64
+    assert run_command("train", ["--resume", str(run_dir), "--timesteps", "96"]) == 0
+    assert "saved" in capsys.readouterr().out and load(run_dir / "ppo.zip")[1]["steps"] == 96
 
 
 def test_progress_past_the_total_does_not_print_per_cent_lines():

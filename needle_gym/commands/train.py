@@ -64,6 +64,18 @@ def _config(args: argparse.Namespace, p: argparse.ArgumentParser) -> Any:
         p.error(str(exc))
 
 
+def _note_whole_rollouts(cfg: Any) -> None:
+    """PPO collects whole rollouts: say so when the total is not a multiple of one."""
+    if cfg.algo != "ppo":
+        return
+    rollout = int(cfg.hyperparams.get("n_steps", 2048)) * cfg.n_envs
+    steps = -(-cfg.total_timesteps // rollout) * rollout
+    if steps != cfg.total_timesteps:
+        print(f"note: PPO collects whole rollouts of {rollout} steps (n_steps x n_envs): it "
+              f"trains {steps} steps for total_timesteps={cfg.total_timesteps}",
+              file=sys.stderr)  # fmt: skip
+
+
 def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     """Run ``needle-gym train`` with ``argv``; returns the exit code."""
     p = build_parser(prog)
@@ -80,7 +92,9 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         except (FileNotFoundError, ValueError) as exc:
             p.error(str(exc))
     else:
-        path = train(_config(args, p), new_run_dir(args.out), command=command)
+        cfg = _config(args, p)
+        _note_whole_rollouts(cfg)
+        path = train(cfg, new_run_dir(args.out), command=command)
     _, meta = load(path)
     last, best = meta["evaluation"], meta["best_evaluation"]
     print(f"saved {path} ({meta['steps']} steps in {meta['wall_time_s']:.0f} s, of which "
