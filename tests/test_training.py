@@ -204,6 +204,7 @@ def test_train_command_trains_from_a_config_and_resumes(tmp_path, capsys):
     (run_dir,) = out.iterdir()
     assert summary["model"] == str(run_dir / "ppo.zip") and summary["steps"] == 64
     meta = json.loads((run_dir / "ppo.json").read_text())
+    assert meta["command"][:4] == ["needle-gym", "train", "--config", str(config)]
     assert meta["command"][-5:] == ["--timesteps", "40", "--out", str(out), "--json"]
     assert meta["config"]["eval"] == {"episodes": 2}
     assert run_command("train", ["--resume", str(run_dir), "--timesteps", "96"]) == 0

@@ -80,7 +80,7 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     """Run ``needle-gym train`` with ``argv``; returns the exit code."""
     p = build_parser(prog)
     args = p.parse_args(argv)
-    command = [prog or "needle-gym train", *(sys.argv[1:] if argv is None else argv)]
+    command = [*(prog or "needle-gym train").split(), *(sys.argv[1:] if argv is None else argv)]
     from agents.callbacks import EvalSettings
     from agents.sb3 import load, resume, train
 
