@@ -37,6 +37,7 @@ CONTROL_MODES = ("velocity", "force")  # what the action commands along the inse
 OBS_MODES = ("state", "image", "both")
 TIP_SENSING = ("image", "oracle")  # what the Kalman tip tracker is fed
 TARGET_SENSING = ("image", "truth")  # where the target in the observation comes from
+SENSING = ("image", "oracle")  # how the trackers are fed: the image loop, or the truth + noise
 TASKS = ("reach", "insert_retract")
 
 
@@ -394,6 +395,12 @@ class EnvConfig:
     )
     target_sensing: str = bounded(
         "image", choices=TARGET_SENSING, doc="image: the detector finds the target in the frame"
+    )
+    sensing: str = bounded(
+        "image", choices=SENSING, doc="image: the full image loop; oracle: truth + noise, no frame"
+    )
+    oracle_noise_mm: float = bounded(
+        0.0, 0.0, 20.0, doc="sensing=oracle: the tip measurement's Gaussian noise per axis"
     )
     target_noise_mm: float = bounded(
         0.1, 0.0, 10.0, doc="noise of the target at planning, and of target_sensing=truth"

@@ -145,6 +145,14 @@ def test_benchmark_with_the_oracle_tip_tracks_the_truth(tmp_path, capsys):
     assert result["scenarios"]["default"]["pd"]["tracking_rmse_mm_median"] < 0.2
 
 
+def test_benchmark_with_oracle_sensing_needs_no_frame(tmp_path, capsys):
+    assert run_command("benchmark", ["--episodes", "2", "--scenarios", "default", "--no-plots",
+                                     "--backend", "serial", "--sensing", "oracle", "--out",
+                                     str(tmp_path), "--json"]) == 0  # fmt: skip
+    pd = last_json(capsys.readouterr().out)["scenarios"]["default"]["pd"]
+    assert pd["detection_rate_mean"] == 1.0 and pd["tracking_rmse_mm_median"] < 0.3
+
+
 def test_benchmark_lists_its_scenarios(capsys):
     assert run_command("benchmark", ["--list-scenarios", "--json"]) == 0
     out = capsys.readouterr().out

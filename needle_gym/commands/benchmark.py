@@ -18,7 +18,7 @@ import argparse
 from typing import Any
 
 from needle_gym.commands.options import add_output_options, new_parser
-from needle_gym.config import CONTROL_MODES, TARGET_SENSING, TIP_SENSING
+from needle_gym.config import CONTROL_MODES, SENSING, TARGET_SENSING, TIP_SENSING
 from needle_gym.io import format_table, json_line, new_run_dir
 
 # The library (the env, OpenCV, filterpy, matplotlib) is imported once the arguments parse, so
@@ -44,6 +44,9 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
                    help="worker processes or Ray CPUs (default: one per core)")
     p.add_argument("--ray-address", default=None,
                    help="join this Ray cluster ('auto', 'ray://host:10001') instead of a local one")
+    p.add_argument("--sensing", choices=SENSING, default=None,
+                   help="override every scenario's: the image loop, or the truth plus noise "
+                        "(oracle: no frame is made)")
     p.add_argument("--tip-sensing", choices=TIP_SENSING, default=None,
                    help="override every scenario's: the localizer, or the true tip")
     p.add_argument("--target-sensing", choices=TARGET_SENSING, default=None,
@@ -92,7 +95,7 @@ def benchmark(args: argparse.Namespace) -> dict[str, Any]:
         write_report,
     )
 
-    sensing = {k: v for k, v in (("tip_sensing", args.tip_sensing),
+    sensing = {k: v for k, v in (("sensing", args.sensing), ("tip_sensing", args.tip_sensing),
                                  ("target_sensing", args.target_sensing)) if v}  # fmt: skip
     agents = [a.strip() for a in args.agents.split(",") if a.strip()]
     result = run_benchmark(scenario_list(args.scenarios), agents, args.episodes, args.seed,

@@ -20,7 +20,8 @@ import numpy as np
 
 from needle_gym.config import MEDIA, SimConfig
 from needle_gym.envs.observation import MAX_FRAMES_SINCE, image_observation, image_shape
-from needle_gym.geometry import axis_direction, insertion_roi, rigid_transform
+from needle_gym.envs.sensing import not_detected, oracle_detection
+from needle_gym.geometry import angle_of, axis_direction, insertion_roi, rigid_transform
 from needle_gym.imaging.probe import probe_offset_mm, shift_frame
 from needle_gym.imaging.renderer import UltrasoundRenderer
 from needle_gym.localization.localizer import Localizer
@@ -134,11 +135,6 @@ def episode_config(cfg: SimConfig, p: EpisodeParams) -> SimConfig:
     )
 
 
-def not_detected(reason: str) -> LocalizationResult:
-    """A localizer result that found nothing, for ``reason``."""
-    return LocalizationResult(False, None, None, None, None, None, None, 0.0, reason, {})
-
-
 class Episode:
     """The stages of one episode: physics, frame, localizer, tracker, and the latency queue."""
 
@@ -148,12 +144,11 @@ class Episode:
         self.fault_rng = np.random.default_rng(fault_seq)
         self.cfg, self.params = cfg, params
         self.sim = InsertionSim(cfg, np.random.default_rng(physics_seq))
-        self.renderer = UltrasoundRenderer(cfg, np.random.default_rng(speckle_seq))
-        # only the scatterers inside the mesh ever move: interpolate and render just those
-        self._movable, embedding = self.sim.tissue.embed_inside(self.renderer.scatterers_rest_mm)
-        self._w_movable = embedding.W
-        self._rest_movable = embedding.rest_mm
-        self._all_movable = np.ones(len(self._movable), bool)
+        self._speckle_seq = speckle_seq
+        self.renderer: UltrasoundRenderer | None = None
+        self.images = cfg.env.sensing == "image"  # else no frame is made (unless rendered)
+        if self.images:
+            self._build_renderer()
         self.noise_rng = np.random.default_rng(noise_seq)
         self._target_mm: np.ndarray | None = None  # see true_target_mm
         self.entry_mm = np.asarray(cfg.geometry.entry_mm, dtype=float)
@@ -196,8 +191,17 @@ class Episode:
         self.tip_measured = False
         self.probe_offset_mm = np.zeros(2)  # the image frame against the world (reset's)
         self.truth = None
+        self.misaligned = False
         self.localization = None
         self.estimate = None
+
+    def _build_renderer(self) -> None:
+        self.renderer = UltrasoundRenderer(self.cfg, np.random.default_rng(self._speckle_seq))
+        # only the scatterers inside the mesh ever move: interpolate and render just those
+        self._movable, embedding = self.sim.tissue.embed_inside(self.renderer.scatterers_rest_mm)
+        self._w_movable = embedding.W
+        self._rest_movable = embedding.rest_mm
+        self._all_movable = np.ones(len(self._movable), bool)
 
     # ----------------------------------------------------------------------------- truth
 
@@ -249,15 +253,18 @@ class Episode:
         # both draws every frame, whatever the probabilities: one fault does not shift the other
         lost, missed = self.fault_rng.uniform(size=2) < (env.frame_drop_prob,
                                                          env.localizer_miss_prob)  # fmt: skip
-        lost = bool(lost) and self.frame is not None  # the reset's frame always arrives
+        lost = bool(lost) and bool(self._seen)  # the reset's frame always arrives
         t0 = time.perf_counter()
-        shaft = self.sim.shaft()
-        if lost:
-            self.truth = self.renderer.truth(shaft)
-        else:
-            positions, movable = self._scatterers()
-            self.frame, self.truth = self.renderer.render(positions, shaft, movable=movable)
+        if not self.images:
             self._move_probe()
+            self.misaligned = bool(self.sim.state.misaligned)
+        elif lost:
+            self.truth = self.renderer.truth(self.sim.shaft())
+            self.misaligned = self.truth.misaligned
+        else:
+            self._render()
+            self._move_probe()
+            self.misaligned = self.truth.misaligned
         t1 = time.perf_counter()
         self.localization = self._localize(lost, bool(missed))
         t2 = time.perf_counter()
@@ -293,10 +300,21 @@ class Episode:
         everywhere[self._movable] = inside
         return everywhere, self._all_movable
 
+    def _render(self) -> None:
+        positions, movable = self._scatterers()
+        self.frame, self.truth = self.renderer.render(positions, self.sim.shaft(), movable=movable)
+
     def _localize(self, lost: bool, missed: bool) -> LocalizationResult:
         """The localizer's result on this frame, or a not-detected one with the fault's reason."""
         if lost:
             return not_detected("frame lost")
+        if not self.images:  # sensing=oracle
+            path, depth = self.sim.path, max(self.depth_mm, 0.0)
+            angle = angle_of(path.tangent(depth))
+            result = oracle_detection(self.to_image(self.true_tip_mm), angle,
+                                      self.cfg.env.oracle_noise_mm, self.noise_rng,
+                                      self.cfg.geometry.pixel_mm)  # fmt: skip
+            return not_detected("detection discarded (localizer_miss_prob)") if missed else result
         # the previous detection narrows the fast mode's search (it falls back to the full frame)
         last = self.localization
         prior = last if last is not None and last.detected else None
@@ -315,7 +333,9 @@ class Episode:
             self.time_s, p.probe_drift_mm_s, motion.breathing_amplitude_mm,
             motion.breathing_frequency_hz, p.probe_phase_rad,
         )  # fmt: skip
-        self.frame = shift_frame(self.frame, -self.probe_offset_mm / self.cfg.geometry.pixel_mm)
+        if self.images:  # without the image loop there is no frame to shift
+            px = self.cfg.geometry.pixel_mm
+            self.frame = shift_frame(self.frame, -self.probe_offset_mm / px)
 
     def to_image(self, world_mm: np.ndarray) -> np.ndarray:
         """World (reset's image frame) millimetres in the current image frame."""
@@ -324,7 +344,7 @@ class Episode:
     def _tip_measurement(self) -> np.ndarray | None:
         """What the Kalman filter is fed: the localizer's tip (``tip_sensing=image``), or the
         true tip (``oracle``: the reference that says what the image loop costs)."""
-        if self.cfg.env.tip_sensing == "oracle":
+        if self.cfg.env.tip_sensing == "oracle" and self.images:
             return self.to_image(self.true_tip_mm)
         return self.localization.tip_mm if self.localization.detected else None
 
@@ -342,11 +362,11 @@ class Episode:
         """The target in this frame: detected near its track and tracked, or the noisy truth;
         on a lost frame the tracker predicts (the truth sensing holds its last value)."""
         if lost:
-            if self.cfg.env.target_sensing != "truth":
+            if self.cfg.env.target_sensing != "truth" and self.images:
                 self.seen_target_mm = self.target_tracker.step(None).position_mm
             self.target_detected = False
             return
-        if self.cfg.env.target_sensing == "truth":
+        if self.cfg.env.target_sensing == "truth" or not self.images:
             self.seen_target_mm = self._noisy(self.to_image(self.true_target_mm))
             self.target_detected = True
             return
@@ -415,17 +435,30 @@ class Episode:
             "tip_estimate_error_mm": float(np.linalg.norm(kalman_mm - self.to_image(tip))),
             "probe_offset_mm": self.probe_offset_mm.copy(),
             "detected": bool(loc.detected),
-            "misaligned": bool(self.truth.misaligned),
+            "misaligned": self.misaligned,
             "forces_n": forces,
             "depth_mm": self.depth_mm,
             "speed_mm_s": self.speed_mm_s,
             **({"stage_ms": dict(self.stage_ms)} if self.cfg.env.info_stage_ms else {}),
         }
 
+    def display_frame(self) -> np.ndarray:
+        """The current frame; without the image loop (``sensing=oracle``) rendered now, for
+        display only (the sensing never sees it)."""
+        if self.images:
+            return self.frame
+        if self.renderer is None:
+            self._build_renderer()
+        self._render()
+        if self.cfg.probe_motion.moves:
+            px = self.cfg.geometry.pixel_mm
+            self.frame = shift_frame(self.frame, -self.probe_offset_mm / px)
+        return self.frame
+
     def overlay_data(self) -> dict[str, Any]:
         """What :func:`needle_gym.envs.overlay.draw_overlay` needs for the paper's Fig. 3 view."""
         return {
-            "frame": self.frame,
+            "frame": self.display_frame(),
             "pixel_mm": self.cfg.geometry.pixel_mm,
             "roi_corners_mm": self.to_image(self.roi.corners_mm()),
             "true_tip_mm": self.to_image(self.true_tip_mm),
@@ -433,7 +466,7 @@ class Episode:
             "kalman_mm": np.asarray(self.estimate.position_mm),
             "target_mm": self.to_image(self.true_target_mm),
             "lesion_radius_mm": self.params.lesion_radius_mm,
-            "misaligned": bool(self.truth.misaligned),
+            "misaligned": self.misaligned,
             "mesh_nodes_mm": self.to_image(self.sim.tissue.node_positions_mm),
             "mesh_triangles": self.sim.tissue.triangles,
             "entry_mm": self.to_image(self.entry_mm),

@@ -94,6 +94,9 @@ class NeedleInsertEnv(gym.Env):
         self._configs: dict[str | None, SimConfig] = {}
         base = self._config_for(medium)
         self.base_config = base
+        if base.env.sensing != "image" and base.env.obs_mode != "state":
+            raise ValueError(f"obs_mode={base.env.obs_mode!r} shows the frame, which "
+                             f"sensing={base.env.sensing!r} does not make: use obs_mode='state'")
         if base.env.stage_threads > 0:
             limit_stage_threads(base.env.stage_threads)
         self.render_mode = render_mode
