@@ -18,6 +18,7 @@ from agents.sb3 import (
     train,
     train_config_dir,
 )
+from agents.training import git_state
 from needle_gym.envs.observation import OBS_NAMES
 from needle_gym.envs.scenarios import scenario_names
 
@@ -94,7 +95,9 @@ def test_tiny_ppo_trains_saves_loads_and_predicts(tmp_path):
     assert 0 < meta["eval_time_s"] < meta["wall_time_s"] and meta["steps_per_s"] > 0
     assert meta["command"] == ["needle-gym", "train", "--test"]
     assert meta["config"] == cfg.to_dict() and meta["sensing"] == "image"
-    assert len(meta["git"]["commit"]) == 40 and isinstance(meta["git"]["dirty"], bool)
+    assert meta["git"] == git_state()  # the commit (None outside a git checkout) and dirty flag
+    if meta["git"]["commit"] is not None:
+        assert len(meta["git"]["commit"]) == 40 and isinstance(meta["git"]["dirty"], bool)
     assert set(meta["versions"]) >= {"needle_gym", "stable_baselines3", "torch"}
     assert load_train_config(tmp_path / "config.yaml") == cfg  # the resolved config, reloadable
     assert "needle-gym train --test" in (tmp_path / "config.yaml").read_text().splitlines()[0]
