@@ -106,9 +106,13 @@ localizer:
   tip_level: 0.35               # the tip: profile down to 35 % of shaft over background
   min_confidence: 0.3
   min_line_contrast: 4.0        # median response along the line / median response of the frame
+  shaft_gap_mm: 6.0             # gaps bridged when following the shaft past the stage-1 run
+  shaft_segment_mm: 1.5         # shortest segment of shaft evidence joined past a gap
+  entry_gap_mm: 2.5             # no angle given: the shaft end this near the scan area's edge entered
   border_mm: 0.5                # frame-edge band not used by the line fit (filter edge effects)
   near_field_mm: 3.5            # depth not used by the line fit (transducer face, reverberation)
   fast_scale: 2                 # fast mode: stage 1 at 1/2 resolution
+  fast_max_pixel_mm: 0.16       # fast mode: downscaled stage-1 pixels no coarser than this
   fast_gabor_ksize_mm: 2.0       # fast mode: stage-1 kernel 13 px at 1/2 scale (cheaper)
   fast_median_ksize_px: 5       # fast mode: 5x5 median (OpenCV's fast path; 7x7 is ~15x slower)
   fast_ransac_iterations_n: 64  # fast mode: RANSAC hypotheses (pairs far apart)

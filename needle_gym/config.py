@@ -201,11 +201,19 @@ class LocalizerConfig:
     min_line_contrast: float = bounded(
         4.0, 1.0, 1000.0, doc="line response over the median response: below, not a needle"
     )
+    shaft_gap_mm: float = bounded(6.0, 0.0, 200.0, doc="gaps bridged when following the shaft")
+    shaft_segment_mm: float = bounded(1.5, 0.1, 100.0, doc="shortest shaft segment past a gap")
+    entry_gap_mm: float = bounded(
+        2.5, 0.0, 100.0, doc="no angle given: a shaft end this near the scan area's edge entered"
+    )
     border_mm: float = bounded(0.5, 0.0, 100.0, doc="frame-edge band not used by the line fit")
     near_field_mm: float = bounded(
         3.5, 0.0, 1000.0, doc="depth not used by the line fit (transducer face, reverberation)"
     )
     fast_scale: int = bounded(2, 1, 8, doc="fast mode: stage 1 downscale factor")
+    fast_max_pixel_mm: float = bounded(
+        0.16, 0.001, 10.0, doc="fast mode: stage 1 downscaled only while its pixels stay this fine"
+    )
     fast_gabor_ksize_mm: float = bounded(
         2.0, 0.1, 50.0, doc="fast mode: stage-1 kernel side (13 px at 1/2 scale)"
     )

@@ -10,6 +10,11 @@ With ``--json`` the last stdout line is one JSON object: ``by_medium`` (fast mod
 ``ms_per_frame_faithful`` and ``fast_speedup``; and ``prior_path``: accuracy along the
 insertions, the fraction of frames whose stage 1 ran in the prior's band, and the ms per frame
 with and without the prior on the same frames.
+
+With ``--scanner-look`` the frames go through a random scanner display chain first
+(:mod:`needle_gym.evaluation.scanner_look`) and the JSON object holds ``scanner_look`` (fast
+mode, the insertion angle given; one entry per medium, the keys of ``by_medium``),
+``scanner_look_no_angle`` (no angle given) and ``scanner_look_ms_per_frame_fast``.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from typing import Any
 
 from needle_gym.commands.options import new_parser
 from needle_gym.evaluation.localizer import evaluate, evaluate_prior_path
+from needle_gym.evaluation.scanner_look import evaluate_scanner_look
 from needle_gym.io import atomic_write, json_line
 
 COLUMNS = ("detection_rate", "false_positive_rate", "tip_rmse_mm", "tip_median_mm",
@@ -57,7 +63,28 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--sequence-frames", type=int, default=10,
                    help="frames per insertion (at least 2)")
     p.add_argument("--dump", help="write every frame's result (both modes) to this JSON file")
+    p.add_argument("--scanner-look", action="store_true",
+                   help="evaluate on frames through a random scanner display chain instead")
     return p
+
+
+def print_scanner_look(out: dict[str, Any]) -> None:
+    """The per-medium table of the scanner-look frames, with and without the angle."""
+    print(f"{'angle':<9} {'medium':<14} {'n':>4} " + " ".join(f"{c[:12]:>12}" for c in COLUMNS))
+    for key, name in (("scanner_look", "given"), ("scanner_look_no_angle", "none")):
+        for medium, s in out[key].items():
+            vals = " ".join(f"{'-' if s[c] is None else s[c]:>12}" for c in COLUMNS)
+            print(f"{name:<9} {medium:<14} {s['frames']:>4} {vals}")
+    print(f"ms/frame fast (scanner look, angle given) {out['scanner_look_ms_per_frame_fast']}")
+
+
+def run_scanner_look(args: argparse.Namespace, records: list[dict[str, Any]] | None
+                     ) -> dict[str, Any]:
+    """The scanner-look evaluation as the command's JSON object."""
+    res = evaluate_scanner_look(args.n, args.seed, records)
+    return {"n_frames": res["n_frames"], "seed": res["seed"], "scanner_look": res["by_medium"],
+            "scanner_look_no_angle": res["no_angle_by_medium"],
+            "scanner_look_ms_per_frame_fast": res["ms_per_frame_fast"]}
 
 
 def main(argv: list[str] | None = None, prog: str | None = None) -> int:
@@ -67,6 +94,14 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     if args.n < 1:
         p.error("--n must be at least 1")
     records: list[dict[str, Any]] | None = [] if args.dump else None
+    if args.scanner_look:
+        out = run_scanner_look(args, records)
+        if args.dump:
+            atomic_write(args.dump, json.dumps(records))
+        print_scanner_look(out)
+        if args.json:
+            print(json_line(out))
+        return 0
     out = evaluate(args.n, args.seed, records)
     if args.sequences > 0:
         out["prior_path"] = evaluate_prior_path(args.sequences, max(2, args.sequence_frames),

@@ -10,10 +10,14 @@ A video runs through the bin-packed pipeline (:mod:`needle_gym.pipeline`) and re
 second (``video.fps`` in the JSON). The work is :mod:`needle_gym.evaluation.frames`; this module
 adds the options, the table, and the overlay PNGs of ``--out``.
 
-With ``--json`` the last stdout line is one JSON object: ``mode``, ``angle``, ``results`` (per
-frame: file, detected, tip_px, angle_deg, ms, and error_px with ground truth), ``video`` with
-``--video``, and with ``--ground-truth`` ``tip_error_px_median``, ``tip_error_px_p90``,
-``detected`` and ``total``. Bad input exits with 2 and one line on stderr.
+With ``--json`` the last stdout line is one JSON object: ``mode``, ``angle``, ``roi``, ``results``
+(per frame: file, detected, tip_px, angle_deg, confidence, ms, reason when not detected, and
+error_px with ground truth), ``video`` with ``--video``, and with ``--ground-truth``
+``tip_error_px_median``, ``tip_error_px_p90``, ``detected`` and ``total``. With ``--out`` the
+same object is written to ``results.json`` and the rows to ``results.csv`` beside it (``--csv``
+writes the CSV anywhere). The scan area (the ultrasound data, without margins, text and rulers)
+is found in each frame; ``--roi x,y,w,h`` gives it instead. Bad input exits with 2 and one line
+on stderr.
 """
 
 from __future__ import annotations
@@ -36,10 +40,12 @@ from needle_gym.evaluation.frames import (
     localize_files,
     localize_video,
     read_ground_truth,
+    rows_csv,
     score,
 )
-from needle_gym.io import atomic_write_png, json_line
+from needle_gym.io import atomic_write, atomic_write_png, json_line
 from needle_gym.localization import LocalizationResult, Localizer
+from needle_gym.localization.scan_area import parse_roi
 
 DESCRIPTION = "Run the needle localizer on image files, folders or a video; optionally score it."
 AXIS_DRAWN_PX = 80  # length of the axis drawn back from the tip in an overlay
@@ -62,7 +68,10 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
                    help="tip where the axis profile falls to this fraction (0.5: symmetric "
                         "blur; the env's rendered frames are calibrated to 0.35)")
     p.add_argument("--bins", type=int, default=4, help="pipeline bins for --video")
-    p.add_argument("--out", help="folder for overlay PNGs")
+    p.add_argument("--roi", help="x,y,w,h (px) of the ultrasound data in the frames "
+                                 "(omitted: the scan area is found in each frame)")
+    p.add_argument("--out", help="folder for overlay PNGs, results.json and results.csv")
+    p.add_argument("--csv", help="also write the per-frame results to this CSV file")
     p.add_argument("--ground-truth", help="CSV with columns image, tip_x_px, tip_y_px")
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     return p
@@ -112,13 +121,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     try:
         cfg = build_section(LocalizerConfig, {"mode": args.mode, "tip_level": args.tip_level,
                                               "wall_offset_mm": args.wall_offset_mm})
+        roi = parse_roi(args.roi) if args.roi is not None else None
+        loc = Localizer(cfg, pixel_mm=args.pixel_mm, scan_rect=roi)
     except ValueError as exc:
         raise InputError(str(exc)) from exc
     out_dir = Path(args.out) if args.out else None
     if out_dir:
         out_dir.mkdir(parents=True, exist_ok=True)
     cv2.setNumThreads(1)
-    loc = Localizer(cfg, pixel_mm=args.pixel_mm)
     results = []
     frames = localize_files(files, loc, args.angle, truth)
     for frame in tqdm(frames, total=len(files), desc="localize", file=sys.stderr):
@@ -126,7 +136,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             atomic_write_png(out_dir / f"{Path(frame.name).stem}_overlay.png",
                              draw_overlay(frame.image, frame.result, frame.truth_px))
         results.append(frame.row)
-    summary: dict[str, Any] = {"mode": args.mode, "angle": args.angle}
+    summary: dict[str, Any] = {"mode": args.mode, "angle": args.angle, "roi": roi}
     if args.video:
         video_rows, summary["video"] = localize_video(args.video, loc, args.angle, args.bins)
         v = summary["video"]
@@ -136,18 +146,31 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     summary["results"] = results
     if truth is not None:
         summary.update(score(results, truth))
+    write_results(summary, out_dir, args.csv)
     return summary
+
+
+def write_results(summary: dict[str, Any], out_dir: Path | None, csv_path: str | None) -> None:
+    """``results.json`` and ``results.csv`` side by side in ``out_dir``; the CSV at ``csv_path``."""
+    table = rows_csv(summary["results"])
+    if out_dir:
+        atomic_write(out_dir / "results.json", json_line(summary) + "\n")
+        atomic_write(out_dir / "results.csv", table)
+    if csv_path:
+        atomic_write(csv_path, table)
 
 
 def print_table(summary: dict[str, Any]) -> None:
     """One line per frame, then the score against the ground truth if there is one."""
-    print(f"{'file':<28} {'det':>4} {'tip_x':>8} {'tip_y':>8} {'angle':>8} {'ms':>7} {'err':>6}")
+    print(f"{'file':<28} {'det':>4} {'tip_x':>8} {'tip_y':>8} {'angle':>8} {'conf':>5} {'ms':>7} "
+          f"{'err':>6}")
     for r in summary["results"]:
         tip = r["tip_px"] or [float("nan")] * 2
         ang = r["angle_deg"] if r["angle_deg"] is not None else float("nan")
         err = r.get("error_px", float("nan"))
         print(f"{r['file']:<28} {int(r['detected']):>4} {tip[0]:>8.1f} {tip[1]:>8.1f} "
-              f"{ang:>8.2f} {r['ms']:>7.1f} {err:>6.2f}  {r.get('reason', r.get('error', ''))}")
+              f"{ang:>8.2f} {r['confidence']:>5.2f} {r['ms']:>7.1f} {err:>6.2f}  "
+              f"{r.get('reason', r.get('error', ''))}")
     if "total" in summary:
         print(f"detected {summary['detected']}/{summary['total']}; tip error px median "
               f"{summary['tip_error_px_median']}, p90 {summary['tip_error_px_p90']}")

@@ -8,16 +8,19 @@
     rows = [f.row for f in localize_files(collect_images(["images/"]), loc, 172.0, truth)]
     summary = score(rows, truth)
 
-Each frame gives one JSON-ready *row*: ``file``, ``detected``, ``tip_px``, ``angle_deg``, ``ms``,
-and ``reason`` when not detected, ``error_px`` when scored against a ground truth, ``error`` when
-the file could not be read. A video runs through the bin-packed pipeline
-(:mod:`needle_gym.pipeline`), its frames named ``file#index``. Bad input (a missing file, an
-unreadable video, a malformed CSV) raises :class:`InputError` before any frame is localized.
+Each frame gives one JSON-ready *row*: ``file``, ``detected``, ``tip_px``, ``angle_deg``,
+``confidence`` (0 when not detected), ``ms``, and ``reason`` when not detected, ``error_px`` when
+scored against a ground truth, ``error`` when the file could not be read. :func:`rows_csv` turns
+rows into a CSV (one line a frame, the columns :data:`CSV_COLUMNS`). A video runs through the
+bin-packed pipeline (:mod:`needle_gym.pipeline`), its frames named ``file#index``. Bad input
+(a missing file, an unreadable video, a malformed CSV) raises :class:`InputError` before any
+frame is localized.
 """
 
 from __future__ import annotations
 
 import csv
+import io
 import sys
 import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
@@ -34,6 +37,8 @@ from needle_gym.pipeline import make_executor, pack_bins, time_steps
 
 IMAGE_EXT = frozenset({".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm"})
 GROUND_TRUTH_COLUMNS = ("image", "tip_x_px", "tip_y_px")
+CSV_COLUMNS = ("file", "detected", "tip_x_px", "tip_y_px", "angle_deg", "confidence", "ms",
+               "error_px", "reason")
 TIMED_VIDEO_FRAMES = 8  # frames spread over a video on which its steps are timed for packing
 
 
@@ -126,7 +131,8 @@ def video_frames(path: str | Path) -> Iterator[tuple[str, np.ndarray]]:
 def result_row(name: str, res: LocalizationResult, ms: float) -> dict[str, Any]:
     """A frame's result as a JSON-ready row (tip and angle rounded, the reason if missed)."""
     row: dict[str, Any] = {"file": name, "detected": bool(res.detected), "tip_px": None,
-                           "angle_deg": None, "ms": round(ms, 3)}
+                           "angle_deg": None, "confidence": round(float(res.confidence), 3),
+                           "ms": round(ms, 3)}
     if res.detected:
         row["tip_px"] = [round(float(v), 2) for v in res.tip_px]
         row["angle_deg"] = round(float(res.angle_deg), 3)
@@ -156,7 +162,7 @@ def localize_files(files: Iterable[str | Path], localizer: Localizer,
         gt = truth.get(name) if truth else None
         if img is None:
             row = {"file": name, "detected": False, "tip_px": None, "angle_deg": None,
-                   "ms": 0.0, "error": "unreadable file"}
+                   "confidence": 0.0, "ms": 0.0, "error": "unreadable file"}
             yield LocalizedFrame(name, None, None, gt, row)
             continue
         t0 = time.perf_counter()
@@ -226,3 +232,20 @@ def score(rows: Sequence[Mapping[str, Any]], truth: Mapping[str, Any]) -> dict[s
         "detected": int(sum(r["detected"] for r in scored)),
         "total": len(scored),
     }
+
+
+def rows_csv(rows: Iterable[Mapping[str, Any]]) -> str:
+    """The rows as CSV text: a header of :data:`CSV_COLUMNS`, then one line a frame.
+
+    Missing values are empty; ``reason`` holds the reason a frame was not detected, or the
+    error that kept it from being read.
+    """
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(CSV_COLUMNS)
+    for r in rows:
+        tip = r.get("tip_px") or (None, None)
+        vals = {**r, "tip_x_px": tip[0], "tip_y_px": tip[1], "detected": int(bool(r["detected"])),
+                "reason": r.get("reason", r.get("error", ""))}
+        writer.writerow(["" if vals.get(c) is None else vals[c] for c in CSV_COLUMNS])
+    return out.getvalue()

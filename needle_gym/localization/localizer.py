@@ -64,10 +64,16 @@ class Localizer(LocalizerStages):
         pixel_mm: pixel spacing of the frames; the filter sizes are set in mm.
         reference_angle_deg: default reference insertion angle (None: estimate it per frame).
         mode: ``"fast"`` or ``"faithful"``; overrides ``cfg.mode``.
+        scan_rect: ``(x, y, w, h)`` px of the frames' ultrasound data (None: found per frame,
+            see :mod:`needle_gym.localization.scan_area`).
+
+    Raises:
+        ValueError: a bad mode, pixel spacing, reference angle or ``scan_rect``.
     """
 
     def __init__(self, cfg: LocalizerConfig | None = None, *, pixel_mm: float = 0.08,
-                 reference_angle_deg: float | None = None, mode: str | None = None) -> None:
+                 reference_angle_deg: float | None = None, mode: str | None = None,
+                 scan_rect: tuple[int, int, int, int] | None = None) -> None:
         self.cfg = cfg or LocalizerConfig()
         self.mode = mode or self.cfg.mode
         if self.mode not in LOCALIZER_MODES:
@@ -77,6 +83,17 @@ class Localizer(LocalizerStages):
         self.pixel_mm = float(pixel_mm)
         self.reference_angle_deg = self._check_angle(reference_angle_deg)
         self.kernel_px = odd_size(self.cfg.gabor_ksize_mm / self.pixel_mm)
+        self.scan_rect = None if scan_rect is None else self._check_rect(scan_rect)
+
+    @staticmethod
+    def _check_rect(rect: tuple[int, int, int, int]) -> tuple[int, int, int, int]:
+        vals = tuple(rect)
+        if len(vals) != 4 or not all(isinstance(v, int | np.integer) for v in vals):
+            raise ValueError(f"scan_rect={rect!r}: expected four integers (x, y, w, h)")
+        x, y, w, h = (int(v) for v in vals)
+        if x < 0 or y < 0 or w <= 0 or h <= 0:
+            raise ValueError(f"scan_rect={rect!r}: expected x, y >= 0 and w, h > 0")
+        return x, y, w, h
 
     @staticmethod
     def _check_angle(angle: float | None) -> float | None:

@@ -8,6 +8,7 @@ function depends only on its arguments, so the steps can run in threads.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from functools import lru_cache
 
 import cv2
@@ -362,11 +363,13 @@ def frame_mask(shape: tuple[int, int], cfg: LocalizerConfig, px_mm: float) -> np
     return _mask(shape, b, max(b, int(np.ceil(cfg.near_field_mm / px_mm))))
 
 
-def bank_orientation(image: np.ndarray, cfg: LocalizerConfig, pixel_mm: float) -> float:
+def bank_orientation(image: np.ndarray, cfg: LocalizerConfig, pixel_mm: float,
+                     mask_of: Callable[[tuple[int, int], int], np.ndarray] | None = None) -> float:
     """Orientation (deg, [0, 180)) from a bank of Gabor kernels on a ~120-px-high frame.
 
     Each orientation scores the mean of its strongest 0.25 % responses (a needle is a small
-    part of the frame); the best one is refined by a parabola through its neighbours.
+    part of the frame) inside the mask ``mask_of(shape, scale)`` (default: :func:`frame_mask`);
+    the best one is refined by a parabola through its neighbours.
     """
     h, w = image.shape
     f = max(2, min(h, w) // 120)
@@ -374,7 +377,7 @@ def bank_orientation(image: np.ndarray, cfg: LocalizerConfig, pixel_mm: float) -
         f -= 1
     img = cv2.resize(image, (w // f, h // f), interpolation=cv2.INTER_AREA)
     img = img.astype(np.float32, copy=False)
-    mask = frame_mask(img.shape, cfg, pixel_mm * f)
+    mask = frame_mask(img.shape, cfg, pixel_mm * f) if mask_of is None else mask_of(img.shape, f)
     n = cfg.bank_orientations_n
     k = max(20, img.size // 400)
     scores = np.empty(n)

@@ -27,6 +27,7 @@ from needle_gym.localization.ops import (
     histogram,
     level_crossing,
     line_element,
+    line_in_frame,
     longest_run,
     nonzero_points,
     odd_size,
@@ -37,6 +38,14 @@ from needle_gym.localization.ops import (
     to_u8,
     tuned_alpha,
 )
+from needle_gym.localization.scan_area import (
+    data_mask,
+    find_scan_area,
+    fit_mask,
+    given_area,
+    whole_frame,
+)
+from needle_gym.localization.shaft import entry_end, extend_run, sample_line
 from needle_gym.localization.types import FrameState
 
 
@@ -47,6 +56,7 @@ class LocalizerStages:
     mode: str
     pixel_mm: float
     kernel_px: int
+    scan_rect: tuple[int, int, int, int] | None
 
     # ------------------------------------------------------------------ helpers
 
@@ -66,11 +76,40 @@ class LocalizerStages:
     def _binarize(self, st: FrameState) -> None:
         st.img = cv2.threshold(st.img, st.threshold, 1, cv2.THRESH_BINARY)[1]  # img > threshold
 
-    def _valid_mask(self, shape: tuple[int, int], scale: int) -> np.ndarray:
-        """Pixels the line fit may use: not the frame-edge band, not the near field."""
-        return frame_mask(tuple(shape), self.cfg, self.pixel_mm * scale)
+    def _valid_mask(self, st: FrameState, shape: tuple[int, int], scale: int) -> np.ndarray:
+        """Pixels the line fit may use: the scan area's inner part, not the frame-edge band,
+        not the near field below the scan area's top."""
+        if st.scan is None or st.scan.source == "frame":
+            return frame_mask(tuple(shape), self.cfg, self.pixel_mm * scale)
+        b = int(np.ceil(self.cfg.border_mm / self.pixel_mm))
+        near = int(np.ceil(self.cfg.near_field_mm / self.pixel_mm))
+        return fit_mask(tuple(shape), st.scan, scale, b, near)
+
+    def _scan_area(self, st: FrameState, img: np.ndarray) -> None:
+        """The scan area: the one given (``scan_rect``), else found in the frame."""
+        shrink = self.kernel_px // 2 + int(np.ceil(self.cfg.border_mm / self.pixel_mm))
+        if self.scan_rect is None:
+            st.scan = find_scan_area(img, self.pixel_mm, shrink)
+            return
+        try:
+            st.scan = given_area(self.scan_rect, img.shape, shrink)
+        except ValueError as exc:
+            st.scan, st.reason = whole_frame(img.shape), str(exc)
+
+    def _mask_response(self, st: FrameState, scale: int) -> None:
+        """Zero the filter response outside the scan area's inner part (margins, edges)."""
+        dm = data_mask(st.img.shape, st.scan, scale)
+        if dm is not None:
+            st.img *= dm
 
     # ------------------------------------------------------------------ stage 1
+
+    def _stage_1_scale(self) -> int:
+        """Fast mode's stage-1 downscale: ``fast_scale``, less for coarse pixels."""
+        if not self._fast:
+            return 1
+        return max(1, min(self.cfg.fast_scale, int(self.cfg.fast_max_pixel_mm / self.pixel_mm
+                                                   + 1e-9)))
 
     def _image_read(self, st: FrameState) -> None:
         img = as_grey(st.raw, keep_u8=self._fast)
@@ -83,7 +122,10 @@ class LocalizerStages:
             st.reason = "constant image: no needle"
             return
         st.image = img
-        f = self.cfg.fast_scale if self._fast else 1
+        self._scan_area(st, img)
+        if st.reason:
+            return
+        f = self._stage_1_scale()
         f = f if min(h, w) // f >= odd_size(self.cfg.gabor_ksize_mm / (self.pixel_mm * f)) else 1
         st.scale = f
         work = img if f == 1 else cv2.resize(img, (w // f, h // f), interpolation=cv2.INTER_AREA)
@@ -98,7 +140,8 @@ class LocalizerStages:
         elif self._prior_ok(st) and st.prior.angle_deg is not None:
             st.angle_deg = st.prior.angle_deg
         else:
-            st.angle_deg = bank_orientation(st.image, self.cfg, self.pixel_mm)
+            st.angle_deg = bank_orientation(st.image, self.cfg, self.pixel_mm,
+                                            lambda shape, f: self._valid_mask(st, shape, f))
         if not (self._prior_ok(st) and self._band_gabor(st)):
             self._frame_gabor(st)
 
@@ -113,7 +156,8 @@ class LocalizerStages:
             st.img = gabor_response_direct(st.work, ker)
         else:
             st.img = gabor_response(st.work, gabor_kernel(self.cfg, st.angle_deg, self.pixel_mm))
-        st.mask = self._valid_mask(st.img.shape, st.scale)
+        self._mask_response(st, st.scale)
+        st.mask = self._valid_mask(st, st.img.shape, st.scale)
 
     def _band_gabor(self, st: FrameState) -> bool:
         """Stage-1 Gabor in the strip along the prior's axis; False when there is no band.
@@ -137,7 +181,7 @@ class LocalizerStages:
         flags = cv2.WARP_INVERSE_MAP
         strip = cv2.warpAffine(st.work, to_work, size, flags=cv2.INTER_LINEAR | flags,
                                borderMode=cv2.BORDER_REPLICATE)
-        mask = cv2.warpAffine(np.asarray(self._valid_mask(st.work.shape, f)), to_work, size,
+        mask = cv2.warpAffine(np.asarray(self._valid_mask(st, st.work.shape, f)), to_work, size,
                               flags=cv2.INTER_NEAREST | flags, borderMode=cv2.BORDER_CONSTANT)
         mask[:pad], mask[size[1] - pad:] = 0, 0  # only within prior_window_mm of the axis
         resp = gabor_response_0(strip, cfg, self.pixel_mm * f, cfg.fast_gabor_ksize_mm)
@@ -273,7 +317,58 @@ class LocalizerStages:
                          f"min_line_contrast={cfg.min_line_contrast}")
             return None
         st.contrast = contrast
+        s0, s1 = self._whole_shaft(st, centre, direction, s0, s1, gap)
+        if self._free_direction(st):
+            direction, s0, s1 = self._entry_first(st, centre, direction, s0, s1)
         return centre + s0 * direction, direction, s1 - s0
+
+    def _free_direction(self, st: FrameState) -> bool:
+        return st.reference_angle_deg is None and not self._prior_ok(st)
+
+    def _whole_shaft(self, st: FrameState, centre: np.ndarray, direction: np.ndarray,
+                     s0: float, s1: float, gap: float) -> tuple[float, float]:
+        """The run ``[s0, s1]`` extended both ways along the line while shaft evidence returns
+        (see :func:`needle_gym.localization.shaft.extend_run`)."""
+        cfg, step = self.cfg, float(st.scale)
+        span = self._usable_span(st, centre, direction)
+        if span is None:
+            return s0, s1
+        to_work = cv2.invertAffineTransform(st.work_m)
+        walk = {"threshold": st.threshold, "start": 0, "bridge": int(gap / step),
+                "max_gap": int(cfg.shaft_gap_mm / self.pixel_mm / step),
+                "min_segment": max(1, int(cfg.shaft_segment_mm / self.pixel_mm / step)),
+                "min_level": 0.5 * cfg.min_line_contrast * st.background}
+        out = []
+        for a, sign in ((s1, 1.0), (s0, -1.0)):
+            lim = span[1] if sign > 0 else -span[0]
+            s = np.arange(0.0, max(0.0, lim - sign * a) + step, step)
+            vals = sample_line(st.med, to_work, centre + a * direction, sign * direction, s, step)
+            out.append(a + sign * s[extend_run(vals, **walk)] if s.size else a)
+        return min(s0, out[1]), max(s1, out[0])
+
+    def _usable_span(self, st: FrameState, centre: np.ndarray,
+                     direction: np.ndarray) -> tuple[float, float] | None:
+        """Positions (full px, from ``centre``) where the line is inside the fit mask's box."""
+        mask = self._valid_mask(st, st.image.shape, 1)
+        rows, cols = np.flatnonzero(mask.any(1)), np.flatnonzero(mask.any(0))
+        if rows.size == 0 or cols.size == 0:
+            return None
+        lo = np.array([cols[0], rows[0]], float)
+        span = line_in_frame(centre - lo, direction, float(cols[-1] - cols[0]),
+                             float(rows[-1] - rows[0]))
+        return span
+
+    def _entry_first(self, st: FrameState, centre: np.ndarray, direction: np.ndarray,
+                     s0: float, s1: float) -> tuple[np.ndarray, float, float]:
+        """No angle given: point ``direction`` away from the end that entered the scan area
+        (see :func:`needle_gym.localization.shaft.entry_end`), else keep it (going deeper)."""
+        span = self._usable_span(st, centre, direction)
+        if span is None:
+            return direction, s0, s1
+        which = entry_end(s0 - span[0], span[1] - s1, self.cfg.entry_gap_mm / self.pixel_mm)
+        if which == 1:
+            return -direction, -s1, -s0
+        return direction, s0, s1
 
     # ------------------------------------------------------------------ stage 2
 
@@ -288,8 +383,13 @@ class LocalizerStages:
                                    flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                                    borderMode=cv2.BORDER_REPLICATE)
             st.img = gabor_response_0(strip, self.cfg, self.pixel_mm)
+            dm = data_mask(st.image.shape, st.scan, 1)
+            if dm is not None:
+                st.img *= cv2.warpAffine(dm, strip_matrix(st.roi, pad), size,
+                                         flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP)
         else:
             st.img = gabor_response(st.image, gabor_kernel(self.cfg, st.angle_deg, self.pixel_mm))
+            self._mask_response(st, 1)
 
     def _median_2(self, st: FrameState) -> None:
         self._median_step(st, 1)
@@ -355,6 +455,12 @@ class LocalizerStages:
         m = strip_matrix(st.roi, 0)
         row_tip = np.interp(u_tip, cols, rows)
         st.tip_px = m @ np.array([u_tip, row_tip, 1.0]) + self._wall_shift(m)
+        if not st.scan.contains(st.tip_px):
+            x, y, w, h = st.scan.inner
+            st.reason = (f"tip ({st.tip_px[0]:.0f}, {st.tip_px[1]:.0f}) px is outside the scan "
+                         f"area's inner part x,y,w,h={x},{y},{w},{h}")
+            st.tip_px = None
+            return
         if self._fast:  # the re-fitted axis gives the angle and the axis
             p0, p1 = m @ np.array([0.0, rows[0], 1.0]), m @ np.array([cols[-1], rows[-1], 1.0])
             d = (p1 - p0) / max(np.linalg.norm(p1 - p0), 1e-9)

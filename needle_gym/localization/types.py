@@ -10,6 +10,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from needle_gym.localization.scan_area import ScanArea
+
 STEP_NAMES = ("image_read", "gabor_1", "median_1", "otsu_1", "tuning_1", "erosion_1",
               "ransac_1", "gabor_2", "median_2", "otsu_2", "tuning_2", "tip_estimation")
 
@@ -39,6 +41,7 @@ class FrameState:
     prior: LocalizationResult | None
     step_ms: dict[str, float] = field(default_factory=dict)
     reason: str = ""
+    scan: ScanArea | None = None  # where the frame holds ultrasound data
     image: np.ndarray | None = None  # grey, full resolution (uint8 or float32)
     work: np.ndarray | None = None  # stage-1 frame, float32 (downscaled in fast mode)
     scale: int = 1  # full px per stage-1 px

@@ -1,0 +1,283 @@
+"""The scan area of a frame: the rectangle that holds ultrasound data.
+
+Frames from scanners come as screen grabs and recordings: the B-mode image sits in black
+margins that carry interface text, a depth ruler or a grey bar, and its edges can be a bright
+probe line or sector edge. :func:`find_scan_area` finds the data rectangle without any flag, and
+an *inner* rectangle the localizer's line fit and tip stay inside (the data rectangle shrunk past
+bright edge lines and by the Gabor kernel's half size on every side that borders a margin).
+
+How, on a copy downscaled by :data:`SCALE` (a fraction of a millisecond on a 640x480 frame):
+
+1. *Active* pixels are brighter than the frame's margin level (a low percentile of its outer
+   ring) by :data:`DARK_DELTA` grey levels; a coarse cell is data when most of its pixels are
+   (:data:`ACTIVE_FRACTION`). Speckle and the noise floor fill their cells; margins, and the
+   thin strokes of text, rulers and bars on black, do not.
+2. A closing fills dark speckle cells; an opening by a square of about 5 mm (at least
+   :data:`OPEN_PX` px at the coarse scale) removes text glyphs, ruler ticks and thin lines.
+3. The data rectangle bounds the largest connected region of data cells (and any region at
+   least :data:`PART_FRACTION` of its size: data split by a dark band); text blocks, bars and
+   rulers that survive the opening are separate, smaller regions in the margins.
+4. Each side is moved inward past bright lines parallel to it in its outer band (a probe line,
+   a sector edge): lines whose mean is :data:`EDGE_RATIO` times the interior's.
+
+When the active region is too small to be the data (a frame whose medium is black, as a water
+tank at low gain), long bright lines near the frame's sides (a probe line, sector edges) bound
+it if there are any; otherwise, and for a frame that is all data, the whole frame is the scan
+area (``source`` ``"frame"``): the localizer then behaves as on the renderer's own frames.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import cv2
+import numpy as np
+
+SCALE = 4  # full px per coarse px
+DARK_DELTA = 3.0  # grey levels above the margin level that count as data
+PART_FRACTION = 0.25  # regions of data cells this large beside the largest are data too
+TRIM_FRACTION = 0.5  # outer rows / columns of the data box less filled than this (x median) go
+LINE_FRACTION = 0.5  # a row / column this much covered by bright pixels is a long line
+LINE_SIDE_FRAC = 0.3  # long lines bound the scan area when they lie this near the frame's side
+ACTIVE_FRACTION = 0.6  # a coarse cell is data when this fraction of its pixels is
+OPEN_PX = 3  # opening square (coarse px), at least
+MIN_FRACTION = 0.3  # the data rectangle spans at least this fraction of each side of the frame
+EDGE_BAND_FRAC = 0.08  # outer band of each side searched for bright edge lines
+EDGE_RATIO = 1.8  # a bright edge line's mean over the interior's median line mean
+EDGE_MIN_GREY = 40.0  # and at least this many grey levels above the margin level
+
+
+@dataclass(frozen=True)
+class ScanArea:
+    """Where the ultrasound data is, in full-resolution pixels.
+
+    Attributes:
+        rect: ``(x, y, w, h)`` of the data.
+        inner: ``(x, y, w, h)`` inside which a needle may be reported.
+        margins: per side (left, top, right, bottom), whether the data rectangle ends there
+            short of the frame's edge or at a bright edge line (the stage-1 response outside
+            ``inner`` on such a side is not needle evidence).
+        source: ``"found"``, ``"frame"`` (nothing better found: the whole frame) or ``"given"``.
+    """
+
+    rect: tuple[int, int, int, int]
+    inner: tuple[int, int, int, int]
+    margins: tuple[bool, bool, bool, bool]
+    source: str
+
+    def contains(self, point: np.ndarray, pad_px: float = 0.0) -> bool:
+        """Whether ``point`` (col, row) lies inside ``inner``, ``pad_px`` from its edges."""
+        x, y, w, h = self.inner
+        px, py = float(point[0]), float(point[1])
+        inside_x = x + pad_px <= px <= x + w - 1 - pad_px
+        return bool(inside_x and y + pad_px <= py <= y + h - 1 - pad_px)
+
+
+def parse_roi(text: str) -> tuple[int, int, int, int]:
+    """``"x,y,w,h"`` (pixels) as a tuple of ints.
+
+    Raises:
+        ValueError: not four comma-separated integers, or a negative origin or empty size.
+    """
+    parts = [p.strip() for p in str(text).split(",")]
+    try:
+        x, y, w, h = (int(p) for p in parts)
+    except ValueError as exc:
+        raise ValueError(f"roi {text!r}: expected four integers x,y,w,h") from exc
+    if x < 0 or y < 0 or w <= 0 or h <= 0:
+        raise ValueError(f"roi {text!r}: expected x, y >= 0 and w, h > 0")
+    return x, y, w, h
+
+
+def given_area(rect: tuple[int, int, int, int], shape: tuple[int, int],
+               shrink_px: int) -> ScanArea:
+    """A user's ``(x, y, w, h)``, clipped to the frame; every side is treated as a margin.
+
+    Raises:
+        ValueError: the rectangle does not overlap the frame, or is too small to hold a needle.
+    """
+    h_img, w_img = shape
+    x, y, w, h = rect
+    x0, y0, x1, y1 = max(0, x), max(0, y), min(w_img, x + w), min(h_img, y + h)
+    if x1 - x0 <= 2 * shrink_px + 2 or y1 - y0 <= 2 * shrink_px + 2:
+        raise ValueError(f"roi {rect} holds no usable part of the {w_img}x{h_img} frame")
+    box = (x0, y0, x1 - x0, y1 - y0)
+    return ScanArea(box, _shrink(box, (shrink_px,) * 4), (True,) * 4, "given")
+
+
+def whole_frame(shape: tuple[int, int]) -> ScanArea:
+    """The whole frame as the scan area (no margins)."""
+    box = (0, 0, int(shape[1]), int(shape[0]))
+    return ScanArea(box, box, (False,) * 4, "frame")
+
+
+def _shrink(rect: tuple[int, int, int, int], by: tuple[int, int, int, int]):
+    x, y, w, h = rect
+    left, top, right, bottom = by
+    return (x + left, y + top, max(1, w - left - right), max(1, h - top - bottom))
+
+
+def _data_box(active: np.ndarray) -> tuple[int, int, int, int] | None:
+    """``(c0, r0, c1, r1)`` (coarse px, ends exclusive) around the largest region of data cells
+    and the regions at least :data:`PART_FRACTION` of its size (data split by a dark band)."""
+    n, _, box, _ = cv2.connectedComponentsWithStats(active, connectivity=4)
+    if n <= 1:
+        return None
+    areas = box[1:, cv2.CC_STAT_AREA]
+    keep = box[1:][areas >= PART_FRACTION * areas.max()]
+    x, y = keep[:, cv2.CC_STAT_LEFT], keep[:, cv2.CC_STAT_TOP]
+    x1, y1 = x + keep[:, cv2.CC_STAT_WIDTH], y + keep[:, cv2.CC_STAT_HEIGHT]
+    return int(x.min()), int(y.min()), int(x1.max()), int(y1.max())
+
+
+def _coarse_active(grey: np.ndarray, pixel_mm: float) -> tuple[np.ndarray, float]:
+    """Coarse cells (1) that are data: most of their pixels above the margin level."""
+    h, w = grey.shape
+    if grey.dtype != np.uint8:
+        grey = cv2.convertScaleAbs(grey)  # grey levels; the frame's own range saturates at 255
+    ring = np.concatenate([grey[0], grey[-1], grey[:, 0], grey[:, -1]])
+    level = float(np.partition(ring, ring.size // 10)[ring.size // 10])  # margins are black
+    above = cv2.threshold(grey, level + DARK_DELTA, 255, cv2.THRESH_BINARY)[1]
+    frac = cv2.resize(above, (max(1, w // SCALE), max(1, h // SCALE)),
+                      interpolation=cv2.INTER_AREA)
+    # text, rulers and bars are sparse strokes on black; speckle and noise fill their cells
+    active = cv2.threshold(frac, int(255 * ACTIVE_FRACTION), 1, cv2.THRESH_BINARY)[1]
+    k = max(OPEN_PX, int(round(5.0 / (pixel_mm * SCALE))) | 1)
+    active = cv2.morphologyEx(active, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+    active = cv2.morphologyEx(active, cv2.MORPH_OPEN, np.ones((k, k), np.uint8))
+    return active, level
+
+
+def _edge_lines(grey: np.ndarray, rect: tuple[int, int, int, int], level: float,
+                max_px: int) -> tuple[int, int, int, int]:
+    """How far (px) each side of ``rect`` must move inward to pass its bright edge lines."""
+    x, y, w, h = rect
+    crop = grey[y:y + h, x:x + w]
+    rows = cv2.reduce(crop, 1, cv2.REDUCE_AVG, dtype=cv2.CV_32F).ravel()  # one mean per row
+    cols = cv2.reduce(crop, 0, cv2.REDUCE_AVG, dtype=cv2.CV_32F).ravel()
+    out = []
+    for prof, from_end in ((cols, False), (rows, False), (cols, True), (rows, True)):
+        p = prof[::-1] if from_end else prof
+        band = max(2, min(max_px, int(EDGE_BAND_FRAC * p.size)))
+        interior = float(np.median(p[band:])) if p.size > 2 * band else float(np.median(p))
+        bright = (p[:band] > max(EDGE_RATIO * max(interior - level, 1.0) + level,
+                                 level + EDGE_MIN_GREY))
+        hits = np.flatnonzero(bright)
+        out.append(int(hits[-1]) + 1 if hits.size else 0)
+    return out[0], out[1], out[2], out[3]
+
+
+def _trim(active: np.ndarray, box: tuple[int, int, int, int]) -> tuple[int, int, int, int]:
+    """``box`` without its outer rows and columns that are mostly empty (a block of text that
+    touches the data), kept where their occupancy reaches :data:`TRIM_FRACTION` of the median."""
+    c0, r0, c1, r1 = box
+    sub = active[r0:r1, c0:c1].astype(np.float32)
+    out = []
+    for prof in (sub.mean(1), sub.mean(0)):
+        keep = np.flatnonzero(prof >= TRIM_FRACTION * float(np.median(prof)))
+        out.append((int(keep[0]), int(keep[-1]) + 1) if keep.size else (0, prof.size))
+    (a0, a1), (b0, b1) = out
+    return c0 + b0, r0 + a0, c0 + b1, r0 + a1
+
+
+def _line_box(grey: np.ndarray, level: float) -> tuple[int, int, int, int] | None:
+    """``(x0, y0, x1, y1)`` bounded by long bright lines (a probe line, sector edges) near the
+    frame's sides, for frames whose data is black; None when there are none."""
+    h, w = grey.shape
+    bright = cv2.threshold(grey.astype(np.float32, copy=False), level + EDGE_MIN_GREY, 1.0,
+                           cv2.THRESH_BINARY)[1]
+    out = []
+    for axis, n in ((1, h), (0, w)):  # rows (mean along each row), then columns
+        hits = np.flatnonzero(cv2.reduce(bright, axis, cv2.REDUCE_AVG).ravel() >= LINE_FRACTION)
+        lo, hi = hits[hits < LINE_SIDE_FRAC * n], hits[hits >= (1.0 - LINE_SIDE_FRAC) * n]
+        out.append((int(lo.min()) if lo.size else 0, int(hi.max()) + 1 if hi.size else n,
+                    bool(lo.size or hi.size)))
+    (y0, y1, rows_found), (x0, x1, cols_found) = out
+    return (x0, y0, x1, y1) if rows_found or cols_found else None
+
+
+def _data_rect(grey: np.ndarray, pixel_mm: float) -> tuple[tuple[int, int, int, int] | None,
+                                                          float]:
+    """The data rectangle ``(x, y, w, h)`` from the data cells, else from bright lines."""
+    h, w = grey.shape
+    active, level = _coarse_active(grey, pixel_mm)
+    ch, cw = active.shape
+    box = _data_box(active)
+    if box is not None:
+        b = _trim(active, box)
+        c0, r0 = b[0] * SCALE, b[1] * SCALE
+        c1 = w if b[2] >= cw else b[2] * SCALE  # the last coarse cell covers the remainder
+        r1 = h if b[3] >= ch else b[3] * SCALE
+        if c1 - c0 >= MIN_FRACTION * w and r1 - r0 >= MIN_FRACTION * h:
+            return (c0, r0, c1 - c0, r1 - r0), level
+    lines = _line_box(grey, level)
+    if lines is None:
+        return None, level
+    x0, y0, x1, y1 = lines
+    ok = x1 - x0 >= MIN_FRACTION * w and y1 - y0 >= MIN_FRACTION * h
+    return ((x0, y0, x1 - x0, y1 - y0) if ok else None), level
+
+
+def find_scan_area(grey: np.ndarray, pixel_mm: float, shrink_px: int) -> ScanArea:
+    """The scan area of a grey frame (see the module's docstring).
+
+    Args:
+        grey: (H, W) grey frame, uint8 or float32.
+        pixel_mm: its pixel spacing (sets the opening's size).
+        shrink_px: how far ``inner`` stays inside each side that borders a margin or a bright
+            edge (the localizer passes its Gabor kernel's half size plus its border band).
+
+    Returns:
+        The :class:`ScanArea`; the whole frame when no data rectangle is found.
+    """
+    h, w = grey.shape
+    rect, level = _data_rect(grey, pixel_mm)
+    if rect is None:
+        return whole_frame(grey.shape)
+    c0, r0, c1, r1 = rect[0], rect[1], rect[0] + rect[2], rect[1] + rect[3]
+    edges = _edge_lines(grey, rect, level, int(round(3.0 / pixel_mm)))
+    at_frame = (c0 <= SCALE, r0 <= SCALE, c1 >= w - SCALE, r1 >= h - SCALE)
+    margins = tuple(bool(e) or not f for e, f in zip(edges, at_frame, strict=True))
+    by = tuple(e + (shrink_px if m else 0) for e, m in zip(edges, margins, strict=True))
+    if not any(margins):
+        rect = (0, 0, w, h)
+    inner = _shrink(rect, by)
+    if inner[2] < MIN_FRACTION * w or inner[3] < MIN_FRACTION * h:
+        return whole_frame(grey.shape)
+    return ScanArea(rect, inner, margins, "found")
+
+
+@lru_cache(maxsize=64)
+def _area_mask(shape: tuple[int, int], box: tuple[int, int, int, int]) -> np.ndarray:
+    mask = np.zeros(shape, np.uint8)
+    x0, y0, x1, y1 = box
+    mask[y0:y1, x0:x1] = 1
+    mask.setflags(write=False)
+    return mask
+
+
+def fit_mask(shape: tuple[int, int], area: ScanArea, scale: int, border_px: int,
+             near_px: int) -> np.ndarray:
+    """Pixels (1) of a frame downscaled by ``scale`` (to ``shape``) the line fit may use.
+
+    Inside ``area.inner``, ``border_px`` (full px) from the frame's edges and ``near_px`` below
+    the scan area's top (the probe face: transducer ringing and reverberation). Cached and
+    read-only.
+    """
+    x, y, w, h = area.inner
+    full_w, full_h = shape[1] * scale, shape[0] * scale
+    x0, y0 = max(x, border_px), max(y, area.rect[1] + near_px, border_px)
+    x1, y1 = min(x + w, full_w - border_px), min(y + h, full_h - border_px)
+    box = (-(-x0 // scale), -(-y0 // scale), x1 // scale, y1 // scale)
+    return _area_mask(tuple(shape), box)
+
+
+def data_mask(shape: tuple[int, int], area: ScanArea, scale: int) -> np.ndarray | None:
+    """Pixels (1) of a frame downscaled by ``scale`` whose filter response may be needle
+    evidence: inside ``inner`` on the sides that border a margin; None when no side does."""
+    if not any(area.margins):
+        return None
+    x, y, w, h = area.inner
+    box = (int(np.ceil(x / scale)), int(np.ceil(y / scale)), (x + w) // scale, (y + h) // scale)
+    return _area_mask(tuple(shape), box)
