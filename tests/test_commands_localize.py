@@ -53,3 +53,46 @@ def test_help_shows_the_defaults(capsys):
     assert exc.value.code == 0
     out = capsys.readouterr().out
     assert out.startswith("usage: needle-gym localize") and "(default: 4)" in out
+
+
+@pytest.mark.parametrize("roi", ["1,2,3", "a,b,c,d", "0,0,-4,10"])
+def test_a_wrong_roi_string_exits_2_with_one_line(roi, capsys):
+    assert localize.main([".", "--roi", roi], prog="needle-gym localize") == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "roi" in err[0]
+
+
+def test_out_writes_the_json_and_a_csv_of_the_same_rows_beside_it(tmp_path, capsys):
+    (tmp_path / "f").mkdir()
+    cases = [make_case(i, seed=3) for i in range(5)]
+    for case in (cases[0], cases[4]):  # one in plane, one needle-free
+        img, _, _ = render_case(case)
+        cv2.imwrite(str(tmp_path / "f" / f"{case['i']}.png"), img)
+    out_dir = tmp_path / "ov"
+    extra = tmp_path / "elsewhere.csv"
+    assert run_command("localize", [str(tmp_path / "f"), "--angle", str(cases[0]["angle_deg"]),
+                                    "--out", str(out_dir), "--csv", str(extra), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert json.loads((out_dir / "results.json").read_text()) == summary
+    lines = (out_dir / "results.csv").read_text().splitlines()
+    assert extra.read_text().splitlines() == lines
+    assert lines[0].split(",")[:6] == ["file", "detected", "tip_x_px", "tip_y_px", "angle_deg",
+                                       "confidence"]
+    found, free = summary["results"]
+    assert found["detected"] and found["confidence"] > 0 and lines[1].startswith("0.png,1,")
+    assert not free["detected"] and free["confidence"] == 0 and free["reason"]
+    assert lines[2].startswith("4.png,0,,,,0.0,") and lines[2].endswith(free["reason"])
+
+
+def test_a_given_roi_is_used_for_every_frame(tmp_path, capsys):
+    (tmp_path / "f").mkdir()
+    case = make_case(0, seed=3)
+    img, truth, _ = render_case(case)
+    cv2.imwrite(str(tmp_path / "f" / "0.png"), img)
+    tx, ty = (int(v) for v in truth.visible_tip_px)
+    away = f"{min(tx + 60, 500)},{min(ty + 60, 380)},120,90"  # beside the needle, not on it
+    assert localize.main([str(tmp_path / "f"), "--angle", str(case["angle_deg"]), "--roi", away,
+                          "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["roi"] == [int(v) for v in away.split(",")]
+    assert not summary["results"][0]["detected"]

@@ -68,11 +68,12 @@ def test_roi_strings_are_parsed_or_refused():
 
 def test_extend_run_bridges_gaps_to_returning_segments_only():
     vals = np.r_[np.full(10, 9.0), np.zeros(5), np.full(6, 9.0), np.zeros(3), np.full(2, 9.0)]
-    kw = {"threshold": 5.0, "start": 0, "bridge": 1, "max_gap": 6, "min_segment": 4,
+    kw = {"threshold": 5.0, "start": 9, "bridge": 1, "max_gap": 6, "min_segment": 4,
           "min_level": 6.0}
     assert extend_run(vals, **kw) == 20  # past the 5-sample gap; the 2-sample blob is speckle
     assert extend_run(vals, **{**kw, "max_gap": 4}) == 9  # the gap is too long
     assert extend_run(vals, **{**kw, "min_level": 10.0}) == 9  # the segment is too dim
+    assert extend_run(vals, **{**kw, "start": 3}) == 3  # the run's own samples do not extend it
 
 
 def test_entry_end_needs_one_end_near_the_edge_and_the_other_far():
@@ -140,3 +141,36 @@ def test_a_given_roi_that_misses_the_needle_reports_no_needle_inside_it():
         Localizer(scan_rect=(0, 0, -5, 10))
     res = Localizer(scan_rect=(2000, 2000, 10, 10)).localize(img, 25.0)
     assert not res.detected and "no usable part" in res.reason
+
+
+def test_grey_per_db_is_read_from_the_speckle():
+    from needle_gym.localization.shaft import FALLBACK_GREY_PER_DB, grey_per_db
+
+    rng = np.random.default_rng(3)
+    amp = np.abs(rng.normal(size=(300, 300)) + 1j * rng.normal(size=(300, 300)))
+    for gain in (2.0, 4.0):  # grey levels per dB
+        img = np.clip(120 + gain * 20 * np.log10(amp), 0, 255).astype(np.float32)
+        assert grey_per_db(img, (0, 0, 300, 300)) == pytest.approx(gain, rel=0.08)
+    black = np.zeros((300, 300), np.float32)
+    assert grey_per_db(black, (0, 0, 300, 300)) == FALLBACK_GREY_PER_DB
+
+
+def test_linear_profile_puts_half_amplitude_where_a_blurred_step_ends():
+    from needle_gym.localization.ops import level_crossing
+    from needle_gym.localization.shaft import linear_profile
+
+    u = np.arange(200, dtype=float)
+    amp = 0.02 + 0.5 * (1 - np.tanh((u - 120.0) / 4.0))  # a blurred end at column 120
+    grey = 3.0 * 20 * np.log10(amp) + 150  # 3 grey per dB
+    lin = linear_profile(grey, 3.0, 0)
+    assert level_crossing(lin, 121, 30, 0.5) == pytest.approx(120.0, abs=0.5)
+
+
+@pytest.mark.parametrize("mode", ["fast", "faithful"])
+def test_the_amplitude_tip_profile_finds_a_rendered_tip(mode):
+    from needle_gym.config import LocalizerConfig
+
+    img, truth, cfg = render("gelatin", (4.0, 3.0), 30.0, 25.0, seed=2)
+    loc = Localizer(LocalizerConfig(tip_profile="amplitude", tip_level=0.5), mode=mode)
+    res = loc.localize(img, 30.0)
+    assert res.detected and np.linalg.norm(res.tip_px - truth.visible_tip_px) * 0.08 < 0.4

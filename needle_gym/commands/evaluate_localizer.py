@@ -14,7 +14,9 @@ with and without the prior on the same frames.
 With ``--scanner-look`` the frames go through a random scanner display chain first
 (:mod:`needle_gym.evaluation.scanner_look`) and the JSON object holds ``scanner_look`` (fast
 mode, the insertion angle given; one entry per medium, the keys of ``by_medium``),
-``scanner_look_no_angle`` (no angle given) and ``scanner_look_ms_per_frame_fast``.
+``scanner_look_no_angle`` (no angle given) and ``scanner_look_ms_per_frame_fast``. With
+``--tip-sweep N``, ``tip_sweep`` holds the tip's bias over probe settings and pixel sizes
+(:func:`needle_gym.evaluation.tip_sweep.tip_bias_sweep`).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from typing import Any
 from needle_gym.commands.options import new_parser
 from needle_gym.evaluation.localizer import evaluate, evaluate_prior_path
 from needle_gym.evaluation.scanner_look import evaluate_scanner_look
+from needle_gym.evaluation.tip_sweep import tip_bias_sweep
 from needle_gym.io import atomic_write, json_line
 
 COLUMNS = ("detection_rate", "false_positive_rate", "tip_rmse_mm", "tip_median_mm",
@@ -65,6 +68,8 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--dump", help="write every frame's result (both modes) to this JSON file")
     p.add_argument("--scanner-look", action="store_true",
                    help="evaluate on frames through a random scanner display chain instead")
+    p.add_argument("--tip-sweep", type=int, default=0, metavar="N",
+                   help="also: the tip's bias over probe settings and pixel sizes, N frames each")
     return p
 
 
@@ -103,12 +108,25 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
             print(json_line(out))
         return 0
     out = evaluate(args.n, args.seed, records)
+    if args.tip_sweep > 0:
+        out["tip_sweep"] = tip_bias_sweep(args.tip_sweep, args.seed)
     if args.sequences > 0:
         out["prior_path"] = evaluate_prior_path(args.sequences, max(2, args.sequence_frames),
                                                 args.seed)
     if args.dump:
         atomic_write(args.dump, json.dumps(records))
     print_table(out)
+    if "tip_sweep" in out:
+        print_tip_sweep(out["tip_sweep"])
     if args.json:
         print(json_line(out))
     return 0
+
+
+def print_tip_sweep(sweep: dict[str, Any]) -> None:
+    """Median signed tip error along the axis (mm, + past the tip) per setting and rule."""
+    rules = list(next(iter(sweep.values())))
+    print(f"{'setting@pixel_mm':<22} " + " ".join(f"{r:>16}" for r in rules))
+    for name, by_rule in sweep.items():
+        vals = [by_rule[r]["along_median_mm"] for r in rules]
+        print(f"{name:<22} " + " ".join(f"{'-' if v is None else v:>16}" for v in vals))

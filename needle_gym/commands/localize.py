@@ -32,7 +32,13 @@ import numpy as np
 from tqdm import tqdm
 
 from needle_gym.commands.options import new_parser
-from needle_gym.config import LOCALIZER_MODES, GeometryConfig, LocalizerConfig, build_section
+from needle_gym.config import (
+    LOCALIZER_MODES,
+    TIP_PROFILES,
+    GeometryConfig,
+    LocalizerConfig,
+    build_section,
+)
 from needle_gym.envs.overlay import MARKS, dashed_polygon, draw_legend, draw_mark
 from needle_gym.evaluation.frames import (
     InputError,
@@ -67,6 +73,9 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--tip-level", type=float, default=0.5,
                    help="tip where the axis profile falls to this fraction (0.5: symmetric "
                         "blur; the env's rendered frames are calibrated to 0.35)")
+    p.add_argument("--tip-profile", choices=TIP_PROFILES, default="response",
+                   help="profile whose fall is the tip: the stage-2 response, or the echo "
+                        "amplitude (grey levels turned back by the speckle's 5.57 dB spread)")
     p.add_argument("--bins", type=int, default=4, help="pipeline bins for --video")
     p.add_argument("--roi", help="x,y,w,h (px) of the ultrasound data in the frames "
                                  "(omitted: the scan area is found in each frame)")
@@ -120,6 +129,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     truth = read_ground_truth(args.ground_truth) if args.ground_truth else None
     try:
         cfg = build_section(LocalizerConfig, {"mode": args.mode, "tip_level": args.tip_level,
+                                              "tip_profile": args.tip_profile,
                                               "wall_offset_mm": args.wall_offset_mm})
         roi = parse_roi(args.roi) if args.roi is not None else None
         loc = Localizer(cfg, pixel_mm=args.pixel_mm, scan_rect=roi)

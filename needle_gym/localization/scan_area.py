@@ -17,8 +17,9 @@ How, on a copy downscaled by :data:`SCALE` (a fraction of a millisecond on a 640
 3. The data rectangle bounds the largest connected region of data cells (and any region at
    least :data:`PART_FRACTION` of its size: data split by a dark band); text blocks, bars and
    rulers that survive the opening are separate, smaller regions in the margins.
-4. Each side is moved inward past bright lines parallel to it in its outer band (a probe line,
-   a sector edge): lines whose mean is :data:`EDGE_RATIO` times the interior's.
+4. Each side that ends inside the frame is moved inward past bright lines parallel to it in
+   its outer band (a probe line, a sector edge): lines whose mean is :data:`EDGE_RATIO` times
+   the interior's. (At the frame's own edge the localizer's border band and near field apply.)
 
 When the active region is too small to be the data (a frame whose medium is black, as a water
 tank at low gain), long bright lines near the frame's sides (a probe line, sector edges) bound
@@ -56,8 +57,8 @@ class ScanArea:
         rect: ``(x, y, w, h)`` of the data.
         inner: ``(x, y, w, h)`` inside which a needle may be reported.
         margins: per side (left, top, right, bottom), whether the data rectangle ends there
-            short of the frame's edge or at a bright edge line (the stage-1 response outside
-            ``inner`` on such a side is not needle evidence).
+            short of the frame's edge (the filter response outside ``inner`` on such a side is
+            not needle evidence).
         source: ``"found"``, ``"frame"`` (nothing better found: the whole frame) or ``"given"``.
     """
 
@@ -236,9 +237,12 @@ def find_scan_area(grey: np.ndarray, pixel_mm: float, shrink_px: int) -> ScanAre
     if rect is None:
         return whole_frame(grey.shape)
     c0, r0, c1, r1 = rect[0], rect[1], rect[0] + rect[2], rect[1] + rect[3]
-    edges = _edge_lines(grey, rect, level, int(round(3.0 / pixel_mm)))
     at_frame = (c0 <= SCALE, r0 <= SCALE, c1 >= w - SCALE, r1 >= h - SCALE)
-    margins = tuple(bool(e) or not f for e, f in zip(edges, at_frame, strict=True))
+    # bright edge lines only where the data ends inside the frame: at the frame's own edge the
+    # border band and the near field already apply (and a bright near field is not a line)
+    edges = tuple(0 if f else e for e, f in zip(
+        _edge_lines(grey, rect, level, int(round(3.0 / pixel_mm))), at_frame, strict=True))
+    margins = tuple(not f for f in at_frame)
     by = tuple(e + (shrink_px if m else 0) for e, m in zip(edges, margins, strict=True))
     if not any(margins):
         rect = (0, 0, w, h)

@@ -4,11 +4,15 @@ Stage 1's RANSAC run stops at the first gap longer than ``max_gap_mm``; along a 
 echo fades and returns (tissue interfaces, an acoustic shadow from above, the beam's angle) and
 its distal part is dim. :func:`extend_run` follows the line past such gaps while the evidence
 returns as a segment of needle response; :func:`entry_end` decides, when no planned angle or
-prior says so, which end of the shaft entered the scan area.
+prior says so, which end of the shaft entered the scan area. :func:`grey_per_db` and
+:func:`linear_profile` put the tip where the echo amplitude (not its logarithm, the grey level)
+falls to half the shaft's: the end of a shaft blurred by any symmetric point spread function,
+whatever its width, the pixel size or the display's dynamic range.
 """
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 
@@ -58,6 +62,8 @@ def extend_run(values: np.ndarray, threshold: float, start: int, bridge: int, ma
     joined to the shaft while the gap before each is at most ``max_gap`` samples, it is at least
     ``min_segment`` samples long, and its median is at least ``min_level`` (speckle that passes
     the threshold is short and only just above it). The first segment that fails ends the walk.
+    The segment that holds ``start`` is the run itself, whose end the line fit's inliers set
+    (the samples here are taken across a wider band and would let speckle lengthen it).
 
     Args:
         values: the response along the line from the run's end onward (index 0 is ``start``).
@@ -73,10 +79,7 @@ def extend_run(values: np.ndarray, threshold: float, start: int, bridge: int, ma
     """
     end = start
     for i0, i1 in _segments(values > threshold, bridge):
-        if i1 <= end:
-            continue
-        if i0 <= end + bridge + 1:  # continues the run itself
-            end = i1
+        if i0 <= start + bridge + 1:  # the run itself: its end is the line fit's
             continue
         if i0 - end - 1 > max_gap:
             break
@@ -100,3 +103,54 @@ def entry_end(gap_start: float, gap_end: float, entry_gap: float) -> int:
     if near1 and gap_start > 2.0 * max(entry_gap, gap_end):
         return 1
     return -1
+
+
+# Log-compressed fully developed speckle has a standard deviation of 5.57 dB (the log of a
+# Rayleigh amplitude: pi / sqrt(6) nepers = 5.57 dB), whatever the scanner: the frame's own
+# speckle gives its display gain (grey levels per dB).
+SPECKLE_STD_DB = 5.57
+SPECKLE_WINDOW_PX = 16  # (on the frame subsampled by 2) windows of about 2.5 mm at 0.08 mm/px
+MIN_SPECKLE_WINDOWS = 12
+FALLBACK_GREY_PER_DB = 255.0 / 70.0  # no speckle to measure (a water tank): a 70 dB display
+
+
+def grey_per_db(image: np.ndarray, box: tuple[int, int, int, int]) -> float:
+    """The display gain (grey levels per dB) of a log-compressed frame, from its speckle.
+
+    The median standard deviation of windows of speckle (windows that touch black, clipped,
+    pixels are not speckle) over :data:`SPECKLE_STD_DB`; :data:`FALLBACK_GREY_PER_DB` when
+    fewer than :data:`MIN_SPECKLE_WINDOWS` windows are speckle.
+
+    Args:
+        image: the grey frame.
+        box: ``(x, y, w, h)`` of the part to measure (the scan area's inner part).
+    """
+    x, y, w, h = box
+    sub = np.asarray(image[y:y + h:2, x:x + w:2], np.float32)
+    k = SPECKLE_WINDOW_PX
+    if min(sub.shape) < k:
+        return FALLBACK_GREY_PER_DB
+    mean = cv2.boxFilter(sub, -1, (k, k))
+    sq = cv2.boxFilter(sub * sub, -1, (k, k))
+    dark = cv2.boxFilter((sub <= 1.0).astype(np.float32), -1, (k, k))
+    sl = (slice(k // 2, None, k), slice(k // 2, None, k))
+    std = np.sqrt(np.maximum(sq[sl] - mean[sl] ** 2, 0.0))
+    ok = (dark[sl] == 0.0) & (std > 0.0)
+    if int(ok.sum()) < MIN_SPECKLE_WINDOWS:
+        return FALLBACK_GREY_PER_DB
+    return float(np.median(std[ok])) / SPECKLE_STD_DB
+
+
+def linear_profile(profile: np.ndarray, grey_db: float, smooth_px: int) -> np.ndarray:
+    """A grey profile back to echo amplitude (up to a factor), smoothed by a box of
+    ``2 smooth_px + 1``: the scale on which a symmetric blur puts a shaft's end at half height."""
+    k = 2 * max(0, smooth_px) + 1
+    p = np.convolve(np.pad(profile.astype(float), k // 2, mode="edge"), np.ones(k) / k, "valid")
+    return np.power(10.0, (p - p.max()) / (20.0 * grey_db))
+
+
+def axis_profile(strip: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """Per strip column, the maximum of ``strip`` on the axis row and the rows either side."""
+    ri = np.clip(np.round(rows).astype(int), 1, strip.shape[0] - 2)
+    cols = np.arange(strip.shape[1])
+    return np.max([strip[ri + k, cols] for k in (-1, 0, 1)], axis=0).astype(float)

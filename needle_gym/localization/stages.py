@@ -27,7 +27,6 @@ from needle_gym.localization.ops import (
     histogram,
     level_crossing,
     line_element,
-    line_in_frame,
     longest_run,
     nonzero_points,
     odd_size,
@@ -45,11 +44,11 @@ from needle_gym.localization.scan_area import (
     given_area,
     whole_frame,
 )
-from needle_gym.localization.shaft import entry_end, extend_run, sample_line
+from needle_gym.localization.shaft_steps import ShaftSteps
 from needle_gym.localization.types import FrameState
 
 
-class LocalizerStages:
+class LocalizerStages(ShaftSteps):
     """The steps over a :class:`FrameState`; mixed into ``Localizer``, which sets the fields."""
 
     cfg: LocalizerConfig
@@ -322,54 +321,6 @@ class LocalizerStages:
             direction, s0, s1 = self._entry_first(st, centre, direction, s0, s1)
         return centre + s0 * direction, direction, s1 - s0
 
-    def _free_direction(self, st: FrameState) -> bool:
-        return st.reference_angle_deg is None and not self._prior_ok(st)
-
-    def _whole_shaft(self, st: FrameState, centre: np.ndarray, direction: np.ndarray,
-                     s0: float, s1: float, gap: float) -> tuple[float, float]:
-        """The run ``[s0, s1]`` extended both ways along the line while shaft evidence returns
-        (see :func:`needle_gym.localization.shaft.extend_run`)."""
-        cfg, step = self.cfg, float(st.scale)
-        span = self._usable_span(st, centre, direction)
-        if span is None:
-            return s0, s1
-        to_work = cv2.invertAffineTransform(st.work_m)
-        walk = {"threshold": st.threshold, "start": 0, "bridge": int(gap / step),
-                "max_gap": int(cfg.shaft_gap_mm / self.pixel_mm / step),
-                "min_segment": max(1, int(cfg.shaft_segment_mm / self.pixel_mm / step)),
-                "min_level": 0.5 * cfg.min_line_contrast * st.background}
-        out = []
-        for a, sign in ((s1, 1.0), (s0, -1.0)):
-            lim = span[1] if sign > 0 else -span[0]
-            s = np.arange(0.0, max(0.0, lim - sign * a) + step, step)
-            vals = sample_line(st.med, to_work, centre + a * direction, sign * direction, s, step)
-            out.append(a + sign * s[extend_run(vals, **walk)] if s.size else a)
-        return min(s0, out[1]), max(s1, out[0])
-
-    def _usable_span(self, st: FrameState, centre: np.ndarray,
-                     direction: np.ndarray) -> tuple[float, float] | None:
-        """Positions (full px, from ``centre``) where the line is inside the fit mask's box."""
-        mask = self._valid_mask(st, st.image.shape, 1)
-        rows, cols = np.flatnonzero(mask.any(1)), np.flatnonzero(mask.any(0))
-        if rows.size == 0 or cols.size == 0:
-            return None
-        lo = np.array([cols[0], rows[0]], float)
-        span = line_in_frame(centre - lo, direction, float(cols[-1] - cols[0]),
-                             float(rows[-1] - rows[0]))
-        return span
-
-    def _entry_first(self, st: FrameState, centre: np.ndarray, direction: np.ndarray,
-                     s0: float, s1: float) -> tuple[np.ndarray, float, float]:
-        """No angle given: point ``direction`` away from the end that entered the scan area
-        (see :func:`needle_gym.localization.shaft.entry_end`), else keep it (going deeper)."""
-        span = self._usable_span(st, centre, direction)
-        if span is None:
-            return direction, s0, s1
-        which = entry_end(s0 - span[0], span[1] - s1, self.cfg.entry_gap_mm / self.pixel_mm)
-        if which == 1:
-            return -direction, -s1, -s0
-        return direction, s0, s1
-
     # ------------------------------------------------------------------ stage 2
 
     def _gabor_2(self, st: FrameState) -> None:
@@ -383,6 +334,7 @@ class LocalizerStages:
                                    flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                                    borderMode=cv2.BORDER_REPLICATE)
             st.img = gabor_response_0(strip, self.cfg, self.pixel_mm)
+            st.raw_strip = strip
             dm = data_mask(st.image.shape, st.scan, 1)
             if dm is not None:
                 st.img *= cv2.warpAffine(dm, strip_matrix(st.roi, pad), size,
@@ -448,10 +400,8 @@ class LocalizerStages:
             st.reason = (f"no clear needle end (confidence {st.confidence:.2f} < "
                          f"min_confidence={cfg.min_confidence})")
             return
-        ri = np.clip(np.round(rows).astype(int), 1, med.shape[0] - 2)
+        u_tip = level_crossing(self._end_profile(st, rows, med), u_best, window, cfg.tip_level)
         cols = np.arange(med.shape[1])
-        profile = np.max([med[ri + k, cols] for k in (-1, 0, 1)], axis=0).astype(float)
-        u_tip = level_crossing(profile, u_best, window, cfg.tip_level)
         m = strip_matrix(st.roi, 0)
         row_tip = np.interp(u_tip, cols, rows)
         st.tip_px = m @ np.array([u_tip, row_tip, 1.0]) + self._wall_shift(m)

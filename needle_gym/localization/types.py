@@ -60,6 +60,7 @@ class FrameState:
     run_length_px: float = 0.0
     roi: tuple | None = None  # (origin, direction, length, width) in full px
     strip_pad: int = 0
+    raw_strip: np.ndarray | None = None  # fast mode: the frame resampled to the ROI strip
     tip_px: np.ndarray | None = None
     confidence: float = 0.0
     contrast: float = 0.0

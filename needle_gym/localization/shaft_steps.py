@@ -1,0 +1,102 @@
+"""The localizer's steps that follow the whole shaft and read its end (issue 16).
+
+:class:`ShaftSteps` is a mixin of :class:`.stages.LocalizerStages`: the stage-1 run extended
+along the line past gaps (:func:`.shaft.extend_run`), the direction of insertion when no angle
+is given (:func:`.shaft.entry_end`), and the profile whose fall is the tip.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from needle_gym.config import LocalizerConfig
+from needle_gym.localization.ops import line_in_frame, strip_matrix
+from needle_gym.localization.shaft import (
+    axis_profile,
+    entry_end,
+    extend_run,
+    grey_per_db,
+    linear_profile,
+    sample_line,
+)
+from needle_gym.localization.types import FrameState
+
+
+class ShaftSteps:
+    """Whole-shaft helpers over a :class:`FrameState` (no state of their own)."""
+
+    cfg: LocalizerConfig
+    pixel_mm: float
+    _fast: bool
+
+    def _prior_ok(self, st: FrameState) -> bool:  # supplied by LocalizerStages
+        raise NotImplementedError
+
+    def _valid_mask(self, st: FrameState, shape: tuple[int, int], scale: int) -> np.ndarray:
+        raise NotImplementedError
+
+    def _free_direction(self, st: FrameState) -> bool:
+        return st.reference_angle_deg is None and not self._prior_ok(st)
+
+    def _whole_shaft(self, st: FrameState, centre: np.ndarray, direction: np.ndarray,
+                     s0: float, s1: float, gap: float) -> tuple[float, float]:
+        """The run ``[s0, s1]`` extended both ways along the line while shaft evidence returns
+        (see :func:`needle_gym.localization.shaft.extend_run`)."""
+        cfg, step = self.cfg, float(st.scale)
+        span = self._usable_span(st, centre, direction)
+        if span is None:
+            return s0, s1
+        to_work = cv2.invertAffineTransform(st.work_m)
+        walk = {"threshold": st.threshold, "start": 0, "bridge": int(gap / step),
+                "max_gap": int(cfg.shaft_gap_mm / self.pixel_mm / step),
+                "min_segment": max(1, int(cfg.shaft_segment_mm / self.pixel_mm / step)),
+                "min_level": 0.5 * cfg.min_line_contrast * st.background}
+        out = []
+        for a, sign in ((s1, 1.0), (s0, -1.0)):
+            lim = span[1] if sign > 0 else -span[0]
+            s = np.arange(0.0, max(0.0, lim - sign * a) + step, step)
+            vals = sample_line(st.med, to_work, centre + a * direction, sign * direction, s, step)
+            out.append(a + sign * s[extend_run(vals, **walk)] if s.size else a)
+        return min(s0, out[1]), max(s1, out[0])
+
+    def _usable_span(self, st: FrameState, centre: np.ndarray,
+                     direction: np.ndarray) -> tuple[float, float] | None:
+        """Positions (full px, from ``centre``) where the line is inside the fit mask's box."""
+        mask = self._valid_mask(st, st.image.shape, 1)
+        rows, cols = np.flatnonzero(mask.any(1)), np.flatnonzero(mask.any(0))
+        if rows.size == 0 or cols.size == 0:
+            return None
+        lo = np.array([cols[0], rows[0]], float)
+        span = line_in_frame(centre - lo, direction, float(cols[-1] - cols[0]),
+                             float(rows[-1] - rows[0]))
+        return span
+
+    def _entry_first(self, st: FrameState, centre: np.ndarray, direction: np.ndarray,
+                     s0: float, s1: float) -> tuple[np.ndarray, float, float]:
+        """No angle given: point ``direction`` away from the end that entered the scan area
+        (see :func:`needle_gym.localization.shaft.entry_end`), else keep it (going deeper)."""
+        span = self._usable_span(st, centre, direction)
+        if span is None:
+            return direction, s0, s1
+        which = entry_end(s0 - span[0], span[1] - s1, self.cfg.entry_gap_mm / self.pixel_mm)
+        if which == 1:
+            return -direction, -s1, -s0
+        return direction, s0, s1
+
+    def _end_profile(self, st: FrameState, rows: np.ndarray, med: np.ndarray) -> np.ndarray:
+        """The profile along the axis whose fall to ``tip_level`` is the tip: the echo amplitude
+        (``tip_profile`` ``amplitude``) or the stage-2 median response (``response``)."""
+        if self.cfg.tip_profile == "response":
+            return axis_profile(med, rows)
+        if self._fast:
+            p = st.strip_pad
+            raw = st.raw_strip[p:-p, p:-p]
+        else:
+            size = (med.shape[1], med.shape[0])
+            raw = cv2.warpAffine(st.image, strip_matrix(st.roi, 0), size,
+                                 flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                 borderMode=cv2.BORDER_REPLICATE)
+        gain = grey_per_db(st.image, st.scan.inner)
+        smooth = int(round(self.cfg.tip_smooth_mm / self.pixel_mm))
+        return linear_profile(axis_profile(raw, rows), gain, smooth)
