@@ -110,7 +110,8 @@ localizer:
   min_line_contrast: 4.0        # median response along the line / median response of the frame
   shaft_gap_mm: 6.0             # gaps bridged when following the shaft past the stage-1 run
   shaft_segment_mm: 1.5         # shortest segment of shaft evidence joined past a gap
-  entry_gap_mm: 2.5             # no angle given: the shaft end this near the scan area's edge entered
+  entry_gap_mm: 5.0             # no angle given: the shaft end this near the scan area's edge entered
+  max_steepness_deg: 80.0       # no angle given: steeper lines are rulers, bars or sector edges
   border_mm: 0.5                # frame-edge band not used by the line fit (filter edge effects)
   near_field_mm: 3.5            # depth not used by the line fit (transducer face, reverberation)
   fast_scale: 2                 # fast mode: stage 1 at 1/2 resolution

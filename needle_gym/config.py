@@ -207,7 +207,10 @@ class LocalizerConfig:
     shaft_gap_mm: float = bounded(6.0, 0.0, 200.0, doc="gaps bridged when following the shaft")
     shaft_segment_mm: float = bounded(1.5, 0.1, 100.0, doc="shortest shaft segment past a gap")
     entry_gap_mm: float = bounded(
-        2.5, 0.0, 100.0, doc="no angle given: a shaft end this near the scan area's edge entered"
+        5.0, 0.0, 100.0, doc="no angle given: a shaft end this near the scan area's edge entered"
+    )
+    max_steepness_deg: float = bounded(
+        80.0, 10.0, 90.0, doc="no angle given: steeper lines are no in-plane needle (rulers, bars)"
     )
     border_mm: float = bounded(0.5, 0.0, 100.0, doc="frame-edge band not used by the line fit")
     near_field_mm: float = bounded(

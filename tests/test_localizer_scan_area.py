@@ -77,8 +77,9 @@ def test_extend_run_bridges_gaps_to_returning_segments_only():
 
 
 def test_entry_end_needs_one_end_near_the_edge_and_the_other_far():
-    assert entry_end(1.0, 40.0, 3.0) == 0 and entry_end(40.0, 2.0, 3.0) == 1
-    assert entry_end(1.0, 4.0, 3.0) == -1 and entry_end(20.0, 30.0, 3.0) == -1
+    assert entry_end(1.0, 40.0, 3.0, 1.0) == 0 and entry_end(40.0, 2.0, 3.0, 1.0) == 1
+    assert entry_end(1.0, 2.9, 3.0, 1.0) == -1 and entry_end(20.0, 30.0, 3.0, 1.0) == -1
+    assert entry_end(0.1, 2.5, 3.0, 1.0) == -1  # the floor: both ends near the edge
 
 
 def render(medium: str, entry_mm, angle_deg: float, length_mm: float, seed: int = 0):
@@ -174,3 +175,14 @@ def test_the_amplitude_tip_profile_finds_a_rendered_tip(mode):
     loc = Localizer(LocalizerConfig(tip_profile="amplitude", tip_level=0.5), mode=mode)
     res = loc.localize(img, 30.0)
     assert res.detected and np.linalg.norm(res.tip_px - truth.visible_tip_px) * 0.08 < 0.4
+
+
+def test_without_an_angle_a_vertical_bar_is_no_needle_but_with_one_it_is_a_line():
+    rng = np.random.default_rng(5)
+    speck = np.abs(rng.normal(size=(480, 640)) + 1j * rng.normal(size=(480, 640)))
+    img = np.clip(60 * cv2.GaussianBlur(speck.astype(np.float32), (0, 0), 1.0), 0, 255)
+    img[100:400, 400:404] = 250  # a vertical bright bar, as a grey bar or a sector edge
+    img = img.astype(np.uint8)
+    res = Localizer().localize(img)
+    assert not res.detected and "max_steepness_deg" in res.reason
+    assert Localizer().localize(img, 90.0).detected  # a planned angle may be vertical

@@ -364,12 +364,14 @@ def frame_mask(shape: tuple[int, int], cfg: LocalizerConfig, px_mm: float) -> np
 
 
 def bank_orientation(image: np.ndarray, cfg: LocalizerConfig, pixel_mm: float,
-                     mask_of: Callable[[tuple[int, int], int], np.ndarray] | None = None) -> float:
+                     mask_of: Callable[[tuple[int, int], int], np.ndarray] | None = None,
+                     max_steepness_deg: float = 90.0) -> float:
     """Orientation (deg, [0, 180)) from a bank of Gabor kernels on a ~120-px-high frame.
 
     Each orientation scores the mean of its strongest 0.25 % responses (a needle is a small
     part of the frame) inside the mask ``mask_of(shape, scale)`` (default: :func:`frame_mask`);
-    the best one is refined by a parabola through its neighbours.
+    orientations steeper than ``max_steepness_deg`` from the horizontal are not candidates; the
+    best one is refined by a parabola through its neighbours.
     """
     h, w = image.shape
     f = max(2, min(h, w) // 120)
@@ -385,6 +387,8 @@ def bank_orientation(image: np.ndarray, cfg: LocalizerConfig, pixel_mm: float,
         resp = gabor_response(img, gabor_kernel(cfg, i * 180.0 / n, pixel_mm * f))
         top = (resp * mask).ravel()
         scores[i] = np.partition(top, top.size - k)[-k:].mean()
+    steep = angle_diff(np.arange(n) * 180.0 / n, 90.0) < 90.0 - max_steepness_deg
+    scores[steep] = scores.min()
     i = int(np.argmax(scores))
     y0, y1, y2 = scores[i - 1], scores[i], scores[(i + 1) % n]
     den = y0 - 2 * y1 + y2

@@ -90,17 +90,19 @@ def extend_run(values: np.ndarray, threshold: float, start: int, bridge: int, ma
     return end
 
 
-def entry_end(gap_start: float, gap_end: float, entry_gap: float) -> int:
+ENTRY_RATIO = 3.0  # the entry end is this many times nearer the edge than the tip end
+
+
+def entry_end(gap_start: float, gap_end: float, entry_gap: float, floor: float) -> int:
     """Which end of a shaft entered the scan area: 0 (its start), 1 (its end) or -1 (unclear).
 
-    An end within ``entry_gap`` of the scan area's usable border while the other end is more
-    than twice that from it is the entry: a needle is inserted from outside the image, and its
-    tip is inside.
+    A needle is inserted from outside the image and its tip is inside: the end within
+    ``entry_gap`` of the scan area's usable border, while the other end is :data:`ENTRY_RATIO`
+    times farther from it (and from ``floor``), is the entry.
     """
-    near0, near1 = gap_start <= entry_gap, gap_end <= entry_gap
-    if near0 and gap_end > 2.0 * max(entry_gap, gap_start):
+    if gap_start <= entry_gap and gap_end >= ENTRY_RATIO * max(gap_start, floor):
         return 0
-    if near1 and gap_start > 2.0 * max(entry_gap, gap_end):
+    if gap_end <= entry_gap and gap_start >= ENTRY_RATIO * max(gap_end, floor):
         return 1
     return -1
 

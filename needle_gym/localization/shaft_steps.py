@@ -36,6 +36,16 @@ class ShaftSteps:
     def _valid_mask(self, st: FrameState, shape: tuple[int, int], scale: int) -> np.ndarray:
         raise NotImplementedError
 
+    def _too_steep(self, st: FrameState, direction: np.ndarray) -> bool:
+        """No angle given: a line steeper than ``max_steepness_deg`` is no in-plane needle (a
+        ruler, a grey bar, a sector edge); sets the reason."""
+        steep = float(np.degrees(np.arctan2(abs(direction[1]), abs(direction[0]))))
+        if not self._free_direction(st) or steep <= self.cfg.max_steepness_deg:
+            return False
+        st.reason = (f"no needle: line {steep:.0f} deg from the horizontal > "
+                     f"max_steepness_deg={self.cfg.max_steepness_deg}")
+        return True
+
     def _free_direction(self, st: FrameState) -> bool:
         return st.reference_angle_deg is None and not self._prior_ok(st)
 
@@ -79,7 +89,8 @@ class ShaftSteps:
         span = self._usable_span(st, centre, direction)
         if span is None:
             return direction, s0, s1
-        which = entry_end(s0 - span[0], span[1] - s1, self.cfg.entry_gap_mm / self.pixel_mm)
+        which = entry_end(s0 - span[0], span[1] - s1, self.cfg.entry_gap_mm / self.pixel_mm,
+                          0.5 / self.pixel_mm)
         if which == 1:
             return -direction, -s1, -s0
         return direction, s0, s1

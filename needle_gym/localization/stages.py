@@ -140,7 +140,8 @@ class LocalizerStages(ShaftSteps):
             st.angle_deg = st.prior.angle_deg
         else:
             st.angle_deg = bank_orientation(st.image, self.cfg, self.pixel_mm,
-                                            lambda shape, f: self._valid_mask(st, shape, f))
+                                            lambda shape, f: self._valid_mask(st, shape, f),
+                                            self.cfg.max_steepness_deg)
         if not (self._prior_ok(st) and self._band_gabor(st)):
             self._frame_gabor(st)
 
@@ -302,6 +303,8 @@ class LocalizerStages(ShaftSteps):
             st.reason = "RANSAC found no line in the angle window"
             return None
         centre, direction, inl = res
+        if self._too_steep(st, direction):
+            return None
         direction = self._orient(st, direction)
         s = (pts[inl] - centre) @ direction
         gap = max(cfg.max_gap_mm / self.pixel_mm, 1.5 * st.scale)
