@@ -156,4 +156,5 @@ class Localizer(LocalizerStages):
             confidence=float(state.confidence) if ok else 0.0,
             reason=reason,
             step_ms=dict(state.step_ms),
+            scan_area=state.scan,
         )

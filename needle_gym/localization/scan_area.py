@@ -37,6 +37,7 @@ import numpy as np
 
 SCALE = 4  # full px per coarse px
 DARK_DELTA = 3.0  # grey levels above the margin level that count as data
+EDGE_DATA_FRACTION = 0.8  # edge rows / columns this much above black: the data reaches them
 PART_FRACTION = 0.25  # regions of data cells this large beside the largest are data too
 TRIM_FRACTION = 0.5  # outer rows / columns of the data box less filled than this (x median) go
 LINE_FRACTION = 0.5  # a row / column this much covered by bright pixels is a long line
@@ -60,12 +61,14 @@ class ScanArea:
             short of the frame's edge (the filter response outside ``inner`` on such a side is
             not needle evidence).
         source: ``"found"``, ``"frame"`` (nothing better found: the whole frame) or ``"given"``.
+        frame: ``(H, W)`` of the frame it was found in.
     """
 
     rect: tuple[int, int, int, int]
     inner: tuple[int, int, int, int]
     margins: tuple[bool, bool, bool, bool]
     source: str
+    frame: tuple[int, int]
 
     def contains(self, point: np.ndarray, pad_px: float = 0.0) -> bool:
         """Whether ``point`` (col, row) lies inside ``inner``, ``pad_px`` from its edges."""
@@ -104,13 +107,13 @@ def given_area(rect: tuple[int, int, int, int], shape: tuple[int, int],
     if x1 - x0 <= 2 * shrink_px + 2 or y1 - y0 <= 2 * shrink_px + 2:
         raise ValueError(f"roi {rect} holds no usable part of the {w_img}x{h_img} frame")
     box = (x0, y0, x1 - x0, y1 - y0)
-    return ScanArea(box, _shrink(box, (shrink_px,) * 4), (True,) * 4, "given")
+    return ScanArea(box, _shrink(box, (shrink_px,) * 4), (True,) * 4, "given", (h_img, w_img))
 
 
 def whole_frame(shape: tuple[int, int]) -> ScanArea:
     """The whole frame as the scan area (no margins)."""
     box = (0, 0, int(shape[1]), int(shape[0]))
-    return ScanArea(box, box, (False,) * 4, "frame")
+    return ScanArea(box, box, (False,) * 4, "frame", (int(shape[0]), int(shape[1])))
 
 
 def _shrink(rect: tuple[int, int, int, int], by: tuple[int, int, int, int]):
@@ -186,11 +189,13 @@ def _line_box(grey: np.ndarray, level: float) -> tuple[int, int, int, int] | Non
     """``(x0, y0, x1, y1)`` bounded by long bright lines (a probe line, sector edges) near the
     frame's sides, for frames whose data is black; None when there are none."""
     h, w = grey.shape
-    bright = cv2.threshold(grey.astype(np.float32, copy=False), level + EDGE_MIN_GREY, 1.0,
-                           cv2.THRESH_BINARY)[1]
+    if grey.dtype != np.uint8:
+        grey = cv2.convertScaleAbs(grey)
+    bright = cv2.threshold(grey, min(254.0, level + EDGE_MIN_GREY), 1, cv2.THRESH_BINARY)[1]
     out = []
     for axis, n in ((1, h), (0, w)):  # rows (mean along each row), then columns
-        hits = np.flatnonzero(cv2.reduce(bright, axis, cv2.REDUCE_AVG).ravel() >= LINE_FRACTION)
+        frac = cv2.reduce(bright, axis, cv2.REDUCE_AVG, dtype=cv2.CV_32F).ravel()
+        hits = np.flatnonzero(frac >= LINE_FRACTION)
         lo, hi = hits[hits < LINE_SIDE_FRAC * n], hits[hits >= (1.0 - LINE_SIDE_FRAC) * n]
         out.append((int(lo.min()) if lo.size else 0, int(hi.max()) + 1 if hi.size else n,
                     bool(lo.size or hi.size)))
@@ -202,7 +207,11 @@ def _data_rect(grey: np.ndarray, pixel_mm: float) -> tuple[tuple[int, int, int, 
                                                           float]:
     """The data rectangle ``(x, y, w, h)`` from the data cells, else from bright lines."""
     h, w = grey.shape
-    active, level = _coarse_active(grey, pixel_mm)
+    u8 = grey if grey.dtype == np.uint8 else cv2.convertScaleAbs(grey)
+    if cv2.countNonZero(cv2.threshold(u8, DARK_DELTA, 1, cv2.THRESH_BINARY)[1]) < (
+            MIN_FRACTION**2 * h * w):  # too little above black to fill a data rectangle
+        return _lines_rect(u8, 0.0), 0.0
+    active, level = _coarse_active(u8, pixel_mm)
     ch, cw = active.shape
     box = _data_box(active)
     if box is not None:
@@ -212,12 +221,25 @@ def _data_rect(grey: np.ndarray, pixel_mm: float) -> tuple[tuple[int, int, int, 
         r1 = h if b[3] >= ch else b[3] * SCALE
         if c1 - c0 >= MIN_FRACTION * w and r1 - r0 >= MIN_FRACTION * h:
             return (c0, r0, c1 - c0, r1 - r0), level
+    return _lines_rect(u8, level), level
+
+
+def _lines_rect(grey: np.ndarray, level: float) -> tuple[int, int, int, int] | None:
+    """The ``(x, y, w, h)`` that long bright lines bound (:func:`_line_box`), if large enough."""
+    h, w = grey.shape
     lines = _line_box(grey, level)
     if lines is None:
-        return None, level
+        return None
     x0, y0, x1, y1 = lines
     ok = x1 - x0 >= MIN_FRACTION * w and y1 - y0 >= MIN_FRACTION * h
-    return ((x0, y0, x1 - x0, y1 - y0) if ok else None), level
+    return (x0, y0, x1 - x0, y1 - y0) if ok else None
+
+
+def _data_on_every_side(grey: np.ndarray) -> bool:
+    """Whether the data reaches all four edges (no black margin anywhere): most pixels of every
+    edge row and column are above black."""
+    sides = (grey[0], grey[-1], grey[:, 0], grey[:, -1])
+    return all(np.count_nonzero(s > DARK_DELTA) >= EDGE_DATA_FRACTION * s.size for s in sides)
 
 
 def find_scan_area(grey: np.ndarray, pixel_mm: float, shrink_px: int) -> ScanArea:
@@ -233,6 +255,8 @@ def find_scan_area(grey: np.ndarray, pixel_mm: float, shrink_px: int) -> ScanAre
         The :class:`ScanArea`; the whole frame when no data rectangle is found.
     """
     h, w = grey.shape
+    if _data_on_every_side(grey):
+        return whole_frame(grey.shape)
     rect, level = _data_rect(grey, pixel_mm)
     if rect is None:
         return whole_frame(grey.shape)
@@ -249,7 +273,7 @@ def find_scan_area(grey: np.ndarray, pixel_mm: float, shrink_px: int) -> ScanAre
     inner = _shrink(rect, by)
     if inner[2] < MIN_FRACTION * w or inner[3] < MIN_FRACTION * h:
         return whole_frame(grey.shape)
-    return ScanArea(rect, inner, margins, "found")
+    return ScanArea(rect, inner, margins, "found", (h, w))
 
 
 @lru_cache(maxsize=64)
@@ -269,12 +293,18 @@ def fit_mask(shape: tuple[int, int], area: ScanArea, scale: int, border_px: int,
     the scan area's top (the probe face: transducer ringing and reverberation). Cached and
     read-only.
     """
-    x, y, w, h = area.inner
-    full_w, full_h = shape[1] * scale, shape[0] * scale
-    x0, y0 = max(x, border_px), max(y, area.rect[1] + near_px, border_px)
-    x1, y1 = min(x + w, full_w - border_px), min(y + h, full_h - border_px)
+    x0, y0, x1, y1 = fit_box((shape[0] * scale, shape[1] * scale), area, border_px, near_px)
     box = (-(-x0 // scale), -(-y0 // scale), x1 // scale, y1 // scale)
     return _area_mask(tuple(shape), box)
+
+
+def fit_box(full_shape: tuple[int, int], area: ScanArea, border_px: int,
+            near_px: int) -> tuple[int, int, int, int]:
+    """``(x0, y0, x1, y1)`` (full px, ends exclusive) of :func:`fit_mask`'s pixels."""
+    x, y, w, h = area.inner
+    x0, y0 = max(x, border_px), max(y, area.rect[1] + near_px, border_px)
+    x1, y1 = min(x + w, full_shape[1] - border_px), min(y + h, full_shape[0] - border_px)
+    return x0, y0, x1, y1
 
 
 def data_mask(shape: tuple[int, int], area: ScanArea, scale: int) -> np.ndarray | None:

@@ -31,17 +31,14 @@ def sample_line(img: np.ndarray, to_img: np.ndarray, point: np.ndarray, directio
         One value per position; 0 outside ``img``.
     """
     n = np.array([-direction[1], direction[0]])
-    out = np.zeros(s.size, float)
     h, w = img.shape
-    for off in (-across_px, 0.0, across_px):
-        pts = point + s[:, None] * direction + off * n
-        q = pts @ to_img[:, :2].T + to_img[:, 2]
-        c, r = np.round(q[:, 0]).astype(int), np.round(q[:, 1]).astype(int)
-        ok = (c >= 0) & (c < w) & (r >= 0) & (r < h)
-        vals = np.zeros(s.size, float)
-        vals[ok] = img[r[ok], c[ok]]
-        np.maximum(out, vals, out=out)
-    return out
+    offsets = np.array([-across_px, 0.0, across_px])
+    pts = (point + s[:, None] * direction)[None] + offsets[:, None, None] * n  # (3, n, 2)
+    q = np.rint(pts @ to_img[:, :2].T + to_img[:, 2]).astype(np.intp)
+    c, r = q[..., 0], q[..., 1]
+    ok = (c >= 0) & (c < w) & (r >= 0) & (r < h)
+    vals = np.where(ok, img[np.where(ok, r, 0), np.where(ok, c, 0)], 0)
+    return vals.max(axis=0).astype(float)
 
 
 def _segments(on: np.ndarray, bridge: int) -> list[tuple[int, int]]:

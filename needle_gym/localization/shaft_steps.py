@@ -12,6 +12,7 @@ import numpy as np
 
 from needle_gym.config import LocalizerConfig
 from needle_gym.localization.ops import line_in_frame, strip_matrix
+from needle_gym.localization.scan_area import fit_box
 from needle_gym.localization.shaft import (
     axis_profile,
     entry_end,
@@ -30,10 +31,8 @@ class ShaftSteps:
     pixel_mm: float
     _fast: bool
 
-    def _prior_ok(self, st: FrameState) -> bool:  # supplied by LocalizerStages
-        raise NotImplementedError
-
-    def _valid_mask(self, st: FrameState, shape: tuple[int, int], scale: int) -> np.ndarray:
+    def _prior_ok(self, st: FrameState) -> bool:
+        """Whether the prior may guide this frame (LocalizerStages defines it)."""
         raise NotImplementedError
 
     def _too_steep(self, st: FrameState, direction: np.ndarray) -> bool:
@@ -73,14 +72,13 @@ class ShaftSteps:
     def _usable_span(self, st: FrameState, centre: np.ndarray,
                      direction: np.ndarray) -> tuple[float, float] | None:
         """Positions (full px, from ``centre``) where the line is inside the fit mask's box."""
-        mask = self._valid_mask(st, st.image.shape, 1)
-        rows, cols = np.flatnonzero(mask.any(1)), np.flatnonzero(mask.any(0))
-        if rows.size == 0 or cols.size == 0:
+        b = int(np.ceil(self.cfg.border_mm / self.pixel_mm))
+        near = max(b, int(np.ceil(self.cfg.near_field_mm / self.pixel_mm)))
+        x0, y0, x1, y1 = fit_box(st.image.shape, st.scan, b, near)
+        if x1 - x0 < 2 or y1 - y0 < 2:
             return None
-        lo = np.array([cols[0], rows[0]], float)
-        span = line_in_frame(centre - lo, direction, float(cols[-1] - cols[0]),
-                             float(rows[-1] - rows[0]))
-        return span
+        return line_in_frame(centre - np.array([x0, y0], float), direction, x1 - 1.0 - x0,
+                             y1 - 1.0 - y0)
 
     def _entry_first(self, st: FrameState, centre: np.ndarray, direction: np.ndarray,
                      s0: float, s1: float) -> tuple[np.ndarray, float, float]:

@@ -85,10 +85,13 @@ class LocalizerStages(ShaftSteps):
         return fit_mask(tuple(shape), st.scan, scale, b, near)
 
     def _scan_area(self, st: FrameState, img: np.ndarray) -> None:
-        """The scan area: the one given (``scan_rect``), else found in the frame."""
+        """The scan area: the one given (``scan_rect``), else the prior's (fast mode, a frame of
+        the same size: the same scanner's next frame), else found in the frame."""
         shrink = self.kernel_px // 2 + int(np.ceil(self.cfg.border_mm / self.pixel_mm))
         if self.scan_rect is None:
-            st.scan = find_scan_area(img, self.pixel_mm, shrink)
+            pr = st.prior.scan_area if self._prior_ok(st) else None
+            same = pr is not None and pr.frame == img.shape and pr.source != "given"
+            st.scan = pr if same else find_scan_area(img, self.pixel_mm, shrink)
             return
         try:
             st.scan = given_area(self.scan_rect, img.shape, shrink)

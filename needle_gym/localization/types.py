@@ -30,6 +30,7 @@ class LocalizationResult:
     confidence: float
     reason: str
     step_ms: dict[str, float]
+    scan_area: ScanArea | None = None  # where the frame's ultrasound data was taken to be
 
 
 @dataclass
