@@ -186,3 +186,15 @@ def test_without_an_angle_a_vertical_bar_is_no_needle_but_with_one_it_is_a_line(
     res = Localizer().localize(img)
     assert not res.detected and "max_steepness_deg" in res.reason
     assert Localizer().localize(img, 90.0).detected  # a planned angle may be vertical
+
+
+def test_a_speckle_bead_in_a_noisy_water_frame_is_no_needle():
+    # the water tank's bead (a speckle disk) on a visible noise floor: against the dark, a chain
+    # of its speckle has a high contrast; against the speckle beside it, it does not
+    cfg = load_config(medium="water")
+    img, _ = UltrasoundRenderer(cfg, np.random.default_rng(4)).render(shaft=None)
+    look = ScannerLook(pixel_mm=0.09, noise_grey=4.0, dynamic_range_db=47.0, margins_px=(60,) * 4)
+    out = apply_look([img], look, 0.08, cfg.ultrasound.dynamic_range_db, np.random.default_rng(1))
+    for angle in (20.0, 35.0, 150.0):
+        res = Localizer(pixel_mm=0.09).localize(out.image, angle)
+        assert not res.detected, (angle, res.tip_px)

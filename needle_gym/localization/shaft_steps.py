@@ -45,6 +45,21 @@ class ShaftSteps:
                      f"max_steepness_deg={self.cfg.max_steepness_deg}")
         return True
 
+    def _beside_level(self, st: FrameState, pts: np.ndarray) -> float:
+        """Median positive stage-1 filtered response on the lines a quarter and half the ROI's
+        width from the points ``pts`` (full px, along a run) toward the probe; 0 if none."""
+        d = pts[-1] - pts[0]
+        d = d / max(float(np.hypot(*d)), 1e-9)
+        n = np.array([-d[1], d[0]])
+        n = n if n[1] < 0 else -n
+        to_work = cv2.invertAffineTransform(st.work_m)
+        s = np.arange(len(pts), dtype=float) * st.scale
+        width = self.cfg.roi_width_mm / self.pixel_mm
+        vals = np.concatenate([sample_line(st.med, to_work, pts[0] + f * width * n, d, s, 0.0)
+                               for f in (0.25, 0.5)])
+        pos = vals[vals > 0]
+        return float(np.median(pos)) if pos.size else 0.0
+
     def _free_direction(self, st: FrameState) -> bool:
         return st.reference_angle_deg is None and not self._prior_ok(st)
 

@@ -47,6 +47,8 @@ from needle_gym.localization.scan_area import (
 from needle_gym.localization.shaft_steps import ShaftSteps
 from needle_gym.localization.types import FrameState
 
+BRIGHT_REGION_RATIO = 3.0  # beside the run this many times the frame's response: a bright region
+
 
 class LocalizerStages(ShaftSteps):
     """The steps over a :class:`FrameState`; mixed into ``Localizer``, which sets the fields."""
@@ -285,17 +287,24 @@ class LocalizerStages(ShaftSteps):
 
     def _line_contrast(self, st: FrameState, start: np.ndarray, direction: np.ndarray,
                        length: float) -> float:
-        """Median filtered response along the run over the median positive Gabor response.
+        """Median filtered response along the run over the median positive Gabor response, or
+        over the median positive filtered response beside the run when that is several times
+        higher (a bright region in a dark frame).
 
         Scale-free: a needle is a coherent line, tens of times the speckle's response; a chain of
-        speckle blobs that RANSAC strings together is only a few times it.
+        speckle blobs that RANSAC strings together is only a few times it. Beside: on lines a
+        quarter and half the ROI's width toward the probe (above a shaft: no comet tail), so
+        that a chain inside a bright region of a dark frame (a water tank's bead) is measured
+        against that region's speckle, not against the dark.
         """
         med, inv = st.med, cv2.invertAffineTransform(st.work_m)
         pts = start + np.arange(0.0, length + 1e-9, st.scale)[:, None] * direction
         w = pts @ inv[:, :2].T + inv[:, 2]
         c = np.clip(np.round(w[:, 0]).astype(int), 0, med.shape[1] - 1)
         r = np.clip(np.round(w[:, 1]).astype(int), 0, med.shape[0] - 1)
-        return float(np.median(med[r, c])) / max(st.background, 1e-9)
+        beside = self._beside_level(st, pts)
+        level = beside if beside > BRIGHT_REGION_RATIO * st.background else st.background
+        return float(np.median(med[r, c])) / max(level, 1e-9)
 
     def _fit_run(self, st: FrameState, pts: np.ndarray, window: float, tol: float,
                  rng: np.random.Generator, n_iter: int, min_pair: float):
