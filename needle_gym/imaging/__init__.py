@@ -3,6 +3,8 @@
 - :mod:`.renderer`: :class:`UltrasoundRenderer`, the frame of the deformed tissue and the needle.
 - :mod:`.field`: the scatterer field and the PSF splatting on a fixed grid.
 - :mod:`.needle_echo`: the needle's specular echo, reverberation, comet tail and shadow.
+- :mod:`.scanner_look`: a scanner's display chain over rendered frames (margins, text, ruler,
+  sector edges, mirroring, gain / TGC / dynamic range, speckle reduction, compounding).
 """
 
 from __future__ import annotations

@@ -2,6 +2,8 @@
 
 - :mod:`.localizer`: :class:`Localizer` (``faithful`` and ``fast`` modes).
 - :mod:`.stages`: the twelve steps of Table I; :mod:`.ops`: the image operations they call.
+- :mod:`.scan_area`: where a frame holds ultrasound data (margins, text, rulers, edges out).
+- :mod:`.shaft`, :mod:`.shaft_steps`: the whole shaft past gaps, the entry end, the tip profile.
 - :mod:`.types`: the per-frame result and state types.
 - :mod:`.tracking`: :class:`KalmanTracker` (constant velocity, optional encoder velocity input).
 - :mod:`.target`: :class:`TargetDetector` (the lesion or bead in the frame) and

@@ -23,6 +23,13 @@ resampled to an axis-aligned strip along the whole frame (the needle is rigid an
 along its axis), and falls back to the full frame inside ``ransac_1`` when the band holds no
 needle line. Without a reference angle the prior's angle replaces the orientation bank.
 
+Frames from scanners (issue 16): ``image_read`` finds the scan area
+(:mod:`needle_gym.localization.scan_area`; ``scan_rect`` gives it), the filter responses and
+the line fit stay inside it and a tip outside it is not reported; the stage-1 run is followed
+past gaps along the line (:mod:`needle_gym.localization.shaft_steps`); without a reference
+angle or prior the orientation bank covers every direction short of ``max_steepness_deg`` and
+the tip is the end away from the one that entered the scan area (else the deeper end).
+
 Choices the paper leaves open (see :func:`kapur_threshold` and :func:`tip_probability`):
 alpha is the ratio of Kapur's maximum-entropy threshold to Otsu's; the tip probability is the
 product of needle evidence, closeness to the axis and an end-of-run score along the axis.
