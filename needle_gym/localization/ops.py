@@ -20,6 +20,9 @@ from needle_gym.geometry import axis_direction
 # OpenCV's filter2D switches from direct convolution to a DFT at this many float32 taps; for the
 # stage-1 kernels on a half-size frame the DFT is slower than the direct path.
 _DFT_TAPS = 130
+# The orientation bank's downscale keeps at least this many pixels per Gabor wavelength (coarser,
+# the kernel aliases and its orientations blur into each other).
+BANK_PX_PER_WAVELENGTH = 3.0
 
 # ----------------------------------------------------------------------------- filters
 
@@ -366,7 +369,8 @@ def frame_mask(shape: tuple[int, int], cfg: LocalizerConfig, px_mm: float) -> np
 def bank_orientation(image: np.ndarray, cfg: LocalizerConfig, pixel_mm: float,
                      mask_of: Callable[[tuple[int, int], int], np.ndarray] | None = None,
                      max_steepness_deg: float = 90.0) -> float:
-    """Orientation (deg, [0, 180)) from a bank of Gabor kernels on a ~120-px-high frame.
+    """Orientation (deg, [0, 180)) from a bank of Gabor kernels on a ~120-px-high frame (less
+    downscaled when that would leave fewer than :data:`BANK_PX_PER_WAVELENGTH` px a wavelength).
 
     Each orientation scores the mean of its strongest 0.25 % responses (a needle is a small
     part of the frame) inside the mask ``mask_of(shape, scale)`` (default: :func:`frame_mask`);
@@ -375,6 +379,7 @@ def bank_orientation(image: np.ndarray, cfg: LocalizerConfig, pixel_mm: float,
     """
     h, w = image.shape
     f = max(2, min(h, w) // 120)
+    f = max(1, min(f, int(cfg.gabor_wavelength_mm / (BANK_PX_PER_WAVELENGTH * pixel_mm) + 1e-9)))
     while f > 1 and min(h, w) // f < odd_size(cfg.gabor_ksize_mm / (pixel_mm * f)):
         f -= 1
     img = cv2.resize(image, (w // f, h // f), interpolation=cv2.INTER_AREA)

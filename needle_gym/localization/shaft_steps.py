@@ -102,8 +102,10 @@ class ShaftSteps:
         span = self._usable_span(st, centre, direction)
         if span is None:
             return direction, s0, s1
-        which = entry_end(s0 - span[0], span[1] - s1, self.cfg.entry_gap_mm / self.pixel_mm,
-                          0.5 / self.pixel_mm)
+        # the whole frame as the scan area (its data is black): its edge may lie beyond margins,
+        # so only the ratio of the two gaps tells
+        near = np.inf if st.scan.source == "frame" else self.cfg.entry_gap_mm / self.pixel_mm
+        which = entry_end(s0 - span[0], span[1] - s1, near, 0.5 / self.pixel_mm)
         if which == 1:
             return -direction, -s1, -s0
         return direction, s0, s1
