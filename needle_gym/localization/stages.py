@@ -37,16 +37,27 @@ from needle_gym.localization.ops import (
     to_u8,
     tuned_alpha,
 )
+from needle_gym.localization.scan_area import (
+    data_mask,
+    find_scan_area,
+    fit_mask,
+    given_area,
+    whole_frame,
+)
+from needle_gym.localization.shaft_steps import ShaftSteps
 from needle_gym.localization.types import FrameState
 
+BRIGHT_REGION_RATIO = 3.0  # beside the run this many times the frame's response: a bright region
 
-class LocalizerStages:
+
+class LocalizerStages(ShaftSteps):
     """The steps over a :class:`FrameState`; mixed into ``Localizer``, which sets the fields."""
 
     cfg: LocalizerConfig
     mode: str
     pixel_mm: float
     kernel_px: int
+    scan_rect: tuple[int, int, int, int] | None
 
     # ------------------------------------------------------------------ helpers
 
@@ -66,11 +77,43 @@ class LocalizerStages:
     def _binarize(self, st: FrameState) -> None:
         st.img = cv2.threshold(st.img, st.threshold, 1, cv2.THRESH_BINARY)[1]  # img > threshold
 
-    def _valid_mask(self, shape: tuple[int, int], scale: int) -> np.ndarray:
-        """Pixels the line fit may use: not the frame-edge band, not the near field."""
-        return frame_mask(tuple(shape), self.cfg, self.pixel_mm * scale)
+    def _valid_mask(self, st: FrameState, shape: tuple[int, int], scale: int) -> np.ndarray:
+        """Pixels the line fit may use: the scan area's inner part, not the frame-edge band,
+        not the near field below the scan area's top."""
+        if st.scan is None or st.scan.source == "frame":
+            return frame_mask(tuple(shape), self.cfg, self.pixel_mm * scale)
+        b = int(np.ceil(self.cfg.border_mm / self.pixel_mm))
+        near = int(np.ceil(self.cfg.near_field_mm / self.pixel_mm))
+        return fit_mask(tuple(shape), st.scan, scale, b, near)
+
+    def _scan_area(self, st: FrameState, img: np.ndarray) -> None:
+        """The scan area: the one given (``scan_rect``), else the prior's (fast mode, a frame of
+        the same size: the same scanner's next frame), else found in the frame."""
+        shrink = self.kernel_px // 2 + int(np.ceil(self.cfg.border_mm / self.pixel_mm))
+        if self.scan_rect is None:
+            pr = st.prior.scan_area if self._prior_ok(st) else None
+            same = pr is not None and pr.frame == img.shape and pr.source != "given"
+            st.scan = pr if same else find_scan_area(img, self.pixel_mm, shrink)
+            return
+        try:
+            st.scan = given_area(self.scan_rect, img.shape, shrink)
+        except ValueError as exc:
+            st.scan, st.reason = whole_frame(img.shape), str(exc)
+
+    def _mask_response(self, st: FrameState, scale: int) -> None:
+        """Zero the filter response outside the scan area's inner part (margins, edges)."""
+        dm = data_mask(st.img.shape, st.scan, scale)
+        if dm is not None:
+            st.img *= dm
 
     # ------------------------------------------------------------------ stage 1
+
+    def _stage_1_scale(self) -> int:
+        """Fast mode's stage-1 downscale: ``fast_scale``, less for coarse pixels."""
+        if not self._fast:
+            return 1
+        return max(1, min(self.cfg.fast_scale, int(self.cfg.fast_max_pixel_mm / self.pixel_mm
+                                                   + 1e-9)))
 
     def _image_read(self, st: FrameState) -> None:
         img = as_grey(st.raw, keep_u8=self._fast)
@@ -83,7 +126,10 @@ class LocalizerStages:
             st.reason = "constant image: no needle"
             return
         st.image = img
-        f = self.cfg.fast_scale if self._fast else 1
+        self._scan_area(st, img)
+        if st.reason:
+            return
+        f = self._stage_1_scale()
         f = f if min(h, w) // f >= odd_size(self.cfg.gabor_ksize_mm / (self.pixel_mm * f)) else 1
         st.scale = f
         work = img if f == 1 else cv2.resize(img, (w // f, h // f), interpolation=cv2.INTER_AREA)
@@ -98,7 +144,9 @@ class LocalizerStages:
         elif self._prior_ok(st) and st.prior.angle_deg is not None:
             st.angle_deg = st.prior.angle_deg
         else:
-            st.angle_deg = bank_orientation(st.image, self.cfg, self.pixel_mm)
+            st.angle_deg = bank_orientation(st.image, self.cfg, self.pixel_mm,
+                                            lambda shape, f: self._valid_mask(st, shape, f),
+                                            self.cfg.max_steepness_deg)
         if not (self._prior_ok(st) and self._band_gabor(st)):
             self._frame_gabor(st)
 
@@ -113,7 +161,8 @@ class LocalizerStages:
             st.img = gabor_response_direct(st.work, ker)
         else:
             st.img = gabor_response(st.work, gabor_kernel(self.cfg, st.angle_deg, self.pixel_mm))
-        st.mask = self._valid_mask(st.img.shape, st.scale)
+        self._mask_response(st, st.scale)
+        st.mask = self._valid_mask(st, st.img.shape, st.scale)
 
     def _band_gabor(self, st: FrameState) -> bool:
         """Stage-1 Gabor in the strip along the prior's axis; False when there is no band.
@@ -137,7 +186,7 @@ class LocalizerStages:
         flags = cv2.WARP_INVERSE_MAP
         strip = cv2.warpAffine(st.work, to_work, size, flags=cv2.INTER_LINEAR | flags,
                                borderMode=cv2.BORDER_REPLICATE)
-        mask = cv2.warpAffine(np.asarray(self._valid_mask(st.work.shape, f)), to_work, size,
+        mask = cv2.warpAffine(np.asarray(self._valid_mask(st, st.work.shape, f)), to_work, size,
                               flags=cv2.INTER_NEAREST | flags, borderMode=cv2.BORDER_CONSTANT)
         mask[:pad], mask[size[1] - pad:] = 0, 0  # only within prior_window_mm of the axis
         resp = gabor_response_0(strip, cfg, self.pixel_mm * f, cfg.fast_gabor_ksize_mm)
@@ -238,17 +287,24 @@ class LocalizerStages:
 
     def _line_contrast(self, st: FrameState, start: np.ndarray, direction: np.ndarray,
                        length: float) -> float:
-        """Median filtered response along the run over the median positive Gabor response.
+        """Median filtered response along the run over the median positive Gabor response, or
+        over the median positive filtered response beside the run when that is several times
+        higher (a bright region in a dark frame).
 
         Scale-free: a needle is a coherent line, tens of times the speckle's response; a chain of
-        speckle blobs that RANSAC strings together is only a few times it.
+        speckle blobs that RANSAC strings together is only a few times it. Beside: on lines a
+        quarter and half the ROI's width toward the probe (above a shaft: no comet tail), so
+        that a chain inside a bright region of a dark frame (a water tank's bead) is measured
+        against that region's speckle, not against the dark.
         """
         med, inv = st.med, cv2.invertAffineTransform(st.work_m)
         pts = start + np.arange(0.0, length + 1e-9, st.scale)[:, None] * direction
         w = pts @ inv[:, :2].T + inv[:, 2]
         c = np.clip(np.round(w[:, 0]).astype(int), 0, med.shape[1] - 1)
         r = np.clip(np.round(w[:, 1]).astype(int), 0, med.shape[0] - 1)
-        return float(np.median(med[r, c])) / max(st.background, 1e-9)
+        beside = self._beside_level(st, pts)
+        level = beside if beside > BRIGHT_REGION_RATIO * st.background else st.background
+        return float(np.median(med[r, c])) / max(level, 1e-9)
 
     def _fit_run(self, st: FrameState, pts: np.ndarray, window: float, tol: float,
                  rng: np.random.Generator, n_iter: int, min_pair: float):
@@ -259,6 +315,8 @@ class LocalizerStages:
             st.reason = "RANSAC found no line in the angle window"
             return None
         centre, direction, inl = res
+        if self._too_steep(st, direction):
+            return None
         direction = self._orient(st, direction)
         s = (pts[inl] - centre) @ direction
         gap = max(cfg.max_gap_mm / self.pixel_mm, 1.5 * st.scale)
@@ -273,6 +331,9 @@ class LocalizerStages:
                          f"min_line_contrast={cfg.min_line_contrast}")
             return None
         st.contrast = contrast
+        s0, s1 = self._whole_shaft(st, centre, direction, s0, s1, gap)
+        if self._free_direction(st):
+            direction, s0, s1 = self._entry_first(st, centre, direction, s0, s1)
         return centre + s0 * direction, direction, s1 - s0
 
     # ------------------------------------------------------------------ stage 2
@@ -288,8 +349,14 @@ class LocalizerStages:
                                    flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                                    borderMode=cv2.BORDER_REPLICATE)
             st.img = gabor_response_0(strip, self.cfg, self.pixel_mm)
+            st.raw_strip = strip
+            dm = data_mask(st.image.shape, st.scan, 1)
+            if dm is not None:
+                st.img *= cv2.warpAffine(dm, strip_matrix(st.roi, pad), size,
+                                         flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP)
         else:
             st.img = gabor_response(st.image, gabor_kernel(self.cfg, st.angle_deg, self.pixel_mm))
+            self._mask_response(st, 1)
 
     def _median_2(self, st: FrameState) -> None:
         self._median_step(st, 1)
@@ -348,13 +415,17 @@ class LocalizerStages:
             st.reason = (f"no clear needle end (confidence {st.confidence:.2f} < "
                          f"min_confidence={cfg.min_confidence})")
             return
-        ri = np.clip(np.round(rows).astype(int), 1, med.shape[0] - 2)
+        u_tip = level_crossing(self._end_profile(st, rows, med), u_best, window, cfg.tip_level)
         cols = np.arange(med.shape[1])
-        profile = np.max([med[ri + k, cols] for k in (-1, 0, 1)], axis=0).astype(float)
-        u_tip = level_crossing(profile, u_best, window, cfg.tip_level)
         m = strip_matrix(st.roi, 0)
         row_tip = np.interp(u_tip, cols, rows)
         st.tip_px = m @ np.array([u_tip, row_tip, 1.0]) + self._wall_shift(m)
+        if not st.scan.contains(st.tip_px):
+            x, y, w, h = st.scan.inner
+            st.reason = (f"tip ({st.tip_px[0]:.0f}, {st.tip_px[1]:.0f}) px is outside the scan "
+                         f"area's inner part x,y,w,h={x},{y},{w},{h}")
+            st.tip_px = None
+            return
         if self._fast:  # the re-fitted axis gives the angle and the axis
             p0, p1 = m @ np.array([0.0, rows[0], 1.0]), m @ np.array([cols[-1], rows[-1], 1.0])
             d = (p1 - p0) / max(np.linalg.norm(p1 - p0), 1e-9)

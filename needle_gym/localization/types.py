@@ -10,6 +10,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from needle_gym.localization.scan_area import ScanArea
+
 STEP_NAMES = ("image_read", "gabor_1", "median_1", "otsu_1", "tuning_1", "erosion_1",
               "ransac_1", "gabor_2", "median_2", "otsu_2", "tuning_2", "tip_estimation")
 
@@ -28,6 +30,7 @@ class LocalizationResult:
     confidence: float
     reason: str
     step_ms: dict[str, float]
+    scan_area: ScanArea | None = None  # where the frame's ultrasound data was taken to be
 
 
 @dataclass
@@ -39,6 +42,7 @@ class FrameState:
     prior: LocalizationResult | None
     step_ms: dict[str, float] = field(default_factory=dict)
     reason: str = ""
+    scan: ScanArea | None = None  # where the frame holds ultrasound data
     image: np.ndarray | None = None  # grey, full resolution (uint8 or float32)
     work: np.ndarray | None = None  # stage-1 frame, float32 (downscaled in fast mode)
     scale: int = 1  # full px per stage-1 px
@@ -57,6 +61,7 @@ class FrameState:
     run_length_px: float = 0.0
     roi: tuple | None = None  # (origin, direction, length, width) in full px
     strip_pad: int = 0
+    raw_strip: np.ndarray | None = None  # fast mode: the frame resampled to the ROI strip
     tip_px: np.ndarray | None = None
     confidence: float = 0.0
     contrast: float = 0.0
