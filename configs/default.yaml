@@ -171,7 +171,8 @@ env:
   frame_drop_prob: 0.0          # a frame is lost: nothing localized, the trackers predict
   localizer_miss_prob: 0.0      # a detection is discarded on a frame that arrived
   image_obs_size_px: [0, 0]     # [width, height] of obs_mode image/both; e.g. [84, 84] for CNNs
-  sensing: image                # image: the full image loop | oracle: truth + noise, no frame
+  sensing: image                # image: the image loop | surrogate: its error model | oracle
+  surrogate_model: default      # sensing=surrogate: configs/surrogate/<name>.yaml or a path
   oracle_noise_mm: 0.0          # sensing=oracle: tip measurement noise (Gaussian std per axis)
   tip_sensing: image            # image: the localizer's tip | oracle: the true tip, same Kalman
   target_sensing: image          # image: the target detector on the frame | truth (+ noise)

@@ -18,7 +18,7 @@ from collections.abc import Sequence
 
 # name -> (module under needle_gym.commands, one line for --help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "benchmark": ("benchmark", "benchmark agents in the five media, or the env's speed (--speed)"),
+    "benchmark": ("benchmark", "benchmark agents in scenarios, or the env's speed (--speed)"),
     "localize": ("localize", "localize the needle in your own frames or video"),
     "evaluate-localizer": ("evaluate_localizer", "localizer accuracy and speed on rendered frames"),
     "evaluate-target": ("evaluate_target", "target detector accuracy per medium on frames"),
@@ -29,6 +29,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "validate-ultrasound": ("validate_ultrasound", "renderer checks: speckle, PSF, needle echo"),
     "sweep-constant": ("sweep_constant", "how often a blind constant action succeeds"),
     "train": ("train", "train a stable-baselines3 policy (needs the 'rl' extra)"),
+    "fit-surrogate": ("fit_surrogate", "fit sensing=surrogate's model on image-loop frames"),
 }
 
 

@@ -37,7 +37,7 @@ CONTROL_MODES = ("velocity", "force")  # what the action commands along the inse
 OBS_MODES = ("state", "image", "both")
 TIP_SENSING = ("image", "oracle")  # what the Kalman tip tracker is fed
 TARGET_SENSING = ("image", "truth")  # where the target in the observation comes from
-SENSING = ("image", "oracle")  # how the trackers are fed: the image loop, or the truth + noise
+SENSING = ("image", "surrogate", "oracle")  # how the trackers are fed (see envs.sensing)
 TASKS = ("reach", "insert_retract")
 
 
@@ -397,8 +397,10 @@ class EnvConfig:
         "image", choices=TARGET_SENSING, doc="image: the detector finds the target in the frame"
     )
     sensing: str = bounded(
-        "image", choices=SENSING, doc="image: the full image loop; oracle: truth + noise, no frame"
+        "image", choices=SENSING,
+        doc="image: the full image loop; surrogate: its fitted error model; oracle: truth + noise",
     )
+    surrogate_model: str = "default"  # sensing=surrogate: configs/surrogate/<name>.yaml or a path
     oracle_noise_mm: float = bounded(
         0.0, 0.0, 20.0, doc="sensing=oracle: the tip measurement's Gaussian noise per axis"
     )

@@ -153,6 +153,28 @@ def test_benchmark_with_oracle_sensing_needs_no_frame(tmp_path, capsys):
     assert pd["detection_rate_mean"] == 1.0 and pd["tracking_rmse_mm_median"] < 0.3
 
 
+def test_fit_surrogate_writes_a_model_that_the_env_loads(tmp_path, capsys):
+    assert run_command("fit-surrogate", ["--scenarios", "default", "--episodes", "1", "--out",
+                                         str(tmp_path), "--json"]) == 0  # fmt: skip
+    result = last_json(capsys.readouterr().out)
+    run = Path(result["run_dir"])
+    assert result["frames"] > 20 and (run / "surrogate_fit.png").stat().st_size > 0
+    assert "in_plane_detection_rate" in result["summary"]
+    import gymnasium as gym
+
+    env = gym.make("NeedleInsert-v0", env={"sensing": "surrogate",
+                                           "surrogate_model": str(run / "surrogate.yaml")})
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+
+
+def test_benchmark_speed_of_a_fast_sensing_against_the_image_loop(capsys):
+    assert run_command("benchmark", ["--speed", "--sensing", "oracle", "--speed-rounds", "1",
+                                     "--json"]) == 0  # fmt: skip
+    result = last_json(capsys.readouterr().out)
+    assert result["steps_per_s"] > result["steps_per_s_image"] > 0 and result["ratio"] > 1
+
+
 def test_benchmark_lists_its_scenarios(capsys):
     assert run_command("benchmark", ["--list-scenarios", "--json"]) == 0
     out = capsys.readouterr().out

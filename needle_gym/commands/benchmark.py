@@ -110,7 +110,14 @@ def benchmark(args: argparse.Namespace) -> dict[str, Any]:
 
 def speed(args: argparse.Namespace) -> dict[str, Any]:
     """Measure the env's speed and print it; returns the JSON result."""
-    from needle_gym.evaluation.speed import SPEED_FIGURES, measure_speed
+    from needle_gym.evaluation.speed import SPEED_FIGURES, measure_speed, sensing_speed
+
+    if args.sensing not in (None, "image"):  # the fast sensing against the image loop
+        result = sensing_speed(args.sensing, control_mode=args.control_mode, seed=args.seed,
+                               steps=max(args.speed_steps, 2000), rounds=args.speed_rounds)
+        keys = ("steps_per_s", "steps_per_s_image", "ratio", "reset_ms")
+        print(format_table(("figure", "value"), [(k, result[k]) for k in keys]))
+        return result
 
     result = measure_speed(control_mode=args.control_mode, seed=args.seed,
                            steps=args.speed_steps, rounds=args.speed_rounds)  # fmt: skip

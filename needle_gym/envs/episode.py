@@ -21,6 +21,7 @@ import numpy as np
 from needle_gym.config import MEDIA, SimConfig
 from needle_gym.envs.observation import MAX_FRAMES_SINCE, image_observation, image_shape
 from needle_gym.envs.sensing import not_detected, oracle_detection
+from needle_gym.envs.surrogate import SurrogateSensor, SurrogateState, load_surrogate
 from needle_gym.geometry import angle_of, axis_direction, insertion_roi, rigid_transform
 from needle_gym.imaging.probe import probe_offset_mm, shift_frame
 from needle_gym.imaging.renderer import UltrasoundRenderer
@@ -146,9 +147,16 @@ class Episode:
         self.sim = InsertionSim(cfg, np.random.default_rng(physics_seq))
         self._speckle_seq = speckle_seq
         self.renderer: UltrasoundRenderer | None = None
+        self._embedded = False  # the speckle embedded in the mesh (see _build_renderer)
         self.images = cfg.env.sensing == "image"  # else no frame is made (unless rendered)
+        self.surrogate = None
         if self.images:
             self._build_renderer()
+        elif cfg.env.sensing == "surrogate":  # its measurements start from the frame's geometry
+            self.renderer = UltrasoundRenderer(cfg, np.random.default_rng(speckle_seq))
+            model = load_surrogate(cfg.env.surrogate_model)
+            rng = np.random.default_rng(fault_seq.spawn(1)[0])
+            self.surrogate = SurrogateSensor(model, params.medium, rng)
         self.noise_rng = np.random.default_rng(noise_seq)
         self._target_mm: np.ndarray | None = None  # see true_target_mm
         self.entry_mm = np.asarray(cfg.geometry.entry_mm, dtype=float)
@@ -192,6 +200,8 @@ class Episode:
         self.probe_offset_mm = np.zeros(2)  # the image frame against the world (reset's)
         self.truth = None
         self.misaligned = False
+        self.visible: dict[str, Any] = {"tip_mm": None, "length_mm": 0.0, "reaches_tip": False}
+        self.target_measured_mm: np.ndarray | None = None
         self.localization = None
         self.estimate = None
 
@@ -202,6 +212,7 @@ class Episode:
         self._w_movable = embedding.W
         self._rest_movable = embedding.rest_mm
         self._all_movable = np.ones(len(self._movable), bool)
+        self._embedded = True
 
     # ----------------------------------------------------------------------------- truth
 
@@ -255,16 +266,18 @@ class Episode:
                                                          env.localizer_miss_prob)  # fmt: skip
         lost = bool(lost) and bool(self._seen)  # the reset's frame always arrives
         t0 = time.perf_counter()
-        if not self.images:
+        if self.surrogate is not None:  # the renderer's geometry only: what the frame would show
             self._move_probe()
-            self.misaligned = bool(self.sim.state.misaligned)
+            self.truth = self.renderer.truth(self.sim.shaft())
+        elif not self.images:
+            self._move_probe()
+            self.truth = None
         elif lost:
             self.truth = self.renderer.truth(self.sim.shaft())
-            self.misaligned = self.truth.misaligned
         else:
             self._render()
             self._move_probe()
-            self.misaligned = self.truth.misaligned
+        self._note_truth()
         t1 = time.perf_counter()
         self.localization = self._localize(lost, bool(missed))
         t2 = time.perf_counter()
@@ -300,6 +313,29 @@ class Episode:
         everywhere[self._movable] = inside
         return everywhere, self._all_movable
 
+    def _note_truth(self) -> None:
+        """What this frame shows of the needle: misaligned, and its deepest visible point."""
+        if self.truth is None:  # sensing=oracle: the oracle sees the tip
+            self.misaligned = bool(self.sim.state.misaligned)
+            self.visible = {"tip_mm": np.array(self.true_tip_mm, dtype=float),
+                            "length_mm": self.depth_mm, "reaches_tip": True}  # fmt: skip
+            return
+        t = self.truth
+        self.misaligned = bool(t.misaligned)
+        seg = t.visible_segment_mm
+        self.visible = {
+            "tip_mm": None if t.visible_tip_mm is None else np.array(t.visible_tip_mm, float),
+            "length_mm": 0.0 if seg is None else float(np.linalg.norm(seg[1] - seg[0])),
+            "reaches_tip": bool(t.tip_visible),
+        }
+
+    def _surrogate_state(self) -> SurrogateState:
+        tangent = self.sim.path.tangent(max(self.depth_mm, 0.0))
+        vis = self.visible
+        tip = None if vis["tip_mm"] is None else self.to_image(vis["tip_mm"])
+        return SurrogateState(tip, self.to_image(self.true_tip_mm), tangent, vis["length_mm"],
+                              vis["reaches_tip"], angle_of(tangent))  # fmt: skip
+
     def _render(self) -> None:
         positions, movable = self._scatterers()
         self.frame, self.truth = self.renderer.render(positions, self.sim.shaft(), movable=movable)
@@ -308,6 +344,9 @@ class Episode:
         """The localizer's result on this frame, or a not-detected one with the fault's reason."""
         if lost:
             return not_detected("frame lost")
+        if self.surrogate is not None:
+            result = self.surrogate.tip(self._surrogate_state())
+            return not_detected("detection discarded (localizer_miss_prob)") if missed else result
         if not self.images:  # sensing=oracle
             path, depth = self.sim.path, max(self.depth_mm, 0.0)
             angle = angle_of(path.tangent(depth))
@@ -362,13 +401,21 @@ class Episode:
         """The target in this frame: detected near its track and tracked, or the noisy truth;
         on a lost frame the tracker predicts (the truth sensing holds its last value)."""
         if lost:
-            if self.cfg.env.target_sensing != "truth" and self.images:
+            if self.cfg.env.target_sensing != "truth" and (self.images or self.surrogate):
                 self.seen_target_mm = self.target_tracker.step(None).position_mm
             self.target_detected = False
+            self.target_measured_mm = None
+            return
+        if self.surrogate is not None:
+            centre = self.surrogate.target(self.to_image(self.true_target_mm))
+            estimate = self.target_tracker.step(centre)
+            self.target_measured_mm = centre
+            self.seen_target_mm, self.target_detected = estimate.position_mm, centre is not None
             return
         if self.cfg.env.target_sensing == "truth" or not self.images:
             self.seen_target_mm = self._noisy(self.to_image(self.true_target_mm))
             self.target_detected = True
+            self.target_measured_mm = self.seen_target_mm
             return
         prior = self.target_tracker.position_mm
         radius = self.params.lesion_radius_mm
@@ -378,6 +425,7 @@ class Episode:
                                         needle_mm=needle)  # fmt: skip
         estimate = self.target_tracker.step(d.centre_mm if d.detected else None)
         self.target_detection = d
+        self.target_measured_mm = d.centre_mm if d.detected else None
         self.seen_target_mm, self.target_detected = estimate.position_mm, bool(d.detected)
 
     def _image_reading(self) -> dict[str, float]:
@@ -431,6 +479,11 @@ class Episode:
                 "confidence": float(loc.confidence),
                 "reason": loc.reason,
             },
+            "visible": dict(self.visible),
+            "target_detector": {
+                "detected": self.target_measured_mm is not None,
+                "centre_mm": self.target_measured_mm,
+            },
             "kalman_tip_mm": kalman_mm,
             "tip_estimate_error_mm": float(np.linalg.norm(kalman_mm - self.to_image(tip))),
             "probe_offset_mm": self.probe_offset_mm.copy(),
@@ -447,7 +500,7 @@ class Episode:
         display only (the sensing never sees it)."""
         if self.images:
             return self.frame
-        if self.renderer is None:
+        if not self._embedded:
             self._build_renderer()
         self._render()
         if self.cfg.probe_motion.moves:

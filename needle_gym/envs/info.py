@@ -29,6 +29,11 @@ INFO_FIELDS: tuple[InfoField, ...] = (
     InfoField("target_distance_mm", "mm", "true tip to true target: what the task judges"),
     InfoField("localizer", "dict", "this frame's raw localizer output: detected, tip_mm, "
               "angle_deg, confidence, reason (why not detected)"),
+    InfoField("visible", "dict", "what the frame shows of the shaft: tip_mm (its deepest "
+              "visible point: the tip in plane, the plane crossing when misaligned; None when "
+              "none shows), length_mm, reaches_tip"),
+    InfoField("target_detector", "dict", "this frame's raw target detection: detected, "
+              "centre_mm (None when not detected)"),
     InfoField("kalman_tip_mm", "mm (2,)", "the Kalman tracker's tip estimate (current frame)"),
     InfoField("tip_estimate_error_mm", "mm", "Kalman tip estimate to true tip (in the image "
               "frame): the sensing error"),

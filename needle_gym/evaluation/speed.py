@@ -168,3 +168,51 @@ def image_obs_ms(frame: np.ndarray, sizes=IMAGE_OBS_SIZES, repeats: int = 200) -
             times.append((time.perf_counter() - t0) * 1e3)
         out[name] = float(np.median(times))
     return out
+
+
+def sensing_speed(
+    sensing: str,
+    *,
+    control_mode: str = "velocity",
+    seed: int = 0,
+    steps: int = 2000,
+    rounds: int = 3,
+    scenario: str = "default",
+    progress: bool = True,
+) -> dict[str, Any]:
+    """One env's steps per second with ``sensing`` and with the image loop, in the same run.
+
+    The two are measured in turn, ``rounds`` times (the machine's speed drifts: a ratio compares
+    measurements seconds apart), PD-driven, resets included (episodes end and restart), in
+    ``scenario``. Returns ``steps_per_s`` (``sensing``), ``steps_per_s_image``, ``ratio`` (the
+    median of the rounds' ratios), ``rounds`` and ``reset_ms`` (median, ``sensing``).
+    """
+    cv2.setNumThreads(1)
+    agent = make_agent("pd", control_mode)
+
+    def rate(mode: str, n: int) -> tuple[float, list[float]]:
+        env = gym.make("NeedleInsert-v0", scenario=scenario, control_mode=control_mode,
+                       env={"sensing": mode})  # fmt: skip
+        obs, _ = env.reset(seed=seed)
+        resets, t0 = [], time.perf_counter()
+        for _ in range(n):
+            obs, _, term, trunc, _ = env.step(agent.predict(obs)[0])
+            if term or trunc:
+                t1 = time.perf_counter()
+                obs, _ = env.reset()
+                resets.append((time.perf_counter() - t1) * 1e3)
+        env.close()
+        return n / (time.perf_counter() - t0), resets
+
+    measured, reset_ms = [], []
+    for _ in tqdm(range(rounds), desc="speed rounds", file=sys.stderr, disable=not progress):
+        fast, resets = rate(sensing, steps)
+        image, _ = rate("image", max(200, steps // 10))
+        measured.append((fast, image))
+        reset_ms += resets
+    r = np.array(measured)
+    return {"sensing": sensing, "steps_per_s": float(np.median(r[:, 0])),
+            "steps_per_s_image": float(np.median(r[:, 1])),
+            "ratio": float(np.median(r[:, 0] / r[:, 1])),
+            "rounds": [[round(float(x), 1) for x in row] for row in measured],
+            "reset_ms": float(np.median(reset_ms)) if reset_ms else None}  # fmt: skip

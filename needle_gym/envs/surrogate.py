@@ -1,0 +1,149 @@
+"""``sensing="surrogate"``: what the image loop delivers to the trackers, drawn from a fitted model.
+
+No frame is rendered and no localizer runs. The renderer's geometry still says what the frame
+would show of the needle (:class:`SurrogateState`: the deepest visible point, the tip in plane
+or the plane crossing when misaligned, and how much shaft is visible); the model, fitted by
+``needle-gym fit-surrogate`` on recorded image-loop frames
+(:mod:`needle_gym.evaluation.surrogate_fit`), then draws per frame and medium:
+
+- **detection**: a two-state Markov chain (detection after a detection, after a miss) whose
+  probabilities depend on the visible shaft length (bins), whether the tip itself shows
+  (``in_plane``), only a crossing (``crossing``), or nothing (``hidden``: a detection there is a
+  false one);
+- **tip error** of a detection, in the shaft's frame (along, across) around the visible point:
+  a bias plus a Student-t of the fitted scale and tails, correlated frame to frame (AR(1) of the
+  fitted lag-1 coefficient), and, at the fitted rate, an outlier drawn from the recorded ones;
+- **angle**: the shaft's direction plus a Gaussian of the fitted bias and spread;
+- **target**: detected with the medium's fitted probability, its centre the truth plus a
+  Gaussian of the fitted bias and spread.
+
+The Kalman filters, the latency and the faults run on these measurements exactly as on the image
+loop's.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from needle_gym.config import config_dir, read_yaml
+from needle_gym.envs.sensing import not_detected
+from needle_gym.localization.types import LocalizationResult
+
+CLASSES = ("in_plane", "crossing", "hidden")
+
+
+@dataclass(frozen=True)
+class SurrogateState:
+    """What physics says the frame would show (image frame, mm).
+
+    Attributes:
+        visible_tip_mm: The deepest visible point of the shaft, or None.
+        true_tip_mm: The true tip.
+        direction: The shaft's unit direction at the tip.
+        visible_length_mm: Length of the visible shaft.
+        tip_visible: Whether the visible part reaches the tip (in plane).
+        angle_deg: The shaft's direction as an angle.
+    """
+
+    visible_tip_mm: np.ndarray | None
+    true_tip_mm: np.ndarray
+    direction: np.ndarray
+    visible_length_mm: float
+    tip_visible: bool
+    angle_deg: float
+
+    @property
+    def kind(self) -> str:
+        """``in_plane``, ``crossing`` or ``hidden``."""
+        if self.visible_tip_mm is None:
+            return "hidden"
+        return "in_plane" if self.tip_visible else "crossing"
+
+
+@functools.cache
+def _read_model(path: str) -> dict[str, Any]:
+    return read_yaml(path)
+
+
+def load_surrogate(name_or_path: str) -> dict[str, Any]:
+    """The fitted model: ``configs/surrogate/<name>.yaml`` (shipped) or a YAML path.
+
+    Raises:
+        FileNotFoundError: no such model (the message says how to fit one).
+    """
+    path = Path(name_or_path) if name_or_path.endswith((".yaml", ".yml")) else \
+        config_dir() / "surrogate" / f"{name_or_path}.yaml"  # fmt: skip
+    if not path.is_file():
+        raise FileNotFoundError(f"surrogate model {name_or_path!r} not found at {path}: fit one "
+                                "with needle-gym fit-surrogate")  # fmt: skip
+    return _read_model(str(path))
+
+
+class SurrogateSensor:
+    """Draws the tip and target measurements of one episode from the fitted model.
+
+    Args:
+        model: The fitted model (see :func:`load_surrogate`).
+        medium: The episode's medium (a model fitted without it falls back to ``pooled``).
+        rng: This episode's generator (every draw comes from it).
+    """
+
+    def __init__(self, model: dict[str, Any], medium: str, rng: np.random.Generator) -> None:
+        media = model["media"]
+        self.m = media.get(medium, media["pooled"])
+        self.bins = np.asarray(model["length_bins_mm"], dtype=float)
+        self.rng = rng
+        self.detected_before = False
+        self.z = np.zeros(2)  # the AR(1) state of the (along, across) error, in scale units
+
+    def _p_detect(self, kind: str, length_mm: float) -> float:
+        key = "p_detect_after_hit" if self.detected_before else "p_detect_after_miss"
+        table = self.m[kind][key]
+        if kind == "hidden":
+            return float(table)
+        i = int(np.clip(np.searchsorted(self.bins, length_mm, side="right") - 1, 0,
+                        len(table) - 1))  # fmt: skip
+        return float(table[i])
+
+    def tip(self, st: SurrogateState) -> LocalizationResult:
+        """This frame's localizer result."""
+        kind = st.kind
+        u_hit, u_out = self.rng.uniform(size=2)
+        noise = self.rng.standard_t(self._df(kind), size=2)  # drawn every frame: fixed stream
+        angle_noise = self.rng.standard_normal()
+        hit = u_hit < self._p_detect(kind, st.visible_length_mm)
+        self.detected_before = hit
+        if not hit:
+            return not_detected("surrogate: not detected")
+        p = self.m[kind]
+        normal = np.array([-st.direction[1], st.direction[0]])
+        anchor = st.true_tip_mm if kind == "hidden" else st.visible_tip_mm
+        rho = float(p.get("rho", 0.0))
+        self.z = rho * self.z + math.sqrt(max(0.0, 1.0 - rho * rho)) * noise
+        along = p["along"]["bias"] + p["along"]["scale"] * self.z[0]
+        across = p["across"]["bias"] + p["across"]["scale"] * self.z[1]
+        outliers = p.get("outliers") or []
+        if outliers and u_out < p.get("outlier_rate", 0.0):
+            along, across = outliers[int(self.rng.integers(len(outliers)))]
+        tip = np.asarray(anchor, dtype=float) + along * st.direction + across * normal
+        a = self.m["angle"]
+        angle = st.angle_deg + a["bias"] + a["std"] * angle_noise
+        return LocalizationResult(True, None, tip, float(angle), None, None, None, 1.0, "", {})
+
+    def _df(self, kind: str) -> float:
+        return float(self.m[kind].get("df", 30.0))
+
+    def target(self, true_target_mm: np.ndarray) -> np.ndarray | None:
+        """This frame's target detection centre (image mm), or None."""
+        t = self.m["target"]
+        u, z = self.rng.uniform(), self.rng.standard_normal(2)
+        if u >= t["p_detect"]:
+            return None
+        bias, std = np.asarray(t["bias_mm"]), np.asarray(t["std_mm"])
+        return np.asarray(true_target_mm, dtype=float) + bias + std * z

@@ -1,0 +1,224 @@
+"""Fit ``sensing="surrogate"``'s model from recorded image-loop frames.
+
+    frames = record_frames(["default", "misaligned", "steep", "moving_target"], episodes=40)
+    model = fit_model(frames)            # the YAML that configs/surrogate/default.yaml holds
+
+Frames are recorded in the image loop (renderer -> localizer -> target detector) under a PD
+controller with exploration noise (speeds, stops and reversals the policies will visit), with
+training-range seeds. Each row is one frame: what the frame showed of the shaft (from the
+renderer's geometry), what the localizer reported, and the target detector's outcome. The model
+it fits is described in :mod:`needle_gym.envs.surrogate`.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from scipy import stats
+from tqdm import tqdm
+
+import needle_gym  # noqa: F401  (registers the environment)
+from needle_gym.config import MEDIA
+from needle_gym.envs.surrogate import CLASSES
+from needle_gym.geometry import axis_direction
+
+LENGTH_BINS_MM = (0.0, 2.0, 4.0, 6.0, 9.0, 13.0, 20.0)
+OUTLIER_MM = 3.0  # a detection this far from the visible point is an outlier (a false line)
+MAX_OUTLIERS = 200
+MIN_CELL = 8  # fewer frames in a cell: the pooled media's value
+RECORD_SEED = 500_000  # training-range seeds (evaluation seeds start at 1e9)
+FIELDS = ("episode", "frame", "medium", "kind", "length_mm", "detected", "along_mm", "across_mm",
+          "angle_error_deg", "target_detected", "target_dx_mm", "target_dy_mm")  # fmt: skip
+
+
+def _kind(visible: dict[str, Any]) -> str:
+    if visible["tip_mm"] is None:
+        return "hidden"
+    return "in_plane" if visible["reaches_tip"] else "crossing"
+
+
+def frame_row(info: dict[str, Any], params: dict[str, Any]) -> dict[str, Any]:
+    """One frame's features and outcomes (errors in the shaft's frame, image mm)."""
+    offset = np.asarray(info["probe_offset_mm"], dtype=float)
+    vis, loc = info["visible"], info["localizer"]
+    u = axis_direction(params["insertion_angle_deg"])
+    n = np.array([-u[1], u[0]])
+    kind = _kind(vis)
+    along = across = angle_err = np.nan
+    if loc["detected"]:
+        anchor = info["true_tip_mm"] if kind == "hidden" else vis["tip_mm"]
+        e = np.asarray(loc["tip_mm"], dtype=float) - (np.asarray(anchor, dtype=float) - offset)
+        along, across = float(e @ u), float(e @ n)
+        angle_err = float(loc["angle_deg"] - params["insertion_angle_deg"])
+    target = info["target_detector"]
+    dx = dy = np.nan
+    if target["detected"]:
+        true_mm = np.asarray(info["true_target_mm"], dtype=float) - offset
+        d = np.asarray(target["centre_mm"], dtype=float) - true_mm
+        dx, dy = float(d[0]), float(d[1])
+    return {"medium": params["medium"], "kind": kind, "length_mm": float(vis["length_mm"]),
+            "detected": bool(loc["detected"]), "along_mm": along, "across_mm": across,
+            "angle_error_deg": angle_err, "target_detected": bool(target["detected"]),
+            "target_dx_mm": dx, "target_dy_mm": dy}  # fmt: skip
+
+
+def record_frames(
+    scenarios: Sequence[str], episodes: int, seed: int = 0, progress: bool = True,
+    exploration: float = 0.15,
+) -> list[dict[str, Any]]:
+    """Image-loop frames of a PD controller with Gaussian action noise, in each scenario."""
+    from agents.pd import PDAgent
+
+    rows: list[dict[str, Any]] = []
+    bar = tqdm(total=len(scenarios) * episodes, desc="recording", file=sys.stderr,
+               disable=not progress, mininterval=2.0)  # fmt: skip
+    for k, name in enumerate(scenarios):
+        env = gym.make("NeedleInsert-v0", scenario=name)
+        mode = env.unwrapped.base_config.env.control_mode
+        agent = PDAgent.from_config(mode)
+        for i in range(episodes):
+            episode_seed = RECORD_SEED + 10_000 * seed + 1_000 * k + i
+            rng = np.random.default_rng(episode_seed)
+            obs, info = env.reset(seed=episode_seed)
+            params, done, frame = info["params"], False, 0
+            ep_id = k * episodes + i
+            rows.append({"episode": ep_id, "frame": frame, **frame_row(info, params)})
+            while not done:
+                action = agent.predict(obs)[0] + exploration * rng.standard_normal(1)
+                obs, _, term, trunc, info = env.step(np.clip(action, -1, 1).astype(np.float32))
+                done, frame = term or trunc, frame + 1
+                rows.append({"episode": ep_id, "frame": frame, **frame_row(info, params)})
+            bar.update()
+        env.close()
+    bar.close()
+    return rows
+
+
+# ----------------------------------------------------------------------------- fitting
+
+
+def _bin_of(length_mm: np.ndarray) -> np.ndarray:
+    return np.clip(np.searchsorted(LENGTH_BINS_MM, length_mm, side="right") - 1, 0,
+                   len(LENGTH_BINS_MM) - 1)  # fmt: skip
+
+
+def _previous_detected(rows: Sequence[dict[str, Any]]) -> np.ndarray:
+    prev = np.zeros(len(rows), bool)
+    for i in range(1, len(rows)):
+        same = rows[i]["episode"] == rows[i - 1]["episode"]
+        prev[i] = same and rows[i - 1]["detected"]
+    return prev
+
+
+def _rate(hits: np.ndarray, fallback: float) -> float:
+    if hits.size < MIN_CELL:
+        return fallback
+    return float((hits.sum() + 1.0) / (hits.size + 2.0))  # Laplace: never exactly 0 or 1
+
+
+def _detection(rows, prev, kind: str, pooled: dict[str, Any] | None) -> dict[str, Any]:
+    det = np.array([r["detected"] for r in rows])
+    length = _bin_of(np.array([r["length_mm"] for r in rows]))
+    out = {}
+    for key, was in (("p_detect_after_hit", True), ("p_detect_after_miss", False)):
+        sel = prev == was
+        base = None if pooled is None else pooled[key]
+        overall = _rate(det[sel], 0.5 if was else 0.05)  # a sparse cell's fallback
+        if kind == "hidden":
+            out[key] = overall if base is None else _rate(det[sel], base)
+            continue
+        out[key] = [_rate(det[sel & (length == b)], overall if base is None else base[b])
+                    for b in range(len(LENGTH_BINS_MM))]  # fmt: skip
+    return out
+
+
+def _errors(rows) -> dict[str, Any]:
+    e = np.array([[r["along_mm"], r["across_mm"]] for r in rows if r["detected"]], dtype=float)
+    if len(e) < MIN_CELL:
+        return {}
+    far = np.linalg.norm(e, axis=1) > OUTLIER_MM
+    inl = e[~far]
+    if len(inl) < MIN_CELL:
+        inl = e
+    fits = {}
+    for j, name in enumerate(("along", "across")):
+        bias = float(np.median(inl[:, j]))
+        df, _, scale = stats.t.fit(inl[:, j], floc=bias)
+        fits[name] = {"bias": bias, "scale": float(max(scale, 1e-3)), "df": float(df)}
+    out = {"along": {k: fits["along"][k] for k in ("bias", "scale")},
+           "across": {k: fits["across"][k] for k in ("bias", "scale")},
+           "df": float(np.clip(min(fits["along"]["df"], fits["across"]["df"]), 1.5, 100.0)),
+           "outlier_rate": float(far.mean()),
+           "outliers": e[far][:MAX_OUTLIERS].round(3).tolist()}  # fmt: skip
+    out["rho"] = _lag1(rows, fits)
+    return out
+
+
+def _lag1(rows, fits) -> float:
+    """The lag-1 correlation of consecutive detected inlier errors (scale units), both axes."""
+    pairs = []
+    for a, b in zip(rows[:-1], rows[1:], strict=True):
+        if a["episode"] != b["episode"] or not (a["detected"] and b["detected"]):
+            continue
+        za = [(a[f"{k}_mm"] - fits[k]["bias"]) / fits[k]["scale"] for k in ("along", "across")]
+        zb = [(b[f"{k}_mm"] - fits[k]["bias"]) / fits[k]["scale"] for k in ("along", "across")]
+        if max(map(abs, za + zb)) < 6.0:
+            pairs += list(zip(za, zb, strict=True))
+    if len(pairs) < MIN_CELL:
+        return 0.0
+    x, y = np.array(pairs).T
+    return float(np.clip(np.corrcoef(x, y)[0, 1], 0.0, 0.99))
+
+
+def _angle(rows) -> dict[str, float]:
+    a = np.array([r["angle_error_deg"] for r in rows
+                  if r["detected"] and r["kind"] == "in_plane"], dtype=float)  # fmt: skip
+    a = a[np.abs(a) < 10.0]
+    return {"bias": float(np.median(a)), "std": float(a.std())} if a.size else \
+        {"bias": 0.0, "std": 1.0}  # fmt: skip
+
+
+def _target(rows) -> dict[str, Any]:
+    det = np.array([r["target_detected"] for r in rows])
+    d = np.array([[r["target_dx_mm"], r["target_dy_mm"]] for r in rows if r["target_detected"]])
+    d = d[np.linalg.norm(d, axis=1) < OUTLIER_MM] if len(d) else d
+    if len(d) < MIN_CELL:
+        return {"p_detect": float(det.mean()), "bias_mm": [0.0, 0.0], "std_mm": [0.3, 0.3]}
+    return {"p_detect": float(det.mean()), "bias_mm": np.median(d, axis=0).round(4).tolist(),
+            "std_mm": d.std(axis=0).round(4).tolist()}  # fmt: skip
+
+
+def _medium_model(rows, pooled: dict[str, Any] | None) -> dict[str, Any]:
+    model: dict[str, Any] = {}
+    for kind in CLASSES:
+        sel = [r for r in rows if r["kind"] == kind]
+        prev = _previous_detected(rows)[[r["kind"] == kind for r in rows]]
+        cell = _detection(sel, prev, kind, None if pooled is None else pooled[kind])
+        errors = _errors(sel)
+        if not errors:
+            errors = {k: pooled[kind][k] for k in ("along", "across", "df", "rho", "outlier_rate",
+                                                   "outliers")} if pooled else \
+                {"along": {"bias": 0.0, "scale": 0.3}, "across": {"bias": 0.0, "scale": 0.3},
+                 "df": 5.0, "rho": 0.5, "outlier_rate": 0.0, "outliers": []}  # fmt: skip
+        model[kind] = {**cell, **errors, "frames": len(sel)}
+    model["angle"] = _angle(rows)
+    model["target"] = _target(rows)
+    return model
+
+
+def fit_model(
+    rows: Sequence[dict[str, Any]], notes: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """The surrogate model of :mod:`needle_gym.envs.surrogate` from recorded frames."""
+    pooled = _medium_model(list(rows), None)
+    media = {"pooled": pooled}
+    for medium in MEDIA:
+        mine = [r for r in rows if r["medium"] == medium]
+        if mine:
+            media[medium] = _medium_model(mine, pooled)
+    return {"version": 1, "length_bins_mm": list(LENGTH_BINS_MM), "outlier_mm": OUTLIER_MM,
+            "frames": len(rows), **({"fitted_on": notes} if notes else {}), "media": media}
