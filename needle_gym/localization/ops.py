@@ -8,6 +8,7 @@ function depends only on its arguments, so the steps can run in threads.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from functools import lru_cache
 
 import cv2
@@ -19,6 +20,9 @@ from needle_gym.geometry import axis_direction
 # OpenCV's filter2D switches from direct convolution to a DFT at this many float32 taps; for the
 # stage-1 kernels on a half-size frame the DFT is slower than the direct path.
 _DFT_TAPS = 130
+# The orientation bank's downscale keeps at least this many pixels per Gabor wavelength (coarser,
+# the kernel aliases and its orientations blur into each other).
+BANK_PX_PER_WAVELENGTH = 3.0
 
 # ----------------------------------------------------------------------------- filters
 
@@ -362,19 +366,25 @@ def frame_mask(shape: tuple[int, int], cfg: LocalizerConfig, px_mm: float) -> np
     return _mask(shape, b, max(b, int(np.ceil(cfg.near_field_mm / px_mm))))
 
 
-def bank_orientation(image: np.ndarray, cfg: LocalizerConfig, pixel_mm: float) -> float:
-    """Orientation (deg, [0, 180)) from a bank of Gabor kernels on a ~120-px-high frame.
+def bank_orientation(image: np.ndarray, cfg: LocalizerConfig, pixel_mm: float,
+                     mask_of: Callable[[tuple[int, int], int], np.ndarray] | None = None,
+                     max_steepness_deg: float = 90.0) -> float:
+    """Orientation (deg, [0, 180)) from a bank of Gabor kernels on a ~120-px-high frame (less
+    downscaled when that would leave fewer than :data:`BANK_PX_PER_WAVELENGTH` px a wavelength).
 
     Each orientation scores the mean of its strongest 0.25 % responses (a needle is a small
-    part of the frame); the best one is refined by a parabola through its neighbours.
+    part of the frame) inside the mask ``mask_of(shape, scale)`` (default: :func:`frame_mask`);
+    orientations steeper than ``max_steepness_deg`` from the horizontal are not candidates; the
+    best one is refined by a parabola through its neighbours.
     """
     h, w = image.shape
     f = max(2, min(h, w) // 120)
+    f = max(1, min(f, int(cfg.gabor_wavelength_mm / (BANK_PX_PER_WAVELENGTH * pixel_mm) + 1e-9)))
     while f > 1 and min(h, w) // f < odd_size(cfg.gabor_ksize_mm / (pixel_mm * f)):
         f -= 1
     img = cv2.resize(image, (w // f, h // f), interpolation=cv2.INTER_AREA)
     img = img.astype(np.float32, copy=False)
-    mask = frame_mask(img.shape, cfg, pixel_mm * f)
+    mask = frame_mask(img.shape, cfg, pixel_mm * f) if mask_of is None else mask_of(img.shape, f)
     n = cfg.bank_orientations_n
     k = max(20, img.size // 400)
     scores = np.empty(n)
@@ -382,6 +392,8 @@ def bank_orientation(image: np.ndarray, cfg: LocalizerConfig, pixel_mm: float) -
         resp = gabor_response(img, gabor_kernel(cfg, i * 180.0 / n, pixel_mm * f))
         top = (resp * mask).ravel()
         scores[i] = np.partition(top, top.size - k)[-k:].mean()
+    steep = angle_diff(np.arange(n) * 180.0 / n, 90.0) < 90.0 - max_steepness_deg
+    scores[steep] = scores.min()
     i = int(np.argmax(scores))
     y0, y1, y2 = scores[i - 1], scores[i], scores[(i + 1) % n]
     den = y0 - 2 * y1 + y2
