@@ -17,8 +17,9 @@ NBINS = len(LENGTH_BINS_MM)
 def cell(p_hit=0.9, p_miss=0.2, bias=(0.1, -0.05), scale=(0.2, 0.1), df=6.0, rho=0.7,
          outlier_rate=0.0, outliers=()):  # fmt: skip
     return {"p_detect_after_hit": [p_hit] * NBINS, "p_detect_after_miss": [p_miss] * NBINS,
-            "along": {"bias": bias[0], "scale": scale[0]},
-            "across": {"bias": bias[1], "scale": scale[1]}, "df": df, "rho": rho,
+            "along": {"bias": bias[0], "scale_lo": scale[0], "scale_hi": scale[0], "df": df},
+            "across": {"bias": bias[1], "scale_lo": scale[1], "scale_hi": scale[1], "df": df},
+            "rho": rho,
             "outlier_rate": outlier_rate, "outliers": [list(o) for o in outliers]}  # fmt: skip
 
 
@@ -102,9 +103,19 @@ def test_the_fit_recovers_a_known_model():
     assert fitted["p_detect_after_hit"][b] == pytest.approx(0.85, abs=0.03)
     assert fitted["p_detect_after_miss"][b] == pytest.approx(0.3, abs=0.05)
     assert fitted["along"]["bias"] == pytest.approx(0.15, abs=0.02)
-    assert fitted["across"]["scale"] == pytest.approx(0.12, rel=0.15)
+    for side in ("scale_lo", "scale_hi"):
+        assert fitted["across"][side] == pytest.approx(0.12, rel=0.15)
+        assert fitted["along"][side] == pytest.approx(0.25, rel=0.15)
     assert fitted["rho"] == pytest.approx(0.5, abs=0.08)
-    assert 3.0 < fitted["df"] < 9.0
+    assert 3.0 < fitted["along"]["df"] < 9.0
+
+
+def test_a_skewed_error_gets_a_scale_per_side():
+    truth = model(p_hit=1.0, p_miss=1.0, rho=0.0)
+    truth["media"]["pooled"]["in_plane"]["along"].update(scale_lo=0.1, scale_hi=0.4)
+    fitted = fit_model(synthetic_rows(truth))["media"]["gelatin"]["in_plane"]["along"]
+    assert fitted["scale_lo"] == pytest.approx(0.1, rel=0.15)
+    assert fitted["scale_hi"] == pytest.approx(0.4, rel=0.15)
 
 
 def test_a_missing_model_says_how_to_make_one():

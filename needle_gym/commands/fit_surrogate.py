@@ -27,6 +27,8 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--scenarios", default=DEFAULT_SCENARIOS, help="scenarios to record in")
     p.add_argument("--episodes", type=int, default=30, help="episodes per scenario")
     p.add_argument("--seed", type=int, default=0, help="recording seed (training range)")
+    p.add_argument("--frames", default=None,
+                   help="fit again on a frames.csv of an earlier run instead of recording")
     p.add_argument("--install", action="store_true",
                    help="also write configs/surrogate/default.yaml (the env's default model)")
     add_output_options(p)
@@ -45,8 +47,9 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
 
     scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
     try:
-        rows = sf.record_frames(scenarios, args.episodes, seed=args.seed)
-    except (ValueError, FileNotFoundError) as exc:
+        rows = (sf.read_frames(args.frames) if args.frames
+                else sf.record_frames(scenarios, args.episodes, seed=args.seed))  # fmt: skip
+    except (ValueError, FileNotFoundError, KeyError) as exc:
         p.error(str(exc))
     notes = {"scenarios": scenarios, "episodes_per_scenario": args.episodes, "seed": args.seed}
     model = sf.fit_model(rows, notes)

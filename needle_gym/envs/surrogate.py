@@ -11,8 +11,10 @@ or the plane crossing when misaligned, and how much shaft is visible); the model
   (``in_plane``), only a crossing (``crossing``), or nothing (``hidden``: a detection there is a
   false one);
 - **tip error** of a detection, in the shaft's frame (along, across) around the visible point:
-  a bias plus a Student-t of the fitted scale and tails, correlated frame to frame (AR(1) of the
-  fitted lag-1 coefficient), and, at the fitted rate, an outlier drawn from the recorded ones;
+  a split Student-t per axis (the median, the tails' degrees of freedom, one scale for each
+  side: along the shaft the tip is found past the end more often than short of it), correlated
+  frame to frame (AR(1) of the fitted lag-1 coefficient), and, at the fitted rate, an outlier
+  drawn from the recorded ones;
 - **angle**: the shaft's direction plus a Gaussian of the fitted bias and spread;
 - **target**: detected with the medium's fitted probability, its centre the truth plus a
   Gaussian of the fitted bias and spread.
@@ -85,6 +87,11 @@ def load_surrogate(name_or_path: str) -> dict[str, Any]:
     return _read_model(str(path))
 
 
+def _split(fit: dict[str, float], z: float) -> float:
+    """A split Student-t value: the bias plus ``z`` times the scale of its side."""
+    return fit["bias"] + z * (fit["scale_hi"] if z > 0 else fit["scale_lo"])
+
+
 class SurrogateSensor:
     """Draws the tip and target measurements of one episode from the fitted model.
 
@@ -115,19 +122,19 @@ class SurrogateSensor:
         """This frame's localizer result."""
         kind = st.kind
         u_hit, u_out = self.rng.uniform(size=2)
-        noise = self.rng.standard_t(self._df(kind), size=2)  # drawn every frame: fixed stream
+        p = self.m[kind]
+        df = (p["along"]["df"], p["across"]["df"])
+        noise = self.rng.standard_t(df)  # drawn every frame: one stream whatever happens
         angle_noise = self.rng.standard_normal()
         hit = u_hit < self._p_detect(kind, st.visible_length_mm)
         self.detected_before = hit
         if not hit:
             return not_detected("surrogate: not detected")
-        p = self.m[kind]
         normal = np.array([-st.direction[1], st.direction[0]])
         anchor = st.true_tip_mm if kind == "hidden" else st.visible_tip_mm
         rho = float(p.get("rho", 0.0))
         self.z = rho * self.z + math.sqrt(max(0.0, 1.0 - rho * rho)) * noise
-        along = p["along"]["bias"] + p["along"]["scale"] * self.z[0]
-        across = p["across"]["bias"] + p["across"]["scale"] * self.z[1]
+        along, across = (_split(p[k], z) for k, z in zip(("along", "across"), self.z, strict=True))
         outliers = p.get("outliers") or []
         if outliers and u_out < p.get("outlier_rate", 0.0):
             along, across = outliers[int(self.rng.integers(len(outliers)))]
@@ -135,9 +142,6 @@ class SurrogateSensor:
         a = self.m["angle"]
         angle = st.angle_deg + a["bias"] + a["std"] * angle_noise
         return LocalizationResult(True, None, tip, float(angle), None, None, None, 1.0, "", {})
-
-    def _df(self, kind: str) -> float:
-        return float(self.m[kind].get("df", 30.0))
 
     def target(self, true_target_mm: np.ndarray) -> np.ndarray | None:
         """This frame's target detection centre (image mm), or None."""

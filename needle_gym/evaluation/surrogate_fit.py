@@ -98,6 +98,23 @@ def record_frames(
     return rows
 
 
+def read_frames(path: str) -> list[dict[str, Any]]:
+    """Frames written by ``needle-gym fit-surrogate`` (frames.csv), to fit again."""
+    import csv
+
+    def value(key: str, text: str) -> Any:
+        if key in ("episode", "frame"):
+            return int(text)
+        if key in ("detected", "target_detected"):
+            return text == "True"
+        if key in ("medium", "kind"):
+            return text
+        return float(text) if text else float("nan")
+
+    with open(path, newline="") as f:
+        return [{k: value(k, v) for k, v in row.items()} for row in csv.DictReader(f)]
+
+
 # ----------------------------------------------------------------------------- fitting
 
 
@@ -131,7 +148,9 @@ def _detection(rows, prev, kind: str, pooled: dict[str, Any] | None) -> dict[str
         if kind == "hidden":
             out[key] = overall if base is None else _rate(det[sel], base)
             continue
-        out[key] = [_rate(det[sel & (length == b)], overall if base is None else base[b])
+        # a sparse cell: this length's rate whatever came before, else the pooled media's
+        marginal = [_rate(det[length == b], overall) for b in range(len(LENGTH_BINS_MM))]
+        out[key] = [_rate(det[sel & (length == b)], marginal[b] if base is None else base[b])
                     for b in range(len(LENGTH_BINS_MM))]  # fmt: skip
     return out
 
@@ -144,18 +163,25 @@ def _errors(rows) -> dict[str, Any]:
     inl = e[~far]
     if len(inl) < MIN_CELL:
         inl = e
-    fits = {}
-    for j, name in enumerate(("along", "across")):
-        bias = float(np.median(inl[:, j]))
-        df, _, scale = stats.t.fit(inl[:, j], floc=bias)
-        fits[name] = {"bias": bias, "scale": float(max(scale, 1e-3)), "df": float(df)}
-    out = {"along": {k: fits["along"][k] for k in ("bias", "scale")},
-           "across": {k: fits["across"][k] for k in ("bias", "scale")},
-           "df": float(np.clip(min(fits["along"]["df"], fits["across"]["df"]), 1.5, 100.0)),
-           "outlier_rate": float(far.mean()),
+    fits = {name: _axis_fit(inl[:, j]) for j, name in enumerate(("along", "across"))}
+    out = {**fits, "outlier_rate": float(far.mean()),
            "outliers": e[far][:MAX_OUTLIERS].round(3).tolist()}  # fmt: skip
     out["rho"] = _lag1(rows, fits)
     return out
+
+
+def _axis_fit(x: np.ndarray) -> dict[str, float]:
+    """A split Student-t: the median, the tails' degrees of freedom, and a scale for each side
+    (the along-shaft error is skewed: the tip is found past the end more than short of it)."""
+    bias = float(np.median(x))  # the split point: each side holds half the mass
+    df = float(np.clip(stats.t.fit(x, floc=bias)[0], 1.5, 100.0))
+    for _ in range(3):  # scales from the quantiles, then the tails on the standardized values
+        q = float(stats.t.ppf(0.8413, df))  # one sigma's quantile of the unit t
+        lo = max((bias - float(np.percentile(x, 15.87))) / q, 1e-3)
+        hi = max((float(np.percentile(x, 84.13)) - bias) / q, 1e-3)
+        z = np.where(x > bias, (x - bias) / hi, (x - bias) / lo)
+        df = float(np.clip(stats.t.fit(z, floc=0.0, fscale=1.0)[0], 1.5, 100.0))
+    return {"bias": bias, "scale_lo": lo, "scale_hi": hi, "df": df}
 
 
 def _lag1(rows, fits) -> float:
@@ -164,14 +190,19 @@ def _lag1(rows, fits) -> float:
     for a, b in zip(rows[:-1], rows[1:], strict=True):
         if a["episode"] != b["episode"] or not (a["detected"] and b["detected"]):
             continue
-        za = [(a[f"{k}_mm"] - fits[k]["bias"]) / fits[k]["scale"] for k in ("along", "across")]
-        zb = [(b[f"{k}_mm"] - fits[k]["bias"]) / fits[k]["scale"] for k in ("along", "across")]
+        za = [_z(a[f"{k}_mm"], fits[k]) for k in ("along", "across")]
+        zb = [_z(b[f"{k}_mm"], fits[k]) for k in ("along", "across")]
         if max(map(abs, za + zb)) < 6.0:
             pairs += list(zip(za, zb, strict=True))
     if len(pairs) < MIN_CELL:
         return 0.0
     x, y = np.array(pairs).T
     return float(np.clip(np.corrcoef(x, y)[0, 1], 0.0, 0.99))
+
+
+def _z(x: float, fit: dict[str, float]) -> float:
+    d = x - fit["bias"]
+    return d / (fit["scale_hi"] if d > 0 else fit["scale_lo"])
 
 
 def _angle(rows) -> dict[str, float]:
@@ -200,10 +231,11 @@ def _medium_model(rows, pooled: dict[str, Any] | None) -> dict[str, Any]:
         cell = _detection(sel, prev, kind, None if pooled is None else pooled[kind])
         errors = _errors(sel)
         if not errors:
-            errors = {k: pooled[kind][k] for k in ("along", "across", "df", "rho", "outlier_rate",
+            unit = {"bias": 0.0, "scale_lo": 0.3, "scale_hi": 0.3, "df": 5.0}
+            errors = {k: pooled[kind][k] for k in ("along", "across", "rho", "outlier_rate",
                                                    "outliers")} if pooled else \
-                {"along": {"bias": 0.0, "scale": 0.3}, "across": {"bias": 0.0, "scale": 0.3},
-                 "df": 5.0, "rho": 0.5, "outlier_rate": 0.0, "outliers": []}  # fmt: skip
+                {"along": unit, "across": unit, "rho": 0.5, "outlier_rate": 0.0,
+                 "outliers": []}  # fmt: skip
         model[kind] = {**cell, **errors, "frames": len(sel)}
     model["angle"] = _angle(rows)
     model["target"] = _target(rows)

@@ -21,9 +21,11 @@ def stationary_detection(p_hit: float, p_miss: float) -> float:
 def modelled_errors(cell: dict[str, Any], n: int, seed: int = 0) -> np.ndarray:
     """``n`` (along, across) errors drawn from one cell of the model (no time correlation)."""
     rng = np.random.default_rng(seed)
-    z = rng.standard_t(cell["df"], size=(n, 2))
-    e = np.column_stack([cell["along"]["bias"] + cell["along"]["scale"] * z[:, 0],
-                         cell["across"]["bias"] + cell["across"]["scale"] * z[:, 1]])  # fmt: skip
+    cols = []
+    for name in ("along", "across"):
+        fit, z = cell[name], rng.standard_t(cell[name]["df"], size=n)
+        cols.append(fit["bias"] + z * np.where(z > 0, fit["scale_hi"], fit["scale_lo"]))
+    e = np.column_stack(cols)
     outliers = np.asarray(cell.get("outliers") or [], dtype=float)
     if len(outliers):
         swap = rng.uniform(size=n) < cell["outlier_rate"]
