@@ -136,3 +136,19 @@ def test_the_env_runs_on_the_shipped_model_without_a_frame():
     assert env.unwrapped.episode.frame is None
     assert 0.3 < np.mean(detected) <= 1.0 and info["tip_estimate_error_mm"] < 3.0
     env.close()
+
+
+def test_a_frame_that_did_not_change_keeps_its_error():
+    """A stalled needle in still tissue shows the same frame: the localizer's error persists
+    (rho_static), while a moving needle's error decorrelates at rho."""
+    m = model(p_hit=1.0, p_miss=1.0, rho=0.0)
+    m["media"]["pooled"]["in_plane"]["rho_static"] = 0.999
+    still = np.array([r.tip_mm for r in draws(m, 400)])  # STATE never moves
+    assert np.abs(np.diff(still[1:, 0])).max() < 0.05
+    sensor = SurrogateSensor(m, "gelatin", np.random.default_rng(0))
+    moving = []
+    for k in range(400):
+        st = SurrogateState(STATE.visible_tip_mm + [0.1 * k, 0.0], STATE.true_tip_mm + [0.1 * k, 0],
+                            STATE.direction, 15.0, True, 0.0)  # fmt: skip
+        moving.append(sensor.tip(st).tip_mm[0] - 0.1 * k)
+    assert abs(np.corrcoef(moving[:-1], moving[1:])[0, 1]) < 0.15

@@ -153,7 +153,7 @@ class Episode:
         if self.images:
             self._build_renderer()
         elif cfg.env.sensing == "surrogate":  # its measurements start from the frame's geometry
-            self.renderer = UltrasoundRenderer(cfg, np.random.default_rng(speckle_seq))
+            self.renderer = UltrasoundRenderer.geometry_only(cfg)
             model = load_surrogate(cfg.env.surrogate_model)
             rng = np.random.default_rng(fault_seq.spawn(1)[0])
             self.surrogate = SurrogateSensor(model, params.medium, rng)
@@ -334,7 +334,8 @@ class Episode:
         vis = self.visible
         tip = None if vis["tip_mm"] is None else self.to_image(vis["tip_mm"])
         return SurrogateState(tip, self.to_image(self.true_tip_mm), tangent, vis["length_mm"],
-                              vis["reaches_tip"], angle_of(tangent))  # fmt: skip
+                              vis["reaches_tip"], angle_of(tangent),
+                              self.to_image(self.true_target_mm))  # fmt: skip
 
     def _render(self) -> None:
         positions, movable = self._scatterers()
@@ -500,7 +501,7 @@ class Episode:
         display only (the sensing never sees it)."""
         if self.images:
             return self.frame
-        if not self._embedded:
+        if not self._embedded:  # the oracle has none, the surrogate's makes no frame
             self._build_renderer()
         self._render()
         if self.cfg.probe_motion.moves:

@@ -13,11 +13,13 @@ or the plane crossing when misaligned, and how much shaft is visible); the model
 - **tip error** of a detection, in the shaft's frame (along, across) around the visible point:
   a split Student-t per axis (the median, the tails' degrees of freedom, one scale for each
   side: along the shaft the tip is found past the end more often than short of it), correlated
-  frame to frame (AR(1) of the fitted lag-1 coefficient), and, at the fitted rate, an outlier
-  drawn from the recorded ones;
+  frame to frame (AR(1) of the fitted lag-1 coefficient; a second coefficient for a frame that
+  did not change, tip and target still within :data:`STATIC_MM`: the image loop then sees the
+  same frame and makes the same error), and, at the fitted rate, an outlier drawn from the
+  recorded ones;
 - **angle**: the shaft's direction plus a Gaussian of the fitted bias and spread;
 - **target**: detected with the medium's fitted probability, its centre the truth plus a
-  Gaussian of the fitted bias and spread.
+  Gaussian of the fitted bias and spread, correlated frame to frame in the same way.
 
 The Kalman filters, the latency and the faults run on these measurements exactly as on the image
 loop's.
@@ -38,6 +40,7 @@ from needle_gym.envs.sensing import not_detected
 from needle_gym.localization.types import LocalizationResult
 
 CLASSES = ("in_plane", "crossing", "hidden")
+STATIC_MM = 0.01  # tip and target moved less than this: the frame is the last one again
 
 
 @dataclass(frozen=True)
@@ -51,6 +54,7 @@ class SurrogateState:
         visible_length_mm: Length of the visible shaft.
         tip_visible: Whether the visible part reaches the tip (in plane).
         angle_deg: The shaft's direction as an angle.
+        target_mm: The true target (with the tip, it says whether the frame changed).
     """
 
     visible_tip_mm: np.ndarray | None
@@ -59,6 +63,7 @@ class SurrogateState:
     visible_length_mm: float
     tip_visible: bool
     angle_deg: float
+    target_mm: np.ndarray | None = None
 
     @property
     def kind(self) -> str:
@@ -108,6 +113,9 @@ class SurrogateSensor:
         self.rng = rng
         self.detected_before = False
         self.z = np.zeros(2)  # the AR(1) state of the (along, across) error, in scale units
+        self.z_target = np.zeros(2)
+        self._last: np.ndarray | None = None  # the last frame's true tip and target
+        self.static = False  # nothing moved since the last frame: the same frame again
 
     def _p_detect(self, kind: str, length_mm: float) -> float:
         key = "p_detect_after_hit" if self.detected_before else "p_detect_after_miss"
@@ -120,6 +128,7 @@ class SurrogateSensor:
 
     def tip(self, st: SurrogateState) -> LocalizationResult:
         """This frame's localizer result."""
+        self._note_motion(st)
         kind = st.kind
         u_hit, u_out = self.rng.uniform(size=2)
         p = self.m[kind]
@@ -132,7 +141,7 @@ class SurrogateSensor:
             return not_detected("surrogate: not detected")
         normal = np.array([-st.direction[1], st.direction[0]])
         anchor = st.true_tip_mm if kind == "hidden" else st.visible_tip_mm
-        rho = float(p.get("rho", 0.0))
+        rho = float(p.get("rho_static" if self.static else "rho", p.get("rho", 0.0)))
         self.z = rho * self.z + math.sqrt(max(0.0, 1.0 - rho * rho)) * noise
         along, across = (_split(p[k], z) for k, z in zip(("along", "across"), self.z, strict=True))
         outliers = p.get("outliers") or []
@@ -143,11 +152,21 @@ class SurrogateSensor:
         angle = st.angle_deg + a["bias"] + a["std"] * angle_noise
         return LocalizationResult(True, None, tip, float(angle), None, None, None, 1.0, "", {})
 
+    def _note_motion(self, st: SurrogateState) -> None:
+        """Whether the frame changed: the tip or the target moved by the fit's threshold."""
+        target = np.zeros(2) if st.target_mm is None else st.target_mm
+        now = np.concatenate([st.true_tip_mm, target])
+        moved = np.inf if self._last is None else float(np.abs(now - self._last).max())
+        self.static, self._last = moved < STATIC_MM, now
+
     def target(self, true_target_mm: np.ndarray) -> np.ndarray | None:
-        """This frame's target detection centre (image mm), or None."""
+        """This frame's target detection centre (image mm), or None; its error correlated
+        frame to frame like the tip's (fully, nearly, on a frame that did not change)."""
         t = self.m["target"]
         u, z = self.rng.uniform(), self.rng.standard_normal(2)
+        rho = float(t.get("rho_static", 0.0) if self.static else t.get("rho", 0.0))
+        self.z_target = rho * self.z_target + math.sqrt(max(0.0, 1.0 - rho * rho)) * z
         if u >= t["p_detect"]:
             return None
         bias, std = np.asarray(t["bias_mm"]), np.asarray(t["std_mm"])
-        return np.asarray(true_target_mm, dtype=float) + bias + std * z
+        return np.asarray(true_target_mm, dtype=float) + bias + std * self.z_target

@@ -23,7 +23,7 @@ from tqdm import tqdm
 
 import needle_gym  # noqa: F401  (registers the environment)
 from needle_gym.config import MEDIA
-from needle_gym.envs.surrogate import CLASSES
+from needle_gym.envs.surrogate import CLASSES, STATIC_MM
 from needle_gym.geometry import axis_direction
 
 LENGTH_BINS_MM = (0.0, 2.0, 4.0, 6.0, 9.0, 13.0, 20.0)
@@ -31,8 +31,6 @@ OUTLIER_MM = 3.0  # a detection this far from the visible point is an outlier (a
 MAX_OUTLIERS = 200
 MIN_CELL = 8  # fewer frames in a cell: the pooled media's value
 RECORD_SEED = 500_000  # training-range seeds (evaluation seeds start at 1e9)
-FIELDS = ("episode", "frame", "medium", "kind", "length_mm", "detected", "along_mm", "across_mm",
-          "angle_error_deg", "target_detected", "target_dx_mm", "target_dy_mm")  # fmt: skip
 
 
 def _kind(visible: dict[str, Any]) -> str:
@@ -60,7 +58,10 @@ def frame_row(info: dict[str, Any], params: dict[str, Any]) -> dict[str, Any]:
         true_mm = np.asarray(info["true_target_mm"], dtype=float) - offset
         d = np.asarray(target["centre_mm"], dtype=float) - true_mm
         dx, dy = float(d[0]), float(d[1])
+    tip, tgt = np.asarray(info["true_tip_mm"], float), np.asarray(info["true_target_mm"], float)
     return {"medium": params["medium"], "kind": kind, "length_mm": float(vis["length_mm"]),
+            "tip_x_mm": float(tip[0]), "tip_y_mm": float(tip[1]),
+            "target_x_mm": float(tgt[0]), "target_y_mm": float(tgt[1]),
             "detected": bool(loc["detected"]), "along_mm": along, "across_mm": across,
             "angle_error_deg": angle_err, "target_detected": bool(target["detected"]),
             "target_dx_mm": dx, "target_dy_mm": dy}  # fmt: skip
@@ -95,7 +96,22 @@ def record_frames(
             bar.update()
         env.close()
     bar.close()
+    add_motion(rows)
     return rows
+
+
+def add_motion(rows: list[dict[str, Any]]) -> None:
+    """Each row's ``motion_mm``: how far the true tip or target moved since the episode's last
+    frame (NaN on its first). Below :data:`STATIC_MM` the frame is the last one again."""
+    for i, r in enumerate(rows):
+        prev = rows[i - 1] if i else None
+        if prev is None or prev["episode"] != r["episode"]:
+            r["motion_mm"] = float("nan")
+            continue
+        tip = np.hypot(r["tip_x_mm"] - prev["tip_x_mm"], r["tip_y_mm"] - prev["tip_y_mm"])
+        tgt = np.hypot(r["target_x_mm"] - prev["target_x_mm"],
+                       r["target_y_mm"] - prev["target_y_mm"])  # fmt: skip
+        r["motion_mm"] = float(max(tip, tgt))
 
 
 def read_frames(path: str) -> list[dict[str, Any]]:
@@ -166,7 +182,8 @@ def _errors(rows) -> dict[str, Any]:
     fits = {name: _axis_fit(inl[:, j]) for j, name in enumerate(("along", "across"))}
     out = {**fits, "outlier_rate": float(far.mean()),
            "outliers": e[far][:MAX_OUTLIERS].round(3).tolist()}  # fmt: skip
-    out["rho"] = _lag1(rows, fits)
+    out["rho"] = _lag1(rows, fits, static=False)
+    out["rho_static"] = _lag1(rows, fits, static=True, fallback=out["rho"])
     return out
 
 
@@ -184,20 +201,23 @@ def _axis_fit(x: np.ndarray) -> dict[str, float]:
     return {"bias": bias, "scale_lo": lo, "scale_hi": hi, "df": df}
 
 
-def _lag1(rows, fits) -> float:
-    """The lag-1 correlation of consecutive detected inlier errors (scale units), both axes."""
+def _lag1(rows, fits, static: bool, fallback: float = 0.0) -> float:
+    """The lag-1 correlation of consecutive detected inlier errors (scale units), both axes,
+    over the frames that moved (``static=False``) or that did not (the same frame again)."""
     pairs = []
     for a, b in zip(rows[:-1], rows[1:], strict=True):
         if a["episode"] != b["episode"] or not (a["detected"] and b["detected"]):
+            continue
+        if (b.get("motion_mm", 1.0) < STATIC_MM) != static:
             continue
         za = [_z(a[f"{k}_mm"], fits[k]) for k in ("along", "across")]
         zb = [_z(b[f"{k}_mm"], fits[k]) for k in ("along", "across")]
         if max(map(abs, za + zb)) < 6.0:
             pairs += list(zip(za, zb, strict=True))
     if len(pairs) < MIN_CELL:
-        return 0.0
+        return fallback
     x, y = np.array(pairs).T
-    return float(np.clip(np.corrcoef(x, y)[0, 1], 0.0, 0.99))
+    return float(np.clip(np.corrcoef(x, y)[0, 1], 0.0, 0.999))
 
 
 def _z(x: float, fit: dict[str, float]) -> float:
@@ -218,9 +238,25 @@ def _target(rows) -> dict[str, Any]:
     d = np.array([[r["target_dx_mm"], r["target_dy_mm"]] for r in rows if r["target_detected"]])
     d = d[np.linalg.norm(d, axis=1) < OUTLIER_MM] if len(d) else d
     if len(d) < MIN_CELL:
-        return {"p_detect": float(det.mean()), "bias_mm": [0.0, 0.0], "std_mm": [0.3, 0.3]}
-    return {"p_detect": float(det.mean()), "bias_mm": np.median(d, axis=0).round(4).tolist(),
-            "std_mm": d.std(axis=0).round(4).tolist()}  # fmt: skip
+        return {"p_detect": float(det.mean()), "bias_mm": [0.0, 0.0], "std_mm": [0.3, 0.3],
+                "rho": 0.0, "rho_static": 0.0}  # fmt: skip
+    bias, std = np.median(d, axis=0), np.maximum(d.std(axis=0), 1e-4)
+    rho = {}
+    for static in (False, True):
+        pairs = [((np.array([a["target_dx_mm"], a["target_dy_mm"]]) - bias) / std,
+                  (np.array([b["target_dx_mm"], b["target_dy_mm"]]) - bias) / std)
+                 for a, b in zip(rows[:-1], rows[1:], strict=True)
+                 if a["episode"] == b["episode"] and a["target_detected"] and b["target_detected"]
+                 and (b.get("motion_mm", 1.0) < STATIC_MM) == static]  # fmt: skip
+        pairs = [(x, y) for x, y in pairs if max(np.abs(x).max(), np.abs(y).max()) < 6.0]
+        if len(pairs) < MIN_CELL:
+            rho[static] = rho.get(False, 0.0)
+            continue
+        x, y = (np.concatenate(v) for v in zip(*pairs, strict=True))
+        rho[static] = float(np.clip(np.corrcoef(x, y)[0, 1], 0.0, 0.999))
+    return {"p_detect": float(det.mean()), "bias_mm": bias.round(4).tolist(),
+            "std_mm": std.round(4).tolist(), "rho": rho[False],
+            "rho_static": rho[True]}  # fmt: skip
 
 
 def _medium_model(rows, pooled: dict[str, Any] | None) -> dict[str, Any]:
@@ -232,10 +268,10 @@ def _medium_model(rows, pooled: dict[str, Any] | None) -> dict[str, Any]:
         errors = _errors(sel)
         if not errors:
             unit = {"bias": 0.0, "scale_lo": 0.3, "scale_hi": 0.3, "df": 5.0}
-            errors = {k: pooled[kind][k] for k in ("along", "across", "rho", "outlier_rate",
-                                                   "outliers")} if pooled else \
-                {"along": unit, "across": unit, "rho": 0.5, "outlier_rate": 0.0,
-                 "outliers": []}  # fmt: skip
+            errors = {k: pooled[kind][k] for k in ("along", "across", "rho", "rho_static",
+                                                   "outlier_rate", "outliers")} if pooled else \
+                {"along": unit, "across": unit, "rho": 0.5, "rho_static": 0.5,
+                 "outlier_rate": 0.0, "outliers": []}  # fmt: skip
         model[kind] = {**cell, **errors, "frames": len(sel)}
     model["angle"] = _angle(rows)
     model["target"] = _target(rows)

@@ -106,15 +106,7 @@ class UltrasoundRenderer:
     """
 
     def __init__(self, cfg: SimConfig, rng: np.random.Generator) -> None:
-        self.cfg = cfg
-        self.us = cfg.ultrasound
-        g = cfg.geometry
-        self.px_mm = g.pixel_mm
-        self.shape = (g.image_height_px, g.image_width_px)
-        self.field = FieldGrid(self.us, self.shape, self.px_mm)
-        self.grid_shape = self.field.grid_shape
-        self.sigma_ax_px = self.field.sigma_ax_px
-        self._build_display()
+        self._build_geometry(cfg)
         self._build_scatterers(rng)
         self._rest_st: _Static | None = None  # nothing moves (built on first use)
         self._all: _Static | None = None  # everything moves (built on first use)
@@ -149,7 +141,27 @@ class UltrasoundRenderer:
             self._rest_st = self._static(np.zeros(0, np.intp))
         return self._rest_st
 
+    @classmethod
+    def geometry_only(cls, cfg: SimConfig) -> UltrasoundRenderer:
+        """A renderer that tells what a frame would show of a shaft (:meth:`truth`) but makes
+        no frame: no scatterers are drawn (what the surrogate sensing needs, at a fraction of
+        the cost)."""
+        self = cls.__new__(cls)
+        self._build_geometry(cfg)
+        return self
+
     # ------------------------------------------------------------------ precomputation
+
+    def _build_geometry(self, cfg: SimConfig) -> None:
+        self.cfg = cfg
+        self.us = cfg.ultrasound
+        g = cfg.geometry
+        self.px_mm = g.pixel_mm
+        self.shape = (g.image_height_px, g.image_width_px)
+        self.field = FieldGrid(self.us, self.shape, self.px_mm)
+        self.grid_shape = self.field.grid_shape
+        self.sigma_ax_px = self.field.sigma_ax_px
+        self._build_display()
 
     def _build_display(self) -> None:
         us = self.us
