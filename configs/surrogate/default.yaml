@@ -19,8 +19,6 @@ fitted_on:
   - stiff
   episodes_per_scenario: 25
   seed: 0
-  command: needle-gym fit-surrogate --episodes 25 (recorded), then --frames frames.csv
-    (fitted)
 media:
   pooled:
     in_plane:
@@ -452,7 +450,8 @@ media:
         - -0.222
       - - -9.187
         - -0.217
-      rho: 0.8010393385279687
+      rho: 0.796126174027935
+      rho_static: 0.9526312196862383
       frames: 47320
     crossing:
       p_detect_after_hit:
@@ -883,7 +882,8 @@ media:
         - 0.252
       - - 11.103
         - 0.164
-      rho: 0.8699321113802343
+      rho: 0.8648686305972466
+      rho_static: 0.9935253226799251
       frames: 1119
     hidden:
       p_detect_after_hit: 0.6716845878136201
@@ -1282,7 +1282,8 @@ media:
         - 0.323
       - - -3.509
         - 0.02
-      rho: 0.45547855234593676
+      rho: 0.44788795431130535
+      rho_static: 0.8372626460843666
       frames: 4485
     angle:
       bias: 0.06389680759176741
@@ -1295,6 +1296,8 @@ media:
       std_mm:
       - 0.0706
       - 0.0974
+      rho: 0.9815556281300377
+      rho_static: 0.9815556281300377
   water:
     in_plane:
       p_detect_after_hit:
@@ -1557,7 +1560,8 @@ media:
         - -0.043
       - - -3.23
         - -0.036
-      rho: 0.8228199857278291
+      rho: 0.8172685437294241
+      rho_static: 0.9025826739247335
       frames: 10029
     crossing:
       p_detect_after_hit:
@@ -1714,14 +1718,16 @@ media:
         - -0.093
       - - -3.6
         - -0.083
-      rho: 0.5322840675102125
+      rho: 0.5465090019306154
+      rho_static: 0.5465090019306154
       frames: 76
     hidden:
       p_detect_after_hit: 0.09090909090909091
       p_detect_after_miss: 0.005235602094240838
       along: *id001
       across: *id002
-      rho: 0.45547855234593676
+      rho: 0.44788795431130535
+      rho_static: 0.8372626460843666
       outlier_rate: 0.14328582145536384
       outliers: *id003
       frames: 198
@@ -1736,6 +1742,8 @@ media:
       std_mm:
       - 0.0258
       - 0.0215
+      rho: 0.9735643118146646
+      rho_static: 0.9735643118146646
   water_ethanol:
     in_plane:
       p_detect_after_hit:
@@ -1776,7 +1784,8 @@ media:
         - -0.065
       - - -3.029
         - -0.08
-      rho: 0.8476445373808832
+      rho: 0.8425716085367734
+      rho_static: 0.939989374632995
       frames: 7336
     crossing:
       p_detect_after_hit:
@@ -1910,13 +1919,15 @@ media:
       - - 6.959
         - -0.028
       rho: 0.2535652155916903
+      rho_static: 0.2535652155916903
       frames: 91
     hidden:
       p_detect_after_hit: 0.13333333333333333
       p_detect_after_miss: 0.00411522633744856
       along: *id001
       across: *id002
-      rho: 0.45547855234593676
+      rho: 0.44788795431130535
+      rho_static: 0.8372626460843666
       outlier_rate: 0.14328582145536384
       outliers: *id003
       frames: 254
@@ -1931,6 +1942,8 @@ media:
       std_mm:
       - 0.0395
       - 0.0353
+      rho: 0.9826943795932349
+      rho_static: 0.9826943795932349
   gelatin:
     in_plane:
       p_detect_after_hit:
@@ -1967,7 +1980,8 @@ media:
         - -0.081
       - - 8.017
         - -0.232
-      rho: 0.7155668287650342
+      rho: 0.7142763083305652
+      rho_static: 0.9324079920676203
       frames: 9145
     crossing:
       p_detect_after_hit:
@@ -2045,13 +2059,15 @@ media:
       - - 5.188
         - 0.078
       rho: 0.4742763642339454
+      rho_static: 0.4742763642339454
       frames: 331
     hidden:
       p_detect_after_hit: 0.1
       p_detect_after_miss: 0.01015228426395939
       along: *id001
       across: *id002
-      rho: 0.45547855234593676
+      rho: 0.44788795431130535
+      rho_static: 0.8372626460843666
       outlier_rate: 0.14328582145536384
       outliers: *id003
       frames: 203
@@ -2066,6 +2082,8 @@ media:
       std_mm:
       - 0.0865
       - 0.0806
+      rho: 0.9609574328235759
+      rho_static: 0.9609574328235759
   agar:
     in_plane:
       p_detect_after_hit:
@@ -2166,7 +2184,8 @@ media:
         - 0.188
       - - 6.315
         - -0.052
-      rho: 0.6984679254615025
+      rho: 0.6894726437062867
+      rho_static: 0.9453474012602965
       frames: 13557
     crossing:
       p_detect_after_hit:
@@ -2204,13 +2223,15 @@ media:
       - - 7.203
         - 0.134
       rho: 0.8615824691527393
+      rho_static: 0.8615824691527393
       frames: 219
     hidden:
       p_detect_after_hit: 0.0625
       p_detect_after_miss: 0.0037641154328732747
       along: *id001
       across: *id002
-      rho: 0.45547855234593676
+      rho: 0.44788795431130535
+      rho_static: 0.8372626460843666
       outlier_rate: 0.14328582145536384
       outliers: *id003
       frames: 825
@@ -2225,6 +2246,8 @@ media:
       std_mm:
       - 0.0733
       - 0.0742
+      rho: 0.9839851184399319
+      rho_static: 0.9839851184399319
   gelatin_agar:
     in_plane:
       p_detect_after_hit:
@@ -2415,7 +2438,8 @@ media:
         - 0.369
       - - -3.181
         - -0.026
-      rho: 0.6960771316243792
+      rho: 0.6937945709409572
+      rho_static: 0.875972954921881
       frames: 7253
     crossing:
       p_detect_after_hit:
@@ -2762,7 +2786,8 @@ media:
         - 0.235
       - - 13.06
         - 0.045
-      rho: 0.7689544883943136
+      rho: 0.759042105137432
+      rho_static: 0.759042105137432
       frames: 402
     hidden:
       p_detect_after_hit: 0.700374531835206
@@ -3159,7 +3184,8 @@ media:
         - 0.283
       - - 3.257
         - 0.323
-      rho: 0.4554012045229528
+      rho: 0.4478075771762267
+      rho_static: 0.8370642959983184
       frames: 3005
     angle:
       bias: 0.26307713038274017
@@ -3172,3 +3198,5 @@ media:
       std_mm:
       - 0.0878
       - 0.0973
+      rho: 0.9768878275335865
+      rho_static: 0.9768878275335865
