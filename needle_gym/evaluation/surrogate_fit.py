@@ -214,9 +214,15 @@ def _lag1(rows, fits, static: bool, fallback: float = 0.0) -> float:
         zb = [_z(b[f"{k}_mm"], fits[k]) for k in ("along", "across")]
         if max(map(abs, za + zb)) < 6.0:
             pairs += list(zip(za, zb, strict=True))
+    return _correlation(pairs, fallback)
+
+
+def _correlation(pairs: Sequence[tuple[float, float]], fallback: float) -> float:
+    """The correlation of (this frame, next frame) standardized errors, clipped to [0, 0.999];
+    ``fallback`` when there are too few pairs."""
     if len(pairs) < MIN_CELL:
         return fallback
-    x, y = np.array(pairs).T
+    x, y = np.array(pairs, dtype=float).T
     return float(np.clip(np.corrcoef(x, y)[0, 1], 0.0, 0.999))
 
 
@@ -248,12 +254,9 @@ def _target(rows) -> dict[str, Any]:
                  for a, b in zip(rows[:-1], rows[1:], strict=True)
                  if a["episode"] == b["episode"] and a["target_detected"] and b["target_detected"]
                  and (b.get("motion_mm", 1.0) < STATIC_MM) == static]  # fmt: skip
-        pairs = [(x, y) for x, y in pairs if max(np.abs(x).max(), np.abs(y).max()) < 6.0]
-        if len(pairs) < MIN_CELL:
-            rho[static] = rho.get(False, 0.0)
-            continue
-        x, y = (np.concatenate(v) for v in zip(*pairs, strict=True))
-        rho[static] = float(np.clip(np.corrcoef(x, y)[0, 1], 0.0, 0.999))
+        flat = [(xi, yi) for x, y in pairs if max(np.abs(x).max(), np.abs(y).max()) < 6.0
+                for xi, yi in zip(x, y, strict=True)]  # fmt: skip
+        rho[static] = _correlation(flat, rho.get(False, 0.0))
     return {"p_detect": float(det.mean()), "bias_mm": bias.round(4).tolist(),
             "std_mm": std.round(4).tolist(), "rho": rho[False],
             "rho_static": rho[True]}  # fmt: skip
@@ -261,9 +264,10 @@ def _target(rows) -> dict[str, Any]:
 
 def _medium_model(rows, pooled: dict[str, Any] | None) -> dict[str, Any]:
     model: dict[str, Any] = {}
+    previous = _previous_detected(rows)
     for kind in CLASSES:
         sel = [r for r in rows if r["kind"] == kind]
-        prev = _previous_detected(rows)[[r["kind"] == kind for r in rows]]
+        prev = previous[[r["kind"] == kind for r in rows]]
         cell = _detection(sel, prev, kind, None if pooled is None else pooled[kind])
         errors = _errors(sel)
         if not errors:

@@ -419,11 +419,9 @@ class Tissue:
             ValueError: a wrong shape or NaN.
         """
         f = None if nodal_forces_n is None else self._check_field(nodal_forces_n, "nodal_forces_n")
-        g = np.zeros(2) if boundary_mm is None else np.asarray(boundary_mm, dtype=float)
-        g_dot = (np.zeros(2) if boundary_velocity_mm_s is None
-                 else np.asarray(boundary_velocity_mm_s, dtype=float))  # fmt: skip
-        if g.shape != (2,) or g_dot.shape != (2,) or not np.isfinite([*g, *g_dot]).all():
-            raise ValueError("boundary_mm and boundary_velocity_mm_s: expected finite (2,) values")
+        moving = boundary_mm is not None
+        was_moved = bool(self.boundary_mm.any())
+        g, g_dot = self._supports(boundary_mm, boundary_velocity_mm_s)
         self.time_s += self.dt_s
         self.boundary_mm = g
         if self._int is None:  # a fluid: carried along as a whole, nothing deforms
@@ -431,14 +429,28 @@ class Tissue:
             self._v[:] = np.tile(g_dot, self.n_nodes)
             return
         f_free = np.zeros(self._free.size) if f is None else f.reshape(-1)[self._free]
-        if boundary_mm is not None:
+        if moving:
             f_free = f_free - self._k_fb_translation @ (g + self.cfg.rayleigh_beta_s * g_dot)
         self._int.step(f_free)
         self._u[self._free] = self._int.u
         self._v[self._free] = self._int.v
-        self._u[self._fixed_dofs] = np.tile(g, self._fixed_dofs.size // 2)
-        self._v[self._fixed_dofs] = np.tile(g_dot, self._fixed_dofs.size // 2)
-        self.boundary_mm = g
+        if moving or was_moved:  # supports at rest stay at exactly zero: nothing to write
+            self._u[self._fixed_dofs] = np.tile(g, self._fixed_dofs.size // 2)
+            self._v[self._fixed_dofs] = np.tile(g_dot, self._fixed_dofs.size // 2)
+
+    @staticmethod
+    def _supports(
+        boundary_mm: np.ndarray | None, boundary_velocity_mm_s: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The supports' displacement and velocity (2,) each; zeros when they are at rest."""
+        if boundary_mm is None:
+            return np.zeros(2), np.zeros(2)
+        g = np.asarray(boundary_mm, dtype=float)
+        g_dot = (np.zeros(2) if boundary_velocity_mm_s is None
+                 else np.asarray(boundary_velocity_mm_s, dtype=float))  # fmt: skip
+        if g.shape != (2,) or g_dot.shape != (2,) or not np.isfinite([*g, *g_dot]).all():
+            raise ValueError("boundary_mm and boundary_velocity_mm_s: expected finite (2,) values")
+        return g, g_dot
 
     def solve_static(self, nodal_forces_n: np.ndarray) -> np.ndarray:
         """The static displacement (n, 2) mm under nodal forces (n, 2) N; the state is unchanged."""
