@@ -23,10 +23,10 @@ from pathlib import Path
 from typing import Any
 
 from agents.callbacks import CheckpointSettings, EvalSettings
+from agents.features import PolicyFeatures, check_features, transform
 from needle_gym.config import config_dir, read_yaml
 from needle_gym.evaluation.runner import EVAL_SEED_BASE
 
-ENV_ID = "needle_gym:NeedleInsert-v0"  # "module:id": subprocess workers import the package
 ALGORITHMS = ("ppo", "sac", "td3")  # the SB3 algorithms a training config may name
 EVAL_SEED_OFFSET = 10_000  # in-training evaluation seeds: seed + 10_000 + episode
 
@@ -46,10 +46,14 @@ class TrainConfig:
         total_timesteps: Training steps, all envs together.
         n_envs: Parallel training envs (one process each when more than one).
         seed: The training seed (0 .. 999,979,999: the benchmark owns the seeds from 1e9).
-        env: ``gym.make`` keyword arguments of the training env (``scenario``, ``medium``, ...).
+        env: ``gym.make`` keyword arguments of the training env (``scenario``, ``medium``, ...);
+            a list of scenarios (and ``scenario_weights``) draws each episode from one of them
+            (:mod:`agents.mixture`).
         eval_env: Those of the evaluation env; None: the image loop of ``env``
             (:func:`image_loop_kwargs`).
         policy: The SB3 policy class name.
+        features: What the policy sees: None, the state vector; or a name in
+            :data:`agents.features.FEATURES` (``relative``: with the errors PD acts on).
         normalize: Wrap the training envs in ``VecNormalize`` (True, or its keyword arguments).
         eval: :class:`~agents.callbacks.EvalSettings` as a mapping (``freq``, ``episodes``, ...).
         checkpoint: :class:`~agents.callbacks.CheckpointSettings` as a mapping (``freq``, ``keep``).
@@ -64,6 +68,7 @@ class TrainConfig:
     env: dict[str, Any] = field(default_factory=dict)
     eval_env: dict[str, Any] | None = None
     policy: str = "MlpPolicy"
+    features: str | None = None
     normalize: bool | dict[str, Any] = False
     eval: dict[str, Any] = field(default_factory=dict)
     checkpoint: dict[str, Any] = field(default_factory=dict)
@@ -88,6 +93,7 @@ class TrainConfig:
             raise ValueError(f"eval_env={self.eval_env!r}: expected a mapping or null")
         if not isinstance(self.normalize, bool | dict):
             raise ValueError(f"normalize={self.normalize!r}: expected true, false or a mapping")
+        check_features(self.features)
         EvalSettings.from_dict(self.eval)  # raises on a bad key or value
         CheckpointSettings.from_dict(self.checkpoint)
 
@@ -104,8 +110,11 @@ class TrainConfig:
     @property
     def eval_env_kwargs(self) -> dict[str, Any]:
         """The evaluation env's keyword arguments (the image loop of ``env`` by default)."""
-        return copy.deepcopy(self.eval_env) if self.eval_env is not None else image_loop_kwargs(
-            self.env)
+        return (
+            copy.deepcopy(self.eval_env)
+            if self.eval_env is not None
+            else image_loop_kwargs(self.env)
+        )
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data, as a training YAML holds it."""
@@ -178,14 +187,21 @@ def resolve_train_config(algo: str, scenario: str = "default", **overrides: Any)
     return replace(cfg, env={**cfg.env, "scenario": scenario}, eval_env=eval_env)
 
 
-def make_vec_env(env_kwargs: dict[str, Any], n_envs: int, seed: int) -> Any:
-    """SB3 vector env: one process per env when there are several."""
+def make_vec_env(env_kwargs: dict[str, Any], n_envs: int, seed: int,
+                 features: str | None = None) -> Any:  # fmt: skip
+    """SB3 vector env: one process per env when there are several; ``features`` wraps each; a
+    list of scenarios makes each a :class:`~agents.mixture.ScenarioMixture`."""
     from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
+    from agents.mixture import make_training_env
+
     vec_cls = SubprocVecEnv if n_envs > 1 else DummyVecEnv
-    return sb3_make_vec_env(ENV_ID, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs,
-                            vec_env_cls=vec_cls)  # fmt: skip
+    wrapper = (
+        dict(wrapper_class=PolicyFeatures, wrapper_kwargs={"name": features}) if features else {}
+    )
+    return sb3_make_vec_env(make_training_env, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs,
+                            vec_env_cls=vec_cls, **wrapper)  # fmt: skip
 
 
 def train(cfg: TrainConfig, out_dir: str | os.PathLike[str],
@@ -235,26 +251,31 @@ def resume(run_dir: str | os.PathLike[str], total_timesteps: int | None = None,
     return Trainer(cfg, run_dir, command).run(last)
 
 
-class NormalizedPolicy:
-    """A policy trained under ``VecNormalize``: normalizes observations, then predicts."""
+class LoadedPolicy:
+    """A saved policy as an agent: the observation goes through the policy's feature set and
+    its ``VecNormalize`` statistics (if it was trained with them), then the model predicts."""
 
-    def __init__(self, model: Any, vec_normalize: Any) -> None:
-        self.model, self.vec_normalize = model, vec_normalize
+    def __init__(self, model: Any, features: str | None = None, vec_normalize: Any = None) -> None:
+        self.model, self.features, self.vec_normalize = model, features, vec_normalize
+
+    def prepare(self, observation: Any) -> Any:
+        """The model's input for a raw state observation (one or a batch)."""
+        obs = transform(self.features, observation) if self.features else observation
+        return self.vec_normalize.normalize_obs(obs) if self.vec_normalize is not None else obs
 
     def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[Any, Any]:  # fmt: skip
-        obs = self.vec_normalize.normalize_obs(observation)
-        return self.model.predict(obs, state, episode_start, deterministic)
+        return self.model.predict(self.prepare(observation), state, episode_start, deterministic)
 
     def __getattr__(self, name: str) -> Any:  # policy, observation_space, ...
         return getattr(self.model, name)
 
 
-def load(path: str | os.PathLike[str]) -> tuple[Any, dict[str, Any]]:
-    """Load a saved policy and its metadata (algorithm, env kwargs, ...).
+def load(path: str | os.PathLike[str]) -> tuple[LoadedPolicy, dict[str, Any]]:
+    """Load a saved policy and its metadata (algorithm, env kwargs, features, ...).
 
-    A policy trained with ``normalize`` comes back as a :class:`NormalizedPolicy` that applies
-    the saved observation statistics.
+    The policy comes back as a :class:`LoadedPolicy` that takes the raw state observation:
+    it applies the features the policy was trained on and the saved observation statistics.
     """
     import json
 
@@ -266,9 +287,12 @@ def load(path: str | os.PathLike[str]) -> tuple[Any, dict[str, Any]]:
         raise FileNotFoundError(f"{meta_path} is missing: it says which algorithm made {path}")
     meta = json.loads(meta_path.read_text())
     model = _algorithms()[meta["algo"]].load(path, device="cpu")
-    if meta.get("vecnormalize"):
-        model = NormalizedPolicy(model, _load_obs_statistics(path.parent / meta["vecnormalize"]))
-    return model, meta
+    stats = (
+        _load_obs_statistics(path.parent / meta["vecnormalize"])
+        if meta.get("vecnormalize")
+        else None
+    )
+    return LoadedPolicy(model, meta.get("features"), stats), meta
 
 
 def _load_obs_statistics(path: Path) -> Any:

@@ -16,8 +16,15 @@ import numpy as np
 import yaml
 
 from agents.callbacks import checkpoint_callback, eval_callback, run_episodes
+from agents.mixture import make_training_env
 from agents.progress import progress_callback
-from agents.sb3 import ENV_ID, EVAL_SEED_OFFSET, TrainConfig, _algorithms, make_vec_env
+from agents.sb3 import (
+    EVAL_SEED_OFFSET,
+    LoadedPolicy,
+    TrainConfig,
+    _algorithms,
+    make_vec_env,
+)
 from agents.training import (
     BEST,
     Checkpoint,
@@ -97,8 +104,6 @@ class Trainer:
 
     def run(self, checkpoint: Checkpoint | None = None) -> Path:
         """Train (from ``checkpoint`` if given) to the total steps; the final policy's path."""
-        import gymnasium as gym
-
         self.start = time.monotonic()
         self.wall_before = checkpoint.wall_time_s if checkpoint else 0.0
         self.eval_time_s = checkpoint.eval_time_s if checkpoint else 0.0
@@ -110,7 +115,7 @@ class Trainer:
             model = self._model(venv, checkpoint)
             model.set_logger(self._logger(checkpoint))
             self.log = EvaluationLog(self.run_dir, checkpoint.steps if checkpoint else None)
-            eval_env = gym.make(ENV_ID, **self.cfg.eval_env_kwargs)
+            eval_env = make_training_env(**self.cfg.eval_env_kwargs)
             self._check_eval_env(eval_env)
             model.learn(total_timesteps=self.cfg.total_timesteps - model.num_timesteps,
                         callback=self._callbacks(eval_env),
@@ -138,7 +143,7 @@ class Trainer:
     def _venv(self, checkpoint: Checkpoint | None) -> Any:
         cfg = self.cfg
         seed = cfg.seed if checkpoint is None else resume_seed(cfg.seed, checkpoint.steps)
-        venv = make_vec_env(cfg.env, cfg.n_envs, seed)
+        venv = make_vec_env(cfg.env, cfg.n_envs, seed, cfg.features)
         self.control_mode = str(venv.get_attr("base_config", [0])[0].env.control_mode)
         if not cfg.normalize:
             return venv
@@ -189,11 +194,11 @@ class Trainer:
 
     def evaluate(self, model: Any, env: Any) -> dict[str, Any]:
         """One evaluation of ``model`` on ``env``, on the run's fixed evaluation seeds."""
-        settings, norm = self.cfg.eval_settings, self.vec_normalize
+        settings = self.cfg.eval_settings
+        policy = LoadedPolicy(model, self.cfg.features, self.vec_normalize)
 
         def predict(obs: Any) -> Any:
-            obs = norm.normalize_obs(obs) if norm is not None else obs
-            return model.predict(obs, deterministic=settings.deterministic)[0]
+            return policy.predict(obs, deterministic=settings.deterministic)[0]
 
         first, start = self.cfg.seed + EVAL_SEED_OFFSET, time.monotonic()
         row = run_episodes(predict, env, range(first, first + settings.episodes))
@@ -222,6 +227,7 @@ class Trainer:
             "scenario": cfg.env.get("scenario"),
             "sensing": sensing_of(cfg.env),
             "policy": cfg.policy,
+            "features": cfg.features,
             "normalize": bool(cfg.normalize),
             "steps": steps,
             "total_timesteps": cfg.total_timesteps,

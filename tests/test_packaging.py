@@ -24,7 +24,8 @@ def test_the_listed_packages_are_the_folders_of_the_tree():
         for top in ("needle_gym", "agents")
         for p in (ROOT / top).rglob("__init__.py")
     }
-    assert listed == found | {"needle_gym.configs"}  # the configs ship from the top level
+    # the configs and the shipped policies ship from the top level
+    assert listed == found | {"needle_gym.configs", "needle_gym.models"}
 
 
 @pytest.mark.slow

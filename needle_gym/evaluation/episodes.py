@@ -77,7 +77,8 @@ class EpisodeLog:
 
 
 AGENT_FORMS = (
-    "pd", "encoder_only", "constant:VALUE", "sb3:PATH.zip", "module:Class", "module:function",
+    "pd", "encoder_only", "ppo", "sac", "constant:VALUE", "sb3:PATH.zip", "module:Class",
+    "module:function",
 )
 
 
@@ -88,7 +89,9 @@ def make_agent(name: str, control_mode: str) -> Any:
         name: one of :data:`AGENT_FORMS`: ``pd`` (the PD baseline); ``encoder_only`` (the PD
             law on the encoder's idea of the tip, never the needle in the image);
             ``constant:VALUE`` (the same
-            action every step); ``sb3:PATH.zip`` (a policy saved by ``needle-gym train``);
+            action every step); ``ppo``, ``sac`` (the policies shipped in ``models/``, the one
+            of ``control_mode``; ``ppo_force`` names one); ``sb3:PATH.zip`` (a policy saved by
+            ``needle-gym train``);
             ``module:Name`` for your own controller, where ``Name`` is an object with
             ``predict(obs, deterministic=...)``, a class that makes one (called with
             ``control_mode=`` if it takes it, else with no arguments), or a plain function
@@ -110,6 +113,10 @@ def make_agent(name: str, control_mode: str) -> Any:
         from agents.encoder_only import EncoderOnlyAgent
 
         return EncoderOnlyAgent.from_config(control_mode)
+    from agents.shipped import is_shipped_name, shipped_policy
+
+    if is_shipped_name(name):
+        return _saved_policy(str(shipped_policy(name, control_mode)), control_mode)
     kind, _, rest = name.partition(":")
     if kind == "constant" and rest:
         from agents.constant import ConstantAgent
@@ -119,16 +126,21 @@ def make_agent(name: str, control_mode: str) -> Any:
         except ValueError as exc:
             raise ValueError(f"agent {name!r}: {exc}") from None
     if kind == "sb3" and rest:
-        from agents.sb3 import load
-
-        model, meta = load(rest)
-        trained_mode = meta["env"].get("control_mode", "velocity")
-        if trained_mode != control_mode:
-            raise ValueError(f"{name} was trained with control_mode={trained_mode!r}")
-        return model
+        return _saved_policy(rest, control_mode)
     if kind and rest:
         return _plugin_agent(kind, rest, control_mode)
     raise ValueError(f"agent {name!r}: expected one of {', '.join(AGENT_FORMS)}")
+
+
+def _saved_policy(path: str, control_mode: str) -> Any:
+    from agents.sb3 import load
+
+    model, meta = load(path)
+    trained_mode = meta["env"].get("control_mode", "velocity")
+    if trained_mode != control_mode:
+        raise ValueError(f"{path} was trained with control_mode={trained_mode!r}, the "
+                         f"scenario is in {control_mode!r}")  # fmt: skip
+    return model
 
 
 class FunctionAgent:

@@ -1,0 +1,99 @@
+"""Observation features for learned policies: the state vector plus the errors PD acts on.
+
+An MLP can learn ``(target - tip) . axis`` from raw coordinates, but it spends most of a short
+training run doing so. ``relative`` appends what a controller reasons with, all computed from
+the observation alone (never the truth):
+
+- the image's along-axis and lateral error (target minus the Kalman tip, on the estimated axis),
+  and the tip's speed along it;
+- the encoder's along-axis error: the target's distance from the planned entry along the planned
+  axis minus the encoder depth (off by the calibration error, but blind to the image's faults);
+- their disagreement, which is large when the localizer took the plane crossing for the tip;
+- the retraction goal (minus the depth) and how stale the image is (frames since detection / 100).
+
+A policy records its feature set in its metadata (``features``); :func:`transform` applies the
+same function at evaluation, so a shipped policy sees what it was trained on.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from needle_gym.envs.observation import MAX_FRAMES_SINCE, OBS_NAMES
+from needle_gym.envs.observation import OBS_INDEX as IDX
+from needle_gym.geometry import axis_direction
+
+RELATIVE_NAMES = (
+    "image_error_along_mm", "image_error_lateral_mm", "tip_rate_along_mm_s",
+    "encoder_error_along_mm", "image_minus_encoder_mm", "retract_error_mm", "staleness",
+)  # fmt: skip
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+
+
+def relative(obs: np.ndarray) -> np.ndarray:
+    """The state vector with :data:`RELATIVE_NAMES` appended; ``obs`` is (n, len(OBS_NAMES))."""
+    axis = axis_direction(obs[:, IDX["angle_deg"]])
+    planned_axis = axis_direction(obs[:, IDX["planned_angle_deg"]])
+    tip = obs[:, [IDX["tip_x_mm"], IDX["tip_y_mm"]]]
+    target = obs[:, [IDX["target_x_mm"], IDX["target_y_mm"]]]
+    entry = obs[:, [IDX["planned_entry_x_mm"], IDX["planned_entry_y_mm"]]]
+    velocity = obs[:, [IDX["tip_vx_mm_s"], IDX["tip_vy_mm_s"]]]
+    image_error = np.einsum("ij,ij->i", target - tip, axis)
+    encoder_error = np.einsum("ij,ij->i", target - entry, planned_axis) - obs[:, IDX["depth_mm"]]
+    extra = np.stack([
+        image_error,
+        _cross(axis, target - tip),
+        np.einsum("ij,ij->i", velocity, axis),
+        encoder_error,
+        image_error - encoder_error,
+        -obs[:, IDX["depth_mm"]],
+        obs[:, IDX["frames_since_detection"]] / MAX_FRAMES_SINCE,
+    ], axis=1)  # fmt: skip
+    return np.concatenate([obs, extra], axis=1)
+
+
+FEATURES: dict[str, tuple[Callable[[np.ndarray], np.ndarray], tuple[str, ...]]] = {
+    "relative": (relative, OBS_NAMES + RELATIVE_NAMES),
+}
+
+
+def check_features(name: str | None) -> None:
+    """Raise a clear error for an unknown feature set (None: the raw state vector)."""
+    if name is not None and name not in FEATURES:
+        raise ValueError(f"features={name!r}: expected null or one of {', '.join(FEATURES)}")
+
+
+def transform(name: str | None, observation: Any) -> np.ndarray:
+    """The features ``name`` of one observation or a batch (None: the observation itself)."""
+    obs = np.asarray(observation, dtype=np.float64)
+    if name is None:
+        return obs.astype(np.float32)
+    check_features(name)
+    if obs.shape[-1] != len(OBS_NAMES):
+        raise ValueError(f"features {name!r} need the state observation ({len(OBS_NAMES)} "
+                         f"values), got shape {obs.shape}")  # fmt: skip
+    single = obs.ndim == 1
+    out = FEATURES[name][0](obs[None] if single else obs).astype(np.float32)
+    return out[0] if single else out
+
+
+class PolicyFeatures(gym.ObservationWrapper):
+    """The env with its state observation replaced by the feature set ``name``."""
+
+    def __init__(self, env: gym.Env, name: str) -> None:
+        super().__init__(env)
+        check_features(name)
+        self.name = name
+        size = len(FEATURES[name][1])
+        # the derived entries are differences of bounded ones: bounds of the raw scale suffice
+        self.observation_space = gym.spaces.Box(-1e4, 1e4, shape=(size,), dtype=np.float32)
+
+    def observation(self, observation: Any) -> np.ndarray:
+        return transform(self.name, observation)

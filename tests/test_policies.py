@@ -1,0 +1,143 @@
+"""Learned policies' observation features, and the shipped policies loaded by name."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from agents.features import RELATIVE_NAMES, PolicyFeatures, transform
+from agents.sb3 import TrainConfig, load, train
+from agents.shipped import is_shipped_name, models_dir, shipped_names, shipped_policy
+from needle_gym.envs.observation import OBS_INDEX as IDX
+from needle_gym.envs.observation import OBS_NAMES
+from needle_gym.evaluation.episodes import make_agent
+
+SHORT = {"medium": "water", "env": {"time_limit_s": 0.5}}  # 10-step episodes
+TINY_PPO = {"n_steps": 32, "batch_size": 32, "n_epochs": 1}
+
+
+def _obs(**values: float) -> np.ndarray:
+    obs = np.zeros(len(OBS_NAMES))
+    for name, value in values.items():
+        obs[IDX[name]] = value
+    return obs
+
+
+def _relative(obs: np.ndarray) -> dict[str, float]:
+    out = transform("relative", obs)
+    assert out.shape == (len(OBS_NAMES) + len(RELATIVE_NAMES),) and out.dtype == np.float32
+    np.testing.assert_array_equal(out[: len(OBS_NAMES)], obs.astype(np.float32))
+    return dict(zip(RELATIVE_NAMES, out[len(OBS_NAMES) :].tolist(), strict=True))
+
+
+def test_relative_features_are_the_errors_a_controller_reasons_with():
+    # along +x: tip at 0, target at 10 and 2 mm below; the plan enters at x=-5, depth 12
+    f = _relative(_obs(target_x_mm=10, target_y_mm=2, tip_vx_mm_s=3, planned_entry_x_mm=-5,
+                       depth_mm=12, frames_since_detection=25))  # fmt: skip
+    assert f["image_error_along_mm"] == pytest.approx(10)
+    assert f["image_error_lateral_mm"] == pytest.approx(2)  # y down: the target beneath the axis
+    assert f["tip_rate_along_mm_s"] == pytest.approx(3)
+    assert f["encoder_error_along_mm"] == pytest.approx(15 - 12)
+    assert f["image_minus_encoder_mm"] == pytest.approx(10 - 3)
+    assert f["retract_error_mm"] == pytest.approx(-12) and f["staleness"] == pytest.approx(0.25)
+
+
+def test_relative_features_follow_the_estimated_and_the_planned_axes_separately():
+    # estimated axis 90 deg (down), planned 0 deg: the image error is along y, the encoder's x
+    f = _relative(_obs(target_x_mm=4, target_y_mm=7, angle_deg=90, planned_angle_deg=0))
+    assert f["image_error_along_mm"] == pytest.approx(7)
+    # lateral = axis x (target - tip): the +x side of a downward axis is its negative side
+    assert f["image_error_lateral_mm"] == pytest.approx(-4, abs=1e-5)
+    assert f["encoder_error_along_mm"] == pytest.approx(4)
+
+
+def test_feature_batches_equal_single_observations_and_bad_input_is_refused():
+    rng = np.random.default_rng(0)
+    batch = rng.uniform(-30, 30, size=(5, len(OBS_NAMES)))
+    np.testing.assert_array_equal(transform("relative", batch),
+                                  np.stack([transform("relative", o) for o in batch]))  # fmt: skip
+    with pytest.raises(ValueError, match="features='stacked'"):
+        transform("stacked", batch)
+    with pytest.raises(ValueError, match="need the state observation"):
+        transform("relative", np.zeros(3))
+    with pytest.raises(ValueError, match="features='nope'"):
+        TrainConfig(algo="ppo", total_timesteps=10, features="nope")
+
+
+def test_the_feature_wrapper_extends_the_env_observation():
+    env = PolicyFeatures(gym.make("NeedleInsert-v0", medium="water"), "relative")
+    raw_env = gym.make("NeedleInsert-v0", medium="water")
+    obs, _ = env.reset(seed=3)
+    raw, _ = raw_env.reset(seed=3)
+    assert env.observation_space.shape == obs.shape == (len(OBS_NAMES) + len(RELATIVE_NAMES),)
+    assert env.observation_space.contains(obs)
+    np.testing.assert_array_equal(obs[: len(OBS_NAMES)], raw)
+    env.close(), raw_env.close()
+
+
+def test_shipped_names_pick_the_policy_of_the_scenarios_control_mode(tmp_path, monkeypatch):
+    assert is_shipped_name("ppo") and is_shipped_name("sac_force")
+    assert not any(map(is_shipped_name, ("pd", "encoder_only", "ppo_fast", "sb3:x.zip")))
+    monkeypatch.setenv("NEEDLE_GYM_MODELS_DIR", str(tmp_path))
+    with pytest.raises(ValueError, match="no shipped policy ppo_velocity .*shipped: none"):
+        shipped_policy("ppo", "velocity")
+    # a tiny policy with features, trained on the force scenario, shipped as ppo_force
+    cfg = TrainConfig(algo="ppo", total_timesteps=32, env={"scenario": "force", **SHORT},
+                      eval={"episodes": 1}, hyperparams=TINY_PPO, features="relative",
+                      normalize=True)  # fmt: skip
+    path = train(cfg, tmp_path / "run")
+    meta = json.loads(path.with_suffix(".json").read_text())
+    assert meta["features"] == "relative" and meta["env"]["control_mode"] == "force"
+    for file in (path, path.with_suffix(".json"), path.parent / meta["vecnormalize"]):
+        shutil.copy(file, tmp_path / file.name.replace("ppo", "ppo_force"))
+    meta["vecnormalize"] = meta["vecnormalize"].replace("ppo", "ppo_force")
+    (tmp_path / "ppo_force.json").write_text(json.dumps(meta))
+    assert shipped_names() == ["ppo_force"] and models_dir() == tmp_path
+    agent = make_agent("ppo", "force")
+    obs, _ = gym.make("NeedleInsert-v0", scenario="force").reset(seed=0)
+    action, _ = agent.predict(obs)  # the raw observation: the agent applies its features
+    assert action.shape == (1,) and -1 <= float(action[0]) <= 1
+    direct, _ = load(path)[0].model.predict(agent.prepare(obs), deterministic=True)
+    np.testing.assert_array_equal(action, direct)
+    with pytest.raises(ValueError, match="acts in force control"):
+        make_agent("ppo_force", "velocity")
+    with pytest.raises(ValueError, match="no shipped policy ppo_velocity"):
+        make_agent("ppo", "velocity")
+
+
+def test_a_mixture_draws_its_scenarios_from_its_seed():
+    from agents.mixture import ScenarioMixture, make_training_env
+
+    def scenarios(seed: int, weights=None) -> list[str]:
+        env = ScenarioMixture(["default", "moving_target"], weights, medium="water")
+        names = [env.reset(seed=seed)[1]["scenario"]] + [env.reset()[1]["scenario"]
+                                                          for _ in range(7)]  # fmt: skip
+        env.close()
+        return names
+
+    drawn = scenarios(1)
+    assert drawn == scenarios(1) and set(drawn) == {"default", "moving_target"}
+    assert scenarios(1, [0, 1]) == ["moving_target"] * 8
+    env = make_training_env(scenario=["default", "moving_target"], scenario_weights=[1, 0])
+    obs, info = env.reset(seed=0)
+    assert info["scenario"] == "default" and env.observation_space.contains(obs)
+    assert env.base_config.env.control_mode == "velocity"
+    with pytest.raises(ValueError, match="mix control modes"):
+        ScenarioMixture(["default", "force"])
+    with pytest.raises(ValueError, match="scenario_weights"):
+        ScenarioMixture(["default", "force"], [1.0])
+    with pytest.raises(ValueError, match="needs a list of scenarios"):
+        make_training_env(scenario="default", scenario_weights=[1])
+
+
+def test_a_policy_trains_on_a_mixture_of_scenarios(tmp_path):
+    cfg = TrainConfig(algo="ppo", total_timesteps=32, n_envs=1,
+                      env={"scenario": ["default", "misaligned"], **SHORT},
+                      eval={"episodes": 1}, hyperparams=TINY_PPO)  # fmt: skip
+    model, meta = load(train(cfg, tmp_path))
+    assert meta["scenario"] == ["default", "misaligned"] and meta["steps"] == 32
+    assert meta["evaluation"]["episode_steps_mean"] <= 10
