@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.callbacks import CheckpointSettings, EvalSettings
-from agents.features import PolicyFeatures, check_features, transform
+from agents.features import base_agent, check_features, residual_action, transform, wrap_for_policy
 from needle_gym.config import config_dir, read_yaml
 from needle_gym.evaluation.runner import EVAL_SEED_BASE
 
@@ -54,6 +54,8 @@ class TrainConfig:
         policy: The SB3 policy class name.
         features: What the policy sees: None, the state vector; or a name in
             :data:`agents.features.FEATURES` (``relative``: with the errors PD acts on).
+        residual: None, the policy's action is the command; ``pd``, it is added to the PD
+            baseline's (residual learning, :class:`agents.features.ResidualOnBase`).
         normalize: Wrap the training envs in ``VecNormalize`` (True, or its keyword arguments).
         eval: :class:`~agents.callbacks.EvalSettings` as a mapping (``freq``, ``episodes``, ...).
         checkpoint: :class:`~agents.callbacks.CheckpointSettings` as a mapping (``freq``, ``keep``).
@@ -69,6 +71,7 @@ class TrainConfig:
     eval_env: dict[str, Any] | None = None
     policy: str = "MlpPolicy"
     features: str | None = None
+    residual: str | None = None
     normalize: bool | dict[str, Any] = False
     eval: dict[str, Any] = field(default_factory=dict)
     checkpoint: dict[str, Any] = field(default_factory=dict)
@@ -94,6 +97,8 @@ class TrainConfig:
         if not isinstance(self.normalize, bool | dict):
             raise ValueError(f"normalize={self.normalize!r}: expected true, false or a mapping")
         check_features(self.features)
+        if self.residual is not None:
+            base_agent(self.residual, "velocity")  # raises on an unknown base
         EvalSettings.from_dict(self.eval)  # raises on a bad key or value
         CheckpointSettings.from_dict(self.checkpoint)
 
@@ -188,18 +193,18 @@ def resolve_train_config(algo: str, scenario: str = "default", **overrides: Any)
 
 
 def make_vec_env(env_kwargs: dict[str, Any], n_envs: int, seed: int,
-                 features: str | None = None) -> Any:  # fmt: skip
-    """SB3 vector env: one process per env when there are several; ``features`` wraps each; a
-    list of scenarios makes each a :class:`~agents.mixture.ScenarioMixture`."""
+                 features: str | None = None, residual: str | None = None) -> Any:  # fmt: skip
+    """SB3 vector env: one process per env when there are several, each as the policy sees it
+    (:func:`~agents.features.wrap_for_policy`); a list of scenarios makes each a
+    :class:`~agents.mixture.ScenarioMixture`."""
     from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     from agents.mixture import make_training_env
 
     vec_cls = SubprocVecEnv if n_envs > 1 else DummyVecEnv
-    wrapper = (
-        dict(wrapper_class=PolicyFeatures, wrapper_kwargs={"name": features}) if features else {}
-    )
+    wrapper = dict(wrapper_class=wrap_for_policy,
+                   wrapper_kwargs={"features": features, "residual": residual})  # fmt: skip
     return sb3_make_vec_env(make_training_env, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs,
                             vec_env_cls=vec_cls, **wrapper)  # fmt: skip
 
@@ -253,10 +258,13 @@ def resume(run_dir: str | os.PathLike[str], total_timesteps: int | None = None,
 
 class LoadedPolicy:
     """A saved policy as an agent: the observation goes through the policy's feature set and
-    its ``VecNormalize`` statistics (if it was trained with them), then the model predicts."""
+    its ``VecNormalize`` statistics (if it was trained with them), then the model predicts; a
+    residual policy's prediction is added to its base controller's action."""
 
-    def __init__(self, model: Any, features: str | None = None, vec_normalize: Any = None) -> None:
+    def __init__(self, model: Any, features: str | None = None, vec_normalize: Any = None,
+                 base: Any = None) -> None:  # fmt: skip
         self.model, self.features, self.vec_normalize = model, features, vec_normalize
+        self.base = base
 
     def prepare(self, observation: Any) -> Any:
         """The model's input for a raw state observation (one or a batch)."""
@@ -265,7 +273,11 @@ class LoadedPolicy:
 
     def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[Any, Any]:  # fmt: skip
-        return self.model.predict(self.prepare(observation), state, episode_start, deterministic)
+        action, state = self.model.predict(self.prepare(observation), state, episode_start,
+                                           deterministic)  # fmt: skip
+        if self.base is not None:
+            action = residual_action(self.base, observation, action)
+        return action, state
 
     def __getattr__(self, name: str) -> Any:  # policy, observation_space, ...
         return getattr(self.model, name)
@@ -292,7 +304,9 @@ def load(path: str | os.PathLike[str]) -> tuple[LoadedPolicy, dict[str, Any]]:
         if meta.get("vecnormalize")
         else None
     )
-    return LoadedPolicy(model, meta.get("features"), stats), meta
+    residual = meta.get("residual")
+    base = base_agent(residual, meta["env"].get("control_mode", "velocity")) if residual else None
+    return LoadedPolicy(model, meta.get("features"), stats, base), meta
 
 
 def _load_obs_statistics(path: Path) -> Any:

@@ -16,6 +16,7 @@ import numpy as np
 import yaml
 
 from agents.callbacks import checkpoint_callback, eval_callback, run_episodes
+from agents.features import base_agent
 from agents.mixture import make_training_env
 from agents.progress import progress_callback
 from agents.sb3 import (
@@ -143,7 +144,7 @@ class Trainer:
     def _venv(self, checkpoint: Checkpoint | None) -> Any:
         cfg = self.cfg
         seed = cfg.seed if checkpoint is None else resume_seed(cfg.seed, checkpoint.steps)
-        venv = make_vec_env(cfg.env, cfg.n_envs, seed, cfg.features)
+        venv = make_vec_env(cfg.env, cfg.n_envs, seed, cfg.features, cfg.residual)
         self.control_mode = str(venv.get_attr("base_config", [0])[0].env.control_mode)
         if not cfg.normalize:
             return venv
@@ -195,7 +196,8 @@ class Trainer:
     def evaluate(self, model: Any, env: Any) -> dict[str, Any]:
         """One evaluation of ``model`` on ``env``, on the run's fixed evaluation seeds."""
         settings = self.cfg.eval_settings
-        policy = LoadedPolicy(model, self.cfg.features, self.vec_normalize)
+        base = base_agent(self.cfg.residual, self.control_mode) if self.cfg.residual else None
+        policy = LoadedPolicy(model, self.cfg.features, self.vec_normalize, base)
 
         def predict(obs: Any) -> Any:
             return policy.predict(obs, deterministic=settings.deterministic)[0]
@@ -228,6 +230,7 @@ class Trainer:
             "sensing": sensing_of(cfg.env),
             "policy": cfg.policy,
             "features": cfg.features,
+            "residual": cfg.residual,
             "normalize": bool(cfg.normalize),
             "steps": steps,
             "total_timesteps": cfg.total_timesteps,

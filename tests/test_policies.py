@@ -141,3 +141,48 @@ def test_a_policy_trains_on_a_mixture_of_scenarios(tmp_path):
     model, meta = load(train(cfg, tmp_path))
     assert meta["scenario"] == ["default", "misaligned"] and meta["steps"] == 32
     assert meta["evaluation"]["episode_steps_mean"] <= 10
+
+
+class _Constant:
+    """A stand-in model that always predicts ``value``."""
+
+    def __init__(self, value: float) -> None:
+        self.value = value
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        return np.full((1,), self.value, np.float32), state
+
+
+def test_a_residual_policy_adds_its_correction_to_pd_and_clips():
+    from agents.features import ResidualOnBase
+    from agents.pd import PDAgent
+    from agents.sb3 import LoadedPolicy
+
+    pd = PDAgent.from_config("velocity")
+    obs, _ = gym.make("NeedleInsert-v0").reset(seed=0)
+    base = float(pd.predict(obs)[0][0])
+    assert 0 < base <= 1  # PD pushes toward the target
+    for correction in (0.0, -0.25, -0.6, 5.0):
+        policy = LoadedPolicy(_Constant(correction), base=pd)
+        assert float(policy.predict(obs)[0][0]) == pytest.approx(min(1.0, base + correction), abs=1e-6)
+    # the training wrapper drives the env with the same sum
+    env = ResidualOnBase(gym.make("NeedleInsert-v0"), "pd")
+    plain = gym.make("NeedleInsert-v0")
+    env.reset(seed=0), plain.reset(seed=0)
+    got = env.step(np.array([-0.25], np.float32))[0]
+    want = plain.step(np.array([base - 0.25], np.float32))[0]
+    np.testing.assert_array_equal(got, want)
+    with pytest.raises(ValueError, match="residual='mpc'"):
+        TrainConfig(algo="ppo", total_timesteps=10, residual="mpc")
+
+
+def test_a_trained_residual_policy_records_its_base_and_acts_on_it(tmp_path):
+    cfg = TrainConfig(algo="ppo", total_timesteps=32, n_envs=1, env=SHORT, eval={"episodes": 1},
+                      hyperparams=TINY_PPO, features="relative", residual="pd")  # fmt: skip
+    path = train(cfg, tmp_path)
+    agent = make_agent(f"sb3:{path}", "velocity")
+    assert json.loads(path.with_suffix(".json").read_text())["residual"] == "pd"
+    obs, _ = gym.make("NeedleInsert-v0", **SHORT).reset(seed=0)
+    correction = agent.model.predict(agent.prepare(obs), deterministic=True)[0]
+    pd_action = agent.base.predict(obs)[0]
+    np.testing.assert_allclose(agent.predict(obs)[0], np.clip(pd_action + correction, -1, 1))
