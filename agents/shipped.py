@@ -58,3 +58,42 @@ def shipped_policy(name: str, control_mode: str) -> Path:
         raise ValueError(f"agent {name!r}: no shipped policy {stem} in {models_dir()} "
                          f"(shipped: {known}; train one with needle-gym train)")  # fmt: skip
     return path
+
+
+def ship(policy: str | os.PathLike[str], name: str, folder: str | os.PathLike[str] | None = None,
+         extra: dict | None = None) -> Path:  # fmt: skip
+    """Copy a saved policy (zip, metadata, VecNormalize statistics) into the models folder as
+    ``name`` (``ppo_velocity``, ...), recording where it came from; returns the new zip.
+
+    The run's best model is what ``needle-gym train --ship NAME`` ships: the policy of its best
+    evaluation in the image loop, on training-range seeds (the benchmark's stay unseen).
+
+    Raises:
+        ValueError: a name that is no ``<algo>_<control_mode>``, or a policy of another
+            algorithm or control mode than the name says.
+        FileNotFoundError: no policy or metadata at ``policy``.
+    """
+    import json
+    import shutil
+
+    from needle_gym.io import write_json
+
+    src = Path(policy)
+    algo, _, mode = name.partition("_")
+    if not (is_shipped_name(name) and mode):
+        raise ValueError(f"ship name {name!r}: expected <algo>_<control_mode>, e.g. ppo_velocity")
+    meta_path = src.with_suffix(".json")
+    if not (src.is_file() and meta_path.is_file()):
+        raise FileNotFoundError(f"no saved policy with metadata at {src}")
+    meta = json.loads(meta_path.read_text())
+    if (meta["algo"], meta["env"].get("control_mode", "velocity")) != (algo, mode):
+        raise ValueError(f"{src} is {meta['algo']} in {meta['env'].get('control_mode')} "
+                         f"control, not {name}")  # fmt: skip
+    out = Path(folder) if folder is not None else models_dir()
+    out.mkdir(parents=True, exist_ok=True)
+    if meta.get("vecnormalize"):
+        shutil.copyfile(src.parent / meta["vecnormalize"], out / f"{name}_vecnormalize.pkl")
+        meta["vecnormalize"] = f"{name}_vecnormalize.pkl"
+    shutil.copyfile(src, out / f"{name}.zip")
+    write_json(out / f"{name}.json", {**meta, "shipped_from": str(src), **(extra or {})})
+    return out / f"{name}.zip"

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import shutil
 
 import gymnasium as gym
 import numpy as np
@@ -11,7 +10,7 @@ import pytest
 
 from agents.features import RELATIVE_NAMES, PolicyFeatures, transform
 from agents.sb3 import TrainConfig, load, train
-from agents.shipped import is_shipped_name, models_dir, shipped_names, shipped_policy
+from agents.shipped import is_shipped_name, models_dir, ship, shipped_names, shipped_policy
 from needle_gym.envs.observation import OBS_INDEX as IDX
 from needle_gym.envs.observation import OBS_NAMES
 from needle_gym.evaluation.episodes import make_agent
@@ -92,10 +91,15 @@ def test_shipped_names_pick_the_policy_of_the_scenarios_control_mode(tmp_path, m
     path = train(cfg, tmp_path / "run")
     meta = json.loads(path.with_suffix(".json").read_text())
     assert meta["features"] == "relative" and meta["env"]["control_mode"] == "force"
-    for file in (path, path.with_suffix(".json"), path.parent / meta["vecnormalize"]):
-        shutil.copy(file, tmp_path / file.name.replace("ppo", "ppo_force"))
-    meta["vecnormalize"] = meta["vecnormalize"].replace("ppo", "ppo_force")
-    (tmp_path / "ppo_force.json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match="not ppo_velocity"):
+        ship(path, "ppo_velocity")
+    with pytest.raises(ValueError, match="expected <algo>_<control_mode>"):
+        ship(path, "ppo")
+    shipped = ship(path, "ppo_force", extra={"note": "tiny"})
+    shipped_meta = json.loads(shipped.with_suffix(".json").read_text())
+    assert shipped == tmp_path / "ppo_force.zip" and shipped_meta["shipped_from"] == str(path)
+    assert shipped_meta["note"] == "tiny" and shipped_meta["steps"] == meta["steps"]
+    assert (tmp_path / shipped_meta["vecnormalize"]).is_file()  # renamed with the policy
     assert shipped_names() == ["ppo_force"] and models_dir() == tmp_path
     agent = make_agent("ppo", "force")
     obs, _ = gym.make("NeedleInsert-v0", scenario="force").reset(seed=0)
@@ -164,7 +168,8 @@ def test_a_residual_policy_adds_its_correction_to_pd_and_clips():
     assert 0 < base <= 1  # PD pushes toward the target
     for correction in (0.0, -0.25, -0.6, 5.0):
         policy = LoadedPolicy(_Constant(correction), base=pd)
-        assert float(policy.predict(obs)[0][0]) == pytest.approx(min(1.0, base + correction), abs=1e-6)
+        want = min(1.0, base + correction)
+        assert float(policy.predict(obs)[0][0]) == pytest.approx(want, abs=1e-6)
     # the training wrapper drives the env with the same sum
     env = ResidualOnBase(gym.make("NeedleInsert-v0"), "pd")
     plain = gym.make("NeedleInsert-v0")

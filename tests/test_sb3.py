@@ -55,6 +55,10 @@ def test_shipped_train_configs_load_and_name_known_scenarios():
     for path in files:
         cfg = load_train_config(path)
         assert cfg.algo == path.parent.name
+        if path.stem.startswith("shipped_"):  # the shipped policies' configs: a mixture
+            assert set(cfg.env["scenario"]) <= set(scenario_names())
+            assert cfg.env["env"]["sensing"] == "surrogate" and cfg.eval_env is None
+            continue
         assert cfg.env["scenario"] == path.stem in scenario_names()
         assert cfg.eval_env_kwargs == cfg.env  # evaluated in the image loop of the same scenario
 

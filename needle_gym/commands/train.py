@@ -3,6 +3,7 @@
     needle-gym train --algo ppo [--scenario moving_target]    # configs/train/ppo/<scenario>.yaml
     needle-gym train --config configs/train/ppo.yaml [--timesteps 20000] [--json]
     needle-gym train --resume runs/<timestamp> [--timesteps 400000]
+    needle-gym train --config configs/train/ppo/shipped_velocity.yaml --ship ppo_velocity
 
 Saves ``runs/<timestamp>/<algo>.zip`` (+ ``.json``: config, command line, git commit, versions,
 steps, wall time), ``best_model.zip``, ``evaluations.csv``, ``training_curve.png`` and
@@ -40,6 +41,8 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
                    help="override eval.freq (steps between evaluations; 0: at the end)")
     p.add_argument("--eval-episodes", type=int, default=None,
                    help="override eval.episodes: episodes per evaluation")  # fmt: skip
+    p.add_argument("--ship", metavar="NAME", default=None,
+                   help="copy the run's best model into models/ as NAME (e.g. ppo_velocity)")
     add_output_options(p)
     return p
 
@@ -83,6 +86,10 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     command = [*(prog or "needle-gym train").split(), *(sys.argv[1:] if argv is None else argv)]
     from agents.callbacks import EvalSettings
     from agents.sb3 import load, resume, train
+    from agents.shipped import is_shipped_name
+
+    if args.ship is not None and not (is_shipped_name(args.ship) and "_" in args.ship):
+        p.error(f"--ship {args.ship}: expected <algo>_<control_mode>, e.g. ppo_velocity")
 
     if args.resume is not None:
         if args.seed is not None or args.n_envs is not None or args.scenario is not None:
@@ -106,8 +113,15 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
               f"{meta['eval_env']}): return {row['return_mean']:.2f} +- {row['return_std']:.2f}, "
               f"success {row['success_rate']:.2f} [{row['success_ci95_low']:.2f}, "
               f"{row['success_ci95_high']:.2f}]")  # fmt: skip
+    shipped = None
+    if args.ship is not None:
+        from agents.shipped import ship
+
+        shipped = ship(path.with_name("best_model.zip"), args.ship)
+        print(f"shipped the best model as {shipped}")
     if args.json:
         print(json_line({"model": str(path), "best_model": str(path.with_name("best_model.zip")),
+                         "shipped": None if shipped is None else str(shipped),
                          "return_mean": last["return_mean"], "return_std": last["return_std"],
                          "success_rate": last["success_rate"], "best": best,
                          "steps": meta["steps"], "wall_time_s": meta["wall_time_s"]}))  # fmt: skip
