@@ -84,6 +84,7 @@ ultrasound:                      # generic soft tissue; each medium preset overr
   visibility_db: 6.0
 
 localizer:
+  name: gabor                   # gabor (Gabor in `mode`) | fast | faithful | hough | oracle | surrogate | module:Class
   mode: fast                    # fast | faithful (the paper's steps on full frames)
   gabor_wavelength_mm: 1.0
   gabor_sigma_mm: 0.5

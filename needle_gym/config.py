@@ -33,6 +33,8 @@ MATERIALS = ("elastic", "fluid")  # tissue model: FEM block, or a liquid (drag o
 PLANES = ("strain", "stress")  # 2D elasticity assumption
 BOUNDARIES = ("fixed_far_and_sides", "fixed_far", "fixed_sides")  # fixed edges of the tissue ROI
 LOCALIZER_MODES = ("fast", "faithful")
+# the built-in localizers by name (see needle_gym.localization.plugins); "module:Class" too
+LOCALIZER_NAMES = ("gabor", "fast", "faithful", "hough", "oracle", "surrogate")
 TIP_PROFILES = ("amplitude", "response")  # the tip's profile: echo amplitude, or stage-2 response
 CONTROL_MODES = ("velocity", "force")  # what the action commands along the insertion axis
 OBS_MODES = ("state", "image", "both")
@@ -175,8 +177,15 @@ class UltrasoundConfig:
 
 @dataclass(frozen=True)
 class LocalizerConfig:
-    """The paper's two-stage Gabor localizer (read by :mod:`needle_gym.localization`)."""
+    """The needle localizer: which one (``name``), and the paper's two-stage Gabor localizer's
+    settings (read by :mod:`needle_gym.localization`).
 
+    ``name``: ``gabor`` (the default: the Gabor localizer in ``mode``), ``fast``, ``faithful``,
+    ``hough``, ``oracle``, ``surrogate`` (these two select ``env.sensing``), or a plug-in as
+    ``"module:Class"`` (see :mod:`needle_gym.localization.plugins`).
+    """
+
+    name: str = "gabor"  # checked in __post_init__: a built-in name or "module:Class"
     mode: str = bounded("fast", choices=LOCALIZER_MODES)
     gabor_wavelength_mm: float = bounded(1.0, 0.05, 20.0, doc="period across the needle")
     gabor_sigma_mm: float = bounded(0.5, 0.02, 20.0, doc="Gaussian envelope across the needle")
@@ -243,6 +252,12 @@ class LocalizerConfig:
         0.359, 0.0, 10.0, doc="echo at the front wall: tip moved this far away from the probe "
         "(needle diameter / 2; 0.359 for 22 G)"
     )
+
+    def __post_init__(self) -> None:
+        module, sep, attr = self.name.partition(":")
+        if self.name not in LOCALIZER_NAMES and not (sep and module and attr):
+            raise ValueError(f"localizer.name={self.name!r}: expected one of "
+                             f"{', '.join(LOCALIZER_NAMES)}, or 'module:Class'")  # fmt: skip
 
 
 @dataclass(frozen=True)

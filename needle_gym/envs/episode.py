@@ -26,6 +26,7 @@ from needle_gym.geometry import angle_of, axis_direction, insertion_roi, rigid_t
 from needle_gym.imaging.probe import probe_offset_mm, shift_frame
 from needle_gym.imaging.renderer import UltrasoundRenderer
 from needle_gym.localization.localizer import Localizer
+from needle_gym.localization.plugins import LocalizerPrior, make_localizer
 from needle_gym.localization.target import TargetDetector, TargetTracker
 from needle_gym.localization.tracking import KalmanTracker
 from needle_gym.localization.types import LocalizationResult
@@ -139,7 +140,10 @@ def episode_config(cfg: SimConfig, p: EpisodeParams) -> SimConfig:
 class Episode:
     """The stages of one episode: physics, frame, localizer, tracker, and the latency queue."""
 
-    def __init__(self, cfg: SimConfig, params: EpisodeParams, seed: np.random.SeedSequence):
+    def __init__(self, cfg: SimConfig, params: EpisodeParams, seed: np.random.SeedSequence,
+                 localizer: Any = None) -> None:
+        """``localizer``: a ready plug-in (see :mod:`needle_gym.localization.plugins`) that
+        localizes the frames; None: the one ``cfg.localizer.name`` names."""
         # a fourth child leaves the first three as they were: faults are an addition
         physics_seq, speckle_seq, noise_seq, fault_seq = seed.spawn(4)
         self.fault_rng = np.random.default_rng(fault_seq)
@@ -169,11 +173,17 @@ class Episode:
                                                 params.calibration_offset_mm)  # fmt: skip
         self.planned_angle_deg = params.insertion_angle_deg + rotation
         self.planned_axis = axis_direction(self.planned_angle_deg)
+        name = cfg.localizer.name
         self.localizer = Localizer(
             cfg.localizer,
             pixel_mm=cfg.geometry.pixel_mm,
             reference_angle_deg=self.planned_angle_deg,
+            mode=name if name in ("fast", "faithful") else None,
         )
+        # a plug-in (hough, module:Class, an object) localizes the frames instead, guarded
+        builtin = name in ("gabor", "fast", "faithful", "oracle", "surrogate")
+        self.plugin = localizer if localizer is not None or builtin else make_localizer(
+            name, cfg.localizer)  # fmt: skip
         self.tracker = KalmanTracker(cfg.tracker, cfg.dt_s)
         # the robot's entry is known only through its calibration: the tracker starts that unsure
         cal = cfg.calibration
@@ -358,10 +368,31 @@ class Episode:
         # the previous detection narrows the fast mode's search (it falls back to the full frame)
         last = self.localization
         prior = last if last is not None and last.detected else None
-        result = self.localizer.localize(self.frame, prior=prior)
+        if self.plugin is None:
+            result = self.localizer.localize(self.frame, prior=prior)
+        else:
+            frame = self.frame.view()
+            frame.flags.writeable = False  # a plug-in must not draw on the agent's image
+            result = self.plugin.localize(frame, self.cfg.geometry.pixel_mm,
+                                          self.localizer_prior(prior))  # fmt: skip
         if missed and result.detected:
             return not_detected("detection discarded (localizer_miss_prob)")
         return result
+
+    def localizer_prior(self, previous: LocalizationResult | None = None) -> LocalizerPrior:
+        """What a plug-in localizer is told before this frame: the planned angle and entry
+        (through the calibration), the Kalman filter's predicted tip, the last detection and
+        the encoder's depth."""
+        x = np.asarray(self.tracker.kf.x, dtype=float).reshape(-1)
+        velocity = self._velocity_input()
+        velocity = x[2:4] if velocity is None else velocity
+        return LocalizerPrior(
+            planned_angle_deg=float(self.planned_angle_deg),
+            planned_entry_mm=self.planned_entry_mm.copy(),
+            predicted_tip_mm=x[:2] + self.cfg.dt_s * np.asarray(velocity, dtype=float),
+            previous=previous,
+            depth_mm=self.depth_mm,
+        )
 
     def _move_probe(self) -> None:
         """Where the probe is now, and the frame as it sees it (see imaging.probe)."""

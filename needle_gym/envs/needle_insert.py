@@ -36,6 +36,7 @@ from needle_gym.envs import observation
 from needle_gym.envs.episode import Episode, draw_params
 from needle_gym.envs.scenarios import Scenario, get_scenario
 from needle_gym.envs.task import Task
+from needle_gym.localization.plugins import make_localizer, route_sensing, split_localizer
 
 
 def limit_stage_threads(n: int) -> None:
@@ -60,6 +61,11 @@ class NeedleInsertEnv(gym.Env):
         scenario: a benchmark scenario by name (``"moving_target"``; see
             :mod:`needle_gym.envs.scenarios`), a path to a scenario YAML, or a
             :class:`~needle_gym.envs.scenarios.Scenario`; its overrides go under the others.
+        localizer: which localizer finds the needle: a name (``"gabor"``, the default,
+            ``"fast"``, ``"faithful"``, ``"hough"``, ``"oracle"``, ``"surrogate"``), a
+            ``"module:Class"`` string, a class or an instance with ``localize(frame, pixel_mm,
+            prior)`` (see :mod:`needle_gym.localization.plugins`), or a dict of ``localizer``
+            config overrides (``{"mode": "faithful"}``) as for any section.
         **sections: per-stage overrides, e.g. ``tissue={"youngs_modulus_kpa": 40}``.
     """
 
@@ -82,6 +88,7 @@ class NeedleInsertEnv(gym.Env):
                 f"{self.metadata['render_modes']}"
             )
         self.scenario = None if scenario is None else get_scenario(scenario)
+        sections, plugin = split_localizer(sections)
         if self.scenario is not None:
             sections = merge(self.scenario.overrides, sections)
         if "medium" in sections:  # a scenario's (or a user's) medium: the keyword's default
@@ -97,6 +104,13 @@ class NeedleInsertEnv(gym.Env):
         if base.env.sensing != "image" and base.env.obs_mode != "state":
             raise ValueError(f"obs_mode={base.env.obs_mode!r} shows the frame, which "
                              f"sensing={base.env.sensing!r} does not make: use obs_mode='state'")
+        # a plug-in is built once per env (a model loads once) and serves every episode
+        name = base.localizer.name
+        self._plugin = make_localizer(plugin if plugin is not None else name, base.localizer) \
+            if plugin is not None or ":" in name else None  # fmt: skip
+        if plugin is not None and base.env.sensing != "image":
+            raise ValueError(f"a plug-in localizer localizes frames, which "
+                             f"sensing={base.env.sensing!r} does not make")  # fmt: skip
         if base.env.stage_threads > 0:
             limit_stage_threads(base.env.stage_threads)
         self.render_mode = render_mode
@@ -125,8 +139,9 @@ class NeedleInsertEnv(gym.Env):
         if isinstance(self._config_source, SimConfig):
             cfg = self._config_source
             preset = medium_preset(medium) if medium and medium != cfg.medium else {}
-            return cfg.replace(**merge(preset, self._sections))
-        return load_config(medium=medium, path=self._config_source, **self._sections)
+            return route_sensing(cfg.replace(**merge(preset, self._sections)))
+        return route_sensing(load_config(medium=medium, path=self._config_source,
+                                         **self._sections))  # fmt: skip
 
     # ----------------------------------------------------------------------------- API
 
@@ -143,7 +158,7 @@ class NeedleInsertEnv(gym.Env):
         root = np.random.SeedSequence(int(self.np_random.integers(2**63)))
         params_rng, stage_seq = np.random.default_rng(root.spawn(1)[0]), root.spawn(1)[0]
         params, cfg = draw_params(self._config_for, self.base_config, params_rng, options)
-        self.episode = ep = Episode(cfg, params, stage_seq)
+        self.episode = ep = Episode(cfg, params, stage_seq, localizer=self._plugin)
         self.task = Task(cfg, ep.entry_mm, ep.axis, ep.roi.length_mm, ep.true_target_mm)
         ep.observe_frame()
         self._ended = False
