@@ -5,6 +5,10 @@ Both modes, all five media, in plane, misaligned and needle-free frames
 with the previous frame's result as its prior (:func:`~needle_gym.evaluation.localizer.
 evaluate_prior_path`).
 
+``--localizers fast,faithful,hough`` chooses the localizers by name (a built-in or
+``module:Class``; default both Gabor modes); each one's keys are prefixed with its name
+(``hough_by_medium``, ``hough_misaligned``, ``ms_per_frame_hough``), the fast mode's not.
+
 With ``--json`` the last stdout line is one JSON object: ``by_medium`` (fast mode),
 ``faithful_by_medium``, ``misaligned`` (fast) and ``faithful_misaligned``, ``ms_per_frame_fast``,
 ``ms_per_frame_faithful`` and ``fast_speedup``; and ``prior_path``: accuracy along the
@@ -38,15 +42,18 @@ DESCRIPTION = "Localizer accuracy and speed on seeded rendered frames."
 
 
 def print_table(out: dict[str, Any]) -> None:
-    """The per-group table of both modes, the speeds, and the prior path's line."""
+    """The per-group table of every localizer, the speeds, and the prior path's line."""
+    names = [k[len("ms_per_frame_"):] for k in out if k.startswith("ms_per_frame_")]
     print(f"{'mode':<9} {'group':<14} {'n':>4} " + " ".join(f"{c[:12]:>12}" for c in COLUMNS))
-    for mode, key in (("fast", ""), ("faithful", "faithful_")):
+    for mode in names:
+        key = "" if mode == "fast" else f"{mode}_"
         groups = {**out[f"{key}by_medium"], "misaligned": out[f"{key}misaligned"]}
         for name, s in groups.items():
             vals = " ".join(f"{'-' if s[c] is None else s[c]:>12}" for c in COLUMNS)
-            print(f"{mode:<9} {name:<14} {s['frames']:>4} {vals}")
-    print(f"ms/frame faithful {out['ms_per_frame_faithful']}, fast {out['ms_per_frame_fast']}, "
-          f"speedup {out['fast_speedup']}")
+            print(f"{mode[:9]:<9} {name:<14} {s['frames']:>4} {vals}")
+    speeds = ", ".join(f"{m} {out[f'ms_per_frame_{m}']}" for m in names)
+    speedup = f", speedup {out['fast_speedup']}" if "fast_speedup" in out else ""
+    print(f"ms/frame {speeds}{speedup} (one OpenCV thread)")
     pp = out.get("prior_path")
     if pp:
         print(f"prior path ({pp['frames']} frames in sequence): detection {pp['detection_rate']}, "
@@ -61,6 +68,8 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--n", type=int, default=300, help="number of frames")
     p.add_argument("--seed", type=int, default=0, help="root seed of the cases")
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    p.add_argument("--localizers", default="fast,faithful",
+                   help="comma-separated localizer names: fast, faithful, hough or module:Class")
     p.add_argument("--sequences", type=int, default=10,
                    help="insertions for the prior-path evaluation (0: skip it)")
     p.add_argument("--sequence-frames", type=int, default=10,
@@ -107,7 +116,11 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         if args.json:
             print(json_line(out))
         return 0
-    out = evaluate(args.n, args.seed, records)
+    names = [x.strip() for x in args.localizers.split(",") if x.strip()]
+    try:
+        out = evaluate(args.n, args.seed, records, localizers=names)
+    except ValueError as exc:
+        p.error(str(exc))
     if args.tip_sweep > 0:
         out["tip_sweep"] = tip_bias_sweep(args.tip_sweep, args.seed)
     if args.sequences > 0:

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 import cv2
@@ -31,6 +31,7 @@ from needle_gym.config import LOCALIZER_MODES, MEDIA, load_config
 from needle_gym.geometry import ShaftGeometry, axis_direction
 from needle_gym.imaging import RenderTruth, UltrasoundRenderer
 from needle_gym.localization import LocalizationResult, Localizer
+from needle_gym.localization.plugins import SENSING_LOCALIZERS, LocalizerPrior, make_localizer
 
 KINDS = ("in_plane", "misaligned", "none")
 # The needle's entry (mm from the image's left or right edge, and depth) and the margin the
@@ -171,47 +172,70 @@ def frame_record(mode: str, row: Mapping[str, Any]) -> dict[str, Any]:
             "tip_error_mm": None if err is None else round(err, 4)}
 
 
+def _group_key(name: str) -> str:
+    """The prefix of a localizer's keys in :func:`evaluate`'s output (fast: none)."""
+    return "" if name == "fast" else f"{name}_"
+
+
 def evaluate(n: int, seed: int, records: list[dict[str, Any]] | None = None,
-             progress: bool = True) -> dict[str, Any]:
-    """Both localizer modes on the ``n`` seeded frames ``make_case(0..n-1, seed)``.
+             progress: bool = True,
+             localizers: Sequence[Any] = LOCALIZER_MODES) -> dict[str, Any]:  # fmt: skip
+    """Localizers (both Gabor modes by default) on the ``n`` seeded frames
+    ``make_case(0..n-1, seed)``.
 
     Args:
         n: number of frames (at least 1).
         seed: root seed of the cases.
-        records: if given, every frame's :func:`frame_record` (both modes) is appended to it.
+        records: if given, every frame's :func:`frame_record` (every localizer) is appended.
         progress: show a progress bar on stderr.
+        localizers: names (``fast``, ``faithful``, ``hough``, ``module:Class``; see
+            :mod:`needle_gym.localization.plugins`), each given the true insertion angle as
+            its planned angle and no previous detection.
 
     Returns:
-        ``n_frames``, ``seed``; ``by_medium`` (fast mode, in-plane and needle-free frames, one
-        :func:`stats` per medium), ``misaligned`` (fast), ``faithful_by_medium`` and
-        ``faithful_misaligned``; ``ms_per_frame_faithful``, ``ms_per_frame_fast`` (mean
-        localization time) and ``fast_speedup``.
+        ``n_frames``, ``seed``; per localizer ``<name>_by_medium`` (in-plane and needle-free
+        frames, one :func:`stats` per medium), ``<name>_misaligned`` and
+        ``ms_per_frame_<name>`` (mean localization time, one OpenCV thread); the fast mode's
+        keys have no prefix (``by_medium``, ``misaligned``); ``fast_speedup`` when both Gabor
+        modes ran.
+
+    Raises:
+        ValueError: ``oracle`` or ``surrogate`` (they localize no frame), or a bad name.
     """
     if n < 1:
         raise ValueError(f"n must be at least 1, got {n}")
-    cv2.setNumThreads(1)
-    rows: dict[str, list[dict[str, Any]]] = {"fast": [], "faithful": []}
-    ms: dict[str, list[float]] = {"fast": [], "faithful": []}
+    names = [str(x) for x in localizers]
+    for name in names:
+        if name in SENSING_LOCALIZERS:
+            raise ValueError(f"localizer {name!r} localizes no frame: it is an env.sensing mode")
+    if len(set(names)) != len(names) or not names:
+        raise ValueError(f"localizers={names!r}: expected distinct names, at least one")
+    cv2.setNumThreads(1)  # timings of one thread, as the env runs its stages
+    plugins = {name: make_localizer(name) for name in names}
+    rows: dict[str, list[dict[str, Any]]] = {name: [] for name in names}
+    ms: dict[str, list[float]] = {name: [] for name in names}
     cases = [make_case(i, seed) for i in range(n)]
     for case in tqdm(cases, desc="evaluate", file=sys.stderr, disable=not progress):
         img, truth, pixel_mm = render_case(case)
         target = truth.visible_tip_px if case["kind"] != "none" else None
-        for mode in LOCALIZER_MODES:
-            loc = Localizer(mode=mode, pixel_mm=pixel_mm)
+        prior = LocalizerPrior(planned_angle_deg=case["angle_deg"])
+        for name, loc in plugins.items():
             t0 = time.perf_counter()
-            res = loc.localize(img, case["angle_deg"])
-            ms[mode].append((time.perf_counter() - t0) * 1e3)
-            rows[mode].append(case_row(case, res, target, pixel_mm))
+            res = loc.localize(img, pixel_mm, prior)
+            ms[name].append((time.perf_counter() - t0) * 1e3)
+            rows[name].append(case_row(case, res, target, pixel_mm))
     if records is not None:
-        records.extend(frame_record(mode, r) for mode in rows for r in rows[mode])
+        records.extend(frame_record(name, r) for name in rows for r in rows[name])
     out: dict[str, Any] = {"n_frames": n, "seed": seed}
-    for mode, key in (("fast", ""), ("faithful", "faithful_")):
-        plane = [r for r in rows[mode] if r["kind"] in ("in_plane", "none")]
+    for name in names:
+        key = _group_key(name)
+        plane = [r for r in rows[name] if r["kind"] in ("in_plane", "none")]
         out[f"{key}by_medium"] = {m: stats(r for r in plane if r["medium"] == m) for m in MEDIA}
-        out[f"{key}misaligned"] = stats(r for r in rows[mode] if r["kind"] == "misaligned")
-    out["ms_per_frame_faithful"] = round(float(np.mean(ms["faithful"])), 3)
-    out["ms_per_frame_fast"] = round(float(np.mean(ms["fast"])), 3)
-    out["fast_speedup"] = round(out["ms_per_frame_faithful"] / out["ms_per_frame_fast"], 3)
+        out[f"{key}misaligned"] = stats(r for r in rows[name] if r["kind"] == "misaligned")
+    for name in names:
+        out[f"ms_per_frame_{name}"] = round(float(np.mean(ms[name])), 3)
+    if "fast" in names and "faithful" in names:
+        out["fast_speedup"] = round(out["ms_per_frame_faithful"] / out["ms_per_frame_fast"], 3)
     return out
 
 
