@@ -249,6 +249,9 @@ class HoughLocalizer:
         angle, else the previous detection's angle, sets the angle window and the distal
         direction); None: any orientation, the tip at the deeper end.
         """
+        if not (isinstance(pixel_mm, int | float | np.floating) and np.isfinite(pixel_mm)
+                and pixel_mm > 0):  # fmt: skip
+            raise ValueError(f"pixel_mm={pixel_mm!r}: expected a positive number")
         ms: dict[str, float] = {}
         t0 = time.perf_counter()
         grey = self._grey(frame)
