@@ -74,7 +74,7 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
                    help="insertions for the prior-path evaluation (0: skip it)")
     p.add_argument("--sequence-frames", type=int, default=10,
                    help="frames per insertion (at least 2)")
-    p.add_argument("--dump", help="write every frame's result (both modes) to this JSON file")
+    p.add_argument("--dump", help="write every frame's result (every localizer) to this JSON file")
     p.add_argument("--scanner-look", action="store_true",
                    help="evaluate on frames through a random scanner display chain instead")
     p.add_argument("--tip-sweep", type=int, default=0, metavar="N",

@@ -106,8 +106,8 @@ class NeedleInsertEnv(gym.Env):
                              f"sensing={base.env.sensing!r} does not make: use obs_mode='state'")
         # a plug-in is built once per env (a model loads once) and serves every episode
         name = base.localizer.name
-        self._plugin = make_localizer(plugin if plugin is not None else name, base.localizer) \
-            if plugin is not None or ":" in name else None  # fmt: skip
+        spec = plugin if plugin is not None else name if ":" in name else None
+        self._plugin = None if spec is None else make_localizer(spec, base.localizer)
         if plugin is not None and base.env.sensing != "image":
             raise ValueError(f"a plug-in localizer localizes frames, which "
                              f"sensing={base.env.sensing!r} does not make")  # fmt: skip
