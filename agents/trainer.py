@@ -111,10 +111,11 @@ class Trainer:
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self._write_config()
         venv = self._venv(checkpoint)
-        eval_env = None
+        eval_env = logger = None
         try:
             model = self._model(venv, checkpoint)
-            model.set_logger(self._logger(checkpoint))
+            logger = self._logger(checkpoint)
+            model.set_logger(logger)
             self.log = EvaluationLog(self.run_dir, checkpoint.steps if checkpoint else None)
             eval_env = make_training_env(**self.cfg.eval_env_kwargs)
             self._check_eval_env(eval_env)
@@ -125,6 +126,8 @@ class Trainer:
             venv.close()
             if eval_env is not None:
                 eval_env.close()
+            if logger is not None:
+                logger.close()  # its CSV (and TensorBoard) files
         extra = {"evaluation": self.log.rows[-1] if self.log.rows else None,
                  "best_evaluation": self.log.best}  # fmt: skip
         path = self.run_dir / f"{self.cfg.algo}.zip"
