@@ -20,6 +20,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -132,7 +133,16 @@ def _agent_for(job: Job) -> Any:
     key = (job.agent, job.scenario.control_mode)
     if key not in _AGENTS:
         _AGENTS[key] = make_agent(*key)
+        _one_torch_thread()
     return _AGENTS[key]
+
+
+def _one_torch_thread() -> None:
+    """A learned policy is a small MLP, one observation at a time: torch's thread pool only
+    contends with the other workers' envs (each worker is one core's share)."""
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        torch.set_num_threads(1)
 
 
 _ENVS: dict[str, gym.Env] = {}  # per worker: one env per scenario (reset() starts afresh)
