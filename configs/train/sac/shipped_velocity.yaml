@@ -2,7 +2,7 @@
 # Residual on PD with the relative features, trained on the surrogate sensing over a mixture of
 # the velocity scenarios, evaluated in the image loop; <= 30 minutes of wall time on 2 cores.
 algo: sac
-total_timesteps: 120000
+total_timesteps: 150000
 n_envs: 2                 # two transitions per gradient step
 seed: 0
 env:
@@ -11,10 +11,10 @@ env:
     sensing: surrogate
 eval_env: null
 eval:
-  freq: 40000
+  freq: 50000
   episodes: 10
 checkpoint:
-  freq: 40000
+  freq: 50000
   keep: 2
 normalize: true
 features: relative
@@ -24,5 +24,8 @@ hyperparams:
   buffer_size: 200000
   batch_size: 256
   gamma: 0.99
-  target_entropy: -2.0    # less exploration noise than SAC's -1 for one action
-  policy_kwargs: {net_arch: [64, 64]}   # a quarter of the default's cost per update
+  # gSDE from a small noise: SAC's usual start (noise of the full action range) undoes PD for
+  # the first tens of thousands of steps; without it the deterministic policy reached success
+  # 0.1 in the image loop after 120,000 steps (stalling 3 mm short), against PD's 0.9
+  use_sde: true
+  policy_kwargs: {net_arch: [64, 64], log_std_init: -3.0}   # a quarter of the default's cost
