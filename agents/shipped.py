@@ -66,7 +66,8 @@ def ship(policy: str | os.PathLike[str], name: str, folder: str | os.PathLike[st
     ``name`` (``ppo_velocity``, ...), recording where it came from; returns the new zip.
 
     The run's best model is what ``needle-gym train --ship NAME`` ships: the policy of its best
-    evaluation in the image loop, on training-range seeds (the benchmark's stay unseen).
+    evaluation in the image loop, on training-range seeds (the benchmark's stay unseen); its
+    metadata then also records the whole run's steps and wall time (``run``).
 
     Raises:
         ValueError: a name that is no ``<algo>_<control_mode>``, or a policy of another
@@ -94,6 +95,10 @@ def ship(policy: str | os.PathLike[str], name: str, folder: str | os.PathLike[st
     if meta.get("vecnormalize"):
         shutil.copyfile(src.parent / meta["vecnormalize"], out / f"{name}_vecnormalize.pkl")
         meta["vecnormalize"] = f"{name}_vecnormalize.pkl"
+    final = src.parent / f"{algo}.json"  # the run's last policy: how long the whole run took
+    if final.is_file() and final != meta_path:
+        last = json.loads(final.read_text())
+        meta["run"] = {"steps": last["steps"], "wall_time_s": last["wall_time_s"]}
     shutil.copyfile(src, out / f"{name}.zip")
     write_json(out / f"{name}.json", {**meta, "shipped_from": str(src), **(extra or {})})
     return out / f"{name}.zip"

@@ -48,10 +48,14 @@ def test_wheel_installs_and_runs_from_another_folder(tmp_path):
         "from needle_gym.envs.scenarios import scenario_names\n"
         "env = gym.make('NeedleInsert-v0', scenario='moving_target'); env.reset(seed=0)\n"
         "print(','.join(scenario_names()), env.unwrapped.episode.cfg.tissue_motion.moves)\n"
+        "from agents.shipped import models_dir, shipped_names\n"
+        "print(models_dir()); print(','.join(shipped_names()))\n"
     )
     run = subprocess.run([sys.executable, "-c", code], cwd=elsewhere, env=env, text=True,
                          capture_output=True, timeout=300, check=True)  # fmt: skip
-    module_file, configs, shape, scenarios = run.stdout.split("\n")[:4]
+    module_file, configs, shape, scenarios, models, shipped = run.stdout.split("\n")[:6]
+    assert Path(models).is_relative_to(site)  # the shipped policies, inside the wheel
+    assert shipped.split(",") == ["ppo_force", "ppo_velocity", "sac_force", "sac_velocity"]
     assert scenarios.startswith("default,force,moving_target") and scenarios.endswith("True")
     assert Path(module_file).is_relative_to(site) and Path(configs).is_relative_to(site)
     assert shape == f"({len(OBS_NAMES)},)"

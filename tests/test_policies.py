@@ -99,6 +99,9 @@ def test_shipped_names_pick_the_policy_of_the_scenarios_control_mode(tmp_path, m
     shipped_meta = json.loads(shipped.with_suffix(".json").read_text())
     assert shipped == tmp_path / "ppo_force.zip" and shipped_meta["shipped_from"] == str(path)
     assert shipped_meta["note"] == "tiny" and shipped_meta["steps"] == meta["steps"]
+    best = ship(path.with_name("best_model.zip"), "ppo_force")  # the run's whole wall time too
+    run = json.loads(best.with_suffix(".json").read_text())["run"]
+    assert run == {"steps": meta["steps"], "wall_time_s": meta["wall_time_s"]}
     assert (tmp_path / shipped_meta["vecnormalize"]).is_file()  # renamed with the policy
     assert shipped_names() == ["ppo_force"] and models_dir() == tmp_path
     agent = make_agent("ppo", "force")
@@ -191,3 +194,29 @@ def test_a_trained_residual_policy_records_its_base_and_acts_on_it(tmp_path):
     correction = agent.model.predict(agent.prepare(obs), deterministic=True)[0]
     pd_action = agent.base.predict(obs)[0]
     np.testing.assert_allclose(agent.predict(obs)[0], np.clip(pd_action + correction, -1, 1))
+
+
+SHIPPED = ("ppo_velocity", "ppo_force", "sac_velocity", "sac_force")
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_a_shipped_policy_loads_by_name_acts_and_says_how_it_was_made(name, monkeypatch):
+    monkeypatch.delenv("NEEDLE_GYM_MODELS_DIR", raising=False)
+    algo, mode = name.split("_")
+    assert name in shipped_names()
+    meta = json.loads((models_dir() / f"{name}.json").read_text())
+    assert (meta["algo"], meta["env"]["control_mode"]) == (algo, mode)
+    assert meta["sensing"] == "surrogate" and meta["features"] == "relative"
+    run = meta.get("run", meta)  # a best model: the whole run that selected it
+    assert meta["wall_time_s"] <= run["wall_time_s"] <= 30 * 60  # the budget on 2 cores
+    assert meta["steps"] > 0 and meta["seed"] == 0 and len(meta["git"]["commit"]) == 40
+    assert 0.0 <= meta["evaluation"]["success_rate"] <= 1.0  # in the image loop
+    scenario = "force" if mode == "force" else "default"
+    env = gym.make("NeedleInsert-v0", scenario=scenario)
+    agent = make_agent(algo, mode)
+    obs, _ = env.reset(seed=5)
+    for _ in range(5):
+        action, _ = agent.predict(obs)
+        assert action.shape == (1,) and -1.0 <= float(action[0]) <= 1.0
+        obs, *_ = env.step(action)
+    env.close()

@@ -26,7 +26,7 @@ hyperparams:
   batch_size: 256
   gamma: 0.99
   learning_rate: 0.0003
-  # small exploration (0.1 mm/s): a needle that jitters is never at rest (0.5 mm/s), and ten
-  # steps at rest at the target are success; with log_std_init -3 (0.5 mm/s) the policy stayed
-  # within PD's figures (image-loop success 0.9, like PD, on its 10 evaluation episodes)
-  policy_kwargs: {log_std_init: -4.5}
+  # small exploration (0.5 mm/s): a needle that jitters is never at rest, and rest at the
+  # target is success. Tried: log_std_init -4.5 (0.1 mm/s), 500,000 steps: on 100 surrogate
+  # episodes of training seeds success 0.77 and return 7.0, against this config's 0.80 and 11.7
+  policy_kwargs: {log_std_init: -3.0}
