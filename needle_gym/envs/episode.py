@@ -248,7 +248,8 @@ class Episode:
     def true_target_mm(self) -> np.ndarray:
         """The moving target (read-only; interpolated once per physics step, read many times)."""
         if self._target_mm is None:
-            self._target_mm = np.asarray(self.sim.tissue.target_mm, dtype=float)
+            # the physics step's own reading (the same interpolation): not a second sparse product
+            self._target_mm = np.array(self.sim.state.target_mm, dtype=float)
             self._target_mm.flags.writeable = False
         return self._target_mm
 

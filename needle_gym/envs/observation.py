@@ -128,7 +128,8 @@ def state_vector(image_reading: Mapping[str, float], now: Mapping[str, float]) -
     """
     values = {**image_reading, **now}
     vec = np.array([values[name] for name in OBS_NAMES], dtype=np.float64)
-    vec = np.nan_to_num(vec, nan=0.0, posinf=0.0, neginf=0.0)  # belt and braces
+    if not np.isfinite(vec).all():  # belt and braces (checked first: nan_to_num costs a step's %)
+        vec = np.nan_to_num(vec, nan=0.0, posinf=0.0, neginf=0.0)
     return np.clip(vec, OBS_LOW, OBS_HIGH).astype(np.float32)
 
 

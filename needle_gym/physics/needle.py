@@ -211,20 +211,23 @@ class InsertionSim:
         self.tissue.reset()
         self._build_space()
         self.carriage.position = self._axis_point(0.0)
-        self._x_mm, self._v_mm_s = 0.0, 0.0
+        self._x_mm, self._v_mm_s = self._read_axis()  # what _state reports
         self.time_s = 0.0
         self.punctured = False
         self.front_mm = 0.0  # deepest point cut so far
         self.state = self._state(NeedleForces(), False, 0.0, "velocity", False)
 
+    # The carriage moves only in step() and reset(), and both end by reading it into ``state``:
+    # the encoder and the tip are read from there (an env reads them several times a step).
+
     @property
     def depth_mm(self) -> float:
-        return self._read_axis()[0]
+        return self.state.depth_mm
 
     @property
     def tip_mm(self) -> np.ndarray:
         """The true tip in the image plane (mm): on the path, at arc length = the encoder depth."""
-        return self.path.point(self.depth_mm)
+        return self.state.tip_mm.copy()
 
     def shaft(self) -> ShaftGeometry:
         """The needle inside the medium in 3D: entry (z = offset) to the tip, along its path.
@@ -236,7 +239,7 @@ class InsertionSim:
         """
         depth = self.depth_mm
         oop = self.out_of_plane
-        tip_xy = self.path.point(depth)
+        tip_xy = self.state.tip_mm  # the path at the encoder depth, read once per step
         if depth <= 0.0:
             tip = np.array([tip_xy[0], tip_xy[1], oop.offset_mm])
             return ShaftGeometry(tip.copy(), tip, self.ncfg.diameter_mm)
@@ -431,7 +434,7 @@ class InsertionSim:
     def _state(
         self, forces: NeedleForces, clipped: bool, command: float, mode: str, limited: bool
     ) -> InsertionState:
-        x, v = self._read_axis()
+        x, v = self._x_mm, self._v_mm_s  # step() and reset() have just read the carriage
         target = np.array(self.tissue.target_mm, dtype=float)
         if self.tissue.is_fluid:
             phase = "fluid"
