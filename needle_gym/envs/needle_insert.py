@@ -227,7 +227,7 @@ class NeedleInsertEnv(gym.Env):
             raise ValueError(f"action must hold 1 value, got shape {np.shape(action)}")
         if not np.isfinite(a[0]):
             raise ValueError(f"action must be finite, got {a[0]!r}")
-        return float(np.clip(a[0], -1.0, 1.0))
+        return min(max(float(a[0]), -1.0), 1.0)  # np.clip on one value costs microseconds
 
     def _observe(self) -> Any:
         ep, task = self.episode, self.task

@@ -27,6 +27,7 @@ loop's.
 
 from __future__ import annotations
 
+import bisect
 import functools
 import math
 from dataclasses import dataclass
@@ -110,6 +111,7 @@ class SurrogateSensor:
         media = model["media"]
         self.m = media.get(medium, media["pooled"])
         self.bins = np.asarray(model["length_bins_mm"], dtype=float)
+        self._bin_list = self.bins.tolist()
         self.rng = rng
         self.detected_before = False
         self.z = np.zeros(2)  # the AR(1) state of the (along, across) error, in scale units
@@ -122,8 +124,9 @@ class SurrogateSensor:
         table = self.m[kind][key]
         if kind == "hidden":
             return float(table)
-        i = int(np.clip(np.searchsorted(self.bins, length_mm, side="right") - 1, 0,
-                        len(table) - 1))  # fmt: skip
+        # bisect_right is searchsorted(side="right") on the sorted bins, without numpy's
+        # per-call overhead on one value (every frame)
+        i = min(max(bisect.bisect_right(self._bin_list, length_mm) - 1, 0), len(table) - 1)
         return float(table[i])
 
     def tip(self, st: SurrogateState) -> LocalizationResult:

@@ -346,6 +346,7 @@ class Tissue:
             )
         self._u = np.zeros(2 * self.n_nodes)
         self._v = np.zeros(2 * self.n_nodes)
+        self._target_u: np.ndarray | None = None  # see _target_displacement
         self._make_views()
         self.boundary_mm = np.zeros(2)  # where the supports are (see step)
         self.time_s = 0.0
@@ -370,6 +371,7 @@ class Tissue:
 
     def reset(self) -> None:
         """Back to rest at time 0."""
+        self._target_u = None
         self._u[:] = 0.0
         self._v[:] = 0.0
         self.boundary_mm = np.zeros(2)
@@ -395,6 +397,7 @@ class Tissue:
         v = np.zeros_like(u) if v_mm_s is None else self._check_field(v_mm_s, "v_mm_s")
         if np.any(u[self.fixed]) or np.any(v[self.fixed]):
             raise ValueError("set_state: fixed nodes must have zero displacement and velocity")
+        self._target_u = None
         if self.is_fluid:
             return
         self._int.set_state(u.reshape(-1)[self._free], v.reshape(-1)[self._free])
@@ -419,6 +422,7 @@ class Tissue:
             ValueError: a wrong shape or NaN.
         """
         f = None if nodal_forces_n is None else self._check_field(nodal_forces_n, "nodal_forces_n")
+        self._target_u = None
         moving = boundary_mm is not None
         was_moved = bool(self.boundary_mm.any())
         g, g_dot = self._supports(boundary_mm, boundary_velocity_mm_s)
@@ -558,9 +562,16 @@ class Tissue:
     @property
     def target_mm(self) -> np.ndarray:
         """(2,) the embedded target (``geom.target_mm`` at rest) now; outside the mesh it stays."""
-        return self.target_points.positions(self.u_mm)[0]
+        return self.target_points.rest_mm[0] + self._target_displacement()
 
     @property
     def target_shift_mm(self) -> float:
         """Distance the target has moved from rest, mm."""
-        return float(np.linalg.norm(self.target_points.displacements(self.u_mm)[0]))
+        return float(np.linalg.norm(self._target_displacement()))
+
+    def _target_displacement(self) -> np.ndarray:
+        """(2,) the displacement at the target, ``W @ u``: once per state (an env step reads
+        the target and its shift, and each sparse product costs tens of microseconds)."""
+        if self._target_u is None:
+            self._target_u = self.target_points.displacements(self.u_mm)[0]
+        return self._target_u
