@@ -125,6 +125,7 @@ localizer:
   wall_offset_mm: 0.359         # the echo is the front wall: tip = echo + d/2 away from the probe
 
 tracker:
+  mode: gated                   # gated: Kalman + gate | kalman: no gate | raw: detections held
   gate_chi2: 13.8               # Mahalanobis^2 gate, 2 dof, p = 0.999
   process_accel_mm_s2: 20.0
   measurement_std_mm: 0.5
@@ -177,6 +178,8 @@ env:
   latency_spread_frames: 0      # each episode's latency: latency_frames + [0, this], drawn
   frame_drop_prob: 0.0          # a frame is lost: nothing localized, the trackers predict
   localizer_miss_prob: 0.0      # a detection is discarded on a frame that arrived
+  false_detection_prob: 0.0     # a tip detection is replaced by an outlier (own random stream)
+  false_detection_distance_range_mm: [2.0, 10.0]  # the outlier this far from the true tip
   image_obs_size_px: [0, 0]     # [width, height] of obs_mode image/both; e.g. [84, 84] for CNNs
   sensing: image                # image: the image loop | surrogate: its error model | oracle
   surrogate_model: default      # sensing=surrogate: configs/surrogate/<name>.yaml or a path

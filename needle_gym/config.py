@@ -40,6 +40,9 @@ TIP_SENSING = ("image", "oracle")  # what the Kalman tip tracker is fed
 TARGET_SENSING = ("image", "truth")  # where the target in the observation comes from
 SENSING = ("image", "surrogate", "oracle")  # how the trackers are fed (see envs.sensing)
 TASKS = ("reach", "insert_retract")
+# what turns the localizer's tips into the observed tip: the Kalman filter with its outlier gate
+# (the default), the Kalman filter without it, or the raw detections held between frames
+TRACKER_MODES = ("gated", "kalman", "raw")
 
 
 # ----------------------------------------------------------------------------- stage configs
@@ -249,6 +252,10 @@ class LocalizerConfig:
 class TrackerConfig:
     """Kalman tip tracker (read by :mod:`needle_gym.localization.tracking`)."""
 
+    mode: str = bounded(
+        "gated", choices=TRACKER_MODES,
+        doc="gated: Kalman + chi2 gate; kalman: no gate; raw: the detections, held between them",
+    )
     gate_chi2: float = bounded(13.8, 0.1, 1e6, doc="Mahalanobis^2 gate (2 dof, p=0.999)")
     process_accel_mm_s2: float = bounded(
         20.0, 1e-6, 1e6, doc="white-noise acceleration std of Q (Q_discrete_white_noise)"
@@ -400,6 +407,12 @@ class EnvConfig:
     )
     localizer_miss_prob: float = bounded(
         0.0, 0.0, 1.0, doc="the localizer's detection is discarded (a miss on a good frame)"
+    )
+    false_detection_prob: float = bounded(
+        0.0, 0.0, 1.0, doc="a frame's tip detection is replaced by an outlier (a false detection)"
+    )
+    false_detection_distance_range_mm: tuple[float, float] = bounded(
+        (2.0, 10.0), 0.0, 100.0, doc="how far from the true tip a false detection lies"
     )
     image_obs_size_px: tuple[int, int] = bounded(
         (0, 0), 0, 4096, doc="[width, height] of the image observation (0, 0: the frame's own)"

@@ -20,7 +20,12 @@ import numpy as np
 
 from needle_gym.config import MEDIA, SimConfig
 from needle_gym.envs.observation import MAX_FRAMES_SINCE, image_observation, image_shape
-from needle_gym.envs.sensing import not_detected, oracle_detection
+from needle_gym.envs.sensing import (
+    FALSE_DETECTION,
+    false_detection,
+    not_detected,
+    oracle_detection,
+)
 from needle_gym.envs.surrogate import SurrogateSensor, SurrogateState, load_surrogate
 from needle_gym.geometry import angle_of, axis_direction, insertion_roi, rigid_transform
 from needle_gym.imaging.probe import probe_offset_mm, shift_frame
@@ -140,9 +145,11 @@ class Episode:
     """The stages of one episode: physics, frame, localizer, tracker, and the latency queue."""
 
     def __init__(self, cfg: SimConfig, params: EpisodeParams, seed: np.random.SeedSequence):
-        # a fourth child leaves the first three as they were: faults are an addition
-        physics_seq, speckle_seq, noise_seq, fault_seq = seed.spawn(4)
+        # a fourth child leaves the first three as they were: faults are an addition; a fifth
+        # (false detections) leaves the first four as they were
+        physics_seq, speckle_seq, noise_seq, fault_seq, outlier_seq = seed.spawn(5)
         self.fault_rng = np.random.default_rng(fault_seq)
+        self.outlier_rng = np.random.default_rng(outlier_seq)
         self.cfg, self.params = cfg, params
         self.sim = InsertionSim(cfg, np.random.default_rng(physics_seq))
         self._speckle_seq = speckle_seq
@@ -204,6 +211,7 @@ class Episode:
         self.target_measured_mm: np.ndarray | None = None
         self.localization = None
         self.estimate = None
+        self.tip_gated = False
 
     def _build_renderer(self) -> None:
         self.renderer = UltrasoundRenderer(self.cfg, np.random.default_rng(self._speckle_seq))
@@ -258,7 +266,9 @@ class Episode:
 
         A lost frame (``env.frame_drop_prob``) is neither rendered nor localized: the trackers
         predict and the agent sees the last image again. A miss (``env.localizer_miss_prob``)
-        discards the localizer's detection on a frame that arrived.
+        discards the localizer's detection on a frame that arrived. A false detection
+        (``env.false_detection_prob``) replaces the tip's result on a frame that arrived by an
+        outlier (see :meth:`_false_detection`).
         """
         env = self.cfg.env
         # both draws every frame, whatever the probabilities: one fault does not shift the other
@@ -279,10 +289,11 @@ class Episode:
             self._move_probe()
         self._note_truth()
         t1 = time.perf_counter()
-        self.localization = self._localize(lost, bool(missed))
+        self.localization = self._false_detection(self._localize(lost, bool(missed)), lost)
         t2 = time.perf_counter()
         measured = self._tip_measurement()
         self.estimate = self.tracker.step(measured, self._velocity_input())
+        self.tip_gated = bool(self.estimate.gated)
         t3 = time.perf_counter()
         self._sense_target(lost)
         t4 = time.perf_counter()
@@ -363,6 +374,22 @@ class Episode:
             return not_detected("detection discarded (localizer_miss_prob)")
         return result
 
+    def _false_detection(self, result: LocalizationResult, lost: bool) -> LocalizationResult:
+        """With ``env.false_detection_prob``, an outlier instead of ``result``: a detection at
+        a point ``env.false_detection_distance_range_mm`` from the true tip in a random
+        direction (a reverberation, a bright speckle chain or another structure taken for the
+        tip), along the planned axis. Its own random stream, drawn every frame (lost ones too):
+        the other streams, and the episodes with the probability at 0, stay as they were."""
+        u, distance_u, turn = self.outlier_rng.uniform(size=3)
+        env = self.cfg.env
+        if lost or u >= env.false_detection_prob:
+            return result
+        lo, hi = env.false_detection_distance_range_mm
+        phi = 2.0 * np.pi * turn
+        point = self.to_image(self.true_tip_mm) + (lo + distance_u * (hi - lo)) * np.array(
+            [np.cos(phi), np.sin(phi)])  # fmt: skip
+        return false_detection(point, self.planned_angle_deg, self.cfg.geometry.pixel_mm)
+
     def _move_probe(self) -> None:
         """Where the probe is now, and the frame as it sees it (see imaging.probe)."""
         motion = self.cfg.probe_motion
@@ -384,7 +411,8 @@ class Episode:
     def _tip_measurement(self) -> np.ndarray | None:
         """What the Kalman filter is fed: the localizer's tip (``tip_sensing=image``), or the
         true tip (``oracle``: the reference that says what the image loop costs)."""
-        if self.cfg.env.tip_sensing == "oracle" and self.images:
+        injected = self.localization.reason == FALSE_DETECTION  # the fault reaches the oracle too
+        if self.cfg.env.tip_sensing == "oracle" and self.images and not injected:
             return self.to_image(self.true_tip_mm)
         return self.localization.tip_mm if self.localization.detected else None
 
@@ -489,6 +517,7 @@ class Episode:
             "tip_estimate_error_mm": float(np.linalg.norm(kalman_mm - self.to_image(tip))),
             "probe_offset_mm": self.probe_offset_mm.copy(),
             "detected": bool(loc.detected),
+            "tip_gated": self.tip_gated,
             "misaligned": self.misaligned,
             "forces_n": forces,
             "depth_mm": self.depth_mm,

@@ -40,6 +40,8 @@ INFO_FIELDS: tuple[InfoField, ...] = (
     InfoField("probe_offset_mm", "mm (2,)", "the probe's displacement: image = world - offset "
               "(world: the image frame at reset; the truth above is in it)"),
     InfoField("detected", "bool", "the localizer found the needle in this frame"),
+    InfoField("tip_gated", "bool", "the Kalman gate rejected this frame's tip measurement "
+              "(tracker.mode gated)"),
     InfoField("misaligned", "bool", "the needle is out of the image plane in this frame"),
     InfoField("forces_n", "N (dict)", "needle-tissue forces of the step: applied_n, "
               "stiffness_n, friction_n, cutting_n, damping_n, drag_n, ..."),

@@ -41,3 +41,16 @@ def oracle_detection(
     tip_px = mm_to_px(noisy, pixel_mm)
     return LocalizationResult(True, tip_px, noisy, float(angle_deg), tip_px,
                               axis_direction(angle_deg), None, 1.0, "", {})  # fmt: skip
+
+
+FALSE_DETECTION = "false detection (env.false_detection_prob)"
+
+
+def false_detection(point_mm: np.ndarray, angle_deg: float, pixel_mm: float) -> LocalizationResult:
+    """An injected outlier: a detection at ``point_mm`` (image frame) along ``angle_deg``, of
+    half confidence; its ``reason`` says what it is (a real detection's is empty)."""
+    point = np.asarray(point_mm, dtype=float)
+    tip_px = mm_to_px(point, pixel_mm)
+    axis = axis_direction(angle_deg)
+    return LocalizationResult(True, tip_px, point, float(angle_deg), tip_px, axis, None, 0.5,
+                              FALSE_DETECTION, {})  # fmt: skip

@@ -69,6 +69,7 @@ class EpisodeRecord:
         path_length_mm: Distance the true tip travelled.
         jerk_rms_mm_s3: RMS jerk of the encoder depth (third difference over dt^3).
         detection_rate: Fraction of steps on which the localizer found the needle.
+        gate_rejections: Steps on which the Kalman gate rejected the tip measurement.
         steps: Steps taken.
         error: The exception, when the episode raised (or its worker died).
     """
@@ -87,6 +88,7 @@ class EpisodeRecord:
     path_length_mm: float = math.nan
     jerk_rms_mm_s3: float = math.nan
     detection_rate: float = math.nan
+    gate_rejections: int = 0
     steps: int = 0
     error: str = ""
 
@@ -163,6 +165,7 @@ def _play(env: gym.Env, agent: Any, seed: int, record: EpisodeRecord, trace: Epi
     record.medium = info["params"]["medium"]
     tolerance, dt = env.unwrapped.base_config.env.tolerance_mm, env.unwrapped.base_config.dt_s
     tips, depths, forces, inplane_err, detected = [info["true_tip_mm"]], [0.0], [], [], []
+    gated = 0
     done = False
     while not done:
         action, _ = agent.predict(obs, deterministic=True)
@@ -175,6 +178,7 @@ def _play(env: gym.Env, agent: Any, seed: int, record: EpisodeRecord, trace: Epi
         depths.append(float(info["depth_mm"]))
         forces.append(abs(float(info["forces_n"].get("applied_n", 0.0))))
         detected.append(bool(info["detected"]))
+        gated += bool(info["tip_gated"])
         if info["phase"] != "retract":  # insert_retract: the targeting error is before it
             record.final_error_mm = float(info["target_distance_mm"])
         if not info["misaligned"]:
@@ -191,6 +195,7 @@ def _play(env: gym.Env, agent: Any, seed: int, record: EpisodeRecord, trace: Epi
     jerk = np.diff(np.asarray(depths), n=3) / dt**3
     record.jerk_rms_mm_s3 = float(np.sqrt(np.mean(jerk**2))) if jerk.size else 0.0
     record.detection_rate = float(np.mean(detected))
+    record.gate_rejections = gated
     record.steps = len(trace.time_s)
 
 

@@ -15,6 +15,11 @@ and the velocity state becomes ``u`` (``F_u`` keeps the position, drops the velo
 encoder error). Without it, missed frames are bridged by the estimated velocity, which is
 stale when the needle starts, stops or is not yet visible (the first millimetres of an
 insertion, shorter than the localizer's minimum line length).
+
+``cfg.mode`` says how much of this runs (to measure what each layer buys): ``gated`` (the
+default) all of it; ``kalman`` the filter without the gate (every measurement updates);
+``raw`` no filter: the estimate is the last measurement, held while none comes, its velocity
+the change of the estimate over the frame.
 """
 
 from __future__ import annotations
@@ -133,16 +138,22 @@ class KalmanTracker:
                 robot's encoder speed along the insertion axis; None: constant velocity.
         """
         if measurement_mm is None:
+            if self.cfg.mode == "raw":
+                if self._initialized:
+                    self.kf.x = np.array([*self.kf.x.reshape(-1)[:2], 0.0, 0.0])
+                return self._estimate(False, False, None)
             if self._initialized:
                 self._predict(velocity_input_mm_s)
             return self._estimate(False, False, None)
         z = self._check(measurement_mm)
+        if self.cfg.mode == "raw":
+            return self._pass_through(z)
         if not self._initialized:
             self._start(z)
             return self._estimate(True, False, 0.0)
         self._predict(velocity_input_mm_s)
         d2 = self.mahalanobis2(z)
-        if d2 > self.cfg.gate_chi2:
+        if d2 > self.cfg.gate_chi2 and self.cfg.mode == "gated":
             self.rejected_count += 1
             self._consecutive_rejections += 1
             if self._consecutive_rejections >= self.cfg.max_rejections_n:
@@ -153,3 +164,12 @@ class KalmanTracker:
         self._consecutive_rejections = 0
         self.kf.update(z)
         return self._estimate(True, False, d2)
+
+    def _pass_through(self, z: np.ndarray) -> TrackerEstimate:
+        """``mode="raw"``: the measurement is the estimate (no filter, no gate)."""
+        if not self._initialized:
+            self._start(z)
+            return self._estimate(True, False, None)
+        previous = self.kf.x.reshape(-1)[:2]
+        self.kf.x = np.array([z[0], z[1], *((z - previous) / self.dt_s)])
+        return self._estimate(True, False, None)
