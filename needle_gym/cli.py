@@ -19,6 +19,7 @@ from collections.abc import Sequence
 # name -> (module under needle_gym.commands, one line for --help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "benchmark": ("benchmark", "benchmark agents in scenarios, or the env's speed (--speed)"),
+    "robustness": ("robustness", "perturbation sweeps: breaking points per axis and localizer"),
     "localize": ("localize", "localize the needle in your own frames or video"),
     "evaluate-localizer": ("evaluate_localizer", "localizer accuracy and speed on rendered frames"),
     "evaluate-target": ("evaluate_target", "target detector accuracy per medium on frames"),

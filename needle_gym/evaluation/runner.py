@@ -138,12 +138,16 @@ def _agent_for(job: Job) -> Any:
 
 
 _ENVS: dict[str, gym.Env] = {}  # per worker: one env per scenario (reset() starts afresh)
+# envs kept per worker (about 20 MB each): a sweep over hundreds of configs closes the oldest
+ENV_CACHE_SIZE = 8
 
 
 def _env_for(job: Job) -> gym.Env:
     key = json.dumps([job.scenario.label, job.scenario.overrides, job.env_overrides],
                      sort_keys=True, default=str)  # fmt: skip
     if key not in _ENVS:
+        while len(_ENVS) >= ENV_CACHE_SIZE:
+            _ENVS.pop(next(iter(_ENVS))).close()
         _ENVS[key] = gym.make("NeedleInsert-v0", scenario=job.scenario, **dict(job.env_overrides))
     return _ENVS[key]
 

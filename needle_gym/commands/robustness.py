@@ -1,0 +1,171 @@
+"""Robustness sweeps: perturbation axes x levels x localizers x trackers, PD in closed loop.
+
+    needle-gym robustness --preset quick [--json]          # a few minutes on 2 cores
+    needle-gym robustness --preset full --backend ray      # every level, 30 episodes per cell
+    needle-gym robustness --axes latency,needle_echo --localizers oracle,fast,faithful
+                          --trackers raw,kalman,gated --episodes 20
+    needle-gym robustness --list-axes
+
+Writes ``runs/<timestamp>/``: report.md (the breaking-point table, every cell), results.json,
+cells.csv (one row per cell), records.csv (one row per episode), success_vs_level.png (Wilson
+bands, one panel per axis, one line per localizer) and final_error_vs_level.png. With ``--json``
+the last stdout line is results.json's object: ``axes.<axis>.levels``,
+``axes.<axis>.<localizer>.success_rate`` (one per level), ``.success_ci95``,
+``.final_error_mm_median``, ..., and ``breaking_points.<axis>.<localizer>``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from needle_gym.commands.options import add_output_options, new_parser
+from needle_gym.io import format_table, json_line, new_run_dir
+
+BACKENDS = ("serial", "processes", "ray")
+PRESET_NAMES = ("quick", "full")
+
+
+def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
+    """The command line of ``needle-gym robustness``."""
+    p = new_parser(prog, __doc__.splitlines()[0])
+    p.add_argument("--preset", choices=PRESET_NAMES, default="quick",
+                   help="quick: every axis at 3 levels, 4 episodes, oracle and fast; full: every "
+                        "level, 30 episodes, oracle, fast, faithful and hough (the options "
+                        "below override it)")  # fmt: skip
+    p.add_argument("--axes", default="all", help="'all' or a comma-separated list of axes")
+    p.add_argument("--levels", default=None,
+                   help="'all', 'ends' (first, middle, last) or comma-separated level indices "
+                        "(default: the preset's)")  # fmt: skip
+    p.add_argument("--localizers", default=None,
+                   help="comma-separated: oracle, surrogate, fast, faithful (default: the "
+                        "preset's)")  # fmt: skip
+    p.add_argument(
+        "--trackers",
+        default="gated",
+        help="comma-separated tracker modes: raw, kalman, gated (the tracker's share)",
+    )
+    p.add_argument("--episodes", type=int, default=None, help="per cell (default: the preset's)")
+    p.add_argument("--agent", default="pd", help="the agent (as in needle-gym benchmark)")
+    p.add_argument("--axes-file", default=None, help="an axes YAML (default: the shipped one)")
+    p.add_argument("--seed", type=int, default=0, help="the sweep's seed (0-9999)")
+    p.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="processes",
+        help="where episodes run: here, one process per core, or Ray",
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="worker processes or Ray CPUs (default: one per core)",
+    )
+    p.add_argument(
+        "--ray-address",
+        default=None,
+        help="join this Ray cluster ('auto', 'ray://host:10001') instead of a local one",
+    )
+    p.add_argument("--no-plots", action="store_true", help="write no figures")
+    p.add_argument("--list-axes", action="store_true", help="list the axes and exit")
+    add_output_options(p)
+    return p
+
+
+def _names(text: str) -> list[str]:
+    return [s.strip() for s in text.split(",") if s.strip()]
+
+
+def chosen_axes(args: argparse.Namespace) -> tuple[str, dict[str, Any]]:
+    """The scenario and the axes (with the chosen levels) of the command line."""
+    from needle_gym.evaluation.robustness import PRESETS, load_axes, preset_levels
+
+    scenario, axes = load_axes(args.axes_file)
+    names = list(axes) if args.axes == "all" else _names(args.axes)
+    unknown = [n for n in names if n not in axes]
+    if unknown:
+        raise ValueError(f"--axes: unknown axis {unknown[0]!r}; one of {', '.join(axes)}")
+    levels = args.levels or PRESETS[args.preset]["levels"]
+    out = {}
+    for name in names:
+        axis = axes[name]
+        if levels in ("all", "ends"):
+            idx = preset_levels(axis, levels)
+        else:
+            idx = [int(i) for i in _names(levels)]
+            bad = [i for i in idx if not 0 <= i < len(axis.levels)]
+            if bad:
+                raise ValueError(f"--levels: index {bad[0]} outside 0..{len(axis.levels) - 1} "
+                                 f"of axis {name!r}")  # fmt: skip
+        out[name] = axis.subset(idx)
+    return scenario, out
+
+
+def list_axes(args: argparse.Namespace) -> dict[str, Any]:
+    """Print the axes; returns them for the JSON line."""
+    from needle_gym.evaluation.robustness import load_axes
+
+    _, axes = load_axes(args.axes_file)
+    rows = [(a.name, a.unit, "yes" if a.imaging else "", ", ".join(f"{v:g}" for v in a.values),
+             a.summary) for a in axes.values()]  # fmt: skip
+    print(format_table(("axis", "unit", "imaging", "levels", "what it perturbs"), rows))
+    return {"axes": {a.name: {"unit": a.unit, "imaging": a.imaging, "levels": a.values,
+                              "summary": a.summary} for a in axes.values()}}  # fmt: skip
+
+
+def robustness(args: argparse.Namespace) -> dict[str, Any]:
+    """Run the sweep, write the run folder, print the breaking points; returns the JSON."""
+    from needle_gym.evaluation.robustness import (
+        PRESETS,
+        breaking_headers,
+        breaking_rows,
+        run_sweep,
+        write_sweep,
+    )
+
+    preset = PRESETS[args.preset]
+    scenario, axes = chosen_axes(args)
+    localizers = _names(args.localizers) if args.localizers else list(preset["localizers"])
+    episodes = args.episodes or preset["episodes"]
+    result = run_sweep(axes, localizers, _names(args.trackers), episodes, args.seed,
+                       args.backend, scenario=scenario, agent=args.agent, workers=args.workers,
+                       ray_address=args.ray_address, preset=args.preset)  # fmt: skip
+    out = write_sweep(result, new_run_dir(args.out), plots=not args.no_plots)
+    print(format_table(breaking_headers(result), breaking_rows(result)))
+    for problem in result.sanity():
+        print(f"sanity: {problem}")
+    n = sum(len(rs) for rs in result.records)
+    print(
+        f"{n} episodes in {len(result.cells)} cells in {result.wall_s:.0f} s on {args.backend}; "
+        f"wrote {out}/ (report.md, results.json, cells.csv, records.csv, plots)"
+    )
+    return {**result.to_json(), "run_dir": str(out)}
+
+
+def main(argv: list[str] | None = None, prog: str | None = None) -> int:
+    """Run ``needle-gym robustness`` with ``argv``; returns the exit code."""
+    p = build_parser(prog)
+    args = p.parse_args(argv)
+    for name in ("episodes", "workers"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            p.error(f"--{name} must be at least 1")
+    if not 0 <= args.seed <= 9999:
+        p.error("--seed must be in 0..9999 (evaluation seeds are derived from it)")
+    try:
+        if args.list_axes:
+            result = list_axes(args)
+        else:
+            from needle_gym.evaluation.robustness import localizer_overrides, tracker_overrides
+
+            chosen_axes(args)  # a bad axis, level or name fails here, before any work
+            for name in _names(args.localizers or ""):
+                localizer_overrides(name)
+            for mode in _names(args.trackers):
+                tracker_overrides(mode)
+            result = robustness(args)
+    except (ValueError, FileNotFoundError, ImportError) as exc:
+        p.error(str(exc))
+    if args.json:
+        print(json_line(result))
+    return 0
