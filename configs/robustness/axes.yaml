@@ -19,7 +19,7 @@ axes:
       - {value: 12, overrides: {ultrasound: {echogenicity_db: 12.0, noise_floor_db: -18.0}}}
       - {value: 16, overrides: {ultrasound: {echogenicity_db: 16.0, noise_floor_db: -14.0}}}
       - {value: 20, overrides: {ultrasound: {echogenicity_db: 20.0, noise_floor_db: -10.0}}}
-      - {value: 24, overrides: {ultrasound: {echogenicity_db: 24.0, noise_floor_db: -6.0}}}
+      - {value: 30, overrides: {ultrasound: {echogenicity_db: 30.0, noise_floor_db: 0.0}}}
   gain:
     summary: gain up and dynamic range down together, until the display saturates
     unit: dB gain
@@ -28,20 +28,20 @@ axes:
       - {value: 28, overrides: {}}
       - {value: 36, overrides: {ultrasound: {gain_db: 36.0, dynamic_range_db: 60.0}}}
       - {value: 42, overrides: {ultrasound: {gain_db: 42.0, dynamic_range_db: 52.0}}}
+      - {value: 45, overrides: {ultrasound: {gain_db: 45.0, dynamic_range_db: 48.0}}}
       - {value: 48, overrides: {ultrasound: {gain_db: 48.0, dynamic_range_db: 45.0}}}
       - {value: 54, overrides: {ultrasound: {gain_db: 54.0, dynamic_range_db: 40.0}}}
-      - {value: 60, overrides: {ultrasound: {gain_db: 60.0, dynamic_range_db: 35.0}}}
   needle_echo:
     summary: the shaft's echo at normal incidence (a thinner, rougher or coated needle)
     unit: dB
     imaging: true
     levels:
       - {value: 30, overrides: {}}
-      - {value: 20, overrides: {ultrasound: {needle_echo_db: 20.0}}}
-      - {value: 15, overrides: {ultrasound: {needle_echo_db: 15.0}}}
+      - {value: 27, overrides: {ultrasound: {needle_echo_db: 27.0}}}
+      - {value: 24, overrides: {ultrasound: {needle_echo_db: 24.0}}}
+      - {value: 21, overrides: {ultrasound: {needle_echo_db: 21.0}}}
+      - {value: 18, overrides: {ultrasound: {needle_echo_db: 18.0}}}
       - {value: 10, overrides: {ultrasound: {needle_echo_db: 10.0}}}
-      - {value: 5, overrides: {ultrasound: {needle_echo_db: 5.0}}}
-      - {value: 0, overrides: {ultrasound: {needle_echo_db: 0.0}}}
   insertion_angle:
     summary: steeper insertion, the shaft turning away from the beam (Nichols et al. 2003)
     unit: deg
@@ -49,14 +49,15 @@ axes:
     overrides: {env: {target_depth_range_mm: [15.0, 25.0]}}
     levels:
       - {value: 30, overrides: {env: {insertion_angle_range_deg: [30.0, 30.0]}}}
-      - {value: 45, overrides: {env: {insertion_angle_range_deg: [45.0, 45.0]}}}
-      - {value: 55, overrides: {env: {insertion_angle_range_deg: [55.0, 55.0]}}}
-      - {value: 62, overrides: {env: {insertion_angle_range_deg: [62.0, 62.0]}}}
-      - {value: 68, overrides: {env: {insertion_angle_range_deg: [68.0, 68.0]}}}
+      - {value: 50, overrides: {env: {insertion_angle_range_deg: [50.0, 50.0]}}}
+      - {value: 65, overrides: {env: {insertion_angle_range_deg: [65.0, 65.0]}}}
       - {value: 75, overrides: {env: {insertion_angle_range_deg: [75.0, 75.0]}}}
+      - {value: 80, overrides: {env: {insertion_angle_range_deg: [80.0, 80.0]}}}
+      - {value: 85, overrides: {env: {insertion_angle_range_deg: [85.0, 85.0]}}}
   out_of_plane:
     summary: frequent long misalignment events, their offset (mm) and tilt growing together
     unit: mm offset
+    imaging: true
     overrides: {out_of_plane: {event_rate_per_s: 0.3, duration_range_s: [2.0, 5.0]}}
     levels:
       - {value: 0.25, overrides: {out_of_plane: {offset_range_mm: [0.25, 0.25], tilt_range_deg: [1.0, 1.0]}}}
@@ -85,11 +86,11 @@ axes:
     imaging: true
     levels:
       - {value: 6, overrides: {}}
-      - {value: 4, overrides: {ultrasound: {reverb_count_n: 6, reverb_decay_db: 4.0}}}
       - {value: 3, overrides: {ultrasound: {reverb_count_n: 8, reverb_decay_db: 3.0}}}
-      - {value: 2, overrides: {ultrasound: {reverb_count_n: 10, reverb_decay_db: 2.0}}}
-      - {value: 1, overrides: {ultrasound: {reverb_count_n: 14, reverb_decay_db: 1.0}}}
+      - {value: 1.5, overrides: {ultrasound: {reverb_count_n: 12, reverb_decay_db: 1.5}}}
       - {value: 0.5, overrides: {ultrasound: {reverb_count_n: 20, reverb_decay_db: 0.5}}}
+      - {value: 0.2, overrides: {ultrasound: {reverb_count_n: 20, reverb_decay_db: 0.2}}}
+      - {value: 0, overrides: {ultrasound: {reverb_count_n: 20, reverb_decay_db: 0.0}}}
   shadow:
     summary: echo lost beneath the shaft (acoustic shadow)
     unit: dB
