@@ -57,7 +57,7 @@ def test_a_level_s_overrides_reach_the_env_s_config():
     env = gym.make("NeedleInsert-v0", scenario=jobs[0].scenario, **jobs[0].env_overrides)
     cfg = env.unwrapped.base_config
     assert cfg.ultrasound.needle_echo_db == echo.levels[3].value == 10.0
-    assert cfg.localizer.mode == "faithful" and cfg.tracker.mode == "raw"
+    assert cfg.localizer.name == "faithful" and cfg.tracker.mode == "raw"
     assert cfg.env.randomize_medium  # the scenario's own overrides stay under the axis's
     env = gym.make("NeedleInsert-v0", scenario=jobs[1].scenario, **jobs[1].env_overrides)
     cfg = env.unwrapped.base_config
@@ -96,8 +96,10 @@ def test_a_bad_axes_file_names_the_axis_and_the_problem(tmp_path, axis, message)
 
 
 def test_localizers_by_name():
-    assert localizer_overrides("faithful") == {"localizer": {"mode": "faithful"}}
-    assert localizer_overrides("oracle") == {"env": {"sensing": "oracle"}}
+    assert localizer_overrides("hough") == {"localizer": {"name": "hough"}}
+    assert localizer_overrides("tests.toy_localizers:X") == {
+        "localizer": {"name": "tests.toy_localizers:X"}
+    }
     with pytest.raises(ValueError, match="expected one of"):
         localizer_overrides("sobel")
 

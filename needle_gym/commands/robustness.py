@@ -38,8 +38,8 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
                    help="'all', 'ends' (first, middle, last) or comma-separated level indices "
                         "(default: the preset's)")  # fmt: skip
     p.add_argument("--localizers", default=None,
-                   help="comma-separated: oracle, surrogate, fast, faithful (default: the "
-                        "preset's)")  # fmt: skip
+                   help="comma-separated: oracle, surrogate, fast, faithful, hough, or a "
+                        "plug-in's module:Class (default: the preset's)")  # fmt: skip
     p.add_argument(
         "--trackers",
         default="gated",

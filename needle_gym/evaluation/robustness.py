@@ -12,9 +12,10 @@ is one axis, level, localizer and tracker: ``episodes`` seeded episodes of the a
 default) through the benchmark's runner, so that every cell of a sweep has the same reset seeds
 (paired comparisons) and every backend gives the same records.
 
-**Localizers** are chosen by name (:func:`localizer_overrides`): ``fast`` and ``faithful`` are
-the paper's localizer's modes (``localizer.mode``), ``oracle`` and ``surrogate`` the sensing modes
-of the same name (``env.sensing``; the oracle makes no frame). **Trackers**
+**Localizers** are chosen by name (:func:`localizer_overrides`, ``localizer.name``): ``fast``
+and ``faithful`` (the paper's Gabor localizer's two modes), ``hough`` (the classical baseline),
+``oracle`` and ``surrogate`` (the sensing modes of that name: no localizer, the oracle makes no
+frame), or a plug-in as ``"module:Class"``. **Trackers**
 (:data:`~needle_gym.config.TRACKER_MODES`) are ``tracker.mode``: ``gated`` (the default), ``kalman``
 (no gate), ``raw`` (the detections themselves). A series is named by its localizer, with
 ``/<tracker>`` appended for the trackers other than ``gated``.
@@ -33,7 +34,14 @@ from typing import Any
 
 import numpy as np
 
-from needle_gym.config import TRACKER_MODES, config_dir, load_config, merge, read_yaml
+from needle_gym.config import (
+    LOCALIZER_NAMES,
+    TRACKER_MODES,
+    config_dir,
+    load_config,
+    merge,
+    read_yaml,
+)
 from needle_gym.envs.scenarios import get_scenario
 from needle_gym.evaluation.runner import EpisodeRecord, Job, make_jobs, records_digest
 from needle_gym.evaluation.statistics import bootstrap_ci, wilson_interval
@@ -41,7 +49,6 @@ from needle_gym.evaluation.statistics import bootstrap_ci, wilson_interval
 BREAKING_SUCCESS = 0.8
 MIN_LEVELS = 5
 NEVER = "never"
-LOCALIZERS = ("oracle", "surrogate", "fast", "faithful", "hough")
 AXIS_KEYS = ("summary", "unit", "imaging", "overrides", "levels")
 # the presets of the command line: which axes and levels, how many episodes, which localizers
 PRESETS: dict[str, dict[str, Any]] = {
@@ -136,19 +143,18 @@ def load_axes(path: str | Path | None = None) -> tuple[str, dict[str, Axis]]:
 
 
 def localizer_overrides(name: str) -> dict[str, Any]:
-    """The config overrides that select localizer ``name`` (see the module docstring).
+    """The config overrides that select localizer ``name``: ``localizer.name`` (see
+    :mod:`needle_gym.localization.plugins`), a built-in name or a plug-in's ``"module:Class"``.
 
     Raises:
-        ValueError: an unknown name, or ``hough`` (it comes with the plug-in localizers).
+        ValueError: an unknown name.
     """
-    if name in ("fast", "faithful"):
-        return {"localizer": {"mode": name}}
-    if name in ("oracle", "surrogate"):
-        return {"env": {"sensing": name}}
-    if name == "hough":
-        raise ValueError("localizer 'hough' comes with the plug-in localizers (branch plugins, "
-                         "issue 15 item 1); not available in this build")  # fmt: skip
-    raise ValueError(f"localizer {name!r}: expected one of {', '.join(LOCALIZERS)}")
+    module, sep, attr = name.partition(":")
+    if name in LOCALIZER_NAMES or (sep and module and attr):
+        return {"localizer": {"name": name}}
+    raise ValueError(
+        f"localizer {name!r}: expected one of {', '.join(LOCALIZER_NAMES)} or 'module:Class'"
+    )
 
 
 def tracker_overrides(mode: str) -> dict[str, Any]:
