@@ -60,9 +60,9 @@ def plot_success_vs_level(table: Table, series: Sequence[str], path: PathLike) -
         ax.set_visible(False)
     axes[0, 0].set_ylabel("success (Wilson 95 %)", fontsize=8)
     handles, labels = axes[0, 0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="upper center", ncol=max(1, len(labels)), fontsize=8)
+    fig.legend(handles, labels, loc="upper right", ncol=max(1, len(labels)), fontsize=8)
     fig.suptitle("Success against perturbation level (dashed: 0.8, the breaking point)",
-                 fontsize=10, y=0.995)  # fmt: skip
+                 fontsize=10, x=0.01, y=0.995, ha="left")  # fmt: skip
     fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.95))
     atomic_savefig(fig, path, dpi=90)
 
@@ -87,8 +87,8 @@ def plot_error_vs_level(table: Table, series: Sequence[str], path: PathLike) -> 
         ax.set_visible(False)
     axes[0, 0].set_ylabel("final error mm (median, 95 %)", fontsize=8)
     handles, labels = axes[0, 0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="upper center", ncol=max(1, len(labels)), fontsize=8)
+    fig.legend(handles, labels, loc="upper right", ncol=max(1, len(labels)), fontsize=8)
     fig.suptitle("Final error against perturbation level (dashed: the 1 mm tolerance)",
-                 fontsize=10, y=0.995)  # fmt: skip
+                 fontsize=10, x=0.01, y=0.995, ha="left")  # fmt: skip
     fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.95))
     atomic_savefig(fig, path, dpi=90)
