@@ -103,8 +103,8 @@ localizer:
   roi_margin_mm: 6.0            # the faint distal shaft often fails the stage-1 threshold
   tip_window_mm: 1.5
   tip_sigma_mm: 0.3
-  tip_profile: response         # response (stage-2 median) | amplitude (grey to echo amplitude by the speckle's 5.57 dB)
-  tip_level: 0.35               # the tip: profile down to 35 % of shaft over background
+  tip_profile: step             # step (least-squares change point of the echo amplitude) | amplitude | response (fall to tip_level)
+  tip_level: 0.35               # amplitude | response: the tip where the profile falls to 35 % of shaft over background
   tip_smooth_mm: 0.15           # amplitude profile smoothed along the axis by this box half-width
   min_confidence: 0.3
   min_line_contrast: 4.0        # median response along the line / median response of the frame

@@ -33,7 +33,7 @@ MATERIALS = ("elastic", "fluid")  # tissue model: FEM block, or a liquid (drag o
 PLANES = ("strain", "stress")  # 2D elasticity assumption
 BOUNDARIES = ("fixed_far_and_sides", "fixed_far", "fixed_sides")  # fixed edges of the tissue ROI
 LOCALIZER_MODES = ("fast", "faithful")
-TIP_PROFILES = ("amplitude", "response")  # the tip's profile: echo amplitude, or stage-2 response
+TIP_PROFILES = ("step", "amplitude", "response")  # the tip: amplitude step fit, level crossings
 CONTROL_MODES = ("velocity", "force")  # what the action commands along the insertion axis
 OBS_MODES = ("state", "image", "both")
 TIP_SENSING = ("image", "oracle")  # what the Kalman tip tracker is fed
@@ -196,7 +196,7 @@ class LocalizerConfig:
     roi_margin_mm: float = bounded(6.0, 0.0, 100.0, doc="ROI extends past the stage-1 run")
     tip_window_mm: float = bounded(1.5, 0.1, 50.0, doc="evidence window of the tip model")
     tip_sigma_mm: float = bounded(0.3, 0.02, 20.0, doc="spread across the axis, tip model")
-    tip_profile: str = bounded("response", choices=TIP_PROFILES)
+    tip_profile: str = bounded("step", choices=TIP_PROFILES)
     tip_level: float = bounded(
         0.35, 0.05, 0.95, doc="tip where the axis profile falls to this fraction of the shaft's"
     )

@@ -71,11 +71,14 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
                    help="move the tip this far from the echo away from the probe (0: report "
                         "the echo, as hand-labelled frames mark it; the env uses diameter/2)")
     p.add_argument("--tip-level", type=float, default=0.5,
-                   help="tip where the axis profile falls to this fraction (0.5: symmetric "
-                        "blur; the env's rendered frames are calibrated to 0.35)")
+                   help="--tip-profile response or amplitude: tip where the axis profile falls "
+                        "to this fraction (0.5: symmetric blur)")
     p.add_argument("--tip-profile", choices=TIP_PROFILES, default="response",
-                   help="profile whose fall is the tip: the stage-2 response, or the echo "
-                        "amplitude (grey levels turned back by the speckle's 5.57 dB spread)")
+                   help="how the tip is read: the stage-2 response's fall to --tip-level "
+                        "(hand-labelled frames mark the visible end of the echo), the echo "
+                        "amplitude's (grey levels turned back by the speckle's 5.57 dB spread), "
+                        "or step: the amplitude's least-squares change point (the env's default, "
+                        "unbiased on rendered frames across probe settings)")
     p.add_argument("--bins", type=int, default=4, help="pipeline bins for --video")
     p.add_argument("--roi", help="x,y,w,h (px) of the ultrasound data in the frames "
                                  "(omitted: the scan area is found in each frame)")

@@ -32,7 +32,7 @@ SETTINGS: dict[str, dict[str, float]] = {
     "wide_beam": {"aperture_mm": 4.0}, "narrow_beam": {"aperture_mm": 16.0},
 }
 PIXELS_MM = (0.05, 0.08, 0.12)
-RULES = (("response", 0.35), ("response", 0.5), ("amplitude", 0.5))
+RULES = (("step", 0.5), ("response", 0.35), ("response", 0.5), ("amplitude", 0.5))
 
 
 def _frame(setting: dict[str, float], pixel_mm: float, rng: np.random.Generator):

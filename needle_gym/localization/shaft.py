@@ -7,7 +7,10 @@ returns as a segment of needle response; :func:`entry_end` decides, when no plan
 prior says so, which end of the shaft entered the scan area. :func:`grey_per_db` and
 :func:`linear_profile` put the tip where the echo amplitude (not its logarithm, the grey level)
 falls to half the shaft's: the end of a shaft blurred by any symmetric point spread function,
-whatever its width, the pixel size or the display's dynamic range.
+whatever its width, the pixel size or the display's dynamic range. :func:`step_end` fits that
+end as a change point: the least-squares step (shaft level, then background level, both fitted
+to the frame's own profile) near the end the tip model picked, and the tip where the profile
+crosses half way between the two fitted levels; no level tuned to a renderer.
 """
 
 from __future__ import annotations
@@ -153,3 +156,47 @@ def axis_profile(strip: np.ndarray, rows: np.ndarray) -> np.ndarray:
     ri = np.clip(np.round(rows).astype(int), 1, strip.shape[0] - 2)
     cols = np.arange(strip.shape[1])
     return np.max([strip[ri + k, cols] for k in (-1, 0, 1)], axis=0).astype(float)
+
+
+def step_end(profile: np.ndarray, u0: int, window_px: int) -> float:
+    """Where the shaft's evidence ends along ``profile``: a change point fitted by least squares.
+
+    Within ``window_px`` of ``u0`` (the end the tip model picked) the profile is fitted by a
+    step: one level up to a column ``c``, another after it, both the means of their samples,
+    ``c`` the column of least squared residual (shaft level above background). The tip is the
+    sub-pixel column nearest ``c`` where the profile falls through half way between the two
+    levels: on an echo-amplitude profile (:func:`linear_profile`) the end of a shaft blurred by
+    any symmetric point spread function, measured against the frame's local background rather
+    than a fixed fraction of the shaft's height.
+
+    Args:
+        profile: the profile along the axis (strip columns, the insertion direction).
+        u0: the column the search is centred on.
+        window_px: half width of the fitted window (columns).
+
+    Returns:
+        The tip's column (``u0`` when no step with the shaft above the background fits).
+    """
+    n = profile.size
+    lo, hi = max(0, u0 - window_px), min(n - 1, u0 + window_px)
+    seg = profile[lo:hi + 1].astype(float)
+    m = seg.size
+    if m < 3:
+        return float(u0)
+    j = np.arange(1, m)  # samples in the shaft part: seg[:j]
+    cs, cs2 = np.cumsum(seg), np.cumsum(seg * seg)
+    s1, q1 = cs[j - 1], cs2[j - 1]
+    s2, q2 = cs[-1] - s1, cs2[-1] - q1
+    mu1, mu2 = s1 / j, s2 / (m - j)
+    sse = (q1 - s1 * mu1) + (q2 - s2 * mu2)
+    sse = np.where(mu1 > mu2, sse, np.inf)
+    if not np.isfinite(sse).any():
+        return float(u0)
+    k = int(np.argmin(sse))
+    c, cut = lo + int(j[k]) - 1, 0.5 * (mu1[k] + mu2[k])
+    above = seg >= cut
+    falls = lo + np.flatnonzero(above[:-1] & ~above[1:])
+    if falls.size == 0:
+        return float(c)
+    f = int(falls[np.argmin(np.abs(falls - c))])
+    return f + float((profile[f] - cut) / max(profile[f] - profile[f + 1], 1e-12))

@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 
 from needle_gym.config import LocalizerConfig
-from needle_gym.localization.ops import line_in_frame, strip_matrix
+from needle_gym.localization.ops import level_crossing, line_in_frame, strip_matrix
 from needle_gym.localization.scan_area import fit_box
 from needle_gym.localization.shaft import (
     axis_profile,
@@ -20,6 +20,7 @@ from needle_gym.localization.shaft import (
     grey_per_db,
     linear_profile,
     sample_line,
+    step_end,
 )
 from needle_gym.localization.types import FrameState
 
@@ -110,9 +111,19 @@ class ShaftSteps:
             return -direction, -s1, -s0
         return direction, s0, s1
 
+    def _tip_column(self, st: FrameState, rows: np.ndarray, med: np.ndarray, u_best: int,
+                    window: int) -> float:
+        """The tip's strip column near ``u_best``: the change point of the echo amplitude
+        (``tip_profile`` ``step``, :func:`.shaft.step_end`), else the fall of the profile to
+        ``tip_level`` of the shaft's height (``amplitude`` or ``response``)."""
+        profile = self._end_profile(st, rows, med)
+        if self.cfg.tip_profile == "step":
+            return step_end(profile, u_best, window)
+        return level_crossing(profile, u_best, window, self.cfg.tip_level)
+
     def _end_profile(self, st: FrameState, rows: np.ndarray, med: np.ndarray) -> np.ndarray:
-        """The profile along the axis whose fall to ``tip_level`` is the tip: the echo amplitude
-        (``tip_profile`` ``amplitude``) or the stage-2 median response (``response``)."""
+        """The profile along the axis whose end is the tip: the echo amplitude (``tip_profile``
+        ``step`` or ``amplitude``) or the stage-2 median response (``response``)."""
         if self.cfg.tip_profile == "response":
             return axis_profile(med, rows)
         if self._fast:

@@ -25,7 +25,6 @@ from needle_gym.localization.ops import (
     gabor_response_0,
     gabor_response_direct,
     histogram,
-    level_crossing,
     line_element,
     longest_run,
     nonzero_points,
@@ -415,7 +414,7 @@ class LocalizerStages(ShaftSteps):
             st.reason = (f"no clear needle end (confidence {st.confidence:.2f} < "
                          f"min_confidence={cfg.min_confidence})")
             return
-        u_tip = level_crossing(self._end_profile(st, rows, med), u_best, window, cfg.tip_level)
+        u_tip = self._tip_column(st, rows, med, u_best, window)
         cols = np.arange(med.shape[1])
         m = strip_matrix(st.roi, 0)
         row_tip = np.interp(u_tip, cols, rows)
