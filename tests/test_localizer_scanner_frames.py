@@ -10,7 +10,12 @@ import numpy as np
 import pytest
 from scipy.ndimage import gaussian_filter1d
 
+from needle_gym.config import load_config
 from needle_gym.evaluation.tip_sweep import tip_bias_sweep
+from needle_gym.geometry import ShaftGeometry, axis_direction
+from needle_gym.imaging import UltrasoundRenderer
+from needle_gym.imaging.scanner_look import ScannerLook, apply_look
+from needle_gym.localization import Localizer
 from needle_gym.localization.shaft import step_end
 
 
@@ -38,3 +43,63 @@ def test_the_default_tip_is_unbiased_across_probe_settings_and_pixel_sizes():
             assert step["along_median_mm"] < 0.8, name
         else:
             assert abs(step["along_median_mm"]) < 0.1, name
+
+
+def render(medium: str, entry_mm, angle_deg: float, length_mm: float, seed: int = 0):
+    cfg = load_config(medium=medium)
+    d = axis_direction(angle_deg)
+    base = np.asarray(entry_mm, float)
+    shaft = ShaftGeometry(np.r_[base, 0.0], np.r_[base + length_mm * d, 0.0],
+                          cfg.needle.diameter_mm)
+    img, truth = UltrasoundRenderer(cfg, np.random.default_rng(seed)).render(shaft=shaft)
+    return img, truth, cfg
+
+
+def looked(img, truth, cfg, look):
+    out = apply_look([img], look, cfg.geometry.pixel_mm, cfg.ultrasound.dynamic_range_db,
+                     np.random.default_rng(1))
+    return out, (None if truth is None else out.to_output(truth.visible_tip_px))
+
+
+FAN = dict(fan_deg=70.0, margins_px=(40, 50, 40, 20), sector_edges=True, edge_grey=230,
+           text=True)
+
+
+@pytest.mark.parametrize("flip", [False, True])
+@pytest.mark.parametrize("given_angle", [True, False])
+def test_a_needle_in_a_sector_fan_is_found_and_the_fan_tells_the_probe_side(flip, given_angle):
+    img, truth, cfg = render("gelatin", (14.0, 6.0), 30.0, 20.0, seed=3)
+    out, tip = looked(img, truth, cfg, ScannerLook(pixel_mm=0.09, flip=flip, **FAN))
+    res = Localizer(pixel_mm=0.09).localize(out.image, out.angle(30.0) if given_angle else None)
+    assert res.scan_area.region is not None and res.scan_area.probe_bottom == flip
+    assert res.detected and np.linalg.norm(res.tip_px - tip) * 0.09 < 0.5
+    assert abs((res.angle_deg - out.angle(30.0) + 180.0) % 360.0 - 180.0) < 1.0
+
+
+@pytest.mark.parametrize("medium", ["gelatin", "water"])
+def test_a_sector_fans_edges_are_no_needle(medium):
+    cfg = load_config(medium=medium)
+    img, _ = UltrasoundRenderer(cfg, np.random.default_rng(4)).render(shaft=None)
+    for flip in (False, True):
+        out, _ = looked(img, None, cfg, ScannerLook(pixel_mm=0.08, flip=flip, **FAN))
+        loc = Localizer(pixel_mm=0.08)
+        assert not loc.localize(out.image).detected
+        assert not loc.localize(out.image, out.angle(35.0)).detected
+
+
+@pytest.mark.parametrize("mode", ["fast", "faithful"])
+def test_a_flipped_frame_with_the_probe_side_given_keeps_the_tip(mode):
+    img, truth, cfg = render("agar", (4.0, 3.0), 25.0, 25.0, seed=5)
+    out, tip = looked(img, truth, cfg, ScannerLook(flip=True, margins_px=(0, 0, 0, 0)))
+    assert out.angle(25.0) == pytest.approx(335.0)
+    res = Localizer(mode=mode, probe_side="bottom").localize(out.image, out.angle(25.0))
+    assert res.detected and np.linalg.norm(res.tip_px - tip) * 0.08 < 0.3
+    upright = Localizer(mode=mode).localize(img, 25.0)
+    # the wall offset goes toward the bottom of the flipped frame (away from its probe)
+    flipped_back = np.array([res.tip_px[0], img.shape[0] - 1 - res.tip_px[1]])
+    assert np.linalg.norm(flipped_back - upright.tip_px) < 1.5
+
+
+def test_a_bad_probe_side_is_refused():
+    with pytest.raises(ValueError, match="probe_side"):
+        Localizer(probe_side="left")

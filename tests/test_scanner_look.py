@@ -114,3 +114,32 @@ def test_random_looks_are_seeded_and_in_range():
 def test_bad_frames_raise(frames):
     with pytest.raises(ValueError, match="frames"):
         apply_look(frames, ScannerLook(), RENDER_MM, DR_DB, np.random.default_rng(0))
+
+
+@pytest.mark.parametrize("mirror", [False, True])
+def test_flipping_maps_points_and_angles_up_to_down(mirror):
+    look = ScannerLook(flip=True, mirror=mirror, margins_px=(10, 20, 30, 40))
+    out = apply_look([dot_frame(50, 30)], look, RENDER_MM, DR_DB, np.random.default_rng(0))
+    assert np.linalg.norm(brightest(out) - out.to_output(np.array([50.0, 30.0]))) <= 0.5
+    assert out.to_output(np.array([50.0, 30.0]))[1] == pytest.approx(20 + 119 - 30)
+    assert out.angle(30.0) == pytest.approx(210.0 if mirror else 330.0)  # a rotation by 180
+
+
+def test_a_fan_blacks_out_what_lies_outside_the_sector():
+    from needle_gym.imaging.scanner_look import fan_mask
+
+    img = np.full((240, 320), 120, np.uint8)
+    look = ScannerLook(fan_deg=60.0, margins_px=(5, 5, 5, 5), sector_edges=True, edge_grey=220)
+    out = apply_look([img], look, RENDER_MM, DR_DB, np.random.default_rng(0))
+    fan = fan_mask(320, 240, 60.0)
+    assert out.fan is not None and out.fan[5:245, 5:325].sum() == fan.sum()
+    data = out.image[5:245, 5:325]
+    assert data[fan == 0].max() == 0  # black outside, the outline inside the sector
+    assert data[5, 5] == 0 and data[120, 160] == 120  # a top corner; the middle
+    widths = fan.sum(axis=1)
+    assert widths[30] < widths[180]  # narrow at the probe (the top), wide at depth
+    assert out.in_data(np.array([165.0, 125.0]), 3.0)
+    assert not out.in_data(np.array([10.0, 10.0]))
+    flipped = apply_look([img], ScannerLook(fan_deg=60.0, flip=True), RENDER_MM, DR_DB,
+                         np.random.default_rng(0))
+    np.testing.assert_array_equal(flipped.fan, fan[::-1])

@@ -5,10 +5,13 @@ right, going down (from the top corner, as :mod:`.localizer` places it) or up (f
 edge, deep), and puts the frame through a random display chain
 (:func:`needle_gym.imaging.scanner_look.random_look`): pixel sizes 0.05-0.15 mm/px, mirroring,
 margins with interface text, a depth ruler, bright sector edges, gain, TGC and dynamic range,
-a noise floor, speckle reduction, spatial compounding (the mean of three renders of the scene
-with independent speckle) and an acoustic shadow across the shaft (its echo fades and returns).
-The truth (visible tip, insertion angle) goes through the same map as the pixels. The fast
-localizer runs with the insertion angle as seen in the output frame, and without any.
+a noise floor, flipping up/down (the probe at the bottom), a curved probe's sector fan (only
+where it shows the tip and 10 mm of shaft), speckle reduction, spatial compounding (the mean of
+three renders of the scene with independent speckle) and an acoustic shadow across the shaft
+(its echo fades and returns). The truth (visible tip, insertion angle) goes through the same map
+as the pixels. The fast localizer runs with the insertion angle and the probe's side (top, or
+bottom when flipped) as seen in the output frame, what a user knows of the display, and without
+either.
 
     from needle_gym.evaluation.scanner_look import evaluate_scanner_look
     out = evaluate_scanner_look(300, seed=0)   # by_medium, no_angle_by_medium, ms_per_frame
@@ -19,6 +22,7 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Mapping
+from dataclasses import replace
 from typing import Any
 
 import cv2
@@ -38,6 +42,8 @@ COMPOUND_LOOKS = 3
 UP_TIP_MARGIN_MM = 5.0  # tips of needles going up stay this far inside the frame
 DOWN_ENTRY_MM = (4.0, 3.0)  # as evaluation.localizer places needles going down
 DOWN_TIP_MARGIN_MM = 2.0
+FAN_TIP_MARGIN_MM = 2.0  # a fan must show the tip this far inside it
+FAN_MIN_SHAFT_MM = 10.0  # and this much of the shaft, else the case has no fan
 
 
 def make_look_case(i: int, seed: int) -> dict[str, Any]:
@@ -102,7 +108,23 @@ def render_look_case(case: Mapping[str, Any]) -> tuple[LookedFrame, np.ndarray |
     out = apply_look(frames, look, g.pixel_mm, cfg.ultrasound.dynamic_range_db, rng)
     tip = None if shaft is None or truth.visible_tip_px is None else out.to_output(
         truth.visible_tip_px)
+    if out.fan is not None and tip is not None and not _fan_shows(out, shaft, tip, g.pixel_mm):
+        out = apply_look(frames, replace(look, fan_deg=0.0), g.pixel_mm,
+                         cfg.ultrasound.dynamic_range_db, rng)
     return out, tip
+
+
+def _fan_shows(out: LookedFrame, shaft: ShaftGeometry, tip: np.ndarray, render_mm: float) -> bool:
+    """Whether a fan shows the needle's tip (:data:`FAN_TIP_MARGIN_MM` inside it) and at least
+    :data:`FAN_MIN_SHAFT_MM` of its shaft; otherwise the case is drawn without the fan."""
+    if not out.in_data(tip, FAN_TIP_MARGIN_MM / out.pixel_mm):
+        return False
+    t = np.linspace(0.0, 1.0, 64)[:, None]
+    pts = out.to_output((shaft.base_mm[:2] + t * (shaft.tip_mm[:2] - shaft.base_mm[:2]))
+                        / render_mm)
+    seen = np.mean([out.in_data(p) for p in pts])
+    length = float(np.hypot(*(shaft.tip_mm[:2] - shaft.base_mm[:2])))
+    return bool(seen * length >= FAN_MIN_SHAFT_MM)
 
 
 def evaluate_scanner_look(n: int, seed: int, records: list[dict[str, Any]] | None = None,
@@ -129,12 +151,13 @@ def evaluate_scanner_look(n: int, seed: int, records: list[dict[str, Any]] | Non
         case = make_look_case(i, seed)
         out, tip = render_look_case(case)
         seen = {**case, "angle_deg": out.angle(case["angle_deg"])}
-        loc = Localizer(mode="fast", pixel_mm=out.pixel_mm)
+        side = "bottom" if out.flip else "top"  # the display, as the user who gives the angle
+        loc = Localizer(mode="fast", pixel_mm=out.pixel_mm, probe_side=side)
         t0 = time.perf_counter()
         res = loc.localize(out.image, seen["angle_deg"])
         ms.append((time.perf_counter() - t0) * 1e3)
         rows["fast"].append(case_row(seen, res, tip, out.pixel_mm))
-        free = loc.localize(out.image)
+        free = Localizer(mode="fast", pixel_mm=out.pixel_mm).localize(out.image)
         rows["fast_no_angle"].append(case_row(seen, free, tip, out.pixel_mm))
     if records is not None:
         records.extend(frame_record(mode, r) for mode in rows for r in rows[mode])

@@ -4,9 +4,11 @@ The renderer makes the B-mode image itself; a frame a user localizes comes from 
 screen or video output: resampled to the display's pixel size, maybe mirrored, with the
 scanner's own gain, TGC and dynamic range, speckle reduction or spatial compounding, a visible
 noise floor, bright probe line and sector edges, inside black margins that carry interface
-text, a grey bar and a depth ruler. :func:`apply_look` applies a :class:`ScannerLook` to one
-rendered frame (or to several looks of it, for compounding) and returns where the renderer's
-pixels went, so that the truth follows; :func:`random_look` draws a look from a generator.
+text, a grey bar and a depth ruler; flipped up/down (the probe at the bottom), and cut to a
+curved probe's sector fan (black outside it). :func:`apply_look` applies a
+:class:`ScannerLook` to one rendered frame (or to several looks of it, for compounding) and
+returns where the renderer's pixels went, so that the truth follows; :func:`random_look` draws
+a look from a generator.
 
     look = random_look(rng)
     out = apply_look([frame], look, render_pixel_mm=0.08, render_dr_db=70.0, rng=rng)
@@ -20,13 +22,18 @@ the renderer's mid level (a look with gain 0, no TGC and the renderer's range is
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
 
 INTERFACE_LINES = ("LOGIQ  11L  MI 0.9  TIs 0.2", "B  Gn 48  DR 66  FR 25 Hz",
                    "Frq 10.0  D 3.8 cm  AO 100%", "Needle  In-plane")
+
+FLIP_FRACTION = 0.25  # of the random looks are flipped up/down
+FAN_FRACTION = 0.3  # of the random looks are a curved probe's sector fan
+FAN_DEG = (50.0, 80.0)  # its full angle
+FAN_NEAR_FRAC = 0.04  # the fan's near arc (the probe face) this fraction of the height down
 
 
 @dataclass(frozen=True)
@@ -48,6 +55,10 @@ class ScannerLook:
         speckle_reduction: 0 (off) to 1: an edge-preserving (bilateral) smoothing, blended in.
         shadow_db: echo loss in a vertical band (an acoustic shadow from above), 0: none.
         shadow_mm: the band's (x0, x1) in the rendered image's mm.
+        flip: flip up/down (the probe at the bottom of the frame).
+        fan_deg: a curved probe's sector: the image is cut to a fan of this full angle whose
+            apex is above its top centre and whose side edges meet the image's sides half way
+            down (0: a linear probe's rectangle).
     """
 
     pixel_mm: float = 0.08
@@ -64,6 +75,8 @@ class ScannerLook:
     speckle_reduction: float = 0.0
     shadow_db: float = 0.0
     shadow_mm: tuple[float, float] = (0.0, 0.0)
+    flip: bool = False
+    fan_deg: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -76,6 +89,8 @@ class LookedFrame:
         pixel_mm: the output's pixel size.
         scan_rect: ``(x, y, w, h)`` of the ultrasound data in the output.
         mirror: whether left and right were swapped (angles map as ``180 - a``).
+        flip: whether top and bottom were swapped (angles map as ``-a``).
+        fan: for a sector fan, the (H, W) uint8 mask of the output's data pixels (else None).
     """
 
     image: np.ndarray
@@ -83,6 +98,8 @@ class LookedFrame:
     pixel_mm: float
     scan_rect: tuple[int, int, int, int]
     mirror: bool
+    flip: bool = False
+    fan: np.ndarray | None = field(default=None, compare=False, repr=False)
 
     def to_output(self, points_px: np.ndarray | None) -> np.ndarray | None:
         """Rendered-frame px (col, row), one point (2,) or many (n, 2), to output px."""
@@ -93,7 +110,23 @@ class LookedFrame:
 
     def angle(self, angle_deg: float) -> float:
         """A rendered-frame angle (degrees from +x toward +y) as seen in the output."""
-        return float((180.0 - angle_deg) % 360.0) if self.mirror else float(angle_deg)
+        a = 180.0 - angle_deg if self.mirror else angle_deg
+        return float((-a if self.flip else a) % 360.0)
+
+    def in_data(self, point_px: np.ndarray, margin_px: float = 0.0) -> bool:
+        """Whether an output point (col, row) lies in the ultrasound data, ``margin_px`` inside
+        its edges (the scan rectangle's, and the fan's when there is one)."""
+        x, y, w, h = self.scan_rect
+        c, r = float(point_px[0]), float(point_px[1])
+        if not (x + margin_px <= c <= x + w - 1 - margin_px
+                and y + margin_px <= r <= y + h - 1 - margin_px):
+            return False
+        if self.fan is None:
+            return True
+        k = int(np.ceil(margin_px))
+        ci, ri = int(round(c)), int(round(r))
+        win = self.fan[max(0, ri - k): ri + k + 1, max(0, ci - k): ci + k + 1]
+        return bool(win.size and win.all())
 
 
 def random_look(rng: np.random.Generator, pixel_mm_range: tuple[float, float] = (0.05, 0.15),
@@ -122,6 +155,8 @@ def random_look(rng: np.random.Generator, pixel_mm_range: tuple[float, float] = 
         noise_grey=float(rng.uniform(3.0, 12.0)) if rng.random() < 0.6 else 0.0,
         speckle_reduction=float(rng.uniform(0.3, 1.0)) if rng.random() < 0.4 else 0.0,
         shadow_db=shadow_db, shadow_mm=shadow,
+        flip=bool(rng.random() < FLIP_FRACTION),
+        fan_deg=float(rng.uniform(*FAN_DEG)) if rng.random() < FAN_FRACTION else 0.0,
     )
 
 
@@ -160,10 +195,37 @@ def _display(frames: Sequence[np.ndarray], look: ScannerLook, render_pixel_mm: f
     return np.clip(grey, 0.0, 255.0)
 
 
-def _draw_interface(out: np.ndarray, rect: tuple[int, int, int, int], look: ScannerLook) -> None:
+def fan_mask(width: int, height: int, fan_deg: float) -> np.ndarray:
+    """A curved probe's sector in a ``height`` x ``width`` image: 1 inside, 0 outside.
+
+    The apex is above the top centre, the side edges are ``fan_deg / 2`` from the vertical and
+    meet the image's sides half way down (the apex at least a tenth of the height up), the near
+    arc (the probe face) is :data:`FAN_NEAR_FRAC` of the height down at the centre and the far
+    arc touches the bottom there.
+    """
+    half = np.radians(0.5 * fan_deg)
+    apex = max(0.1 * height, 0.5 * width / np.tan(half) - 0.5 * height)
+    yy, xx = np.mgrid[0:height, 0:width].astype(np.float32)
+    dx, dy = xx - 0.5 * (width - 1), yy + apex
+    r, ang = np.hypot(dx, dy), np.abs(np.arctan2(dx, dy))
+    inside = (ang <= half) & (r >= apex + FAN_NEAR_FRAC * height) & (r <= apex + height - 1)
+    return inside.astype(np.uint8)
+
+
+def _draw_fan_edges(out: np.ndarray, mask: np.ndarray, grey: int) -> None:
+    """Bright lines on the fan's boundary (its edges, the probe face's arc and the far arc)."""
+    edge = mask - cv2.erode(mask, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT,
+                            borderValue=0)
+    out[edge > 0] = grey
+
+
+def _draw_interface(out: np.ndarray, rect: tuple[int, int, int, int], look: ScannerLook,
+                    fan: np.ndarray | None = None) -> None:
     x, y, w, h = rect
     left, top, right, _ = look.margins_px
-    if look.sector_edges:
+    if look.sector_edges and fan is not None:
+        _draw_fan_edges(out, fan, int(look.edge_grey))
+    elif look.sector_edges:
         g = int(look.edge_grey)
         cv2.line(out, (x, y), (x + w - 1, y), g, 2)  # the probe line
         for xx in (x, x + w - 1):
@@ -222,14 +284,24 @@ def apply_look(frames: Sequence[np.ndarray], look: ScannerLook, render_pixel_mm:
     interp = cv2.INTER_AREA if s < 1.0 else cv2.INTER_LINEAR
     img = cv2.resize(grey, size, interpolation=interp)
     m = np.array([[sx, 0.0, 0.5 * sx - 0.5], [0.0, sy, 0.5 * sy - 0.5]])
+    fan = fan_mask(size[0], size[1], look.fan_deg) if look.fan_deg > 0.0 else None
+    if fan is not None:
+        img = img * fan
     if look.mirror:
         img = img[:, ::-1]
         m = np.array([[-1.0, 0.0, size[0] - 1.0], [0.0, 1.0, 0.0]]) @ np.vstack([m, [0, 0, 1]])
+    if look.flip:  # the fan (symmetric left-right) flips with the image
+        img, fan = img[::-1], None if fan is None else fan[::-1]
+        m = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, size[1] - 1.0]]) @ np.vstack([m, [0, 0, 1]])
     left, top, right, bottom = look.margins_px
     out = np.zeros((size[1] + top + bottom, size[0] + left + right), np.uint8)
     out[top:top + size[1], left:left + size[0]] = np.clip(np.round(img), 0, 255).astype(np.uint8)
     m = m.copy()
     m[:, 2] += (left, top)
     rect = (left, top, size[0], size[1])
-    _draw_interface(out, rect, look)
-    return LookedFrame(out, m, look.pixel_mm, rect, look.mirror)
+    full = None
+    if fan is not None:
+        full = np.zeros_like(out)
+        full[top:top + size[1], left:left + size[0]] = fan
+    _draw_interface(out, rect, look, full)
+    return LookedFrame(out, m, look.pixel_mm, rect, look.mirror, look.flip, full)

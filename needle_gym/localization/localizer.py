@@ -28,7 +28,14 @@ Frames from scanners (issue 16): ``image_read`` finds the scan area
 the line fit stay inside it and a tip outside it is not reported; the stage-1 run is followed
 past gaps along the line (:mod:`needle_gym.localization.shaft_steps`); without a reference
 angle or prior the orientation bank covers every direction short of ``max_steepness_deg`` and
-the tip is the end away from the one that entered the scan area (else the deeper end).
+the tip is the end away from the one that entered the scan area (else the deeper end). A
+curved probe's sector fan bounds the needle by its own shape, and its narrow end is the probe's
+side; a frame flipped up/down (the probe at the bottom) is told by the fan or by
+``probe_side`` (a linear probe's frame does not tell: neither the shadow and comet tail beside
+the shaft nor the depth gain separated flipped from upright frames), and the near field, the
+wall offset, "deeper" and the beside-the-shaft contrast follow it. The tip
+is the least-squares change point of the echo amplitude near the shaft's end
+(``tip_profile`` ``step``, :func:`needle_gym.localization.shaft.step_end`).
 
 Choices the paper leaves open (see :func:`kapur_threshold` and :func:`tip_probability`):
 alpha is the ratio of Kapur's maximum-entropy threshold to Otsu's; the tip probability is the
@@ -63,6 +70,9 @@ __all__ = ["STEP_NAMES", "FrameState", "LocalizationResult", "Localizer", "gabor
            "level_crossing", "otsu_threshold", "tip_probability"]
 
 
+PROBE_SIDES = (None, "top", "bottom")
+
+
 class Localizer(LocalizerStages):
     """The two-stage Gabor localizer, as twelve steps over a :class:`FrameState`.
 
@@ -73,14 +83,17 @@ class Localizer(LocalizerStages):
         mode: ``"fast"`` or ``"faithful"``; overrides ``cfg.mode``.
         scan_rect: ``(x, y, w, h)`` px of the frames' ultrasound data (None: found per frame,
             see :mod:`needle_gym.localization.scan_area`).
+        probe_side: ``"top"`` or ``"bottom"`` (a frame flipped up/down); None: a sector fan's
+            narrow end, else the top (a linear probe's frame does not tell).
 
     Raises:
-        ValueError: a bad mode, pixel spacing, reference angle or ``scan_rect``.
+        ValueError: a bad mode, pixel spacing, reference angle, ``scan_rect`` or ``probe_side``.
     """
 
     def __init__(self, cfg: LocalizerConfig | None = None, *, pixel_mm: float = 0.08,
                  reference_angle_deg: float | None = None, mode: str | None = None,
-                 scan_rect: tuple[int, int, int, int] | None = None) -> None:
+                 scan_rect: tuple[int, int, int, int] | None = None,
+                 probe_side: str | None = None) -> None:
         self.cfg = cfg or LocalizerConfig()
         self.mode = mode or self.cfg.mode
         if self.mode not in LOCALIZER_MODES:
@@ -91,6 +104,9 @@ class Localizer(LocalizerStages):
         self.reference_angle_deg = self._check_angle(reference_angle_deg)
         self.kernel_px = odd_size(self.cfg.gabor_ksize_mm / self.pixel_mm)
         self.scan_rect = None if scan_rect is None else self._check_rect(scan_rect)
+        if probe_side not in PROBE_SIDES:
+            raise ValueError(f"probe_side={probe_side!r}: expected 'top', 'bottom' or None")
+        self.probe_side = probe_side
 
     @staticmethod
     def _check_rect(rect: tuple[int, int, int, int]) -> tuple[int, int, int, int]:

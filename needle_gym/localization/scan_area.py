@@ -21,6 +21,13 @@ How, on a copy downscaled by :data:`SCALE` (a fraction of a millisecond on a 640
    its outer band (a probe line, a sector edge): lines whose mean is :data:`EDGE_RATIO` times
    the interior's. (At the frame's own edge the localizer's border band and near field apply.)
 
+5. A curved probe's sector (the data's rows span less than :data:`FAN_FILL` of its rectangle
+   on average, and :data:`FAN_RATIO` times more at one quarter of its height than at the
+   other, on both sides alike) keeps its shape:
+   ``region``, the data cells eroded like ``inner``, bounds the needle too, and the narrow end
+   is the probe's side (``probe_bottom``: a frame flipped up/down has it at the bottom).
+
+A black medium's fan shows only by its bright outline: the largest closed outline bounds it.
 When the active region is too small to be the data (a frame whose medium is black, as a water
 tank at low gain), long bright lines near the frame's sides (a probe line, sector edges) bound
 it if there are any; otherwise, and for a frame that is all data, the whole frame is the scan
@@ -29,7 +36,7 @@ area (``source`` ``"frame"``): the localizer then behaves as on the renderer's o
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import cv2
@@ -48,6 +55,9 @@ MIN_FRACTION = 0.3  # the data rectangle spans at least this fraction of each si
 EDGE_BAND_FRAC = 0.08  # outer band of each side searched for bright edge lines
 EDGE_RATIO = 1.8  # a bright edge line's mean over the interior's median line mean
 EDGE_MIN_GREY = 40.0  # and at least this many grey levels above the margin level
+FAN_FILL = 0.97  # data spanning less of its rectangle than this may be a sector fan
+FAN_RATIO = 1.1  # a fan is this many times wider at 3/4 of its height than at 1/4
+FAN_SYMMETRY = 0.5  # and narrows on its left by at least this fraction of its right, or back
 
 
 @dataclass(frozen=True)
@@ -62,6 +72,9 @@ class ScanArea:
             not needle evidence).
         source: ``"found"``, ``"frame"`` (nothing better found: the whole frame) or ``"given"``.
         frame: ``(H, W)`` of the frame it was found in.
+        probe_bottom: the probe's side: True at the bottom (a frame flipped up/down), False at
+            the top, None when the scan area does not tell (a rectangle).
+        region: for a sector fan, the (H, W) uint8 mask (1) of its inner part; else None.
     """
 
     rect: tuple[int, int, int, int]
@@ -69,13 +82,19 @@ class ScanArea:
     margins: tuple[bool, bool, bool, bool]
     source: str
     frame: tuple[int, int]
+    probe_bottom: bool | None = None
+    region: np.ndarray | None = field(default=None, compare=False, repr=False)
 
     def contains(self, point: np.ndarray, pad_px: float = 0.0) -> bool:
-        """Whether ``point`` (col, row) lies inside ``inner``, ``pad_px`` from its edges."""
+        """Whether ``point`` (col, row) lies inside ``inner`` (and the fan's ``region``),
+        ``pad_px`` from its edges."""
         x, y, w, h = self.inner
         px, py = float(point[0]), float(point[1])
         inside_x = x + pad_px <= px <= x + w - 1 - pad_px
-        return bool(inside_x and y + pad_px <= py <= y + h - 1 - pad_px)
+        inside = bool(inside_x and y + pad_px <= py <= y + h - 1 - pad_px)
+        if not inside or self.region is None:
+            return inside
+        return bool(self.region[int(round(py)), int(round(px))])
 
 
 def parse_roi(text: str) -> tuple[int, int, int, int]:
@@ -203,14 +222,14 @@ def _line_box(grey: np.ndarray, level: float) -> tuple[int, int, int, int] | Non
     return (x0, y0, x1, y1) if rows_found or cols_found else None
 
 
-def _data_rect(grey: np.ndarray, pixel_mm: float) -> tuple[tuple[int, int, int, int] | None,
-                                                          float]:
-    """The data rectangle ``(x, y, w, h)`` from the data cells, else from bright lines."""
+def _data_rect(grey: np.ndarray, pixel_mm: float):
+    """The data rectangle ``(x, y, w, h)`` from the data cells, else from bright lines, the
+    margin level, and the coarse data cells (None when the lines bound the rectangle)."""
     h, w = grey.shape
     u8 = grey if grey.dtype == np.uint8 else cv2.convertScaleAbs(grey)
     if cv2.countNonZero(cv2.threshold(u8, DARK_DELTA, 1, cv2.THRESH_BINARY)[1]) < (
             MIN_FRACTION**2 * h * w):  # too little above black to fill a data rectangle
-        return _lines_rect(u8, 0.0), 0.0
+        return _lines_rect(u8, 0.0), 0.0, None
     active, level = _coarse_active(u8, pixel_mm)
     ch, cw = active.shape
     box = _data_box(active)
@@ -220,8 +239,70 @@ def _data_rect(grey: np.ndarray, pixel_mm: float) -> tuple[tuple[int, int, int, 
         c1 = w if b[2] >= cw else b[2] * SCALE  # the last coarse cell covers the remainder
         r1 = h if b[3] >= ch else b[3] * SCALE
         if c1 - c0 >= MIN_FRACTION * w and r1 - r0 >= MIN_FRACTION * h:
-            return (c0, r0, c1 - c0, r1 - r0), level
-    return _lines_rect(u8, level), level
+            return (c0, r0, c1 - c0, r1 - r0), level, active
+    return _lines_rect(u8, level), level, None
+
+
+def _outline(grey: np.ndarray, level: float):
+    """``(rect, coarse cells)`` inside the largest closed bright outline (a sector fan's edges
+    drawn around a black medium), or None when no outline encloses :data:`MIN_FRACTION` squared
+    of the frame."""
+    h, w = grey.shape
+    u8 = grey if grey.dtype == np.uint8 else cv2.convertScaleAbs(grey)
+    bright = cv2.threshold(u8, min(254.0, level + EDGE_MIN_GREY), 255, cv2.THRESH_BINARY)[1]
+    contours, _ = cv2.findContours(bright, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    if not contours:
+        return None
+    best = max(contours, key=cv2.contourArea)
+    if cv2.contourArea(best) < MIN_FRACTION**2 * h * w:
+        return None
+    filled = np.zeros((h, w), np.uint8)
+    cv2.drawContours(filled, [best], -1, 255, thickness=cv2.FILLED)
+    active = cv2.threshold(cv2.resize(filled, (max(1, w // SCALE), max(1, h // SCALE)),
+                                      interpolation=cv2.INTER_AREA),
+                           int(255 * ACTIVE_FRACTION), 1, cv2.THRESH_BINARY)[1]
+    x, y, bw, bh = cv2.boundingRect(best)
+    return (int(x), int(y), int(bw), int(bh)), active
+
+
+def _fan(active: np.ndarray, rect: tuple[int, int, int, int], shape: tuple[int, int],
+         erode_px: int) -> tuple[bool | None, np.ndarray | None]:
+    """``(probe_bottom, region)`` of a sector fan in ``rect`` (full px) from the coarse data
+    cells; ``(None, None)`` when the data is not fan-shaped (see the module's docstring).
+
+    Per coarse row, the span from the first to the last data cell. A fan's sides slope in over
+    its probe's half (its far arc trims only its last rows): the spans a quarter of the height
+    from either end differ by :data:`FAN_RATIO`, the narrower at the probe.
+    """
+    x, y, w, h = rect
+    sub = active[y // SCALE:(y + h) // SCALE, x // SCALE:(x + w) // SCALE]
+    if sub.shape[0] < 8 or sub.shape[1] < 4:
+        return None, None
+    any_row = sub.any(axis=1)
+    first = np.argmax(sub, axis=1)
+    last = sub.shape[1] - 1 - np.argmax(sub[:, ::-1], axis=1)
+    span = np.where(any_row, last - first + 1, 0).astype(float)
+    if span.mean() >= FAN_FILL * span.max():
+        return None, None
+    n, k = span.size, max(1, span.size // 16)
+    rows = [slice(n // 4 - k, n // 4 + k + 1), slice(3 * n // 4 - k, 3 * n // 4 + k + 1)]
+    top, bottom = (float(np.median(span[r])) for r in rows)
+    if max(top, bottom) < FAN_RATIO * max(min(top, bottom), 1.0):
+        return None, None
+    narrow = rows[0] if top < bottom else rows[1]  # a fan narrows on both sides alike
+    left = float(np.median(first[narrow])) - float(first[any_row].min())
+    right = float(last[any_row].max()) - float(np.median(last[narrow]))
+    if min(left, right) < FAN_SYMMETRY * max(left, right):
+        return None, None
+    full = cv2.resize(active, (shape[1] // SCALE * SCALE, shape[0] // SCALE * SCALE),
+                      interpolation=cv2.INTER_NEAREST)
+    region = np.zeros(shape, np.uint8)
+    region[:full.shape[0], :full.shape[1]] = full
+    k = 2 * erode_px + 1
+    region = cv2.erode(region, np.ones((k, k), np.uint8), borderType=cv2.BORDER_CONSTANT,
+                       borderValue=0)
+    region.setflags(write=False)
+    return top > bottom, region
 
 
 def _lines_rect(grey: np.ndarray, level: float) -> tuple[int, int, int, int] | None:
@@ -257,9 +338,13 @@ def find_scan_area(grey: np.ndarray, pixel_mm: float, shrink_px: int) -> ScanAre
     h, w = grey.shape
     if _data_on_every_side(grey):
         return whole_frame(grey.shape)
-    rect, level = _data_rect(grey, pixel_mm)
+    rect, level, active = _data_rect(grey, pixel_mm)
+    if active is None:  # a black medium: a sector fan's bright outline may still bound it
+        rect, active = _outline(grey, level) or (rect, None)
     if rect is None:
         return whole_frame(grey.shape)
+    probe_bottom, region = (None, None) if active is None else _fan(
+        active, rect, (h, w), shrink_px + int(round(1.0 / pixel_mm)))
     c0, r0, c1, r1 = rect[0], rect[1], rect[0] + rect[2], rect[1] + rect[3]
     at_frame = (c0 <= SCALE, r0 <= SCALE, c1 >= w - SCALE, r1 >= h - SCALE)
     # bright edge lines only where the data ends inside the frame: at the frame's own edge the
@@ -273,7 +358,12 @@ def find_scan_area(grey: np.ndarray, pixel_mm: float, shrink_px: int) -> ScanAre
     inner = _shrink(rect, by)
     if inner[2] < MIN_FRACTION * w or inner[3] < MIN_FRACTION * h:
         return whole_frame(grey.shape)
-    return ScanArea(rect, inner, margins, "found", (h, w))
+    if region is not None:  # the fan's inner part, and its rectangle's
+        region = region * _area_mask((h, w), (inner[0], inner[1], inner[0] + inner[2],
+                                              inner[1] + inner[3]))
+        region.setflags(write=False)
+        margins = (True,) * 4
+    return ScanArea(rect, inner, margins, "found", (h, w), probe_bottom, region)
 
 
 @lru_cache(maxsize=64)
@@ -295,23 +385,39 @@ def fit_mask(shape: tuple[int, int], area: ScanArea, scale: int, border_px: int,
     """
     x0, y0, x1, y1 = fit_box((shape[0] * scale, shape[1] * scale), area, border_px, near_px)
     box = (-(-x0 // scale), -(-y0 // scale), x1 // scale, y1 // scale)
-    return _area_mask(tuple(shape), box)
+    return _with_region(_area_mask(tuple(shape), box), area)
+
+
+def _with_region(mask: np.ndarray, area: ScanArea) -> np.ndarray:
+    """``mask`` and, for a fan, its region resampled to the mask's size."""
+    if area.region is None:
+        return mask
+    h, w = mask.shape
+    region = area.region if area.region.shape == (h, w) else cv2.resize(
+        area.region, (w, h), interpolation=cv2.INTER_NEAREST)
+    return mask * region
 
 
 def fit_box(full_shape: tuple[int, int], area: ScanArea, border_px: int,
             near_px: int) -> tuple[int, int, int, int]:
-    """``(x0, y0, x1, y1)`` (full px, ends exclusive) of :func:`fit_mask`'s pixels."""
+    """``(x0, y0, x1, y1)`` (full px, ends exclusive) of :func:`fit_mask`'s pixels (the near
+    field on the probe's side: the bottom for a flipped frame)."""
     x, y, w, h = area.inner
-    x0, y0 = max(x, border_px), max(y, area.rect[1] + near_px, border_px)
+    x0, y0 = max(x, border_px), max(y, border_px)
     x1, y1 = min(x + w, full_shape[1] - border_px), min(y + h, full_shape[0] - border_px)
+    if area.probe_bottom:
+        y1 = min(y1, area.rect[1] + area.rect[3] - near_px)
+    else:
+        y0 = max(y0, area.rect[1] + near_px)
     return x0, y0, x1, y1
 
 
 def data_mask(shape: tuple[int, int], area: ScanArea, scale: int) -> np.ndarray | None:
     """Pixels (1) of a frame downscaled by ``scale`` whose filter response may be needle
-    evidence: inside ``inner`` on the sides that border a margin; None when no side does."""
+    evidence: inside ``inner`` on the sides that border a margin (and inside a fan's region);
+    None when no side does."""
     if not any(area.margins):
         return None
     x, y, w, h = area.inner
     box = (int(np.ceil(x / scale)), int(np.ceil(y / scale)), (x + w) // scale, (y + h) // scale)
-    return _area_mask(tuple(shape), box)
+    return _with_region(_area_mask(tuple(shape), box), area)

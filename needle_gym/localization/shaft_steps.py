@@ -48,11 +48,12 @@ class ShaftSteps:
 
     def _beside_level(self, st: FrameState, pts: np.ndarray) -> float:
         """Median positive stage-1 filtered response on the lines a quarter and half the ROI's
-        width from the points ``pts`` (full px, along a run) toward the probe; 0 if none."""
+        width from the points ``pts`` (full px, along a run) toward the probe (up, or down when
+        the probe is at the bottom); 0 if none."""
         d = pts[-1] - pts[0]
         d = d / max(float(np.hypot(*d)), 1e-9)
         n = np.array([-d[1], d[0]])
-        n = n if n[1] < 0 else -n
+        n = n if (n[1] < 0) != bool(st.probe_bottom) else -n
         to_work = cv2.invertAffineTransform(st.work_m)
         s = np.arange(len(pts), dtype=float) * st.scale
         width = self.cfg.roi_width_mm / self.pixel_mm

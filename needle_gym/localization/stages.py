@@ -9,6 +9,8 @@ API. Kept separate so that the API reads on its own and the image processing has
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 
@@ -57,6 +59,7 @@ class LocalizerStages(ShaftSteps):
     pixel_mm: float
     kernel_px: int
     scan_rect: tuple[int, int, int, int] | None
+    probe_side: str | None
 
     # ------------------------------------------------------------------ helpers
 
@@ -93,11 +96,14 @@ class LocalizerStages(ShaftSteps):
             pr = st.prior.scan_area if self._prior_ok(st) else None
             same = pr is not None and pr.frame == img.shape and pr.source != "given"
             st.scan = pr if same else find_scan_area(img, self.pixel_mm, shrink)
-            return
-        try:
-            st.scan = given_area(self.scan_rect, img.shape, shrink)
-        except ValueError as exc:
-            st.scan, st.reason = whole_frame(img.shape), str(exc)
+        else:
+            try:
+                st.scan = given_area(self.scan_rect, img.shape, shrink)
+            except ValueError as exc:
+                st.scan, st.reason = whole_frame(img.shape), str(exc)
+        if self.probe_side is not None:  # given: it overrides what the scan area suggests
+            st.scan = replace(st.scan, probe_bottom=self.probe_side == "bottom")
+        st.probe_bottom = st.scan.probe_bottom
 
     def _mask_response(self, st: FrameState, scale: int) -> None:
         """Zero the filter response outside the scan area's inner part (margins, edges)."""
@@ -277,11 +283,13 @@ class LocalizerStages(ShaftSteps):
         return self._fit_run(st, pts, window, tol, rng, n_iter, min_pair)
 
     def _orient(self, st: FrameState, direction: np.ndarray) -> np.ndarray:
-        """Insertion direction: along the reference, else going deeper (+y)."""
+        """Insertion direction: along the reference, else going deeper (away from the probe:
+        +y, or -y when the probe is at the bottom)."""
         ref = st.reference_angle_deg
         if ref is None and self._prior_ok(st):
             ref = st.prior.angle_deg
-        want = axis_direction(ref) if ref is not None else np.array([0.0, 1.0])
+        deeper = np.array([0.0, -1.0 if st.probe_bottom else 1.0])
+        want = axis_direction(ref) if ref is not None else deeper
         return direction if direction @ want >= 0 else -direction
 
     def _line_contrast(self, st: FrameState, start: np.ndarray, direction: np.ndarray,
@@ -418,7 +426,7 @@ class LocalizerStages(ShaftSteps):
         cols = np.arange(med.shape[1])
         m = strip_matrix(st.roi, 0)
         row_tip = np.interp(u_tip, cols, rows)
-        st.tip_px = m @ np.array([u_tip, row_tip, 1.0]) + self._wall_shift(m)
+        st.tip_px = m @ np.array([u_tip, row_tip, 1.0]) + self._wall_shift(st, m)
         if not st.scan.contains(st.tip_px):
             x, y, w, h = st.scan.inner
             st.reason = (f"tip ({st.tip_px[0]:.0f}, {st.tip_px[1]:.0f}) px is outside the scan "
@@ -430,7 +438,7 @@ class LocalizerStages(ShaftSteps):
             d = (p1 - p0) / max(np.linalg.norm(p1 - p0), 1e-9)
             st.axis_dir = d
             st.out_angle_deg = float(np.rad2deg(np.arctan2(d[1], d[0])))
-        st.axis_point = st.axis_point + self._wall_shift(m)
+        st.axis_point = st.axis_point + self._wall_shift(st, m)
 
     def _contrast_factor(self, st: FrameState) -> float:
         """How much of the end score the line's contrast lets through into the confidence."""
@@ -451,11 +459,12 @@ class LocalizerStages(ShaftSteps):
             prob = prob[:, :last + 1]
         return int(np.unravel_index(np.argmax(prob), prob.shape)[1])
 
-    def _wall_shift(self, m: np.ndarray) -> np.ndarray:
-        """From the bright front wall to the needle's axis: ``wall_offset_mm`` away from the probe.
+    def _wall_shift(self, st: FrameState, m: np.ndarray) -> np.ndarray:
+        """From the bright front wall to the needle's axis: ``wall_offset_mm`` away from the probe
+        (down, or up when the probe is at the bottom).
 
         The echo comes from the wall facing the transducer, half a diameter above the axis.
         """
         n = m[:, 1]  # the strip's across-axis direction in the image
-        n = n if n[1] >= 0 else -n
+        n = n if (n[1] >= 0) != bool(st.probe_bottom) else -n
         return n * (self.cfg.wall_offset_mm / self.pixel_mm)

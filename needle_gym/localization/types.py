@@ -43,6 +43,7 @@ class FrameState:
     step_ms: dict[str, float] = field(default_factory=dict)
     reason: str = ""
     scan: ScanArea | None = None  # where the frame holds ultrasound data
+    probe_bottom: bool | None = None  # the probe at the bottom (flipped), top; None: top
     image: np.ndarray | None = None  # grey, full resolution (uint8 or float32)
     work: np.ndarray | None = None  # stage-1 frame, float32 (downscaled in fast mode)
     scale: int = 1  # full px per stage-1 px
