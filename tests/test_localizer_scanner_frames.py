@@ -1,4 +1,5 @@
-"""The localizer's tip change point, flipped frames and curved-probe fans (issue 16).
+"""The localizer's tip change point, flipped frames, curved-probe fans and a water tank's bead
+(issue 16).
 
 Frames are the renderer's, some through the scanner display chain, with the renderer's truth;
 the real phantom frames are never used here.
@@ -11,6 +12,7 @@ import pytest
 from scipy.ndimage import gaussian_filter1d
 
 from needle_gym.config import load_config
+from needle_gym.evaluation.scanner_look import make_look_case, render_look_case
 from needle_gym.evaluation.tip_sweep import tip_bias_sweep
 from needle_gym.geometry import ShaftGeometry, axis_direction
 from needle_gym.imaging import UltrasoundRenderer
@@ -103,3 +105,21 @@ def test_a_flipped_frame_with_the_probe_side_given_keeps_the_tip(mode):
 def test_a_bad_probe_side_is_refused():
     with pytest.raises(ValueError, match="probe_side"):
         Localizer(probe_side="left")
+
+
+def test_a_speckle_chain_across_a_water_tanks_bead_is_no_needle():
+    """The scanner-look case that was a false positive: a flipped fan over a water tank whose
+    bead's speckle RANSAC strung into a line (contrast 8.8 against the bead's own speckle)."""
+    case = make_look_case(429, 0)
+    assert case["medium"] == "water" and case["kind"] == "none"
+    out, _ = render_look_case(case)
+    loc = Localizer(pixel_mm=out.pixel_mm, probe_side="bottom" if out.flip else "top")
+    res = loc.localize(out.image, out.angle(case["angle_deg"]))
+    assert not res.detected and "bright region" in res.reason
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_needle_in_a_water_tank_beside_the_bead_is_still_found(seed):
+    img, truth, cfg = render("water", (4.0, 3.0), 25.0, 22.0, seed=seed)
+    res = Localizer().localize(img, 25.0)
+    assert res.detected and np.linalg.norm(res.tip_px - truth.visible_tip_px) * 0.08 < 0.5

@@ -79,6 +79,9 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
                         "amplitude's (grey levels turned back by the speckle's 5.57 dB spread), "
                         "or step: the amplitude's least-squares change point (the env's default, "
                         "unbiased on rendered frames across probe settings)")
+    p.add_argument("--probe-side", choices=("top", "bottom"),
+                   help="where the probe is in the frames (bottom: flipped up/down; omitted: "
+                        "a sector fan's narrow end, else the top)")
     p.add_argument("--bins", type=int, default=4, help="pipeline bins for --video")
     p.add_argument("--roi", help="x,y,w,h (px) of the ultrasound data in the frames "
                                  "(omitted: the scan area is found in each frame)")
@@ -135,7 +138,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                                               "tip_profile": args.tip_profile,
                                               "wall_offset_mm": args.wall_offset_mm})
         roi = parse_roi(args.roi) if args.roi is not None else None
-        loc = Localizer(cfg, pixel_mm=args.pixel_mm, scan_rect=roi)
+        loc = Localizer(cfg, pixel_mm=args.pixel_mm, scan_rect=roi, probe_side=args.probe_side)
     except ValueError as exc:
         raise InputError(str(exc)) from exc
     out_dir = Path(args.out) if args.out else None

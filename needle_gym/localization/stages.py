@@ -49,6 +49,7 @@ from needle_gym.localization.shaft_steps import ShaftSteps
 from needle_gym.localization.types import FrameState
 
 BRIGHT_REGION_RATIO = 3.0  # beside the run this many times the frame's response: a bright region
+DOMINANT_FRACTION = 0.5  # there a needle's response is at least this of the frame's strongest
 
 
 class LocalizerStages(ShaftSteps):
@@ -302,7 +303,10 @@ class LocalizerStages(ShaftSteps):
         speckle blobs that RANSAC strings together is only a few times it. Beside: on lines a
         quarter and half the ROI's width toward the probe (above a shaft: no comet tail), so
         that a chain inside a bright region of a dark frame (a water tank's bead) is measured
-        against that region's speckle, not against the dark.
+        against that region's speckle, not against the dark. There the line must also be the
+        frame's dominant oriented structure (its median response at least
+        :data:`DOMINANT_FRACTION` of the frame's strongest: a needle's specular echo is, a chain
+        of the region's speckle blobs is not); -1 when it is not.
         """
         med, inv = st.med, cv2.invertAffineTransform(st.work_m)
         pts = start + np.arange(0.0, length + 1e-9, st.scale)[:, None] * direction
@@ -310,8 +314,12 @@ class LocalizerStages(ShaftSteps):
         c = np.clip(np.round(w[:, 0]).astype(int), 0, med.shape[1] - 1)
         r = np.clip(np.round(w[:, 1]).astype(int), 0, med.shape[0] - 1)
         beside = self._beside_level(st, pts)
-        level = beside if beside > BRIGHT_REGION_RATIO * st.background else st.background
-        return float(np.median(med[r, c])) / max(level, 1e-9)
+        run = float(np.median(med[r, c]))
+        if beside <= BRIGHT_REGION_RATIO * st.background:
+            return run / max(st.background, 1e-9)
+        if run < DOMINANT_FRACTION * float(med.max()):  # a chain of the region's speckle
+            return -1.0
+        return run / max(beside, 1e-9)
 
     def _fit_run(self, st: FrameState, pts: np.ndarray, window: float, tol: float,
                  rng: np.random.Generator, n_iter: int, min_pair: float):
@@ -333,6 +341,10 @@ class LocalizerStages(ShaftSteps):
                          f"min_length_mm={cfg.min_length_mm}")
             return None
         contrast = self._line_contrast(st, centre + s0 * direction, direction, s1 - s0)
+        if contrast < 0.0:
+            st.reason = (f"no needle: the line lies in a bright region and its response is "
+                         f"under {DOMINANT_FRACTION} of the frame's strongest")
+            return None
         if contrast < cfg.min_line_contrast:
             st.reason = (f"no needle: line contrast {contrast:.1f} < "
                          f"min_line_contrast={cfg.min_line_contrast}")
