@@ -123,3 +123,16 @@ def test_a_needle_in_a_water_tank_beside_the_bead_is_still_found(seed):
     img, truth, cfg = render("water", (4.0, 3.0), 25.0, 22.0, seed=seed)
     res = Localizer().localize(img, 25.0)
     assert res.detected and np.linalg.norm(res.tip_px - truth.visible_tip_px) * 0.08 < 0.5
+
+
+def test_a_dark_mediums_bright_echoes_are_no_fan_outline():
+    """A water-ethanol frame whose needle echoes and bead make a large bright blob: the scan
+    area stays the whole frame (the blob is no sector's outline) and the needle is found."""
+    from needle_gym.evaluation.localizer import make_case, render_case
+
+    case = make_case(80, 0)
+    assert case["medium"] == "water_ethanol" and case["kind"] == "in_plane"
+    img, truth, pixel_mm = render_case(case)
+    res = Localizer(pixel_mm=pixel_mm).localize(img, case["angle_deg"])
+    assert res.scan_area.source == "frame" and res.detected
+    assert np.linalg.norm(res.tip_px - truth.visible_tip_px) * pixel_mm < 0.5

@@ -57,6 +57,7 @@ EDGE_RATIO = 1.8  # a bright edge line's mean over the interior's median line me
 EDGE_MIN_GREY = 40.0  # and at least this many grey levels above the margin level
 FAN_FILL = 0.97  # data spanning less of its rectangle than this may be a sector fan
 FAN_RATIO = 1.1  # a fan is this many times wider at 3/4 of its height than at 1/4
+OUTLINE_FILL = 0.2  # an outline's bright pixels are at most this fraction of what it encloses
 FAN_SYMMETRY = 0.5  # and narrows on its left by at least this fraction of its right, or back
 
 
@@ -261,6 +262,8 @@ def _outline(grey: np.ndarray, level: float):
     active = cv2.threshold(cv2.resize(filled, (max(1, w // SCALE), max(1, h // SCALE)),
                                       interpolation=cv2.INTER_AREA),
                            int(255 * ACTIVE_FRACTION), 1, cv2.THRESH_BINARY)[1]
+    if cv2.countNonZero(cv2.bitwise_and(bright, filled)) > OUTLINE_FILL * cv2.countNonZero(filled):
+        return None  # bright inside, not an outline (a needle's echoes and the bead's speckle)
     x, y, bw, bh = cv2.boundingRect(best)
     return (int(x), int(y), int(bw), int(bh)), active
 
@@ -339,12 +342,17 @@ def find_scan_area(grey: np.ndarray, pixel_mm: float, shrink_px: int) -> ScanAre
     if _data_on_every_side(grey):
         return whole_frame(grey.shape)
     rect, level, active = _data_rect(grey, pixel_mm)
-    if active is None:  # a black medium: a sector fan's bright outline may still bound it
-        rect, active = _outline(grey, level) or (rect, None)
+    erode = shrink_px + int(round(1.0 / pixel_mm))
+    probe_bottom, region = (None, None)
+    if active is not None:
+        probe_bottom, region = _fan(active, rect, (h, w), erode)
+    else:  # a black medium: a sector fan's bright outline may still bound it
+        outline = _outline(grey, level)
+        fan = (None, None) if outline is None else _fan(outline[1], outline[0], (h, w), erode)
+        if fan[1] is not None:  # only a fan's outline: not a blob of bright echoes
+            rect, (probe_bottom, region) = outline[0], fan
     if rect is None:
         return whole_frame(grey.shape)
-    probe_bottom, region = (None, None) if active is None else _fan(
-        active, rect, (h, w), shrink_px + int(round(1.0 / pixel_mm)))
     c0, r0, c1, r1 = rect[0], rect[1], rect[0] + rect[2], rect[1] + rect[3]
     at_frame = (c0 <= SCALE, r0 <= SCALE, c1 >= w - SCALE, r1 >= h - SCALE)
     # bright edge lines only where the data ends inside the frame: at the frame's own edge the
