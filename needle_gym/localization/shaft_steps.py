@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 
 from needle_gym.config import LocalizerConfig
-from needle_gym.localization.ops import line_in_frame, strip_matrix
+from needle_gym.localization.ops import level_crossing, line_in_frame, strip_matrix
 from needle_gym.localization.scan_area import fit_box
 from needle_gym.localization.shaft import (
     axis_profile,
@@ -20,6 +20,7 @@ from needle_gym.localization.shaft import (
     grey_per_db,
     linear_profile,
     sample_line,
+    step_end,
 )
 from needle_gym.localization.types import FrameState
 
@@ -47,11 +48,12 @@ class ShaftSteps:
 
     def _beside_level(self, st: FrameState, pts: np.ndarray) -> float:
         """Median positive stage-1 filtered response on the lines a quarter and half the ROI's
-        width from the points ``pts`` (full px, along a run) toward the probe; 0 if none."""
+        width from the points ``pts`` (full px, along a run) toward the probe (up, or down when
+        the probe is at the bottom); 0 if none."""
         d = pts[-1] - pts[0]
         d = d / max(float(np.hypot(*d)), 1e-9)
         n = np.array([-d[1], d[0]])
-        n = n if n[1] < 0 else -n
+        n = n if (n[1] < 0) != bool(st.probe_bottom) else -n
         to_work = cv2.invertAffineTransform(st.work_m)
         s = np.arange(len(pts), dtype=float) * st.scale
         width = self.cfg.roi_width_mm / self.pixel_mm
@@ -110,9 +112,19 @@ class ShaftSteps:
             return -direction, -s1, -s0
         return direction, s0, s1
 
+    def _tip_column(self, st: FrameState, rows: np.ndarray, med: np.ndarray, u_best: int,
+                    window: int) -> float:
+        """The tip's strip column near ``u_best``: the change point of the echo amplitude
+        (``tip_profile`` ``step``, :func:`.shaft.step_end`), else the fall of the profile to
+        ``tip_level`` of the shaft's height (``amplitude`` or ``response``)."""
+        profile = self._end_profile(st, rows, med)
+        if self.cfg.tip_profile == "step":
+            return step_end(profile, u_best, window)
+        return level_crossing(profile, u_best, window, self.cfg.tip_level)
+
     def _end_profile(self, st: FrameState, rows: np.ndarray, med: np.ndarray) -> np.ndarray:
-        """The profile along the axis whose fall to ``tip_level`` is the tip: the echo amplitude
-        (``tip_profile`` ``amplitude``) or the stage-2 median response (``response``)."""
+        """The profile along the axis whose end is the tip: the echo amplitude (``tip_profile``
+        ``step`` or ``amplitude``) or the stage-2 median response (``response``)."""
         if self.cfg.tip_profile == "response":
             return axis_profile(med, rows)
         if self._fast:

@@ -9,6 +9,8 @@ API. Kept separate so that the API reads on its own and the image processing has
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 
@@ -25,7 +27,6 @@ from needle_gym.localization.ops import (
     gabor_response_0,
     gabor_response_direct,
     histogram,
-    level_crossing,
     line_element,
     longest_run,
     nonzero_points,
@@ -48,6 +49,7 @@ from needle_gym.localization.shaft_steps import ShaftSteps
 from needle_gym.localization.types import FrameState
 
 BRIGHT_REGION_RATIO = 3.0  # beside the run this many times the frame's response: a bright region
+DOMINANT_FRACTION = 0.5  # there a needle's response is at least this of the frame's strongest
 
 
 class LocalizerStages(ShaftSteps):
@@ -58,6 +60,7 @@ class LocalizerStages(ShaftSteps):
     pixel_mm: float
     kernel_px: int
     scan_rect: tuple[int, int, int, int] | None
+    probe_side: str | None
 
     # ------------------------------------------------------------------ helpers
 
@@ -94,11 +97,14 @@ class LocalizerStages(ShaftSteps):
             pr = st.prior.scan_area if self._prior_ok(st) else None
             same = pr is not None and pr.frame == img.shape and pr.source != "given"
             st.scan = pr if same else find_scan_area(img, self.pixel_mm, shrink)
-            return
-        try:
-            st.scan = given_area(self.scan_rect, img.shape, shrink)
-        except ValueError as exc:
-            st.scan, st.reason = whole_frame(img.shape), str(exc)
+        else:
+            try:
+                st.scan = given_area(self.scan_rect, img.shape, shrink)
+            except ValueError as exc:
+                st.scan, st.reason = whole_frame(img.shape), str(exc)
+        if self.probe_side is not None:  # given: it overrides what the scan area suggests
+            st.scan = replace(st.scan, probe_bottom=self.probe_side == "bottom")
+        st.probe_bottom = st.scan.probe_bottom
 
     def _mask_response(self, st: FrameState, scale: int) -> None:
         """Zero the filter response outside the scan area's inner part (margins, edges)."""
@@ -278,11 +284,13 @@ class LocalizerStages(ShaftSteps):
         return self._fit_run(st, pts, window, tol, rng, n_iter, min_pair)
 
     def _orient(self, st: FrameState, direction: np.ndarray) -> np.ndarray:
-        """Insertion direction: along the reference, else going deeper (+y)."""
+        """Insertion direction: along the reference, else going deeper (away from the probe:
+        +y, or -y when the probe is at the bottom)."""
         ref = st.reference_angle_deg
         if ref is None and self._prior_ok(st):
             ref = st.prior.angle_deg
-        want = axis_direction(ref) if ref is not None else np.array([0.0, 1.0])
+        deeper = np.array([0.0, -1.0 if st.probe_bottom else 1.0])
+        want = axis_direction(ref) if ref is not None else deeper
         return direction if direction @ want >= 0 else -direction
 
     def _line_contrast(self, st: FrameState, start: np.ndarray, direction: np.ndarray,
@@ -295,7 +303,10 @@ class LocalizerStages(ShaftSteps):
         speckle blobs that RANSAC strings together is only a few times it. Beside: on lines a
         quarter and half the ROI's width toward the probe (above a shaft: no comet tail), so
         that a chain inside a bright region of a dark frame (a water tank's bead) is measured
-        against that region's speckle, not against the dark.
+        against that region's speckle, not against the dark. There the line must also be the
+        frame's dominant oriented structure (its median response at least
+        :data:`DOMINANT_FRACTION` of the frame's strongest: a needle's specular echo is, a chain
+        of the region's speckle blobs is not); -1 when it is not.
         """
         med, inv = st.med, cv2.invertAffineTransform(st.work_m)
         pts = start + np.arange(0.0, length + 1e-9, st.scale)[:, None] * direction
@@ -303,8 +314,12 @@ class LocalizerStages(ShaftSteps):
         c = np.clip(np.round(w[:, 0]).astype(int), 0, med.shape[1] - 1)
         r = np.clip(np.round(w[:, 1]).astype(int), 0, med.shape[0] - 1)
         beside = self._beside_level(st, pts)
-        level = beside if beside > BRIGHT_REGION_RATIO * st.background else st.background
-        return float(np.median(med[r, c])) / max(level, 1e-9)
+        run = float(np.median(med[r, c]))
+        if beside <= BRIGHT_REGION_RATIO * st.background:
+            return run / max(st.background, 1e-9)
+        if run < DOMINANT_FRACTION * float(med.max()):  # a chain of the region's speckle
+            return -1.0
+        return run / max(beside, 1e-9)
 
     def _fit_run(self, st: FrameState, pts: np.ndarray, window: float, tol: float,
                  rng: np.random.Generator, n_iter: int, min_pair: float):
@@ -326,6 +341,10 @@ class LocalizerStages(ShaftSteps):
                          f"min_length_mm={cfg.min_length_mm}")
             return None
         contrast = self._line_contrast(st, centre + s0 * direction, direction, s1 - s0)
+        if contrast < 0.0:
+            st.reason = (f"no needle: the line lies in a bright region and its response is "
+                         f"under {DOMINANT_FRACTION} of the frame's strongest")
+            return None
         if contrast < cfg.min_line_contrast:
             st.reason = (f"no needle: line contrast {contrast:.1f} < "
                          f"min_line_contrast={cfg.min_line_contrast}")
@@ -415,11 +434,11 @@ class LocalizerStages(ShaftSteps):
             st.reason = (f"no clear needle end (confidence {st.confidence:.2f} < "
                          f"min_confidence={cfg.min_confidence})")
             return
-        u_tip = level_crossing(self._end_profile(st, rows, med), u_best, window, cfg.tip_level)
+        u_tip = self._tip_column(st, rows, med, u_best, window)
         cols = np.arange(med.shape[1])
         m = strip_matrix(st.roi, 0)
         row_tip = np.interp(u_tip, cols, rows)
-        st.tip_px = m @ np.array([u_tip, row_tip, 1.0]) + self._wall_shift(m)
+        st.tip_px = m @ np.array([u_tip, row_tip, 1.0]) + self._wall_shift(st, m)
         if not st.scan.contains(st.tip_px):
             x, y, w, h = st.scan.inner
             st.reason = (f"tip ({st.tip_px[0]:.0f}, {st.tip_px[1]:.0f}) px is outside the scan "
@@ -431,7 +450,7 @@ class LocalizerStages(ShaftSteps):
             d = (p1 - p0) / max(np.linalg.norm(p1 - p0), 1e-9)
             st.axis_dir = d
             st.out_angle_deg = float(np.rad2deg(np.arctan2(d[1], d[0])))
-        st.axis_point = st.axis_point + self._wall_shift(m)
+        st.axis_point = st.axis_point + self._wall_shift(st, m)
 
     def _contrast_factor(self, st: FrameState) -> float:
         """How much of the end score the line's contrast lets through into the confidence."""
@@ -452,11 +471,12 @@ class LocalizerStages(ShaftSteps):
             prob = prob[:, :last + 1]
         return int(np.unravel_index(np.argmax(prob), prob.shape)[1])
 
-    def _wall_shift(self, m: np.ndarray) -> np.ndarray:
-        """From the bright front wall to the needle's axis: ``wall_offset_mm`` away from the probe.
+    def _wall_shift(self, st: FrameState, m: np.ndarray) -> np.ndarray:
+        """From the bright front wall to the needle's axis: ``wall_offset_mm`` away from the probe
+        (down, or up when the probe is at the bottom).
 
         The echo comes from the wall facing the transducer, half a diameter above the axis.
         """
         n = m[:, 1]  # the strip's across-axis direction in the image
-        n = n if n[1] >= 0 else -n
+        n = n if (n[1] >= 0) != bool(st.probe_bottom) else -n
         return n * (self.cfg.wall_offset_mm / self.pixel_mm)
