@@ -41,8 +41,15 @@ def _panel(ax: Any, name: str, entry: Mapping[str, Any]) -> np.ndarray:
     return x
 
 
-def plot_success_vs_level(table: Table, series: Sequence[str], path: PathLike) -> None:
-    """Success rate against level, with Wilson 95 % bands and the 0.8 breaking line."""
+def _series_band(figures: Mapping[str, Any], key: str, ci_key: str) -> tuple[Any, np.ndarray]:
+    """One series' values per level and their 95 % band (NaN where a cell has none)."""
+    ci = np.array([c if c else (np.nan, np.nan) for c in figures[ci_key]], float)
+    return _nan(figures[key]), ci
+
+
+def _plot_levels(table: Table, series: Sequence[str], path: PathLike, *, key: str, ci_key: str,
+                 ylabel: str, title: str, reference: float, log: bool) -> None:  # fmt: skip
+    """A panel per axis, a line per series with its band, a dashed reference line."""
     fig, axes = _grid(len(table))
     for ax, (name, entry) in zip(axes.flat, table.items(), strict=False):
         x = _panel(ax, name, entry)
@@ -50,45 +57,35 @@ def plot_success_vs_level(table: Table, series: Sequence[str], path: PathLike) -
             figures = entry.get(s)
             if not figures:
                 continue
-            rate = _nan(figures["success_rate"])
-            ci = np.array([c if c else (np.nan, np.nan) for c in figures["success_ci95"]], float)
-            ax.plot(x, rate, "o-", color=f"C{k}", ms=3, lw=1.2, label=s)
+            value, ci = _series_band(figures, key, ci_key)
+            if log:  # a zero error would leave the log axis
+                value, ci = np.clip(value, 1e-2, None), ci.clip(1e-2)
+            ax.plot(x, value, "o-", color=f"C{k}", ms=3, lw=1.2, label=s)
             ax.fill_between(x, ci[:, 0], ci[:, 1], color=f"C{k}", alpha=0.15, lw=0)
-        ax.axhline(0.8, color="k", lw=0.7, ls="--")
-        ax.set_ylim(-0.03, 1.03)
+        ax.axhline(reference, color="k", lw=0.7, ls="--")
+        if log:
+            ax.set_yscale("log")
+        else:
+            ax.set_ylim(-0.03, 1.03)
     for ax in list(axes.flat)[len(table) :]:
         ax.set_visible(False)
-    axes[0, 0].set_ylabel("success (Wilson 95 %)", fontsize=8)
+    axes[0, 0].set_ylabel(ylabel, fontsize=8)
     handles, labels = axes[0, 0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="upper right", ncol=max(1, len(labels)), fontsize=8)
-    fig.suptitle("Success against perturbation level (dashed: 0.8, the breaking point)",
-                 fontsize=10, x=0.01, y=0.995, ha="left")  # fmt: skip
+    fig.suptitle(title, fontsize=10, x=0.01, y=0.995, ha="left")
     fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.95))
     atomic_savefig(fig, path, dpi=90)
+
+
+def plot_success_vs_level(table: Table, series: Sequence[str], path: PathLike) -> None:
+    """Success rate against level, with Wilson 95 % bands and the 0.8 breaking line."""
+    _plot_levels(table, series, path, key="success_rate", ci_key="success_ci95",
+                 ylabel="success (Wilson 95 %)", reference=0.8, log=False,
+                 title="Success against perturbation level (dashed: 0.8, the breaking point)")
 
 
 def plot_error_vs_level(table: Table, series: Sequence[str], path: PathLike) -> None:
     """Median final tip-to-target error against level (log scale), with bootstrap bands."""
-    fig, axes = _grid(len(table))
-    for ax, (name, entry) in zip(axes.flat, table.items(), strict=False):
-        x = _panel(ax, name, entry)
-        for k, s in enumerate(series):
-            figures = entry.get(s)
-            if not figures:
-                continue
-            med = np.clip(_nan(figures["final_error_mm_median"]), 1e-2, None)
-            ci = np.array([c if c else (np.nan, np.nan) for c in figures["final_error_mm_ci95"]],
-                          float).clip(1e-2)  # fmt: skip
-            ax.plot(x, med, "o-", color=f"C{k}", ms=3, lw=1.2, label=s)
-            ax.fill_between(x, ci[:, 0], ci[:, 1], color=f"C{k}", alpha=0.15, lw=0)
-        ax.axhline(1.0, color="k", lw=0.7, ls="--")
-        ax.set_yscale("log")
-    for ax in list(axes.flat)[len(table) :]:
-        ax.set_visible(False)
-    axes[0, 0].set_ylabel("final error mm (median, 95 %)", fontsize=8)
-    handles, labels = axes[0, 0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="upper right", ncol=max(1, len(labels)), fontsize=8)
-    fig.suptitle("Final error against perturbation level (dashed: the 1 mm tolerance)",
-                 fontsize=10, x=0.01, y=0.995, ha="left")  # fmt: skip
-    fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.95))
-    atomic_savefig(fig, path, dpi=90)
+    _plot_levels(table, series, path, key="final_error_mm_median", ci_key="final_error_mm_ci95",
+                 ylabel="final error mm (median, 95 %)", reference=1.0, log=True,
+                 title="Final error against perturbation level (dashed: the 1 mm tolerance)")
