@@ -194,6 +194,43 @@ def test_a_tiny_sweep_writes_every_file_and_the_json_keys(tmp_path, capsys):
     assert "| latency | frames |" in (run_dir / "report.md").read_text()
 
 
+def _stopped_sweep_args(tmp_path: Path) -> list[str]:
+    short = {"env": {"time_limit_s": 0.4}}
+    axes = {"latency": {"summary": "lag", "unit": "frames", "levels": LEVELS, "overrides": short}}
+    return ["--axes-file", str(_axes_file(tmp_path, axes)), "--levels", "0,2,4", "--localizers",
+            "oracle", "--episodes", "2", "--backend", "serial", "--no-plots", "--out",
+            str(tmp_path / "runs"), "--json"]  # fmt: skip
+
+
+def test_a_stopped_sweep_resumes_from_its_journal_with_the_same_records(tmp_path, capsys):
+    assert run_command("robustness", _stopped_sweep_args(tmp_path)) == 0
+    whole = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    run_dir = Path(whole["run_dir"])
+    journal = (run_dir / "journal.jsonl").read_text().splitlines()
+    assert len(journal) == whole["episodes_run"] == 6 and whole["episodes_resumed"] == 0
+    # a stop after two episodes, the third line cut short by the kill
+    (run_dir / "journal.jsonl").write_text("\n".join(journal[:2]) + "\n" + journal[2][:40])
+    (run_dir / "results.json").unlink()
+    # --resume alone: the options come back from command.json (the 0.4 s limit, 3 levels)
+    assert run_command("robustness", ["--resume", str(run_dir), "--json"]) == 0
+    resumed = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert resumed["run_dir"] == str(run_dir) and resumed["episodes_resumed"] == 2
+    assert resumed["records_digest"] == whole["records_digest"]
+    assert resumed["axes"]["latency"]["levels"] == [1.0, 3.0, 5.0]
+    assert json.loads((run_dir / "results.json").read_text())["episodes_run"] == 6
+    # resuming a finished sweep runs nothing
+    assert run_command("robustness", ["--resume", str(run_dir), "--json"]) == 0
+    again = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert again["episodes_resumed"] == 6 and again["records_digest"] == whole["records_digest"]
+
+
+def test_resume_needs_a_sweep_s_run_folder(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        run_command("robustness", ["--resume", str(tmp_path)])
+    assert exit_.value.code == 2
+    assert "no command.json" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize(("args", "message"), [
     (["--axes", "wobble"], "unknown axis 'wobble'"),
     (["--localizers", "sobel"], "expected one of"),

@@ -72,9 +72,13 @@ def test_an_episode_that_raises_is_reported_with_its_seed_and_the_rest_runs():
 def test_a_worker_that_dies_is_reported_and_the_others_complete():
     dies = make_jobs(DiesInWorker(), "default", 1, agent_name="dies")
     jobs = dies + make_jobs("pd", "default", 2)
-    results = run_jobs(jobs, "processes", workers=2, progress=False)
+    arrived: dict[int, EpisodeRecord] = {}
+    results = run_jobs(jobs, "processes", workers=2, progress=False,
+                       on_result=lambda i, result: arrived.setdefault(i, result[0]))  # fmt: skip
     records = [r for r, _ in results]
     assert records[0].error == WORKER_DIED and records[0].seed == jobs[0].seed
+    # every result, the dead worker's too, was reported once as it arrived, under its job's index
+    assert sorted(arrived) == [0, 1, 2] and [arrived[i] for i in range(3)] == records
     serial = [r for r, _ in run_jobs(jobs[1:], "serial", progress=False)]
     assert records_digest(records[1:]) == records_digest(serial)
 

@@ -5,10 +5,13 @@
     needle-gym robustness --axes latency,needle_echo --localizers oracle,fast,faithful
                           --trackers raw,kalman,gated --episodes 20
     needle-gym robustness --list-axes
+    needle-gym robustness --resume runs/20261215-170000      # finish a stopped sweep
 
 Writes ``runs/<timestamp>/``: report.md (the breaking-point table, every cell), results.json,
 cells.csv (one row per cell), records.csv (one row per episode), success_vs_level.png (Wilson
-bands, one panel per axis, one line per localizer) and final_error_vs_level.png. With ``--json``
+bands, one panel per axis, one line per localizer) and final_error_vs_level.png; from the start,
+command.json (the sweep's options) and journal.jsonl (one line per finished episode), so that
+``--resume <run folder>`` runs only the episodes a stopped sweep had not finished. With ``--json``
 the last stdout line is results.json's object: ``axes.<axis>.levels``,
 ``axes.<axis>.<localizer>.success_rate`` (one per level), ``.success_ci95``,
 ``.final_error_mm_median``, ..., and ``breaking_points.<axis>.<localizer>``.
@@ -17,13 +20,18 @@ the last stdout line is results.json's object: ``axes.<axis>.levels``,
 from __future__ import annotations
 
 import argparse
+import json
+from pathlib import Path
 from typing import Any
 
 from needle_gym.commands.options import add_output_options, new_parser
-from needle_gym.io import format_table, json_line, new_run_dir
+from needle_gym.io import format_table, json_line, new_run_dir, write_json
 
 BACKENDS = ("serial", "processes", "ray")
 PRESET_NAMES = ("quick", "full")
+# the options that decide a sweep's episodes: saved in command.json, restored by --resume
+SWEEP_OPTIONS = ("preset", "axes", "levels", "localizers", "trackers", "episodes", "agent",
+                 "axes_file", "seed")  # fmt: skip
 
 
 def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
@@ -68,6 +76,9 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     )
     p.add_argument("--no-plots", action="store_true", help="write no figures")
     p.add_argument("--list-axes", action="store_true", help="list the axes and exit")
+    p.add_argument("--resume", default=None, metavar="RUN_DIR",
+                   help="finish the stopped sweep of this run folder (its options, its journal; "
+                        "only --backend, --workers and --ray-address may change)")  # fmt: skip
     add_output_options(p)
     return p
 
@@ -127,19 +138,38 @@ def robustness(args: argparse.Namespace) -> dict[str, Any]:
     scenario, axes = chosen_axes(args)
     localizers = _names(args.localizers) if args.localizers else list(preset["localizers"])
     episodes = args.episodes or preset["episodes"]
+    if args.resume:
+        out = Path(args.resume)
+    else:
+        out = new_run_dir(args.out)
+        write_json(out / "command.json", {k: getattr(args, k) for k in SWEEP_OPTIONS})
     result = run_sweep(axes, localizers, _names(args.trackers), episodes, args.seed,
                        args.backend, scenario=scenario, agent=args.agent, workers=args.workers,
-                       ray_address=args.ray_address, preset=args.preset)  # fmt: skip
-    out = write_sweep(result, new_run_dir(args.out), plots=not args.no_plots)
+                       ray_address=args.ray_address, preset=args.preset,
+                       journal=out / "journal.jsonl")  # fmt: skip
+    write_sweep(result, out, plots=not args.no_plots)
     print(format_table(breaking_headers(result), breaking_rows(result)))
     for problem in result.sanity():
         print(f"sanity: {problem}")
     n = sum(len(rs) for rs in result.records)
+    resumed = f" ({result.resumed} of them from the journal)" if result.resumed else ""
     print(
-        f"{n} episodes in {len(result.cells)} cells in {result.wall_s:.0f} s on {args.backend}; "
+        f"{n} episodes{resumed} in {len(result.cells)} cells in {result.wall_s:.0f} s on "
+        f"{args.backend}; "
         f"wrote {out}/ (report.md, results.json, cells.csv, records.csv, plots)"
     )
     return {**result.to_json(), "run_dir": str(out)}
+
+
+def restore_sweep_options(args: argparse.Namespace) -> None:
+    """With ``--resume DIR``: the sweep's options from DIR/command.json (ValueError if none)."""
+    saved = Path(args.resume) / "command.json"
+    if not saved.is_file():
+        raise ValueError(f"--resume {args.resume}: no command.json there (not a sweep's run "
+                         "folder, or one from before --resume existed)")  # fmt: skip
+    options = json.loads(saved.read_text())
+    for name in SWEEP_OPTIONS:
+        setattr(args, name, options.get(name, getattr(args, name)))
 
 
 def main(argv: list[str] | None = None, prog: str | None = None) -> int:
@@ -153,6 +183,8 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     if not 0 <= args.seed <= 9999:
         p.error("--seed must be in 0..9999 (evaluation seeds are derived from it)")
     try:
+        if args.resume:
+            restore_sweep_options(args)
         if args.list_axes:
             result = list_axes(args)
         else:

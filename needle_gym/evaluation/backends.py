@@ -29,6 +29,7 @@ from needle_gym.evaluation.runner import EpisodeRecord, EpisodeTrace, Job, run_j
 
 BACKENDS = ("serial", "processes", "ray")
 Result = tuple[EpisodeRecord, EpisodeTrace]
+Tick = Callable[[int, Result], None]  # called with each job's index and result as it arrives
 WORKER_DIED = "worker died"
 
 
@@ -44,8 +45,12 @@ def run_jobs(
     workers: int | None = None,
     ray_address: str | None = None,
     progress: bool = True,
+    on_result: Tick | None = None,
 ) -> list[Result]:
     """Run the jobs on ``backend``; the results in job order.
+
+    ``on_result(i, result)`` is called as each job's result arrives (in completion order, in
+    this process): what a long sweep uses to journal its episodes and resume after a stop.
 
     Raises:
         ValueError: an unknown backend or a worker count below 1.
@@ -58,16 +63,22 @@ def run_jobs(
         raise ValueError(f"workers={workers}: expected at least 1")
     bar = tqdm(total=len(jobs), desc="episodes", file=sys.stderr, disable=not progress,
                mininterval=2.0)  # fmt: skip
+
+    def tick(i: int, result: Result) -> None:
+        if on_result is not None:
+            on_result(i, result)
+        bar.update()
+
     try:
         if backend == "serial" or (backend == "processes" and (n == 1 or len(jobs) == 1)):
             results = []
-            for job in jobs:
+            for i, job in enumerate(jobs):
                 results.append(run_job(job))
-                bar.update()
+                tick(i, results[-1])
             return results
         if backend == "processes":
-            return _run_processes(jobs, n, bar.update)
-        return _run_ray(jobs, n, ray_address, bar.update)
+            return _run_processes(jobs, n, tick)
+        return _run_ray(jobs, n, ray_address, tick)
     finally:
         bar.close()
 
@@ -88,7 +99,7 @@ def _pool(n: int) -> ProcessPoolExecutor:
     return ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn"))
 
 
-def _run_processes(jobs: Sequence[Job], n: int, tick: Callable[[], None]) -> list[Result]:
+def _run_processes(jobs: Sequence[Job], n: int, tick: Tick) -> list[Result]:
     """At most ``n`` jobs in flight, so that when the pool breaks the suspects are known."""
     results: dict[int, Result] = {}
     pending = list(range(len(jobs)))[::-1]  # a stack: pop() takes the next job in order
@@ -101,7 +112,7 @@ def _run_processes(jobs: Sequence[Job], n: int, tick: Callable[[], None]) -> lis
         if broken:  # rerun each suspect alone: the one that kills its worker again is reported
             for i in sorted(in_flight.values()):
                 results[i] = _alone(jobs[i])
-                tick()
+                tick(i, results[i])
     return [results[i] for i in range(len(jobs))]
 
 
@@ -112,7 +123,7 @@ def _fill_and_drain(
     in_flight: dict[Future, int],
     results: dict[int, Result],
     n: int,
-    tick: Callable[[], None],
+    tick: Tick,
 ) -> bool:
     """Keep ``n`` jobs in flight until all are done; True when the pool broke."""
     while pending or in_flight:
@@ -125,8 +136,9 @@ def _fill_and_drain(
                 result = fut.result()
             except BrokenProcessPool:
                 return True  # the suspects stay in in_flight
-            results[in_flight.pop(fut)] = result
-            tick()
+            i = in_flight.pop(fut)
+            results[i] = result
+            tick(i, result)
     return False
 
 
@@ -154,7 +166,7 @@ def init_ray(num_cpus: int | None = None, address: str | None = None) -> None:
 
 
 def _run_ray(
-    jobs: Sequence[Job], n: int, address: str | None, tick: Callable[[], None]
+    jobs: Sequence[Job], n: int, address: str | None, tick: Tick
 ) -> list[Result]:
     try:
         import ray
@@ -177,7 +189,7 @@ def _run_ray(
                 results[i] = ray.get(done[0])
             except (ray.exceptions.RayError, OSError):
                 results[i] = died(jobs[i])
-            tick()
+            tick(i, results[i])
         return [results[i] for i in range(len(jobs))]
     finally:
         if started and address is None:

@@ -26,6 +26,9 @@ rate falls below :data:`BREAKING_SUCCESS` (0.8), ``"never"`` when it holds at ev
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import json
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -264,6 +267,7 @@ class SweepResult:
     workers: int | None = None
     figures: list[dict[str, Any]] = field(default_factory=list)  # per cell
     preset: str | None = None
+    resumed: int = 0  # episodes taken from the journal of an earlier, stopped run
 
     @property
     def series(self) -> list[str]:
@@ -346,6 +350,7 @@ class SweepResult:
                 if r.error
             ],  # fmt: skip
             "wall_s": self.wall_s,
+            "episodes_resumed": self.resumed,
         }
 
 
@@ -374,6 +379,49 @@ def sweep_jobs(
     return jobs
 
 
+class SweepJournal:
+    """The episodes a sweep has finished, one JSON line each, so that a stopped sweep resumes
+    where it stopped: a job whose key is in the journal is not run again.
+
+    A job's key is its scenario, agent, index, seed and overrides (the cell is in the overrides),
+    so a journal only ever answers for the very same episode; episodes are deterministic in their
+    seed, so a resumed sweep gives the records (and digest) of one run straight through. Each line
+    also holds the sweep's wall time so far; a line cut short by a kill is ignored.
+    """
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self.records: dict[str, EpisodeRecord] = {}
+        self.wall_s = 0.0
+        if self.path.exists():
+            self._read()
+
+    @staticmethod
+    def key(job: Job) -> str:
+        spec = [job.scenario.label, job.agent_name, job.index, job.seed, job.env_overrides]
+        return hashlib.sha256(json.dumps(spec, sort_keys=True, default=str).encode()).hexdigest()
+
+    def _read(self) -> None:
+        text = self.path.read_text()
+        if text and not text.endswith("\n"):  # end the cut line, or the next append joins it
+            with self.path.open("a") as fh:
+                fh.write("\n")
+        for line in text.splitlines():
+            try:
+                entry = json.loads(line)
+                record = EpisodeRecord(**entry["record"])
+            except (ValueError, KeyError, TypeError):
+                continue  # the line a kill cut short
+            self.records[entry["key"]] = record
+            self.wall_s = max(self.wall_s, float(entry.get("wall_s", 0.0)))
+
+    def append(self, key: str, record: EpisodeRecord, wall_s: float) -> None:
+        line = json.dumps({"key": key, "wall_s": wall_s, "record": dataclasses.asdict(record)})
+        with self.path.open("a") as fh:
+            fh.write(line + "\n")
+        self.records[key] = record
+
+
 def run_sweep(
     axes: Mapping[str, Axis],
     localizers: Sequence[str],
@@ -388,6 +436,7 @@ def run_sweep(
     ray_address: str | None = None,
     progress: bool = True,
     preset: str | None = None,
+    journal: str | Path | None = None,
 ) -> SweepResult:
     """Run every axis's levels under every localizer and tracker (all episodes in one pool).
 
@@ -404,6 +453,8 @@ def run_sweep(
         ray_address: Join this Ray cluster.
         progress: A progress bar over all episodes.
         preset: The preset's name, for the record.
+        journal: A :class:`SweepJournal` file: every finished episode is appended to it, and the
+            episodes already in it are not run again (resuming a stopped sweep).
     """
     from needle_gym.evaluation.backends import run_jobs
 
@@ -416,10 +467,21 @@ def run_sweep(
     cells = [Cell(a, i, loc, tr) for a, axis in axes.items() for i in range(len(axis.levels))
              for tr in trackers for loc in localizers]  # fmt: skip
     jobs = sweep_jobs(scenario, axes, cells, episodes, seed, agent)
+    book = SweepJournal(journal) if journal is not None else None
+    keys = [SweepJournal.key(job) for job in jobs] if book else []
+    todo = [i for i in range(len(jobs)) if not book or keys[i] not in book.records]
+    prior_wall = book.wall_s if book else 0.0
     t0 = time.perf_counter()
-    results = run_jobs(jobs, backend, workers=workers, ray_address=ray_address, progress=progress)
-    wall = time.perf_counter() - t0
-    records = [r for r, _ in results]
+
+    def journal_result(k: int, result: tuple[EpisodeRecord, Any]) -> None:
+        if book is not None:
+            book.append(keys[todo[k]], result[0], prior_wall + time.perf_counter() - t0)
+
+    results = run_jobs([jobs[i] for i in todo], backend, workers=workers, ray_address=ray_address,
+                       progress=progress, on_result=journal_result)  # fmt: skip
+    wall = prior_wall + time.perf_counter() - t0
+    fresh = dict(zip(todo, (r for r, _ in results), strict=True))
+    records = [fresh[i] if i in fresh else book.records[keys[i]] for i in range(len(jobs))]
     per_cell = [records[k * episodes : (k + 1) * episodes] for k in range(len(cells))]
     result = SweepResult(
         scenario,
@@ -435,6 +497,7 @@ def run_sweep(
         wall,
         workers,
         preset=preset,
+        resumed=len(jobs) - len(todo),
     )
     result.figures = [summarize_cell(rs, seed) for rs in per_cell]
     return result
