@@ -128,16 +128,19 @@ def grey_per_db(image: np.ndarray, box: tuple[int, int, int, int]) -> float:
         box: ``(x, y, w, h)`` of the part to measure (the scan area's inner part).
     """
     x, y, w, h = box
-    sub = np.asarray(image[y:y + h:2, x:x + w:2], np.float32)
     k = SPECKLE_WINDOW_PX
-    if min(sub.shape) < k:
+    sub = np.asarray(image[y:y + h:2, x:x + w:2])
+    rows, cols = sub.shape[0] // k, sub.shape[1] // k
+    if min(rows, cols) < 1:
         return FALLBACK_GREY_PER_DB
-    mean = cv2.boxFilter(sub, -1, (k, k))
-    sq = cv2.boxFilter(sub * sub, -1, (k, k))
-    dark = cv2.boxFilter((sub <= 1.0).astype(np.float32), -1, (k, k))
-    sl = (slice(k // 2, None, k), slice(k // 2, None, k))
-    std = np.sqrt(np.maximum(sq[sl] - mean[sl] ** 2, 0.0))
-    ok = (dark[sl] == 0.0) & (std > 0.0)
+    # the k x k windows that tile the subsampled frame (partial edge windows left out): their
+    # means by area resampling, one value a window
+    sub = sub[:rows * k, :cols * k].astype(np.float32)
+    mean = cv2.resize(sub, (cols, rows), interpolation=cv2.INTER_AREA)
+    sq = cv2.resize(sub * sub, (cols, rows), interpolation=cv2.INTER_AREA)
+    dark = cv2.resize((sub <= 1.0).astype(np.float32), (cols, rows), interpolation=cv2.INTER_AREA)
+    std = np.sqrt(np.maximum(sq - mean * mean, 0.0))
+    ok = (dark == 0.0) & (std > 0.0)
     if int(ok.sum()) < MIN_SPECKLE_WINDOWS:
         return FALLBACK_GREY_PER_DB
     return float(np.median(std[ok])) / SPECKLE_STD_DB
