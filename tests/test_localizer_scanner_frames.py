@@ -102,6 +102,22 @@ def test_a_flipped_frame_with_the_probe_side_given_keeps_the_tip(mode):
     assert np.linalg.norm(flipped_back - upright.tip_px) < 1.5
 
 
+# scanner-look cases (seed 0) of flipped linear frames whose comet tail lies above the shaft:
+# measured on the upper side, as for an upright frame, their contrast was 2.4-3.9 < 4 (missed)
+FLIPPED_TAIL_CASES = (12, 93, 252, 450)
+
+
+@pytest.mark.parametrize("i", FLIPPED_TAIL_CASES)
+def test_a_flipped_frame_s_needle_is_found_with_nothing_given(i):
+    out, tip = render_look_case(make_look_case(i, 0))
+    assert out.flip and out.fan is None and tip is not None
+    res = Localizer(mode="fast", pixel_mm=out.pixel_mm).localize(out.image)
+    assert res.detected, res.reason
+    assert np.linalg.norm(res.tip_px - tip) * out.pixel_mm < 1.0  # the wall offset: ~0.7 mm
+    assert abs((res.angle_deg - out.angle(make_look_case(i, 0)["angle_deg"]) + 180.0) % 360.0
+               - 180.0) < 1.0  # fmt: skip
+
+
 def test_a_bad_probe_side_is_refused():
     with pytest.raises(ValueError, match="probe_side"):
         Localizer(probe_side="left")

@@ -186,6 +186,7 @@ class Episode:
             pixel_mm=cfg.geometry.pixel_mm,
             reference_angle_deg=self.planned_angle_deg,
             mode=name if name in ("fast", "faithful") else None,
+            probe_side="top",  # the renderer's probe: at the top of every frame
         )
         # a plug-in (hough, module:Class, an object) localizes the frames instead, guarded
         builtin = name in ("gabor", "fast", "faithful", "oracle", "surrogate")

@@ -46,21 +46,26 @@ class ShaftSteps:
                      f"max_steepness_deg={self.cfg.max_steepness_deg}")
         return True
 
-    def _beside_level(self, st: FrameState, pts: np.ndarray) -> float:
+    def _beside_levels(self, st: FrameState, pts: np.ndarray) -> list[float]:
         """Median positive stage-1 filtered response on the lines a quarter and half the ROI's
         width from the points ``pts`` (full px, along a run) toward the probe (up, or down when
-        the probe is at the bottom); 0 if none."""
+        the probe is at the bottom); 0 if none. With the probe's side unknown (a linear frame and
+        no ``probe_side``: a flipped one looks the same) both sides, up first."""
         d = pts[-1] - pts[0]
         d = d / max(float(np.hypot(*d)), 1e-9)
         n = np.array([-d[1], d[0]])
-        n = n if (n[1] < 0) != bool(st.probe_bottom) else -n
+        up = n if n[1] < 0 else -n
+        sides = [up, -up] if st.probe_bottom is None else [-up if st.probe_bottom else up]
         to_work = cv2.invertAffineTransform(st.work_m)
         s = np.arange(len(pts), dtype=float) * st.scale
         width = self.cfg.roi_width_mm / self.pixel_mm
-        vals = np.concatenate([sample_line(st.med, to_work, pts[0] + f * width * n, d, s, 0.0)
-                               for f in (0.25, 0.5)])
-        pos = vals[vals > 0]
-        return float(np.median(pos)) if pos.size else 0.0
+        levels = []
+        for side in sides:
+            vals = np.concatenate([sample_line(st.med, to_work, pts[0] + f * width * side, d, s,
+                                               0.0) for f in (0.25, 0.5)])  # fmt: skip
+            pos = vals[vals > 0]
+            levels.append(float(np.median(pos)) if pos.size else 0.0)
+        return levels
 
     def _free_direction(self, st: FrameState) -> bool:
         return st.reference_angle_deg is None and not self._prior_ok(st)

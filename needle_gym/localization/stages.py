@@ -50,6 +50,9 @@ from needle_gym.localization.types import FrameState
 
 BRIGHT_REGION_RATIO = 3.0  # beside the run this many times the frame's response: a bright region
 DOMINANT_FRACTION = 0.5  # there a needle's response is at least this of the frame's strongest
+# the probe's side unknown, the quieter side of a line counts when the line is this dominant
+# (needles in water frames 0.66-0.96 of the frame's strongest, a bead's speckle chain 0.50-0.54)
+UNKNOWN_SIDE_DOMINANT = 0.65
 
 
 class LocalizerStages(ShaftSteps):
@@ -303,8 +306,10 @@ class LocalizerStages(ShaftSteps):
         speckle blobs that RANSAC strings together is only a few times it. Beside: on lines a
         quarter and half the ROI's width toward the probe (above a shaft: no comet tail), so
         that a chain inside a bright region of a dark frame (a water tank's bead) is measured
-        against that region's speckle, not against the dark. There the line must also be the
-        frame's dominant oriented structure (its median response at least
+        against that region's speckle, not against the dark; with the probe's side unknown, on
+        the upper side, or the quieter side for a line at least :data:`UNKNOWN_SIDE_DOMINANT`
+        of the frame's strongest response (a flipped frame's needle). There the line must also
+        be the frame's dominant oriented structure (its median response at least
         :data:`DOMINANT_FRACTION` of the frame's strongest: a needle's specular echo is, a chain
         of the region's speckle blobs is not); -1 when it is not.
         """
@@ -313,13 +318,19 @@ class LocalizerStages(ShaftSteps):
         w = pts @ inv[:, :2].T + inv[:, 2]
         c = np.clip(np.round(w[:, 0]).astype(int), 0, med.shape[1] - 1)
         r = np.clip(np.round(w[:, 1]).astype(int), 0, med.shape[0] - 1)
-        beside = self._beside_level(st, pts)
-        run = float(np.median(med[r, c]))
-        if beside <= BRIGHT_REGION_RATIO * st.background:
+        levels = self._beside_levels(st, pts)  # the probe's side, or (unknown) up and down
+        run, bright = float(np.median(med[r, c])), BRIGHT_REGION_RATIO * st.background
+        if max(levels) <= bright:
             return run / max(st.background, 1e-9)
-        if run < DOMINANT_FRACTION * float(med.max()):  # a chain of the region's speckle
+        dominance = run / max(float(med.max()), 1e-9)
+        if dominance < DOMINANT_FRACTION:  # a chain of the region's speckle
             return -1.0
-        return run / max(beside, 1e-9)
+        contrasts = [run / max(v if v > bright else st.background, 1e-9) for v in levels]
+        # the probe's side unknown: a frame flipped up/down has the comet tail above the shaft,
+        # so a line dominant enough is measured on its quieter side
+        if dominance >= UNKNOWN_SIDE_DOMINANT:
+            return max(contrasts)
+        return contrasts[0]
 
     def _fit_run(self, st: FrameState, pts: np.ndarray, window: float, tol: float,
                  rng: np.random.Generator, n_iter: int, min_pair: float):
