@@ -196,7 +196,8 @@ def test_a_tiny_sweep_writes_every_file_and_the_json_keys(tmp_path, capsys):
 
 def _stopped_sweep_args(tmp_path: Path) -> list[str]:
     short = {"env": {"time_limit_s": 0.4}}
-    axes = {"latency": {"summary": "lag", "unit": "frames", "levels": LEVELS, "overrides": short}}
+    lag = {"summary": "lag", "unit": "frames", "levels": LEVELS, "overrides": short}
+    axes = {"latency": lag, "lag_again": lag}  # the same episodes: each runs once
     return ["--axes-file", str(_axes_file(tmp_path, axes)), "--levels", "0,2,4", "--localizers",
             "oracle", "--episodes", "2", "--backend", "serial", "--no-plots", "--out",
             str(tmp_path / "runs"), "--json"]  # fmt: skip
@@ -207,7 +208,9 @@ def test_a_stopped_sweep_resumes_from_its_journal_with_the_same_records(tmp_path
     whole = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     run_dir = Path(whole["run_dir"])
     journal = (run_dir / "journal.jsonl").read_text().splitlines()
-    assert len(journal) == whole["episodes_run"] == 6 and whole["episodes_resumed"] == 0
+    assert whole["episodes_run"] == 12 and len(journal) == whole["episodes_distinct"] == 6
+    assert whole["episodes_resumed"] == 0
+    assert whole["axes"]["lag_again"]["oracle"] == whole["axes"]["latency"]["oracle"]
     # a stop after two episodes, the third line cut short by the kill
     (run_dir / "journal.jsonl").write_text("\n".join(journal[:2]) + "\n" + journal[2][:40])
     (run_dir / "results.json").unlink()
@@ -217,7 +220,7 @@ def test_a_stopped_sweep_resumes_from_its_journal_with_the_same_records(tmp_path
     assert resumed["run_dir"] == str(run_dir) and resumed["episodes_resumed"] == 2
     assert resumed["records_digest"] == whole["records_digest"]
     assert resumed["axes"]["latency"]["levels"] == [1.0, 3.0, 5.0]
-    assert json.loads((run_dir / "results.json").read_text())["episodes_run"] == 6
+    assert json.loads((run_dir / "results.json").read_text())["episodes_run"] == 12
     # resuming a finished sweep runs nothing
     assert run_command("robustness", ["--resume", str(run_dir), "--json"]) == 0
     again = json.loads(capsys.readouterr().out.strip().splitlines()[-1])

@@ -152,9 +152,10 @@ def robustness(args: argparse.Namespace) -> dict[str, Any]:
     for problem in result.sanity():
         print(f"sanity: {problem}")
     n = sum(len(rs) for rs in result.records)
-    resumed = f" ({result.resumed} of them from the journal)" if result.resumed else ""
+    resumed = f", {result.resumed} from the journal" if result.resumed else ""
     print(
-        f"{n} episodes{resumed} in {len(result.cells)} cells in {result.wall_s:.0f} s on "
+        f"{n} episodes ({result.distinct} distinct{resumed}) in {len(result.cells)} cells in "
+        f"{result.wall_s:.0f} s on "
         f"{args.backend}; "
         f"wrote {out}/ (report.md, results.json, cells.csv, records.csv, plots)"
     )

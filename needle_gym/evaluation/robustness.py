@@ -267,7 +267,8 @@ class SweepResult:
     workers: int | None = None
     figures: list[dict[str, Any]] = field(default_factory=list)  # per cell
     preset: str | None = None
-    resumed: int = 0  # episodes taken from the journal of an earlier, stopped run
+    resumed: int = 0  # distinct episodes taken from the journal of an earlier, stopped run
+    distinct: int = 0  # distinct episodes (cells that are the same episodes share them)
 
     @property
     def series(self) -> list[str]:
@@ -351,6 +352,7 @@ class SweepResult:
             ],  # fmt: skip
             "wall_s": self.wall_s,
             "episodes_resumed": self.resumed,
+            "episodes_distinct": self.distinct,
         }
 
 
@@ -468,8 +470,15 @@ def run_sweep(
              for tr in trackers for loc in localizers]  # fmt: skip
     jobs = sweep_jobs(scenario, axes, cells, episodes, seed, agent)
     book = SweepJournal(journal) if journal is not None else None
-    keys = [SweepJournal.key(job) for job in jobs] if book else []
-    todo = [i for i in range(len(jobs)) if not book or keys[i] not in book.records]
+    keys = [SweepJournal.key(job) for job in jobs]
+    known = dict(book.records) if book else {}
+    # each distinct episode runs once: cells that are the same episodes (every axis's mild
+    # level is the scenario itself) share them, and the journal's are not run again
+    first: dict[str, int] = {}
+    for i, k in enumerate(keys):
+        if k not in known:
+            first.setdefault(k, i)
+    todo = list(first.values())
     prior_wall = book.wall_s if book else 0.0
     t0 = time.perf_counter()
 
@@ -480,8 +489,9 @@ def run_sweep(
     results = run_jobs([jobs[i] for i in todo], backend, workers=workers, ray_address=ray_address,
                        progress=progress, on_result=journal_result)  # fmt: skip
     wall = prior_wall + time.perf_counter() - t0
-    fresh = dict(zip(todo, (r for r, _ in results), strict=True))
-    records = [fresh[i] if i in fresh else book.records[keys[i]] for i in range(len(jobs))]
+    resumed = len(set(keys) & set(known))
+    known.update((keys[i], r) for i, (r, _) in zip(todo, results, strict=True))
+    records = [known[k] for k in keys]
     per_cell = [records[k * episodes : (k + 1) * episodes] for k in range(len(cells))]
     result = SweepResult(
         scenario,
@@ -497,7 +507,8 @@ def run_sweep(
         wall,
         workers,
         preset=preset,
-        resumed=len(jobs) - len(todo),
+        resumed=resumed,
+        distinct=len(set(keys)),
     )
     result.figures = [summarize_cell(rs, seed) for rs in per_cell]
     return result
