@@ -11,7 +11,7 @@ episodes are the same whichever other media run with it.
 from __future__ import annotations
 
 import sys
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -174,6 +174,20 @@ def _plugin_agent(module_name: str, attr: str, control_mode: str) -> Any:
     raise ValueError(f"agent '{module_name}:{attr}' has no predict() and is not callable")
 
 
+def play(env: gym.Env, agent: Any, seed: int) -> Iterator[dict[str, Any]]:
+    """One deterministic episode of ``agent`` in ``env`` from ``reset(seed=seed)``: yields the
+    reset's info, then every step's info until the episode ends (the env is in that step's state
+    while the caller looks, so it may also render it)."""
+    obs, info = env.reset(seed=seed)
+    yield info
+    done = False
+    while not done:
+        action, _ = agent.predict(obs, deterministic=True)
+        obs, _reward, terminated, truncated, info = env.step(action)
+        done = terminated or truncated
+        yield info
+
+
 def run_episode(env: gym.Env, agent: Any, seed: int, record: bool = False) -> EpisodeLog:
     """Run one deterministic episode of ``agent`` in ``env`` from ``reset(seed=seed)``.
 
@@ -186,14 +200,11 @@ def run_episode(env: gym.Env, agent: Any, seed: int, record: bool = False) -> Ep
     Returns:
         The episode's log.
     """
-    obs, info = env.reset(seed=seed)
+    steps = play(env, agent, seed)
+    info = next(steps)
     tolerance = env.unwrapped.base_config.env.tolerance_mm
     log = EpisodeLog(info["params"]["medium"], False, None, tolerance)
-    done = False
-    while not done:
-        action, _ = agent.predict(obs, deterministic=True)
-        obs, _reward, terminated, truncated, info = env.step(action)
-        done = terminated or truncated
+    for info in steps:
         loc = info["localizer"]
         log.time_s.append(info["time_s"])
         log.target_distance_mm.append(info["target_distance_mm"])

@@ -175,16 +175,15 @@ def run_job(job: Job) -> tuple[EpisodeRecord, EpisodeTrace]:
 
 
 def _play(env: gym.Env, agent: Any, seed: int, record: EpisodeRecord, trace: EpisodeTrace) -> None:
-    obs, info = env.reset(seed=seed)
+    from needle_gym.evaluation.episodes import play
+
+    steps = play(env, agent, seed)
+    info = next(steps)
     record.medium = info["params"]["medium"]
     tolerance, dt = env.unwrapped.base_config.env.tolerance_mm, env.unwrapped.base_config.dt_s
     tips, depths, forces, inplane_err, detected = [info["true_tip_mm"]], [0.0], [], [], []
     gated = 0
-    done = False
-    while not done:
-        action, _ = agent.predict(obs, deterministic=True)
-        obs, _reward, terminated, truncated, info = env.step(action)
-        done = terminated or truncated
+    for info in steps:
         trace.time_s.append(float(info["time_s"]))
         trace.tip_estimate_error_mm.append(float(info["tip_estimate_error_mm"]))
         trace.target_distance_mm.append(float(info["target_distance_mm"]))
