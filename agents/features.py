@@ -11,12 +11,21 @@ the observation alone (never the truth):
 - their disagreement, which is large when the localizer took the plane crossing for the tip;
 - the retraction goal (minus the depth) and how stale the image is (frames since detection / 100).
 
-A policy records its feature set in its metadata (``features``); :func:`transform` applies the
-same function at evaluation, so a shipped policy sees what it was trained on.
+``motion`` adds what a moving target needs, from the episode's own history of observations
+(a :class:`Featurizer` keeps it; :meth:`Featurizer.reset` at every episode start): a breathing
+target dwells at the two ends of its travel along the axis, where it is still, so the features
+are the smoothed seen target's shallowest and deepest along-axis positions over the last breath
+(:data:`BREATH_S`), each minus the tip (``dwell_*_error_mm``), the lateral offset there
+(``dwell_*_lateral_mm``), the target's speed along the axis, and how much of a breath has been
+seen. Without motion both ends are the target itself.
+
+A policy records its feature set in its metadata (``features``); :func:`make_featurizer` makes
+the same features at evaluation, so a shipped policy sees what it was trained on.
 """
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable
 from typing import Any
 
@@ -59,9 +68,77 @@ def relative(obs: np.ndarray) -> np.ndarray:
     return np.concatenate([obs, extra], axis=1)
 
 
+MOTION_NAMES = (
+    "dwell_shallow_error_mm", "dwell_shallow_lateral_mm", "dwell_deep_error_mm",
+    "dwell_deep_lateral_mm", "target_rate_along_mm_s", "breath_seen",
+)  # fmt: skip
+BREATH_S = 5.5  # longer than one breath (0.2-0.33 Hz: 3-5 s)
+SMOOTH_S = 0.5  # the seen target's noise averaged out over this long
+STEP_S = 0.05  # the env's step (dt_s): the history's clock
+
+
+class Featurizer:
+    """Features of one observation stream (one env): stateless sets are a function of the
+    observation; ``motion`` also keeps the episode's history (call :meth:`reset` at its start)."""
+
+    def __init__(self, name: str | None, step_s: float = STEP_S) -> None:
+        check_features(name)
+        self.name = name
+        self._n = max(1, int(round(BREATH_S / step_s)))
+        self._k = max(1, int(round(SMOOTH_S / step_s)))
+        self._step_s = step_s
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the history: a new episode starts."""
+        self._along: deque[float] = deque(maxlen=self._n + self._k)  # target along axis - tip
+        self._lateral: deque[float] = deque(maxlen=self._n + self._k)
+
+    def __call__(self, observation: Any) -> np.ndarray:
+        """The features of one observation (or, for stateless sets, of a batch)."""
+        if self.name != "motion":
+            return transform(self.name, observation)
+        obs = np.asarray(observation, dtype=np.float64)
+        if obs.shape != (len(OBS_NAMES),):
+            raise ValueError(f"features 'motion' follow one env's observations one at a time "
+                             f"(shape ({len(OBS_NAMES)},)), got shape {obs.shape}")  # fmt: skip
+        rel = relative(obs[None])[0]
+        return np.concatenate([rel, self._motion(rel)]).astype(np.float32)
+
+    def _motion(self, rel: np.ndarray) -> np.ndarray:
+        r = {name: rel[len(OBS_NAMES) + i] for i, name in enumerate(RELATIVE_NAMES)}
+        # the target's along-axis position in the encoder's frame (target - tip + depth): the
+        # tip's own motion drops out, the target's remains
+        self._along.append(r["image_error_along_mm"] + rel[IDX["depth_mm"]])
+        self._lateral.append(r["image_error_lateral_mm"])
+        along, lateral = _smooth(self._along, self._k), _smooth(self._lateral, self._k)
+        lo, hi = int(np.argmin(along)), int(np.argmax(along))
+        depth = rel[IDX["depth_mm"]]
+        back = min(self._k, along.size - 1)
+        rate = (along[-1] - along[-1 - back]) / (back * self._step_s) if back else 0.0
+        seen = min(1.0, len(self._along) / self._n)
+        return np.array([along[lo] - depth, lateral[lo], along[hi] - depth, lateral[hi], rate,
+                         seen])  # fmt: skip
+
+
+def _smooth(values: deque[float], k: int) -> np.ndarray:
+    """Moving means over ``k`` samples (the raw values while fewer have come)."""
+    v = np.asarray(values, dtype=np.float64)
+    return np.convolve(v, np.ones(k) / k, "valid") if v.size >= k else v
+
+
+def _stateful(name: str) -> Callable[[np.ndarray], np.ndarray]:
+    def refuse(obs: np.ndarray) -> np.ndarray:
+        raise ValueError(f"features {name!r} keep an episode's history: use "
+                         "Featurizer(name), one per env, reset at each episode")  # fmt: skip
+    return refuse
+
+
 FEATURES: dict[str, tuple[Callable[[np.ndarray], np.ndarray], tuple[str, ...]]] = {
     "relative": (relative, OBS_NAMES + RELATIVE_NAMES),
+    "motion": (_stateful("motion"), OBS_NAMES + RELATIVE_NAMES + MOTION_NAMES),
 }
+STATEFUL = ("motion",)  # feature sets with a history: a Featurizer per env
 
 
 def check_features(name: str | None) -> None:
@@ -89,14 +166,18 @@ class PolicyFeatures(gym.ObservationWrapper):
 
     def __init__(self, env: gym.Env, name: str) -> None:
         super().__init__(env)
-        check_features(name)
         self.name = name
+        self.featurizer = Featurizer(name, float(env.get_wrapper_attr("base_config").dt_s))
         size = len(FEATURES[name][1])
         # the derived entries are differences of bounded ones: bounds of the raw scale suffice
         self.observation_space = gym.spaces.Box(-1e4, 1e4, shape=(size,), dtype=np.float32)
 
+    def reset(self, **kwargs: Any):
+        self.featurizer.reset()
+        return super().reset(**kwargs)
+
     def observation(self, observation: Any) -> np.ndarray:
-        return transform(self.name, observation)
+        return self.featurizer(observation)
 
 
 RESIDUAL_BASES = ("pd",)  # controllers a policy may learn a correction to

@@ -22,8 +22,16 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from agents.callbacks import CheckpointSettings, EvalSettings
-from agents.features import base_agent, check_features, residual_action, transform, wrap_for_policy
+from agents.features import (
+    Featurizer,
+    base_agent,
+    check_features,
+    residual_action,
+    wrap_for_policy,
+)
 from needle_gym.config import config_dir, read_yaml
 from needle_gym.evaluation.runner import EVAL_SEED_BASE
 
@@ -265,14 +273,21 @@ class LoadedPolicy:
                  base: Any = None) -> None:  # fmt: skip
         self.model, self.features, self.vec_normalize = model, features, vec_normalize
         self.base = base
+        self.featurizer = Featurizer(features)
+
+    def reset(self) -> None:
+        """A new episode starts (features with a history forget it; the runner calls this)."""
+        self.featurizer.reset()
 
     def prepare(self, observation: Any) -> Any:
         """The model's input for a raw state observation (one or a batch)."""
-        obs = transform(self.features, observation) if self.features else observation
+        obs = self.featurizer(observation) if self.features else observation
         return self.vec_normalize.normalize_obs(obs) if self.vec_normalize is not None else obs
 
     def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[Any, Any]:  # fmt: skip
+        if episode_start is not None and np.any(episode_start):
+            self.reset()
         action, state = self.model.predict(self.prepare(observation), state, episode_start,
                                            deterministic)  # fmt: skip
         if self.base is not None:

@@ -177,7 +177,10 @@ def _plugin_agent(module_name: str, attr: str, control_mode: str) -> Any:
 def play(env: gym.Env, agent: Any, seed: int) -> Iterator[dict[str, Any]]:
     """One deterministic episode of ``agent`` in ``env`` from ``reset(seed=seed)``: yields the
     reset's info, then every step's info until the episode ends (the env is in that step's state
-    while the caller looks, so it may also render it)."""
+    while the caller looks, so it may also render it). An agent with a ``reset()`` (one that
+    keeps an episode's history) has it called first."""
+    if callable(getattr(agent, "reset", None)):
+        agent.reset()
     obs, info = env.reset(seed=seed)
     yield info
     done = False
