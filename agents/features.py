@@ -16,8 +16,9 @@ the observation alone (never the truth):
 target dwells at the two ends of its travel along the axis, where it is still, so the features
 are the smoothed seen target's shallowest and deepest along-axis positions over the last breath
 (:data:`BREATH_S`), each minus the tip (``dwell_*_error_mm``), the lateral offset there
-(``dwell_*_lateral_mm``), the target's speed along the axis, and how much of a breath has been
-seen. Without motion both ends are the target itself.
+(``dwell_*_lateral_mm``), the target's speed along the axis (of the smoothed positions: it lags
+by :data:`SMOOTH_S`), and how much of a breath has been seen. Without motion both ends are the
+target itself.
 
 A policy records its feature set in its metadata (``features``); :func:`make_featurizer` makes
 the same features at evaluation, so a shipped policy sees what it was trained on.

@@ -8,7 +8,16 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from agents.features import RELATIVE_NAMES, PolicyFeatures, transform
+from agents.features import (
+    BREATH_S,
+    MOTION_NAMES,
+    RELATIVE_NAMES,
+    SMOOTH_S,
+    STEP_S,
+    Featurizer,
+    PolicyFeatures,
+    transform,
+)
 from agents.sb3 import TrainConfig, load, train
 from agents.shipped import is_shipped_name, models_dir, ship, shipped_names, shipped_policy
 from needle_gym.envs.observation import OBS_INDEX as IDX
@@ -76,6 +85,78 @@ def test_the_feature_wrapper_extends_the_env_observation():
     assert env.observation_space.contains(obs)
     np.testing.assert_array_equal(obs[: len(OBS_NAMES)], raw)
     env.close(), raw_env.close()
+
+
+def _motion(f: Featurizer, obs: np.ndarray) -> dict[str, float]:
+    out = f(obs)
+    assert out.shape == (len(OBS_NAMES) + len(RELATIVE_NAMES) + len(MOTION_NAMES),)
+    return dict(zip(MOTION_NAMES, out[-len(MOTION_NAMES):].tolist(), strict=True))
+
+
+def test_motion_features_find_where_a_breathing_target_dwells():
+    # axis +x; the tip rests at x=0 with depth 20; the target breathes along the axis between
+    # x=8 and x=11 (period 4 s), 0.5 mm below the axis at the shallow end and 2 mm at the deep
+    f = Featurizer("motion")
+    steps = int(2 * BREATH_S / STEP_S)
+    for i in range(steps):
+        phase = np.sin(np.pi * i * STEP_S / 4.0) ** 2  # 0 (shallow) .. 1 (deep)
+        m = _motion(f, _obs(target_x_mm=8 + 3 * phase, target_y_mm=0.5 + 1.5 * phase,
+                            depth_mm=20))  # fmt: skip
+    # smoothed over 0.5 s, the ends of the travel lose a little of it
+    assert m["dwell_shallow_error_mm"] == pytest.approx(8, abs=0.15)
+    assert m["dwell_deep_error_mm"] == pytest.approx(11, abs=0.15)
+    assert m["dwell_shallow_lateral_mm"] == pytest.approx(0.5, abs=0.1)
+    assert m["dwell_deep_lateral_mm"] == pytest.approx(2.0, abs=0.1)
+    assert m["breath_seen"] == 1.0
+    # the target's speed along the axis, d/dt 3 sin^2(pi t / 4), of the smoothed positions:
+    # SMOOTH_S late
+    t = (steps - 1) * STEP_S - SMOOTH_S
+    assert m["target_rate_along_mm_s"] == pytest.approx(3 * np.pi / 4 * np.sin(np.pi * t / 2),
+                                                        abs=0.05)  # fmt: skip
+    # the tip's own motion drops out: the target's depth is measured from the encoder
+    f.reset()
+    for i in range(40):
+        m = _motion(f, _obs(target_x_mm=10 - 0.25 * i, depth_mm=0.25 * i))
+    assert m["dwell_shallow_error_mm"] == pytest.approx(m["dwell_deep_error_mm"])
+    assert m["target_rate_along_mm_s"] == pytest.approx(0.0, abs=1e-9)
+    assert m["breath_seen"] == pytest.approx(40 / (BREATH_S / STEP_S))
+
+
+def test_motion_features_forget_at_reset_and_refuse_batches():
+    f = Featurizer("motion")
+    for x in (5.0, 9.0, 7.0):
+        _motion(f, _obs(target_x_mm=x))
+    f.reset()
+    m = _motion(f, _obs(target_x_mm=6.0))
+    assert m["dwell_shallow_error_mm"] == m["dwell_deep_error_mm"] == pytest.approx(6.0)
+    with pytest.raises(ValueError, match="one at a time"):
+        f(np.zeros((2, len(OBS_NAMES))))
+    with pytest.raises(ValueError, match="keep an episode's history"):
+        transform("motion", np.zeros(len(OBS_NAMES)))
+
+
+class CountsResets:
+    """A stateful agent: PD's actions, and how many episodes it was told of."""
+
+    def __init__(self) -> None:
+        self.resets, self.pd = 0, make_agent("pd", "velocity")
+
+    def reset(self) -> None:
+        self.resets += 1
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        return self.pd.predict(obs)
+
+
+def test_the_runner_resets_a_stateful_agent_before_each_episode():
+    from needle_gym.evaluation.backends import run_jobs
+    from needle_gym.evaluation.runner import make_jobs
+
+    agent = CountsResets()
+    jobs = make_jobs(agent, "default", 3, agent_name="counts",
+                     env_overrides={"env": {"sensing": "oracle", "time_limit_s": 0.3}})  # fmt: skip
+    run_jobs(jobs, "serial", progress=False)
+    assert agent.resets == 3
 
 
 def test_shipped_names_pick_the_policy_of_the_scenarios_control_mode(tmp_path, monkeypatch):
