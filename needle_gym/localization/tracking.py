@@ -28,9 +28,54 @@ from dataclasses import dataclass
 
 import numpy as np
 from filterpy.common import Q_discrete_white_noise
-from filterpy.kalman import KalmanFilter
 
 from needle_gym.config import TrackerConfig
+
+
+class ConstantVelocityKF:
+    """The linear Kalman filter the tracker runs: ``filterpy.kalman.KalmanFilter``'s predict
+    and update, the same products in the same order (so the same numbers to the bit; a test
+    holds the two together), without its bookkeeping (prior and posterior copies, a deep copy
+    of every measurement, the likelihood's state) that nothing here reads.
+
+    Attributes (as filterpy names them): ``x`` the state, ``P`` its covariance, ``F`` the
+    transition, ``H`` the measurement matrix, ``Q`` the process and ``R`` the measurement noise.
+    """
+
+    def __init__(self, dim_x: int, dim_z: int) -> None:
+        self.x = np.zeros((dim_x, 1))
+        self.P = np.eye(dim_x)
+        self.F = np.eye(dim_x)
+        self.H = np.zeros((dim_z, dim_x))
+        self.Q = np.eye(dim_x)
+        self.R = np.eye(dim_z)
+        self._I = np.eye(dim_x)
+
+    def predict(
+        self,
+        u: np.ndarray | None = None,
+        B: np.ndarray | None = None,  # (filterpy's names)
+        F: np.ndarray | None = None,
+        Q: np.ndarray | None = None,
+    ) -> None:
+        """``x = F x + B u``, ``P = F P F' + Q`` (the filter's own F and Q unless given)."""
+        F = self.F if F is None else F
+        Q = self.Q if Q is None else Q
+        if B is not None and u is not None:
+            self.x = np.dot(F, self.x) + np.dot(B, u)
+        else:
+            self.x = np.dot(F, self.x)
+        self.P = np.dot(np.dot(F, self.P), F.T) + Q  # (filterpy: times alpha^2, 1 here)
+
+    def update(self, z: np.ndarray) -> None:
+        """The update with the measurement ``z`` (dim_z,), covariance in Joseph form."""
+        H, R = self.H, self.R
+        y = z - np.dot(H, self.x)
+        pht = np.dot(self.P, H.T)
+        k = np.dot(pht, np.linalg.inv(np.dot(H, pht) + R))
+        self.x = self.x + np.dot(k, y)
+        i_kh = self._I - np.dot(k, H)
+        self.P = np.dot(np.dot(i_kh, self.P), i_kh.T) + np.dot(np.dot(k, R), k.T)
 
 
 @dataclass(frozen=True)
@@ -45,7 +90,7 @@ class TrackerEstimate:
 
 
 class KalmanTracker:
-    """Tip tracker on ``filterpy.kalman.KalmanFilter``.
+    """Tip tracker on :class:`ConstantVelocityKF` (filterpy's ``KalmanFilter``, lean).
 
     Args:
         cfg: noise, gate and restart settings (defaults if None).
@@ -57,7 +102,7 @@ class KalmanTracker:
             raise ValueError(f"dt_s={dt_s!r}: expected a positive number")
         self.cfg = cfg or TrackerConfig()
         self.dt_s = float(dt_s)
-        kf = KalmanFilter(dim_x=4, dim_z=2)
+        kf = ConstantVelocityKF(dim_x=4, dim_z=2)
         dt = self.dt_s
         kf.F = np.array([[1, 0, dt, 0], [0, 1, 0, dt], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=float)
         kf.H = np.array([[1, 0, 0, 0], [0, 1, 0, 0]], dtype=float)
@@ -93,7 +138,7 @@ class KalmanTracker:
     @staticmethod
     def _check(z: np.ndarray) -> np.ndarray:
         z = np.asarray(z, dtype=float).reshape(-1)
-        if z.shape != (2,) or not np.all(np.isfinite(z)):
+        if z.shape != (2,) or not np.isfinite(z).all():
             raise ValueError(f"measurement_mm={z!r}: expected 2 finite numbers (x, y in mm)")
         return z
 
@@ -112,8 +157,9 @@ class KalmanTracker:
 
     def mahalanobis2(self, z: np.ndarray) -> float:
         """Squared Mahalanobis distance of ``z`` from the current prediction."""
-        y = z - self.kf.H @ self.kf.x.reshape(-1)
-        s = self.kf.H @ self.kf.P @ self.kf.H.T + self.kf.R
+        kf = self.kf
+        y = z - kf.H @ kf.x.reshape(-1)
+        s = kf.H @ kf.P @ kf.H.T + kf.R
         return float(y @ np.linalg.solve(s, y))
 
     def _predict(self, velocity_input_mm_s: np.ndarray | None) -> None:
@@ -121,7 +167,7 @@ class KalmanTracker:
             self.kf.predict()
             return
         u = np.asarray(velocity_input_mm_s, dtype=float).reshape(-1)
-        if u.shape != (2,) or not np.all(np.isfinite(u)):
+        if u.shape != (2,) or not np.isfinite(u).all():
             raise ValueError(f"velocity_input_mm_s={velocity_input_mm_s!r}: expected 2 numbers")
         self.kf.predict(u=u, B=self._b_input, F=self._f_input, Q=self._q_input)
 
