@@ -23,7 +23,10 @@ import numpy as np
 from needle_gym.config import CONTROL_MODES, bounded, build_section, config_dir, read_yaml
 from needle_gym.envs.observation import OBS_INDEX as IDX
 from needle_gym.envs.observation import OBS_NAMES
-from needle_gym.geometry import axis_direction
+
+_ANGLE, _TIP_X, _TIP_Y = IDX["angle_deg"], IDX["tip_x_mm"], IDX["tip_y_mm"]
+_TARGET_X, _TARGET_Y = IDX["target_x_mm"], IDX["target_y_mm"]
+_TIP_VX, _TIP_VY = IDX["tip_vx_mm_s"], IDX["tip_vy_mm_s"]
 
 
 @dataclass(frozen=True)
@@ -70,12 +73,15 @@ class PDAgent:
 
     def command(self, obs: np.ndarray) -> np.ndarray:
         """Physical command (mm/s or N) for a batch of state observations (n, len(OBS_NAMES))."""
-        axis = axis_direction(obs[:, IDX["angle_deg"]])
-        tip = obs[:, [IDX["tip_x_mm"], IDX["tip_y_mm"]]]
-        target = obs[:, [IDX["target_x_mm"], IDX["target_y_mm"]]]
-        velocity = obs[:, [IDX["tip_vx_mm_s"], IDX["tip_vy_mm_s"]]]
-        error = np.einsum("ij,ij->i", target - tip, axis)
-        rate = np.einsum("ij,ij->i", velocity, axis)
+        # the projections on the axis column by column: the arithmetic of axis_direction and
+        # of einsum("ij,ij->i") (its sum starts at +0.0), without their per-call overhead
+        a = np.deg2rad(obs[:, _ANGLE])
+        ax, ay = np.cos(a), np.sin(a)
+        dx, dy = obs[:, _TARGET_X] - obs[:, _TIP_X], obs[:, _TARGET_Y] - obs[:, _TIP_Y]
+        error = dx * ax + dy * ay
+        error += 0.0
+        rate = obs[:, _TIP_VX] * ax + obs[:, _TIP_VY] * ay
+        rate += 0.0
         retracting = obs[:, IDX["retracting"]] > 0.5
         error = np.where(retracting, -obs[:, IDX["depth_mm"]], error)
         rate = np.where(retracting, obs[:, IDX["speed_mm_s"]], rate)

@@ -89,3 +89,29 @@ def test_gains_come_from_config_per_mode(tmp_path):
         load_pd_config(path)
     with pytest.raises(ValueError, match="control_mode"):
         PDAgent.from_config("torque")
+
+
+def _einsum_command(gains: PDGains, obs: np.ndarray) -> np.ndarray:
+    """The command as first written (axis_direction and einsum): the reference, bit for bit."""
+    from needle_gym.geometry import axis_direction
+
+    axis = axis_direction(obs[:, IDX["angle_deg"]])
+    tip = obs[:, [IDX["tip_x_mm"], IDX["tip_y_mm"]]]
+    target = obs[:, [IDX["target_x_mm"], IDX["target_y_mm"]]]
+    velocity = obs[:, [IDX["tip_vx_mm_s"], IDX["tip_vy_mm_s"]]]
+    error = np.einsum("ij,ij->i", target - tip, axis)
+    rate = np.einsum("ij,ij->i", velocity, axis)
+    retracting = obs[:, IDX["retracting"]] > 0.5
+    error = np.where(retracting, -obs[:, IDX["depth_mm"]], error)
+    rate = np.where(retracting, obs[:, IDX["speed_mm_s"]], rate)
+    return gains.kp * error - gains.kd * rate
+
+
+def test_command_matches_the_einsum_form_bit_for_bit():
+    rng = np.random.default_rng(3)
+    obs = rng.normal(0.0, 20.0, (4000, len(OBS_NAMES)))
+    obs[::3] = np.where(rng.uniform(size=obs[::3].shape) < 0.5, 0.0, -0.0)  # signed zeros
+    obs[1::7, IDX["angle_deg"]] = rng.choice([0.0, 90.0, 180.0, 270.0], len(obs[1::7]))
+    gains = PDGains(kp=1.5, kd=0.3)
+    got, want = PDAgent(gains).command(obs), _einsum_command(gains, obs)
+    assert np.array_equal(got, want) and np.array_equal(np.signbit(got), np.signbit(want))
