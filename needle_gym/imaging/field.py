@@ -82,6 +82,11 @@ class Spans:
         return Spans(np.minimum(self.g0, other.g0), np.maximum(self.g1, other.g1))
 
 
+def axial_sigma_px(us: UltrasoundConfig, pixel_mm: float) -> float:
+    """The axial pulse's standard deviation in pixels."""
+    return axial_fwhm_mm(us) / FWHM_PER_SIGMA / pixel_mm
+
+
 class FieldGrid:
     """The padded complex grid, its axial taps and its bands of lateral kernels.
 
@@ -96,7 +101,7 @@ class FieldGrid:
         h, w = shape_px
         px = pixel_mm
         self.k2_per_mm = 4.0 * math.pi / wavelength_mm(us)  # round-trip wavenumber 2k
-        sig_ax = axial_fwhm_mm(us) / FWHM_PER_SIGMA / px
+        sig_ax = axial_sigma_px(us, px)
         sig_lat_max = float(lateral_fwhm_mm(us, np.arange(h) * px).max()) / FWHM_PER_SIGMA / px
         # scatterers are splatted with their exact axial pulse samples over n_taps rows (no
         # axial convolution): sub-pixel depth matters for a pulse only ~2 px long

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from needle_gym.config import SimConfig
+from needle_gym.config import SimConfig, UltrasoundConfig
 from needle_gym.geometry import ShaftGeometry, mm_to_px
 from needle_gym.imaging.field import (
     FWHM_PER_SIGMA,
@@ -31,6 +31,7 @@ from needle_gym.imaging.field import (
     Spans,
     Splat,
     axial_fwhm_mm,
+    axial_sigma_px,
     lateral_fwhm_mm,
     wavelength_mm,
 )
@@ -54,6 +55,11 @@ MOVED_FRAC_MAX = 0.4  # above this fraction of moving scatterers, splat all afre
 GROUP_BANDS = 3  # bands per display pass
 SUBSET_CACHES = 2  # caches kept for sets of moving scatterers (e.g. found, and given)
 STATIC_CHUNK = 8192  # scatterers splatted per pass when building a cache
+
+
+def noise_envelope(us: UltrasoundConfig) -> float:
+    """The noise floor as an envelope amplitude."""
+    return float(10.0 ** (us.noise_floor_db / 20.0))
 
 
 # ----------------------------------------------------------------------------- ground truth
@@ -147,17 +153,23 @@ class UltrasoundRenderer:
         no frame: no scatterers are drawn (what the surrogate sensing needs, at a fraction of
         the cost)."""
         self = cls.__new__(cls)
-        self._build_geometry(cfg)
+        self._frame_geometry(cfg)
+        # the two numbers truth() needs; no field grid, no display maps (rendering only)
+        self.sigma_ax_px = axial_sigma_px(self.us, self.px_mm)
+        self.noise_env = noise_envelope(self.us)
         return self
 
     # ------------------------------------------------------------------ precomputation
 
-    def _build_geometry(self, cfg: SimConfig) -> None:
+    def _frame_geometry(self, cfg: SimConfig) -> None:
         self.cfg = cfg
         self.us = cfg.ultrasound
         g = cfg.geometry
         self.px_mm = g.pixel_mm
         self.shape = (g.image_height_px, g.image_width_px)
+
+    def _build_geometry(self, cfg: SimConfig) -> None:
+        self._frame_geometry(cfg)
         self.field = FieldGrid(self.us, self.shape, self.px_mm)
         self.grid_shape = self.field.grid_shape
         self.sigma_ax_px = self.field.sigma_ax_px
@@ -174,7 +186,7 @@ class UltrasoundRenderer:
         self.log_scale = float(self.grey_per_db * 20.0 / math.log(10.0))
         offset = self.grey_per_db * (us.gain_db + self.depth_gain_db)
         self.offset_map = np.repeat(offset.astype(np.float32)[:, None], w, axis=1)
-        self.noise_env = float(10.0 ** (us.noise_floor_db / 20.0))
+        self.noise_env = noise_envelope(us)
         # the envelope is clamped at the noise floor and where it would turn grey negative
         floor = np.maximum(self.noise_env, np.exp(-offset / self.log_scale)).astype(np.float32)
         self.floor_map = np.repeat(floor[:, None], w, axis=1)
