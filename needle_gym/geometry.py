@@ -8,6 +8,7 @@ at the image boundary, through :func:`mm_to_px` and :func:`px_to_mm`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,6 +26,14 @@ def axis_direction(angle_deg: float | np.ndarray) -> np.ndarray:
     if np.ndim(a) == 0:
         return np.array([np.cos(a), np.sin(a)])
     return np.stack([np.cos(a), np.sin(a)], axis=-1)
+
+
+def vector_norm(v: np.ndarray) -> float:
+    """The Euclidean length of a 1-D float vector: ``np.linalg.norm``'s arithmetic (its dot
+    product, then the square root), the same number, without its per-call overhead (the step
+    loop takes several every frame)."""
+    d = np.asarray(v, dtype=float)
+    return math.sqrt(d.dot(d))
 
 
 def rigid_transform(
@@ -207,14 +216,34 @@ class ShaftGeometry:
             raise ValueError(f"bends_mm must be (k, 3) points, got shape {bends.shape}")
         object.__setattr__(self, "bends_mm", bends)
         v = np.vstack([self.base_mm, bends, self.tip_mm]).astype(float)
+        f = self._set_vertices(v)
+        z0, z1 = v[0, 2], v[-1, 2]
+        if np.max(np.abs(v[:, 2] - (z0 + f * (z1 - z0)))) > 1e-6:
+            raise ValueError("bends_mm: the elevation z must vary linearly along the shaft")
+
+    def _set_vertices(self, v: np.ndarray) -> np.ndarray:
+        """Keep the polyline ``v`` (k + 2, 3), its vertex fractions and length; the fractions."""
         cum = np.concatenate([[0.0], np.cumsum(np.sqrt((np.diff(v, axis=0) ** 2).sum(axis=1)))])
         f = cum / cum[-1] if cum[-1] > 0 else np.linspace(0.0, 1.0, len(cum))
         object.__setattr__(self, "_vertices", v)
         object.__setattr__(self, "_fractions", f)
         object.__setattr__(self, "_length", float(cum[-1]))
-        z0, z1 = v[0, 2], v[-1, 2]
-        if np.max(np.abs(v[:, 2] - (z0 + f * (z1 - z0)))) > 1e-6:
-            raise ValueError("bends_mm: the elevation z must vary linearly along the shaft")
+        return f
+
+    @classmethod
+    def trusted_polyline(
+        cls, base_mm: np.ndarray, tip_mm: np.ndarray, diameter_mm: float, bends_mm: np.ndarray
+    ) -> ShaftGeometry:
+        """A bent shaft without the checks, from a maker that guarantees them: float arrays,
+        ``bends_mm`` (k >= 1, 3), the elevation linear along the shaft (the needle carriage,
+        every frame). The same shaft as the checked constructor makes."""
+        self = object.__new__(cls)
+        object.__setattr__(self, "base_mm", base_mm)
+        object.__setattr__(self, "tip_mm", tip_mm)
+        object.__setattr__(self, "diameter_mm", diameter_mm)
+        object.__setattr__(self, "bends_mm", bends_mm)
+        self._set_vertices(np.vstack([base_mm, bends_mm, tip_mm]))
+        return self
 
     @property
     def is_straight(self) -> bool:

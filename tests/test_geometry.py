@@ -165,6 +165,16 @@ def test_polyline_shaft_crosses_the_plane_on_the_path():
     np.testing.assert_allclose(shaft.visible_tip_mm(0.5)[:2], _arc().point(22.5), atol=1e-12)
 
 
+def test_trusted_polyline_is_the_checked_shaft():
+    shaft = _polyline(1.0, -1.0)
+    fast = ShaftGeometry.trusted_polyline(shaft.base_mm, shaft.tip_mm, 0.7, shaft.bends_mm)
+    assert fast == shaft and fast.length_mm == shaft.length_mm
+    assert np.array_equal(fast.vertices_mm(), shaft.vertices_mm())
+    assert np.array_equal(fast.vertex_fractions(), shaft.vertex_fractions())
+    f = np.linspace(0.0, 1.0, 13)
+    assert np.array_equal(fast.point_at(f), shaft.point_at(f))
+
+
 def test_polyline_elevation_must_be_linear():
     shaft = _polyline()
     bends = shaft.bends_mm.copy()

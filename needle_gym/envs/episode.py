@@ -27,7 +27,13 @@ from needle_gym.envs.sensing import (
     oracle_detection,
 )
 from needle_gym.envs.surrogate import SurrogateSensor, SurrogateState, load_surrogate
-from needle_gym.geometry import angle_of, axis_direction, insertion_roi, rigid_transform
+from needle_gym.geometry import (
+    angle_of,
+    axis_direction,
+    insertion_roi,
+    rigid_transform,
+    vector_norm,
+)
 from needle_gym.imaging.probe import probe_offset_mm, shift_frame
 from needle_gym.imaging.renderer import UltrasoundRenderer
 from needle_gym.localization.localizer import Localizer
@@ -347,7 +353,7 @@ class Episode:
         seg = t.visible_segment_mm
         self.visible = {
             "tip_mm": None if t.visible_tip_mm is None else np.array(t.visible_tip_mm, float),
-            "length_mm": 0.0 if seg is None else float(np.linalg.norm(seg[1] - seg[0])),
+            "length_mm": 0.0 if seg is None else vector_norm(seg[1] - seg[0]),
             "reaches_tip": bool(t.tip_visible),
         }
 
@@ -532,7 +538,7 @@ class Episode:
             "true_tip_mm": self.true_tip_mm,
             "true_target_mm": self.true_target_mm,
             "target_shift_mm": float(self.sim.tissue.target_shift_mm),
-            "target_distance_mm": float(np.linalg.norm(self.true_tip_mm - self.true_target_mm)),
+            "target_distance_mm": vector_norm(self.true_tip_mm - self.true_target_mm),
             "localizer": {
                 "detected": bool(loc.detected),
                 "tip_mm": None if loc.tip_mm is None else np.asarray(loc.tip_mm),
@@ -546,7 +552,7 @@ class Episode:
                 "centre_mm": self.target_measured_mm,
             },
             "kalman_tip_mm": kalman_mm,
-            "tip_estimate_error_mm": float(np.linalg.norm(kalman_mm - self.to_image(tip))),
+            "tip_estimate_error_mm": vector_norm(kalman_mm - self.to_image(tip)),
             "probe_offset_mm": self.probe_offset_mm.copy(),
             "detected": bool(loc.detected),
             "tip_gated": self.tip_gated,

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from needle_gym.config import SimConfig
+from needle_gym.geometry import vector_norm
 
 FAILURE_CAUSES = ("force_limit", "overshoot", "left_roi")
 REWARD_TERMS = ("progress", "overshoot", "force", "jerk", "time", "success", "failure")
@@ -74,7 +75,7 @@ class Task:
 
     def _goal_distance(self, tip_mm: np.ndarray, target_mm: np.ndarray) -> float:
         goal = target_mm if self.phase == "insert" else self.entry_mm
-        return float(np.linalg.norm(tip_mm - goal))
+        return vector_norm(tip_mm - goal)
 
     def update(
         self,
@@ -102,7 +103,7 @@ class Task:
         elif depth_mm > self.roi_length_mm:
             self.failure = "left_roi"
         if self.phase == "insert":
-            near = float(np.linalg.norm(tip_mm - target_mm)) <= self.env.tolerance_mm
+            near = vector_norm(tip_mm - target_mm) <= self.env.tolerance_mm
             self.dwell_steps = self.dwell_steps + 1 if near and self.at_rest else 0
             if self.dwell_steps >= self.dwell_needed:
                 if self.env.task == "reach":

@@ -36,7 +36,7 @@ import numpy as np
 import pymunk
 
 from needle_gym.config import CONTROL_MODES, SimConfig
-from needle_gym.geometry import ArcPath, ShaftGeometry, axis_direction
+from needle_gym.geometry import ArcPath, ShaftGeometry, axis_direction, vector_norm
 from needle_gym.physics.forces import (
     Impulse,
     NeedleForces,
@@ -252,7 +252,8 @@ class InsertionSim:
             return ShaftGeometry(base, tip, self.ncfg.diameter_mm)
         s = depth * np.arange(1, n) / n
         bends = np.column_stack([self.path.point(s), oop.offset_mm + s * slope])
-        return ShaftGeometry(base, tip, self.ncfg.diameter_mm, bends)
+        # equal pieces of the arc, z linear in s: the checks hold by construction
+        return ShaftGeometry.trusted_polyline(base, tip, self.ncfg.diameter_mm, bends)
 
     def _pieces(self, depth_mm: float) -> int:
         """Straight pieces for ``depth_mm`` of arc: each one's sagitta l^2 / (8 R) is small."""
@@ -456,7 +457,7 @@ class InsertionSim:
             tilt_deg=oop.tilt_deg,
             misaligned=oop.misaligned,
             target_mm=target,
-            target_shift_mm=float(np.linalg.norm(target - self._target_rest_mm)),
+            target_shift_mm=vector_norm(target - self._target_rest_mm),
             mode=mode,
             force_limited=limited,
             phase=phase,

@@ -42,7 +42,7 @@ from needle_gym.config import (
     TissueConfig,
     TissueMotionConfig,
 )
-from needle_gym.geometry import RotatedRect, tissue_roi
+from needle_gym.geometry import RotatedRect, tissue_roi, vector_norm
 from needle_gym.physics.mesh import (
     EMBED_PAD_MM,
     EmbeddedPoints,
@@ -567,7 +567,7 @@ class Tissue:
     @property
     def target_shift_mm(self) -> float:
         """Distance the target has moved from rest, mm."""
-        return float(np.linalg.norm(self._target_displacement()))
+        return vector_norm(self._target_displacement())
 
     def _target_displacement(self) -> np.ndarray:
         """(2,) the displacement at the target, ``W @ u``: once per state (an env step reads
