@@ -116,8 +116,14 @@ class SurrogateSensor:
         self.detected_before = False
         self.z = np.zeros(2)  # the AR(1) state of the (along, across) error, in scale units
         self.z_target = np.zeros(2)
-        self._last: np.ndarray | None = None  # the last frame's true tip and target
+        self._last: tuple[float, ...] | None = None  # the last frame's true tip and target
         self.static = False  # nothing moved since the last frame: the same frame again
+        # per kind, the degrees of freedom of (along, across): standard_t's array, made once
+        self._df = {kind: np.array([self.m[kind]["along"]["df"], self.m[kind]["across"]["df"]],
+                                   dtype=float) for kind in CLASSES if kind in self.m}  # fmt: skip
+        target = self.m["target"]
+        self._target_bias, self._target_std = (np.asarray(target["bias_mm"]),
+                                               np.asarray(target["std_mm"]))  # fmt: skip
 
     def _p_detect(self, kind: str, length_mm: float) -> float:
         key = "p_detect_after_hit" if self.detected_before else "p_detect_after_miss"
@@ -135,14 +141,12 @@ class SurrogateSensor:
         kind = st.kind
         u_hit, u_out = self.rng.uniform(size=2)
         p = self.m[kind]
-        df = (p["along"]["df"], p["across"]["df"])
-        noise = self.rng.standard_t(df)  # drawn every frame: one stream whatever happens
+        noise = self.rng.standard_t(self._df[kind])  # drawn every frame: one stream whatever
         angle_noise = self.rng.standard_normal()
         hit = u_hit < self._p_detect(kind, st.visible_length_mm)
         self.detected_before = hit
         if not hit:
             return not_detected("surrogate: not detected")
-        normal = np.array([-st.direction[1], st.direction[0]])
         anchor = st.true_tip_mm if kind == "hidden" else st.visible_tip_mm
         rho = float(p.get("rho_static" if self.static else "rho", p.get("rho", 0.0)))
         self.z = rho * self.z + math.sqrt(max(0.0, 1.0 - rho * rho)) * noise
@@ -150,17 +154,22 @@ class SurrogateSensor:
         outliers = p.get("outliers") or []
         if outliers and u_out < p.get("outlier_rate", 0.0):
             along, across = outliers[int(self.rng.integers(len(outliers)))]
-        tip = np.asarray(anchor, dtype=float) + along * st.direction + across * normal
+        # anchor + along * direction + across * normal, normal = (-d_y, d_x): on floats
+        (d_x, d_y), (a_x, a_y) = st.direction, anchor
+        tip = np.array([a_x + along * d_x + across * -d_y, a_y + along * d_y + across * d_x])
         a = self.m["angle"]
         angle = st.angle_deg + a["bias"] + a["std"] * angle_noise
         return LocalizationResult(True, None, tip, float(angle), None, None, None, 1.0, "", {})
 
     def _note_motion(self, st: SurrogateState) -> None:
         """Whether the frame changed: the tip or the target moved by the fit's threshold."""
-        target = np.zeros(2) if st.target_mm is None else st.target_mm
-        now = np.concatenate([st.true_tip_mm, target])
-        moved = np.inf if self._last is None else float(np.abs(now - self._last).max())
-        self.static, self._last = moved < STATIC_MM, now
+        target = (0.0, 0.0) if st.target_mm is None else st.target_mm
+        now = (*st.true_tip_mm, *target)
+        # every coordinate moved less than the threshold (a NaN is a move, as np.max has it)
+        last = self._last
+        self.static = last is not None and all(
+            abs(x - y) < STATIC_MM for x, y in zip(now, last, strict=True))
+        self._last = now
 
     def target(self, true_target_mm: np.ndarray) -> np.ndarray | None:
         """This frame's target detection centre (image mm), or None; its error correlated
@@ -171,5 +180,5 @@ class SurrogateSensor:
         self.z_target = rho * self.z_target + math.sqrt(max(0.0, 1.0 - rho * rho)) * z
         if u >= t["p_detect"]:
             return None
-        bias, std = np.asarray(t["bias_mm"]), np.asarray(t["std_mm"])
-        return np.asarray(true_target_mm, dtype=float) + bias + std * self.z_target
+        return (np.asarray(true_target_mm, dtype=float) + self._target_bias
+                + self._target_std * self.z_target)
