@@ -8,6 +8,7 @@ at the image boundary, through :func:`mm_to_px` and :func:`px_to_mm`.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -146,10 +147,13 @@ class ArcPath:
     curvature_per_mm: float = 0.0
     sign: int = 1
 
-    @property
+    @functools.cached_property
     def normal(self) -> np.ndarray:
-        """The side the bevel pushes toward: ``sign`` times ``direction`` rotated +90 deg."""
-        return self.sign * np.array([-self.direction[1], self.direction[0]])
+        """The side the bevel pushes toward: ``sign`` times ``direction`` rotated +90 deg
+        (read-only: made once, read every frame)."""
+        n = self.sign * np.array([-self.direction[1], self.direction[0]])
+        n.flags.writeable = False
+        return n
 
     def _along_lateral(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         k = self.curvature_per_mm

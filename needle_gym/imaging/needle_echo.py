@@ -149,7 +149,7 @@ class Shadow:
 def beam_shaft_deg(shaft: ShaftGeometry) -> float:
     """Angle between the beam (the image y axis) and the shaft, in the plane."""
     d = shaft.tip_mm[:2] - shaft.base_mm[:2]
-    if not np.any(d):
+    if not d.any():
         return 90.0
     return math.degrees(math.atan2(abs(d[1]), abs(d[0])))
 

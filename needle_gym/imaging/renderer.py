@@ -323,8 +323,7 @@ class UltrasoundRenderer:
     def visibility_half_thickness_mm(self, shaft: ShaftGeometry) -> float | None:
         """Largest elevation offset at which the shaft still beats the background, or None."""
         us = self.us
-        bg = 10.0 ** (us.echogenicity_db / 20.0) if us.scatterer_density_per_mm2 > 0 else 0.0
-        thr = max(bg, self.noise_env) * 10.0 ** (us.visibility_db / 20.0)
+        thr, k, cut = self._visibility_constants()
         a = math.radians(beam_shaft_deg(shaft))
         depth = float((shaft.base_mm[1] + shaft.tip_mm[1]) / 2.0)
         sx = float(lateral_fwhm_mm(us, max(depth, 0.0))) / FWHM_PER_SIGMA / self.px_mm
@@ -333,9 +332,28 @@ class UltrasoundRenderer:
         ratio = thr / (needle_echo_amplitude(us, math.degrees(a)) * tilt)
         if ratio >= 1.0:
             return None
-        k = 4.0 * math.log(2.0)
-        cut = us.slice_thickness_mm * math.sqrt(math.log(1.0 / ELEVATION_CUT) / k)
         return min(cut, us.slice_thickness_mm * math.sqrt(math.log(1.0 / ratio) / k))
+
+    def _visibility_constants(self) -> tuple[float, float, float]:
+        """The echo threshold, ``4 ln 2`` and the elevation cut of
+        :meth:`visibility_half_thickness_mm`: the probe's, made once."""
+        consts = self.__dict__.get("_visibility")
+        if consts is None:
+            us = self.us
+            bg = 10.0 ** (us.echogenicity_db / 20.0) if us.scatterer_density_per_mm2 > 0 else 0.0
+            thr = max(bg, self.noise_env) * 10.0 ** (us.visibility_db / 20.0)
+            k = 4.0 * math.log(2.0)
+            cut = us.slice_thickness_mm * math.sqrt(math.log(1.0 / ELEVATION_CUT) / k)
+            consts = self._visibility = (thr, k, cut)
+        return consts
+
+    def _image_max_mm(self) -> np.ndarray:
+        """The last pixel centre's (x, y), mm (read-only: made once)."""
+        hi = self.__dict__.get("_hi_mm")
+        if hi is None:
+            hi = self._hi_mm = (np.array(self.shape[::-1]) - 1) * self.px_mm
+            hi.flags.writeable = False
+        return hi
 
     def _clip_to_image(self, shaft: ShaftGeometry, f0: float, f1: float) -> tuple | None:
         """Clip the shaft fractions [f0, f1] to the image rectangle (a bent shaft piece by piece:
@@ -343,8 +361,8 @@ class UltrasoundRenderer:
         if shaft.is_straight:
             return self._clip_segment(shaft.base_mm[:2], shaft.tip_mm[:2], f0, f1)
         fv, v = shaft.vertex_fractions(), shaft.vertices_mm()[:, :2]
-        hi = (np.array(self.shape[::-1]) - 1) * self.px_mm
-        if np.all((v >= 0.0) & (v <= hi)):  # all in the image (convex): nothing to clip
+        hi = self._image_max_mm()
+        if ((v >= 0.0) & (v <= hi)).all():  # all in the image (convex): nothing to clip
             return (f0, f1) if f0 <= f1 else None
         inside = []
         for i in range(len(fv) - 1):
@@ -359,9 +377,8 @@ class UltrasoundRenderer:
 
     def _clip_segment(self, p0: np.ndarray, p1: np.ndarray, f0: float, f1: float) -> tuple | None:
         """Liang-Barsky clip of the segment fractions [f0, f1] to the image rectangle."""
-        h, w = self.shape
         d = p1 - p0
-        hi = np.array([w - 1, h - 1]) * self.px_mm
+        hi = self._image_max_mm()
         for axis in (0, 1):
             if d[axis] == 0.0:
                 if not 0.0 <= p0[axis] <= hi[axis]:

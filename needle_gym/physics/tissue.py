@@ -383,7 +383,7 @@ class Tissue:
         f = np.asarray(values, dtype=float)
         if f.shape != (self.n_nodes, 2):
             raise ValueError(f"{name}: expected shape ({self.n_nodes}, 2), got {np.shape(values)}")
-        if not np.all(np.isfinite(f)):
+        if not np.isfinite(f).all():
             raise ValueError(f"{name}: contains NaN or infinite values")
         return f
 
