@@ -15,6 +15,7 @@ is allowed.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -512,6 +513,12 @@ def from_dict(values: Mapping[str, Any]) -> SimConfig:
 # ----------------------------------------------------------------------------- files
 
 
+@functools.cache
+def _package_dir() -> Path:
+    """This package's folder (resolved once: every reset reads a config file's path)."""
+    return Path(__file__).resolve().parent
+
+
 def config_dir() -> Path:
     """The folder of YAML configs.
 
@@ -519,7 +526,7 @@ def config_dir() -> Path:
     (``needle_gym/configs``); else the source checkout's top-level ``configs/``.
     """
     env = os.environ.get("NEEDLE_GYM_CONFIG_DIR")
-    package = Path(__file__).resolve().parent
+    package = _package_dir()
     installed = package / "configs"
     path = Path(env) if env else installed if installed.is_dir() else package.parent / "configs"
     if not (path / "default.yaml").is_file():

@@ -159,6 +159,8 @@ class Episode:
         # (false detections) leaves the first four as they were
         physics_seq, speckle_seq, noise_seq, fault_seq, outlier_seq = seed.spawn(5)
         self.fault_rng = np.random.default_rng(fault_seq)
+        # a frame's loss and its localizer's miss, the probabilities its two draws are held to
+        self._fault_probs = np.array([cfg.env.frame_drop_prob, cfg.env.localizer_miss_prob])
         self.outlier_rng = np.random.default_rng(outlier_seq)
         self.cfg, self.params = cfg, params
         self.sim = InsertionSim(cfg, np.random.default_rng(physics_seq))
@@ -289,8 +291,7 @@ class Episode:
         """
         env = self.cfg.env
         # both draws every frame, whatever the probabilities: one fault does not shift the other
-        lost, missed = self.fault_rng.uniform(size=2) < (env.frame_drop_prob,
-                                                         env.localizer_miss_prob)  # fmt: skip
+        lost, missed = self.fault_rng.uniform(size=2) < self._fault_probs
         lost = bool(lost) and bool(self._seen)  # the reset's frame always arrives
         t0 = time.perf_counter()
         if self.surrogate is not None:  # the renderer's geometry only: what the frame would show

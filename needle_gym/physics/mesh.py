@@ -83,7 +83,7 @@ def as_points(points_mm: np.ndarray, name: str) -> np.ndarray:
         p = p[None]
     if p.ndim != 2 or p.shape[1] != 2:
         raise ValueError(f"{name}: expected shape (k, 2), got {np.shape(points_mm)}")
-    if not np.all(np.isfinite(p)):
+    if not np.isfinite(p).all():
         raise ValueError(f"{name}: contains NaN or infinite values")
     return p
 

@@ -390,6 +390,7 @@ class InsertionSim:
         self._n_shaft = max(1, math.ceil(roi.length_mm / _SHAFT_SAMPLE_MM))
         self._ds_mm = roi.length_mm / self._n_shaft
         centres = (np.arange(self._n_shaft) + 0.5) * self._ds_mm
+        self._cell_edges_mm = np.arange(self._n_shaft) * self._ds_mm  # see _load_weights
         self._shaft_pts = self.tissue.embed(self.path.point(centres))
         self._shaft_dirs = self.path.tangent(centres)
 
@@ -406,8 +407,7 @@ class InsertionSim:
         """
         n, ds = self._n_shaft, self._ds_mm
         inside = min(depth_mm, n * ds)
-        edges = np.arange(n) * ds
-        g = np.clip(inside - edges, 0.0, ds) * (shaft_n / inside)
+        g = np.clip(inside - self._cell_edges_mm, 0.0, ds) * (shaft_n / inside)
         if depth_mm <= n * ds:
             u = depth_mm / ds - 0.5
             j = int(min(max(math.floor(u), 0), n - 1))
