@@ -493,9 +493,16 @@ class SimConfig:
     env: EnvConfig = field(default_factory=EnvConfig)
 
     def replace(self, **sections: Mapping[str, Any] | Any) -> SimConfig:
-        """A copy with some sections (dicts of fields) or top-level values overridden."""
-        merged = merge(to_dict(self), sections)
-        return from_dict(merged)
+        """A copy with some sections (dicts of fields) or top-level values overridden.
+
+        The overridden sections are merged and validated as :func:`from_dict` would; the
+        others, validated when this config was built, are kept as they are (an episode's reset
+        replaces a few sections of an already validated config).
+        """
+        current = {name: to_dict(getattr(self, name)) for name in sections
+                   if name in STAGES and dataclasses.is_dataclass(getattr(self, name))}  # fmt: skip
+        built = from_dict(merge(current, sections))  # unknown keys and bad values raise here
+        return dataclasses.replace(self, **{name: getattr(built, name) for name in sections})
 
 
 STAGES: dict[str, type] = {

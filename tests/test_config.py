@@ -18,6 +18,7 @@ from needle_gym.config import (
     read_yaml,
     to_dict,
 )
+from needle_gym.config_fields import merge
 
 
 def test_default_yaml_mirrors_dataclass_defaults():
@@ -70,6 +71,20 @@ def test_replace_validates_too():
     assert (cfg.tissue.nodes_along, cfg.tissue.nodes_across) == (7, 7)
     with pytest.raises(ValueError, match="tissue.nodes_across"):
         cfg.replace(tissue={"nodes_across": 1})
+
+
+def test_replace_is_the_full_rebuild():
+    """Only the overridden sections are rebuilt: the same config as merging and validating all."""
+    base = load_config()
+    overrides = {"tissue": {"youngs_modulus_kpa": 12.5, "poisson_ratio": 0.3},
+                 "geometry": {"insertion_angle_deg": 40.0, "target_mm": [30.0, 25.0]},
+                 "env": {"latency_frames": 2}, "dt_s": 0.04}  # fmt: skip
+    fast = base.replace(**overrides)
+    assert fast == from_dict(merge(to_dict(base), overrides))
+    assert to_dict(fast) == to_dict(from_dict(merge(to_dict(base), overrides)))
+    assert fast.needle is base.needle  # kept, not rebuilt
+    with pytest.raises(ValueError, match="unknown key"):
+        base.replace(nonsense={"a": 1})
 
 
 @pytest.mark.parametrize(
