@@ -293,6 +293,15 @@ class ShaftGeometry:
         fv, v = self._fractions, self._vertices
         return np.stack([np.interp(f, fv, v[:, i]) for i in range(3)], axis=-1)
 
+    def in_plane_point_at(self, fraction: np.ndarray | float) -> np.ndarray:
+        """``point_at(fraction)[..., :2]``, the same numbers, without the elevation's work."""
+        if self.bends_mm is None:
+            f = np.asarray(fraction, dtype=float)[..., None]
+            return self.base_mm[:2] + f * (self.tip_mm[:2] - self.base_mm[:2])
+        f = np.asarray(fraction, dtype=float)
+        fv, v = self._fractions, self._vertices
+        return np.stack([np.interp(f, fv, v[:, 0]), np.interp(f, fv, v[:, 1])], axis=-1)
+
     def plane_crossing_mm(self) -> np.ndarray | None:
         """Where the shaft crosses the image plane z = 0, or None if it does not."""
         z0, z1 = self.base_mm[2], self.tip_mm[2]

@@ -175,6 +175,15 @@ def test_trusted_polyline_is_the_checked_shaft():
     assert np.array_equal(fast.point_at(f), shaft.point_at(f))
 
 
+@pytest.mark.parametrize("bent", [False, True])
+def test_in_plane_point_at_is_point_at_without_z(bent):
+    shaft = _polyline(1.0, -1.0) if bent else ShaftGeometry(
+        np.array([1.0, 2.0, 0.5]), np.array([20.0, 14.0, -0.7]), 0.7)  # fmt: skip
+    f = np.random.default_rng(0).uniform(0.0, 1.0, 50)
+    assert np.array_equal(shaft.in_plane_point_at(f), shaft.point_at(f)[:, :2])
+    assert np.array_equal(shaft.in_plane_point_at(0.3), shaft.point_at(0.3)[:2])
+
+
 def test_polyline_elevation_must_be_linear():
     shaft = _polyline()
     bends = shaft.bends_mm.copy()

@@ -400,7 +400,7 @@ class UltrasoundRenderer:
         if clip is None:
             return RenderTruth(tip, mm_to_px(tip, self.px_mm), None, None, None, False, False,
                                misaligned)
-        segment = shaft.point_at(np.array(clip))[:, :2]
+        segment = shaft.in_plane_point_at(np.array(clip))
         vis = segment[1].copy()
         return RenderTruth(tip, mm_to_px(tip, self.px_mm), vis, mm_to_px(vis, self.px_mm),
                            segment, bool(clip[1] >= 1.0 - 1e-9), True, misaligned)
