@@ -103,7 +103,7 @@ class Task:
         elif depth_mm > self.roi_length_mm:
             self.failure = "left_roi"
         if self.phase == "insert":
-            near = vector_norm(tip_mm - target_mm) <= self.env.tolerance_mm
+            near = distance <= self.env.tolerance_mm  # inserting, the goal is the target
             self.dwell_steps = self.dwell_steps + 1 if near and self.at_rest else 0
             if self.dwell_steps >= self.dwell_needed:
                 if self.env.task == "reach":

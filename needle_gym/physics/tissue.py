@@ -323,15 +323,14 @@ class Tissue:
         self.stiffness = grid_stiffness(self._mesh, self.nodes_rest_mm, d, cfg.thickness_mm)
         self.mass_kg = lumped_mass_kg(self.nodes_rest_mm, tri, cfg.density_kg_m3, cfg.thickness_mm)
         self._free = np.flatnonzero(~np.repeat(self.fixed, 2))
-        self._k_free = self.stiffness[self._free][:, self._free].tocsr()
+        free_rows = self.stiffness[self._free]
+        self._k_free = free_rows[:, self._free].tocsr()
         # a rigid translation g of the supports loads the free dofs with -K_fb g (and the
         # Rayleigh part -beta K_fb g'; the lumped mass couples nothing): K_fb E, E = the
         # (fixed dofs x 2) map of g to every supported node
         fixed_dofs = np.flatnonzero(np.repeat(self.fixed, 2))
         translation = np.tile(np.eye(2), (int(self.fixed.sum()), 1))
-        self._k_fb_translation = np.asarray(
-            self.stiffness[self._free][:, fixed_dofs] @ translation
-        )
+        self._k_fb_translation = np.asarray(free_rows[:, fixed_dofs] @ translation)
         self._fixed_dofs = fixed_dofs
         self._static_lu = None
         self._int: GeneralizedAlpha | None = None
