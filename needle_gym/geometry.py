@@ -167,6 +167,9 @@ class ArcPath:
         if self.curvature_per_mm == 0.0:
             return self.entry_mm + s[..., None] * self.direction
         along, lateral = self._along_lateral(s)
+        if s.ndim == 0:  # one point (every step): the same sums, element by element
+            (e_x, e_y), (d_x, d_y), (n_x, n_y) = self.entry_mm, self.direction, self.normal
+            return np.array([e_x + along * d_x + lateral * n_x, e_y + along * d_y + lateral * n_y])
         return (self.entry_mm + along[..., None] * self.direction
                 + lateral[..., None] * self.normal).reshape(*s.shape, 2)
 
@@ -186,6 +189,10 @@ class ArcPath:
         if self.curvature_per_mm == 0.0:
             return np.broadcast_to(self.direction, (*s.shape, 2)).copy()
         a = self.curvature_per_mm * np.maximum(s, 0.0)
+        if s.ndim == 0:  # one tangent (every step): the same sums, element by element
+            c, sn = np.cos(a), np.sin(a)
+            (d_x, d_y), (n_x, n_y) = self.direction, self.normal
+            return np.array([c * d_x + sn * n_x, c * d_y + sn * n_y])
         return np.cos(a)[..., None] * self.direction + np.sin(a)[..., None] * self.normal
 
 

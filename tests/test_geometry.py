@@ -144,6 +144,21 @@ def _polyline(z0: float = 0.0, z1: float = 0.0, pieces: int = 4) -> ShaftGeometr
     return ShaftGeometry(v[0], v[-1], 0.7, v[1:-1])
 
 
+@pytest.mark.parametrize("sign", [1, -1])
+def test_arc_path_one_point_is_the_broadcast_form_bit_for_bit(sign):
+    """A scalar arc length takes a shortcut; the same numbers as the broadcast sums."""
+    path = ArcPath(np.array([3.0, 4.0]), axis_direction(33.0), 1.0 / 150.0, sign)
+    for x in np.random.default_rng(1).uniform(-5.0, 80.0, 200):
+        s = np.asarray(float(x))
+        along, lateral = path._along_lateral(s)
+        point = (path.entry_mm + along[..., None] * path.direction
+                 + lateral[..., None] * path.normal).reshape(2)  # fmt: skip
+        a = path.curvature_per_mm * np.maximum(s, 0.0)
+        tangent = np.cos(a)[..., None] * path.direction + np.sin(a)[..., None] * path.normal
+        assert np.array_equal(path.point(float(x)), point)
+        assert np.array_equal(path.tangent(float(x)), tangent.reshape(2))
+
+
 def test_polyline_shaft_fractions_follow_its_length():
     shaft = _polyline()
     assert not shaft.is_straight and len(shaft.segments()) == 4
