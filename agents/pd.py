@@ -27,6 +27,7 @@ from needle_gym.envs.observation import OBS_NAMES
 _ANGLE, _TIP_X, _TIP_Y = IDX["angle_deg"], IDX["tip_x_mm"], IDX["tip_y_mm"]
 _TARGET_X, _TARGET_Y = IDX["target_x_mm"], IDX["target_y_mm"]
 _TIP_VX, _TIP_VY = IDX["tip_vx_mm_s"], IDX["tip_vy_mm_s"]
+_RETRACTING, _DEPTH, _SPEED = IDX["retracting"], IDX["depth_mm"], IDX["speed_mm_s"]
 
 
 @dataclass(frozen=True)
@@ -82,10 +83,25 @@ class PDAgent:
         error += 0.0
         rate = obs[:, _TIP_VX] * ax + obs[:, _TIP_VY] * ay
         rate += 0.0
-        retracting = obs[:, IDX["retracting"]] > 0.5
-        error = np.where(retracting, -obs[:, IDX["depth_mm"]], error)
-        rate = np.where(retracting, obs[:, IDX["speed_mm_s"]], rate)
+        retracting = obs[:, _RETRACTING] > 0.5
+        error = np.where(retracting, -obs[:, _DEPTH], error)
+        rate = np.where(retracting, obs[:, _SPEED], rate)
         return self.gains.kp * error - self.gains.kd * rate
+
+    def _action_one(self, obs: np.ndarray) -> np.ndarray:
+        """``predict``'s action (1,) for one observation (n,): :meth:`command` and the clip on
+        floats (the same arithmetic; the angle's cosine and sine by the same ufunc calls)."""
+        a = np.deg2rad(obs[None][:, _ANGLE])
+        ax, ay = float(np.cos(a)[0]), float(np.sin(a)[0])
+        o = obs.tolist()
+        if o[_RETRACTING] > 0.5:
+            error, rate = -o[_DEPTH], o[_SPEED]
+        else:
+            error = (o[_TARGET_X] - o[_TIP_X]) * ax + (o[_TARGET_Y] - o[_TIP_Y]) * ay + 0.0
+            rate = o[_TIP_VX] * ax + o[_TIP_VY] * ay + 0.0
+        u = (self.gains.kp * error - self.gains.kd * rate) / self.gains.limit
+        u = -1.0 if u < -1.0 else 1.0 if u > 1.0 else u  # np.clip's result, NaN and -0.0 too
+        return np.array([u], dtype=np.float32)
 
     def predict(
         self,
@@ -102,8 +118,7 @@ class PDAgent:
                 f"PDAgent needs the state observation ({len(OBS_NAMES)} values), got shape "
                 f"{obs.shape}; use obs_mode='state' or 'both'"
             )
-        single = obs.ndim == 1
-        batch = obs[None] if single else obs
-        action = np.clip(self.command(batch) / self.gains.limit, -1.0, 1.0)
-        action = action.astype(np.float32)[:, None]
-        return (action[0] if single else action), None
+        if obs.ndim == 1:
+            return self._action_one(obs), None
+        action = np.clip(self.command(obs) / self.gains.limit, -1.0, 1.0)
+        return action.astype(np.float32)[:, None], None

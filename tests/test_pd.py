@@ -115,3 +115,18 @@ def test_command_matches_the_einsum_form_bit_for_bit():
     gains = PDGains(kp=1.5, kd=0.3)
     got, want = PDAgent(gains).command(obs), _einsum_command(gains, obs)
     assert np.array_equal(got, want) and np.array_equal(np.signbit(got), np.signbit(want))
+
+
+def test_one_observation_is_a_batch_row_bit_for_bit():
+    rng = np.random.default_rng(4)
+    obs = rng.normal(0.0, 40.0, (3000, len(OBS_NAMES))).astype(np.float32)
+    obs[::5] = np.where(rng.uniform(size=obs[::5].shape) < 0.5, 0.0, -0.0)  # signed zeros
+    obs[:, IDX["retracting"]] = rng.uniform(size=len(obs)) < 0.3
+    obs[::11, IDX["tip_x_mm"]] = np.nan
+    agent = PDAgent(PDGains(kp=2.0, kd=0.4, limit=10.0))
+    batch, _ = agent.predict(obs)
+    for row, want in zip(obs, batch, strict=True):
+        got, _ = agent.predict(row)
+        assert got.dtype == np.float32 and got.shape == (1,)
+        assert np.array_equal(got, want, equal_nan=True)
+        assert np.array_equal(np.signbit(got), np.signbit(want))
