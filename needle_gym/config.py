@@ -24,7 +24,7 @@ from typing import Any
 
 import yaml
 
-from needle_gym.config_fields import bounded, build_section, merge, to_dict
+from needle_gym.config_fields import bounded, build_section, merge, replace_fields, to_dict
 
 __all__ = ["bounded", "build_section", "merge", "to_dict"]  # re-exported: the config's API
 
@@ -495,14 +495,21 @@ class SimConfig:
     def replace(self, **sections: Mapping[str, Any] | Any) -> SimConfig:
         """A copy with some sections (dicts of fields) or top-level values overridden.
 
-        The overridden sections are merged and validated as :func:`from_dict` would; the
-        others, validated when this config was built, are kept as they are (an episode's reset
-        replaces a few sections of an already validated config).
+        The overrides are merged and validated as :func:`from_dict` would; the rest, validated
+        when this config was built, is kept as it is (an episode's reset replaces a few fields
+        of an already validated config).
         """
-        current = {name: to_dict(getattr(self, name)) for name in sections
-                   if name in STAGES and dataclasses.is_dataclass(getattr(self, name))}  # fmt: skip
-        built = from_dict(merge(current, sections))  # unknown keys and bad values raise here
-        return dataclasses.replace(self, **{name: getattr(built, name) for name in sections})
+        changes, rest = {}, {}
+        for name, value in sections.items():
+            if name in STAGES and isinstance(value, Mapping):  # some fields of a section
+                changes[name] = replace_fields(getattr(self, name), value, f"{name}.")
+            else:  # top-level values, whole sections, unknown keys: as from_dict has them
+                rest[name] = value
+        if rest:
+            current = {name: to_dict(getattr(self, name)) for name in rest if name in STAGES}
+            built = from_dict(merge(current, rest))  # unknown keys and bad values raise here
+            changes.update({name: getattr(built, name) for name in rest})
+        return dataclasses.replace(self, **changes)
 
 
 STAGES: dict[str, type] = {

@@ -115,6 +115,24 @@ def _type_hints(cls: type) -> dict[str, Any]:
 
 def build_section(cls: type, values: Mapping[str, Any], prefix: str = "") -> Any:
     """Build and validate one stage dataclass from a mapping of its fields."""
+    return cls(**_checked_fields(cls, values, prefix))
+
+
+def replace_fields(obj: Any, values: Mapping[str, Any], prefix: str = "") -> Any:
+    """``build_section(type(obj), merge(to_dict(obj), values), prefix)`` for an ``obj`` that is
+    valid already (built by :func:`build_section`): only the fields in ``values`` are checked
+    again, the others are kept as they are."""
+    cls = type(obj)
+    hints = _type_hints(cls)
+    if isinstance(values, Mapping) and any(
+        dataclasses.is_dataclass(hints.get(name)) for name in values
+    ):  # a nested section merges into the current one: the full rebuild does that
+        return build_section(cls, merge(to_dict(obj), values), prefix)
+    return dataclasses.replace(obj, **_checked_fields(cls, values, prefix))
+
+
+def _checked_fields(cls: type, values: Mapping[str, Any], prefix: str) -> dict[str, Any]:
+    """The fields in ``values``, each validated (and coerced) for ``cls``."""
     if not isinstance(values, Mapping):
         where = prefix.rstrip(".") or cls.__name__
         raise ValueError(f"{where}: expected a mapping, got {values!r}")
@@ -135,7 +153,7 @@ def build_section(cls: type, values: Mapping[str, Any], prefix: str = "") -> Any
             kwargs[name] = _coerce(f"{prefix}{name}", value, hints[name], f.metadata)
             if _is_range_field(name, hints[name]):
                 _check_range(f"{prefix}{name}", value)
-    return cls(**kwargs)
+    return kwargs
 
 
 def to_dict(cfg: Any) -> dict[str, Any]:

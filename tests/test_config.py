@@ -83,6 +83,10 @@ def test_replace_is_the_full_rebuild():
     assert fast == from_dict(merge(to_dict(base), overrides))
     assert to_dict(fast) == to_dict(from_dict(merge(to_dict(base), overrides)))
     assert fast.needle is base.needle  # kept, not rebuilt
+    whole = base.replace(tracker=dataclasses.replace(base.tracker, gate_chi2=9.0), dt_s=0.04)
+    assert whole == from_dict(merge(to_dict(base), {"tracker": {"gate_chi2": 9.0}, "dt_s": 0.04}))
+    with pytest.raises(ValueError, match=r"env.target_depth_range_mm"):
+        base.replace(env={"target_depth_range_mm": [30.0, 10.0]})  # low > high
     with pytest.raises(ValueError, match="unknown key"):
         base.replace(nonsense={"a": 1})
 
