@@ -234,7 +234,11 @@ class ShaftGeometry:
 
     def _set_vertices(self, v: np.ndarray) -> np.ndarray:
         """Keep the polyline ``v`` (k + 2, 3), its vertex fractions and length; the fractions."""
-        cum = np.concatenate([[0.0], np.cumsum(np.sqrt((np.diff(v, axis=0) ** 2).sum(axis=1)))])
+        # the piece lengths' running sum from 0 (np.diff and np.concatenate, without their
+        # per-call overhead: the same numbers)
+        cum = np.empty(len(v))
+        cum[0] = 0.0
+        np.cumsum(np.sqrt(((v[1:] - v[:-1]) ** 2).sum(axis=1)), out=cum[1:])
         f = cum / cum[-1] if cum[-1] > 0 else np.linspace(0.0, 1.0, len(cum))
         object.__setattr__(self, "_vertices", v)
         object.__setattr__(self, "_fractions", f)
