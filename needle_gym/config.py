@@ -15,6 +15,7 @@ is allowed.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -23,7 +24,7 @@ from typing import Any
 
 import yaml
 
-from needle_gym.config_fields import bounded, build_section, merge, to_dict
+from needle_gym.config_fields import bounded, build_section, merge, replace_fields, to_dict
 
 __all__ = ["bounded", "build_section", "merge", "to_dict"]  # re-exported: the config's API
 
@@ -492,9 +493,23 @@ class SimConfig:
     env: EnvConfig = field(default_factory=EnvConfig)
 
     def replace(self, **sections: Mapping[str, Any] | Any) -> SimConfig:
-        """A copy with some sections (dicts of fields) or top-level values overridden."""
-        merged = merge(to_dict(self), sections)
-        return from_dict(merged)
+        """A copy with some sections (dicts of fields) or top-level values overridden.
+
+        The overrides are merged and validated as :func:`from_dict` would; the rest, validated
+        when this config was built, is kept as it is (an episode's reset replaces a few fields
+        of an already validated config).
+        """
+        changes, rest = {}, {}
+        for name, value in sections.items():
+            if name in STAGES and isinstance(value, Mapping):  # some fields of a section
+                changes[name] = replace_fields(getattr(self, name), value, f"{name}.")
+            else:  # top-level values, whole sections, unknown keys: as from_dict has them
+                rest[name] = value
+        if rest:
+            current = {name: to_dict(getattr(self, name)) for name in rest if name in STAGES}
+            built = from_dict(merge(current, rest))  # unknown keys and bad values raise here
+            changes.update({name: getattr(built, name) for name in rest})
+        return dataclasses.replace(self, **changes)
 
 
 STAGES: dict[str, type] = {
@@ -512,6 +527,12 @@ def from_dict(values: Mapping[str, Any]) -> SimConfig:
 # ----------------------------------------------------------------------------- files
 
 
+@functools.cache
+def _package_dir() -> Path:
+    """This package's folder (resolved once: every reset reads a config file's path)."""
+    return Path(__file__).resolve().parent
+
+
 def config_dir() -> Path:
     """The folder of YAML configs.
 
@@ -519,7 +540,7 @@ def config_dir() -> Path:
     (``needle_gym/configs``); else the source checkout's top-level ``configs/``.
     """
     env = os.environ.get("NEEDLE_GYM_CONFIG_DIR")
-    package = Path(__file__).resolve().parent
+    package = _package_dir()
     installed = package / "configs"
     path = Path(env) if env else installed if installed.is_dir() else package.parent / "configs"
     if not (path / "default.yaml").is_file():

@@ -8,6 +8,8 @@ at the image boundary, through :func:`mm_to_px` and :func:`px_to_mm`.
 
 from __future__ import annotations
 
+import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,6 +27,14 @@ def axis_direction(angle_deg: float | np.ndarray) -> np.ndarray:
     if np.ndim(a) == 0:
         return np.array([np.cos(a), np.sin(a)])
     return np.stack([np.cos(a), np.sin(a)], axis=-1)
+
+
+def vector_norm(v: np.ndarray) -> float:
+    """The Euclidean length of a 1-D float vector: ``np.linalg.norm``'s arithmetic (its dot
+    product, then the square root), the same number, without its per-call overhead (the step
+    loop takes several every frame)."""
+    d = np.asarray(v, dtype=float)
+    return math.sqrt(d.dot(d))
 
 
 def rigid_transform(
@@ -137,10 +147,13 @@ class ArcPath:
     curvature_per_mm: float = 0.0
     sign: int = 1
 
-    @property
+    @functools.cached_property
     def normal(self) -> np.ndarray:
-        """The side the bevel pushes toward: ``sign`` times ``direction`` rotated +90 deg."""
-        return self.sign * np.array([-self.direction[1], self.direction[0]])
+        """The side the bevel pushes toward: ``sign`` times ``direction`` rotated +90 deg
+        (read-only: made once, read every frame)."""
+        n = self.sign * np.array([-self.direction[1], self.direction[0]])
+        n.flags.writeable = False
+        return n
 
     def _along_lateral(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         k = self.curvature_per_mm
@@ -154,6 +167,9 @@ class ArcPath:
         if self.curvature_per_mm == 0.0:
             return self.entry_mm + s[..., None] * self.direction
         along, lateral = self._along_lateral(s)
+        if s.ndim == 0:  # one point (every step): the same sums, element by element
+            (e_x, e_y), (d_x, d_y), (n_x, n_y) = self.entry_mm, self.direction, self.normal
+            return np.array([e_x + along * d_x + lateral * n_x, e_y + along * d_y + lateral * n_y])
         return (self.entry_mm + along[..., None] * self.direction
                 + lateral[..., None] * self.normal).reshape(*s.shape, 2)
 
@@ -173,6 +189,10 @@ class ArcPath:
         if self.curvature_per_mm == 0.0:
             return np.broadcast_to(self.direction, (*s.shape, 2)).copy()
         a = self.curvature_per_mm * np.maximum(s, 0.0)
+        if s.ndim == 0:  # one tangent (every step): the same sums, element by element
+            c, sn = np.cos(a), np.sin(a)
+            (d_x, d_y), (n_x, n_y) = self.direction, self.normal
+            return np.array([c * d_x + sn * n_x, c * d_y + sn * n_y])
         return np.cos(a)[..., None] * self.direction + np.sin(a)[..., None] * self.normal
 
 
@@ -207,14 +227,38 @@ class ShaftGeometry:
             raise ValueError(f"bends_mm must be (k, 3) points, got shape {bends.shape}")
         object.__setattr__(self, "bends_mm", bends)
         v = np.vstack([self.base_mm, bends, self.tip_mm]).astype(float)
-        cum = np.concatenate([[0.0], np.cumsum(np.sqrt((np.diff(v, axis=0) ** 2).sum(axis=1)))])
+        f = self._set_vertices(v)
+        z0, z1 = v[0, 2], v[-1, 2]
+        if np.max(np.abs(v[:, 2] - (z0 + f * (z1 - z0)))) > 1e-6:
+            raise ValueError("bends_mm: the elevation z must vary linearly along the shaft")
+
+    def _set_vertices(self, v: np.ndarray) -> np.ndarray:
+        """Keep the polyline ``v`` (k + 2, 3), its vertex fractions and length; the fractions."""
+        # the piece lengths' running sum from 0 (np.diff and np.concatenate, without their
+        # per-call overhead: the same numbers)
+        cum = np.empty(len(v))
+        cum[0] = 0.0
+        np.cumsum(np.sqrt(((v[1:] - v[:-1]) ** 2).sum(axis=1)), out=cum[1:])
         f = cum / cum[-1] if cum[-1] > 0 else np.linspace(0.0, 1.0, len(cum))
         object.__setattr__(self, "_vertices", v)
         object.__setattr__(self, "_fractions", f)
         object.__setattr__(self, "_length", float(cum[-1]))
-        z0, z1 = v[0, 2], v[-1, 2]
-        if np.max(np.abs(v[:, 2] - (z0 + f * (z1 - z0)))) > 1e-6:
-            raise ValueError("bends_mm: the elevation z must vary linearly along the shaft")
+        return f
+
+    @classmethod
+    def trusted_polyline(
+        cls, base_mm: np.ndarray, tip_mm: np.ndarray, diameter_mm: float, bends_mm: np.ndarray
+    ) -> ShaftGeometry:
+        """A bent shaft without the checks, from a maker that guarantees them: float arrays,
+        ``bends_mm`` (k >= 1, 3), the elevation linear along the shaft (the needle carriage,
+        every frame). The same shaft as the checked constructor makes."""
+        self = object.__new__(cls)
+        object.__setattr__(self, "base_mm", base_mm)
+        object.__setattr__(self, "tip_mm", tip_mm)
+        object.__setattr__(self, "diameter_mm", diameter_mm)
+        object.__setattr__(self, "bends_mm", bends_mm)
+        self._set_vertices(np.vstack([base_mm, bends_mm, tip_mm]))
+        return self
 
     @property
     def is_straight(self) -> bool:
@@ -259,6 +303,15 @@ class ShaftGeometry:
         f = np.asarray(fraction, dtype=float)
         fv, v = self._fractions, self._vertices
         return np.stack([np.interp(f, fv, v[:, i]) for i in range(3)], axis=-1)
+
+    def in_plane_point_at(self, fraction: np.ndarray | float) -> np.ndarray:
+        """``point_at(fraction)[..., :2]``, the same numbers, without the elevation's work."""
+        if self.bends_mm is None:
+            f = np.asarray(fraction, dtype=float)[..., None]
+            return self.base_mm[:2] + f * (self.tip_mm[:2] - self.base_mm[:2])
+        f = np.asarray(fraction, dtype=float)
+        fv, v = self._fractions, self._vertices
+        return np.stack([np.interp(f, fv, v[:, 0]), np.interp(f, fv, v[:, 1])], axis=-1)
 
     def plane_crossing_mm(self) -> np.ndarray | None:
         """Where the shaft crosses the image plane z = 0, or None if it does not."""

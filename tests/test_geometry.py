@@ -144,6 +144,21 @@ def _polyline(z0: float = 0.0, z1: float = 0.0, pieces: int = 4) -> ShaftGeometr
     return ShaftGeometry(v[0], v[-1], 0.7, v[1:-1])
 
 
+@pytest.mark.parametrize("sign", [1, -1])
+def test_arc_path_one_point_is_the_broadcast_form_bit_for_bit(sign):
+    """A scalar arc length takes a shortcut; the same numbers as the broadcast sums."""
+    path = ArcPath(np.array([3.0, 4.0]), axis_direction(33.0), 1.0 / 150.0, sign)
+    for x in np.random.default_rng(1).uniform(-5.0, 80.0, 200):
+        s = np.asarray(float(x))
+        along, lateral = path._along_lateral(s)
+        point = (path.entry_mm + along[..., None] * path.direction
+                 + lateral[..., None] * path.normal).reshape(2)  # fmt: skip
+        a = path.curvature_per_mm * np.maximum(s, 0.0)
+        tangent = np.cos(a)[..., None] * path.direction + np.sin(a)[..., None] * path.normal
+        assert np.array_equal(path.point(float(x)), point)
+        assert np.array_equal(path.tangent(float(x)), tangent.reshape(2))
+
+
 def test_polyline_shaft_fractions_follow_its_length():
     shaft = _polyline()
     assert not shaft.is_straight and len(shaft.segments()) == 4
@@ -163,6 +178,25 @@ def test_polyline_shaft_crosses_the_plane_on_the_path():
     f0, f1 = shaft.segment_in_slice(0.5)
     assert (f0, f1) == pytest.approx((0.25, 0.75))
     np.testing.assert_allclose(shaft.visible_tip_mm(0.5)[:2], _arc().point(22.5), atol=1e-12)
+
+
+def test_trusted_polyline_is_the_checked_shaft():
+    shaft = _polyline(1.0, -1.0)
+    fast = ShaftGeometry.trusted_polyline(shaft.base_mm, shaft.tip_mm, 0.7, shaft.bends_mm)
+    assert fast == shaft and fast.length_mm == shaft.length_mm
+    assert np.array_equal(fast.vertices_mm(), shaft.vertices_mm())
+    assert np.array_equal(fast.vertex_fractions(), shaft.vertex_fractions())
+    f = np.linspace(0.0, 1.0, 13)
+    assert np.array_equal(fast.point_at(f), shaft.point_at(f))
+
+
+@pytest.mark.parametrize("bent", [False, True])
+def test_in_plane_point_at_is_point_at_without_z(bent):
+    shaft = _polyline(1.0, -1.0) if bent else ShaftGeometry(
+        np.array([1.0, 2.0, 0.5]), np.array([20.0, 14.0, -0.7]), 0.7)  # fmt: skip
+    f = np.random.default_rng(0).uniform(0.0, 1.0, 50)
+    assert np.array_equal(shaft.in_plane_point_at(f), shaft.point_at(f)[:, :2])
+    assert np.array_equal(shaft.in_plane_point_at(0.3), shaft.point_at(0.3)[:2])
 
 
 def test_polyline_elevation_must_be_linear():

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from needle_gym.config import SimConfig
+from needle_gym.config import SimConfig, UltrasoundConfig
 from needle_gym.geometry import ShaftGeometry, mm_to_px
 from needle_gym.imaging.field import (
     FWHM_PER_SIGMA,
@@ -31,6 +31,7 @@ from needle_gym.imaging.field import (
     Spans,
     Splat,
     axial_fwhm_mm,
+    axial_sigma_px,
     lateral_fwhm_mm,
     wavelength_mm,
 )
@@ -54,6 +55,11 @@ MOVED_FRAC_MAX = 0.4  # above this fraction of moving scatterers, splat all afre
 GROUP_BANDS = 3  # bands per display pass
 SUBSET_CACHES = 2  # caches kept for sets of moving scatterers (e.g. found, and given)
 STATIC_CHUNK = 8192  # scatterers splatted per pass when building a cache
+
+
+def noise_envelope(us: UltrasoundConfig) -> float:
+    """The noise floor as an envelope amplitude."""
+    return float(10.0 ** (us.noise_floor_db / 20.0))
 
 
 # ----------------------------------------------------------------------------- ground truth
@@ -147,17 +153,23 @@ class UltrasoundRenderer:
         no frame: no scatterers are drawn (what the surrogate sensing needs, at a fraction of
         the cost)."""
         self = cls.__new__(cls)
-        self._build_geometry(cfg)
+        self._frame_geometry(cfg)
+        # the two numbers truth() needs; no field grid, no display maps (rendering only)
+        self.sigma_ax_px = axial_sigma_px(self.us, self.px_mm)
+        self.noise_env = noise_envelope(self.us)
         return self
 
     # ------------------------------------------------------------------ precomputation
 
-    def _build_geometry(self, cfg: SimConfig) -> None:
+    def _frame_geometry(self, cfg: SimConfig) -> None:
         self.cfg = cfg
         self.us = cfg.ultrasound
         g = cfg.geometry
         self.px_mm = g.pixel_mm
         self.shape = (g.image_height_px, g.image_width_px)
+
+    def _build_geometry(self, cfg: SimConfig) -> None:
+        self._frame_geometry(cfg)
         self.field = FieldGrid(self.us, self.shape, self.px_mm)
         self.grid_shape = self.field.grid_shape
         self.sigma_ax_px = self.field.sigma_ax_px
@@ -174,7 +186,7 @@ class UltrasoundRenderer:
         self.log_scale = float(self.grey_per_db * 20.0 / math.log(10.0))
         offset = self.grey_per_db * (us.gain_db + self.depth_gain_db)
         self.offset_map = np.repeat(offset.astype(np.float32)[:, None], w, axis=1)
-        self.noise_env = float(10.0 ** (us.noise_floor_db / 20.0))
+        self.noise_env = noise_envelope(us)
         # the envelope is clamped at the noise floor and where it would turn grey negative
         floor = np.maximum(self.noise_env, np.exp(-offset / self.log_scale)).astype(np.float32)
         self.floor_map = np.repeat(floor[:, None], w, axis=1)
@@ -311,8 +323,7 @@ class UltrasoundRenderer:
     def visibility_half_thickness_mm(self, shaft: ShaftGeometry) -> float | None:
         """Largest elevation offset at which the shaft still beats the background, or None."""
         us = self.us
-        bg = 10.0 ** (us.echogenicity_db / 20.0) if us.scatterer_density_per_mm2 > 0 else 0.0
-        thr = max(bg, self.noise_env) * 10.0 ** (us.visibility_db / 20.0)
+        thr, k, cut = self._visibility_constants()
         a = math.radians(beam_shaft_deg(shaft))
         depth = float((shaft.base_mm[1] + shaft.tip_mm[1]) / 2.0)
         sx = float(lateral_fwhm_mm(us, max(depth, 0.0))) / FWHM_PER_SIGMA / self.px_mm
@@ -321,9 +332,28 @@ class UltrasoundRenderer:
         ratio = thr / (needle_echo_amplitude(us, math.degrees(a)) * tilt)
         if ratio >= 1.0:
             return None
-        k = 4.0 * math.log(2.0)
-        cut = us.slice_thickness_mm * math.sqrt(math.log(1.0 / ELEVATION_CUT) / k)
         return min(cut, us.slice_thickness_mm * math.sqrt(math.log(1.0 / ratio) / k))
+
+    def _visibility_constants(self) -> tuple[float, float, float]:
+        """The echo threshold, ``4 ln 2`` and the elevation cut of
+        :meth:`visibility_half_thickness_mm`: the probe's, made once."""
+        consts = self.__dict__.get("_visibility")
+        if consts is None:
+            us = self.us
+            bg = 10.0 ** (us.echogenicity_db / 20.0) if us.scatterer_density_per_mm2 > 0 else 0.0
+            thr = max(bg, self.noise_env) * 10.0 ** (us.visibility_db / 20.0)
+            k = 4.0 * math.log(2.0)
+            cut = us.slice_thickness_mm * math.sqrt(math.log(1.0 / ELEVATION_CUT) / k)
+            consts = self._visibility = (thr, k, cut)
+        return consts
+
+    def _image_max_mm(self) -> np.ndarray:
+        """The last pixel centre's (x, y), mm (read-only: made once)."""
+        hi = self.__dict__.get("_hi_mm")
+        if hi is None:
+            hi = self._hi_mm = (np.array(self.shape[::-1]) - 1) * self.px_mm
+            hi.flags.writeable = False
+        return hi
 
     def _clip_to_image(self, shaft: ShaftGeometry, f0: float, f1: float) -> tuple | None:
         """Clip the shaft fractions [f0, f1] to the image rectangle (a bent shaft piece by piece:
@@ -331,8 +361,8 @@ class UltrasoundRenderer:
         if shaft.is_straight:
             return self._clip_segment(shaft.base_mm[:2], shaft.tip_mm[:2], f0, f1)
         fv, v = shaft.vertex_fractions(), shaft.vertices_mm()[:, :2]
-        hi = (np.array(self.shape[::-1]) - 1) * self.px_mm
-        if np.all((v >= 0.0) & (v <= hi)):  # all in the image (convex): nothing to clip
+        hi = self._image_max_mm()
+        if ((v >= 0.0) & (v <= hi)).all():  # all in the image (convex): nothing to clip
             return (f0, f1) if f0 <= f1 else None
         inside = []
         for i in range(len(fv) - 1):
@@ -347,9 +377,8 @@ class UltrasoundRenderer:
 
     def _clip_segment(self, p0: np.ndarray, p1: np.ndarray, f0: float, f1: float) -> tuple | None:
         """Liang-Barsky clip of the segment fractions [f0, f1] to the image rectangle."""
-        h, w = self.shape
         d = p1 - p0
-        hi = np.array([w - 1, h - 1]) * self.px_mm
+        hi = self._image_max_mm()
         for axis in (0, 1):
             if d[axis] == 0.0:
                 if not 0.0 <= p0[axis] <= hi[axis]:
@@ -371,7 +400,7 @@ class UltrasoundRenderer:
         if clip is None:
             return RenderTruth(tip, mm_to_px(tip, self.px_mm), None, None, None, False, False,
                                misaligned)
-        segment = shaft.point_at(np.array(clip))[:, :2]
+        segment = shaft.in_plane_point_at(np.array(clip))
         vis = segment[1].copy()
         return RenderTruth(tip, mm_to_px(tip, self.px_mm), vis, mm_to_px(vis, self.px_mm),
                            segment, bool(clip[1] >= 1.0 - 1e-9), True, misaligned)

@@ -36,7 +36,7 @@ import numpy as np
 import pymunk
 
 from needle_gym.config import CONTROL_MODES, SimConfig
-from needle_gym.geometry import ArcPath, ShaftGeometry, axis_direction
+from needle_gym.geometry import ArcPath, ShaftGeometry, axis_direction, vector_norm
 from needle_gym.physics.forces import (
     Impulse,
     NeedleForces,
@@ -252,7 +252,8 @@ class InsertionSim:
             return ShaftGeometry(base, tip, self.ncfg.diameter_mm)
         s = depth * np.arange(1, n) / n
         bends = np.column_stack([self.path.point(s), oop.offset_mm + s * slope])
-        return ShaftGeometry(base, tip, self.ncfg.diameter_mm, bends)
+        # equal pieces of the arc, z linear in s: the checks hold by construction
+        return ShaftGeometry.trusted_polyline(base, tip, self.ncfg.diameter_mm, bends)
 
     def _pieces(self, depth_mm: float) -> int:
         """Straight pieces for ``depth_mm`` of arc: each one's sagitta l^2 / (8 R) is small."""
@@ -389,6 +390,7 @@ class InsertionSim:
         self._n_shaft = max(1, math.ceil(roi.length_mm / _SHAFT_SAMPLE_MM))
         self._ds_mm = roi.length_mm / self._n_shaft
         centres = (np.arange(self._n_shaft) + 0.5) * self._ds_mm
+        self._cell_edges_mm = np.arange(self._n_shaft) * self._ds_mm  # see _load_weights
         self._shaft_pts = self.tissue.embed(self.path.point(centres))
         self._shaft_dirs = self.path.tangent(centres)
 
@@ -405,8 +407,7 @@ class InsertionSim:
         """
         n, ds = self._n_shaft, self._ds_mm
         inside = min(depth_mm, n * ds)
-        edges = np.arange(n) * ds
-        g = np.clip(inside - edges, 0.0, ds) * (shaft_n / inside)
+        g = np.clip(inside - self._cell_edges_mm, 0.0, ds) * (shaft_n / inside)
         if depth_mm <= n * ds:
             u = depth_mm / ds - 0.5
             j = int(min(max(math.floor(u), 0), n - 1))
@@ -456,7 +457,7 @@ class InsertionSim:
             tilt_deg=oop.tilt_deg,
             misaligned=oop.misaligned,
             target_mm=target,
-            target_shift_mm=float(np.linalg.norm(target - self._target_rest_mm)),
+            target_shift_mm=vector_norm(target - self._target_rest_mm),
             mode=mode,
             force_limited=limited,
             phase=phase,

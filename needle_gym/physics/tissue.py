@@ -42,7 +42,7 @@ from needle_gym.config import (
     TissueConfig,
     TissueMotionConfig,
 )
-from needle_gym.geometry import RotatedRect, tissue_roi
+from needle_gym.geometry import RotatedRect, tissue_roi, vector_norm
 from needle_gym.physics.mesh import (
     EMBED_PAD_MM,
     EmbeddedPoints,
@@ -323,15 +323,14 @@ class Tissue:
         self.stiffness = grid_stiffness(self._mesh, self.nodes_rest_mm, d, cfg.thickness_mm)
         self.mass_kg = lumped_mass_kg(self.nodes_rest_mm, tri, cfg.density_kg_m3, cfg.thickness_mm)
         self._free = np.flatnonzero(~np.repeat(self.fixed, 2))
-        self._k_free = self.stiffness[self._free][:, self._free].tocsr()
+        free_rows = self.stiffness[self._free]
+        self._k_free = free_rows[:, self._free].tocsr()
         # a rigid translation g of the supports loads the free dofs with -K_fb g (and the
         # Rayleigh part -beta K_fb g'; the lumped mass couples nothing): K_fb E, E = the
         # (fixed dofs x 2) map of g to every supported node
         fixed_dofs = np.flatnonzero(np.repeat(self.fixed, 2))
         translation = np.tile(np.eye(2), (int(self.fixed.sum()), 1))
-        self._k_fb_translation = np.asarray(
-            self.stiffness[self._free][:, fixed_dofs] @ translation
-        )
+        self._k_fb_translation = np.asarray(free_rows[:, fixed_dofs] @ translation)
         self._fixed_dofs = fixed_dofs
         self._static_lu = None
         self._int: GeneralizedAlpha | None = None
@@ -383,7 +382,7 @@ class Tissue:
         f = np.asarray(values, dtype=float)
         if f.shape != (self.n_nodes, 2):
             raise ValueError(f"{name}: expected shape ({self.n_nodes}, 2), got {np.shape(values)}")
-        if not np.all(np.isfinite(f)):
+        if not np.isfinite(f).all():
             raise ValueError(f"{name}: contains NaN or infinite values")
         return f
 
@@ -567,7 +566,7 @@ class Tissue:
     @property
     def target_shift_mm(self) -> float:
         """Distance the target has moved from rest, mm."""
-        return float(np.linalg.norm(self._target_displacement()))
+        return vector_norm(self._target_displacement())
 
     def _target_displacement(self) -> np.ndarray:
         """(2,) the displacement at the target, ``W @ u``: once per state (an env step reads
