@@ -15,10 +15,11 @@ the observation alone (never the truth):
 (a :class:`Featurizer` keeps it; :meth:`Featurizer.reset` at every episode start): a breathing
 target dwells at the two ends of its travel along the axis, where it is still, so the features
 are the smoothed seen target's shallowest and deepest along-axis positions over the last breath
-(:data:`BREATH_S`), each minus the tip (``dwell_*_error_mm``), the lateral offset there
-(``dwell_*_lateral_mm``), the target's speed along the axis (of the smoothed positions: it lags
-by :data:`SMOOTH_S`), and how much of a breath has been seen. Without motion both ends are the
-target itself.
+(:data:`BREATH_S`) while the needle was farther than :data:`NEAR_MM` from it (closer, its echo
+drags the lesion's seen centre), each minus the tip (``dwell_*_error_mm``), the lateral offset
+there (``dwell_*_lateral_mm``), the target's speed along the axis (of the smoothed positions:
+it lags by :data:`SMOOTH_S`), and how much of a breath has been seen. Without motion both ends
+are the target itself.
 
 A policy records its feature set in its metadata (``features``); :func:`make_featurizer` makes
 the same features at evaluation, so a shipped policy sees what it was trained on.
@@ -76,6 +77,10 @@ MOTION_NAMES = (
 BREATH_S = 5.5  # longer than one breath (0.2-0.33 Hz: 3-5 s)
 SMOOTH_S = 0.5  # the seen target's noise averaged out over this long
 STEP_S = 0.05  # the env's step (dt_s): the history's clock
+# the history stops while the seen target is this close to the tip (a rule parking the tip at
+# the dwell end won 0.57 of 30 image-loop moving_target episodes with the whole history, 11 of
+# 12 with the history from farther than this; PD 0.43 of the 30)
+NEAR_MM = 3.0
 
 
 class Featurizer:
@@ -109,9 +114,12 @@ class Featurizer:
     def _motion(self, rel: np.ndarray) -> np.ndarray:
         r = {name: rel[len(OBS_NAMES) + i] for i, name in enumerate(RELATIVE_NAMES)}
         # the target's along-axis position in the encoder's frame (target - tip + depth): the
-        # tip's own motion drops out, the target's remains
-        self._along.append(r["image_error_along_mm"] + rel[IDX["depth_mm"]])
-        self._lateral.append(r["image_error_lateral_mm"])
+        # tip's own motion drops out, the target's remains. Only while the needle is far from
+        # the target: near it, the needle's echo in the lesion drags the lesion's seen centre
+        near = np.hypot(r["image_error_along_mm"], r["image_error_lateral_mm"]) < NEAR_MM
+        if not near or not self._along:
+            self._along.append(r["image_error_along_mm"] + rel[IDX["depth_mm"]])
+            self._lateral.append(r["image_error_lateral_mm"])
         along, lateral = _smooth(self._along, self._k), _smooth(self._lateral, self._k)
         lo, hi = int(np.argmin(along)), int(np.argmax(along))
         depth = rel[IDX["depth_mm"]]
