@@ -97,7 +97,7 @@ class Featurizer:
 
     def reset(self) -> None:
         """Forget the history: a new episode starts."""
-        self._along: deque[float] = deque(maxlen=self._n + self._k)  # target along axis - tip
+        self._along: deque[float] = deque(maxlen=self._n + self._k)  # the target along the axis
         self._lateral: deque[float] = deque(maxlen=self._n + self._k)
 
     def __call__(self, observation: Any) -> np.ndarray:
@@ -113,20 +113,23 @@ class Featurizer:
 
     def _motion(self, rel: np.ndarray) -> np.ndarray:
         r = {name: rel[len(OBS_NAMES) + i] for i, name in enumerate(RELATIVE_NAMES)}
-        # the target's along-axis position in the encoder's frame (target - tip + depth): the
-        # tip's own motion drops out, the target's remains. Only while the needle is far from
-        # the target: near it, the needle's echo in the lesion drags the lesion's seen centre
+        # positions along the planned axis (fixed in the episode), in the image: the target's
+        # own, so neither the tip's motion nor its estimate enter the history
+        axis = axis_direction(rel[IDX["planned_angle_deg"]])
+        tip = axis @ rel[[IDX["tip_x_mm"], IDX["tip_y_mm"]]]
+        target = axis @ rel[[IDX["target_x_mm"], IDX["target_y_mm"]]]
+        # only while the needle is far from the target: near it, the needle's echo in the
+        # lesion drags the lesion's seen centre
         near = np.hypot(r["image_error_along_mm"], r["image_error_lateral_mm"]) < NEAR_MM
         if not near or not self._along:
-            self._along.append(r["image_error_along_mm"] + rel[IDX["depth_mm"]])
+            self._along.append(target)
             self._lateral.append(r["image_error_lateral_mm"])
         along, lateral = _smooth(self._along, self._k), _smooth(self._lateral, self._k)
         lo, hi = int(np.argmin(along)), int(np.argmax(along))
-        depth = rel[IDX["depth_mm"]]
         back = min(self._k, along.size - 1)
         rate = (along[-1] - along[-1 - back]) / (back * self._step_s) if back else 0.0
         seen = min(1.0, len(self._along) / self._n)
-        return np.array([along[lo] - depth, lateral[lo], along[hi] - depth, lateral[hi], rate,
+        return np.array([along[lo] - tip, lateral[lo], along[hi] - tip, lateral[hi], rate,
                          seen])  # fmt: skip
 
 

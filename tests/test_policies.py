@@ -113,19 +113,19 @@ def test_motion_features_find_where_a_breathing_target_dwells():
     t = (steps - 1) * STEP_S - SMOOTH_S
     assert m["target_rate_along_mm_s"] == pytest.approx(3 * np.pi / 4 * np.sin(np.pi * t / 2),
                                                         abs=0.05)  # fmt: skip
-    # the tip's own motion drops out (the target's depth is measured from the encoder), and
-    # the history stops while the tip is nearer than NEAR_MM to the seen target
+    # the history is the target's own position (the tip's motion does not enter it), and it
+    # stops while the tip is nearer than NEAR_MM to the seen target
     f.reset()
-    for i in range(40):  # the tip advances 0.25 mm a step towards a target 20 mm deep
-        m = _motion(f, _obs(target_x_mm=20 - 0.25 * i, depth_mm=0.25 * i))
-    assert m["dwell_shallow_error_mm"] == pytest.approx(m["dwell_deep_error_mm"]) == \
-        pytest.approx(20 - 0.25 * 39)  # fmt: skip
+    for i in range(40):  # the tip advances 0.25 mm a step towards a still target at x=20
+        m = _motion(f, _obs(target_x_mm=20, tip_x_mm=0.25 * i, depth_mm=0.25 * i))
+    assert m["dwell_shallow_error_mm"] == pytest.approx(20 - 0.25 * 39)
+    assert m["dwell_deep_error_mm"] == pytest.approx(20 - 0.25 * 39)
     assert m["target_rate_along_mm_s"] == pytest.approx(0.0, abs=1e-9)
     assert m["breath_seen"] == pytest.approx(40 / (BREATH_S / STEP_S))
     wander = np.random.default_rng(0).uniform(-1.5, 1.5, 40)
     for x in wander:  # at the target, its seen centre wanders: the history keeps its ends
-        m = _motion(f, _obs(target_x_mm=1.0 + x, depth_mm=20.0))
-    assert m["dwell_shallow_error_mm"] == pytest.approx(0.0, abs=1e-5)
+        m = _motion(f, _obs(target_x_mm=20 + x, tip_x_mm=19, depth_mm=19))
+    assert m["dwell_shallow_error_mm"] == m["dwell_deep_error_mm"] == pytest.approx(1.0)
     assert m["breath_seen"] == pytest.approx(40 / (BREATH_S / STEP_S))
 
 

@@ -77,7 +77,7 @@ class EpisodeLog:
 
 
 AGENT_FORMS = (
-    "pd", "encoder_only", "ppo", "sac", "constant:VALUE", "sb3:PATH.zip", "module:Class",
+    "pd", "encoder_only", "dwell", "ppo", "sac", "constant:VALUE", "sb3:PATH.zip", "module:Class",
     "module:function",
 )
 
@@ -87,7 +87,8 @@ def make_agent(name: str, control_mode: str) -> Any:
 
     Args:
         name: one of :data:`AGENT_FORMS`: ``pd`` (the PD baseline); ``encoder_only`` (the PD
-            law on the encoder's idea of the tip, never the needle in the image);
+            law on the encoder's idea of the tip, never the needle in the image); ``dwell``
+            (PD that waits where a breathing target dwells, velocity control);
             ``constant:VALUE`` (the same
             action every step); ``ppo``, ``sac`` (the policies shipped in ``models/``, the one
             of ``control_mode``; ``ppo_force`` names one); ``sb3:PATH.zip`` (a policy saved by
@@ -113,6 +114,10 @@ def make_agent(name: str, control_mode: str) -> Any:
         from agents.encoder_only import EncoderOnlyAgent
 
         return EncoderOnlyAgent.from_config(control_mode)
+    if name == "dwell":
+        from agents.dwell import DwellAgent
+
+        return DwellAgent.from_config(control_mode)
     from agents.shipped import is_shipped_name, shipped_policy
 
     if is_shipped_name(name):

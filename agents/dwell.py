@@ -1,0 +1,76 @@
+"""PD that waits for a breathing target where it dwells: the baseline for moving targets.
+
+A target carried by breathing tissue moves along a path and back; it is still only at the two
+ends of its travel. PD chases the target it sees, so it is seldom at rest on it, and success
+needs rest (``env.rest_speed_mm_s``) within the tolerance for ``env.dwell_s``. This controller
+uses the ``motion`` features (:class:`agents.features.Featurizer`, from the episode's history)
+and the PD gain:
+
+- until a whole breath has been seen (``breath_seen`` = 1) it drives to
+  :data:`HOLD_BACK_MM` short of the target's shallowest seen position (no overshoot while it
+  learns the motion);
+- then to the end of the travel with the smaller lateral offset (the needle moves only along
+  its axis, so the other end may pass beside it), and stops there within :data:`DEADBAND_MM`:
+  the target comes to it, and rests there, once a breath;
+- during an ``insert_retract`` retraction, back to the entry, as PD does.
+
+A target that does not move has both ends at itself: the controller acts like PD with a
+dead band, only slower to start (it watches for one breath first). Velocity control only.
+Benchmark name ``dwell``. It is stateful: :meth:`reset` starts an episode (the runner calls it).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from agents.features import MOTION_NAMES, NEAR_MM, Featurizer
+from agents.pd import IDX, PDAgent, PDGains
+from needle_gym.envs.observation import OBS_NAMES
+
+HOLD_BACK_MM = NEAR_MM + 1.5  # short of the target until its motion is known
+DEADBAND_MM = 0.15  # this close to the goal the needle stops: rest is part of success
+
+
+class DwellAgent:
+    """PD's gain on the distance to where the target dwells (see the module docstring)."""
+
+    def __init__(self, gains: PDGains) -> None:
+        self.gains = gains
+        self.featurizer = Featurizer("motion")
+
+    @classmethod
+    def from_config(cls, control_mode: str = "velocity") -> DwellAgent:
+        if control_mode != "velocity":
+            raise ValueError(f"the dwell agent commands velocity; control_mode={control_mode!r}")
+        return cls(PDAgent.from_config(control_mode).gains)
+
+    def reset(self) -> None:
+        """A new episode: forget the motion seen."""
+        self.featurizer.reset()
+
+    def goal_error(self, obs: np.ndarray) -> float:
+        """How far to move along the axis (mm), from one observation (and the history)."""
+        if obs[IDX["retracting"]] > 0.5:
+            return -float(obs[IDX["depth_mm"]])
+        m = dict(zip(MOTION_NAMES, self.featurizer(obs)[-len(MOTION_NAMES):], strict=True))
+        if m["breath_seen"] < 1.0:
+            return float(m["dwell_shallow_error_mm"]) - HOLD_BACK_MM
+        deep = abs(m["dwell_deep_lateral_mm"]) < abs(m["dwell_shallow_lateral_mm"])
+        return float(m["dwell_deep_error_mm"] if deep else m["dwell_shallow_error_mm"])
+
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, None]:  # fmt: skip
+        """The action in [-1, 1] for one observation (one env's stream, in order)."""
+        if episode_start is not None and np.any(episode_start):
+            self.reset()
+        obs = observation["state"] if isinstance(observation, dict) else observation
+        obs = np.asarray(obs, dtype=np.float64)
+        if obs.shape != (len(OBS_NAMES),):
+            raise ValueError(f"DwellAgent follows one env's state observations one at a time "
+                             f"(shape ({len(OBS_NAMES)},)), got shape {obs.shape}")  # fmt: skip
+        error = self.goal_error(obs)
+        command = 0.0 if abs(error) < DEADBAND_MM else self.gains.kp * error
+        action = np.clip(command / self.gains.limit, -1.0, 1.0)
+        return np.array([action], dtype=np.float32), None
