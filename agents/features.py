@@ -192,16 +192,27 @@ class PolicyFeatures(gym.ObservationWrapper):
         return self.featurizer(observation)
 
 
-RESIDUAL_BASES = ("pd",)  # controllers a policy may learn a correction to
+RESIDUAL_BASES = ("pd", "dwell")  # controllers a policy may learn a correction to
 
 
 def base_agent(name: str, control_mode: str) -> Any:
-    """The base controller a residual policy corrects (``pd``: the PD baseline)."""
+    """The base controller a residual policy corrects (``pd``: the PD baseline; ``dwell``: PD
+    that waits where a breathing target dwells, velocity control, stateful)."""
     if name not in RESIDUAL_BASES:
         raise ValueError(f"residual={name!r}: expected null or one of {', '.join(RESIDUAL_BASES)}")
+    if name == "dwell":
+        from agents.dwell import DwellAgent
+
+        return DwellAgent.from_config(control_mode)
     from agents.pd import PDAgent
 
     return PDAgent.from_config(control_mode)
+
+
+def reset_base(base: Any) -> None:
+    """Start an episode for a stateful base controller (one with ``reset()``)."""
+    if callable(getattr(base, "reset", None)):
+        base.reset()
 
 
 def residual_action(base: Any, observation: Any, correction: Any) -> np.ndarray:
@@ -225,6 +236,7 @@ class ResidualOnBase(gym.Wrapper):
         self._last_obs: Any = None
 
     def reset(self, **kwargs: Any):
+        reset_base(self.base)
         obs, info = self.env.reset(**kwargs)
         self._last_obs = obs
         return obs, info

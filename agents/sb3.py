@@ -29,6 +29,7 @@ from agents.features import (
     Featurizer,
     base_agent,
     check_features,
+    reset_base,
     residual_action,
     wrap_for_policy,
 )
@@ -276,8 +277,10 @@ class LoadedPolicy:
         self.featurizer = Featurizer(features)
 
     def reset(self) -> None:
-        """A new episode starts (features with a history forget it; the runner calls this)."""
+        """A new episode starts (features with a history forget it, and a stateful base; the
+        runner calls this)."""
         self.featurizer.reset()
+        reset_base(self.base)
 
     def prepare(self, observation: Any) -> Any:
         """The model's input for a raw state observation (one or a batch)."""

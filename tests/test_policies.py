@@ -248,6 +248,20 @@ class _Constant:
         return np.full((1,), self.value, np.float32), state
 
 
+def test_a_residual_on_the_stateful_dwell_base_restarts_its_history_each_episode():
+    from agents.features import ResidualOnBase
+
+    env = ResidualOnBase(gym.make("NeedleInsert-v0", medium="water",
+                                  env={"sensing": "oracle"}), "dwell")  # fmt: skip
+    env.reset(seed=1)
+    for _ in range(5):
+        env.step(np.zeros(1, np.float32))
+    assert len(env.base.featurizer._along) == 5
+    env.reset(seed=2)
+    assert len(env.base.featurizer._along) == 0
+    env.close()
+
+
 def test_a_residual_policy_adds_its_correction_to_pd_and_clips():
     from agents.features import ResidualOnBase
     from agents.pd import PDAgent
