@@ -55,8 +55,9 @@ def test_shipped_train_configs_load_and_name_known_scenarios():
     for path in files:
         cfg = load_train_config(path)
         assert cfg.algo == path.parent.name
-        if path.stem.startswith("shipped_"):  # the shipped policies' configs: a mixture
+        if isinstance(cfg.env["scenario"], list):  # a mixture: the shipped policies', ...
             assert set(cfg.env["scenario"]) <= set(scenario_names())
+            assert path.stem not in scenario_names()  # a scenario's name is its own config
             assert cfg.env["env"]["sensing"] == "surrogate" and cfg.eval_env is None
             continue
         assert cfg.env["scenario"] == path.stem in scenario_names()
