@@ -79,8 +79,10 @@ class CheckpointSettings:
         return _settings(cls, data, "checkpoint")
 
 
-def run_episodes(predict: Callable[[Any], Any], env: Any, seeds: Sequence[int]) -> dict[str, Any]:
+def run_episodes(predict: Callable[[Any], Any], env: Any, seeds: Sequence[int],
+                 start: Callable[[], None] | None = None) -> dict[str, Any]:  # fmt: skip
     """Run one episode per seed with ``predict(obs) -> action``; the figures of the lot.
+    ``start()`` is called before each episode (a policy with a history forgets it there).
 
     Returns:
         ``return_mean``, ``return_std``, ``success_rate`` (``info["is_success"]`` at the
@@ -89,6 +91,8 @@ def run_episodes(predict: Callable[[Any], Any], env: Any, seeds: Sequence[int]) 
     """
     returns, successes, errors, steps = [], [], [], []
     for seed in seeds:
+        if start is not None:
+            start()
         obs, info = env.reset(seed=int(seed))
         total, n, done = 0.0, 0, False
         while not done:

@@ -206,7 +206,7 @@ class Trainer:
             return policy.predict(obs, deterministic=settings.deterministic)[0]
 
         first, start = self.cfg.seed + EVAL_SEED_OFFSET, time.monotonic()
-        row = run_episodes(predict, env, range(first, first + settings.episodes))
+        row = run_episodes(predict, env, range(first, first + settings.episodes), policy.reset)
         self.eval_time_s += time.monotonic() - start
         recent = [float(ep["r"]) for ep in (model.ep_info_buffer or [])]
         row["train_return_mean"] = float(np.mean(recent)) if recent else None

@@ -298,6 +298,26 @@ def test_a_trained_residual_policy_records_its_base_and_acts_on_it(tmp_path):
     np.testing.assert_allclose(agent.predict(obs)[0], np.clip(pd_action + correction, -1, 1))
 
 
+def test_evaluations_start_each_episode_afresh_for_a_policy_with_a_history(tmp_path):
+    from agents.callbacks import run_episodes
+
+    env = gym.make("NeedleInsert-v0", **SHORT)
+    starts: list[int] = []
+    row = run_episodes(lambda obs: np.zeros(1, np.float32), env, [0, 1, 2],
+                       start=lambda: starts.append(1))  # fmt: skip
+    assert len(starts) == 3 and row["episode_steps_mean"] > 0
+    # a policy trained with the motion features on the dwell base: its evaluations, and
+    # the benchmark's agent, forget each episode's history before the next
+    cfg = TrainConfig(algo="ppo", total_timesteps=32, n_envs=1, env=SHORT, eval={"episodes": 2},
+                      hyperparams=TINY_PPO, features="motion", residual="dwell")  # fmt: skip
+    agent = make_agent(f"sb3:{train(cfg, tmp_path)}", "velocity")
+    obs, _ = env.reset(seed=0)
+    first = [agent.predict(obs)[0] for _ in range(3)]
+    agent.reset()
+    assert len(agent.featurizer._along) == 0 and len(agent.base.featurizer._along) == 0
+    np.testing.assert_array_equal(agent.predict(obs)[0], first[0])
+
+
 SHIPPED = ("ppo_velocity", "ppo_force", "sac_velocity", "sac_force")
 
 
