@@ -21,8 +21,8 @@ there (``dwell_*_lateral_mm``), the target's speed along the axis (of the smooth
 it lags by :data:`SMOOTH_S`), and how much of a breath has been seen. Without motion both ends
 are the target itself.
 
-A policy records its feature set in its metadata (``features``); :func:`make_featurizer` makes
-the same features at evaluation, so a shipped policy sees what it was trained on.
+A policy records its feature set in its metadata (``features``); a :class:`Featurizer` of that
+name makes the same features at evaluation, so a shipped policy sees what it was trained on.
 """
 
 from __future__ import annotations
@@ -150,7 +150,6 @@ FEATURES: dict[str, tuple[Callable[[np.ndarray], np.ndarray], tuple[str, ...]]] 
     "relative": (relative, OBS_NAMES + RELATIVE_NAMES),
     "motion": (_stateful("motion"), OBS_NAMES + RELATIVE_NAMES + MOTION_NAMES),
 }
-STATEFUL = ("motion",)  # feature sets with a history: a Featurizer per env
 
 
 def check_features(name: str | None) -> None:
