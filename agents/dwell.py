@@ -27,7 +27,6 @@ import numpy as np
 
 from agents.features import MOTION_NAMES, NEAR_MM, Featurizer
 from agents.pd import IDX, PDAgent, PDGains
-from needle_gym.envs.observation import OBS_NAMES
 
 HOLD_BACK_MM = NEAR_MM + 1.5  # short of the target until its motion is known
 DEADBAND_MM = 0.15  # this close to the goal the needle stops: rest is part of success
@@ -50,11 +49,12 @@ class DwellAgent:
         """A new episode: forget the motion seen."""
         self.featurizer.reset()
 
-    def goal_error(self, obs: np.ndarray) -> float:
-        """How far to move along the axis (mm), from one observation (and the history)."""
+    def goal_error(self, obs: Any) -> float:
+        """How far to move along the axis (mm), from one observation (and the history); the
+        features refuse anything but one env's state observation."""
+        m = dict(zip(MOTION_NAMES, self.featurizer(obs)[-len(MOTION_NAMES):], strict=True))
         if obs[IDX["retracting"]] > 0.5:
             return -float(obs[IDX["depth_mm"]])
-        m = dict(zip(MOTION_NAMES, self.featurizer(obs)[-len(MOTION_NAMES):], strict=True))
         if m["breath_seen"] < 1.0:
             return float(m["dwell_shallow_error_mm"]) - HOLD_BACK_MM
         deep = abs(m["dwell_deep_lateral_mm"]) < abs(m["dwell_shallow_lateral_mm"])
@@ -66,11 +66,7 @@ class DwellAgent:
         if episode_start is not None and np.any(episode_start):
             self.reset()
         obs = observation["state"] if isinstance(observation, dict) else observation
-        obs = np.asarray(obs, dtype=np.float64)
-        if obs.shape != (len(OBS_NAMES),):
-            raise ValueError(f"DwellAgent follows one env's state observations one at a time "
-                             f"(shape ({len(OBS_NAMES)},)), got shape {obs.shape}")  # fmt: skip
-        error = self.goal_error(obs)
+        error = self.goal_error(np.asarray(obs, dtype=np.float64))
         command = 0.0 if abs(error) < DEADBAND_MM else self.gains.kp * error
         action = np.clip(command / self.gains.limit, -1.0, 1.0)
         return np.array([action], dtype=np.float32), None

@@ -62,9 +62,10 @@ class TrainConfig:
             (:func:`image_loop_kwargs`).
         policy: The SB3 policy class name.
         features: What the policy sees: None, the state vector; or a name in
-            :data:`agents.features.FEATURES` (``relative``: with the errors PD acts on).
-        residual: None, the policy's action is the command; ``pd``, it is added to the PD
-            baseline's (residual learning, :class:`agents.features.ResidualOnBase`).
+            :data:`agents.features.FEATURES` (``relative``: with the errors PD acts on;
+            ``motion``: also a breathing target's dwell points, from the episode's history).
+        residual: None, the policy's action is the command; ``pd`` or ``dwell``, it is added to
+            that baseline's (residual learning, :class:`agents.features.ResidualOnBase`).
         normalize: Wrap the training envs in ``VecNormalize`` (True, or its keyword arguments).
         eval: :class:`~agents.callbacks.EvalSettings` as a mapping (``freq``, ``episodes``, ...).
         checkpoint: :class:`~agents.callbacks.CheckpointSettings` as a mapping (``freq``, ``keep``).
