@@ -52,13 +52,7 @@ class DwellAgent:
     def goal_error(self, obs: Any) -> float:
         """How far to move along the axis (mm), from one observation (and the history); the
         features refuse anything but one env's state observation."""
-        m = dict(zip(MOTION_NAMES, self.featurizer(obs)[-len(MOTION_NAMES):], strict=True))
-        if obs[IDX["retracting"]] > 0.5:
-            return -float(obs[IDX["depth_mm"]])
-        if m["breath_seen"] < 1.0:
-            return float(m["dwell_shallow_error_mm"]) - HOLD_BACK_MM
-        deep = abs(m["dwell_deep_lateral_mm"]) < abs(m["dwell_shallow_lateral_mm"])
-        return float(m["dwell_deep_error_mm"] if deep else m["dwell_shallow_error_mm"])
+        return float(goal_errors(self.featurizer(obs)[None])[0])
 
     def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, None]:  # fmt: skip
@@ -66,7 +60,25 @@ class DwellAgent:
         if episode_start is not None and np.any(episode_start):
             self.reset()
         obs = observation["state"] if isinstance(observation, dict) else observation
-        error = self.goal_error(np.asarray(obs, dtype=np.float64))
-        command = 0.0 if abs(error) < DEADBAND_MM else self.gains.kp * error
-        action = np.clip(command / self.gains.limit, -1.0, 1.0)
-        return np.array([action], dtype=np.float32), None
+        features = self.featurizer(np.asarray(obs, dtype=np.float64))
+        return actions_from_features(features[None], self.gains)[0], None
+
+
+def goal_errors(features: np.ndarray) -> np.ndarray:
+    """How far to move along the axis (mm) for a batch of ``motion`` feature rows (n, F)."""
+    f = np.asarray(features, dtype=np.float64)
+    m = {name: f[:, -len(MOTION_NAMES) + i] for i, name in enumerate(MOTION_NAMES)}
+    deep = np.abs(m["dwell_deep_lateral_mm"]) < np.abs(m["dwell_shallow_lateral_mm"])
+    dwell_end = np.where(deep, m["dwell_deep_error_mm"], m["dwell_shallow_error_mm"])
+    watching = m["breath_seen"] < 1.0
+    goal = np.where(watching, m["dwell_shallow_error_mm"] - HOLD_BACK_MM, dwell_end)
+    return np.where(f[:, IDX["retracting"]] > 0.5, -f[:, IDX["depth_mm"]], goal)
+
+
+def actions_from_features(features: np.ndarray, gains: PDGains) -> np.ndarray:
+    """The dwell agent's actions in [-1, 1], shape (n, 1), for ``motion`` feature rows: a
+    function of the features alone (their history is in them), so it can label any rollout
+    (:mod:`agents.imitation`)."""
+    error = goal_errors(features)
+    command = np.where(np.abs(error) < DEADBAND_MM, 0.0, gains.kp * error)
+    return np.clip(command / gains.limit, -1.0, 1.0).astype(np.float32)[:, None]

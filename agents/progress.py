@@ -27,12 +27,14 @@ class ProgressReporter:
         every_pct: Not a terminal: a line each time this share of ``total`` is crossed.
         every_s: Not a terminal: a line at least this often while steps advance.
         clock: The time source (seconds); for tests.
+        desc: What the steps are of (the line's first word).
     """
 
     def __init__(self, total: int, initial: int = 0, stream: TextIO | None = None,
                  min_interval_s: float = 2.0, every_pct: float = 10.0, every_s: float = 30.0,
-                 clock: Callable[[], float] = time.monotonic) -> None:  # fmt: skip
-        self.total, self.n = total, initial
+                 clock: Callable[[], float] = time.monotonic,
+                 desc: str = "training") -> None:  # fmt: skip
+        self.total, self.n, self.desc = total, initial, desc
         self.stream = sys.stderr if stream is None else stream
         self.every_pct, self.every_s, self.clock = every_pct, every_s, clock
         self._start = self._last_time = clock()
@@ -40,7 +42,7 @@ class ProgressReporter:
         self._next_pct = self._pct_after(initial)
         self.bar: Any = None
         if _is_tty(self.stream):
-            self.bar = tqdm(total=total, initial=initial, desc="training", unit="step",
+            self.bar = tqdm(total=total, initial=initial, desc=desc, unit="step",
                             file=self.stream, mininterval=min_interval_s)  # fmt: skip
 
     def _pct_after(self, n: int) -> float:
@@ -65,7 +67,7 @@ class ProgressReporter:
         elapsed = max(now - self._start, 1e-9)
         rate = (self.n - self._start_n) / elapsed
         eta = max(self.total - self.n, 0) / rate if rate > 0 else float("inf")
-        self.stream.write(f"training: {self.n}/{self.total} steps "
+        self.stream.write(f"{self.desc}: {self.n}/{self.total} steps "
                           f"({100.0 * self.n / self.total:.0f}%), {rate:.0f} steps/s, "
                           f"elapsed {elapsed:.0f} s, eta {eta:.0f} s\n")  # fmt: skip
         self.stream.flush()

@@ -66,6 +66,9 @@ class TrainConfig:
             ``motion``: also a breathing target's dwell points, from the episode's history).
         residual: None, the policy's action is the command; ``pd`` or ``dwell``, it is added to
             that baseline's (residual learning, :class:`agents.features.ResidualOnBase`).
+        imitate: None; or :class:`~agents.imitation.ImitationSettings` as a mapping (``expert``,
+            ``rounds``, ``steps``, ...): the policy first imitates that controller (DAgger on
+            the training envs), then RL trains it (PPO only).
         normalize: Wrap the training envs in ``VecNormalize`` (True, or its keyword arguments).
         eval: :class:`~agents.callbacks.EvalSettings` as a mapping (``freq``, ``episodes``, ...).
         checkpoint: :class:`~agents.callbacks.CheckpointSettings` as a mapping (``freq``, ``keep``).
@@ -82,6 +85,7 @@ class TrainConfig:
     policy: str = "MlpPolicy"
     features: str | None = None
     residual: str | None = None
+    imitate: dict[str, Any] | None = None
     normalize: bool | dict[str, Any] = False
     eval: dict[str, Any] = field(default_factory=dict)
     checkpoint: dict[str, Any] = field(default_factory=dict)
@@ -111,6 +115,19 @@ class TrainConfig:
             base_agent(self.residual, "velocity")  # raises on an unknown base
         EvalSettings.from_dict(self.eval)  # raises on a bad key or value
         CheckpointSettings.from_dict(self.checkpoint)
+        if self.imitate is not None:
+            self.imitation_settings.check_config(self.algo, self.features, self.residual)
+
+    @property
+    def imitation_settings(self) -> Any:
+        """The ``imitate:`` section, validated (None: no imitation)."""
+        if self.imitate is None:
+            return None
+        if not isinstance(self.imitate, dict):
+            raise ValueError(f"imitate={self.imitate!r}: expected a mapping or null")
+        from agents.imitation import ImitationSettings
+
+        return ImitationSettings.from_dict(self.imitate)
 
     @property
     def eval_settings(self) -> EvalSettings:

@@ -7,6 +7,7 @@ in :mod:`agents.training`.
 from __future__ import annotations
 
 import copy
+import json
 import time
 from datetime import UTC, datetime
 from pathlib import Path
@@ -38,8 +39,9 @@ from agents.training import (
 )
 from agents.training_plots import plot_training_curve
 from needle_gym.evaluation.runner import EVAL_SEED_BASE
-from needle_gym.io import atomic_write
+from needle_gym.io import atomic_write, write_json
 
+IMITATION_FILE = "imitation.json"  # the warm start's summary, in the run folder
 ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU"}
 
 
@@ -95,6 +97,7 @@ class Trainer:
         self.command = command_line(command)
         self.git = git_state()
         self.vec_normalize: Any = None
+        self.imitation: dict[str, Any] | None = None  # what the warm start did (a new run)
         self.control_mode = "velocity"
         self.wall_before = self.eval_time_s = 0.0
         self.start = time.monotonic()
@@ -110,6 +113,8 @@ class Trainer:
         self.eval_time_s = checkpoint.eval_time_s if checkpoint else 0.0
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self._write_config()
+        if checkpoint is not None and (self.run_dir / IMITATION_FILE).is_file():
+            self.imitation = json.loads((self.run_dir / IMITATION_FILE).read_text())
         venv = self._venv(checkpoint)
         eval_env = logger = None
         try:
@@ -165,13 +170,28 @@ class Trainer:
     def _model(self, venv: Any, checkpoint: Checkpoint | None) -> Any:
         cfg, algo_cls = self.cfg, _algorithms()[self.cfg.algo]
         if checkpoint is None:
-            return algo_cls(cfg.policy, venv, seed=cfg.seed, device="cpu",
-                            **hyperparams_for_sb3(cfg.hyperparams))  # fmt: skip
+            model = algo_cls(cfg.policy, venv, seed=cfg.seed, device="cpu",
+                             **hyperparams_for_sb3(cfg.hyperparams))  # fmt: skip
+            if cfg.imitate is not None:
+                self.imitation = self._imitate(model, venv)
+            return model
         model = algo_cls.load(checkpoint.model, env=venv, device="cpu")
         if checkpoint.replay_buffer is not None:
             model.load_replay_buffer(checkpoint.replay_buffer)
         model.set_random_seed(resume_seed(cfg.seed, checkpoint.steps))
         return model
+
+    def _imitate(self, model: Any, venv: Any) -> dict[str, Any]:
+        """The warm start: DAgger on the training envs (:mod:`agents.imitation`)."""
+        from agents.imitation import expert_labeller, imitate
+
+        settings = self.cfg.imitation_settings
+        label = expert_labeller(settings, self.control_mode, self.cfg.residual)
+        start = time.monotonic()
+        summary = imitate(model, venv, settings, label, seed=self.cfg.seed)
+        summary = {**settings.__dict__, **summary, "wall_time_s": time.monotonic() - start}
+        write_json(self.run_dir / IMITATION_FILE, summary)  # a resumed run's metadata reads it
+        return summary
 
     def _logger(self, checkpoint: Checkpoint | None) -> Any:
         from stable_baselines3.common.logger import configure
@@ -224,7 +244,8 @@ class Trainer:
     def metadata(self, model: Any, extra: dict[str, Any] | None = None) -> dict[str, Any]:
         """What is saved beside a policy (``load()`` reads ``algo`` and ``env``)."""
         cfg, steps, wall = self.cfg, int(model.num_timesteps), self.wall_time_s()
-        training_s = wall - self.eval_time_s
+        warm_start_s = self.imitation["wall_time_s"] if self.imitation else 0.0
+        training_s = wall - self.eval_time_s - warm_start_s  # the RL steps' own time
         return {
             "algo": cfg.algo,
             "env": {**cfg.env, "control_mode": self.control_mode},
@@ -234,13 +255,14 @@ class Trainer:
             "policy": cfg.policy,
             "features": cfg.features,
             "residual": cfg.residual,
+            "imitation": self.imitation,
             "normalize": bool(cfg.normalize),
             "steps": steps,
             "total_timesteps": cfg.total_timesteps,
             "seed": cfg.seed,
             "wall_time_s": wall,
             "eval_time_s": self.eval_time_s,  # of wall_time_s: the evaluations
-            "steps_per_s": steps / training_s if training_s > 0 else None,  # without them
+            "steps_per_s": steps / training_s if training_s > 0 else None,  # RL steps alone
             "n_envs": cfg.n_envs,
             "config": cfg.to_dict(),
             "command": self.command,
