@@ -58,7 +58,8 @@ class ImitationSettings:
 
     def __post_init__(self) -> None:
         if self.expert not in EXPERTS:
-            raise ValueError(f"imitate.expert={self.expert!r}: expected one of {', '.join(EXPERTS)}")
+            known = ", ".join(EXPERTS)
+            raise ValueError(f"imitate.expert={self.expert!r}: expected one of {known}")
         _check_int(self.rounds, "imitate.rounds", 2, 100)
         _check_int(self.steps, "imitate.steps", 1, 10**8)
         _check_int(self.epochs, "imitate.epochs", 1, 1000)
@@ -77,8 +78,8 @@ class ImitationSettings:
     def check_config(self, algo: str, features: str | None, residual: str | None) -> None:
         """Raise a clear error for a training config this imitation cannot serve."""
         if algo != "ppo":
-            raise ValueError(f"imitate: only ppo policies are warm-started (algo={algo!r}; an "
-                             "off-policy critic would undo the fit at its first updates)")  # fmt: skip
+            raise ValueError(f"imitate: only ppo policies are warm-started (algo={algo!r}: "
+                             "an untrained critic would undo the fit at once)")  # fmt: skip
         need = EXPERT_FEATURES[self.expert]
         if features != need:
             raise ValueError(f"imitate.expert={self.expert!r} labels from features {need!r}; "
@@ -138,7 +139,8 @@ def expert_share(round_index: int, rounds: int) -> float:
 
 
 def imitate(model: Any, venv: Any, settings: ImitationSettings,
-            label: Callable[[np.ndarray], np.ndarray], seed: int = 0) -> dict[str, Any]:  # fmt: skip
+            label: Callable[[np.ndarray], np.ndarray],
+            seed: int = 0) -> dict[str, Any]:  # fmt: skip
     """Run DAgger on ``venv`` (SB3's vector env, VecNormalize or not) into ``model`` (PPO).
 
     Returns:
@@ -216,7 +218,7 @@ def fit_policy(model: Any, venv: Any, features: np.ndarray, labels: np.ndarray,
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
-            loss_sum += float(loss) * len(batch)
+            loss_sum += loss.item() * len(batch)
     policy.set_training_mode(False)
     return loss_sum / len(x)
 
@@ -245,7 +247,7 @@ def fit_value(model: Any, venv: Any, features: np.ndarray, rewards: np.ndarray,
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
-            loss_sum += float(loss) * len(batch)
+            loss_sum += loss.item() * len(batch)
     return loss_sum / len(x)
 
 

@@ -124,6 +124,11 @@ class Trainer:
             self.log = EvaluationLog(self.run_dir, checkpoint.steps if checkpoint else None)
             eval_env = make_training_env(**self.cfg.eval_env_kwargs)
             self._check_eval_env(eval_env)
+            if checkpoint is None and self.imitation is not None:
+                # what the warm start alone gives: the curve's first point, and a candidate
+                # for the best model (RL on the surrogate may make it worse in the image loop)
+                row = {"timesteps": 0, **self.evaluate(model, eval_env)}
+                self._on_evaluation(model, row)
             model.learn(total_timesteps=self.cfg.total_timesteps - model.num_timesteps,
                         callback=self._callbacks(eval_env),
                         reset_num_timesteps=checkpoint is None)  # fmt: skip
