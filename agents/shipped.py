@@ -1,4 +1,6 @@
-"""The policies shipped in ``models/``, by name: ``ppo``, ``sac`` (one per control mode).
+"""The policies shipped in ``models/``, by name: ``ppo``, ``sac`` (one per control mode) and
+``dagger`` (velocity: a PPO network that imitated the dwell rule, :mod:`agents.imitation`,
+shipped where RL on the surrogate did not improve it in the image loop).
 
 Each shipped policy is ``models/<algo>_<control_mode>.zip`` with its ``.json`` metadata (the
 algorithm, scenario and sensing it was trained on, steps, wall time, seed, commit and its
@@ -35,10 +37,22 @@ def shipped_names() -> list[str]:
     return sorted(p.stem for p in folder.glob("*.zip")) if folder.is_dir() else []
 
 
+# what a shipped name's first part may be: an SB3 algorithm, or how the policy was made
+IMITATED = "dagger"  # a PPO network trained by imitation (its metadata has ``imitation``)
+KINDS = (*ALGORITHMS, IMITATED)
+
+
 def is_shipped_name(name: str) -> bool:
     """Whether ``name`` asks for a shipped policy (``ppo`` or ``ppo_velocity``, ...)."""
-    algo, _, mode = name.partition("_")
-    return algo in ALGORITHMS and (not mode or mode in CONTROL_MODES)
+    kind, _, mode = name.partition("_")
+    return kind in KINDS and (not mode or mode in CONTROL_MODES)
+
+
+def shipped_modes(name: str) -> tuple[str, ...]:
+    """The control modes in which the shipped policy ``name`` exists (those with a zip)."""
+    kind, _, mode = name.partition("_")
+    modes = (mode,) if mode else CONTROL_MODES
+    return tuple(m for m in modes if (models_dir() / f"{kind}_{m}.zip").is_file())
 
 
 def shipped_policy(name: str, control_mode: str) -> Path:
@@ -87,8 +101,11 @@ def ship(policy: str | os.PathLike[str], name: str, folder: str | os.PathLike[st
     if not (src.is_file() and meta_path.is_file()):
         raise FileNotFoundError(f"no saved policy with metadata at {src}")
     meta = json.loads(meta_path.read_text())
-    if (meta["algo"], meta["env"].get("control_mode", "velocity")) != (algo, mode):
-        raise ValueError(f"{src} is {meta['algo']} in {meta['env'].get('control_mode')} "
+    imitated = meta["algo"] == "ppo" and bool(meta.get("imitation"))
+    made = IMITATED if algo == IMITATED and imitated else meta["algo"]  # dagger: imitated PPO
+    if (made, meta["env"].get("control_mode", "velocity")) != (algo, mode):
+        what = f"{meta['algo']}{' (imitated)' if imitated else ''}"
+        raise ValueError(f"{src} is {what} in {meta['env'].get('control_mode')} "
                          f"control, not {name}")  # fmt: skip
     out = Path(folder) if folder is not None else models_dir()
     out.mkdir(parents=True, exist_ok=True)

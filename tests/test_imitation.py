@@ -121,3 +121,41 @@ def test_a_warm_started_run_records_its_imitation_and_is_reproducible(tmp_path):
     assert np.array_equal(actions[0], actions[1])
     params = [p.policy.state_dict() for p in policies]
     assert all(np.array_equal(params[0][k].numpy(), params[1][k].numpy()) for k in params[0])
+
+
+def test_an_imitated_policy_ships_as_dagger_and_runs_in_velocity_scenarios(tmp_path, monkeypatch):
+    from agents.shipped import ship, shipped_modes
+    from needle_gym.evaluation.episodes import agent_control_modes, make_agent
+    from needle_gym.evaluation.report import run_benchmark
+
+    cfg = TrainConfig(algo="ppo", total_timesteps=64, env=SURROGATE_MOVING,
+                      eval_env={**SURROGATE_MOVING, "env": {"sensing": "surrogate",
+                                                            "time_limit_s": 0.5}},
+                      eval={"freq": 0, "episodes": 1}, normalize=True, features="motion",
+                      imitate={"rounds": 2, "steps": 200, "epochs": 1},
+                      hyperparams={"n_steps": 64, "batch_size": 64, "n_epochs": 1})  # fmt: skip
+    path = train(cfg, tmp_path / "run")
+    models = tmp_path / "models"
+    monkeypatch.setenv("NEEDLE_GYM_MODELS_DIR", str(models))
+    with pytest.raises(ValueError, match=r"ppo \(imitated\) in velocity control, not dagger_f"):
+        ship(path, "dagger_force")
+    ship(path, "dagger_velocity")
+    assert shipped_modes("dagger") == ("velocity",) and agent_control_modes("dagger") == (
+        "velocity",)  # fmt: skip
+    assert agent_control_modes("pd") == ("velocity", "force")
+    assert agent_control_modes("dwell") == ("velocity",)
+    assert agent_control_modes(f"sb3:{path}") == ("velocity",)
+    assert agent_control_modes("tests.toy_agents:Nothing") is None  # only building it tells
+    assert make_agent("dagger", "velocity").features == "motion"
+    # the benchmark leaves out the pairs an agent cannot act in, and says so
+    quick = {"env": {"sensing": "surrogate", "time_limit_s": 0.5}}
+    result = run_benchmark(["default", "force"], ["pd", "dagger"], episodes=1,
+                           backend="serial", progress=False, env_overrides=quick)  # fmt: skip
+    assert set(result.table["force"]) == {"pd"}
+    assert set(result.table["default"]) == {"pd", "dagger"}
+    assert result.to_json()["not_run"] == [{"scenario": "force", "agent": "dagger", "reason":
+        "dagger acts in velocity control, the scenario is in force"}]  # fmt: skip
+    assert not any(r.error for r in result.records) and len(result.records) == 3
+    with pytest.raises(ValueError, match="none of the chosen scenarios"):
+        run_benchmark(["force"], ["pd", "dagger"], episodes=1, backend="serial",
+                      progress=False, env_overrides=quick)  # fmt: skip

@@ -13,6 +13,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -20,7 +21,7 @@ import numpy as np
 from tqdm import tqdm
 
 import needle_gym  # noqa: F401  (registers the environment)
-from needle_gym.config import MEDIA
+from needle_gym.config import CONTROL_MODES, MEDIA
 
 # The figures of a summary, in the report's column order.
 METRICS = (
@@ -135,6 +136,28 @@ def make_agent(name: str, control_mode: str) -> Any:
     if kind and rest:
         return _plugin_agent(kind, rest, control_mode)
     raise ValueError(f"agent {name!r}: expected one of {', '.join(AGENT_FORMS)}")
+
+
+def agent_control_modes(name: str) -> tuple[str, ...] | None:
+    """The control modes agent ``name`` acts in, or None when only building it can tell (a
+    plug-in, a missing file: :func:`make_agent` then says what is wrong). The benchmark runs an
+    agent only in the scenarios of its modes (the dwell rule and a velocity policy have nothing
+    to say in force control)."""
+    import json
+
+    from agents.shipped import is_shipped_name, shipped_modes
+
+    kind, _, rest = name.partition(":")
+    if name in ("pd", "encoder_only") or (kind == "constant" and rest):
+        return tuple(CONTROL_MODES)
+    if name == "dwell":
+        return ("velocity",)
+    if is_shipped_name(name):
+        return shipped_modes(name) or None  # none shipped: make_agent lists what is
+    meta = Path(rest).with_suffix(".json") if kind == "sb3" and rest else None
+    if meta is not None and meta.is_file():
+        return (json.loads(meta.read_text())["env"].get("control_mode", "velocity"),)
+    return None
 
 
 def _saved_policy(path: str, control_mode: str) -> Any:

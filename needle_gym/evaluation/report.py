@@ -46,6 +46,7 @@ class BenchmarkResult:
     workers: int | None = None
     table: dict[str, dict[str, dict[str, Any]]] = field(default_factory=dict)
     comparisons: dict[str, dict[str, Any]] = field(default_factory=dict)
+    not_run: list[dict[str, str]] = field(default_factory=list)  # agent x scenario left out
 
     def records_of(self, scenario: Scenario) -> list[EpisodeRecord]:
         return [r for r in self.records if r.scenario == scenario.label]
@@ -65,6 +66,7 @@ class BenchmarkResult:
             "evaluation_seed_base": EVAL_SEED_BASE,
             "errors": [{"scenario": r.scenario, "agent": r.agent, "seed": r.seed,
                         "error": r.error} for r in self.records if r.error],  # fmt: skip
+            "not_run": self.not_run,
             "wall_s": self.wall_s,
         }
 
@@ -99,19 +101,44 @@ def run_benchmark(
         raise ValueError("agents: give at least one")
     chosen = [get_scenario(s) for s in scenarios]
     counts = {s.name: s.episodes if episodes is None else episodes for s in chosen}
-    jobs = [job for s in chosen for a in agents
+    not_run = not_applicable(chosen, agents)
+    left_out = {(n["scenario"], n["agent"]) for n in not_run}
+    pairs = [(s, a) for s in chosen for a in agents if (s.name, a) not in left_out]
+    jobs = [job for s, a in pairs
             for job in make_jobs(a, s, counts[s.name], seed, env_overrides=env_overrides)]
     t0 = time.perf_counter()
     results = run_jobs(jobs, backend, workers=workers, ray_address=ray_address, progress=progress)
     wall = time.perf_counter() - t0
     result = BenchmarkResult(chosen, list(agents), counts, seed, backend,
                              [r for r, _ in results], [t for _, t in results], wall,
-                             workers)  # fmt: skip
+                             workers, not_run=not_run)  # fmt: skip
     result.table = {s.name: {a: summarize_records([r for r in result.records_of(s)
                                                    if r.agent == a], seed=seed)
-                             for a in agents} for s in chosen}  # fmt: skip
+                             for a in agents if (s.name, a) not in left_out}
+                    for s in chosen}  # fmt: skip
     result.comparisons = comparisons_of(result)
     return result
+
+
+def not_applicable(scenarios: Sequence[Scenario], agents: Sequence[str]) -> list[dict[str, str]]:
+    """The agent x scenario pairs left out: the agent does not act in the scenario's control
+    mode (the dwell rule, a policy shipped for one mode only). An agent that acts in none of
+    the chosen scenarios is an error, not a silent empty run."""
+    from needle_gym.evaluation.episodes import agent_control_modes
+
+    out = []
+    for agent in agents:
+        modes = agent_control_modes(agent) if isinstance(agent, str) else None
+        if modes is None:
+            continue
+        skipped = [s for s in scenarios if s.control_mode not in modes]
+        if len(skipped) == len(scenarios):
+            raise ValueError(f"agent {agent!r} acts in {' and '.join(modes) or 'no'} control: "
+                             "none of the chosen scenarios is")  # fmt: skip
+        out += [{"scenario": s.name, "agent": agent,
+                 "reason": f"{agent} acts in {' and '.join(modes)} control, the scenario is "
+                           f"in {s.control_mode}"} for s in skipped]  # fmt: skip
+    return out
 
 
 def comparisons_of(result: BenchmarkResult) -> dict[str, dict[str, Any]]:
@@ -216,6 +243,9 @@ def report_markdown(result: BenchmarkResult) -> str:
                              f"{_interval(c['probability_of_improvement_ci95'])} | "
                              f"{c['score_iqm']:.2f} | {c['reference_score_iqm']:.2f} | "
                              f"{_number(c['mann_whitney_p_value'], '.3g')} |")  # fmt: skip
+    if result.not_run:
+        lines += ["", "## Not run", ""]
+        lines += [f"- {n['scenario']} {n['agent']}: {n['reason']}" for n in result.not_run]
     errors = [r for r in result.records if r.error]
     if errors:
         lines += ["", "## Episodes that failed to run", ""]
