@@ -144,8 +144,8 @@ def imitate(model: Any, venv: Any, settings: ImitationSettings,
     """Run DAgger on ``venv`` (SB3's vector env, VecNormalize or not) into ``model`` (PPO).
 
     Returns:
-        What it did: steps, rounds, the fit's last loss per round, the value fit's loss,
-        and the expert's share of the steps.
+        What it did: the env steps, per round the expert's share, the labels so far and the
+        fit's last loss, and the value fit's loss.
     """
     rng = np.random.default_rng(seed)
     data, summary = Rollouts(), {"per_round": [], "steps": 0}
@@ -157,8 +157,8 @@ def imitate(model: Any, venv: Any, settings: ImitationSettings,
             obs, returns_data = _collect(model, venv, obs, settings.steps, share, label, data,
                                          rng, reporter)  # fmt: skip
             policy_loss = fit_policy(model, venv, *data.arrays(), settings, rng)
-            summary["per_round"].append({"expert_share": share, "labels": len(data),
-                                      "policy_loss": policy_loss})  # fmt: skip
+            row = {"expert_share": share, "labels": len(data), "policy_loss": policy_loss}
+            summary["per_round"].append(row)
         summary["steps"] = int(reporter.n)
         if settings.fit_value:
             summary["value_loss"] = fit_value(model, venv, *returns_data, settings, rng)
@@ -206,21 +206,16 @@ def fit_policy(model: Any, venv: Any, features: np.ndarray, labels: np.ndarray,
     policy = model.policy
     x = torch.as_tensor(_normalize(venv, features), dtype=torch.float32)
     y = torch.as_tensor(labels, dtype=torch.float32)
-    params = [p for name, p in policy.named_parameters() if not _is_value_param(name)]
-    optimizer = torch.optim.Adam(params, lr=settings.learning_rate)
+
+    def loss(batch: np.ndarray) -> Any:
+        mean = policy.get_distribution(x[batch]).distribution.mean
+        return torch.nn.functional.mse_loss(mean, y[batch])
+
     policy.set_training_mode(True)
-    loss_sum = 0.0
-    for _ in range(settings.epochs):
-        loss_sum = 0.0
-        for batch in _batches(len(x), settings.batch_size, rng):
-            mean = policy.get_distribution(x[batch]).distribution.mean
-            loss = torch.nn.functional.mse_loss(mean, y[batch])
-            optimizer.zero_grad()
-            loss.backward()
-            optimizer.step()
-            loss_sum += loss.item() * len(batch)
-    policy.set_training_mode(False)
-    return loss_sum / len(x)
+    try:
+        return _fit(policy, loss, len(x), settings, rng, value=False)
+    finally:
+        policy.set_training_mode(False)
 
 
 def fit_value(model: Any, venv: Any, features: np.ndarray, rewards: np.ndarray,
@@ -237,18 +232,31 @@ def fit_value(model: Any, venv: Any, features: np.ndarray, rewards: np.ndarray,
     x = torch.as_tensor(_normalize(venv, features.reshape(-1, features.shape[-1])),
                         dtype=torch.float32)  # fmt: skip
     y = torch.as_tensor(returns.reshape(-1, 1), dtype=torch.float32)
-    params = [p for name, p in policy.named_parameters() if _is_value_param(name)]
+
+    def loss(batch: np.ndarray) -> Any:
+        return torch.nn.functional.mse_loss(policy.predict_values(x[batch]), y[batch])
+
+    return _fit(policy, loss, len(x), settings, rng, value=True)
+
+
+def _fit(policy: Any, loss: Callable[[np.ndarray], Any], n: int, settings: ImitationSettings,
+         rng: np.random.Generator, value: bool) -> float:  # fmt: skip
+    """Adam on the actor's parameters (or the critic's, ``value``) over ``settings.epochs``
+    shuffled passes of ``n`` samples; the mean loss of the last pass."""
+    import torch
+
+    params = [p for name, p in policy.named_parameters() if _is_value_param(name) == value]
     optimizer = torch.optim.Adam(params, lr=settings.learning_rate)
     loss_sum = 0.0
     for _ in range(settings.epochs):
         loss_sum = 0.0
-        for batch in _batches(len(x), settings.batch_size, rng):
-            loss = torch.nn.functional.mse_loss(policy.predict_values(x[batch]), y[batch])
+        for batch in _batches(n, settings.batch_size, rng):
+            batch_loss = loss(batch)
             optimizer.zero_grad()
-            loss.backward()
+            batch_loss.backward()
             optimizer.step()
-            loss_sum += loss.item() * len(batch)
-    return loss_sum / len(x)
+            loss_sum += batch_loss.item() * len(batch)
+    return loss_sum / n
 
 
 def discounted_returns(rewards: np.ndarray, dones: np.ndarray, tail: np.ndarray,

@@ -1,0 +1,37 @@
+# The shipped dagger_velocity policy (needle-gym train --config this file --ship dagger_velocity):
+# a PPO network that imitates the dwell rule (agents/imitation.py: DAgger on the surrogate over
+# the velocity scenarios with headroom, 4 rounds of 25,000 steps, the motion features), then
+# two PPO rollouts of 1,024 steps; the run keeps the better of its two image-loop evaluations
+# (before and after them). RL is kept this short because PPO on the surrogate made the imitated
+# policy worse in the image loop: imitate_velocity.yaml (the same warm start, then 200,000 PPO
+# steps) evaluated 0.9, 0.4, 0.1 at 50,000, 100,000 and 150,000 steps while its training return
+# rose: the surrogate rewards what the image loop does not (README, Training). The same as
+# `--config imitate_velocity.yaml --timesteps 2048 --n-envs 1`, the run that was shipped.
+algo: ppo
+total_timesteps: 2048
+n_envs: 1
+seed: 0
+env:
+  scenario: [default, moving_target, misaligned, insert_retract, hard]
+  env:
+    sensing: surrogate
+eval_env: null            # the image loop of the same mixture
+eval:
+  freq: 0                 # after the imitation and at the end
+  episodes: 10
+checkpoint:
+  freq: 0
+  keep: 1
+normalize: true
+features: motion
+imitate:
+  expert: dwell
+  rounds: 4
+  steps: 25000
+  epochs: 10
+hyperparams:
+  n_steps: 1024
+  batch_size: 256
+  gamma: 0.99
+  learning_rate: 0.0001
+  policy_kwargs: {log_std_init: -3.0}
