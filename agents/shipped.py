@@ -112,7 +112,7 @@ def ship(policy: str | os.PathLike[str], name: str, folder: str | os.PathLike[st
     if meta.get("vecnormalize"):
         shutil.copyfile(src.parent / meta["vecnormalize"], out / f"{name}_vecnormalize.pkl")
         meta["vecnormalize"] = f"{name}_vecnormalize.pkl"
-    final = src.parent / f"{algo}.json"  # the run's last policy: how long the whole run took
+    final = src.parent / f"{meta['algo']}.json"  # the run's last policy: the whole run's time
     if final.is_file() and final != meta_path:
         last = json.loads(final.read_text())
         meta["run"] = {"steps": last["steps"], "wall_time_s": last["wall_time_s"]}

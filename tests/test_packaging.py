@@ -55,7 +55,8 @@ def test_wheel_installs_and_runs_from_another_folder(tmp_path):
                          capture_output=True, timeout=300, check=True)  # fmt: skip
     module_file, configs, shape, scenarios, models, shipped = run.stdout.split("\n")[:6]
     assert Path(models).is_relative_to(site)  # the shipped policies, inside the wheel
-    assert shipped.split(",") == ["ppo_force", "ppo_velocity", "sac_force", "sac_velocity"]
+    assert shipped.split(",") == ["dagger_velocity", "ppo_force", "ppo_velocity", "sac_force",
+                                  "sac_velocity"]  # fmt: skip
     assert scenarios.startswith("default,force,moving_target") and scenarios.endswith("True")
     assert Path(module_file).is_relative_to(site) and Path(configs).is_relative_to(site)
     assert shape == f"({len(OBS_NAMES)},)"

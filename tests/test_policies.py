@@ -318,24 +318,28 @@ def test_evaluations_start_each_episode_afresh_for_a_policy_with_a_history(tmp_p
     np.testing.assert_array_equal(agent.predict(obs)[0], first[0])
 
 
-SHIPPED = ("ppo_velocity", "ppo_force", "sac_velocity", "sac_force")
+SHIPPED = ("ppo_velocity", "ppo_force", "sac_velocity", "sac_force", "dagger_velocity")
 
 
 @pytest.mark.parametrize("name", SHIPPED)
 def test_a_shipped_policy_loads_by_name_acts_and_says_how_it_was_made(name, monkeypatch):
     monkeypatch.delenv("NEEDLE_GYM_MODELS_DIR", raising=False)
-    algo, mode = name.split("_")
+    kind, mode = name.split("_")
     assert name in shipped_names()
     meta = json.loads((models_dir() / f"{name}.json").read_text())
-    assert (meta["algo"], meta["env"]["control_mode"]) == (algo, mode)
-    assert meta["sensing"] == "surrogate" and meta["features"] == "relative"
+    imitated = kind == "dagger"
+    assert (meta["algo"], meta["env"]["control_mode"]) == ("ppo" if imitated else kind, mode)
+    assert meta["sensing"] == "surrogate"
+    assert meta["features"] == ("motion" if imitated else "relative")
     run = meta.get("run", meta)  # a best model: the whole run that selected it
     assert meta["wall_time_s"] <= run["wall_time_s"] <= 30 * 60  # the budget on 2 cores
-    assert meta["steps"] > 0 and meta["seed"] == 0 and len(meta["git"]["commit"]) == 40
+    # an imitated policy's steps are its RL steps (none, when the imitation alone was best)
+    assert (meta["imitation"]["steps"] > 0) if imitated else meta["steps"] > 0
+    assert meta["seed"] == 0 and len(meta["git"]["commit"]) == 40
     assert 0.0 <= meta["evaluation"]["success_rate"] <= 1.0  # in the image loop
     scenario = "force" if mode == "force" else "default"
     env = gym.make("NeedleInsert-v0", scenario=scenario)
-    agent = make_agent(algo, mode)
+    agent = make_agent(kind, mode)
     obs, _ = env.reset(seed=5)
     for _ in range(5):
         action, _ = agent.predict(obs)
