@@ -20,10 +20,10 @@ lint: venv
 test: lint
 	$(PY) -m pytest --durations=15
 
-# the benchmark suite: PD against the shipped PPO and SAC policies, every scenario, 20 episodes
-# each, on one worker per core
+# the benchmark suite: PD against the shipped PPO, SAC and DAgger policies, every scenario (each
+# agent in those of its control modes), 20 episodes each, on one worker per core
 run: venv
-	$(PY) scripts/benchmark.py --scenarios all --agents pd,ppo,sac --episodes 20
+	$(PY) scripts/benchmark.py --scenarios all --agents pd,ppo,sac,dagger --episodes 20
 
 clean:
 	rm -rf .venv runs .pytest_cache .ruff_cache
