@@ -32,7 +32,8 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--scenarios", default="all",
                    help="'all' or a comma-separated list of scenario names or YAML paths")
     p.add_argument("--agents", "--agent", default="pd",
-                   help="comma-separated: pd, encoder_only, constant:VALUE, sb3:PATH.zip, or "
+                   help="comma-separated: pd, encoder_only, dwell, ppo, sac, dagger (shipped "
+                        "policies), constant:VALUE, sb3:PATH.zip, or "
                         "module:Name for your own controller (an object with predict(), a "
                         "class that makes one, or a function obs -> action)")  # fmt: skip
     p.add_argument("--episodes", type=int, default=None,

@@ -78,8 +78,8 @@ class EpisodeLog:
 
 
 AGENT_FORMS = (
-    "pd", "encoder_only", "dwell", "ppo", "sac", "constant:VALUE", "sb3:PATH.zip", "module:Class",
-    "module:function",
+    "pd", "encoder_only", "dwell", "ppo", "sac", "dagger", "constant:VALUE", "sb3:PATH.zip",
+    "module:Class", "module:function",
 )
 
 
@@ -90,10 +90,10 @@ def make_agent(name: str, control_mode: str) -> Any:
         name: one of :data:`AGENT_FORMS`: ``pd`` (the PD baseline); ``encoder_only`` (the PD
             law on the encoder's idea of the tip, never the needle in the image); ``dwell``
             (PD that waits where a breathing target dwells, velocity control);
-            ``constant:VALUE`` (the same
-            action every step); ``ppo``, ``sac`` (the policies shipped in ``models/``, the one
-            of ``control_mode``; ``ppo_force`` names one); ``sb3:PATH.zip`` (a policy saved by
-            ``needle-gym train``);
+            ``constant:VALUE`` (the same action every step); ``ppo``, ``sac``, ``dagger`` (the
+            policies shipped in ``models/``, the one of ``control_mode``; ``ppo_force`` names
+            one; ``dagger`` imitated the dwell rule, velocity only); ``sb3:PATH.zip`` (a policy
+            saved by ``needle-gym train``);
             ``module:Name`` for your own controller, where ``Name`` is an object with
             ``predict(obs, deterministic=...)``, a class that makes one (called with
             ``control_mode=`` if it takes it, else with no arguments), or a plain function
