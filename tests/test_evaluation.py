@@ -105,7 +105,7 @@ def test_episode_seeds_are_disjoint_across_media():
 
 
 def test_make_agent_rejects_an_unknown_name():
-    forms = "expected one of pd, encoder_only, dwell, ppo, sac, constant:VALUE"
+    forms = "expected one of pd, encoder_only, dwell, ppo, sac, dagger, constant:VALUE"
     with pytest.raises(ValueError, match=forms):
         make_agent("random", "velocity")
     with pytest.raises(ValueError, match="in \\[-1, 1\\]"):
