@@ -175,10 +175,11 @@ def _raw(venv: Any, obs: np.ndarray) -> np.ndarray:
 def _collect(model: Any, venv: Any, obs: np.ndarray, steps: int, share: float,
              label: Callable[[np.ndarray], np.ndarray], data: Rollouts,
              rng: np.random.Generator, reporter: ProgressReporter) -> tuple[Any, Any]:  # fmt: skip
-    """One round: ``steps`` env steps, the expert driving a share of them, all labelled.
-    Returns the last observation and the round's (features, rewards, dones, last features)."""
-    n_envs = venv.num_envs
-    feats, rewards, dones = [], [], []
+    """One round: ``steps`` env steps, the expert driving a share of them, all labelled into
+    ``data``. Returns the last observation and the round's (features, rewards, dones, last
+    features) for the value fit (the features are the round's rows of ``data``)."""
+    n_envs, start = venv.num_envs, len(data.features)
+    rewards, dones = [], []
     for _ in range(max(1, steps // n_envs)):
         raw = _raw(venv, obs)
         expert = label(raw)
@@ -187,11 +188,11 @@ def _collect(model: Any, venv: Any, obs: np.ndarray, steps: int, share: float,
         drive = rng.random(n_envs) < share
         action = np.where(drive[:, None], expert, own).astype(np.float32)
         obs, reward, done, _ = venv.step(action)
-        feats.append(raw)
         rewards.append(np.asarray(reward, dtype=np.float64))
         dones.append(np.asarray(done, dtype=bool))
         reporter.update(reporter.n + n_envs)
-    return obs, (np.stack(feats), np.stack(rewards), np.stack(dones), _raw(venv, obs))
+    features = np.stack(data.features[start:])
+    return obs, (features, np.stack(rewards), np.stack(dones), _raw(venv, obs))
 
 
 def _normalize(venv: Any, features: np.ndarray) -> np.ndarray:
