@@ -7,19 +7,19 @@ import numpy as np
 import pytest
 
 import needle_gym  # noqa: F401
-from needle_gym.envs.surrogate import SurrogateSensor, SurrogateState, load_surrogate
-from needle_gym.evaluation.surrogate_fit import LENGTH_BINS_MM, fit_model
+from needle_gym.envs.surrogate import STILL_MM, SurrogateSensor, SurrogateState, load_surrogate
+from needle_gym.evaluation.surrogate_fit import LENGTH_BINS_MM, add_motion, fit_model
 from needle_gym.evaluation.surrogate_plots import stationary_detection
 
 NBINS = len(LENGTH_BINS_MM)
 
 
 def cell(p_hit=0.9, p_miss=0.2, bias=(0.1, -0.05), scale=(0.2, 0.1), df=6.0, rho=0.7,
-         outlier_rate=0.0, outliers=()):  # fmt: skip
+         outlier_rate=0.0, outliers=(), still=None):  # fmt: skip
     return {"p_detect_after_hit": [p_hit] * NBINS, "p_detect_after_miss": [p_miss] * NBINS,
             "along": {"bias": bias[0], "scale_lo": scale[0], "scale_hi": scale[0], "df": df},
             "across": {"bias": bias[1], "scale_lo": scale[1], "scale_hi": scale[1], "df": df},
-            "rho": rho,
+            "rho": rho, "still": still,
             "outlier_rate": outlier_rate, "outliers": [list(o) for o in outliers]}  # fmt: skip
 
 
@@ -28,7 +28,7 @@ def model(**kw) -> dict:
     medium = {"in_plane": cell(**kw), "crossing": cell(**kw), "hidden": hidden,
               "angle": {"bias": 0.5, "std": 0.2},
               "target": {"p_detect": 0.8, "bias_mm": [0.0, 0.1], "std_mm": [0.2, 0.2]}}
-    return {"length_bins_mm": list(LENGTH_BINS_MM), "media": {"pooled": medium}}
+    return {"version": 2, "length_bins_mm": list(LENGTH_BINS_MM), "media": {"pooled": medium}}
 
 
 STATE = SurrogateState(np.array([20.0, 12.0]), np.array([20.0, 12.0]), np.array([1.0, 0.0]),
@@ -138,17 +138,111 @@ def test_the_env_runs_on_the_shipped_model_without_a_frame():
     env.close()
 
 
-def test_a_frame_that_did_not_change_keeps_its_error():
-    """A stalled needle in still tissue shows the same frame: the localizer's error persists
-    (rho_static), while a moving needle's error decorrelates at rho."""
-    m = model(p_hit=1.0, p_miss=1.0, rho=0.0)
-    m["media"]["pooled"]["in_plane"]["rho_static"] = 0.999
-    still = np.array([r.tip_mm for r in draws(m, 400)])  # STATE never moves
-    assert np.abs(np.diff(still[1:, 0])).max() < 0.05
+def moved(k: int, step_mm: float) -> SurrogateState:
+    """STATE moved ``k`` steps of ``step_mm`` along the shaft (the target stays)."""
+    shift = np.array([step_mm * k, 0.0])
+    return SurrogateState(STATE.visible_tip_mm + shift, STATE.true_tip_mm + shift,
+                          STATE.direction, 15.0, True, 0.0, np.array([30.0, 12.0]))  # fmt: skip
+
+
+def errors_along(results, states) -> np.ndarray:
+    return np.array([r.tip_mm[0] - s.visible_tip_mm[0] if r.detected else np.nan
+                     for r, s in zip(results, states, strict=True)])  # fmt: skip
+
+
+def test_a_still_frame_keeps_the_error_of_the_last_frame_that_moved():
+    """A stalled needle in still tissue shows nearly the same frame: the error stays at its
+    anchor plus a recorded deviation, and the still chain keeps a detection a detection; an
+    AR(1) error (rho 0.9 here) would wander over the run instead."""
+    still = {"p_detect_after_hit": 1.0, "p_detect_after_miss": 0.0,
+             "deviations": [[0.01, 0.0], [-0.01, 0.0]]}  # fmt: skip
+    m = model(p_hit=1.0, p_miss=1.0, rho=0.9, still=still)
     sensor = SurrogateSensor(m, "gelatin", np.random.default_rng(0))
-    moving = []
-    for k in range(400):
-        st = SurrogateState(STATE.visible_tip_mm + [0.1 * k, 0.0], STATE.true_tip_mm + [0.1 * k, 0],
-                            STATE.direction, 15.0, True, 0.0)  # fmt: skip
-        moving.append(sensor.tip(st).tip_mm[0] - 0.1 * k)
-    assert abs(np.corrcoef(moving[:-1], moving[1:])[0, 1]) < 0.15
+    states = [moved(k, 0.5) for k in range(20)] + [moved(19, 0.5)] * 300  # moves, then stalls
+    e = errors_along([sensor.tip(st) for st in states], states)
+    anchor = e[19]
+    assert np.all(np.isclose(np.abs(e[20:] - anchor), 0.01))
+    assert np.std(np.diff(e[:20])) > 0.05  # while it moved, the error changed
+    # without a still model the same run wanders as AR(1)
+    free = SurrogateSensor(model(p_hit=1.0, p_miss=1.0, rho=0.9), "gelatin",
+                           np.random.default_rng(0))  # fmt: skip
+    e_free = errors_along([free.tip(st) for st in states], states)
+    assert np.ptp(e_free[20:]) > 0.3
+
+
+def test_a_still_frame_after_misses_takes_its_first_detection_as_the_anchor():
+    still = {"p_detect_after_hit": 1.0, "p_detect_after_miss": 0.2, "deviations": [[0.0, 0.0]]}
+    m = model(p_hit=0.0, p_miss=0.0, still=still)  # every moving frame misses
+    sensor = SurrogateSensor(m, "gelatin", np.random.default_rng(1))
+    states = [moved(k, 0.5) for k in range(5)] + [moved(4, 0.5)] * 200
+    e = errors_along([sensor.tip(st) for st in states], states)
+    assert np.all(np.isnan(e[:5]))
+    first = int(np.argmax(~np.isnan(e)))
+    assert 5 <= first < 40 and np.all(e[first:] == e[first])
+
+
+def test_a_small_motion_below_the_threshold_is_still_and_above_it_is_not():
+    sensor = SurrogateSensor(model(), "gelatin", np.random.default_rng(0))
+    sensor.tip(moved(0, 0.0))
+    sensor.tip(moved(1, 0.5 * STILL_MM))
+    assert sensor.still
+    sensor.tip(moved(2, 2 * STILL_MM))
+    assert not sensor.still
+
+
+def test_the_target_is_anchored_on_a_still_frame():
+    m = model()
+    m["media"]["pooled"]["target"]["still"] = {"p_detect_after_hit": 1.0,
+                                               "p_detect_after_miss": 1.0,
+                                               "deviations": [[0.0, 0.0]]}  # fmt: skip
+    sensor = SurrogateSensor(m, "agar", np.random.default_rng(3))
+    got = []
+    for _ in range(100):  # the tip's call notes whether the frame is still, as in the env
+        sensor.tip(moved(0, 0.0))
+        got.append(sensor.target(np.array([10.0, 20.0])))
+    assert all(np.array_equal(g, got[1]) for g in got[2:])
+
+
+def test_a_short_shaft_takes_its_length_bin_s_errors():
+    m = model(p_hit=1.0, p_miss=1.0, rho=0.0)
+    short = {"along": {"bias": 0.5, "scale_lo": 0.01, "scale_hi": 0.01, "df": 50.0},
+             "across": {"bias": 0.0, "scale_lo": 0.01, "scale_hi": 0.01, "df": 50.0}}  # fmt: skip
+    m["media"]["pooled"]["in_plane"]["by_length"] = [short] + [None] * (NBINS - 1)
+    st = SurrogateState(STATE.visible_tip_mm, STATE.true_tip_mm, STATE.direction, 1.0, True, 0.0)
+    e_short = np.array([r.tip_mm[0] - 20.0 for r in draws(m, 500, st)])
+    e_long = np.array([r.tip_mm[0] - 20.0 for r in draws(m, 500)])  # 15 mm: the kind's fit
+    assert np.median(e_short) == pytest.approx(0.5, abs=0.01)
+    assert np.median(e_long) == pytest.approx(0.1, abs=0.03)
+
+
+def test_a_model_of_an_older_version_asks_to_be_fitted_again():
+    m = model()
+    m["version"] = 1
+    with pytest.raises(ValueError, match="fit-surrogate"):
+        SurrogateSensor(m, "gelatin", np.random.default_rng(0))
+
+
+def test_the_fit_recovers_the_still_frames_chain_and_anchor():
+    still = {"p_detect_after_hit": 0.97, "p_detect_after_miss": 0.1,
+             "deviations": [[0.02, 0.0], [-0.02, 0.01]]}  # fmt: skip
+    truth = model(p_hit=0.9, p_miss=0.3, rho=0.3, still=still)
+    rows = []
+    for ep in range(30):
+        sensor = SurrogateSensor(truth, "gelatin", np.random.default_rng(200 + ep))
+        states = [moved(k, 0.3) for k in range(30)] + [moved(29, 0.3)] * 120
+        for f, st in enumerate(states):
+            r = sensor.tip(st)
+            e = (r.tip_mm - st.visible_tip_mm) if r.detected else (np.nan, np.nan)
+            rows.append({"episode": ep, "frame": f, "medium": "gelatin", "kind": "in_plane",
+                         "length_mm": 15.0, "detected": r.detected, "along_mm": e[0],
+                         "across_mm": e[1], "angle_error_deg": np.nan,
+                         "tip_x_mm": st.true_tip_mm[0], "tip_y_mm": st.true_tip_mm[1],
+                         "target_x_mm": 30.0, "target_y_mm": 12.0, "target_detected": False,
+                         "target_dx_mm": np.nan, "target_dy_mm": np.nan})  # fmt: skip
+    add_motion(rows)
+    fitted = fit_model(rows)["media"]["gelatin"]["in_plane"]
+    assert fitted["still"]["p_detect_after_hit"] == pytest.approx(0.97, abs=0.02)
+    assert fitted["still"]["p_detect_after_miss"] == pytest.approx(0.1, abs=0.07)
+    dev = np.array(fitted["still"]["deviations"])
+    assert set(map(tuple, dev.round(3))) == {(0.02, 0.0), (-0.02, 0.01)}
+    assert fitted["rho"] == pytest.approx(0.3, abs=0.1)  # from the frames that moved

@@ -12,14 +12,22 @@ or the plane crossing when misaligned, and how much shaft is visible); the model
   false one);
 - **tip error** of a detection, in the shaft's frame (along, across) around the visible point:
   a split Student-t per axis (the median, the tails' degrees of freedom, one scale for each
-  side: along the shaft the tip is found past the end more often than short of it), correlated
-  frame to frame (AR(1) of the fitted lag-1 coefficient; a second coefficient for a frame that
-  did not change, tip and target still within :data:`STATIC_MM`: the image loop then sees the
-  same frame and makes the same error), and, at the fitted rate, an outlier drawn from the
-  recorded ones;
+  side: along the shaft the tip is found past the end more often than short of it), per bin of
+  visible length where the bin has the detections for it (``by_length``: a short shaft's tip is
+  found further past its end), correlated
+  frame to frame (AR(1) of the fitted lag-1 coefficient), and, at the fitted rate, an outlier
+  drawn from the recorded ones;
+- **a still frame** (the tip and the target moved less than :data:`STILL_MM` since the last
+  frame: a stalled needle in still tissue) is nearly the last one again, and the image loop's
+  localizer then finds nearly what it found: its detection follows a chain of its own (fitted
+  on still frames: a detection almost always stays one, a miss a miss), and its error stays at
+  the *anchor*, the error of the last frame that moved, plus a deviation drawn from the recorded
+  ones. The anchor does not wander as an AR(1) error would: a stalled needle's estimate stays
+  where it was, as in the image loop, instead of creeping until the controller pushes on;
 - **angle**: the shaft's direction plus a Gaussian of the fitted bias and spread;
 - **target**: detected with the medium's fitted probability, its centre the truth plus a
-  Gaussian of the fitted bias and spread, correlated frame to frame in the same way.
+  Gaussian of the fitted bias and spread, correlated frame to frame, and anchored on still
+  frames in the same way.
 
 The Kalman filters, the latency and the faults run on these measurements exactly as on the image
 loop's.
@@ -41,7 +49,10 @@ from needle_gym.envs.sensing import not_detected
 from needle_gym.localization.types import LocalizationResult
 
 CLASSES = ("in_plane", "crossing", "hidden")
-STATIC_MM = 0.01  # tip and target moved less than this: the frame is the last one again
+# the tip and the target moved less than this since the last frame (an eighth of a pixel): the
+# frame is nearly the last one, and so is the localizer's result
+STILL_MM = 0.01
+MODEL_VERSION = 2  # 2: still frames anchored (1 had an AR coefficient for them, rho_static)
 
 
 @dataclass(frozen=True)
@@ -108,6 +119,10 @@ class SurrogateSensor:
     """
 
     def __init__(self, model: dict[str, Any], medium: str, rng: np.random.Generator) -> None:
+        if model.get("version", 1) < MODEL_VERSION:
+            raise ValueError(f"surrogate model version {model.get('version', 1)} predates "
+                             f"version {MODEL_VERSION} (repeats on still frames): fit it again "
+                             "with needle-gym fit-surrogate")  # fmt: skip
         media = model["media"]
         self.m = media.get(medium, media["pooled"])
         self.bins = np.asarray(model["length_bins_mm"], dtype=float)
@@ -117,7 +132,12 @@ class SurrogateSensor:
         self.z = np.zeros(2)  # the AR(1) state of the (along, across) error, in scale units
         self.z_target = np.zeros(2)
         self._last: tuple[float, ...] | None = None  # the last frame's true tip and target
-        self.static = False  # nothing moved since the last frame: the same frame again
+        self.still = False  # the tip and target moved less than STILL_MM since the last frame
+        # the error (along, across, angle) of the last frame that moved, and its kind; None: a
+        # miss. A still frame's detection sits on it.
+        self._anchor: tuple[str, tuple[float, float, float] | None] | None = None
+        self._target_anchor: np.ndarray | None = None  # the same for the target's centre error
+        self.target_detected_before = False
         # per kind, the degrees of freedom of (along, across): standard_t's array, made once
         self._df = {kind: np.array([self.m[kind]["along"]["df"], self.m[kind]["across"]["df"]],
                                    dtype=float) for kind in CLASSES if kind in self.m}  # fmt: skip
@@ -125,15 +145,16 @@ class SurrogateSensor:
         self._target_bias, self._target_std = (np.asarray(target["bias_mm"]),
                                                np.asarray(target["std_mm"]))  # fmt: skip
 
-    def _p_detect(self, kind: str, length_mm: float) -> float:
-        key = "p_detect_after_hit" if self.detected_before else "p_detect_after_miss"
-        table = self.m[kind][key]
-        if kind == "hidden":
-            return float(table)
+    def _length_bin(self, length_mm: float) -> int:
         # bisect_right is searchsorted(side="right") on the sorted bins, without numpy's
         # per-call overhead on one value (every frame)
-        i = min(max(bisect.bisect_right(self._bin_list, length_mm) - 1, 0), len(table) - 1)
-        return float(table[i])
+        return min(max(bisect.bisect_right(self._bin_list, length_mm) - 1, 0),
+                   len(self._bin_list) - 1)  # fmt: skip
+
+    def _p_detect(self, kind: str, length_bin: int) -> float:
+        key = "p_detect_after_hit" if self.detected_before else "p_detect_after_miss"
+        table = self.m[kind][key]
+        return float(table) if kind == "hidden" else float(table[length_bin])
 
     def tip(self, st: SurrogateState) -> LocalizationResult:
         """This frame's localizer result."""
@@ -143,42 +164,98 @@ class SurrogateSensor:
         p = self.m[kind]
         noise = self.rng.standard_t(self._df[kind])  # drawn every frame: one stream whatever
         angle_noise = self.rng.standard_normal()
-        hit = u_hit < self._p_detect(kind, st.visible_length_mm)
-        self.detected_before = hit
-        if not hit:
+        anchored = self.still and self._anchor is not None and self._anchor[0] == kind
+        still = p.get("still") if anchored else None
+        if still is None:  # a frame that moved (or a new kind): a new draw
+            error = self._draw_error(st, kind, p, u_hit, u_out, noise, angle_noise)
+            self._anchor = (kind, error)
+        else:
+            error = self._still_error(st, kind, p, still, u_hit, u_out, noise, angle_noise)
+        if error is None:
             return not_detected("surrogate: not detected")
+        along, across, angle_error = error
         anchor = st.true_tip_mm if kind == "hidden" else st.visible_tip_mm
-        rho = float(p.get("rho_static" if self.static else "rho", p.get("rho", 0.0)))
-        self.z = rho * self.z + math.sqrt(max(0.0, 1.0 - rho * rho)) * noise
-        along, across = (_split(p[k], z) for k, z in zip(("along", "across"), self.z, strict=True))
-        outliers = p.get("outliers") or []
-        if outliers and u_out < p.get("outlier_rate", 0.0):
-            along, across = outliers[int(self.rng.integers(len(outliers)))]
         # anchor + along * direction + across * normal, normal = (-d_y, d_x): on floats
         (d_x, d_y), (a_x, a_y) = st.direction, anchor
         tip = np.array([a_x + along * d_x + across * -d_y, a_y + along * d_y + across * d_x])
+        return LocalizationResult(True, None, tip, float(st.angle_deg + angle_error), None, None,
+                                  None, 1.0, "", {})  # fmt: skip
+
+    def _draw_error(self, st: SurrogateState, kind: str, p: dict[str, Any], u_hit: float,
+                    u_out: float, noise: np.ndarray,
+                    angle_noise: float) -> tuple[float, float, float] | None:  # fmt: skip
+        """A moving frame's detection and error (along, across, angle), or None: a miss."""
+        i = self._length_bin(st.visible_length_mm)
+        hit = u_hit < self._p_detect(kind, i)
+        self.detected_before = hit
+        return self._new_error(p, i, u_out, noise, angle_noise) if hit else None
+
+    def _new_error(self, p: dict[str, Any], length_bin: int, u_out: float, noise: np.ndarray,
+                   angle_noise: float) -> tuple[float, float, float]:
+        """A detection's error: the AR(1) state through its length bin's fit, or an outlier."""
+        rho = float(p.get("rho", 0.0))
+        self.z = rho * self.z + math.sqrt(max(0.0, 1.0 - rho * rho)) * noise
+        by_length = p.get("by_length")
+        fits = (by_length[length_bin] if by_length else None) or p  # sparse: the kind's own
+        along, across = (_split(fits[k], z) for k, z in zip(("along", "across"), self.z,
+                                                              strict=True))  # fmt: skip
+        outliers = p.get("outliers") or []
+        if outliers and u_out < p.get("outlier_rate", 0.0):
+            along, across = outliers[int(self.rng.integers(len(outliers)))]
         a = self.m["angle"]
-        angle = st.angle_deg + a["bias"] + a["std"] * angle_noise
-        return LocalizationResult(True, None, tip, float(angle), None, None, None, 1.0, "", {})
+        return along, across, a["bias"] + a["std"] * angle_noise
+
+    def _still_error(self, st: SurrogateState, kind: str, p: dict[str, Any],
+                     still: dict[str, Any], u_hit: float, u_out: float, noise: np.ndarray,
+                     angle_noise: float) -> tuple[float, float, float] | None:  # fmt: skip
+        """A still frame's: detected by the still chain, at the anchor plus a recorded deviation
+        (a still frame after misses only takes a new draw as its anchor)."""
+        key = "p_detect_after_hit" if self.detected_before else "p_detect_after_miss"
+        hit = u_hit < still[key]
+        self.detected_before = hit
+        if not hit:
+            return None
+        kind_, anchor = self._anchor
+        if anchor is None:  # nothing found since the needle stopped: this detection is new
+            anchor = self._new_error(p, self._length_bin(st.visible_length_mm), u_out, noise,
+                                     angle_noise)  # fmt: skip
+            self._anchor = (kind_, anchor)
+            return anchor
+        deviations = still.get("deviations") or [[0.0, 0.0]]
+        d_along, d_across = deviations[int(self.rng.integers(len(deviations)))]
+        return anchor[0] + d_along, anchor[1] + d_across, anchor[2]
 
     def _note_motion(self, st: SurrogateState) -> None:
-        """Whether the frame changed: the tip or the target moved by the fit's threshold."""
+        """Whether this frame is still: the true tip and the target each moved less than
+        :data:`STILL_MM` since the last frame (the fit's measure; a NaN is a move)."""
         target = (0.0, 0.0) if st.target_mm is None else st.target_mm
         now = (*st.true_tip_mm, *target)
-        # every coordinate moved less than the threshold (a NaN is a move, as np.max has it)
         last = self._last
-        self.static = last is not None and all(
-            abs(x - y) < STATIC_MM for x, y in zip(now, last, strict=True))
+        self.still = last is not None and max(
+            math.hypot(now[0] - last[0], now[1] - last[1]),
+            math.hypot(now[2] - last[2], now[3] - last[3])) < STILL_MM  # fmt: skip
         self._last = now
 
     def target(self, true_target_mm: np.ndarray) -> np.ndarray | None:
-        """This frame's target detection centre (image mm), or None; its error correlated
-        frame to frame like the tip's (fully, nearly, on a frame that did not change)."""
+        """This frame's target detection centre (image mm), or None: its error correlated frame
+        to frame like the tip's, and anchored on a still frame (call :meth:`tip` first: it notes
+        whether the frame is still)."""
         t = self.m["target"]
         u, z = self.rng.uniform(), self.rng.standard_normal(2)
-        rho = float(t.get("rho_static", 0.0) if self.static else t.get("rho", 0.0))
+        still = t.get("still") if self.still else None
+        if still is not None and self._target_anchor is not None:
+            key = "p_detect_after_hit" if self.target_detected_before else "p_detect_after_miss"
+            self.target_detected_before = bool(u < still[key])
+            if not self.target_detected_before:
+                return None
+            deviations = still.get("deviations") or [[0.0, 0.0]]
+            error = self._target_anchor + deviations[int(self.rng.integers(len(deviations)))]
+            return np.asarray(true_target_mm, dtype=float) + error
+        rho = float(t.get("rho", 0.0))
         self.z_target = rho * self.z_target + math.sqrt(max(0.0, 1.0 - rho * rho)) * z
-        if u >= t["p_detect"]:
+        error = self._target_bias + self._target_std * self.z_target
+        self._target_anchor = error  # a still frame's centre sits on the last moving frame's
+        self.target_detected_before = bool(u < t["p_detect"])
+        if not self.target_detected_before:
             return None
-        return (np.asarray(true_target_mm, dtype=float) + self._target_bias
-                + self._target_std * self.z_target)
+        return np.asarray(true_target_mm, dtype=float) + error

@@ -12,6 +12,7 @@ it fits is described in :mod:`needle_gym.envs.surrogate`.
 
 from __future__ import annotations
 
+import math
 import sys
 from collections.abc import Sequence
 from typing import Any
@@ -23,7 +24,7 @@ from tqdm import tqdm
 
 import needle_gym  # noqa: F401  (registers the environment)
 from needle_gym.config import MEDIA
-from needle_gym.envs.surrogate import CLASSES, STATIC_MM
+from needle_gym.envs.surrogate import CLASSES, MODEL_VERSION, STILL_MM
 from needle_gym.geometry import axis_direction
 
 LENGTH_BINS_MM = (0.0, 2.0, 4.0, 6.0, 9.0, 13.0, 20.0)
@@ -31,6 +32,8 @@ OUTLIER_MM = 3.0  # a detection this far from the visible point is an outlier (a
 MAX_OUTLIERS = 200
 MIN_CELL = 8  # fewer frames in a cell: the pooled media's value
 RECORD_SEED = 500_000  # training-range seeds (evaluation seeds start at 1e9)
+MIN_ERRORS = 60  # fewer detections in a length bin: its errors are the kind's overall fit
+MAX_DEVIATIONS = 400  # still frames' recorded deviations kept in the model, evenly spread
 
 
 def _kind(visible: dict[str, Any]) -> str:
@@ -102,7 +105,7 @@ def record_frames(
 
 def add_motion(rows: list[dict[str, Any]]) -> None:
     """Each row's ``motion_mm``: how far the true tip or target moved since the episode's last
-    frame (NaN on its first). Below :data:`STATIC_MM` the frame is the last one again."""
+    frame (NaN on its first): below :data:`STILL_MM` the frame may be the last one again."""
     for i, r in enumerate(rows):
         prev = rows[i - 1] if i else None
         if prev is None or prev["episode"] != r["episode"]:
@@ -182,8 +185,24 @@ def _errors(rows) -> dict[str, Any]:
     fits = {name: _axis_fit(inl[:, j]) for j, name in enumerate(("along", "across"))}
     out = {**fits, "outlier_rate": float(far.mean()),
            "outliers": e[far][:MAX_OUTLIERS].round(3).tolist()}  # fmt: skip
-    out["rho"] = _lag1(rows, fits, static=False)
-    out["rho_static"] = _lag1(rows, fits, static=True, fallback=out["rho"])
+    out["rho"] = _lag1(rows, fits)
+    out["by_length"] = _errors_by_length(rows)
+    return out
+
+
+def _errors_by_length(rows) -> list[dict[str, Any] | None]:
+    """Per visible-length bin, the inlier errors' split Student-t fits (along, across), or None
+    for a sparse bin: a short shaft's tip is found further past its end (about 0.26 mm at the
+    84th percentile with 4-6 mm showing, 0.03 mm beyond 13 mm)."""
+    det = [r for r in rows if r["detected"]]
+    e = np.array([[r["along_mm"], r["across_mm"]] for r in det], dtype=float).reshape(-1, 2)
+    where = _bin_of(np.array([r["length_mm"] for r in det], dtype=float))
+    inlier = np.linalg.norm(e, axis=1) <= OUTLIER_MM
+    out: list[dict[str, Any] | None] = []
+    for b in range(len(LENGTH_BINS_MM)):
+        x = e[inlier & (where == b)]
+        out.append(None if len(x) < MIN_ERRORS else
+                   {name: _axis_fit(x[:, j]) for j, name in enumerate(("along", "across"))})
     return out
 
 
@@ -201,20 +220,55 @@ def _axis_fit(x: np.ndarray) -> dict[str, float]:
     return {"bias": bias, "scale_lo": lo, "scale_hi": hi, "df": df}
 
 
-def _lag1(rows, fits, static: bool, fallback: float = 0.0) -> float:
+def _lag1(rows, fits) -> float:
     """The lag-1 correlation of consecutive detected inlier errors (scale units), both axes,
-    over the frames that moved (``static=False``) or that did not (the same frame again)."""
+    over the frames that moved (still frames: :func:`_still`)."""
     pairs = []
     for a, b in zip(rows[:-1], rows[1:], strict=True):
         if a["episode"] != b["episode"] or not (a["detected"] and b["detected"]):
             continue
-        if (b.get("motion_mm", 1.0) < STATIC_MM) != static:
+        if b.get("motion_mm", math.inf) < STILL_MM:
             continue
         za = [_z(a[f"{k}_mm"], fits[k]) for k in ("along", "across")]
         zb = [_z(b[f"{k}_mm"], fits[k]) for k in ("along", "across")]
         if max(map(abs, za + zb)) < 6.0:
             pairs += list(zip(za, zb, strict=True))
-    return _correlation(pairs, fallback)
+    return _correlation(pairs, 0.0)
+
+
+def _still(rows, detected: str, error: tuple[str, str],
+           pooled: dict[str, Any] | None) -> dict[str, Any] | None:
+    """Still frames (moved less than :data:`STILL_MM`): their detection chain, and their
+    errors' deviations from the *anchor* (the error of the last frame that moved, or the run's
+    first detection after misses). None (or the pooled media's) when there are too few."""
+    chain, deviations = [], []
+    prev, anchor = None, None
+    for r in rows:
+        if prev is None or r["episode"] != prev["episode"] or r["frame"] != prev["frame"] + 1:
+            prev, anchor = r, None  # a new run (an episode's first frame, or a gap in a kind)
+            if r[detected]:
+                anchor = (r[error[0]], r[error[1]])
+            continue
+        if r.get("motion_mm", math.inf) >= STILL_MM:
+            anchor = (r[error[0]], r[error[1]]) if r[detected] else None
+        else:
+            chain.append((prev[detected], r[detected]))
+            if r[detected] and anchor is None:
+                anchor = (r[error[0]], r[error[1]])
+            elif r[detected]:
+                deviations.append((r[error[0]] - anchor[0], r[error[1]] - anchor[1]))
+        prev = r
+    if len(chain) < MIN_CELL:
+        return pooled
+    after = np.array(chain, dtype=bool).reshape(-1, 2)
+    base = pooled or {"p_detect_after_hit": 0.99, "p_detect_after_miss": 0.01}
+    keep = np.unique(np.linspace(0, len(deviations) - 1, MAX_DEVIATIONS).astype(int)) \
+        if deviations else []  # fmt: skip
+    return {"p_detect_after_hit": _rate(after[after[:, 0], 1], base["p_detect_after_hit"]),
+            "p_detect_after_miss": _rate(after[~after[:, 0], 1], base["p_detect_after_miss"]),
+            "deviations": np.asarray(deviations)[keep].round(4).tolist() if deviations
+            else (pooled or {}).get("deviations", []),
+            "frames": len(chain)}  # fmt: skip
 
 
 def _correlation(pairs: Sequence[tuple[float, float]], fallback: float) -> float:
@@ -239,27 +293,26 @@ def _angle(rows) -> dict[str, float]:
         {"bias": 0.0, "std": 1.0}  # fmt: skip
 
 
-def _target(rows) -> dict[str, Any]:
+def _target(rows, pooled: dict[str, Any] | None) -> dict[str, Any]:
     det = np.array([r["target_detected"] for r in rows])
     d = np.array([[r["target_dx_mm"], r["target_dy_mm"]] for r in rows if r["target_detected"]])
     d = d[np.linalg.norm(d, axis=1) < OUTLIER_MM] if len(d) else d
+    still = _still(rows, "target_detected", ("target_dx_mm", "target_dy_mm"),
+                   None if pooled is None else pooled.get("still"))  # fmt: skip
     if len(d) < MIN_CELL:
         return {"p_detect": float(det.mean()), "bias_mm": [0.0, 0.0], "std_mm": [0.3, 0.3],
-                "rho": 0.0, "rho_static": 0.0}  # fmt: skip
+                "rho": 0.0, "still": still}  # fmt: skip
     bias, std = np.median(d, axis=0), np.maximum(d.std(axis=0), 1e-4)
-    rho = {}
-    for static in (False, True):
-        pairs = [((np.array([a["target_dx_mm"], a["target_dy_mm"]]) - bias) / std,
-                  (np.array([b["target_dx_mm"], b["target_dy_mm"]]) - bias) / std)
-                 for a, b in zip(rows[:-1], rows[1:], strict=True)
-                 if a["episode"] == b["episode"] and a["target_detected"] and b["target_detected"]
-                 and (b.get("motion_mm", 1.0) < STATIC_MM) == static]  # fmt: skip
-        flat = [(xi, yi) for x, y in pairs if max(np.abs(x).max(), np.abs(y).max()) < 6.0
-                for xi, yi in zip(x, y, strict=True)]  # fmt: skip
-        rho[static] = _correlation(flat, rho.get(False, 0.0))
+    pairs = [((np.array([a["target_dx_mm"], a["target_dy_mm"]]) - bias) / std,
+              (np.array([b["target_dx_mm"], b["target_dy_mm"]]) - bias) / std)
+             for a, b in zip(rows[:-1], rows[1:], strict=True)
+             if a["episode"] == b["episode"] and a["target_detected"] and b["target_detected"]
+             and b.get("motion_mm", math.inf) >= STILL_MM]  # fmt: skip
+    flat = [(xi, yi) for x, y in pairs if max(np.abs(x).max(), np.abs(y).max()) < 6.0
+            for xi, yi in zip(x, y, strict=True)]  # fmt: skip
     return {"p_detect": float(det.mean()), "bias_mm": bias.round(4).tolist(),
-            "std_mm": std.round(4).tolist(), "rho": rho[False],
-            "rho_static": rho[True]}  # fmt: skip
+            "std_mm": std.round(4).tolist(), "rho": _correlation(flat, 0.0),
+            "still": still}  # fmt: skip
 
 
 def _medium_model(rows, pooled: dict[str, Any] | None) -> dict[str, Any]:
@@ -268,17 +321,20 @@ def _medium_model(rows, pooled: dict[str, Any] | None) -> dict[str, Any]:
     for kind in CLASSES:
         sel = [r for r in rows if r["kind"] == kind]
         prev = previous[[r["kind"] == kind for r in rows]]
-        cell = _detection(sel, prev, kind, None if pooled is None else pooled[kind])
+        base = None if pooled is None else pooled[kind]
+        cell = _detection(sel, prev, kind, base)
         errors = _errors(sel)
         if not errors:
             unit = {"bias": 0.0, "scale_lo": 0.3, "scale_hi": 0.3, "df": 5.0}
-            errors = {k: pooled[kind][k] for k in ("along", "across", "rho", "rho_static",
-                                                   "outlier_rate", "outliers")} if pooled else \
-                {"along": unit, "across": unit, "rho": 0.5, "rho_static": 0.5,
-                 "outlier_rate": 0.0, "outliers": []}  # fmt: skip
-        model[kind] = {**cell, **errors, "frames": len(sel)}
+            errors = {k: base[k] for k in ("along", "across", "rho", "outlier_rate",
+                                           "outliers", "by_length")} if base else \
+                {"along": unit, "across": unit, "rho": 0.5, "outlier_rate": 0.0,
+                 "outliers": [], "by_length": [None] * len(LENGTH_BINS_MM)}  # fmt: skip
+        still = _still(sel, "detected", ("along_mm", "across_mm"),
+                       None if base is None else base.get("still"))  # fmt: skip
+        model[kind] = {**cell, **errors, "still": still, "frames": len(sel)}
     model["angle"] = _angle(rows)
-    model["target"] = _target(rows)
+    model["target"] = _target(rows, None if pooled is None else pooled["target"])
     return model
 
 
@@ -292,5 +348,6 @@ def fit_model(
         mine = [r for r in rows if r["medium"] == medium]
         if mine:
             media[medium] = _medium_model(mine, pooled)
-    return {"version": 1, "length_bins_mm": list(LENGTH_BINS_MM), "outlier_mm": OUTLIER_MM,
+    return {"version": MODEL_VERSION, "length_bins_mm": list(LENGTH_BINS_MM),
+            "still_mm": STILL_MM, "outlier_mm": OUTLIER_MM,
             "frames": len(rows), **({"fitted_on": notes} if notes else {}), "media": media}

@@ -18,14 +18,23 @@ def stationary_detection(p_hit: float, p_miss: float) -> float:
     return p_miss / (1.0 - p_hit + p_miss) if (1.0 - p_hit + p_miss) > 0 else 1.0
 
 
-def modelled_errors(cell: dict[str, Any], n: int, seed: int = 0) -> np.ndarray:
-    """``n`` (along, across) errors drawn from one cell of the model (no time correlation)."""
+def modelled_errors(cell: dict[str, Any], n: int, seed: int = 0,
+                    lengths_mm: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
+    """``n`` (along, across) errors drawn from one cell of the model (no time correlation);
+    with ``lengths_mm`` (one per draw), each from its visible length's bin (``by_length``)."""
     rng = np.random.default_rng(seed)
-    cols = []
-    for name in ("along", "across"):
-        fit, z = cell[name], rng.standard_t(cell[name]["df"], size=n)
-        cols.append(fit["bias"] + z * np.where(z > 0, fit["scale_hi"], fit["scale_lo"]))
-    e = np.column_stack(cols)
+    by_length = cell.get("by_length") or []
+    where = np.zeros(n, int) if lengths_mm is None else \
+        np.clip(np.searchsorted(LENGTH_BINS_MM, lengths_mm, side="right") - 1, 0,
+                len(LENGTH_BINS_MM) - 1)  # fmt: skip
+    e = np.empty((n, 2))
+    for j, name in enumerate(("along", "across")):
+        z = rng.standard_t(cell[name]["df"], size=n)
+        for b in np.unique(where):
+            fit = (by_length[b] if lengths_mm is not None and b < len(by_length) else None) \
+                or cell  # fmt: skip
+            sel, f = where == b, fit[name]
+            e[sel, j] = f["bias"] + z[sel] * np.where(z[sel] > 0, f["scale_hi"], f["scale_lo"])
     outliers = np.asarray(cell.get("outliers") or [], dtype=float)
     if len(outliers):
         swap = rng.uniform(size=n) < cell["outlier_rate"]
@@ -65,7 +74,10 @@ def plot_fit(
     ax_det.set_ylim(0, 1.05)
     ax_det.legend(fontsize=7)
     measured_e = _measured_errors(rows, "in_plane")
-    model_e = modelled_errors(pooled["in_plane"], max(2000, len(measured_e)))
+    # drawn at the measured frames' visible lengths: the model's errors depend on them
+    lengths = np.array([r["length_mm"] for r in rows if r["kind"] == "in_plane" and r["detected"]])
+    model_e = modelled_errors(pooled["in_plane"], len(lengths), lengths_mm=lengths) \
+        if len(lengths) else np.empty((0, 2))  # fmt: skip
     bins = np.linspace(-OUTLIER_MM, OUTLIER_MM, 61)
     for ax, j, name in ((ax_along, 0, "along the shaft"), (ax_across, 1, "across the shaft")):
         ax.hist(measured_e[:, j], bins=bins, density=True, alpha=0.5, label="measured")
