@@ -9,26 +9,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from agents.settings import check_int, settings_from
 from needle_gym.evaluation.statistics import wilson_interval
-
-
-def _settings(cls: type, data: Mapping[str, Any] | None, where: str) -> Any:
-    data = dict(data or {})
-    allowed = {f.name: f.type for f in fields(cls)}
-    unknown = sorted(set(data) - set(allowed))
-    if unknown:
-        raise ValueError(f"{where}: unknown key {unknown[0]!r}; allowed: {', '.join(allowed)}")
-    return cls(**data)
-
-
-def _check_int(value: Any, name: str, low: int, high: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
-        raise ValueError(f"{name}={value!r}: expected an int in [{low}, {high}]")
 
 
 @dataclass(frozen=True)
@@ -46,15 +33,15 @@ class EvalSettings:
     deterministic: bool = True
 
     def __post_init__(self) -> None:
-        _check_int(self.freq, "eval.freq", 0, 10**9)
-        _check_int(self.episodes, "eval.episodes", 1, 10_000)  # seeds + 10_000 + i stay in range
+        check_int(self.freq, "eval.freq", 0, 10**9)
+        check_int(self.episodes, "eval.episodes", 1, 10_000)  # seeds + 10_000 + i stay in range
         if not isinstance(self.deterministic, bool):
             raise ValueError(f"eval.deterministic={self.deterministic!r}: expected true or false")
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any] | None) -> EvalSettings:
         """From the config's ``eval:`` mapping (missing keys take the defaults)."""
-        return _settings(cls, data, "eval")
+        return settings_from(cls, data, "eval")
 
 
 @dataclass(frozen=True)
@@ -70,13 +57,13 @@ class CheckpointSettings:
     keep: int = 2
 
     def __post_init__(self) -> None:
-        _check_int(self.freq, "checkpoint.freq", 0, 10**9)
-        _check_int(self.keep, "checkpoint.keep", 1, 1000)
+        check_int(self.freq, "checkpoint.freq", 0, 10**9)
+        check_int(self.keep, "checkpoint.keep", 1, 1000)
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any] | None) -> CheckpointSettings:
         """From the config's ``checkpoint:`` mapping (missing keys take the defaults)."""
-        return _settings(cls, data, "checkpoint")
+        return settings_from(cls, data, "checkpoint")
 
 
 def run_episodes(predict: Callable[[Any], Any], env: Any, seeds: Sequence[int],

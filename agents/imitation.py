@@ -26,8 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from agents.callbacks import _check_int, _settings
 from agents.progress import ProgressReporter
+from agents.settings import check_int, settings_from
 from needle_gym.envs.observation import OBS_NAMES
 
 EXPERTS = ("dwell",)  # controllers a policy may imitate (their features: EXPERT_FEATURES)
@@ -60,10 +60,10 @@ class ImitationSettings:
         if self.expert not in EXPERTS:
             known = ", ".join(EXPERTS)
             raise ValueError(f"imitate.expert={self.expert!r}: expected one of {known}")
-        _check_int(self.rounds, "imitate.rounds", 2, 100)
-        _check_int(self.steps, "imitate.steps", 1, 10**8)
-        _check_int(self.epochs, "imitate.epochs", 1, 1000)
-        _check_int(self.batch_size, "imitate.batch_size", 1, 10**6)
+        check_int(self.rounds, "imitate.rounds", 2, 100)
+        check_int(self.steps, "imitate.steps", 1, 10**8)
+        check_int(self.epochs, "imitate.epochs", 1, 1000)
+        check_int(self.batch_size, "imitate.batch_size", 1, 10**6)
         rate = self.learning_rate
         if isinstance(rate, bool) or not isinstance(rate, int | float) or not 0 < rate < 1:
             raise ValueError(f"imitate.learning_rate={rate!r}: expected a number in (0, 1)")
@@ -73,7 +73,7 @@ class ImitationSettings:
     @classmethod
     def from_dict(cls, data: Any) -> ImitationSettings:
         """From the config's ``imitate:`` mapping (missing keys take the defaults)."""
-        return _settings(cls, data, "imitate")
+        return settings_from(cls, data, "imitate")
 
     def check_config(self, algo: str, features: str | None, residual: str | None) -> None:
         """Raise a clear error for a training config this imitation cannot serve."""
