@@ -153,6 +153,38 @@ def test_benchmark_with_oracle_sensing_needs_no_frame(tmp_path, capsys):
     assert pd["detection_rate_mean"] == 1.0 and pd["tracking_rmse_mm_median"] < 0.3
 
 
+def test_a_stopped_benchmark_resumes_from_its_journal_with_the_same_records(tmp_path, capsys):
+    args = ["--scenarios", "default,latency", "--agents", "pd,encoder_only", "--episodes", "2",
+            "--sensing", "oracle", "--backend", "serial", "--no-plots", "--out", str(tmp_path),
+            "--json"]  # fmt: skip
+    assert run_command("benchmark", args) == 0
+    whole = last_json(capsys.readouterr().out)
+    run = Path(whole["run_dir"])
+    journal = (run / "journal.jsonl").read_text().splitlines()
+    assert len(journal) == 8 and whole["episodes_resumed"] == 0
+    assert json.loads((run / "command.json").read_text())["sensing"] == "oracle"
+    # a stop after three episodes, the fourth line cut short by the kill
+    (run / "journal.jsonl").write_text("\n".join(journal[:3]) + "\n" + journal[3][:40])
+    (run / "results.json").unlink()
+    # --resume with another backend: the options (oracle sensing, 2 episodes) come back
+    assert run_command("benchmark", ["--resume", str(run), "--backend", "serial", "--no-plots",
+                                     "--json"]) == 0  # fmt: skip
+    resumed = last_json(capsys.readouterr().out)
+    assert resumed["run_dir"] == str(run) and resumed["episodes_resumed"] == 3
+    assert resumed["records_digest"] == whole["records_digest"]
+    assert resumed["scenarios"] == whole["scenarios"]
+    assert len((run / "journal.jsonl").read_text().splitlines()) == 3 + 1 + 5  # the cut line too
+    assert json.loads((run / "results.json").read_text())["records_digest"] == \
+        whole["records_digest"]  # fmt: skip
+
+
+def test_benchmark_resume_needs_a_benchmark_s_run_folder(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        run_command("benchmark", ["--resume", str(tmp_path)])
+    assert exit_.value.code == 2
+    assert "no command.json" in capsys.readouterr().err
+
+
 def test_fit_surrogate_writes_a_model_that_the_env_loads(tmp_path, capsys):
     assert run_command("fit-surrogate", ["--scenarios", "default", "--episodes", "1", "--out",
                                          str(tmp_path), "--json"]) == 0  # fmt: skip

@@ -2,28 +2,35 @@
 
     needle-gym benchmark [--scenarios all] [--agents pd,encoder_only] [--episodes 100]
                          [--backend processes|serial|ray] [--json]
+    needle-gym benchmark --resume runs/20261222-040000      # finish a stopped benchmark
     needle-gym benchmark --list-scenarios
     needle-gym benchmark --speed [--json]
 
 Writes ``runs/<timestamp>/``: report.md (the table with intervals, the scenarios, the
 comparisons), results.json, records.csv (one row per episode), success.png, final_error.png,
-tip_error_vs_time.png (the paper's Fig. 4) and performance_profile.png. With ``--json`` the last
-stdout line is results.json's object: ``scenarios.<name>.<agent>.success_rate`` ...,
-``backend``, ``records_digest``.
+tip_error_vs_time.png (the paper's Fig. 4) and performance_profile.png. From the start it holds
+command.json (the options that decide the episodes) and journal.jsonl (one line per finished
+episode), so that ``--resume <run folder>`` runs only the episodes a stopped benchmark had not
+finished. With ``--json`` the last stdout line is results.json's object:
+``scenarios.<name>.<agent>.success_rate`` ..., ``backend``, ``records_digest``.
 """
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
-from needle_gym.commands.options import add_output_options, new_parser
+from needle_gym.commands.options import add_output_options, new_parser, restore_options
 from needle_gym.config import CONTROL_MODES, SENSING, TARGET_SENSING, TIP_SENSING
-from needle_gym.io import format_table, json_line, new_run_dir
+from needle_gym.io import format_table, json_line, new_run_dir, write_json
 
 # The library (the env, OpenCV, filterpy, matplotlib) is imported once the arguments parse, so
 # that --help and argument errors are quick.
 BACKENDS = ("serial", "processes", "ray")
+# the options that decide a benchmark's episodes: saved in command.json, restored by --resume
+RUN_OPTIONS = ("scenarios", "agents", "episodes", "seed", "sensing", "tip_sensing",
+               "target_sensing")  # fmt: skip
 
 
 def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
@@ -53,6 +60,9 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--target-sensing", choices=TARGET_SENSING, default=None,
                    help="override every scenario's: the detector, or the truth plus noise")
     p.add_argument("--no-plots", action="store_true", help="write no figures")
+    p.add_argument("--resume", default=None, metavar="RUN_DIR",
+                   help="finish the stopped benchmark of this run folder (its options, its "
+                        "journal; the backend and workers may differ)")  # fmt: skip
     p.add_argument("--list-scenarios", action="store_true", help="list the scenarios and exit")
     p.add_argument("--speed", action="store_true", help="measure steps per second instead")
     p.add_argument("--control-mode", choices=CONTROL_MODES, default="velocity",
@@ -99,12 +109,19 @@ def benchmark(args: argparse.Namespace) -> dict[str, Any]:
     sensing = {k: v for k, v in (("sensing", args.sensing), ("tip_sensing", args.tip_sensing),
                                  ("target_sensing", args.target_sensing)) if v}  # fmt: skip
     agents = [a.strip() for a in args.agents.split(",") if a.strip()]
+    if args.resume:
+        out = Path(args.resume)
+    else:
+        out = new_run_dir(args.out)
+        write_json(out / "command.json", {k: getattr(args, k) for k in RUN_OPTIONS})
     result = run_benchmark(scenario_list(args.scenarios), agents, args.episodes, args.seed,
                            args.backend, workers=args.workers, ray_address=args.ray_address,
-                           env_overrides={"env": sensing} if sensing else None)  # fmt: skip
-    out = write_report(result, new_run_dir(args.out), plots=not args.no_plots)
+                           env_overrides={"env": sensing} if sensing else None,
+                           journal=out / "journal.jsonl")  # fmt: skip
+    write_report(result, out, plots=not args.no_plots)
     print(format_table(RESULT_HEADERS, results_rows(result.table)))
-    print(f"{len(result.records)} episodes in {result.wall_s:.0f} s on {args.backend}; "
+    resumed = f", {result.resumed} from the journal" if result.resumed else ""
+    print(f"{len(result.records)} episodes{resumed} in {result.wall_s:.0f} s on {args.backend}; "
           f"wrote {out}/ (report.md, results.json, records.csv, plots)")
     return {**result.to_json(), "run_dir": str(out)}
 
@@ -140,6 +157,8 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     if not 0 <= args.seed <= 9999:
         p.error("--seed must be in 0..9999 (evaluation seeds are derived from it)")
     try:
+        if args.resume:
+            restore_options(args, RUN_OPTIONS, "benchmark")
         if args.list_scenarios:
             result = list_scenarios()
         else:

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import json
+from collections.abc import Sequence
+from pathlib import Path
 
 
 def new_parser(prog: str | None, description: str) -> argparse.ArgumentParser:
@@ -21,3 +24,15 @@ def add_output_options(p: argparse.ArgumentParser) -> None:
     """``--out`` (the parent of the run folder) and ``--json`` (one JSON object last)."""
     p.add_argument("--out", default="runs", help="parent folder of the run folder")
     p.add_argument("--json", action="store_true", help="print one JSON object last")
+
+
+def restore_options(args: argparse.Namespace, names: Sequence[str], what: str) -> None:
+    """With ``--resume DIR``: set ``names`` on ``args`` from DIR/command.json, the options the
+    stopped ``what`` (a sweep, a benchmark) ran with (ValueError if the folder has none)."""
+    saved = Path(args.resume) / "command.json"
+    if not saved.is_file():
+        raise ValueError(f"--resume {args.resume}: no command.json there (not a {what}'s run "
+                         "folder, or one from before --resume existed)")  # fmt: skip
+    options = json.loads(saved.read_text())
+    for name in names:
+        setattr(args, name, options.get(name, getattr(args, name)))

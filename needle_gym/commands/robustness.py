@@ -20,11 +20,10 @@ the last stdout line is results.json's object: ``axes.<axis>.levels``,
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
 
-from needle_gym.commands.options import add_output_options, new_parser
+from needle_gym.commands.options import add_output_options, new_parser, restore_options
 from needle_gym.io import format_table, json_line, new_run_dir, write_json
 
 BACKENDS = ("serial", "processes", "ray")
@@ -162,17 +161,6 @@ def robustness(args: argparse.Namespace) -> dict[str, Any]:
     return {**result.to_json(), "run_dir": str(out)}
 
 
-def restore_sweep_options(args: argparse.Namespace) -> None:
-    """With ``--resume DIR``: the sweep's options from DIR/command.json (ValueError if none)."""
-    saved = Path(args.resume) / "command.json"
-    if not saved.is_file():
-        raise ValueError(f"--resume {args.resume}: no command.json there (not a sweep's run "
-                         "folder, or one from before --resume existed)")  # fmt: skip
-    options = json.loads(saved.read_text())
-    for name in SWEEP_OPTIONS:
-        setattr(args, name, options.get(name, getattr(args, name)))
-
-
 def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     """Run ``needle-gym robustness`` with ``argv``; returns the exit code."""
     p = build_parser(prog)
@@ -185,7 +173,7 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         p.error("--seed must be in 0..9999 (evaluation seeds are derived from it)")
     try:
         if args.resume:
-            restore_sweep_options(args)
+            restore_options(args, SWEEP_OPTIONS, "sweep")
         if args.list_axes:
             result = list_axes(args)
         else:

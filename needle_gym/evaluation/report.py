@@ -10,14 +10,13 @@ when several agents ran, ``backend``, ``records_digest`` and what ran (versions,
 
 from __future__ import annotations
 
-import time
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 from needle_gym.envs.scenarios import Scenario, get_scenario
-from needle_gym.evaluation.backends import run_jobs
+from needle_gym.evaluation.journal import run_journaled
 from needle_gym.evaluation.runner import (
     EVAL_SEED_BASE,
     EpisodeRecord,
@@ -47,6 +46,7 @@ class BenchmarkResult:
     table: dict[str, dict[str, dict[str, Any]]] = field(default_factory=dict)
     comparisons: dict[str, dict[str, Any]] = field(default_factory=dict)
     not_run: list[dict[str, str]] = field(default_factory=list)  # agent x scenario left out
+    resumed: int = 0  # episodes taken from the journal of an earlier, stopped run
 
     def records_of(self, scenario: Scenario) -> list[EpisodeRecord]:
         return [r for r in self.records if r.scenario == scenario.label]
@@ -68,6 +68,7 @@ class BenchmarkResult:
                         "error": r.error} for r in self.records if r.error],  # fmt: skip
             "not_run": self.not_run,
             "wall_s": self.wall_s,
+            "episodes_resumed": self.resumed,
         }
 
 
@@ -82,6 +83,7 @@ def run_benchmark(
     ray_address: str | None = None,
     progress: bool = True,
     env_overrides: Mapping[str, Any] | None = None,
+    journal: str | Path | None = None,
 ) -> BenchmarkResult:
     """Run every agent in every scenario (all episodes in one pool) and summarize.
 
@@ -96,6 +98,10 @@ def run_benchmark(
         progress: A progress bar over all episodes.
         env_overrides: Keyword overrides of ``gym.make`` over every scenario's (e.g.
             ``{"env": {"tip_sensing": "oracle"}}``).
+        journal: A :class:`~needle_gym.evaluation.journal.EpisodeJournal` file: every finished
+            episode is appended, and those it holds are not run again (a stopped benchmark
+            resumes with the records of one run straight through; the episodes taken from it
+            have no time series for the plots).
     """
     if not agents:
         raise ValueError("agents: give at least one")
@@ -106,12 +112,10 @@ def run_benchmark(
     pairs = [(s, a) for s in chosen for a in agents if (s.name, a) not in left_out]
     jobs = [job for s, a in pairs
             for job in make_jobs(a, s, counts[s.name], seed, env_overrides=env_overrides)]
-    t0 = time.perf_counter()
-    results = run_jobs(jobs, backend, workers=workers, ray_address=ray_address, progress=progress)
-    wall = time.perf_counter() - t0
-    result = BenchmarkResult(chosen, list(agents), counts, seed, backend,
-                             [r for r, _ in results], [t for _, t in results], wall,
-                             workers, not_run=not_run)  # fmt: skip
+    run = run_journaled(jobs, backend, journal, workers=workers, ray_address=ray_address,
+                        progress=progress)  # fmt: skip
+    result = BenchmarkResult(chosen, list(agents), counts, seed, backend, run.records, run.traces,
+                             run.wall_s, workers, not_run=not_run, resumed=run.resumed)  # fmt: skip
     result.table = {s.name: {a: summarize_records([r for r in result.records_of(s)
                                                    if r.agent == a], seed=seed)
                              for a in agents if (s.name, a) not in left_out}

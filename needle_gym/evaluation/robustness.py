@@ -26,10 +26,6 @@ rate falls below :data:`BREAKING_SUCCESS` (0.8), ``"never"`` when it holds at ev
 
 from __future__ import annotations
 
-import dataclasses
-import hashlib
-import json
-import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,6 +42,7 @@ from needle_gym.config import (
     read_yaml,
 )
 from needle_gym.envs.scenarios import get_scenario
+from needle_gym.evaluation.journal import run_journaled
 from needle_gym.evaluation.runner import EpisodeRecord, Job, make_jobs, records_digest
 from needle_gym.evaluation.statistics import bootstrap_ci, wilson_interval
 
@@ -381,49 +378,6 @@ def sweep_jobs(
     return jobs
 
 
-class SweepJournal:
-    """The episodes a sweep has finished, one JSON line each, so that a stopped sweep resumes
-    where it stopped: a job whose key is in the journal is not run again.
-
-    A job's key is its scenario, agent, index, seed and overrides (the cell is in the overrides),
-    so a journal only ever answers for the very same episode; episodes are deterministic in their
-    seed, so a resumed sweep gives the records (and digest) of one run straight through. Each line
-    also holds the sweep's wall time so far; a line cut short by a kill is ignored.
-    """
-
-    def __init__(self, path: str | Path):
-        self.path = Path(path)
-        self.records: dict[str, EpisodeRecord] = {}
-        self.wall_s = 0.0
-        if self.path.exists():
-            self._read()
-
-    @staticmethod
-    def key(job: Job) -> str:
-        spec = [job.scenario.label, job.agent_name, job.index, job.seed, job.env_overrides]
-        return hashlib.sha256(json.dumps(spec, sort_keys=True, default=str).encode()).hexdigest()
-
-    def _read(self) -> None:
-        text = self.path.read_text()
-        if text and not text.endswith("\n"):  # end the cut line, or the next append joins it
-            with self.path.open("a") as fh:
-                fh.write("\n")
-        for line in text.splitlines():
-            try:
-                entry = json.loads(line)
-                record = EpisodeRecord(**entry["record"])
-            except (ValueError, KeyError, TypeError):
-                continue  # the line a kill cut short
-            self.records[entry["key"]] = record
-            self.wall_s = max(self.wall_s, float(entry.get("wall_s", 0.0)))
-
-    def append(self, key: str, record: EpisodeRecord, wall_s: float) -> None:
-        line = json.dumps({"key": key, "wall_s": wall_s, "record": dataclasses.asdict(record)})
-        with self.path.open("a") as fh:
-            fh.write(line + "\n")
-        self.records[key] = record
-
-
 def run_sweep(
     axes: Mapping[str, Axis],
     localizers: Sequence[str],
@@ -455,10 +409,9 @@ def run_sweep(
         ray_address: Join this Ray cluster.
         progress: A progress bar over all episodes.
         preset: The preset's name, for the record.
-        journal: A :class:`SweepJournal` file: every finished episode is appended to it, and the
+        journal: A :class:`EpisodeJournal` file: every finished episode is appended to it, and the
             episodes already in it are not run again (resuming a stopped sweep).
     """
-    from needle_gym.evaluation.backends import run_jobs
 
     if not localizers or not trackers:
         raise ValueError("give at least one localizer and one tracker")
@@ -469,29 +422,11 @@ def run_sweep(
     cells = [Cell(a, i, loc, tr) for a, axis in axes.items() for i in range(len(axis.levels))
              for tr in trackers for loc in localizers]  # fmt: skip
     jobs = sweep_jobs(scenario, axes, cells, episodes, seed, agent)
-    book = SweepJournal(journal) if journal is not None else None
-    keys = [SweepJournal.key(job) for job in jobs]
-    known = dict(book.records) if book else {}
     # each distinct episode runs once: cells that are the same episodes (every axis's mild
     # level is the scenario itself) share them, and the journal's are not run again
-    first: dict[str, int] = {}
-    for i, k in enumerate(keys):
-        if k not in known:
-            first.setdefault(k, i)
-    todo = list(first.values())
-    prior_wall = book.wall_s if book else 0.0
-    t0 = time.perf_counter()
-
-    def journal_result(k: int, result: tuple[EpisodeRecord, Any]) -> None:
-        if book is not None:
-            book.append(keys[todo[k]], result[0], prior_wall + time.perf_counter() - t0)
-
-    results = run_jobs([jobs[i] for i in todo], backend, workers=workers, ray_address=ray_address,
-                       progress=progress, on_result=journal_result)  # fmt: skip
-    wall = prior_wall + time.perf_counter() - t0
-    resumed = len(set(keys) & set(known))
-    known.update((keys[i], r) for i, (r, _) in zip(todo, results, strict=True))
-    records = [known[k] for k in keys]
+    run = run_journaled(jobs, backend, journal, workers=workers, ray_address=ray_address,
+                        progress=progress)  # fmt: skip
+    records, wall, resumed, keys = run.records, run.wall_s, run.resumed, run.keys
     per_cell = [records[k * episodes : (k + 1) * episodes] for k in range(len(cells))]
     result = SweepResult(
         scenario,
