@@ -109,6 +109,11 @@ def _split(fit: dict[str, float], z: float) -> float:
     return fit["bias"] + z * (fit["scale_hi"] if z > 0 else fit["scale_lo"])
 
 
+def _still_hit(still: dict[str, Any], detected_before: bool, u: float) -> bool:
+    """A still frame's detection, by the chain fitted on still frames."""
+    return bool(u < still["p_detect_after_hit" if detected_before else "p_detect_after_miss"])
+
+
 class SurrogateSensor:
     """Draws the tip and target measurements of one episode from the fitted model.
 
@@ -125,8 +130,7 @@ class SurrogateSensor:
                              "with needle-gym fit-surrogate")  # fmt: skip
         media = model["media"]
         self.m = media.get(medium, media["pooled"])
-        self.bins = np.asarray(model["length_bins_mm"], dtype=float)
-        self._bin_list = self.bins.tolist()
+        self._bin_list = [float(b) for b in model["length_bins_mm"]]
         self.rng = rng
         self.detected_before = False
         self.z = np.zeros(2)  # the AR(1) state of the (along, across) error, in scale units
@@ -210,20 +214,22 @@ class SurrogateSensor:
                      angle_noise: float) -> tuple[float, float, float] | None:  # fmt: skip
         """A still frame's: detected by the still chain, at the anchor plus a recorded deviation
         (a still frame after misses only takes a new draw as its anchor)."""
-        key = "p_detect_after_hit" if self.detected_before else "p_detect_after_miss"
-        hit = u_hit < still[key]
-        self.detected_before = hit
-        if not hit:
+        self.detected_before = _still_hit(still, self.detected_before, u_hit)
+        if not self.detected_before:
             return None
-        kind_, anchor = self._anchor
+        anchor = self._anchor[1]
         if anchor is None:  # nothing found since the needle stopped: this detection is new
             anchor = self._new_error(p, self._length_bin(st.visible_length_mm), u_out, noise,
                                      angle_noise)  # fmt: skip
-            self._anchor = (kind_, anchor)
+            self._anchor = (kind, anchor)
             return anchor
-        deviations = still.get("deviations") or [[0.0, 0.0]]
-        d_along, d_across = deviations[int(self.rng.integers(len(deviations)))]
+        d_along, d_across = self._deviation(still)
         return anchor[0] + d_along, anchor[1] + d_across, anchor[2]
+
+    def _deviation(self, still: dict[str, Any]) -> list[float]:
+        """One of the recorded still-frame deviations from the anchor (none recorded: zero)."""
+        deviations = still.get("deviations") or [[0.0, 0.0]]
+        return deviations[int(self.rng.integers(len(deviations)))]
 
     def _note_motion(self, st: SurrogateState) -> None:
         """Whether this frame is still: the true tip and the target each moved less than
@@ -244,12 +250,10 @@ class SurrogateSensor:
         u, z = self.rng.uniform(), self.rng.standard_normal(2)
         still = t.get("still") if self.still else None
         if still is not None and self._target_anchor is not None:
-            key = "p_detect_after_hit" if self.target_detected_before else "p_detect_after_miss"
-            self.target_detected_before = bool(u < still[key])
+            self.target_detected_before = _still_hit(still, self.target_detected_before, u)
             if not self.target_detected_before:
                 return None
-            deviations = still.get("deviations") or [[0.0, 0.0]]
-            error = self._target_anchor + deviations[int(self.rng.integers(len(deviations)))]
+            error = self._target_anchor + self._deviation(still)
             return np.asarray(true_target_mm, dtype=float) + error
         rho = float(t.get("rho", 0.0))
         self.z_target = rho * self.z_target + math.sqrt(max(0.0, 1.0 - rho * rho)) * z
