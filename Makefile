@@ -17,8 +17,9 @@ $(STAMP): pyproject.toml
 lint: venv
 	.venv/bin/ruff check .
 
+# one pytest worker per core (pytest-xdist): the suite is CPU-bound and single-threaded
 test: lint
-	$(PY) -m pytest --durations=15
+	$(PY) -m pytest -n auto --durations=15
 
 # the benchmark suite: PD against the shipped PPO, SAC and DAgger policies, every scenario (each
 # agent in those of its control modes), 20 episodes each, on one worker per core
