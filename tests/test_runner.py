@@ -111,3 +111,33 @@ def test_insert_retract_records_the_targeting_error_not_the_distance_back_home()
                                    progress=False, with_traces=True)  # fmt: skip
     assert record.success and record.final_error_mm <= 1.0
     assert trace.target_distance_mm[-1] > 10.0  # the tip went back to the entry
+
+
+ORPHAN_SCRIPT = """
+import os, sys, time
+from needle_gym.evaluation.backends import _pool
+
+pool = _pool(1)
+print(pool.submit(os.getpid).result(), flush=True)
+pool.submit(time.sleep, 120)
+time.sleep(0.5)
+os._exit(0)  # as if killed: no shutdown of the pool
+"""
+
+
+def test_a_worker_ends_when_the_benchmark_that_started_it_is_killed():
+    """A parent killed by a signal cannot shut its pool down: its workers would run on."""
+    import os
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    root = str(Path(__file__).resolve().parents[1])
+    out = subprocess.run([sys.executable, "-c", ORPHAN_SCRIPT], capture_output=True, text=True,
+                         timeout=120, cwd=root, env={**os.environ, "PYTHONPATH": root})  # fmt: skip
+    worker = int(out.stdout.split()[0])
+    deadline = time.monotonic() + 15.0
+    while time.monotonic() < deadline and Path(f"/proc/{worker}").exists():
+        time.sleep(0.2)
+    assert not Path(f"/proc/{worker}").exists(), "the orphaned worker is still running"

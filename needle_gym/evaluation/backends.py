@@ -18,6 +18,8 @@ from __future__ import annotations
 import multiprocessing
 import os
 import sys
+import threading
+import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -96,7 +98,20 @@ def died(job: Job) -> Result:
 def _pool(n: int) -> ProcessPoolExecutor:
     # fork would copy this process's OpenCV and BLAS thread pools half-initialised; spawn starts
     # clean workers, which import the env once and keep it
-    return ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn"))
+    return ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_exit_with_parent, initargs=(os.getpid(),))
+
+
+def _exit_with_parent(parent_pid: int) -> None:
+    """A worker's watchdog: when the benchmark that started it is gone (killed by a signal,
+    so that it could not shut its pool down), the worker ends too instead of running on."""
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
 def _run_processes(jobs: Sequence[Job], n: int, tick: Tick) -> list[Result]:
