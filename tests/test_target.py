@@ -143,3 +143,13 @@ def test_the_needle_s_echo_is_no_target():
     inside = (np.array([50.0, centre[1]]) * PX, centre * PX)
     hidden = det.detect(frame, prior_mm=centre * PX, expected_radius_mm=2.5, needle_mm=inside)
     assert not hidden.detected and "needle covers" in hidden.reason
+
+
+def test_the_needle_covers_a_target_within_its_radius_plus_the_exclusion():
+    det = TargetDetector(pixel_mm=PX)
+    clear = 2.5 + det.cfg.needle_exclusion_mm
+    needle = (np.array([0.0, 10.0]), np.array([20.0, 10.0]))  # entry, tip (mm)
+    assert det.covers(np.array([10.0, 10.0 + clear - 0.01]), 2.5, needle)  # beside the shaft
+    assert not det.covers(np.array([10.0, 10.0 + clear + 0.01]), 2.5, needle)
+    assert det.covers(np.array([20.0 + clear - 0.01, 10.0]), 2.5, needle)  # ahead of the tip
+    assert not det.covers(np.array([20.0 + clear + 0.01, 10.0]), 2.5, needle)

@@ -161,10 +161,8 @@ class TargetDetector:
         if img is None:
             return _missed(why)
         clear_mm = r_mm + self.cfg.needle_exclusion_mm
-        if needle_mm is not None and prior is not None:
-            a, b = (np.asarray(p, dtype=float) for p in needle_mm)
-            if float(_distance_to_segment(prior[0], prior[1], a, b)) <= clear_mm:
-                return _missed("the needle covers the target (its echo hides it)")
+        if needle_mm is not None and prior is not None and self.covers(prior, r_mm, needle_mm):
+            return _missed("the needle covers the target (its echo hides it)")
         r_px = r_mm / self.pixel_mm
         s = max(1, min(round(self.cfg.work_pixel_mm / self.pixel_mm),
                        int(r_px // MIN_WORK_RADIUS_PX)))
@@ -207,6 +205,15 @@ class TargetDetector:
         return TargetDetection(True, centre_px * self.pixel_mm, centre_px,
                                float(radius * s * self.pixel_mm), det.confidence,
                                det.contrast_grey, det.snr, "")
+
+    def covers(self, prior_mm: np.ndarray, radius_mm: float,
+               needle_mm: tuple[np.ndarray, np.ndarray]) -> bool:
+        """Whether the needle (entry, tip in mm) lies within the target's radius plus
+        ``needle_exclusion_mm`` of the prior: then :meth:`detect` answers "not detected"."""
+        a, b = (np.asarray(p, dtype=float) for p in needle_mm)
+        prior = np.asarray(prior_mm, dtype=float)
+        clear_mm = radius_mm + self.cfg.needle_exclusion_mm
+        return bool(float(_distance_to_segment(prior[0], prior[1], a, b)) <= clear_mm)
 
     def _window(self, prior_mm: np.ndarray, outer_px: float, s: int,
                 shape: tuple[int, ...]) -> tuple[int, int, int, int]:
