@@ -1,6 +1,7 @@
 """Fit ``sensing="surrogate"``'s error model on image-loop frames, with plots of the fit.
 
-    needle-gym fit-surrogate [--scenarios default,misaligned,...] [--episodes 30] [--install]
+    needle-gym fit-surrogate [--scenarios default,misaligned,...] [--episodes 30] [--workers 2]
+                          [--install]
 
 Writes ``runs/<timestamp>/``: surrogate.yaml (the model), frames.csv (the recorded frames) and
 surrogate_fit.png (measured against modelled: detection against visible shaft length, and the
@@ -27,6 +28,8 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--scenarios", default=DEFAULT_SCENARIOS, help="scenarios to record in")
     p.add_argument("--episodes", type=int, default=30, help="episodes per scenario")
     p.add_argument("--seed", type=int, default=0, help="recording seed (training range)")
+    p.add_argument("--workers", type=int, default=1,
+                   help="processes recording the scenarios in parallel (the same frames)")
     p.add_argument("--frames", default=None,
                    help="fit again on a frames.csv of an earlier run instead of recording")
     p.add_argument("--install", action="store_true",
@@ -41,6 +44,8 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     args = p.parse_args(argv)
     if args.episodes < 1:
         p.error("--episodes must be at least 1")
+    if args.workers < 1:
+        p.error("--workers must be at least 1")
     from needle_gym.config import config_dir
     from needle_gym.evaluation import surrogate_fit as sf
     from needle_gym.evaluation.surrogate_plots import plot_fit
@@ -48,7 +53,8 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
     try:
         rows = (sf.read_frames(args.frames) if args.frames
-                else sf.record_frames(scenarios, args.episodes, seed=args.seed))  # fmt: skip
+                else sf.record_frames(scenarios, args.episodes, seed=args.seed,
+                                   workers=args.workers))  # fmt: skip
     except (ValueError, FileNotFoundError, KeyError) as exc:
         p.error(str(exc))
     notes = {"scenarios": scenarios, "episodes_per_scenario": args.episodes, "seed": args.seed}

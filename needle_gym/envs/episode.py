@@ -212,6 +212,7 @@ class Episode:
         self.target_tracker = TargetTracker(cfg.target_detector, cfg.dt_s)
         self.target_tracker.reset(initial_mm=self._noisy(self.true_target_mm))
         self.target_detection = None
+        self.target_covered = False  # the needle lay on the tracked target this frame
         self.roi = insertion_roi(cfg.geometry)
         self.state = None  # InsertionState of the last physics step
         self.time_s = 0.0
@@ -474,9 +475,12 @@ class Episode:
                 self.seen_target_mm = self.target_tracker.step(None).position_mm
             self.target_detected = False
             self.target_measured_mm = None
+            self.target_covered = False
             return
+        self.target_covered = self._needle_covers_target()
         if self.surrogate is not None:
-            centre = self.surrogate.target(self.to_image(self.true_target_mm))
+            centre = self.surrogate.target(self.to_image(self.true_target_mm),
+                                           covered=self.target_covered)
             estimate = self.target_tracker.step(centre)
             self.target_measured_mm = centre
             self.seen_target_mm, self.target_detected = estimate.position_mm, centre is not None
@@ -486,16 +490,26 @@ class Episode:
             self.target_detected = True
             self.target_measured_mm = self.seen_target_mm
             return
-        prior = self.target_tracker.position_mm
-        radius = self.params.lesion_radius_mm
-        # the needle as the robot knows it from the image: its entry and the Kalman tip
-        needle = (self.planned_entry_mm, np.asarray(self.estimate.position_mm, dtype=float))
-        d = self.target_detector.detect(self.frame, prior_mm=prior, expected_radius_mm=radius,
-                                        needle_mm=needle)  # fmt: skip
+        d = self.target_detector.detect(self.frame, prior_mm=self.target_tracker.position_mm,
+                                        expected_radius_mm=self.params.lesion_radius_mm,
+                                        needle_mm=self._known_needle_mm())  # fmt: skip
         estimate = self.target_tracker.step(d.centre_mm if d.detected else None)
         self.target_detection = d
         self.target_measured_mm = d.centre_mm if d.detected else None
         self.seen_target_mm, self.target_detected = estimate.position_mm, bool(d.detected)
+
+    def _known_needle_mm(self) -> tuple[np.ndarray, np.ndarray]:
+        """The needle as the robot knows it from the image: its entry and the Kalman tip."""
+        return self.planned_entry_mm, np.asarray(self.estimate.position_mm, dtype=float)
+
+    def _needle_covers_target(self) -> bool:
+        """The image detector's rule (the surrogate follows it): the needle as known lies on the
+        tracked target (its echo hides it), so this frame's answer is "not detected"."""
+        if self.surrogate is None and (self.cfg.env.target_sensing == "truth" or not self.images):
+            return False
+        prior = self.target_tracker.position_mm
+        return prior is not None and self.target_detector.covers(
+            prior, self.params.lesion_radius_mm, self._known_needle_mm())
 
     def _image_reading(self) -> dict[str, float]:
         """What the image tells now: the observation's ``image`` entries by name."""
@@ -552,6 +566,7 @@ class Episode:
             "target_detector": {
                 "detected": self.target_measured_mm is not None,
                 "centre_mm": self.target_measured_mm,
+                "covered": self.target_covered,  # the needle lay on the tracked target
             },
             "kalman_tip_mm": kalman_mm,
             "tip_estimate_error_mm": vector_norm(kalman_mm - self.to_image(tip)),

@@ -33,7 +33,8 @@ INFO_FIELDS: tuple[InfoField, ...] = (
               "visible point: the tip in plane, the plane crossing when misaligned; None when "
               "none shows), length_mm, reaches_tip"),
     InfoField("target_detector", "dict", "this frame's raw target detection: detected, "
-              "centre_mm (None when not detected)"),
+              "centre_mm (None when not detected), covered (the needle as known lay on the "
+              "tracked target: not detected by rule)"),
     InfoField("kalman_tip_mm", "mm (2,)", "the Kalman tracker's tip estimate (current frame)"),
     InfoField("tip_estimate_error_mm", "mm", "Kalman tip estimate to true tip (in the image "
               "frame): the sensing error"),

@@ -14,9 +14,9 @@ or the plane crossing when misaligned, and how much shaft is visible); the model
   a split Student-t per axis (the median, the tails' degrees of freedom, one scale for each
   side: along the shaft the tip is found past the end more often than short of it), per bin of
   visible length where the bin has the detections for it (``by_length``: a short shaft's tip is
-  found further past its end), correlated
-  frame to frame (AR(1) of the fitted lag-1 coefficient), and, at the fitted rate, an outlier
-  drawn from the recorded ones;
+  found further past its end), shifted along the shaft by its insertion-angle bin's median
+  (a steep needle's tip is found further ahead), correlated frame to frame (AR(1) of the fitted
+  lag-1 coefficient), and, at the fitted rate, an outlier drawn from the recorded ones;
 - **a still frame** (the tip and the target moved less than :data:`STILL_MM` since the last
   frame: a stalled needle in still tissue) is nearly the last one again, and the image loop's
   localizer then finds nearly what it found: its detection follows a chain of its own (fitted
@@ -25,9 +25,14 @@ or the plane crossing when misaligned, and how much shaft is visible); the model
   ones. The anchor does not wander as an AR(1) error would: a stalled needle's estimate stays
   where it was, as in the image loop, instead of creeping until the controller pushes on;
 - **angle**: the shaft's direction plus a Gaussian of the fitted bias and spread;
-- **target**: detected with the medium's fitted probability, its centre the truth plus a
-  Gaussian of the fitted bias and spread, correlated frame to frame, and anchored on still
-  frames in the same way.
+- **target**: where the needle as the robot knows it (entry to Kalman tip) lies on the tracked
+  target, not detected, by the image detector's own rule
+  (:meth:`needle_gym.localization.target.TargetDetector.covers`: its echo hides the lesion);
+  elsewhere its detection rate and its centre's error in the shaft's frame (along, across) per
+  bin of the gap along the shaft from the true tip to the true target (near the needle its
+  echo drags the seen centre back towards the entry), drawn through the bin's recorded
+  quantiles from an AR(1) normal score (the fitted lag-1 correlation: the marginals are the
+  recorded ones, heavy one-sided tail included), and anchored on still frames in the same way.
 
 The Kalman filters, the latency and the faults run on these measurements exactly as on the image
 loop's.
@@ -52,7 +57,9 @@ CLASSES = ("in_plane", "crossing", "hidden")
 # the tip and the target moved less than this since the last frame (an eighth of a pixel): the
 # frame is nearly the last one, and so is the localizer's result
 STILL_MM = 0.01
-MODEL_VERSION = 2  # 2: still frames anchored (1 had an AR coefficient for them, rho_static)
+# 2: still frames anchored (1 had an AR coefficient for them, rho_static); 3: the target's
+# errors in the shaft's frame per tip-to-target gap (2 had one Gaussian per medium)
+MODEL_VERSION = 3
 
 
 @dataclass(frozen=True)
@@ -109,6 +116,14 @@ def _split(fit: dict[str, float], z: float) -> float:
     return fit["bias"] + z * (fit["scale_hi"] if z > 0 else fit["scale_lo"])
 
 
+def _quantile(levels: list[float], values: list[float], p: float) -> float:
+    """The value at probability ``p`` of the quantiles ``values`` kept at ``levels`` (linear
+    between them, clamped at the ends)."""
+    i = min(max(bisect.bisect_right(levels, p) - 1, 0), len(levels) - 2)
+    w = min(max((p - levels[i]) / (levels[i + 1] - levels[i]), 0.0), 1.0)
+    return values[i] + w * (values[i + 1] - values[i])
+
+
 def _still_hit(still: dict[str, Any], detected_before: bool, u: float) -> bool:
     """A still frame's detection, by the chain fitted on still frames."""
     return bool(u < still["p_detect_after_hit" if detected_before else "p_detect_after_miss"])
@@ -126,8 +141,8 @@ class SurrogateSensor:
     def __init__(self, model: dict[str, Any], medium: str, rng: np.random.Generator) -> None:
         if model.get("version", 1) < MODEL_VERSION:
             raise ValueError(f"surrogate model version {model.get('version', 1)} predates "
-                             f"version {MODEL_VERSION} (repeats on still frames): fit it again "
-                             "with needle-gym fit-surrogate")  # fmt: skip
+                             f"version {MODEL_VERSION} (the model this code draws from): fit it "
+                             "again with needle-gym fit-surrogate")  # fmt: skip
         media = model["media"]
         self.m = media.get(medium, media["pooled"])
         self._bin_list = [float(b) for b in model["length_bins_mm"]]
@@ -140,14 +155,21 @@ class SurrogateSensor:
         # the error (along, across, angle) of the last frame that moved, and its kind; None: a
         # miss. A still frame's detection sits on it.
         self._anchor: tuple[str, tuple[float, float, float] | None] | None = None
-        self._target_anchor: np.ndarray | None = None  # the same for the target's centre error
+        self._target_anchor: tuple[float, float] | None = None  # the target's (along, across)
         self.target_detected_before = False
         # per kind, the degrees of freedom of (along, across): standard_t's array, made once
         self._df = {kind: np.array([self.m[kind]["along"]["df"], self.m[kind]["across"]["df"]],
                                    dtype=float) for kind in CLASSES if kind in self.m}  # fmt: skip
+        self._angle_bins = [float(b) for b in model["angle_bins_deg"]]
+        self._levels = [float(p) for p in model["quantile_levels"]]
+        self._gap_bins = [float(b) for b in model["gap_bins_mm"]]
         target = self.m["target"]
-        self._target_bias, self._target_std = (np.asarray(target["bias_mm"]),
-                                               np.asarray(target["std_mm"]))  # fmt: skip
+        # per gap bin: (detection rate, along quantiles, across quantiles); sparse: the overall
+        self._target_cells = [(float(c["p_detect"]) if c else float(target["p_detect"]),
+                               (c or target)["along_q"], (c or target)["across_q"])
+                              for c in target["by_gap"]]  # fmt: skip
+        self._direction = (1.0, 0.0)  # the shaft's, and the gap to the target, noted by tip()
+        self._gap_mm = math.inf
 
     def _length_bin(self, length_mm: float) -> int:
         # bisect_right is searchsorted(side="right") on the sorted bins, without numpy's
@@ -192,17 +214,21 @@ class SurrogateSensor:
         i = self._length_bin(st.visible_length_mm)
         hit = u_hit < self._p_detect(kind, i)
         self.detected_before = hit
-        return self._new_error(p, i, u_out, noise, angle_noise) if hit else None
+        return self._new_error(st, p, i, u_out, noise, angle_noise) if hit else None
 
-    def _new_error(self, p: dict[str, Any], length_bin: int, u_out: float, noise: np.ndarray,
-                   angle_noise: float) -> tuple[float, float, float]:
-        """A detection's error: the AR(1) state through its length bin's fit, or an outlier."""
+    def _new_error(self, st: SurrogateState, p: dict[str, Any], length_bin: int, u_out: float,
+                   noise: np.ndarray, angle_noise: float) -> tuple[float, float, float]:
+        """A detection's error: the AR(1) state through its length bin's fit, shifted along
+        the shaft by its angle bin's, or an outlier."""
         rho = float(p.get("rho", 0.0))
         self.z = rho * self.z + math.sqrt(max(0.0, 1.0 - rho * rho)) * noise
         by_length = p.get("by_length")
         fits = (by_length[length_bin] if by_length else None) or p  # sparse: the kind's own
         along, across = (_split(fits[k], z) for k, z in zip(("along", "across"), self.z,
                                                               strict=True))  # fmt: skip
+        angle_bin = min(max(bisect.bisect_right(self._angle_bins, st.angle_deg) - 1, 0),
+                        len(self._angle_bins) - 1)  # fmt: skip
+        along += p["along_shift_by_angle"][angle_bin]
         outliers = p.get("outliers") or []
         if outliers and u_out < p.get("outlier_rate", 0.0):
             along, across = outliers[int(self.rng.integers(len(outliers)))]
@@ -219,8 +245,8 @@ class SurrogateSensor:
             return None
         anchor = self._anchor[1]
         if anchor is None:  # nothing found since the needle stopped: this detection is new
-            anchor = self._new_error(p, self._length_bin(st.visible_length_mm), u_out, noise,
-                                     angle_noise)  # fmt: skip
+            anchor = self._new_error(st, p, self._length_bin(st.visible_length_mm), u_out,
+                                     noise, angle_noise)  # fmt: skip
             self._anchor = (kind, anchor)
             return anchor
         d_along, d_across = self._deviation(still)
@@ -236,16 +262,26 @@ class SurrogateSensor:
         :data:`STILL_MM` since the last frame (the fit's measure; a NaN is a move)."""
         target = (0.0, 0.0) if st.target_mm is None else st.target_mm
         now = (*st.true_tip_mm, *target)
+        d_x, d_y = self._direction = (float(st.direction[0]), float(st.direction[1]))
+        self._gap_mm = math.inf if st.target_mm is None else \
+            (target[0] - now[0]) * d_x + (target[1] - now[1]) * d_y  # fmt: skip
         last = self._last
         self.still = last is not None and max(
             math.hypot(now[0] - last[0], now[1] - last[1]),
             math.hypot(now[2] - last[2], now[3] - last[3])) < STILL_MM  # fmt: skip
         self._last = now
 
-    def target(self, true_target_mm: np.ndarray) -> np.ndarray | None:
-        """This frame's target detection centre (image mm), or None: its error correlated frame
-        to frame like the tip's, and anchored on a still frame (call :meth:`tip` first: it notes
-        whether the frame is still)."""
+    def target(self, true_target_mm: np.ndarray, covered: bool = False) -> np.ndarray | None:
+        """This frame's target detection centre (image mm), or None (call :meth:`tip` first: it
+        notes the shaft's direction, the gap to the target and whether the frame is still).
+
+        ``covered``: the needle as known lies on the tracked target, where the image detector
+        answers "not detected" by rule
+        (:meth:`needle_gym.localization.target.TargetDetector.covers`); the model is fitted on
+        the other frames, so nothing is drawn."""
+        if covered:
+            self.target_detected_before = False
+            return None
         t = self.m["target"]
         u, z = self.rng.uniform(), self.rng.standard_normal(2)
         still = t.get("still") if self.still else None
@@ -253,13 +289,29 @@ class SurrogateSensor:
             self.target_detected_before = _still_hit(still, self.target_detected_before, u)
             if not self.target_detected_before:
                 return None
-            error = self._target_anchor + self._deviation(still)
-            return np.asarray(true_target_mm, dtype=float) + error
+            d_along, d_across = self._deviation(still)
+            return self._target_centre(true_target_mm, self._target_anchor[0] + d_along,
+                                       self._target_anchor[1] + d_across)  # fmt: skip
         rho = float(t.get("rho", 0.0))
         self.z_target = rho * self.z_target + math.sqrt(max(0.0, 1.0 - rho * rho)) * z
-        error = self._target_bias + self._target_std * self.z_target
+        gap_bin = min(max(bisect.bisect_right(self._gap_bins, self._gap_mm) - 1, 0),
+                      len(self._gap_bins) - 1)  # fmt: skip
+        p_detect, along_q, across_q = self._target_cells[gap_bin]
+        error = (_quantile(self._levels, along_q, _normal_cdf(self.z_target[0])),
+                 _quantile(self._levels, across_q, _normal_cdf(self.z_target[1])))
         self._target_anchor = error  # a still frame's centre sits on the last moving frame's
-        self.target_detected_before = bool(u < t["p_detect"])
+        self.target_detected_before = bool(u < p_detect)
         if not self.target_detected_before:
             return None
-        return np.asarray(true_target_mm, dtype=float) + error
+        return self._target_centre(true_target_mm, *error)
+
+    def _target_centre(self, true_target_mm: np.ndarray, along: float,
+                       across: float) -> np.ndarray:  # fmt: skip
+        """The true target moved by an error in the shaft's frame (normal: (-d_y, d_x))."""
+        d_x, d_y = self._direction
+        return np.array([true_target_mm[0] + along * d_x - across * d_y,
+                         true_target_mm[1] + along * d_y + across * d_x])
+
+
+def _normal_cdf(z: float) -> float:
+    return 0.5 * math.erfc(-z / math.sqrt(2.0))

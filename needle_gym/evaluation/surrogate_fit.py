@@ -34,6 +34,18 @@ MIN_CELL = 8  # fewer frames in a cell: the pooled media's value
 RECORD_SEED = 500_000  # training-range seeds (evaluation seeds start at 1e9)
 MIN_ERRORS = 60  # fewer detections in a length bin: its errors are the kind's overall fit
 MAX_DEVIATIONS = 400  # still frames' recorded deviations kept in the model, evenly spread
+# the tip's along-shaft bias shifts with the insertion angle (image loop: median -0.003 mm at
+# 20-40 deg, +0.04 mm at 50-60): bins of the angle, one shift each
+ANGLE_BINS_DEG = (0.0, 25.0, 35.0, 45.0, 52.5)
+# the target's errors per bin of the gap along the shaft from the true tip to the true target
+# (mm; negative: the tip is past it): with the needle in the lesion its echo drags the seen
+# centre back towards the entry (image loop, PD in `default`: up to 0.85 mm)
+GAP_BINS_MM = (-2.0, -1.0, -0.5, 0.0, 0.5, 1.0, 2.0, 3.0, 5.0, 10.0)
+# frames.csv columns the version 3 fit needs that older recordings lack
+FRAME_COLUMNS_SINCE_V3 = ("angle_deg", "target_covered")
+# the levels at which the target's error quantiles are kept (the tails are heavy and one-sided)
+QUANTILE_LEVELS = (0.005, 0.01, 0.025, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95,
+                   0.975, 0.99, 0.995)  # fmt: skip
 
 
 def _kind(visible: dict[str, Any]) -> str:
@@ -63,43 +75,68 @@ def frame_row(info: dict[str, Any], params: dict[str, Any]) -> dict[str, Any]:
         dx, dy = float(d[0]), float(d[1])
     tip, tgt = np.asarray(info["true_tip_mm"], float), np.asarray(info["true_target_mm"], float)
     return {"medium": params["medium"], "kind": kind, "length_mm": float(vis["length_mm"]),
+            "angle_deg": float(params["insertion_angle_deg"]),
             "tip_x_mm": float(tip[0]), "tip_y_mm": float(tip[1]),
             "target_x_mm": float(tgt[0]), "target_y_mm": float(tgt[1]),
             "detected": bool(loc["detected"]), "along_mm": along, "across_mm": across,
             "angle_error_deg": angle_err, "target_detected": bool(target["detected"]),
+            "target_covered": bool(target["covered"]),
             "target_dx_mm": dx, "target_dy_mm": dy}  # fmt: skip
 
 
 def record_frames(
     scenarios: Sequence[str], episodes: int, seed: int = 0, progress: bool = True,
-    exploration: float = 0.15,
+    exploration: float = 0.15, workers: int = 1,
 ) -> list[dict[str, Any]]:
-    """Image-loop frames of a PD controller with Gaussian action noise, in each scenario."""
-    from agents.pd import PDAgent
+    """Image-loop frames of a PD controller with Gaussian action noise, in each scenario.
 
-    rows: list[dict[str, Any]] = []
+    ``workers`` > 1 records the scenarios in that many processes; the frames are the same as
+    one process records (each scenario's seeds depend only on its place in ``scenarios``)."""
+    if workers < 1:
+        raise ValueError(f"workers must be at least 1, got {workers}")
+    jobs = [(k, name, episodes, seed, exploration) for k, name in enumerate(scenarios)]
     bar = tqdm(total=len(scenarios) * episodes, desc="recording", file=sys.stderr,
                disable=not progress, mininterval=2.0)  # fmt: skip
-    for k, name in enumerate(scenarios):
-        env = gym.make("NeedleInsert-v0", scenario=name)
-        mode = env.unwrapped.base_config.env.control_mode
-        agent = PDAgent.from_config(mode)
-        for i in range(episodes):
-            episode_seed = RECORD_SEED + 10_000 * seed + 1_000 * k + i
-            rng = np.random.default_rng(episode_seed)
-            obs, info = env.reset(seed=episode_seed)
-            params, done, frame = info["params"], False, 0
-            ep_id = k * episodes + i
-            rows.append({"episode": ep_id, "frame": frame, **frame_row(info, params)})
-            while not done:
-                action = agent.predict(obs)[0] + exploration * rng.standard_normal(1)
-                obs, _, term, trunc, info = env.step(np.clip(action, -1, 1).astype(np.float32))
-                done, frame = term or trunc, frame + 1
-                rows.append({"episode": ep_id, "frame": frame, **frame_row(info, params)})
-            bar.update()
-        env.close()
+    if workers == 1 or len(jobs) == 1:
+        per_scenario = [_record_scenario(*job, bar=bar) for job in jobs]
+    else:
+        from needle_gym.evaluation.backends import _pool
+
+        with _pool(min(workers, len(jobs))) as pool:
+            futures = [pool.submit(_record_scenario, *job) for job in jobs]
+            per_scenario = []
+            for future in futures:  # in order: the rows come out as one process writes them
+                per_scenario.append(future.result())
+                bar.update(episodes)
     bar.close()
+    rows = [row for scenario_rows in per_scenario for row in scenario_rows]
     add_motion(rows)
+    return rows
+
+
+def _record_scenario(k: int, name: str, episodes: int, seed: int, exploration: float,
+                     bar: tqdm | None = None) -> list[dict[str, Any]]:
+    """The frames of ``episodes`` episodes in scenario ``name``, the ``k``-th recorded."""
+    from agents.pd import PDAgent
+
+    env = gym.make("NeedleInsert-v0", scenario=name)
+    agent = PDAgent.from_config(env.unwrapped.base_config.env.control_mode)
+    rows: list[dict[str, Any]] = []
+    for i in range(episodes):
+        episode_seed = RECORD_SEED + 10_000 * seed + 1_000 * k + i
+        rng = np.random.default_rng(episode_seed)
+        obs, info = env.reset(seed=episode_seed)
+        params, done, frame = info["params"], False, 0
+        ep_id = k * episodes + i
+        rows.append({"episode": ep_id, "frame": frame, **frame_row(info, params)})
+        while not done:
+            action = agent.predict(obs)[0] + exploration * rng.standard_normal(1)
+            obs, _, term, trunc, info = env.step(np.clip(action, -1, 1).astype(np.float32))
+            done, frame = term or trunc, frame + 1
+            rows.append({"episode": ep_id, "frame": frame, **frame_row(info, params)})
+        if bar is not None:
+            bar.update()
+    env.close()
     return rows
 
 
@@ -124,14 +161,20 @@ def read_frames(path: str) -> list[dict[str, Any]]:
     def value(key: str, text: str) -> Any:
         if key in ("episode", "frame"):
             return int(text)
-        if key in ("detected", "target_detected"):
+        if key in ("detected", "target_detected", "target_covered"):
             return text == "True"
         if key in ("medium", "kind"):
             return text
         return float(text) if text else float("nan")
 
     with open(path, newline="") as f:
-        return [{k: value(k, v) for k, v in row.items()} for row in csv.DictReader(f)]
+        rows = [{k: value(k, v) for k, v in row.items()} for row in csv.DictReader(f)]
+    missing = [k for k in FRAME_COLUMNS_SINCE_V3 if rows and k not in rows[0]]
+    if missing:
+        raise ValueError(f"{path}: frames recorded before version {MODEL_VERSION} of the model "
+                         f"(no {', '.join(missing)} column): record them again with needle-gym "
+                         "fit-surrogate")  # fmt: skip
+    return rows
 
 
 # ----------------------------------------------------------------------------- fitting
@@ -187,7 +230,28 @@ def _errors(rows) -> dict[str, Any]:
            "outliers": e[far][:MAX_OUTLIERS].round(3).tolist()}  # fmt: skip
     out["rho"] = _lag1(rows, fits)
     out["by_length"] = _errors_by_length(rows)
+    out["along_shift_by_angle"] = _along_shift_by_angle(rows, fits["along"], out["by_length"])
     return out
+
+
+def _along_shift_by_angle(rows, along: dict[str, float],
+                          by_length: list[dict[str, Any] | None]) -> list[float]:  # fmt: skip
+    """Per insertion-angle bin, the median of the inlier along errors less their length bin's
+    bias (the kind's where the bin is sparse): 0 where the bin has fewer than MIN_ERRORS."""
+    det = [r for r in rows if r["detected"]]
+    e = np.array([[r["along_mm"], r["across_mm"]] for r in det], dtype=float).reshape(-1, 2)
+    inlier = np.linalg.norm(e, axis=1) <= OUTLIER_MM
+    lengths = _bin_of(np.array([r["length_mm"] for r in det], dtype=float))
+    bias = np.array([(by_length[b] or {"along": along})["along"]["bias"] for b in lengths])
+    angle = np.array([r.get("angle_deg", np.nan) for r in det], dtype=float)
+    where = np.clip(np.searchsorted(ANGLE_BINS_DEG, angle, side="right") - 1, 0,
+                    len(ANGLE_BINS_DEG) - 1)  # fmt: skip
+    residual = e[:, 0] - bias
+    shifts = []
+    for b in range(len(ANGLE_BINS_DEG)):
+        x = residual[inlier & (where == b) & np.isfinite(angle)]
+        shifts.append(round(float(np.median(x)), 4) if len(x) >= MIN_ERRORS else 0.0)
+    return shifts
 
 
 def _errors_by_length(rows) -> list[dict[str, Any] | None]:
@@ -293,26 +357,86 @@ def _angle(rows) -> dict[str, float]:
         {"bias": 0.0, "std": 1.0}  # fmt: skip
 
 
+def target_axes(row: dict[str, Any]) -> dict[str, float]:
+    """The target's error in the shaft's frame (along, across; NaN when not detected) and the
+    gap along the shaft from the true tip to the true target (negative: the tip is past it)."""
+    u_x, u_y = axis_direction(row["angle_deg"])
+    dx, dy = row["target_dx_mm"], row["target_dy_mm"]
+    to_target = (row["target_x_mm"] - row["tip_x_mm"], row["target_y_mm"] - row["tip_y_mm"])
+    gap = to_target[0] * u_x + to_target[1] * u_y
+    return {"target_along_mm": dx * u_x + dy * u_y, "target_across_mm": -dx * u_y + dy * u_x,
+            "gap_mm": gap}  # fmt: skip
+
+
+def _gap_bin(gap_mm: np.ndarray) -> np.ndarray:
+    return np.clip(np.searchsorted(GAP_BINS_MM, gap_mm, side="right") - 1, 0,
+                   len(GAP_BINS_MM) - 1)  # fmt: skip
+
+
+def _quantiles(e: np.ndarray) -> dict[str, list[float]]:
+    """The (along, across) errors' quantiles at :data:`QUANTILE_LEVELS`."""
+    return {f"{name}_q": np.quantile(e[:, j], QUANTILE_LEVELS).round(4).tolist()
+            for j, name in enumerate(("along", "across"))}  # fmt: skip
+
+
+def _normal_scores(e: np.ndarray, bins: np.ndarray, cells: Sequence[dict[str, Any]]) -> np.ndarray:
+    """Each error's normal score through its gap bin's quantiles (the sensor's map, inverted)."""
+    p = np.full(e.shape, np.nan)
+    for b in np.unique(bins):
+        at = bins == b
+        for j, name in enumerate(("along", "across")):
+            p[at, j] = np.interp(e[at, j], cells[b][f"{name}_q"], QUANTILE_LEVELS)
+    return stats.norm.ppf(np.clip(p, QUANTILE_LEVELS[0], QUANTILE_LEVELS[-1]))
+
+
 def _target(rows, pooled: dict[str, Any] | None) -> dict[str, Any]:
-    det = np.array([r["target_detected"] for r in rows])
-    d = np.array([[r["target_dx_mm"], r["target_dy_mm"]] for r in rows if r["target_detected"]])
-    d = d[np.linalg.norm(d, axis=1) < OUTLIER_MM] if len(d) else d
-    still = _still(rows, "target_detected", ("target_dx_mm", "target_dy_mm"),
+    """The target detector in the shaft's frame: its detection rate and its centre's error
+    quantiles, overall and per gap bin (:data:`GAP_BINS_MM`; a bin with fewer than
+    :data:`MIN_ERRORS` frames or detections takes the overall ones), their frame-to-frame
+    correlation in normal scores, and the still frames' chain and deviations. Frames where the
+    needle covered the tracked target are left out: there "not detected" is the detector's
+    rule, which the surrogate applies itself."""
+    rows = [r for r in rows if not r["target_covered"]]
+    det = np.array([r["target_detected"] for r in rows], dtype=bool)
+    e = np.array([[r["target_along_mm"], r["target_across_mm"]] for r in rows],
+                 dtype=float).reshape(-1, 2)  # fmt: skip
+    inlier = det & (np.linalg.norm(np.nan_to_num(e, nan=np.inf), axis=1) < OUTLIER_MM)
+    still = _still(rows, "target_detected", ("target_along_mm", "target_across_mm"),
                    None if pooled is None else pooled.get("still"))  # fmt: skip
-    if len(d) < MIN_CELL:
-        return {"p_detect": float(det.mean()), "bias_mm": [0.0, 0.0], "std_mm": [0.3, 0.3],
-                "rho": 0.0, "still": still}  # fmt: skip
-    bias, std = np.median(d, axis=0), np.maximum(d.std(axis=0), 1e-4)
-    pairs = [((np.array([a["target_dx_mm"], a["target_dy_mm"]]) - bias) / std,
-              (np.array([b["target_dx_mm"], b["target_dy_mm"]]) - bias) / std)
-             for a, b in zip(rows[:-1], rows[1:], strict=True)
-             if a["episode"] == b["episode"] and a["target_detected"] and b["target_detected"]
-             and b.get("motion_mm", math.inf) >= STILL_MM]  # fmt: skip
-    flat = [(xi, yi) for x, y in pairs if max(np.abs(x).max(), np.abs(y).max()) < 6.0
-            for xi, yi in zip(x, y, strict=True)]  # fmt: skip
-    return {"p_detect": float(det.mean()), "bias_mm": bias.round(4).tolist(),
-            "std_mm": std.round(4).tolist(), "rho": _correlation(flat, 0.0),
-            "still": still}  # fmt: skip
+    p_detect = float(det.mean()) if det.size else 0.0
+    if inlier.sum() < MIN_CELL:  # too few: the pooled media's errors, or a wide guess
+        guess = {"along_q": (0.3 * stats.norm.ppf(QUANTILE_LEVELS)).round(4).tolist()}
+        guess["across_q"] = guess["along_q"]
+        base = pooled or {**guess, "rho": 0.0, "by_gap": [None] * len(GAP_BINS_MM)}
+        return {**{k: base[k] for k in ("along_q", "across_q", "rho", "by_gap")},
+                "p_detect": p_detect, "still": still}  # fmt: skip
+    overall = _quantiles(e[inlier])
+    where = _gap_bin(np.array([r["gap_mm"] for r in rows], dtype=float))
+    by_gap: list[dict[str, Any] | None] = []
+    for b in range(len(GAP_BINS_MM)):
+        frames, errors = where == b, e[inlier & (where == b)]
+        if frames.sum() < MIN_ERRORS:
+            by_gap.append(None)
+            continue
+        cell = {"p_detect": float(det[frames].mean())}
+        by_gap.append({**cell, **(_quantiles(errors) if len(errors) >= MIN_ERRORS else overall)})
+    cells = [cell or overall for cell in by_gap]
+    return {"p_detect": p_detect, **overall, "rho": _target_rho(rows, e, inlier, where, cells),
+            "by_gap": by_gap, "still": still}  # fmt: skip
+
+
+def _target_rho(rows, e: np.ndarray, inlier: np.ndarray, bins: np.ndarray, cells) -> float:
+    """The lag-1 correlation of consecutive inlier errors' normal scores (both axes), over the
+    frames that moved."""
+    now = np.array([i for i in range(1, len(rows))
+                    if rows[i]["episode"] == rows[i - 1]["episode"] and inlier[i]
+                    and inlier[i - 1] and rows[i].get("motion_mm", math.inf) >= STILL_MM],
+                   dtype=int)  # fmt: skip
+    if now.size == 0:
+        return 0.0
+    z_now = _normal_scores(e[now], bins[now], cells)
+    z_before = _normal_scores(e[now - 1], bins[now - 1], cells)
+    return _correlation(list(zip(z_before.ravel(), z_now.ravel(), strict=True)), 0.0)
 
 
 def _medium_model(rows, pooled: dict[str, Any] | None) -> dict[str, Any]:
@@ -327,9 +451,10 @@ def _medium_model(rows, pooled: dict[str, Any] | None) -> dict[str, Any]:
         if not errors:
             unit = {"bias": 0.0, "scale_lo": 0.3, "scale_hi": 0.3, "df": 5.0}
             errors = {k: base[k] for k in ("along", "across", "rho", "outlier_rate",
-                                           "outliers", "by_length")} if base else \
-                {"along": unit, "across": unit, "rho": 0.5, "outlier_rate": 0.0,
-                 "outliers": [], "by_length": [None] * len(LENGTH_BINS_MM)}  # fmt: skip
+                                           "outliers", "by_length", "along_shift_by_angle")} \
+                if base else {"along": unit, "across": unit, "rho": 0.5, "outlier_rate": 0.0,
+                              "outliers": [], "by_length": [None] * len(LENGTH_BINS_MM),
+                              "along_shift_by_angle": [0.0] * len(ANGLE_BINS_DEG)}  # fmt: skip
         still = _still(sel, "detected", ("along_mm", "across_mm"),
                        None if base is None else base.get("still"))  # fmt: skip
         model[kind] = {**cell, **errors, "still": still, "frames": len(sel)}
@@ -342,12 +467,15 @@ def fit_model(
     rows: Sequence[dict[str, Any]], notes: dict[str, Any] | None = None
 ) -> dict[str, Any]:
     """The surrogate model of :mod:`needle_gym.envs.surrogate` from recorded frames."""
-    pooled = _medium_model(list(rows), None)
+    rows = [{**r, **target_axes(r)} for r in rows]
+    pooled = _medium_model(rows, None)
     media = {"pooled": pooled}
     for medium in MEDIA:
         mine = [r for r in rows if r["medium"] == medium]
         if mine:
             media[medium] = _medium_model(mine, pooled)
     return {"version": MODEL_VERSION, "length_bins_mm": list(LENGTH_BINS_MM),
+            "angle_bins_deg": list(ANGLE_BINS_DEG), "gap_bins_mm": list(GAP_BINS_MM),
+            "quantile_levels": list(QUANTILE_LEVELS),
             "still_mm": STILL_MM, "outlier_mm": OUTLIER_MM,
             "frames": len(rows), **({"fitted_on": notes} if notes else {}), "media": media}
