@@ -31,6 +31,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sweep-constant": ("sweep_constant", "how often a blind constant action succeeds"),
     "train": ("train", "train a stable-baselines3 policy (needs the 'rl' extra)"),
     "fit-surrogate": ("fit_surrogate", "fit sensing=surrogate's model on image-loop frames"),
+    "compare-runs": ("compare_runs", "two benchmark runs of the same episodes, figure by figure"),
 }
 
 
