@@ -116,6 +116,14 @@ def _split(fit: dict[str, float], z: float) -> float:
     return fit["bias"] + z * (fit["scale_hi"] if z > 0 else fit["scale_lo"])
 
 
+def _bin_of(edges: list[float], value: float) -> int:
+    """The bin of ``value`` among sorted lower ``edges`` (clamped to the first and last).
+
+    bisect_right is searchsorted(side="right") without numpy's per-call overhead on one value
+    (every frame)."""
+    return min(max(bisect.bisect_right(edges, value) - 1, 0), len(edges) - 1)
+
+
 def _quantile(levels: list[float], values: list[float], p: float) -> float:
     """The value at probability ``p`` of the quantiles ``values`` kept at ``levels`` (linear
     between them, clamped at the ends)."""
@@ -172,10 +180,7 @@ class SurrogateSensor:
         self._gap_mm = math.inf
 
     def _length_bin(self, length_mm: float) -> int:
-        # bisect_right is searchsorted(side="right") on the sorted bins, without numpy's
-        # per-call overhead on one value (every frame)
-        return min(max(bisect.bisect_right(self._bin_list, length_mm) - 1, 0),
-                   len(self._bin_list) - 1)  # fmt: skip
+        return _bin_of(self._bin_list, length_mm)
 
     def _p_detect(self, kind: str, length_bin: int) -> float:
         key = "p_detect_after_hit" if self.detected_before else "p_detect_after_miss"
@@ -226,9 +231,7 @@ class SurrogateSensor:
         fits = (by_length[length_bin] if by_length else None) or p  # sparse: the kind's own
         along, across = (_split(fits[k], z) for k, z in zip(("along", "across"), self.z,
                                                               strict=True))  # fmt: skip
-        angle_bin = min(max(bisect.bisect_right(self._angle_bins, st.angle_deg) - 1, 0),
-                        len(self._angle_bins) - 1)  # fmt: skip
-        along += p["along_shift_by_angle"][angle_bin]
+        along += p["along_shift_by_angle"][_bin_of(self._angle_bins, st.angle_deg)]
         outliers = p.get("outliers") or []
         if outliers and u_out < p.get("outlier_rate", 0.0):
             along, across = outliers[int(self.rng.integers(len(outliers)))]
@@ -294,9 +297,7 @@ class SurrogateSensor:
                                        self._target_anchor[1] + d_across)  # fmt: skip
         rho = float(t.get("rho", 0.0))
         self.z_target = rho * self.z_target + math.sqrt(max(0.0, 1.0 - rho * rho)) * z
-        gap_bin = min(max(bisect.bisect_right(self._gap_bins, self._gap_mm) - 1, 0),
-                      len(self._gap_bins) - 1)  # fmt: skip
-        p_detect, along_q, across_q = self._target_cells[gap_bin]
+        p_detect, along_q, across_q = self._target_cells[_bin_of(self._gap_bins, self._gap_mm)]
         error = (_quantile(self._levels, along_q, _normal_cdf(self.z_target[0])),
                  _quantile(self._levels, across_q, _normal_cdf(self.z_target[1])))
         self._target_anchor = error  # a still frame's centre sits on the last moving frame's
