@@ -115,9 +115,9 @@ def test_insert_retract_records_the_targeting_error_not_the_distance_back_home()
 
 ORPHAN_SCRIPT = """
 import os, sys, time
-from needle_gym.evaluation.backends import _pool
+from needle_gym.evaluation.backends import worker_pool
 
-pool = _pool(1)
+pool = worker_pool(1)
 print(pool.submit(os.getpid).result(), flush=True)
 pool.submit(time.sleep, 120)
 time.sleep(0.5)

@@ -95,7 +95,9 @@ def died(job: Job) -> Result:
 # ----------------------------------------------------------------------------- processes
 
 
-def _pool(n: int) -> ProcessPoolExecutor:
+def worker_pool(n: int) -> ProcessPoolExecutor:
+    """``n`` spawned worker processes that end when this process does (shared by the
+    ``processes`` backend and the surrogate fit's recording)."""
     # fork would copy this process's OpenCV and BLAS thread pools half-initialised; spawn starts
     # clean workers, which import the env once and keep it
     return ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn"),
@@ -119,7 +121,7 @@ def _run_processes(jobs: Sequence[Job], n: int, tick: Tick) -> list[Result]:
     results: dict[int, Result] = {}
     pending = list(range(len(jobs)))[::-1]  # a stack: pop() takes the next job in order
     while pending:
-        pool, in_flight = _pool(n), {}
+        pool, in_flight = worker_pool(n), {}
         try:
             broken = _fill_and_drain(pool, jobs, pending, in_flight, results, n, tick)
         finally:
@@ -158,7 +160,7 @@ def _fill_and_drain(
 
 
 def _alone(job: Job) -> Result:
-    pool = _pool(1)
+    pool = worker_pool(1)
     try:
         return pool.submit(run_job, job).result()
     except BrokenProcessPool:

@@ -100,9 +100,9 @@ def record_frames(
     if workers == 1 or len(jobs) == 1:
         per_scenario = [_record_scenario(*job, bar=bar) for job in jobs]
     else:
-        from needle_gym.evaluation.backends import _pool
+        from needle_gym.evaluation.backends import worker_pool
 
-        with _pool(min(workers, len(jobs))) as pool:
+        with worker_pool(min(workers, len(jobs))) as pool:
             futures = [pool.submit(_record_scenario, *job) for job in jobs]
             per_scenario = []
             for future in futures:  # in order: the rows come out as one process writes them
