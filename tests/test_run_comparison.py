@@ -97,7 +97,7 @@ def test_a_folder_without_results_or_with_other_results_is_refused(tmp_path):
 
 
 def test_the_command_prints_the_table_the_counts_and_one_json_line(two_runs, tmp_path, capsys):
-    plot = tmp_path / "gap.png"
+    plot = tmp_path / "figures" / "gap.png"  # its folder is made
     assert run_command("compare-runs", [str(two_runs[0]), str(two_runs[1]), "--plot", str(plot),
                                         "--json"]) == 0  # fmt: skip
     out = capsys.readouterr().out

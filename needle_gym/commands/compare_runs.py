@@ -12,6 +12,7 @@ the last stdout line is the comparison (:func:`needle_gym.evaluation.run_compari
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
 from needle_gym.commands.options import new_parser
@@ -65,6 +66,7 @@ def compare(args: argparse.Namespace) -> dict[str, Any]:
     if args.plot:
         from needle_gym.evaluation.benchmark_plots import plot_success
 
+        Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
         plot_success(merged_table(result, first, second), args.plot)
         result["plot"] = args.plot
     return result
