@@ -141,3 +141,13 @@ def test_a_worker_ends_when_the_benchmark_that_started_it_is_killed():
     while time.monotonic() < deadline and Path(f"/proc/{worker}").exists():
         time.sleep(0.2)
     assert not Path(f"/proc/{worker}").exists(), "the orphaned worker is still running"
+
+
+def test_a_worker_runs_opencv_on_one_thread():
+    """One worker per core: OpenCV's default (a thread per core in each worker) oversubscribes."""
+    import cv2
+
+    from needle_gym.evaluation.backends import worker_pool
+
+    with worker_pool(1) as pool:
+        assert pool.submit(cv2.getNumThreads).result(timeout=60) == 1

@@ -101,7 +101,16 @@ def worker_pool(n: int) -> ProcessPoolExecutor:
     # fork would copy this process's OpenCV and BLAS thread pools half-initialised; spawn starts
     # clean workers, which import the env once and keep it
     return ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_exit_with_parent, initargs=(os.getpid(),))
+                               initializer=_start_worker, initargs=(os.getpid(),))
+
+
+def _start_worker(parent_pid: int) -> None:
+    """A worker is one core's share: OpenCV on one thread (its default, a thread per core in
+    every worker, oversubscribes the cores; the records do not depend on it), and a watchdog."""
+    import cv2
+
+    cv2.setNumThreads(1)
+    _exit_with_parent(parent_pid)
 
 
 def _exit_with_parent(parent_pid: int) -> None:
