@@ -19,7 +19,8 @@ import yaml
 from needle_gym.commands.options import add_output_options, new_parser
 from needle_gym.io import atomic_write, format_table, json_line, new_run_dir, write_csv
 
-DEFAULT_SCENARIOS = "default,misaligned,steep,moving_target,force,stiff"
+# insert_retract last: adding it kept the six before it on their seeds (they depend on the place)
+DEFAULT_SCENARIOS = "default,misaligned,steep,moving_target,force,stiff,insert_retract"
 
 
 def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
