@@ -136,3 +136,10 @@ def test_different_episode_counts_in_a_shared_scenario_are_flagged(tmp_path, two
     (other / "results.json").write_text(json.dumps({**results, "episodes": {"stiff": 10}}))
     result = compare_runs(load_run(two_runs[1]), load_run(other))
     assert result["settings_that_differ"] == ["episodes"]
+
+
+def test_a_run_of_each_scenario_s_own_sensing_is_labelled_own(tmp_path):
+    table = {"default": {"pd": figures(1.0, [0.96, 1.0], 0.39, [0.34, 0.48])}}
+    run = write_run(tmp_path / "full", table)
+    (run / "command.json").write_text(json.dumps({"sensing": None, "agents": "pd"}))
+    assert load_run(run).label == "own"

@@ -40,7 +40,7 @@ class BenchmarkRun:
 def load_run(run_dir: str | Path, label: str | None = None) -> BenchmarkRun:
     """The results of a finished benchmark's run folder.
 
-    The label, unless given, is the run's ``--sensing`` (from command.json; ``scenario``: each
+    The label, unless given, is the run's ``--sensing`` (from command.json; ``own``: each
     scenario's own) and else the folder's name. FileNotFoundError when the folder holds no
     results.json (a run still going, or stopped: ``needle-gym benchmark --resume`` finishes it),
     ValueError when the file is not a benchmark's.
@@ -61,7 +61,7 @@ def _sensing_label(path: Path) -> str | None:
     command = path / "command.json"
     if not command.is_file():
         return None
-    return json.loads(command.read_text()).get("sensing") or "scenario"
+    return json.loads(command.read_text()).get("sensing") or "own"
 
 
 def intervals_overlap(a: Sequence[float] | None, b: Sequence[float] | None) -> bool | None:
