@@ -12,6 +12,7 @@ the last stdout line is the comparison (:func:`needle_gym.evaluation.run_compari
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -54,8 +55,8 @@ def compare(args: argparse.Namespace) -> dict[str, Any]:
     label_a, label_b = _labels(args.labels)
     first, second = load_run(args.first, label_a), load_run(args.second, label_b)
     if first.label == second.label:  # the same sensing twice: the folders tell them apart
-        first, second = load_run(args.first, first.path.name), load_run(args.second,
-                                                                        second.path.name)
+        first = dataclasses.replace(first, label=first.path.name)
+        second = dataclasses.replace(second, label=second.path.name)
     result = compare_runs(first, second)
     print(format_table(comparison_headers(result["labels"]), comparison_rows(result)))
     for figure, counts in result["agree"].items():
