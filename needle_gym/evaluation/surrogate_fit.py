@@ -180,9 +180,10 @@ def read_frames(path: str) -> list[dict[str, Any]]:
 # ----------------------------------------------------------------------------- fitting
 
 
-def _bin_of(length_mm: np.ndarray) -> np.ndarray:
-    return np.clip(np.searchsorted(LENGTH_BINS_MM, length_mm, side="right") - 1, 0,
-                   len(LENGTH_BINS_MM) - 1)  # fmt: skip
+def bins_of(edges: Sequence[float], values: Any) -> np.ndarray:
+    """The bin of each value among sorted lower ``edges`` (clamped to the first and last): the
+    length, angle and gap bins of the model (the sensor's ``_bin_of`` for one value)."""
+    return np.clip(np.searchsorted(edges, values, side="right") - 1, 0, len(edges) - 1)
 
 
 def _previous_detected(rows: Sequence[dict[str, Any]]) -> np.ndarray:
@@ -201,7 +202,7 @@ def _rate(hits: np.ndarray, fallback: float) -> float:
 
 def _detection(rows, prev, kind: str, pooled: dict[str, Any] | None) -> dict[str, Any]:
     det = np.array([r["detected"] for r in rows])
-    length = _bin_of(np.array([r["length_mm"] for r in rows]))
+    length = bins_of(LENGTH_BINS_MM, [r["length_mm"] for r in rows])
     out = {}
     for key, was in (("p_detect_after_hit", True), ("p_detect_after_miss", False)):
         sel = prev == was
@@ -241,11 +242,10 @@ def _along_shift_by_angle(rows, along: dict[str, float],
     det = [r for r in rows if r["detected"]]
     e = np.array([[r["along_mm"], r["across_mm"]] for r in det], dtype=float).reshape(-1, 2)
     inlier = np.linalg.norm(e, axis=1) <= OUTLIER_MM
-    lengths = _bin_of(np.array([r["length_mm"] for r in det], dtype=float))
+    lengths = bins_of(LENGTH_BINS_MM, [r["length_mm"] for r in det])
     bias = np.array([(by_length[b] or {"along": along})["along"]["bias"] for b in lengths])
     angle = np.array([r.get("angle_deg", np.nan) for r in det], dtype=float)
-    where = np.clip(np.searchsorted(ANGLE_BINS_DEG, angle, side="right") - 1, 0,
-                    len(ANGLE_BINS_DEG) - 1)  # fmt: skip
+    where = bins_of(ANGLE_BINS_DEG, angle)
     residual = e[:, 0] - bias
     shifts = []
     for b in range(len(ANGLE_BINS_DEG)):
@@ -260,7 +260,7 @@ def _errors_by_length(rows) -> list[dict[str, Any] | None]:
     84th percentile with 4-6 mm showing, 0.03 mm beyond 13 mm)."""
     det = [r for r in rows if r["detected"]]
     e = np.array([[r["along_mm"], r["across_mm"]] for r in det], dtype=float).reshape(-1, 2)
-    where = _bin_of(np.array([r["length_mm"] for r in det], dtype=float))
+    where = bins_of(LENGTH_BINS_MM, [r["length_mm"] for r in det])
     inlier = np.linalg.norm(e, axis=1) <= OUTLIER_MM
     out: list[dict[str, Any] | None] = []
     for b in range(len(LENGTH_BINS_MM)):
@@ -368,11 +368,6 @@ def target_axes(row: dict[str, Any]) -> dict[str, float]:
             "gap_mm": gap}  # fmt: skip
 
 
-def _gap_bin(gap_mm: np.ndarray) -> np.ndarray:
-    return np.clip(np.searchsorted(GAP_BINS_MM, gap_mm, side="right") - 1, 0,
-                   len(GAP_BINS_MM) - 1)  # fmt: skip
-
-
 def _quantiles(e: np.ndarray) -> dict[str, list[float]]:
     """The (along, across) errors' quantiles at :data:`QUANTILE_LEVELS`."""
     return {f"{name}_q": np.quantile(e[:, j], QUANTILE_LEVELS).round(4).tolist()
@@ -411,7 +406,7 @@ def _target(rows, pooled: dict[str, Any] | None) -> dict[str, Any]:
         return {**{k: base[k] for k in ("along_q", "across_q", "rho", "by_gap")},
                 "p_detect": p_detect, "still": still}  # fmt: skip
     overall = _quantiles(e[inlier])
-    where = _gap_bin(np.array([r["gap_mm"] for r in rows], dtype=float))
+    where = bins_of(GAP_BINS_MM, [r["gap_mm"] for r in rows])
     by_gap: list[dict[str, Any] | None] = []
     for b in range(len(GAP_BINS_MM)):
         frames, errors = where == b, e[inlier & (where == b)]

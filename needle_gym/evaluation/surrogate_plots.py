@@ -15,6 +15,7 @@ from needle_gym.evaluation.surrogate_fit import (
     LENGTH_BINS_MM,
     OUTLIER_MM,
     QUANTILE_LEVELS,
+    bins_of,
     target_axes,
 )
 from needle_gym.io import atomic_savefig
@@ -33,9 +34,7 @@ def modelled_errors(cell: dict[str, Any], n: int, seed: int = 0,
     with ``angles_deg`` shifted along by its angle bin's ``along_shift_by_angle``."""
     rng = np.random.default_rng(seed)
     by_length = cell.get("by_length") or []
-    where = np.zeros(n, int) if lengths_mm is None else \
-        np.clip(np.searchsorted(LENGTH_BINS_MM, lengths_mm, side="right") - 1, 0,
-                len(LENGTH_BINS_MM) - 1)  # fmt: skip
+    where = np.zeros(n, int) if lengths_mm is None else bins_of(LENGTH_BINS_MM, lengths_mm)
     e = np.empty((n, 2))
     for j, name in enumerate(("along", "across")):
         z = rng.standard_t(cell[name]["df"], size=n)
@@ -45,9 +44,7 @@ def modelled_errors(cell: dict[str, Any], n: int, seed: int = 0,
             sel, f = where == b, fit[name]
             e[sel, j] = f["bias"] + z[sel] * np.where(z[sel] > 0, f["scale_hi"], f["scale_lo"])
     if angles_deg is not None and cell.get("along_shift_by_angle"):
-        at = np.clip(np.searchsorted(ANGLE_BINS_DEG, angles_deg, side="right") - 1, 0,
-                     len(ANGLE_BINS_DEG) - 1)  # fmt: skip
-        e[:, 0] += np.asarray(cell["along_shift_by_angle"])[at]
+        e[:, 0] += np.asarray(cell["along_shift_by_angle"])[bins_of(ANGLE_BINS_DEG, angles_deg)]
     outliers = np.asarray(cell.get("outliers") or [], dtype=float)
     if len(outliers):
         swap = rng.uniform(size=n) < cell["outlier_rate"]
@@ -138,7 +135,7 @@ def _plot_target(ax: Any, rows: Sequence[dict[str, Any]],
     gap = np.array([g["gap_mm"] for g in geo], dtype=float)
     detected = np.array([r["target_detected"] for r in rows], dtype=bool)
     found = detected & (np.abs(e) < OUTLIER_MM)
-    where = np.clip(np.searchsorted(GAP_BINS_MM, gap, side="right") - 1, 0, len(GAP_BINS_MM) - 1)
+    where = bins_of(GAP_BINS_MM, gap)
     levels = np.asarray(QUANTILE_LEVELS)
     x = np.arange(len(GAP_BINS_MM))
     measured = np.array([np.percentile(e[found & (where == b)], (10, 50, 90))
