@@ -161,8 +161,20 @@ class ArcPath:
         # 2 sin^2(a/2) = 1 - cos(a), without its cancellation at small a
         return np.sin(a) / k + np.minimum(s, 0.0), 2.0 * np.sin(0.5 * a) ** 2 / k
 
+    @functools.cached_property
+    def _straight_xy(self) -> tuple[float, float, float, float] | None:
+        """A straight path's entry and direction as floats (its one-point fast path)."""
+        if self.curvature_per_mm != 0.0:
+            return None
+        return (*np.asarray(self.entry_mm, float).tolist(),
+                *np.asarray(self.direction, float).tolist())  # fmt: skip
+
     def point(self, s_mm: np.ndarray | float) -> np.ndarray:
         """The path at arc lengths ``s_mm``: (2,) for a scalar, (..., 2) for an array."""
+        straight = self._straight_xy
+        if straight is not None and type(s_mm) is float:  # one point (every step), on floats
+            e_x, e_y, d_x, d_y = straight
+            return np.array([e_x + s_mm * d_x, e_y + s_mm * d_y])
         s = np.asarray(s_mm, dtype=float)
         if self.curvature_per_mm == 0.0:
             return self.entry_mm + s[..., None] * self.direction
@@ -185,6 +197,9 @@ class ArcPath:
 
     def tangent(self, s_mm: np.ndarray | float) -> np.ndarray:
         """Unit tangents (direction of travel) at arc lengths ``s_mm``, shaped as :meth:`point`."""
+        straight = self._straight_xy
+        if straight is not None and type(s_mm) is float:
+            return np.array(straight[2:])
         s = np.asarray(s_mm, dtype=float)
         if self.curvature_per_mm == 0.0:
             return np.broadcast_to(self.direction, (*s.shape, 2)).copy()
@@ -312,6 +327,15 @@ class ShaftGeometry:
         f = np.asarray(fraction, dtype=float)
         fv, v = self._fractions, self._vertices
         return np.stack([np.interp(f, fv, v[:, 0]), np.interp(f, fv, v[:, 1])], axis=-1)
+
+    def in_plane_segment(self, f0: float, f1: float) -> np.ndarray:
+        """(2, 2): ``in_plane_point_at([f0, f1])``, the same numbers (a straight shaft's on
+        floats: the renderer asks every frame)."""
+        if self.bends_mm is not None:
+            return self.in_plane_point_at(np.array([f0, f1], dtype=float))
+        (b_x, b_y), (t_x, t_y) = self.base_mm[:2].tolist(), self.tip_mm[:2].tolist()
+        d_x, d_y = t_x - b_x, t_y - b_y
+        return np.array([[b_x + f0 * d_x, b_y + f0 * d_y], [b_x + f1 * d_x, b_y + f1 * d_y]])
 
     def plane_crossing_mm(self) -> np.ndarray | None:
         """Where the shaft crosses the image plane z = 0, or None if it does not."""

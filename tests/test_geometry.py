@@ -199,6 +199,26 @@ def test_in_plane_point_at_is_point_at_without_z(bent):
     assert np.array_equal(shaft.in_plane_point_at(0.3), shaft.point_at(0.3)[:2])
 
 
+def test_straight_path_one_point_is_the_array_form_bit_for_bit():
+    """A float arc length on a straight path takes a float shortcut; the same numbers."""
+    path = ArcPath(np.array([3.0, 4.0]), axis_direction(33.0))
+    for x in np.random.default_rng(2).uniform(-5.0, 80.0, 200):
+        s = float(x)
+        assert np.array_equal(path.point(s), path.entry_mm + s * path.direction)
+        assert np.array_equal(path.point(s), path.point(np.array([s]))[0])
+        assert np.array_equal(path.tangent(s), path.direction)
+    assert path.point(1.0) is not path.point(1.0)  # fresh arrays: a caller may edit one
+
+
+@pytest.mark.parametrize("bent", [False, True])
+def test_in_plane_segment_is_in_plane_point_at(bent):
+    shaft = _polyline(1.0, -1.0) if bent else ShaftGeometry(
+        np.array([1.0, 2.0, 0.5]), np.array([20.0, 14.0, -0.7]), 0.7)  # fmt: skip
+    for f0, f1 in np.random.default_rng(3).uniform(0.0, 1.0, (50, 2)):
+        expected = shaft.in_plane_point_at(np.array([f0, f1]))
+        assert np.array_equal(shaft.in_plane_segment(float(f0), float(f1)), expected)
+
+
 def test_polyline_elevation_must_be_linear():
     shaft = _polyline()
     bends = shaft.bends_mm.copy()

@@ -1,11 +1,12 @@
-"""The tracker's lean Kalman filter against filterpy's KalmanFilter: bit for bit."""
+"""The tracker's lean Kalman filter against filterpy's KalmanFilter: the same numbers to
+rounding (it inverts the 2x2 innovation covariance by its adjugate, filterpy by LAPACK)."""
 
 import numpy as np
 import pytest
 from filterpy.kalman import KalmanFilter
 
 from needle_gym.config import TrackerConfig
-from needle_gym.localization.tracking import ConstantVelocityKF, KalmanTracker
+from needle_gym.localization.tracking import ConstantVelocityKF, KalmanTracker, inverse_2x2
 
 
 def _pair(dt: float, cfg: TrackerConfig) -> tuple[ConstantVelocityKF, KalmanFilter]:
@@ -15,8 +16,13 @@ def _pair(dt: float, cfg: TrackerConfig) -> tuple[ConstantVelocityKF, KalmanFilt
     return ours, ref
 
 
+def _assert_same(ours: ConstantVelocityKF, ref: KalmanFilter) -> None:
+    np.testing.assert_allclose(ours.x, ref.x, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(ours.P, ref.P, rtol=1e-10, atol=1e-14)
+
+
 @pytest.mark.parametrize("seed", range(5))
-def test_filter_matches_filterpy_bit_for_bit(seed: int) -> None:
+def test_filter_matches_filterpy_to_rounding(seed: int) -> None:
     rng = np.random.default_rng(seed)
     cfg = TrackerConfig(measurement_std_mm=float(rng.uniform(0.1, 2.0)),
                         process_accel_mm_s2=float(rng.uniform(1.0, 200.0)))  # fmt: skip
@@ -36,9 +42,30 @@ def test_filter_matches_filterpy_bit_for_bit(seed: int) -> None:
         else:
             ours.predict()
             ref.predict()
-        assert np.array_equal(ours.x, ref.x) and np.array_equal(ours.P, ref.P)
+        _assert_same(ours, ref)
         if rng.uniform() < 0.8:  # a detection (else a miss: predict only)
             z = ours.x[:2] + rng.standard_t(3, 2) * cfg.measurement_std_mm
             ours.update(z.copy())
             ref.update(z.copy())
-            assert np.array_equal(ours.x, ref.x) and np.array_equal(ours.P, ref.P)
+            _assert_same(ours, ref)
+
+
+def test_inverse_2x2_matches_numpy() -> None:
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        m = rng.normal(size=(2, 2)) + np.diag(rng.uniform(0.5, 3.0, 2))
+        np.testing.assert_allclose(inverse_2x2(m), np.linalg.inv(m), rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(inverse_2x2(m) @ m, np.eye(2), atol=1e-12)
+
+
+def test_mahalanobis2_matches_the_solve() -> None:
+    rng = np.random.default_rng(3)
+    tracker = KalmanTracker(TrackerConfig(), 0.05)
+    tracker.reset(np.zeros(2))
+    for _ in range(50):
+        tracker.step(rng.normal(0.0, 0.3, 2), rng.normal(0.0, 5.0, 2))
+        z = rng.normal(0.0, 1.0, 2)
+        kf = tracker.kf
+        y = z - kf.x[:2]
+        s = kf.P[:2, :2] + kf.R
+        assert tracker.mahalanobis2(z) == pytest.approx(float(y @ np.linalg.solve(s, y)), rel=1e-10)

@@ -167,6 +167,40 @@ def test_truth_in_plane_tip_is_visible():
     np.testing.assert_allclose(truth.true_tip_px, shaft.tip_mm[:2] / cfg.geometry.pixel_mm)
 
 
+def _visibility_by_the_array_helpers(rend: UltrasoundRenderer, shaft: ShaftGeometry):
+    """The visibility half-thickness through the array helpers the renderer's float path
+    restates (the beam angle, the beam width at the shaft's mean depth)."""
+    from needle_gym.imaging.field import lateral_fwhm_mm
+    from needle_gym.imaging.renderer import FWHM_PER_SIGMA
+
+    us = rend.us
+    thr, k, cut, _ = rend._visibility_constants()
+    a = math.radians(nd.beam_shaft_deg(shaft))
+    depth = float((shaft.base_mm[1] + shaft.tip_mm[1]) / 2.0)
+    sx = float(lateral_fwhm_mm(us, max(depth, 0.0))) / FWHM_PER_SIGMA / rend.px_mm
+    sy = rend.sigma_ax_px
+    tilt = 1.0 / math.sqrt((math.cos(a) / sx) ** 2 + (math.sin(a) / sy) ** 2) / sx
+    ratio = thr / (needle_echo_amplitude(us, math.degrees(a)) * tilt)
+    if ratio >= 1.0:
+        return None
+    return min(cut, us.slice_thickness_mm * math.sqrt(math.log(1.0 / ratio) / k))
+
+
+def test_visibility_on_floats_is_the_array_helpers_bit_for_bit():
+    cfg = load_config()
+    rend = UltrasoundRenderer(cfg, np.random.default_rng(0))
+    rng = np.random.default_rng(4)
+    for _ in range(100):
+        base = np.array([*rng.uniform(0.0, 30.0, 2), 0.0])
+        tip = base + np.array([*rng.uniform(-30.0, 30.0, 2), 0.0])
+        shaft = ShaftGeometry(base, tip, 0.7)
+        assert rend.visibility_half_thickness_mm(shaft) == _visibility_by_the_array_helpers(
+            rend, shaft)  # fmt: skip
+    point = np.array([5.0, 5.0, 0.0])
+    still = ShaftGeometry(point, point.copy(), 0.7)  # no length: the beam angle is 90 deg
+    assert rend.visibility_half_thickness_mm(still) == _visibility_by_the_array_helpers(rend, still)
+
+
 def test_truth_misaligned_shows_the_crossing_segment():
     cfg = load_config()
     rend = UltrasoundRenderer(cfg, np.random.default_rng(0))

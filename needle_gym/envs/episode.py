@@ -160,7 +160,7 @@ class Episode:
         physics_seq, speckle_seq, noise_seq, fault_seq, outlier_seq = seed.spawn(5)
         self.fault_rng = np.random.default_rng(fault_seq)
         # a frame's loss and its localizer's miss, the probabilities its two draws are held to
-        self._fault_probs = np.array([cfg.env.frame_drop_prob, cfg.env.localizer_miss_prob])
+        self._fault_probs = (float(cfg.env.frame_drop_prob), float(cfg.env.localizer_miss_prob))
         self.outlier_rng = np.random.default_rng(outlier_seq)
         self.cfg, self.params = cfg, params
         self.sim = InsertionSim(cfg, np.random.default_rng(physics_seq))
@@ -293,8 +293,11 @@ class Episode:
         """
         env = self.cfg.env
         # both draws every frame, whatever the probabilities: one fault does not shift the other
-        lost, missed = self.fault_rng.uniform(size=2) < self._fault_probs
-        lost = bool(lost) and bool(self._seen)  # the reset's frame always arrives
+        # (scalar draws: the numbers of uniform(size=2), without its per-call cost)
+        u_lost, u_missed = self.fault_rng.random(), self.fault_rng.random()
+        p_lost, p_missed = self._fault_probs
+        lost = u_lost < p_lost and bool(self._seen)  # the reset's frame always arrives
+        missed = u_missed < p_missed
         t0 = time.perf_counter()
         if self.surrogate is not None:  # the renderer's geometry only: what the frame would show
             self._move_probe()
@@ -406,7 +409,8 @@ class Episode:
         direction (a reverberation, a bright speckle chain or another structure taken for the
         tip), along the planned axis. Its own random stream, drawn every frame (lost ones too):
         the other streams, and the episodes with the probability at 0, stay as they were."""
-        u, distance_u, turn = self.outlier_rng.uniform(size=3)
+        rng = self.outlier_rng  # uniform(size=3)'s numbers, drawn as scalars
+        u, distance_u, turn = rng.random(), rng.random(), rng.random()
         env = self.cfg.env
         if lost or u >= env.false_detection_prob:
             return result

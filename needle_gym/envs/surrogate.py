@@ -156,8 +156,9 @@ class SurrogateSensor:
         self._bin_list = [float(b) for b in model["length_bins_mm"]]
         self.rng = rng
         self.detected_before = False
-        self.z = np.zeros(2)  # the AR(1) state of the (along, across) error, in scale units
-        self.z_target = np.zeros(2)
+        # the AR(1) state of the (along, across) error, in scale units (floats: every frame)
+        self.z = (0.0, 0.0)
+        self.z_target = (0.0, 0.0)
         self._last: tuple[float, ...] | None = None  # the last frame's true tip and target
         self.still = False  # the tip and target moved less than STILL_MM since the last frame
         # the error (along, across, angle) of the last frame that moved, and its kind; None: a
@@ -165,9 +166,9 @@ class SurrogateSensor:
         self._anchor: tuple[str, tuple[float, float, float] | None] | None = None
         self._target_anchor: tuple[float, float] | None = None  # the target's (along, across)
         self.target_detected_before = False
-        # per kind, the degrees of freedom of (along, across): standard_t's array, made once
-        self._df = {kind: np.array([self.m[kind]["along"]["df"], self.m[kind]["across"]["df"]],
-                                   dtype=float) for kind in CLASSES if kind in self.m}  # fmt: skip
+        # per kind, the degrees of freedom of (along, across)
+        self._df = {kind: (float(self.m[kind]["along"]["df"]), float(self.m[kind]["across"]["df"]))
+                    for kind in CLASSES if kind in self.m}  # fmt: skip
         self._angle_bins = [float(b) for b in model["angle_bins_deg"]]
         self._levels = [float(p) for p in model["quantile_levels"]]
         self._gap_bins = [float(b) for b in model["gap_bins_mm"]]
@@ -191,10 +192,13 @@ class SurrogateSensor:
         """This frame's localizer result."""
         self._note_motion(st)
         kind = st.kind
-        u_hit, u_out = self.rng.uniform(size=2)
+        # drawn every frame, one stream whatever: scalar draws, the numbers of uniform(size=2)
+        # and standard_t(df_pair) in the same order, at a fifth of their per-call cost
+        rng, (df_along, df_across) = self.rng, self._df[kind]
+        u_hit, u_out = rng.random(), rng.random()
         p = self.m[kind]
-        noise = self.rng.standard_t(self._df[kind])  # drawn every frame: one stream whatever
-        angle_noise = self.rng.standard_normal()
+        noise = (rng.standard_t(df_along), rng.standard_t(df_across))
+        angle_noise = rng.standard_normal()
         anchored = self.still and self._anchor is not None and self._anchor[0] == kind
         still = p.get("still") if anchored else None
         if still is None:  # a frame that moved (or a new kind): a new draw
@@ -213,7 +217,7 @@ class SurrogateSensor:
                                   None, 1.0, "", {})  # fmt: skip
 
     def _draw_error(self, st: SurrogateState, kind: str, p: dict[str, Any], u_hit: float,
-                    u_out: float, noise: np.ndarray,
+                    u_out: float, noise: tuple[float, float],
                     angle_noise: float) -> tuple[float, float, float] | None:  # fmt: skip
         """A moving frame's detection and error (along, across, angle), or None: a miss."""
         i = self._length_bin(st.visible_length_mm)
@@ -222,11 +226,11 @@ class SurrogateSensor:
         return self._new_error(st, p, i, u_out, noise, angle_noise) if hit else None
 
     def _new_error(self, st: SurrogateState, p: dict[str, Any], length_bin: int, u_out: float,
-                   noise: np.ndarray, angle_noise: float) -> tuple[float, float, float]:
+                   noise: tuple[float, float], angle_noise: float) -> tuple[float, float, float]:
         """A detection's error: the AR(1) state through its length bin's fit, shifted along
         the shaft by its angle bin's, or an outlier."""
         rho = float(p.get("rho", 0.0))
-        self.z = rho * self.z + math.sqrt(max(0.0, 1.0 - rho * rho)) * noise
+        self.z = _ar1(rho, self.z, noise)
         by_length = p.get("by_length")
         fits = (by_length[length_bin] if by_length else None) or p  # sparse: the kind's own
         along, across = (_split(fits[k], z) for k, z in zip(("along", "across"), self.z,
@@ -239,7 +243,7 @@ class SurrogateSensor:
         return along, across, a["bias"] + a["std"] * angle_noise
 
     def _still_error(self, st: SurrogateState, kind: str, p: dict[str, Any],
-                     still: dict[str, Any], u_hit: float, u_out: float, noise: np.ndarray,
+                     still: dict[str, Any], u_hit: float, u_out: float, noise: tuple[float, float],
                      angle_noise: float) -> tuple[float, float, float] | None:  # fmt: skip
         """A still frame's: detected by the still chain, at the anchor plus a recorded deviation
         (a still frame after misses only takes a new draw as its anchor)."""
@@ -286,7 +290,9 @@ class SurrogateSensor:
             self.target_detected_before = False
             return None
         t = self.m["target"]
-        u, z = self.rng.uniform(), self.rng.standard_normal(2)
+        rng = self.rng  # uniform() and standard_normal(2)'s numbers, drawn as scalars
+        u = rng.random()
+        z = (rng.standard_normal(), rng.standard_normal())
         still = t.get("still") if self.still else None
         if still is not None and self._target_anchor is not None:
             self.target_detected_before = _still_hit(still, self.target_detected_before, u)
@@ -296,7 +302,7 @@ class SurrogateSensor:
             return self._target_centre(true_target_mm, self._target_anchor[0] + d_along,
                                        self._target_anchor[1] + d_across)  # fmt: skip
         rho = float(t.get("rho", 0.0))
-        self.z_target = rho * self.z_target + math.sqrt(max(0.0, 1.0 - rho * rho)) * z
+        self.z_target = _ar1(rho, self.z_target, z)
         p_detect, along_q, across_q = self._target_cells[_bin_of(self._gap_bins, self._gap_mm)]
         error = (_quantile(self._levels, along_q, _normal_cdf(self.z_target[0])),
                  _quantile(self._levels, across_q, _normal_cdf(self.z_target[1])))
@@ -312,6 +318,12 @@ class SurrogateSensor:
         d_x, d_y = self._direction
         return np.array([true_target_mm[0] + along * d_x - across * d_y,
                          true_target_mm[1] + along * d_y + across * d_x])
+
+
+def _ar1(rho: float, z: tuple[float, float], noise: tuple[float, float]) -> tuple[float, float]:
+    """The AR(1) normal score's next value, per axis: ``rho z + sqrt(1 - rho^2) noise``."""
+    c = math.sqrt(max(0.0, 1.0 - rho * rho))
+    return rho * z[0] + c * noise[0], rho * z[1] + c * noise[1]
 
 
 def _normal_cdf(z: float) -> float:

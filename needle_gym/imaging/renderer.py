@@ -38,7 +38,6 @@ from needle_gym.imaging.field import (
 from needle_gym.imaging.needle_echo import (
     ELEVATION_CUT,
     Shadow,
-    beam_shaft_deg,
     elevation_weight,
     needle_echo_amplitude,
     needle_splat,
@@ -321,12 +320,18 @@ class UltrasoundRenderer:
     # ------------------------------------------------------------------ truth
 
     def visibility_half_thickness_mm(self, shaft: ShaftGeometry) -> float | None:
-        """Largest elevation offset at which the shaft still beats the background, or None."""
+        """Largest elevation offset at which the shaft still beats the background, or None.
+
+        On floats (every frame of every sensing asks): the same arithmetic as the array
+        helpers :func:`beam_shaft_deg` and :func:`lateral_fwhm_mm`."""
         us = self.us
-        thr, k, cut = self._visibility_constants()
-        a = math.radians(beam_shaft_deg(shaft))
-        depth = float((shaft.base_mm[1] + shaft.tip_mm[1]) / 2.0)
-        sx = float(lateral_fwhm_mm(us, max(depth, 0.0))) / FWHM_PER_SIGMA / self.px_mm
+        thr, k, cut, focal_mm = self._visibility_constants()
+        (b_x, b_y), (t_x, t_y) = shaft.base_mm[:2].tolist(), shaft.tip_mm[:2].tolist()
+        d_x, d_y = t_x - b_x, t_y - b_y
+        a = math.radians(90.0 if d_x == 0.0 and d_y == 0.0 else
+                         math.degrees(math.atan2(abs(d_y), abs(d_x))))  # fmt: skip
+        rel = (max((b_y + t_y) / 2.0, 0.0) - us.focus_depth_mm) / us.depth_of_field_mm
+        sx = focal_mm * math.sqrt(1.0 + rel * rel) / FWHM_PER_SIGMA / self.px_mm
         sy = self.sigma_ax_px
         tilt = 1.0 / math.sqrt((math.cos(a) / sx) ** 2 + (math.sin(a) / sy) ** 2) / sx
         ratio = thr / (needle_echo_amplitude(us, math.degrees(a)) * tilt)
@@ -334,9 +339,10 @@ class UltrasoundRenderer:
             return None
         return min(cut, us.slice_thickness_mm * math.sqrt(math.log(1.0 / ratio) / k))
 
-    def _visibility_constants(self) -> tuple[float, float, float]:
-        """The echo threshold, ``4 ln 2`` and the elevation cut of
-        :meth:`visibility_half_thickness_mm`: the probe's, made once."""
+    def _visibility_constants(self) -> tuple[float, float, float, float]:
+        """The echo threshold, ``4 ln 2``, the elevation cut of
+        :meth:`visibility_half_thickness_mm` and the beam width at the focus
+        (:func:`lateral_fwhm_mm`'s): the probe's, made once."""
         consts = self.__dict__.get("_visibility")
         if consts is None:
             us = self.us
@@ -344,7 +350,8 @@ class UltrasoundRenderer:
             thr = max(bg, self.noise_env) * 10.0 ** (us.visibility_db / 20.0)
             k = 4.0 * math.log(2.0)
             cut = us.slice_thickness_mm * math.sqrt(math.log(1.0 / ELEVATION_CUT) / k)
-            consts = self._visibility = (thr, k, cut)
+            focal = float(lateral_fwhm_mm(us, us.focus_depth_mm))
+            consts = self._visibility = (thr, k, cut, focal)
         return consts
 
     def _image_max_mm(self) -> np.ndarray:
@@ -376,15 +383,17 @@ class UltrasoundRenderer:
         return (min(inside), max(inside)) if inside else None
 
     def _clip_segment(self, p0: np.ndarray, p1: np.ndarray, f0: float, f1: float) -> tuple | None:
-        """Liang-Barsky clip of the segment fractions [f0, f1] to the image rectangle."""
-        d = p1 - p0
-        hi = self._image_max_mm()
+        """Liang-Barsky clip of the segment fractions [f0, f1] to the image rectangle (on
+        floats: called every frame)."""
+        p0, p1 = p0.tolist(), p1.tolist()
+        hi = self._image_max_mm().tolist()
         for axis in (0, 1):
-            if d[axis] == 0.0:
-                if not 0.0 <= p0[axis] <= hi[axis]:
+            p, d = p0[axis], p1[axis] - p0[axis]
+            if d == 0.0:
+                if not 0.0 <= p <= hi[axis]:
                     return None
                 continue
-            ta, tb = (0.0 - p0[axis]) / d[axis], (hi[axis] - p0[axis]) / d[axis]
+            ta, tb = (0.0 - p) / d, (hi[axis] - p) / d
             f0, f1 = max(f0, min(ta, tb)), min(f1, max(ta, tb))
         return (f0, f1) if f0 <= f1 else None
 
@@ -400,7 +409,7 @@ class UltrasoundRenderer:
         if clip is None:
             return RenderTruth(tip, mm_to_px(tip, self.px_mm), None, None, None, False, False,
                                misaligned)
-        segment = shaft.in_plane_point_at(np.array(clip))
+        segment = shaft.in_plane_segment(*clip)
         vis = segment[1].copy()
         return RenderTruth(tip, mm_to_px(tip, self.px_mm), vis, mm_to_px(vis, self.px_mm),
                            segment, bool(clip[1] >= 1.0 - 1e-9), True, misaligned)

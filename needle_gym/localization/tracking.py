@@ -32,11 +32,20 @@ from filterpy.common import Q_discrete_white_noise
 from needle_gym.config import TrackerConfig
 
 
+def inverse_2x2(m: np.ndarray) -> np.ndarray:
+    """The inverse of a 2x2 matrix by its adjugate: ``np.linalg.inv``'s answer to rounding, at
+    a tenth of its cost (its per-call setup dominates a 2x2; the filter inverts one a frame)."""
+    (a, b), (c, d) = m.tolist()
+    det = a * d - b * c
+    return np.array([[d / det, -b / det], [-c / det, a / det]])
+
+
 class ConstantVelocityKF:
     """The linear Kalman filter the tracker runs: ``filterpy.kalman.KalmanFilter``'s predict
-    and update, the same products in the same order (so the same numbers to the bit; a test
-    holds the two together), without its bookkeeping (prior and posterior copies, a deep copy
-    of every measurement, the likelihood's state) that nothing here reads.
+    and update, the same products in the same order (so the same numbers to rounding: the
+    innovation covariance is inverted by :func:`inverse_2x2`; a test holds the two together),
+    without its bookkeeping (prior and posterior copies, a deep copy of every measurement, the
+    likelihood's state) that nothing here reads.
 
     Attributes (as filterpy names them): ``x`` the state, ``P`` its covariance, ``F`` the
     transition, ``H`` the measurement matrix, ``Q`` the process and ``R`` the measurement noise.
@@ -72,7 +81,8 @@ class ConstantVelocityKF:
         H, R = self.H, self.R
         y = z - np.dot(H, self.x)
         pht = np.dot(self.P, H.T)
-        k = np.dot(pht, np.linalg.inv(np.dot(H, pht) + R))
+        s = np.dot(H, pht) + R
+        k = np.dot(pht, inverse_2x2(s) if s.shape == (2, 2) else np.linalg.inv(s))
         self.x = self.x + np.dot(k, y)
         i_kh = self._I - np.dot(k, H)
         self.P = np.dot(np.dot(i_kh, self.P), i_kh.T) + np.dot(np.dot(k, R), k.T)
@@ -158,9 +168,10 @@ class KalmanTracker:
     def mahalanobis2(self, z: np.ndarray) -> float:
         """Squared Mahalanobis distance of ``z`` from the current prediction."""
         kf = self.kf
-        y = z - kf.H @ kf.x.reshape(-1)
-        s = kf.H @ kf.P @ kf.H.T + kf.R
-        return float(y @ np.linalg.solve(s, y))
+        y0, y1 = (z - kf.H @ kf.x.reshape(-1)).tolist()
+        (a, b), (c, d) = (kf.H @ kf.P @ kf.H.T + kf.R).tolist()
+        # y' S^-1 y through the adjugate of the 2x2 S (np.linalg.solve's setup costs ~10x more)
+        return (d * y0 * y0 - (b + c) * y0 * y1 + a * y1 * y1) / (a * d - b * c)
 
     def _predict(self, velocity_input_mm_s: np.ndarray | None) -> None:
         if velocity_input_mm_s is None:
