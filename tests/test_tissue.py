@@ -8,6 +8,7 @@ import pickle
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 from needle_gym.config import GeometryConfig, TissueConfig, config_dir, read_yaml, to_dict
 from needle_gym.geometry import tissue_roi
@@ -523,3 +524,33 @@ def test_pickled_tissue_continues_identically():
         clone.step(forces)
     np.testing.assert_array_equal(clone.u_mm, tissue.u_mm)
     assert not clone.u_mm.flags.writeable  # the state view is rebuilt, not a loose copy
+
+
+def test_banded_cholesky_solves_the_step_system_as_superlu():
+    from scipy.sparse.linalg import splu
+
+    from needle_gym.physics.tissue import BandedCholesky, factor_spd
+
+    rng = np.random.default_rng(0)
+    n, half_band = 120, 9
+    a = sp.diags([rng.uniform(-0.3, 0.3, n - k) for k in range(1, half_band + 1)],
+                 list(range(1, half_band + 1)), shape=(n, n))  # fmt: skip
+    a = a + a.T + sp.identity(n) * 8.0  # diagonally dominant: positive definite
+    b = rng.normal(size=n)
+    solver = factor_spd(a.tocsc())
+    assert isinstance(solver, BandedCholesky)
+    x = solver.solve(b)
+    np.testing.assert_allclose(a @ x, b, atol=1e-12)
+    np.testing.assert_allclose(x, splu(a.tocsc()).solve(b), rtol=1e-12, atol=1e-14)
+
+
+def test_factor_spd_falls_back_to_superlu_off_the_band_or_not_definite():
+    from needle_gym.physics.tissue import BandedCholesky, factor_spd
+
+    indefinite = sp.diags(np.array([1.0, -2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0])).tocsc()
+    wide = (sp.identity(8) * 4.0 + sp.csr_matrix(([1.0, 1.0], ([0, 7], [7, 0])), shape=(8, 8)))
+    b = np.arange(1.0, 9.0)
+    for a in (indefinite, wide.tocsc()):
+        solver = factor_spd(a)
+        assert not isinstance(solver, BandedCholesky)
+        np.testing.assert_allclose(a @ solver.solve(b), b, atol=1e-12)
