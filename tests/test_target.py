@@ -153,3 +153,13 @@ def test_the_needle_covers_a_target_within_its_radius_plus_the_exclusion():
     assert not det.covers(np.array([10.0, 10.0 + clear + 0.01]), 2.5, needle)
     assert det.covers(np.array([20.0 + clear - 0.01, 10.0]), 2.5, needle)  # ahead of the tip
     assert not det.covers(np.array([20.0 + clear + 0.01, 10.0]), 2.5, needle)
+    # the float rule is the detector's array distance (the one its search masks with)
+    from needle_gym.localization.target import _distance_to_segment
+
+    rng = np.random.default_rng(5)
+    for prior in rng.uniform(-10.0, 30.0, (300, 2)):
+        far = float(_distance_to_segment(prior[0], prior[1], *needle))
+        if abs(far - clear) > 1e-9:
+            assert det.covers(prior, 2.5, needle) == (far <= clear)
+    point = (np.array([5.0, 5.0]), np.array([5.0, 5.0]))  # a needle of no length: its point
+    assert det.covers(np.array([5.0, 5.0 + clear - 0.01]), 2.5, point)

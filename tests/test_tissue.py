@@ -397,6 +397,14 @@ def test_target_moves_with_tissue():
     )
 
 
+def test_target_displacement_is_the_embedding_s_product_bit_for_bit():
+    t = make()
+    for _ in range(5):
+        t.step(pc.needle_like_load(t))
+        expected = t.target_points.rest_mm[0] + t.target_points.displacements(t.u_mm)[0]
+        assert np.array_equal(t.target_mm, expected)
+
+
 def test_nodal_forces_conserve_force_and_moment():
     t = make()
     rng = np.random.default_rng(2)

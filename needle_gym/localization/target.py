@@ -210,10 +210,14 @@ class TargetDetector:
                needle_mm: tuple[np.ndarray, np.ndarray]) -> bool:
         """Whether the needle (entry, tip in mm) lies within the target's radius plus
         ``needle_exclusion_mm`` of the prior: then :meth:`detect` answers "not detected"."""
-        a, b = (np.asarray(p, dtype=float) for p in needle_mm)
-        prior = np.asarray(prior_mm, dtype=float)
-        clear_mm = radius_mm + self.cfg.needle_exclusion_mm
-        return bool(float(_distance_to_segment(prior[0], prior[1], a, b)) <= clear_mm)
+        (a_x, a_y), (b_x, b_y) = (np.asarray(p, dtype=float).tolist() for p in needle_mm)
+        x, y = np.asarray(prior_mm, dtype=float).tolist()
+        # _distance_to_segment on floats (every frame asks; numpy's per-call cost is most of it)
+        d_x, d_y = b_x - a_x, b_y - a_y
+        t = ((x - a_x) * d_x + (y - a_y) * d_y) / max(d_x * d_x + d_y * d_y, 1e-12)
+        t = min(max(t, 0.0), 1.0)
+        distance = math.hypot(x - (a_x + t * d_x), y - (a_y + t * d_y))
+        return distance <= radius_mm + self.cfg.needle_exclusion_mm
 
     def _window(self, prior_mm: np.ndarray, outer_px: float, s: int,
                 shape: tuple[int, ...]) -> tuple[int, int, int, int]:

@@ -102,6 +102,10 @@ class InsertionState:
 def _check_command(command: float, mode: str) -> float:
     if mode not in MODES:
         raise ValueError(f"mode={mode!r}: expected one of {', '.join(MODES)}")
+    if type(command) is float:  # the env's own call, every step: only finiteness to check
+        if not math.isfinite(command):
+            raise ValueError(f"command={command!r} is not finite ({mode} mode): NaN/inf refused")
+        return command
     if isinstance(command, bool | str | bytes) or np.ndim(command) != 0:
         raise TypeError(f"command={command!r}: expected a real number ({mode} mode)")
     try:
@@ -407,7 +411,8 @@ class InsertionSim:
         """
         n, ds = self._n_shaft, self._ds_mm
         inside = min(depth_mm, n * ds)
-        g = np.clip(inside - self._cell_edges_mm, 0.0, ds) * (shaft_n / inside)
+        # np.clip's numbers; its per-call overhead is thrice the two ufuncs'
+        g = np.minimum(np.maximum(inside - self._cell_edges_mm, 0.0), ds) * (shaft_n / inside)
         if depth_mm <= n * ds:
             u = depth_mm / ds - 0.5
             j = int(min(max(math.floor(u), 0), n - 1))
@@ -430,7 +435,9 @@ class InsertionSim:
             return
         w = self._load_weights(depth, forces.damping_n, tip_n)
         loads = w[:, None] * self._shaft_dirs
-        self.tissue.step(self.tissue.nodal_forces_from_points(self._shaft_pts, loads), **boundary)
+        # W^T loads: nodal_forces_from_points' product, without its checks of the points and
+        # forces that this step made itself
+        self.tissue.step(np.asarray(self._shaft_pts.W_T @ loads), **boundary)
 
     def _state(
         self, forces: NeedleForces, clipped: bool, command: float, mode: str, limited: bool

@@ -390,6 +390,10 @@ class Tissue:
         self.boundary_mm = np.zeros(2)  # where the supports are (see step)
         self.time_s = 0.0
         self.target_points = self.embed(np.asarray(geom.target_mm, dtype=float))
+        w = self.target_points.W  # its row's (node, weight) terms, in the stored order
+        lo, hi = w.indptr[0], w.indptr[1]
+        self._target_terms = list(zip(w.indices[lo:hi].tolist(), w.data[lo:hi].tolist(),
+                                      strict=True))  # fmt: skip
 
     def _make_views(self) -> None:
         self._u_view, self._v_view = self._u.reshape(-1, 2), self._v.reshape(-1, 2)
@@ -610,7 +614,12 @@ class Tissue:
 
     def _target_displacement(self) -> np.ndarray:
         """(2,) the displacement at the target, ``W @ u``: once per state (an env step reads
-        the target and its shift, and each sparse product costs tens of microseconds)."""
+        the target and its shift). On floats, the sparse product's sums in its order (the
+        same numbers, without its per-call cost)."""
         if self._target_u is None:
-            self._target_u = self.target_points.displacements(self.u_mm)[0]
+            u, x, y = self._u, 0.0, 0.0
+            for node, weight in self._target_terms:
+                x += weight * u[2 * node]
+                y += weight * u[2 * node + 1]
+            self._target_u = np.array([x, y])
         return self._target_u
