@@ -435,9 +435,7 @@ class InsertionSim:
             return
         w = self._load_weights(depth, forces.damping_n, tip_n)
         loads = w[:, None] * self._shaft_dirs
-        # W^T loads: nodal_forces_from_points' product, without its checks of the points and
-        # forces that this step made itself
-        self.tissue.step(np.asarray(self._shaft_pts.W_T @ loads), **boundary)
+        self.tissue.step(self.tissue.nodal_forces_from_points(self._shaft_pts, loads), **boundary)
 
     def _state(
         self, forces: NeedleForces, clipped: bool, command: float, mode: str, limited: bool
