@@ -14,6 +14,7 @@ is allowed.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import functools
 import os
@@ -551,15 +552,29 @@ def config_dir() -> Path:
     return path
 
 
+# parsed YAML by its text: every new env parses the default config and a medium preset per
+# medium (tens of ms each, more than a hundred steps); reading the text is cheap
+_YAML_CACHE: dict[str, dict[str, Any]] = {}
+
+
 def read_yaml(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """Read a YAML mapping; a missing file or a non-mapping gives a clear error."""
+    """Read a YAML mapping; a missing file or a non-mapping gives a clear error.
+
+    Each text is parsed once; each call returns its own copy, free to edit."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"config file not found: {path}")
-    data = yaml.safe_load(path.read_text()) or {}
-    if not isinstance(data, dict):
-        raise ValueError(f"{path}: expected a mapping at the top level, got {type(data).__name__}")
-    return data
+    text = path.read_text()
+    data = _YAML_CACHE.get(text)
+    if data is None:
+        data = yaml.safe_load(text) or {}
+        if not isinstance(data, dict):
+            raise ValueError(f"{path}: expected a mapping at the top level, "
+                             f"got {type(data).__name__}")  # fmt: skip
+        if len(_YAML_CACHE) >= 256:  # a bound for programs that write many configs
+            _YAML_CACHE.clear()
+        _YAML_CACHE[text] = data
+    return copy.deepcopy(data)
 
 
 def medium_preset(medium: str) -> dict[str, Any]:

@@ -162,26 +162,26 @@ class ArcPath:
         return np.sin(a) / k + np.minimum(s, 0.0), 2.0 * np.sin(0.5 * a) ** 2 / k
 
     @functools.cached_property
-    def _straight_xy(self) -> tuple[float, float, float, float] | None:
-        """A straight path's entry and direction as floats (its one-point fast path)."""
-        if self.curvature_per_mm != 0.0:
-            return None
+    def _frame_xy(self) -> tuple[float, float, float, float, float, float]:
+        """The entry, the direction and the bevel's normal as floats (the one-point paths)."""
         return (*np.asarray(self.entry_mm, float).tolist(),
-                *np.asarray(self.direction, float).tolist())  # fmt: skip
+                *np.asarray(self.direction, float).tolist(), *self.normal.tolist())  # fmt: skip
 
     def point(self, s_mm: np.ndarray | float) -> np.ndarray:
         """The path at arc lengths ``s_mm``: (2,) for a scalar, (..., 2) for an array."""
-        straight = self._straight_xy
-        if straight is not None and type(s_mm) is float:  # one point (every step), on floats
-            e_x, e_y, d_x, d_y = straight
-            return np.array([e_x + s_mm * d_x, e_y + s_mm * d_y])
+        if isinstance(s_mm, float):  # one point (every step): the array form's sums, on floats
+            e_x, e_y, d_x, d_y, n_x, n_y = self._frame_xy
+            s, k = float(s_mm), self.curvature_per_mm
+            if k == 0.0:
+                return np.array([e_x + s * d_x, e_y + s * d_y])
+            a = k * max(s, 0.0)
+            half = math.sin(0.5 * a)
+            along, lateral = math.sin(a) / k + min(s, 0.0), 2.0 * (half * half) / k
+            return np.array([e_x + along * d_x + lateral * n_x, e_y + along * d_y + lateral * n_y])
         s = np.asarray(s_mm, dtype=float)
         if self.curvature_per_mm == 0.0:
             return self.entry_mm + s[..., None] * self.direction
         along, lateral = self._along_lateral(s)
-        if s.ndim == 0:  # one point (every step): the same sums, element by element
-            (e_x, e_y), (d_x, d_y), (n_x, n_y) = self.entry_mm, self.direction, self.normal
-            return np.array([e_x + along * d_x + lateral * n_x, e_y + along * d_y + lateral * n_y])
         return (self.entry_mm + along[..., None] * self.direction
                 + lateral[..., None] * self.normal).reshape(*s.shape, 2)
 
@@ -197,17 +197,17 @@ class ArcPath:
 
     def tangent(self, s_mm: np.ndarray | float) -> np.ndarray:
         """Unit tangents (direction of travel) at arc lengths ``s_mm``, shaped as :meth:`point`."""
-        straight = self._straight_xy
-        if straight is not None and type(s_mm) is float:
-            return np.array(straight[2:])
+        if isinstance(s_mm, float):  # one tangent (every step), on floats
+            _, _, d_x, d_y, n_x, n_y = self._frame_xy
+            if self.curvature_per_mm == 0.0:
+                return np.array([d_x, d_y])
+            a = self.curvature_per_mm * max(float(s_mm), 0.0)
+            c, sn = math.cos(a), math.sin(a)
+            return np.array([c * d_x + sn * n_x, c * d_y + sn * n_y])
         s = np.asarray(s_mm, dtype=float)
         if self.curvature_per_mm == 0.0:
             return np.broadcast_to(self.direction, (*s.shape, 2)).copy()
         a = self.curvature_per_mm * np.maximum(s, 0.0)
-        if s.ndim == 0:  # one tangent (every step): the same sums, element by element
-            c, sn = np.cos(a), np.sin(a)
-            (d_x, d_y), (n_x, n_y) = self.direction, self.normal
-            return np.array([c * d_x + sn * n_x, c * d_y + sn * n_y])
         return np.cos(a)[..., None] * self.direction + np.sin(a)[..., None] * self.normal
 
 

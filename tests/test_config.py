@@ -176,3 +176,20 @@ def test_missing_config_file_is_a_clear_error(tmp_path):
     with pytest.raises(FileNotFoundError, match="config file not found"):
         load_config(path=tmp_path / "nope.yaml")
 
+
+
+def test_read_yaml_parses_each_text_once_and_hands_out_copies(tmp_path, monkeypatch):
+    import yaml
+
+    path = tmp_path / "cfg.yaml"
+    path.write_text("tissue:\n  youngs_modulus_kpa: 30.0\n")
+    calls = []
+    real = yaml.safe_load
+    monkeypatch.setattr(yaml, "safe_load", lambda text: calls.append(text) or real(text))
+    first = read_yaml(path)
+    first["tissue"]["youngs_modulus_kpa"] = -1.0  # the caller's copy: the next read is clean
+    assert read_yaml(path) == {"tissue": {"youngs_modulus_kpa": 30.0}}
+    assert len(calls) == 1
+    path.write_text("tissue:\n  youngs_modulus_kpa: 31.0\n")  # same size, new text: read anew
+    assert read_yaml(path)["tissue"]["youngs_modulus_kpa"] == 31.0
+    assert len(calls) == 2

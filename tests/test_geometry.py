@@ -145,8 +145,9 @@ def _polyline(z0: float = 0.0, z1: float = 0.0, pieces: int = 4) -> ShaftGeometr
 
 
 @pytest.mark.parametrize("sign", [1, -1])
-def test_arc_path_one_point_is_the_broadcast_form_bit_for_bit(sign):
-    """A scalar arc length takes a shortcut; the same numbers as the broadcast sums."""
+def test_arc_path_one_point_is_the_broadcast_form(sign):
+    """A scalar arc length takes a float shortcut; the broadcast sums' numbers (to the last
+    bit where libm's sine and numpy's agree, as on AVX2 machines; SIMD ones may differ)."""
     path = ArcPath(np.array([3.0, 4.0]), axis_direction(33.0), 1.0 / 150.0, sign)
     for x in np.random.default_rng(1).uniform(-5.0, 80.0, 200):
         s = np.asarray(float(x))
@@ -155,8 +156,8 @@ def test_arc_path_one_point_is_the_broadcast_form_bit_for_bit(sign):
                  + lateral[..., None] * path.normal).reshape(2)  # fmt: skip
         a = path.curvature_per_mm * np.maximum(s, 0.0)
         tangent = np.cos(a)[..., None] * path.direction + np.sin(a)[..., None] * path.normal
-        assert np.array_equal(path.point(float(x)), point)
-        assert np.array_equal(path.tangent(float(x)), tangent.reshape(2))
+        np.testing.assert_allclose(path.point(float(x)), point, rtol=0.0, atol=1e-12)
+        np.testing.assert_allclose(path.tangent(float(x)), tangent.reshape(2), rtol=0, atol=1e-15)
 
 
 def test_polyline_shaft_fractions_follow_its_length():

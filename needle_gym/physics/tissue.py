@@ -472,8 +472,9 @@ class Tissue:
         self.time_s += self.dt_s
         self.boundary_mm = g
         if self._int is None:  # a fluid: carried along as a whole, nothing deforms
-            self._u[:] = np.tile(g, self.n_nodes)
-            self._v[:] = np.tile(g_dot, self.n_nodes)
+            if moving or was_moved:  # else it was and stays at rest: exactly zero already
+                self._u[:] = np.tile(g, self.n_nodes)
+                self._v[:] = np.tile(g_dot, self.n_nodes)
             return
         f_free = np.zeros(self._free.size) if f is None else f.reshape(-1)[self._free]
         if moving:
