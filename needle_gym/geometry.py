@@ -249,11 +249,14 @@ class ShaftGeometry:
 
     def _set_vertices(self, v: np.ndarray) -> np.ndarray:
         """Keep the polyline ``v`` (k + 2, 3), its vertex fractions and length; the fractions."""
-        # the piece lengths' running sum from 0 (np.diff and np.concatenate, without their
-        # per-call overhead: the same numbers)
-        cum = np.empty(len(v))
-        cum[0] = 0.0
-        np.cumsum(np.sqrt(((v[1:] - v[:-1]) ** 2).sum(axis=1)), out=cum[1:])
+        # the piece lengths' running sum from 0, on floats (a polyline has a few pieces, made
+        # every frame): the numbers of np.cumsum(np.sqrt((np.diff(v, axis=0) ** 2).sum(1)))
+        rows, run, sums = v.tolist(), 0.0, [0.0]
+        for (x0, y0, z0), (x1, y1, z1) in zip(rows[:-1], rows[1:], strict=True):
+            dx, dy, dz = x1 - x0, y1 - y0, z1 - z0
+            run += math.sqrt(dx * dx + dy * dy + dz * dz)
+            sums.append(run)
+        cum = np.array(sums)
         f = cum / cum[-1] if cum[-1] > 0 else np.linspace(0.0, 1.0, len(cum))
         object.__setattr__(self, "_vertices", v)
         object.__setattr__(self, "_fractions", f)

@@ -24,6 +24,7 @@ the change of the estimate over the frame.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -119,6 +120,7 @@ class KalmanTracker:
         kf.Q = Q_discrete_white_noise(2, dt=dt, var=self.cfg.process_accel_mm_s2**2,
                                       block_size=2, order_by_dim=False)
         kf.R = np.eye(2) * self.cfg.measurement_std_mm**2
+        self._h_selection = kf.H  # the position: the predict with an input relies on it
         self.kf = kf
         eye, zero = np.eye(2), np.zeros((2, 2))
         self._f_input = np.block([[eye, zero], [zero, zero]])
@@ -148,7 +150,7 @@ class KalmanTracker:
     @staticmethod
     def _check(z: np.ndarray) -> np.ndarray:
         z = np.asarray(z, dtype=float).reshape(-1)
-        if z.shape != (2,) or not np.isfinite(z).all():
+        if z.shape != (2,) or not all(map(math.isfinite, z.tolist())):
             raise ValueError(f"measurement_mm={z!r}: expected 2 finite numbers (x, y in mm)")
         return z
 
@@ -168,8 +170,13 @@ class KalmanTracker:
     def mahalanobis2(self, z: np.ndarray) -> float:
         """Squared Mahalanobis distance of ``z`` from the current prediction."""
         kf = self.kf
-        y0, y1 = (z - kf.H @ kf.x.reshape(-1)).tolist()
-        (a, b), (c, d) = (kf.H @ kf.P @ kf.H.T + kf.R).tolist()
+        if kf.H is self._h_selection:  # H selects the position: the products' own numbers
+            (x_x, x_y), (z_x, z_y) = kf.x.reshape(-1)[:2].tolist(), np.asarray(z).tolist()
+            y0, y1 = z_x - x_x, z_y - x_y
+            (a, b), (c, d) = (kf.P[:2, :2] + kf.R).tolist()
+        else:
+            y0, y1 = (z - kf.H @ kf.x.reshape(-1)).tolist()
+            (a, b), (c, d) = (kf.H @ kf.P @ kf.H.T + kf.R).tolist()
         # y' S^-1 y through the adjugate of the 2x2 S (np.linalg.solve's setup costs ~10x more)
         return (d * y0 * y0 - (b + c) * y0 * y1 + a * y1 * y1) / (a * d - b * c)
 
@@ -178,9 +185,20 @@ class KalmanTracker:
             self.kf.predict()
             return
         u = np.asarray(velocity_input_mm_s, dtype=float).reshape(-1)
-        if u.shape != (2,) or not np.isfinite(u).all():
+        if u.shape != (2,) or not all(map(math.isfinite, values := u.tolist())):
             raise ValueError(f"velocity_input_mm_s={velocity_input_mm_s!r}: expected 2 numbers")
-        self.kf.predict(u=u, B=self._b_input, F=self._f_input, Q=self._q_input)
+        if self.kf.H is not self._h_selection:  # someone changed the filter: its general form
+            self.kf.predict(u=u, B=self._b_input, F=self._f_input, Q=self._q_input)
+            return
+        # kf.predict(u, B, F_u, Q_u) written out: F_u and B only select and scale, so
+        # x = (x + dt u, u) and P = [[P_pos, 0], [0, 0]] + Q_u, the products' own numbers
+        kf, (u_x, u_y) = self.kf, values
+        x_x, x_y = kf.x.reshape(-1)[:2].tolist()
+        dt = self.dt_s
+        kf.x = np.array([x_x + dt * u_x, x_y + dt * u_y, u_x, u_y])
+        p = self._q_input.copy()
+        p[:2, :2] += kf.P[:2, :2]
+        kf.P = p
 
     def step(
         self,

@@ -254,10 +254,13 @@ class InsertionSim:
         n = self._pieces(depth)
         if n == 1:
             return ShaftGeometry(base, tip, self.ncfg.diameter_mm)
-        s = depth * np.arange(1, n) / n
-        bends = np.column_stack([self.path.point(s), oop.offset_mm + s * slope])
-        # equal pieces of the arc, z linear in s: the checks hold by construction
-        return ShaftGeometry.trusted_polyline(base, tip, self.ncfg.diameter_mm, bends)
+        # equal pieces of the arc, z linear in s: the checks hold by construction (point by
+        # point on floats: a few bends, the numbers of the array form's)
+        bends = []
+        for i in range(1, n):
+            s = depth * i / n
+            bends.append([*self.path.point(s).tolist(), oop.offset_mm + s * slope])
+        return ShaftGeometry.trusted_polyline(base, tip, self.ncfg.diameter_mm, np.array(bends))
 
     def _pieces(self, depth_mm: float) -> int:
         """Straight pieces for ``depth_mm`` of arc: each one's sagitta l^2 / (8 R) is small."""
