@@ -62,7 +62,15 @@ class EmbeddedPoints:
         self.rest_mm = rest_mm
         self.inside = inside
         self.W = w
-        self.W_T = w.T.tocsr()  # lumping loads to nodes every step: transposed once, here
+        self._w_t: sp.csr_matrix | None = None
+
+    @property
+    def W_T(self) -> sp.csr_matrix:
+        """``W`` transposed (CSR): lumping loads to nodes every step, transposed once, on first
+        use (most embeddings only interpolate: a transpose costs a reset a fifth of a ms)."""
+        if self._w_t is None:
+            self._w_t = self.W.T.tocsr()
+        return self._w_t
 
     def __len__(self) -> int:
         return len(self.rest_mm)

@@ -243,9 +243,14 @@ class GeneralizedAlpha:
         dt, af = self.dt, self.af
         cm = (1.0 - self.am) + (1.0 - af) * self.gamma * dt * self.alpha
         ck = (1.0 - af) * (self.gamma * dt * self.beta_r + self.beta * dt**2)
-        self._system = sp.csc_matrix(sp.diags(cm * self.m) + ck * self.k)
-        self._lu = factor_spd(self._system) if self.m.size else None
+        self._coefficients = (cm, ck)  # the step's system: cm M + ck K
+        self._lu = self._factor() if self.m.size else None
         self.reset()
+
+    def _factor(self) -> BandedCholesky | object:
+        """A factor of the step's system ``cm M + ck K`` (:func:`factor_spd`)."""
+        cm, ck = self._coefficients
+        return factor_spd(ck * self.k, cm * self.m)
 
     # SuperLU factors (the fallback of factor_spd) do not pickle: drop the factor and factorize
     # again on load (vector envs and env copies pickle the whole simulation).
@@ -254,7 +259,7 @@ class GeneralizedAlpha:
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
-        self._lu = factor_spd(self._system) if self.m.size else None
+        self._lu = self._factor() if self.m.size else None
 
     def reset(self) -> None:
         """Rest: zero displacement, velocity, acceleration and load."""
@@ -292,15 +297,15 @@ class BandedCholesky:
     bandwidth ~ 2 x nodes across): its solve costs a third of SuperLU's on the step's system,
     its factorization a third too (every episode's tissue is new), to rounding the same answer.
 
+    Args:
+        band: ``A`` in LAPACK's upper band storage, ``band[u + i - j, j] = A[i, j]`` for
+            ``i <= j`` (:func:`upper_band`).
+
     Raises:
         np.linalg.LinAlgError: ``A`` is not positive definite.
     """
 
-    def __init__(self, a: sp.spmatrix) -> None:
-        coo = sp.triu(a, format="coo")
-        u = int((coo.col - coo.row).max(initial=0))
-        band = np.zeros((u + 1, a.shape[0]))
-        band[u + coo.row - coo.col, coo.col] = coo.data  # LAPACK's upper band storage
+    def __init__(self, band: np.ndarray) -> None:
         self.factor, info = lapack.dpbtrf(band, lower=0)
         if info != 0:
             raise np.linalg.LinAlgError(f"banded Cholesky: not positive definite (info={info})")
@@ -312,17 +317,35 @@ class BandedCholesky:
         return x
 
 
-def factor_spd(a: sp.spmatrix) -> BandedCholesky | object:
-    """A factor of the sparse symmetric system ``a`` with a ``solve(b)``: the banded Cholesky
-    where the band is narrow and ``a`` positive definite (a grid mesh), else SuperLU."""
+def upper_band(a: sp.spmatrix) -> np.ndarray | None:
+    """The upper triangle of the sparse symmetric ``a`` in LAPACK's band storage, or None
+    where the band is wide (a quarter of the order or more: the band would hold mostly zeros)."""
     coo = a.tocoo()
-    half_band = int(np.abs(coo.row - coo.col).max(initial=0))
-    if half_band <= a.shape[0] // 4:  # the band holds few zeros
+    coo.sum_duplicates()
+    upper = coo.row <= coo.col
+    rows, cols = coo.row[upper], coo.col[upper]
+    half_band = int((cols - rows).max(initial=0))
+    if half_band > a.shape[0] // 4:
+        return None
+    band = np.zeros((half_band + 1, a.shape[0]))
+    band[half_band + rows - cols, cols] = coo.data[upper]
+    return band
+
+
+def factor_spd(a: sp.spmatrix, diagonal: np.ndarray | None = None) -> BandedCholesky | object:
+    """A factor, with a ``solve(b)``, of the sparse symmetric system ``a + diag(diagonal)``:
+    the banded Cholesky where the band is narrow and the system positive definite (a grid
+    mesh; assembled straight into the band: a sparse sum costs a reset ~1 ms), else SuperLU."""
+    band = upper_band(a)
+    if band is not None:
+        if diagonal is not None:
+            band[-1] += diagonal  # the diagonal row: a_ii + d_i, the sparse sum's numbers
         try:
-            return BandedCholesky(a)
+            return BandedCholesky(band)
         except np.linalg.LinAlgError:
             pass
-    return splu(sp.csc_matrix(a))
+    full = a if diagonal is None else sp.diags(diagonal) + a
+    return splu(sp.csc_matrix(full))
 
 
 # ----------------------------------------------------------------------------- the tissue
