@@ -15,6 +15,7 @@ observation is ground truth: the target comes from the target detector and its t
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -68,6 +69,9 @@ OBS_NAMES = tuple(e.name for e in STATE_ENTRIES)
 OBS_INDEX = {name: i for i, name in enumerate(OBS_NAMES)}
 OBS_LOW = np.array([e.low for e in STATE_ENTRIES], np.float32)
 OBS_HIGH = np.array([e.high for e in STATE_ENTRIES], np.float32)
+# the bounds in float64, as np.clip(float64, float32 bounds) takes them (read-only)
+_LOW64, _HIGH64 = OBS_LOW.astype(np.float64), OBS_HIGH.astype(np.float64)
+_LOW64.flags.writeable = _HIGH64.flags.writeable = False
 # The image entries, in the order a sensing reading holds them (see Episode.reading).
 IMAGE_NAMES = tuple(e.name for e in STATE_ENTRIES if e.source == "image")
 CURRENT_NAMES = tuple(e.name for e in STATE_ENTRIES if e.source != "image")
@@ -127,10 +131,12 @@ def state_vector(image_reading: Mapping[str, float], now: Mapping[str, float]) -
         KeyError: an entry is missing.
     """
     values = {**image_reading, **now}
-    vec = np.array([values[name] for name in OBS_NAMES], dtype=np.float64)
-    if not np.isfinite(vec).all():  # belt and braces (checked first: nan_to_num costs a step's %)
-        vec = np.nan_to_num(vec, nan=0.0, posinf=0.0, neginf=0.0)
-    return np.clip(vec, OBS_LOW, OBS_HIGH).astype(np.float32)
+    raw = [values[name] for name in OBS_NAMES]
+    if not all(map(math.isfinite, raw)):  # belt and braces: a NaN or inf becomes 0
+        raw = [v if math.isfinite(v) else 0.0 for v in raw]
+    # np.clip(vec, OBS_LOW, OBS_HIGH)'s numbers at half its cost (a step makes one)
+    return np.minimum(np.maximum(np.array(raw, dtype=np.float64), _LOW64), _HIGH64).astype(
+        np.float32)  # fmt: skip
 
 
 def observe(
