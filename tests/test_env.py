@@ -352,3 +352,18 @@ def test_the_episode_s_readings_are_exactly_the_observation_s_sources():
     image_reading, _ = ep.delayed_reading()
     assert tuple(image_reading) == IMAGE_NAMES  # what the image tells, in the table's order
     assert set(ep.robot_reading()) | {"retracting"} == set(CURRENT_NAMES)
+
+
+def test_state_vector_zeroes_non_finite_entries_and_clips_to_the_bounds():
+    from needle_gym.envs.observation import OBS_HIGH, OBS_LOW, OBS_NAMES, state_vector
+
+    rng = np.random.default_rng(0)
+    for _ in range(500):
+        values = rng.normal(size=len(OBS_NAMES)) * 10.0 ** rng.uniform(-3.0, 4.0)
+        bad = rng.integers(0, len(values), rng.integers(0, 3))
+        values[bad] = rng.choice([np.nan, np.inf, -np.inf], len(bad))
+        vec = state_vector(dict(zip(OBS_NAMES, values.tolist(), strict=True)), {})
+        assert vec.dtype == np.float32 and np.isfinite(vec).all()
+        expected = np.clip(np.nan_to_num(values, nan=0.0, posinf=0.0, neginf=0.0), OBS_LOW,
+                           OBS_HIGH).astype(np.float32)  # fmt: skip
+        assert np.array_equal(vec, expected)
