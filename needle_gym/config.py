@@ -555,6 +555,9 @@ def config_dir() -> Path:
 # parsed YAML by its text: every new env parses the default config and a medium preset per
 # medium (tens of ms each, more than a hundred steps); reading the text is cheap
 _YAML_CACHE: dict[str, dict[str, Any]] = {}
+# libyaml's safe loader where PyYAML has it (the same objects, ~7x faster: the surrogate model
+# is 160 kB), else the pure-Python one
+_YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
 def read_yaml(path: str | os.PathLike[str]) -> dict[str, Any]:
@@ -567,7 +570,7 @@ def read_yaml(path: str | os.PathLike[str]) -> dict[str, Any]:
     text = path.read_text()
     data = _YAML_CACHE.get(text)
     if data is None:
-        data = yaml.safe_load(text) or {}
+        data = yaml.load(text, Loader=_YAML_LOADER) or {}
         if not isinstance(data, dict):
             raise ValueError(f"{path}: expected a mapping at the top level, "
                              f"got {type(data).__name__}")  # fmt: skip

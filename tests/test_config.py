@@ -184,8 +184,8 @@ def test_read_yaml_parses_each_text_once_and_hands_out_copies(tmp_path, monkeypa
     path = tmp_path / "cfg.yaml"
     path.write_text("tissue:\n  youngs_modulus_kpa: 30.0\n")
     calls = []
-    real = yaml.safe_load
-    monkeypatch.setattr(yaml, "safe_load", lambda text: calls.append(text) or real(text))
+    real = yaml.load
+    monkeypatch.setattr(yaml, "load", lambda text, Loader: calls.append(text) or real(text, Loader))
     first = read_yaml(path)
     first["tissue"]["youngs_modulus_kpa"] = -1.0  # the caller's copy: the next read is clean
     assert read_yaml(path) == {"tissue": {"youngs_modulus_kpa": 30.0}}
@@ -193,3 +193,12 @@ def test_read_yaml_parses_each_text_once_and_hands_out_copies(tmp_path, monkeypa
     path.write_text("tissue:\n  youngs_modulus_kpa: 31.0\n")  # same size, new text: read anew
     assert read_yaml(path)["tissue"]["youngs_modulus_kpa"] == 31.0
     assert len(calls) == 2
+
+
+def test_every_shipped_yaml_reads_as_the_pure_python_safe_loader_reads_it():
+    import yaml
+
+    files = sorted(config_dir().rglob("*.yaml"))
+    assert len(files) > 10
+    for path in files:
+        assert read_yaml(path) == (yaml.safe_load(path.read_text()) or {}), path

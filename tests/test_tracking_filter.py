@@ -6,7 +6,12 @@ import pytest
 from filterpy.kalman import KalmanFilter
 
 from needle_gym.config import TrackerConfig
-from needle_gym.localization.tracking import ConstantVelocityKF, KalmanTracker, inverse_2x2
+from needle_gym.localization.tracking import (
+    ConstantVelocityKF,
+    KalmanTracker,
+    inverse_2x2,
+    white_noise_acceleration_q,
+)
 
 
 def _pair(dt: float, cfg: TrackerConfig) -> tuple[ConstantVelocityKF, KalmanFilter]:
@@ -69,3 +74,13 @@ def test_mahalanobis2_matches_the_solve() -> None:
         y = z - kf.x[:2]
         s = kf.P[:2, :2] + kf.R
         assert tracker.mahalanobis2(z) == pytest.approx(float(y @ np.linalg.solve(s, y)), rel=1e-10)
+
+
+@pytest.mark.parametrize("dt", [0.01, 0.05, 1.0 / 30.0, 0.2])
+def test_process_noise_is_filterpy_s_bit_for_bit(dt: float) -> None:
+    from filterpy.common import Q_discrete_white_noise
+
+    for var in (1.0, 35.0**2, 0.3):
+        ours = white_noise_acceleration_q(dt, var)
+        ref = Q_discrete_white_noise(2, dt=dt, var=var, block_size=2, order_by_dim=False)
+        assert np.array_equal(ours, ref)

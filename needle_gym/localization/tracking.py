@@ -2,7 +2,8 @@
 
 ``F`` is the paper's A (constant velocity over ``dt``); ``H = [[1,0,0,0],[0,1,0,0]]`` (the paper
 prints H as a 4x1 column, which cannot map the state to a 2D measurement). ``Q`` is the discrete
-white-noise-acceleration model (``filterpy.common.Q_discrete_white_noise``), ``R = std^2 I``.
+white-noise-acceleration model (``filterpy.common.Q_discrete_white_noise``'s, see
+:func:`white_noise_acceleration_q`), ``R = std^2 I``.
 Every step predicts; a measurement updates unless its squared Mahalanobis distance exceeds the
 chi-square gate (the jump to the plane-crossing point during a misalignment is such an outlier).
 After ``max_rejections_n`` consecutive gated measurements the track restarts at the measurement,
@@ -28,9 +29,17 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from filterpy.common import Q_discrete_white_noise
 
 from needle_gym.config import TrackerConfig
+
+
+def white_noise_acceleration_q(dt_s: float, var: float) -> np.ndarray:
+    """The discrete white-noise-acceleration process noise of the state [x, y, vx, vy]:
+    ``filterpy.common.Q_discrete_white_noise(2, dt, var, block_size=2, order_by_dim=False)``,
+    the same numbers (a test holds the two together), without importing filterpy (which
+    imports scipy.stats: a second at every process's first env)."""
+    per_axis = np.array([[0.25 * dt_s**4, 0.5 * dt_s**3], [0.5 * dt_s**3, dt_s**2]])
+    return np.kron(per_axis, np.eye(2)) * var
 
 
 def inverse_2x2(m: np.ndarray) -> np.ndarray:
@@ -117,8 +126,7 @@ class KalmanTracker:
         dt = self.dt_s
         kf.F = np.array([[1, 0, dt, 0], [0, 1, 0, dt], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=float)
         kf.H = np.array([[1, 0, 0, 0], [0, 1, 0, 0]], dtype=float)
-        kf.Q = Q_discrete_white_noise(2, dt=dt, var=self.cfg.process_accel_mm_s2**2,
-                                      block_size=2, order_by_dim=False)
+        kf.Q = white_noise_acceleration_q(dt, self.cfg.process_accel_mm_s2**2)
         kf.R = np.eye(2) * self.cfg.measurement_std_mm**2
         self._h_selection = kf.H  # the position: the predict with an input relies on it
         self.kf = kf
