@@ -84,3 +84,19 @@ def test_process_noise_is_filterpy_s_bit_for_bit(dt: float) -> None:
         ours = white_noise_acceleration_q(dt, var)
         ref = Q_discrete_white_noise(2, dt=dt, var=var, block_size=2, order_by_dim=False)
         assert np.array_equal(ours, ref)
+
+
+def test_the_tracker_s_written_out_predict_and_update_are_the_filter_s_bit_for_bit() -> None:
+    """With H selecting the position the tracker writes the products out; an equal H that is
+    not its own takes the filter's general predict and update: the same numbers."""
+    rng = np.random.default_rng(11)
+    fast, general = KalmanTracker(TrackerConfig(), 0.05), KalmanTracker(TrackerConfig(), 0.05)
+    general.kf.H = general.kf.H.copy()  # equal, but not the tracker's selection
+    for tracker in (fast, general):
+        tracker.reset(np.zeros(2))
+    for _ in range(2000):
+        z = rng.normal(0.0, 0.5, 2) if rng.uniform() < 0.8 else None
+        u = rng.normal(0.0, 5.0, 2)
+        a, b = fast.step(z, u), general.step(z, u)
+        assert np.array_equal(fast.kf.x, general.kf.x) and np.array_equal(fast.kf.P, general.kf.P)
+        assert a.gated == b.gated and a.mahalanobis2 == b.mahalanobis2

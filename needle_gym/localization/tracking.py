@@ -130,9 +130,8 @@ class KalmanTracker:
         kf.R = np.eye(2) * self.cfg.measurement_std_mm**2
         self._h_selection = kf.H  # the position: the predict with an input relies on it
         self.kf = kf
-        eye, zero = np.eye(2), np.zeros((2, 2))
-        self._f_input = np.block([[eye, zero], [zero, zero]])
-        self._b_input = np.vstack([dt * eye, eye])
+        self._f_input = np.diag([1.0, 1.0, 0.0, 0.0])  # [[I, 0], [0, 0]] (np.block: 60 us)
+        self._b_input = np.array([[dt, 0.0], [0.0, dt], [1.0, 0.0], [0.0, 1.0]])  # [dt I; I]
         self._q_input = np.diag(
             [self.cfg.input_position_std_mm**2] * 2 + [self.cfg.input_velocity_std_mm_s**2] * 2
         )
@@ -245,8 +244,23 @@ class KalmanTracker:
                 return self._estimate(True, True, d2)
             return self._estimate(False, True, d2)
         self._consecutive_rejections = 0
-        self.kf.update(z)
+        self._update(z)
         return self._estimate(True, False, d2)
+
+    def _update(self, z: np.ndarray) -> None:
+        """``kf.update(z)``; with H selecting the position, written out: ``H x``, ``P H'`` and
+        ``K H`` are selections (four products fewer, the same gain and Joseph form)."""
+        kf = self.kf
+        if kf.H is not self._h_selection:
+            kf.update(z)
+            return
+        x, p, r = kf.x.reshape(-1), kf.P, kf.R
+        pht = p[:, :2]
+        k = np.dot(pht, inverse_2x2(p[:2, :2] + r))
+        kf.x = x + np.dot(k, z - x[:2])
+        i_kh = kf._I.copy()
+        i_kh[:, :2] -= k
+        kf.P = np.dot(np.dot(i_kh, p), i_kh.T) + np.dot(np.dot(k, r), k.T)
 
     def _pass_through(self, z: np.ndarray) -> TrackerEstimate:
         """``mode="raw"``: the measurement is the estimate (no filter, no gate)."""
