@@ -562,3 +562,18 @@ def test_factor_spd_falls_back_to_superlu_off_the_band_or_not_definite():
         solver = factor_spd(a)
         assert not isinstance(solver, BandedCholesky)
         np.testing.assert_allclose(a @ solver.solve(b), b, atol=1e-12)
+
+
+@pytest.mark.parametrize("boundary", ["fixed_far_and_sides", "fixed_far", "fixed_sides"])
+def test_the_support_split_gathers_the_sparse_slices_bit_for_bit(boundary):
+    """K_free and K_fb E gathered through the cached split are the fancy-indexed slices."""
+    t = make(boundary=boundary)
+    free_rows = t.stiffness[t._free]
+    k_free = free_rows[:, t._free].tocsr()
+    fixed_dofs = np.flatnonzero(np.repeat(t.fixed, 2))
+    translation = np.tile(np.eye(2), (int(t.fixed.sum()), 1))
+    assert np.array_equal(t._fixed_dofs, fixed_dofs)
+    assert np.array_equal(t._k_free.indptr, k_free.indptr)
+    assert np.array_equal(t._k_free.indices, k_free.indices)
+    assert np.array_equal(t._k_free.data, k_free.data)
+    assert np.array_equal(t._k_fb_translation, free_rows[:, fixed_dofs] @ translation)

@@ -29,7 +29,9 @@ the union-jack pattern of :mod:`needle_gym.physics.mesh`.
 
 from __future__ import annotations
 
+import functools
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
@@ -46,11 +48,13 @@ from needle_gym.config import (
 from needle_gym.geometry import RotatedRect, tissue_roi, vector_norm
 from needle_gym.physics.mesh import (
     EMBED_PAD_MM,
+    TOPOLOGY_CACHE_SIZE,
     EmbeddedPoints,
     GridMesh,
     as_points,
     entry_dofs,
     grid_mesh,
+    grid_topology,
     local_coordinates,
 )
 
@@ -348,6 +352,52 @@ def factor_spd(a: sp.spmatrix, diagonal: np.ndarray | None = None) -> BandedChol
     return splu(sp.csc_matrix(full))
 
 
+@dataclass(frozen=True, eq=False)
+class SupportSplit:
+    """How the supports split a grid's stiffness (node counts and boundary decide it alone):
+    where, in the data of the topology's CSR structure, the free-free block and the free rows'
+    fixed columns are. ``K_free`` and ``K_fb E`` are then gathers of each episode's data (sparse
+    fancy indexing costs a reset ~0.6 ms; the same entries in the same order, so the same
+    numbers).
+
+    Attributes:
+        free, fixed_dofs: the free and the fixed dofs, ascending.
+        ff_entries, ff_indices, ff_indptr: the free-free block as CSR (its data the entries
+            ``ff_entries`` of the full matrix's, in its order).
+        fb_entries, fb_targets: the entries of free rows in fixed columns, and where each adds
+            in ``K_fb E`` (free row x translation component, flattened).
+    """
+
+    free: np.ndarray
+    fixed_dofs: np.ndarray
+    ff_entries: np.ndarray
+    ff_indices: np.ndarray
+    ff_indptr: np.ndarray
+    fb_entries: np.ndarray
+    fb_targets: np.ndarray
+
+
+@functools.lru_cache(maxsize=TOPOLOGY_CACHE_SIZE)
+def support_split(nodes_along: int, nodes_across: int, boundary: str) -> SupportSplit:
+    """The :class:`SupportSplit` of these node counts and boundary, built once and kept."""
+    topo = grid_topology(nodes_along, nodes_across)
+    fixed = np.repeat(boundary_mask(nodes_along, nodes_across, boundary), 2)
+    free, fixed_dofs = np.flatnonzero(~fixed), np.flatnonzero(fixed)
+    position = np.full(fixed.size, -1)
+    position[free] = np.arange(free.size)
+    rows = np.repeat(np.arange(fixed.size), np.diff(topo.indptr))
+    cols = np.asarray(topo.indices)
+    in_free_row = ~fixed[rows]
+    ff = np.flatnonzero(in_free_row & ~fixed[cols])
+    fb = np.flatnonzero(in_free_row & fixed[cols])
+    ff_indptr = np.searchsorted(position[rows[ff]], np.arange(free.size + 1)).astype(np.int32)
+    arrays = (free, fixed_dofs, ff, position[cols[ff]].astype(np.int32), ff_indptr, fb,
+              2 * position[rows[fb]] + cols[fb] % 2)  # fmt: skip
+    for a in arrays:
+        a.flags.writeable = False
+    return SupportSplit(*arrays)
+
+
 # ----------------------------------------------------------------------------- the tissue
 
 
@@ -385,16 +435,17 @@ class Tissue:
         d = elasticity_matrix(cfg.youngs_modulus_kpa * KPA_TO_N_MM2, cfg.poisson_ratio, cfg.plane)
         self.stiffness = grid_stiffness(self._mesh, self.nodes_rest_mm, d, cfg.thickness_mm)
         self.mass_kg = lumped_mass_kg(self.nodes_rest_mm, tri, cfg.density_kg_m3, cfg.thickness_mm)
-        self._free = np.flatnonzero(~np.repeat(self.fixed, 2))
-        free_rows = self.stiffness[self._free]
-        self._k_free = free_rows[:, self._free].tocsr()
+        split = support_split(cfg.nodes_along, cfg.nodes_across, cfg.boundary)
+        self._free, self._fixed_dofs = split.free, split.fixed_dofs
+        data = self.stiffness.data  # on the topology's structure (grid_stiffness)
+        nf = split.free.size
+        self._k_free = sp.csr_matrix((data[split.ff_entries], split.ff_indices, split.ff_indptr),
+                                     shape=(nf, nf))  # fmt: skip
         # a rigid translation g of the supports loads the free dofs with -K_fb g (and the
         # Rayleigh part -beta K_fb g'; the lumped mass couples nothing): K_fb E, E = the
-        # (fixed dofs x 2) map of g to every supported node
-        fixed_dofs = np.flatnonzero(np.repeat(self.fixed, 2))
-        translation = np.tile(np.eye(2), (int(self.fixed.sum()), 1))
-        self._k_fb_translation = np.asarray(free_rows[:, fixed_dofs] @ translation)
-        self._fixed_dofs = fixed_dofs
+        # (fixed dofs x 2) map of g to every supported node, summed row by row
+        self._k_fb_translation = np.bincount(split.fb_targets, weights=data[split.fb_entries],
+                                             minlength=2 * nf).reshape(nf, 2)  # fmt: skip
         self._static_lu = None
         self._int: GeneralizedAlpha | None = None
         if not self.is_fluid:  # water: nothing deforms, nothing to factorize
