@@ -331,10 +331,18 @@ class ShaftGeometry:
         fv, v = self._fractions, self._vertices
         return np.stack([np.interp(f, fv, v[:, 0]), np.interp(f, fv, v[:, 1])], axis=-1)
 
+    def in_plane_box_mm(self) -> tuple[float, float, float, float]:
+        """The in-plane bounding box of the vertices: (x_min, y_min, x_max, y_max)."""
+        v = self._vertices if self.bends_mm is not None else np.stack([self.base_mm, self.tip_mm])
+        xs, ys = v[:, 0].tolist(), v[:, 1].tolist()
+        return min(xs), min(ys), max(xs), max(ys)
+
     def in_plane_segment(self, f0: float, f1: float) -> np.ndarray:
         """(2, 2): ``in_plane_point_at([f0, f1])``, the same numbers (a straight shaft's on
-        floats: the renderer asks every frame)."""
+        floats, a bent one's whole length its end vertices: the renderer asks every frame)."""
         if self.bends_mm is not None:
+            if f0 == 0.0 and f1 == 1.0:  # np.interp at the end fractions: the end vertices
+                return np.array([self.base_mm[:2], self.tip_mm[:2]], dtype=float)
             return self.in_plane_point_at(np.array([f0, f1], dtype=float))
         (b_x, b_y), (t_x, t_y) = self.base_mm[:2].tolist(), self.tip_mm[:2].tolist()
         d_x, d_y = t_x - b_x, t_y - b_y

@@ -215,9 +215,11 @@ def test_straight_path_one_point_is_the_array_form_bit_for_bit():
 def test_in_plane_segment_is_in_plane_point_at(bent):
     shaft = _polyline(1.0, -1.0) if bent else ShaftGeometry(
         np.array([1.0, 2.0, 0.5]), np.array([20.0, 14.0, -0.7]), 0.7)  # fmt: skip
-    for f0, f1 in np.random.default_rng(3).uniform(0.0, 1.0, (50, 2)):
+    for f0, f1 in [(0.0, 1.0), *np.random.default_rng(3).uniform(0.0, 1.0, (50, 2))]:
         expected = shaft.in_plane_point_at(np.array([f0, f1]))
         assert np.array_equal(shaft.in_plane_segment(float(f0), float(f1)), expected)
+    v = shaft.vertices_mm()
+    assert shaft.in_plane_box_mm() == (v[:, 0].min(), v[:, 1].min(), v[:, 0].max(), v[:, 1].max())
 
 
 def test_polyline_elevation_must_be_linear():

@@ -201,6 +201,27 @@ def test_visibility_on_floats_is_the_array_helpers_bit_for_bit():
     assert rend.visibility_half_thickness_mm(still) == _visibility_by_the_array_helpers(rend, still)
 
 
+@pytest.mark.parametrize("bent", [False, True])
+def test_truth_clips_a_shaft_leaving_the_image_at_its_border(bent):
+    """A shaft that runs out of the frame is visible up to the border, its tip not."""
+    cfg = load_config()
+    rend = UltrasoundRenderer(cfg, np.random.default_rng(0))
+    hi_x = (cfg.geometry.image_width_px - 1) * cfg.geometry.pixel_mm
+    base = np.array([hi_x - 8.0, 10.0])
+    path = ArcPath(base, axis_direction(20.0), 1.0 / 150.0 if bent else 0.0)
+    s = np.linspace(0.0, 16.0, 9)
+    v = np.column_stack([path.point(s), np.zeros(len(s))])
+    shaft = ShaftGeometry(v[0], v[-1], 0.7, v[1:-1] if bent else None)
+    truth = rend.truth(shaft)
+    assert truth.needle_visible and not truth.tip_visible and not truth.misaligned
+    np.testing.assert_allclose(truth.visible_segment_mm[0], base, atol=1e-9)
+    assert truth.visible_tip_mm[0] == pytest.approx(hi_x, abs=1e-9)  # on the border
+    inside = ShaftGeometry(v[0], v[4], 0.7, v[1:4] if bent else None)  # half: in the frame
+    whole = rend.truth(inside)
+    assert whole.tip_visible
+    np.testing.assert_allclose(whole.visible_tip_mm, v[4, :2], atol=1e-9)
+
+
 def test_truth_misaligned_shows_the_crossing_segment():
     cfg = load_config()
     rend = UltrasoundRenderer(cfg, np.random.default_rng(0))

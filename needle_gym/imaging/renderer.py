@@ -367,10 +367,11 @@ class UltrasoundRenderer:
         the span from the first to the last fraction inside)."""
         if shaft.is_straight:
             return self._clip_segment(shaft.base_mm[:2], shaft.tip_mm[:2], f0, f1)
+        x_lo, y_lo, x_hi, y_hi = shaft.in_plane_box_mm()
+        hi_x, hi_y = self._image_max_mm().tolist()
+        if x_lo >= 0.0 and y_lo >= 0.0 and x_hi <= hi_x and y_hi <= hi_y:  # all in the image
+            return (f0, f1) if f0 <= f1 else None  # (convex): nothing to clip
         fv, v = shaft.vertex_fractions(), shaft.vertices_mm()[:, :2]
-        hi = self._image_max_mm()
-        if ((v >= 0.0) & (v <= hi)).all():  # all in the image (convex): nothing to clip
-            return (f0, f1) if f0 <= f1 else None
         inside = []
         for i in range(len(fv) - 1):
             lo, hi = max(f0, fv[i]), min(f1, fv[i + 1])
