@@ -367,3 +367,18 @@ def test_state_vector_zeroes_non_finite_entries_and_clips_to_the_bounds():
         expected = np.clip(np.nan_to_num(values, nan=0.0, posinf=0.0, neginf=0.0), OBS_LOW,
                            OBS_HIGH).astype(np.float32)  # fmt: skip
         assert np.array_equal(vec, expected)
+
+
+def test_info_reports_every_force_of_the_step_by_name():
+    import dataclasses
+
+    from needle_gym.physics.forces import NeedleForces
+
+    env = gym.make("NeedleInsert-v0", env={"sensing": "oracle"})
+    env.reset(seed=2)
+    for _ in range(20):
+        *_, info = env.step(np.array([0.6], dtype=np.float32))
+    forces = info["forces_n"]
+    assert list(forces) == [f.name for f in dataclasses.fields(NeedleForces)]
+    state = env.unwrapped.episode.state.forces
+    assert forces == dataclasses.asdict(state) and forces["applied_n"] != 0.0

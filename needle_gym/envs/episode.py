@@ -41,7 +41,7 @@ from needle_gym.localization.plugins import LocalizerPrior, make_localizer
 from needle_gym.localization.target import TargetDetector, TargetTracker
 from needle_gym.localization.tracking import KalmanTracker
 from needle_gym.localization.types import LocalizationResult
-from needle_gym.physics.needle import InsertionSim, NeedleForces
+from needle_gym.physics.needle import InsertionSim
 
 
 @dataclass(frozen=True)
@@ -70,7 +70,6 @@ class EpisodeParams:
 
 
 OPTION_KEYS = tuple(f.name for f in dataclasses.fields(EpisodeParams))
-FORCE_FIELDS = tuple(f.name for f in dataclasses.fields(NeedleForces))  # info["forces_n"]
 
 
 def draw_params(
@@ -552,7 +551,7 @@ class Episode:
         """Ground truth and diagnostics (not seen by the agent)."""
         loc, est, s = self.localization, self.estimate, self.state
         kalman_mm, tip = np.asarray(est.position_mm, dtype=float), self.true_tip_mm
-        forces = {} if s is None else {k: getattr(s.forces, k) for k in FORCE_FIELDS}
+        forces = {} if s is None else dict(vars(s.forces))  # NeedleForces' fields, in order
         return {
             "time_s": self.time_s,
             "true_tip_mm": self.true_tip_mm,

@@ -425,7 +425,7 @@ class TargetTracker:
     @staticmethod
     def _check(z: np.ndarray) -> np.ndarray:
         z = np.asarray(z, dtype=float).reshape(-1)
-        if z.shape != (2,) or not np.isfinite(z).all():
+        if z.shape != (2,) or not all(map(math.isfinite, z.tolist())):
             raise ValueError(f"measurement_mm={z!r}: expected 2 finite numbers (x, y in mm)")
         return z
 

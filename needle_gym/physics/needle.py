@@ -376,7 +376,7 @@ class InsertionSim:
         limit = self.command_limit(mode)
         applied = clamp(value, -limit, limit)
         imp, limited = Impulse(), False
-        self._x_mm, self._v_mm_s = self._read_axis()
+        # the carriage is where the last step() or reset() read it into _x_mm, _v_mm_s
         for _ in range(self.n_sub):
             limited = self._substep(mode, applied, imp) or limited
         self._x_mm, self._v_mm_s = self._read_axis()  # the pymunk body is the encoder
