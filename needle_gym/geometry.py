@@ -48,9 +48,12 @@ def rigid_transform(
     return rotated + np.asarray(offset_mm, dtype=float)
 
 
+_DEG_PER_RAD = 180.0 / math.pi  # np.rad2deg's factor (math.degrees divides by pi / 180)
+
+
 def angle_of(direction: np.ndarray) -> float:
-    """Angle in degrees, in [0, 360), of a 2D direction."""
-    return float(np.rad2deg(np.arctan2(direction[1], direction[0])) % 360.0)
+    """Angle in degrees, in [0, 360), of a 2D direction (on floats: every frame asks)."""
+    return math.atan2(float(direction[1]), float(direction[0])) * _DEG_PER_RAD % 360.0
 
 
 def mm_to_px(points_mm: np.ndarray, pixel_mm: float) -> np.ndarray:

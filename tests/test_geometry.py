@@ -230,3 +230,14 @@ def test_polyline_elevation_must_be_linear():
         ShaftGeometry(shaft.base_mm, shaft.tip_mm, 0.7, bends)
     with pytest.raises(ValueError, match=r"\(k, 3\)"):
         ShaftGeometry(shaft.base_mm, shaft.tip_mm, 0.7, bends[:, :2])
+
+
+def test_angle_of_on_floats_is_numpy_s_formula():
+    rng = np.random.default_rng(8)
+    for d in rng.normal(size=(2000, 2)) * 10.0 ** rng.uniform(-5.0, 3.0, (2000, 1)):
+        expected = float(np.rad2deg(np.arctan2(d[1], d[0])) % 360.0)
+        assert angle_of(d) == pytest.approx(expected, rel=0.0, abs=1e-12)
+        assert 0.0 <= angle_of(d) < 360.0
+    edges = {(1.0, 0.0): 0.0, (0.0, 1.0): 90.0, (-1.0, -0.0): 180.0, (0.0, -1.0): 270.0}
+    for d, angle in edges.items():
+        assert angle_of(np.array(d)) == angle
