@@ -128,7 +128,7 @@ class KalmanTracker:
         kf.H = np.array([[1, 0, 0, 0], [0, 1, 0, 0]], dtype=float)
         kf.Q = white_noise_acceleration_q(dt, self.cfg.process_accel_mm_s2**2)
         kf.R = np.eye(2) * self.cfg.measurement_std_mm**2
-        self._h_selection = kf.H  # the position: the predict with an input relies on it
+        self._h_selection = kf.H  # selects the position: the written-out predict, gate, update
         self.kf = kf
         self._f_input = np.diag([1.0, 1.0, 0.0, 0.0])  # [[I, 0], [0, 0]] (np.block: 60 us)
         self._b_input = np.array([[dt, 0.0], [0.0, dt], [1.0, 0.0], [0.0, 1.0]])  # [dt I; I]
