@@ -174,10 +174,16 @@ class KalmanTracker:
         x = self.kf.x.reshape(-1)
         return TrackerEstimate(x[:2].copy(), x[2:].copy(), updated, gated, d2)
 
+    @property
+    def _selects_position(self) -> bool:
+        """H is still the tracker's own position selection: the written-out predict, gate and
+        update hold (an H set from outside takes the filter's general form)."""
+        return self.kf.H is self._h_selection
+
     def mahalanobis2(self, z: np.ndarray) -> float:
         """Squared Mahalanobis distance of ``z`` from the current prediction."""
         kf = self.kf
-        if kf.H is self._h_selection:  # H selects the position: the products' own numbers
+        if self._selects_position:  # the products' own numbers, written out
             (x_x, x_y), (z_x, z_y) = kf.x.reshape(-1)[:2].tolist(), np.asarray(z).tolist()
             y0, y1 = z_x - x_x, z_y - x_y
             (a, b), (c, d) = (kf.P[:2, :2] + kf.R).tolist()
@@ -194,7 +200,7 @@ class KalmanTracker:
         u = np.asarray(velocity_input_mm_s, dtype=float).reshape(-1)
         if u.shape != (2,) or not all(map(math.isfinite, values := u.tolist())):
             raise ValueError(f"velocity_input_mm_s={velocity_input_mm_s!r}: expected 2 numbers")
-        if self.kf.H is not self._h_selection:  # someone changed the filter: its general form
+        if not self._selects_position:  # someone changed the filter: its general form
             self.kf.predict(u=u, B=self._b_input, F=self._f_input, Q=self._q_input)
             return
         # kf.predict(u, B, F_u, Q_u) written out: F_u and B only select and scale, so
@@ -251,7 +257,7 @@ class KalmanTracker:
         """``kf.update(z)``; with H selecting the position, written out: ``H x``, ``P H'`` and
         ``K H`` are selections (four products fewer, the same gain and Joseph form)."""
         kf = self.kf
-        if kf.H is not self._h_selection:
+        if not self._selects_position:
             kf.update(z)
             return
         x, p, r = kf.x.reshape(-1), kf.P, kf.R

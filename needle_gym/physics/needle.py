@@ -31,6 +31,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pymunk
@@ -102,19 +103,20 @@ class InsertionState:
 def _check_command(command: float, mode: str) -> float:
     if mode not in MODES:
         raise ValueError(f"mode={mode!r}: expected one of {', '.join(MODES)}")
-    if type(command) is float:  # the env's own call, every step: only finiteness to check
-        if not math.isfinite(command):
-            raise ValueError(f"command={command!r} is not finite ({mode} mode): NaN/inf refused")
-        return command
-    if isinstance(command, bool | str | bytes) or np.ndim(command) != 0:
-        raise TypeError(f"command={command!r}: expected a real number ({mode} mode)")
-    try:
-        value = float(command)
-    except (TypeError, ValueError) as err:
-        raise TypeError(f"command={command!r}: expected a real number ({mode} mode)") from err
+    # a float (the env's own call, every step) needs no conversion
+    value = command if type(command) is float else _real_number(command, mode)
     if not math.isfinite(value):
         raise ValueError(f"command={command!r} is not finite ({mode} mode): NaN/inf refused")
     return value
+
+
+def _real_number(command: Any, mode: str) -> float:
+    if isinstance(command, bool | str | bytes) or np.ndim(command) != 0:
+        raise TypeError(f"command={command!r}: expected a real number ({mode} mode)")
+    try:
+        return float(command)
+    except (TypeError, ValueError) as err:
+        raise TypeError(f"command={command!r}: expected a real number ({mode} mode)") from err
 
 
 class InsertionSim:
