@@ -6,6 +6,11 @@ Importing the package registers ``NeedleInsert-v0`` (safe to import twice)::
     import needle_gym  # noqa: F401
 
     env = gym.make("NeedleInsert-v0", medium="agar")
+    env.spec.max_episode_steps  # 400: round(env.time_limit_s / dt_s) of the env's own config
+
+The id is registered without ``max_episode_steps``: a registered number would be one for every
+``gym.make``, whatever the overrides; each env fills in its own instead (see
+:class:`~needle_gym.envs.NeedleInsertEnv`).
 
 Each stage module (``tissue``, ``needle``, ``ultrasound``, ``localizer``, ``tracking``,
 ``pipeline``) is plain NumPy/OpenCV/SciPy and usable without the environment.

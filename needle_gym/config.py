@@ -493,6 +493,16 @@ class SimConfig:
     target_detector: TargetDetectorConfig = field(default_factory=TargetDetectorConfig)
     env: EnvConfig = field(default_factory=EnvConfig)
 
+    @property
+    def max_episode_steps(self) -> int:
+        """``env.time_limit_s`` in steps of ``dt_s``, rounded (at least 1).
+
+        The one definition of the time limit in steps: the task truncates an episode that has
+        neither succeeded nor failed at this step, and ``gym.make`` gives it to the env's
+        ``spec.max_episode_steps``.
+        """
+        return max(1, round(self.env.time_limit_s / self.dt_s))
+
     def replace(self, **sections: Mapping[str, Any] | Any) -> SimConfig:
         """A copy with some sections (dicts of fields) or top-level values overridden.
 
@@ -552,11 +562,13 @@ def config_dir() -> Path:
     return path
 
 
-# parsed YAML by its text: every new env parses the default config and a medium preset per
-# medium (tens of ms each, more than a hundred steps); reading the text is cheap
+# parsed YAML by its text: every new env reads the default config and a medium preset per
+# medium, and parsing costs far more than reading the text (an env's steps are cheap beside
+# it); tests/test_config.py::test_read_yaml_parses_each_text_once_and_hands_out_copies checks it
 _YAML_CACHE: dict[str, dict[str, Any]] = {}
-# libyaml's safe loader where PyYAML has it (the same objects, ~7x faster: the surrogate model
-# is 160 kB), else the pure-Python one
+# libyaml's safe loader where PyYAML has it (quicker on large files such as the surrogate
+# model), else the pure-Python one; both build the same objects: tests/test_config.py::
+# test_every_shipped_yaml_reads_as_the_pure_python_safe_loader_reads_it checks it
 _YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 

@@ -98,9 +98,11 @@ def draw_params(
         "lesion_radius_mm": rng.uniform(*env.lesion_radius_range_mm),
         "insertion_angle_deg": rng.uniform(*env.insertion_angle_range_deg),
     }
-    calibration_z = rng.standard_normal(3)  # drawn last: the draws above are as before
+    # drawn after the parameters above, in this order: the order of the draws fixes what a
+    # seed gives, so a new draw goes last and leaves every earlier parameter of each seed alone
+    calibration_z = rng.standard_normal(3)
     drift_z, phase = rng.standard_normal(2), rng.uniform(0.0, 2.0 * np.pi)
-    motion_u, motion_phase, latency_u = rng.uniform(size=3)  # last again: the others stay
+    motion_u, motion_phase, latency_u = rng.uniform(size=3)
     medium = options.get("medium", drawn["medium"])
     cfg = config_for(medium)
     f_lo, f_hi = cfg.tissue_motion.frequency_range_hz

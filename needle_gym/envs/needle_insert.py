@@ -29,11 +29,13 @@ import gymnasium as gym
 import numpy as np
 import threadpoolctl
 from gymnasium import spaces
+from gymnasium.envs.registration import EnvSpec
 
 from needle_gym.config import SimConfig, load_config, medium_preset, merge
 from needle_gym.envs import info as info_fields
 from needle_gym.envs import observation
 from needle_gym.envs.episode import Episode, draw_params
+from needle_gym.envs.overlay import HumanWindow, draw_overlay
 from needle_gym.envs.scenarios import Scenario, get_scenario
 from needle_gym.envs.task import Task
 from needle_gym.localization.plugins import make_localizer, route_sensing, split_localizer
@@ -67,9 +69,18 @@ class NeedleInsertEnv(gym.Env):
             prior)`` (see :mod:`needle_gym.localization.plugins`), or a dict of ``localizer``
             config overrides (``{"mode": "faithful"}``) as for any section.
         **sections: per-stage overrides, e.g. ``tissue={"youngs_modulus_kpa": 40}``.
+
+    Episode length: :attr:`max_episode_steps` is ``round(env.time_limit_s / dt_s)`` of this
+    env's config (:attr:`SimConfig.max_episode_steps <needle_gym.config.SimConfig>`, after the
+    scenario and the overrides); the env truncates itself at that step. ``gym.make`` gives the
+    same number to ``env.spec.max_episode_steps``, so it follows ``env={"time_limit_s": ...}``
+    and ``dt_s=...``. ``NeedleInsert-v0`` is registered without a ``max_episode_steps`` on
+    purpose: ``gym.make`` would wrap every env in a ``TimeLimit`` of that one number, whatever
+    the overrides, and a ``TimeLimit`` also flags ``truncated`` on a last step that terminated.
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 20}
+    _spec: EnvSpec | None = None
 
     def __init__(
         self,
@@ -114,6 +125,7 @@ class NeedleInsertEnv(gym.Env):
         if base.env.stage_threads > 0:
             limit_stage_threads(base.env.stage_threads)
         self.render_mode = render_mode
+        self.max_episode_steps = base.max_episode_steps
         self.metadata = {**self.metadata, "render_fps": 1.0 / base.dt_s}
         self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
         geometry = base.geometry
@@ -124,6 +136,21 @@ class NeedleInsertEnv(gym.Env):
         self.task: Task | None = None
         self._ended = False  # terminated or truncated: step() needs a reset() first
         self._human = None
+
+    @property
+    def spec(self) -> EnvSpec | None:  # type: ignore[override]
+        """How ``gym.make`` made this env (None when built directly), with its episode length.
+
+        ``gym.make`` sets a spec without ``max_episode_steps``; this env fills in its own
+        :attr:`max_episode_steps`, the step at which it truncates itself.
+        """
+        return self._spec
+
+    @spec.setter
+    def spec(self, spec: EnvSpec | None) -> None:
+        if spec is not None and spec.max_episode_steps is None:
+            spec = dataclasses.replace(spec, max_episode_steps=self.max_episode_steps)
+        self._spec = spec
 
     def _config_for(self, medium: str | None) -> SimConfig:
         """The user's config for one medium: the preset, then their file and overrides.
@@ -158,6 +185,12 @@ class NeedleInsertEnv(gym.Env):
         root = np.random.SeedSequence(int(self.np_random.integers(2**63)))
         params_rng, stage_seq = np.random.default_rng(root.spawn(1)[0]), root.spawn(1)[0]
         params, cfg = draw_params(self._config_for, self.base_config, params_rng, options)
+        if cfg.max_episode_steps != self.max_episode_steps:
+            raise ValueError(
+                f"medium={params.medium!r}: its config's episode of {cfg.max_episode_steps} steps "
+                f"differs from the env's {self.max_episode_steps} (spec.max_episode_steps): a "
+                "medium preset must keep dt_s and env.time_limit_s"
+            )
         self.episode = ep = Episode(cfg, params, stage_seq, localizer=self._plugin)
         self.task = Task(cfg, ep.entry_mm, ep.axis, ep.roi.length_mm, ep.true_target_mm)
         ep.observe_frame()
@@ -203,11 +236,9 @@ class NeedleInsertEnv(gym.Env):
             return None
         if self.episode is None:
             raise RuntimeError("call reset() before render()")
-        from needle_gym.envs.overlay import draw_overlay
 
         rgb = draw_overlay(self.episode.overlay_data(), show_mesh=self.episode.cfg.env.render_mesh)
         if self.render_mode == "human":
-            from needle_gym.envs.overlay import HumanWindow
 
             self._human = self._human or HumanWindow("NeedleInsert-v0")
             self._human.show(rgb)
@@ -227,7 +258,9 @@ class NeedleInsertEnv(gym.Env):
             raise ValueError(f"action must hold 1 value, got shape {np.shape(action)}")
         if not np.isfinite(a[0]):
             raise ValueError(f"action must be finite, got {a[0]!r}")
-        return min(max(float(a[0]), -1.0), 1.0)  # np.clip on one value costs microseconds
+        # float(np.clip(a[0], -1.0, 1.0)) on a Python float, without an array call per step;
+        # tests/test_env.py::test_nan_action_is_a_clear_error_and_huge_is_clipped checks the clip
+        return min(max(float(a[0]), -1.0), 1.0)
 
     def _observe(self) -> Any:
         ep, task = self.episode, self.task

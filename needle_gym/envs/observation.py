@@ -134,7 +134,9 @@ def state_vector(image_reading: Mapping[str, float], now: Mapping[str, float]) -
     raw = [values[name] for name in OBS_NAMES]
     if not all(map(math.isfinite, raw)):  # belt and braces: a NaN or inf becomes 0
         raw = [v if math.isfinite(v) else 0.0 for v in raw]
-    # np.clip(vec, OBS_LOW, OBS_HIGH)'s numbers at half its cost (a step makes one)
+    # equals np.clip(np.nan_to_num(raw, nan=0, posinf=0, neginf=0), OBS_LOW, OBS_HIGH) as float32
+    # without np.clip's overhead on a short vector (every step makes one); tests/test_env.py::
+    # test_state_vector_zeroes_non_finite_entries_and_clips_to_the_bounds checks it
     return np.minimum(np.maximum(np.array(raw, dtype=np.float64), _LOW64), _HIGH64).astype(
         np.float32)  # fmt: skip
 

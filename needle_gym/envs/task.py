@@ -56,6 +56,7 @@ class Task:
         self.axis = np.asarray(axis, dtype=float)
         self.roi_length_mm = float(roi_length_mm)
         self.dwell_needed = max(1, round(self.env.dwell_s / self.dt_s))
+        self.max_steps = cfg.max_episode_steps
         self.phase = "insert"
         self.dwell_steps = 0
         self.success = False
@@ -137,8 +138,12 @@ class Task:
 
     @property
     def truncated(self) -> bool:
-        """The time limit ran out before the task ended."""
-        return not self.terminated and self.time_s >= self.env.time_limit_s - 1e-9
+        """The time limit ran out before the task ended: step ``max_steps`` has been judged.
+
+        ``time_s`` is the physics' sum of steps of ``dt_s``, off from ``k * dt_s`` by rounding
+        only, so comparing it with half a step before ``max_steps * dt_s`` counts steps exactly.
+        """
+        return not self.terminated and self.time_s >= (self.max_steps - 0.5) * self.dt_s
 
     def info(self) -> dict[str, Any]:
         return {"at_rest": self.at_rest, "phase": self.phase, "is_success": bool(self.success),

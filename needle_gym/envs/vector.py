@@ -37,7 +37,9 @@ try:  # gymnasium's own worker loop (private, but the documented model for custo
 except ImportError:  # pragma: no cover - a gymnasium without it: plain workers
     _async_worker = None
 
-HOT_WAIT_S = 0.03  # longer than a reset (~25 ms), so a partner's reset does not cool a worker
+# longer than a reset (``needle-gym benchmark --speed`` times one), so that a partner's reset
+# does not cool a worker
+HOT_WAIT_S = 0.03
 
 
 class HotWaitPipe:

@@ -23,7 +23,7 @@ resampled to an axis-aligned strip along the whole frame (the needle is rigid an
 along its axis), and falls back to the full frame inside ``ransac_1`` when the band holds no
 needle line. Without a reference angle the prior's angle replaces the orientation bank.
 
-Frames from scanners (issue 16): ``image_read`` finds the scan area
+Frames from scanners: ``image_read`` finds the scan area
 (:mod:`needle_gym.localization.scan_area`; ``scan_rect`` gives it), the filter responses and
 the line fit stay inside it and a tip outside it is not reported; the stage-1 run is followed
 past gaps along the line (:mod:`needle_gym.localization.shaft_steps`); without a reference

@@ -32,6 +32,8 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from needle_gym.config import LOCALIZER_NAMES, LocalizerConfig, SimConfig
+from needle_gym.localization.hough import HoughLocalizer
+from needle_gym.localization.localizer import Localizer
 from needle_gym.localization.types import LocalizationResult
 
 __all__ = [
@@ -199,7 +201,6 @@ class GaborPlugin:
 
     def localizer(self, pixel_mm: float) -> Any:
         """The :class:`Localizer` for frames of this pixel spacing (made once, kept)."""
-        from needle_gym.localization.localizer import Localizer
 
         if pixel_mm not in self._by_pixel:
             self._by_pixel[pixel_mm] = Localizer(self.cfg, pixel_mm=pixel_mm, mode=self.mode)
@@ -237,7 +238,6 @@ def load_localizer(spec: str) -> Any:
 
 def _instance(obj: Any, label: str) -> Any:
     """A class built with no arguments, or an instance, checked for ``localize``."""
-    from needle_gym.localization.localizer import Localizer
 
     if inspect.isclass(obj):
         try:
@@ -276,7 +276,6 @@ def make_localizer(spec: Any, cfg: LocalizerConfig | None = None) -> Any:
         if spec in ("fast", "faithful"):
             return GuardedLocalizer(GaborPlugin(cfg, spec), spec)
         if spec == "hough":
-            from needle_gym.localization.hough import HoughLocalizer
 
             return GuardedLocalizer(HoughLocalizer.from_config(cfg), "hough")
         if ":" not in spec:

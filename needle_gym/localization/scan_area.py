@@ -6,7 +6,7 @@ probe line or sector edge. :func:`find_scan_area` finds the data rectangle witho
 an *inner* rectangle the localizer's line fit and tip stay inside (the data rectangle shrunk past
 bright edge lines and by the Gabor kernel's half size on every side that borders a margin).
 
-How, on a copy downscaled by :data:`SCALE` (a fraction of a millisecond on a 640x480 frame):
+How, on a copy downscaled by :data:`SCALE` (cheap enough for every frame):
 
 1. *Active* pixels are brighter than the frame's margin level (a low percentile of its outer
    ring) by :data:`DARK_DELTA` grey levels; a coarse cell is data when most of its pixels are

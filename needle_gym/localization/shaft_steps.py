@@ -1,4 +1,4 @@
-"""The localizer's steps that follow the whole shaft and read its end (issue 16).
+"""The localizer's steps that follow the whole shaft and read its end.
 
 :class:`ShaftSteps` is a mixin of :class:`.stages.LocalizerStages`: the stage-1 run extended
 along the line past gaps (:func:`.shaft.extend_run`), the direction of insertion when no angle

@@ -212,7 +212,9 @@ class TargetDetector:
         ``needle_exclusion_mm`` of the prior: then :meth:`detect` answers "not detected"."""
         (a_x, a_y), (b_x, b_y) = (np.asarray(p, dtype=float).tolist() for p in needle_mm)
         x, y = np.asarray(prior_mm, dtype=float).tolist()
-        # _distance_to_segment on floats (every frame asks; numpy's per-call cost is most of it)
+        # _distance_to_segment on floats (every frame asks; numpy's per-call cost is most of
+        # it); tests/test_target.py::
+        # test_the_needle_covers_a_target_within_its_radius_plus_the_exclusion checks it
         d_x, d_y = b_x - a_x, b_y - a_y
         t = ((x - a_x) * d_x + (y - a_y) * d_y) / max(d_x * d_x + d_y * d_y, 1e-12)
         t = min(max(t, 0.0), 1.0)

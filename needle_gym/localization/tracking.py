@@ -36,15 +36,17 @@ from needle_gym.config import TrackerConfig
 def white_noise_acceleration_q(dt_s: float, var: float) -> np.ndarray:
     """The discrete white-noise-acceleration process noise of the state [x, y, vx, vy]:
     ``filterpy.common.Q_discrete_white_noise(2, dt, var, block_size=2, order_by_dim=False)``,
-    the same numbers (a test holds the two together), without importing filterpy (which
-    imports scipy.stats: a second at every process's first env)."""
+    the same numbers, without importing filterpy (which imports scipy.stats, a heavy import for
+    every process's first env); tests/test_tracking_filter.py::
+    test_process_noise_is_filterpy_s_bit_for_bit checks it."""
     per_axis = np.array([[0.25 * dt_s**4, 0.5 * dt_s**3], [0.5 * dt_s**3, dt_s**2]])
     return np.kron(per_axis, np.eye(2)) * var
 
 
 def inverse_2x2(m: np.ndarray) -> np.ndarray:
-    """The inverse of a 2x2 matrix by its adjugate: ``np.linalg.inv``'s answer to rounding, at
-    a tenth of its cost (its per-call setup dominates a 2x2; the filter inverts one a frame)."""
+    """The inverse of a 2x2 matrix by its adjugate: ``np.linalg.inv(m)`` to rounding, without
+    its per-call setup, which dominates a 2x2 (the filter inverts one a frame);
+    tests/test_tracking_filter.py::test_inverse_2x2_matches_numpy checks it."""
     (a, b), (c, d) = m.tolist()
     det = a * d - b * c
     return np.array([[d / det, -b / det], [-c / det, a / det]])
@@ -130,7 +132,7 @@ class KalmanTracker:
         kf.R = np.eye(2) * self.cfg.measurement_std_mm**2
         self._h_selection = kf.H  # selects the position: the written-out predict, gate, update
         self.kf = kf
-        self._f_input = np.diag([1.0, 1.0, 0.0, 0.0])  # [[I, 0], [0, 0]] (np.block: 60 us)
+        self._f_input = np.diag([1.0, 1.0, 0.0, 0.0])  # [[I, 0], [0, 0]]
         self._b_input = np.array([[dt, 0.0], [0.0, dt], [1.0, 0.0], [0.0, 1.0]])  # [dt I; I]
         self._q_input = np.diag(
             [self.cfg.input_position_std_mm**2] * 2 + [self.cfg.input_velocity_std_mm_s**2] * 2
@@ -177,7 +179,9 @@ class KalmanTracker:
     @property
     def _selects_position(self) -> bool:
         """H is still the tracker's own position selection: the written-out predict, gate and
-        update hold (an H set from outside takes the filter's general form)."""
+        update hold (an H set from outside takes the filter's general form). Both give the same
+        numbers: tests/test_tracking_filter.py::
+        test_the_tracker_s_written_out_predict_and_update_are_the_filter_s_bit_for_bit."""
         return self.kf.H is self._h_selection
 
     def mahalanobis2(self, z: np.ndarray) -> float:
@@ -190,7 +194,9 @@ class KalmanTracker:
         else:
             y0, y1 = (z - kf.H @ kf.x.reshape(-1)).tolist()
             (a, b), (c, d) = (kf.H @ kf.P @ kf.H.T + kf.R).tolist()
-        # y' S^-1 y through the adjugate of the 2x2 S (np.linalg.solve's setup costs ~10x more)
+        # y' S^-1 y through the adjugate of the 2x2 S: y @ np.linalg.solve(S, y) without the
+        # solve's per-call setup; tests/test_tracking_filter.py::
+        # test_mahalanobis2_matches_the_solve checks it
         return (d * y0 * y0 - (b + c) * y0 * y1 + a * y1 * y1) / (a * d - b * c)
 
     def _predict(self, velocity_input_mm_s: np.ndarray | None) -> None:

@@ -14,14 +14,14 @@ even are cut from ``(i, j)`` to ``(i + 1, j + 1)``, the others from ``(i + 1, j)
 (nodes with ``i + j`` even have 8 neighbours, the others 4). Why: with one uniform diagonal every
 element leans the same way, so the discrete stiffness is not mirror-symmetric and the mesh
 responds differently to a load and to its mirror image: a needle load along the axis of a 9x7
-mesh moved mirror-image nodes differently by 4 % of the largest displacement (and the axis
+mesh moves mirror-image nodes differently by 4 % of the largest displacement (and the axis
 sideways by 1 %), a mesh artefact. The alternating pattern has no preferred diagonal: its mirror
 image in any grid line is the same pattern (shifted by one cell at most; exactly itself about the
 ROI's centre line when ``nodes_across`` is odd, where that test gives 1e-15). The 4-triangle
 criss-cross with a node at each cell centre would be fully symmetric but adds nodes; this keeps
-the grid's nodes and two triangles per cell. It replaces scipy's Delaunay triangulation, whose
-choice of diagonal in these degenerate (co-circular) cells was an arbitrary tie-break that changed
-with the ROI's length and could change with the qhull version or the CPU.
+the grid's nodes and two triangles per cell. Not scipy's Delaunay triangulation: its choice of
+diagonal in these degenerate (co-circular) cells is an arbitrary tie-break that changes with the
+ROI's length and can change with the qhull version or the CPU.
 
 What depends only on the node counts (the triangle table, the triangles' congruence classes and
 the sparse structure of the stiffness) is built once per ``(nodes_along, nodes_across)`` by
@@ -67,7 +67,7 @@ class EmbeddedPoints:
     @property
     def W_T(self) -> sp.csr_matrix:
         """``W`` transposed (CSR): lumping loads to nodes every step, transposed once, on first
-        use (most embeddings only interpolate: a transpose costs a reset a fifth of a ms)."""
+        use (most embeddings only interpolate, and their resets then skip the transpose)."""
         if self._w_t is None:
             self._w_t = self.W.T.tocsr()
         return self._w_t

@@ -11,7 +11,7 @@ length is the encoder depth ("follow the leader": the shaft stays on the tip's p
 retraction goes back along it). The curvature is the medium's ``bevel_curvature_per_m`` (0:
 straight, the carriage's position is then the tip exactly); the bevel's side, ``bevel_sign``,
 is drawn at each reset and fixed for the episode (steering by rotating the needle about its
-axis is not modelled yet). The force law stays one-dimensional along the path; its reaction on
+axis is not modelled). The force law stays one-dimensional along the path; its reaction on
 the tissue acts along the path's local tangent.
 
 Forces. The needle-tissue force model, the backward-Euler sub-step solve and the reported
@@ -126,7 +126,7 @@ class InsertionSim:
     insertion ROI's +normal, -1 the other way) is drawn from a child of ``rng``
     (``rng.spawn``), so the misalignment draws are the same whatever the curvature: with
     ``bevel_curvature_per_m = 0`` everything is as for the straight needle, bit for bit. It is
-    fixed for the episode: steering by rotating the needle comes later.
+    fixed for the episode: steering by rotating the needle is not modelled.
 
     Args:
         cfg: the whole configuration (``needle``, ``tissue``, ``geometry``, ``out_of_plane``,

@@ -298,8 +298,9 @@ class GeneralizedAlpha:
 class BandedCholesky:
     """``A x = b`` for a symmetric positive definite banded ``A``, by LAPACK's banded Cholesky
     (``dpbtrf`` once, ``dpbtrs`` per solve). A grid mesh numbered row by row is banded (half
-    bandwidth ~ 2 x nodes across): its solve costs a third of SuperLU's on the step's system,
-    its factorization a third too (every episode's tissue is new), to rounding the same answer.
+    bandwidth ~ 2 x nodes across): its solve and its factorization (every episode's tissue is
+    new) cost less than SuperLU's on the step's system, for SuperLU's answer to rounding;
+    tests/test_tissue.py::test_banded_cholesky_solves_the_step_system_as_superlu checks it.
 
     Args:
         band: ``A`` in LAPACK's upper band storage, ``band[u + i - j, j] = A[i, j]`` for
@@ -339,7 +340,7 @@ def upper_band(a: sp.spmatrix) -> np.ndarray | None:
 def factor_spd(a: sp.spmatrix, diagonal: np.ndarray | None = None) -> BandedCholesky | object:
     """A factor, with a ``solve(b)``, of the sparse symmetric system ``a + diag(diagonal)``:
     the banded Cholesky where the band is narrow and the system positive definite (a grid
-    mesh; assembled straight into the band: a sparse sum costs a reset ~1 ms), else SuperLU."""
+    mesh; ``diagonal`` is added in the band, sparing each reset a sparse sum), else SuperLU."""
     band = upper_band(a)
     if band is not None:
         if diagonal is not None:
@@ -356,9 +357,10 @@ def factor_spd(a: sp.spmatrix, diagonal: np.ndarray | None = None) -> BandedChol
 class SupportSplit:
     """How the supports split a grid's stiffness (node counts and boundary decide it alone):
     where, in the data of the topology's CSR structure, the free-free block and the free rows'
-    fixed columns are. ``K_free`` and ``K_fb E`` are then gathers of each episode's data (sparse
-    fancy indexing costs a reset ~0.6 ms; the same entries in the same order, so the same
-    numbers).
+    fixed columns are. ``K_free`` and ``K_fb E`` are then gathers of each episode's data instead
+    of sparse fancy indexing at every reset: the same entries in the same order, so the same
+    numbers (tests/test_tissue.py::test_the_support_split_gathers_the_sparse_slices_bit_for_bit
+    checks it).
 
     Attributes:
         free, fixed_dofs: the free and the fixed dofs, ascending.

@@ -7,7 +7,8 @@ cannot correct. The kinematic model (Webster et al., IJRR 2006) makes it
 (``1 / needle.bevel_curvature_per_m``). The figure draws it against the published anchors:
 
 - the 500-800 mm radii of stiffer needles in phantoms (DESIGN.md, "Facts from the literature");
-- about a millimetre of drift over a few centimetres for a 22 G needle in soft gel (issue 12);
+- about a millimetre of drift over a few centimetres for a 22 G needle in soft gel, what the
+  stiff end of those radii gives (``40**2 / (2 * 800)`` = 1.0 mm at 40 mm deep);
 - what the task still reaches: a target up to 0.4 mm off the axis, 15-28 mm deep, within the
   1 mm tolerance leaves 0.6 mm for the drift away from it.
 
@@ -27,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from needle_gym.config import MEDIA, load_config
+from needle_gym.io import atomic_savefig
 from needle_gym.physics.needle import InsertionSim
 
 ANCHOR_RADII_MM = (500.0, 800.0)  # stiffer needles in phantoms: the stiff end of the range
@@ -99,7 +101,6 @@ def plot_tip_deflection(results: Mapping[str, Deflection], path: str | os.PathLi
     """Lateral drift against depth, one line per medium, with the published anchors."""
     from matplotlib.figure import Figure  # loaded only to plot
 
-    from needle_gym.io import atomic_savefig
 
     fig = Figure(figsize=(8, 5))
     ax = fig.subplots()
