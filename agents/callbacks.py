@@ -10,12 +10,13 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TextIO
 
 import numpy as np
 
-from agents.settings import check_int, settings_from
-from needle_gym.evaluation.statistics import wilson_interval
+from needle_gym.benchmark.statistics import wilson_interval
+from needle_gym.progress import ProgressReporter
+from needle_gym_agents.settings import check_int, settings_from
 
 
 @dataclass(frozen=True)
@@ -168,3 +169,23 @@ def checkpoint_callback(freq: int, save: Callable[[Any], None]) -> Any:
                 save(self.model)
 
     return CheckpointCallback()
+
+
+def progress_callback(total: int, stream: TextIO | None = None) -> Any:
+    """An SB3 callback that drives a :class:`ProgressReporter` on the model's step count."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class ProgressCallback(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.reporter = ProgressReporter(total, initial=self.model.num_timesteps,
+                                             stream=stream)  # fmt: skip
+
+        def _on_step(self) -> bool:
+            self.reporter.update(self.num_timesteps)
+            return True
+
+        def _on_training_end(self) -> None:
+            self.reporter.update(self.num_timesteps)
+            self.reporter.close()
+
+    return ProgressCallback()

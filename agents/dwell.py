@@ -3,8 +3,8 @@
 A target carried by breathing tissue moves along a path and back; it is still only at the two
 ends of its travel. PD chases the target it sees, so it is seldom at rest on it, and success
 needs rest (``env.rest_speed_mm_s``) within the tolerance for ``env.dwell_s``. This controller
-uses the ``motion`` features (:class:`agents.features.Featurizer`, from the episode's history)
-and the PD gain:
+uses the ``motion`` features (:class:`~needle_gym_agents.features.Featurizer`, from the
+episode's history) and the PD gain:
 
 - until a whole breath has been seen (``breath_seen`` = 1) it drives to
   :data:`HOLD_BACK_MM` short of the target's shallowest seen position (no overshoot while it
@@ -25,8 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from agents.features import MOTION_NAMES, NEAR_MM, Featurizer
-from agents.pd import IDX, PDAgent, PDGains
+from needle_gym_agents.features import MOTION_NAMES, NEAR_MM, Featurizer
+from needle_gym_agents.pd import IDX, PDAgent, PDGains
 
 HOLD_BACK_MM = NEAR_MM + 1.5  # short of the target until its motion is known
 DEADBAND_MM = 0.15  # this close to the goal the needle stops: rest is part of success
@@ -78,7 +78,7 @@ def goal_errors(features: np.ndarray) -> np.ndarray:
 def actions_from_features(features: np.ndarray, gains: PDGains) -> np.ndarray:
     """The dwell agent's actions in [-1, 1], shape (n, 1), for ``motion`` feature rows: a
     function of the features alone (their history is in them), so it can label any rollout
-    (:mod:`agents.imitation`)."""
+    (:mod:`needle_gym_agents.imitation`)."""
     error = goal_errors(features)
     command = np.where(np.abs(error) < DEADBAND_MM, 0.0, gains.kp * error)
     return np.clip(command / gains.limit, -1.0, 1.0).astype(np.float32)[:, None]

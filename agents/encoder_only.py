@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.pd import IDX, PDAgent
 from needle_gym.geometry import axis_direction
+from needle_gym_agents.pd import IDX, PDAgent
 
 
 class EncoderOnlyAgent(PDAgent):

@@ -26,9 +26,11 @@ from typing import Any
 
 import numpy as np
 
-from agents.progress import ProgressReporter
-from agents.settings import check_int, settings_from
 from needle_gym.envs.observation import OBS_NAMES
+from needle_gym.progress import ProgressReporter
+from needle_gym_agents.dwell import DwellAgent, actions_from_features
+from needle_gym_agents.pd import PDAgent
+from needle_gym_agents.settings import check_int, settings_from
 
 EXPERTS = ("dwell",)  # controllers a policy may imitate (their features: EXPERT_FEATURES)
 EXPERT_FEATURES = {"dwell": "motion"}
@@ -93,12 +95,10 @@ def expert_labeller(settings: ImitationSettings, control_mode: str,
                     residual: str | None) -> Callable[[np.ndarray], np.ndarray]:  # fmt: skip
     """A function from raw feature rows (n, F) to the action the policy should output there:
     the expert's, minus the residual base's when the policy is a residual."""
-    from agents.dwell import DwellAgent, actions_from_features
 
     gains = DwellAgent.from_config(control_mode).gains
     base = None
     if residual == "pd":
-        from agents.pd import PDAgent
 
         base = PDAgent.from_config(control_mode)
 

@@ -118,7 +118,8 @@ class PDAgent:
                 f"PDAgent needs the state observation ({len(OBS_NAMES)} values), got shape "
                 f"{obs.shape}; use obs_mode='state' or 'both'"
             )
-        if obs.ndim == 1:
-            return self._action_one(obs), None
-        action = np.clip(self.command(obs) / self.gains.limit, -1.0, 1.0)
-        return action.astype(np.float32)[:, None], None
+        if obs.ndim == 1 and type(self).command is PDAgent.command:
+            return self._action_one(obs), None  # PD's own law only: a subclass has its own
+        batch = obs[None] if obs.ndim == 1 else obs
+        action = np.clip(self.command(batch) / self.gains.limit, -1.0, 1.0).astype(np.float32)
+        return (action if obs.ndim == 1 else action[:, None]), None

@@ -5,13 +5,14 @@ env's keyword arguments (``scenario`` among them), the evaluation env, the hyper
 how often to evaluate and checkpoint; the shipped ones are ``configs/train/<algo>/<scenario>.yaml``
 (rl-zoo style, :func:`resolve_train_config`)::
 
-    from agents.sb3 import resolve_train_config, train
+    from needle_gym_agents.sb3 import resolve_train_config
+    from needle_gym_agents.trainer import train
     model_path = train(resolve_train_config("ppo", "moving_target"), "runs/ppo")
 
 A saved policy is a zip that SB3 reads, plus ``<name>.json`` beside it recording the algorithm,
 the env it was trained on (``env``, with ``control_mode``), the resolved config, the command
 line, the git commit, versions, steps and wall time, so that :func:`load` and the benchmark
-rebuild both. The run folder's other files are described in :mod:`agents.training`.
+rebuild both. The run folder's other files are described in :mod:`needle_gym_agents.training`.
 """
 
 from __future__ import annotations
@@ -24,17 +25,14 @@ from typing import Any
 
 import numpy as np
 
-from agents.callbacks import CheckpointSettings, EvalSettings
-from agents.features import (
-    Featurizer,
-    base_agent,
-    check_features,
-    reset_base,
-    residual_action,
-    wrap_for_policy,
-)
 from needle_gym.config import config_dir, read_yaml
-from needle_gym.evaluation.runner import EVAL_SEED_BASE
+from needle_gym.envs.scenarios import get_scenario
+from needle_gym.seeds import EVAL_SEED_BASE
+from needle_gym_agents.callbacks import CheckpointSettings, EvalSettings
+from needle_gym_agents.features import Featurizer, check_features
+from needle_gym_agents.imitation import ImitationSettings
+from needle_gym_agents.mixture import make_training_env
+from needle_gym_agents.residual import base_agent, reset_base, residual_action, wrap_for_policy
 
 ALGORITHMS = ("ppo", "sac", "td3")  # the SB3 algorithms a training config may name
 EVAL_SEED_OFFSET = 10_000  # in-training evaluation seeds: seed + 10_000 + episode
@@ -57,21 +55,24 @@ class TrainConfig:
         seed: The training seed (0 .. 999,979,999: the benchmark owns the seeds from 1e9).
         env: ``gym.make`` keyword arguments of the training env (``scenario``, ``medium``, ...);
             a list of scenarios (and ``scenario_weights``) draws each episode from one of them
-            (:mod:`agents.mixture`).
+            (:mod:`needle_gym_agents.mixture`).
         eval_env: Those of the evaluation env; None: the image loop of ``env``
             (:func:`image_loop_kwargs`).
         policy: The SB3 policy class name.
         features: What the policy sees: None, the state vector; or a name in
-            :data:`agents.features.FEATURES` (``relative``: with the errors PD acts on;
+            :data:`needle_gym_agents.features.FEATURES` (``relative``: with the errors PD acts on;
             ``motion``: also a breathing target's dwell points, from the episode's history).
         residual: None, the policy's action is the command; ``pd`` or ``dwell``, it is added to
-            that baseline's (residual learning, :class:`agents.features.ResidualOnBase`).
-        imitate: None; or :class:`~agents.imitation.ImitationSettings` as a mapping (``expert``,
-            ``rounds``, ``steps``, ...): the policy first imitates that controller (DAgger on
-            the training envs), then RL trains it (PPO only).
+            that baseline's (residual learning,
+            :class:`~needle_gym_agents.residual.ResidualOnBase`).
+        imitate: None; or :class:`~needle_gym_agents.imitation.ImitationSettings` as a mapping
+            (``expert``, ``rounds``, ``steps``, ...): the policy first imitates that controller
+            (DAgger on the training envs), then RL trains it (PPO only).
         normalize: Wrap the training envs in ``VecNormalize`` (True, or its keyword arguments).
-        eval: :class:`~agents.callbacks.EvalSettings` as a mapping (``freq``, ``episodes``, ...).
-        checkpoint: :class:`~agents.callbacks.CheckpointSettings` as a mapping (``freq``, ``keep``).
+        eval: :class:`~needle_gym_agents.callbacks.EvalSettings` as a mapping (``freq``,
+            ``episodes``, ...).
+        checkpoint: :class:`~needle_gym_agents.callbacks.CheckpointSettings` as a mapping
+            (``freq``, ``keep``).
         hyperparams: The algorithm's keyword arguments (``policy_kwargs.activation_fn`` may be a
             name: ``tanh``, ``relu``, ...).
     """
@@ -125,7 +126,6 @@ class TrainConfig:
             return None
         if not isinstance(self.imitate, dict):
             raise ValueError(f"imitate={self.imitate!r}: expected a mapping or null")
-        from agents.imitation import ImitationSettings
 
         return ImitationSettings.from_dict(self.imitate)
 
@@ -208,7 +208,6 @@ def resolve_train_config(algo: str, scenario: str = "default", **overrides: Any)
     Raises:
         ValueError: an unknown algorithm or scenario (the message lists the known ones).
     """
-    from needle_gym.envs.scenarios import get_scenario
 
     get_scenario(scenario)  # an unknown name fails here, listing the shipped ones
     path = train_config_path(algo, scenario)
@@ -222,65 +221,17 @@ def resolve_train_config(algo: str, scenario: str = "default", **overrides: Any)
 def make_vec_env(env_kwargs: dict[str, Any], n_envs: int, seed: int,
                  features: str | None = None, residual: str | None = None) -> Any:  # fmt: skip
     """SB3 vector env: one process per env when there are several, each as the policy sees it
-    (:func:`~agents.features.wrap_for_policy`); a list of scenarios makes each a
-    :class:`~agents.mixture.ScenarioMixture`."""
+    (:func:`~needle_gym_agents.residual.wrap_for_policy`); a list of scenarios makes each a
+    :class:`~needle_gym_agents.mixture.ScenarioMixture`."""
     from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    from agents.mixture import make_training_env
 
     vec_cls = SubprocVecEnv if n_envs > 1 else DummyVecEnv
     wrapper = dict(wrapper_class=wrap_for_policy,
                    wrapper_kwargs={"features": features, "residual": residual})  # fmt: skip
     return sb3_make_vec_env(make_training_env, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs,
                             vec_env_cls=vec_cls, **wrapper)  # fmt: skip
-
-
-def train(cfg: TrainConfig, out_dir: str | os.PathLike[str],
-          command: list[str] | None = None) -> Path:  # fmt: skip
-    """Train a policy and save it as ``out_dir/<algo>.zip`` with its ``.json`` metadata.
-
-    Evaluates at ``cfg.eval`` intervals (and at the end) on the evaluation env, keeping
-    ``best_model.zip``; checkpoints at ``cfg.checkpoint`` intervals (and at the end).
-
-    Args:
-        cfg: What to train.
-        out_dir: The run folder (created if missing).
-        command: The command line to record (``sys.argv`` by default).
-    """
-    from agents.trainer import Trainer
-
-    return Trainer(cfg, Path(out_dir), command).run()
-
-
-def resume(run_dir: str | os.PathLike[str], total_timesteps: int | None = None,
-           command: list[str] | None = None) -> Path:  # fmt: skip
-    """Continue a run from its last checkpoint to its total steps (or ``total_timesteps``).
-
-    Reads ``run_dir/config.yaml``; the model, the replay buffer (SAC, TD3) and the VecNormalize
-    statistics come from the checkpoint, the evaluation log and the best model are kept. The
-    training envs restart with fresh episodes (a seed drawn from the config's and the step
-    count), so a resumed run is not bit-identical to an uninterrupted one.
-
-    Raises:
-        FileNotFoundError: no config.yaml or no checkpoint in ``run_dir``.
-        ValueError: the checkpoint is already at the total steps.
-    """
-    from agents.trainer import Trainer
-    from agents.training import latest_checkpoint
-
-    run_dir = Path(run_dir)
-    config = run_dir / "config.yaml"
-    if not config.is_file():
-        raise FileNotFoundError(f"{config} is missing: is {run_dir} a needle-gym train run?")
-    cfg = load_train_config(config, total_timesteps=total_timesteps)
-    last = latest_checkpoint(run_dir, cfg.algo)
-    if last is None:
-        raise FileNotFoundError(f"no checkpoint in {run_dir / 'checkpoints'} to resume from")
-    if last.steps >= cfg.total_timesteps:
-        raise ValueError(f"{run_dir} is at {last.steps} steps already (total_timesteps="
-                         f"{cfg.total_timesteps}); pass a larger --timesteps to go on")  # fmt: skip
-    return Trainer(cfg, run_dir, command).run(last)
 
 
 class LoadedPolicy:

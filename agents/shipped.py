@@ -1,6 +1,7 @@
 """The policies shipped in ``models/``, by name: ``ppo``, ``sac`` (one per control mode) and
-``dagger`` (velocity: a PPO network that imitated the dwell rule, :mod:`agents.imitation`,
-shipped where RL on the surrogate did not improve it in the image loop).
+``dagger`` (velocity: a PPO network that imitated the dwell rule,
+:mod:`needle_gym_agents.imitation`, shipped where RL on the surrogate did not improve it in the
+image loop).
 
 Each shipped policy is ``models/<algo>_<control_mode>.zip`` with its ``.json`` metadata (the
 algorithm, scenario and sensing it was trained on, steps, wall time, seed, commit and its
@@ -15,8 +16,9 @@ import os
 from pathlib import Path
 
 import needle_gym
-from agents.sb3 import ALGORITHMS
 from needle_gym.config import CONTROL_MODES
+from needle_gym.io import write_json
+from needle_gym_agents.sb3 import ALGORITHMS
 
 
 def models_dir() -> Path:
@@ -91,7 +93,6 @@ def ship(policy: str | os.PathLike[str], name: str, folder: str | os.PathLike[st
     import json
     import shutil
 
-    from needle_gym.io import write_json
 
     src = Path(policy)
     algo, _, mode = name.partition("_")

@@ -1,13 +1,14 @@
 """One training run, new or resumed: envs, model, callbacks, and the files of the run folder.
 
-Use it through :func:`agents.sb3.train` and :func:`agents.sb3.resume`; the folder's layout is
-in :mod:`agents.training`.
+Use it through :func:`train` and :func:`resume`; the folder's layout is in
+:mod:`needle_gym_agents.training`.
 """
 
 from __future__ import annotations
 
 import copy
 import json
+import os
 import time
 from datetime import UTC, datetime
 from pathlib import Path
@@ -16,30 +17,37 @@ from typing import Any
 import numpy as np
 import yaml
 
-from agents.callbacks import checkpoint_callback, eval_callback, run_episodes
-from agents.features import base_agent
-from agents.mixture import make_training_env
-from agents.progress import progress_callback
-from agents.sb3 import (
+from needle_gym.io import atomic_write, write_json
+from needle_gym.seeds import EVAL_SEED_BASE
+from needle_gym_agents.callbacks import (
+    checkpoint_callback,
+    eval_callback,
+    progress_callback,
+    run_episodes,
+)
+from needle_gym_agents.imitation import expert_labeller, imitate
+from needle_gym_agents.mixture import make_training_env
+from needle_gym_agents.residual import base_agent
+from needle_gym_agents.sb3 import (
     EVAL_SEED_OFFSET,
     LoadedPolicy,
     TrainConfig,
     _algorithms,
+    load_train_config,
     make_vec_env,
 )
-from agents.training import (
+from needle_gym_agents.training import (
     BEST,
     Checkpoint,
     EvaluationLog,
     command_line,
     git_state,
+    latest_checkpoint,
     save_checkpoint,
     save_policy,
     versions,
 )
-from agents.training_plots import plot_training_curve
-from needle_gym.evaluation.runner import EVAL_SEED_BASE
-from needle_gym.io import atomic_write, write_json
+from needle_gym_agents.training_plots import plot_training_curve
 
 IMITATION_FILE = "imitation.json"  # the warm start's summary, in the run folder
 ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU"}
@@ -187,8 +195,7 @@ class Trainer:
         return model
 
     def _imitate(self, model: Any, venv: Any) -> dict[str, Any]:
-        """The warm start: DAgger on the training envs (:mod:`agents.imitation`)."""
-        from agents.imitation import expert_labeller, imitate
+        """The warm start: DAgger on the training envs (:mod:`needle_gym_agents.imitation`)."""
 
         settings = self.cfg.imitation_settings
         label = expert_labeller(settings, self.control_mode, self.cfg.residual)
@@ -277,3 +284,45 @@ class Trainer:
             "saved_utc": datetime.now(UTC).isoformat(timespec="seconds"),
             **(extra or {}),
         }
+
+
+def train(cfg: TrainConfig, out_dir: str | os.PathLike[str],
+          command: list[str] | None = None) -> Path:  # fmt: skip
+    """Train a policy and save it as ``out_dir/<algo>.zip`` with its ``.json`` metadata.
+
+    Evaluates at ``cfg.eval`` intervals (and at the end) on the evaluation env, keeping
+    ``best_model.zip``; checkpoints at ``cfg.checkpoint`` intervals (and at the end).
+
+    Args:
+        cfg: What to train.
+        out_dir: The run folder (created if missing).
+        command: The command line to record (``sys.argv`` by default).
+    """
+    return Trainer(cfg, Path(out_dir), command).run()
+
+
+def resume(run_dir: str | os.PathLike[str], total_timesteps: int | None = None,
+           command: list[str] | None = None) -> Path:  # fmt: skip
+    """Continue a run from its last checkpoint to its total steps (or ``total_timesteps``).
+
+    Reads ``run_dir/config.yaml``; the model, the replay buffer (SAC, TD3) and the VecNormalize
+    statistics come from the checkpoint, the evaluation log and the best model are kept. The
+    training envs restart with fresh episodes (a seed drawn from the config's and the step
+    count), so a resumed run is not bit-identical to an uninterrupted one.
+
+    Raises:
+        FileNotFoundError: no config.yaml or no checkpoint in ``run_dir``.
+        ValueError: the checkpoint is already at the total steps.
+    """
+    run_dir = Path(run_dir)
+    config = run_dir / "config.yaml"
+    if not config.is_file():
+        raise FileNotFoundError(f"{config} is missing: is {run_dir} a needle-gym train run?")
+    cfg = load_train_config(config, total_timesteps=total_timesteps)
+    last = latest_checkpoint(run_dir, cfg.algo)
+    if last is None:
+        raise FileNotFoundError(f"no checkpoint in {run_dir / 'checkpoints'} to resume from")
+    if last.steps >= cfg.total_timesteps:
+        raise ValueError(f"{run_dir} is at {last.steps} steps already (total_timesteps="
+                         f"{cfg.total_timesteps}); pass a larger --timesteps to go on")  # fmt: skip
+    return Trainer(cfg, run_dir, command).run(last)

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import needle_gym
 from needle_gym.io import write_csv, write_json
 
 CHECKPOINT_DIR = "checkpoints"
@@ -70,7 +71,6 @@ def versions() -> dict[str, str | None]:
         except importlib.metadata.PackageNotFoundError:
             out[name] = None
     if out["needle_gym"] is None:  # a source checkout that is not installed
-        import needle_gym
 
         out["needle_gym"] = needle_gym.__version__
     return out

@@ -16,6 +16,8 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from needle_gym import __version__
+
 # name -> (module under needle_gym.commands, one line for --help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "benchmark": ("benchmark", "benchmark agents in scenarios, or the env's speed (--speed)"),
@@ -62,7 +64,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(usage())
         return 0 if args else 2
     if args[0] == "--version":
-        from needle_gym import __version__
 
         print(f"needle-gym {__version__}")
         return 0

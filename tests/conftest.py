@@ -11,7 +11,7 @@ def ray_session():
     ``make venv`` installs, so that CI exercises the backend)."""
     import ray
 
-    from needle_gym.evaluation.backends import init_ray
+    from needle_gym.benchmark.backends import init_ray
 
     init_ray(num_cpus=2)
     yield ray

@@ -24,7 +24,9 @@ def test_the_listed_packages_are_the_folders_of_the_tree():
         for top in ("needle_gym", "agents")
         for p in (ROOT / top).rglob("__init__.py")
     }
-    # the configs and the shipped policies ship from the top level
+    # the configs and the shipped policies ship from the top level; agents/ installs under a
+    # name of the project's own (other distributions own ``agents``)
+    found = {"needle_gym_agents" if name == "agents" else name for name in found}
     assert listed == found | {"needle_gym.configs", "needle_gym.models"}
 
 
@@ -48,12 +50,16 @@ def test_wheel_installs_and_runs_from_another_folder(tmp_path):
         "from needle_gym.envs.scenarios import scenario_names\n"
         "env = gym.make('NeedleInsert-v0', scenario='moving_target'); env.reset(seed=0)\n"
         "print(','.join(scenario_names()), env.unwrapped.episode.cfg.tissue_motion.moves)\n"
-        "from agents.shipped import models_dir, shipped_names\n"
+        "from needle_gym_agents.shipped import models_dir, shipped_names\n"
         "print(models_dir()); print(','.join(shipped_names()))\n"
+        "import sys; from needle_gym.registry import make_agent\n"
+        "print(sys.modules[type(make_agent('pd', 'velocity')).__module__].__file__)\n"
     )
     run = subprocess.run([sys.executable, "-c", code], cwd=elsewhere, env=env, text=True,
                          capture_output=True, timeout=300, check=True)  # fmt: skip
-    module_file, configs, shape, scenarios, models, shipped = run.stdout.split("\n")[:6]
+    module_file, configs, shape, scenarios, models, shipped, pd = run.stdout.split("\n")[:7]
+    # the agents by name, through the wheel's entry points, from the wheel's own copy
+    assert Path(pd).is_relative_to(site) and Path(pd).parent.name == "needle_gym_agents"
     assert Path(models).is_relative_to(site)  # the shipped policies, inside the wheel
     assert shipped.split(",") == ["dagger_velocity", "ppo_force", "ppo_velocity", "sac_force",
                                   "sac_velocity"]  # fmt: skip

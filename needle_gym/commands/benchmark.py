@@ -21,8 +21,11 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from needle_gym.benchmark.report import RESULT_HEADERS, results_rows, run_benchmark, write_report
+from needle_gym.benchmark.speed import SPEED_FIGURES, measure_speed, sensing_speed
 from needle_gym.commands.options import add_output_options, new_parser, restore_options
 from needle_gym.config import CONTROL_MODES, SENSING, TARGET_SENSING, TIP_SENSING
+from needle_gym.envs.scenarios import get_scenario, scenario_names
 from needle_gym.io import format_table, json_line, new_run_dir, write_json
 
 # The library (the env, OpenCV, filterpy, matplotlib) is imported once the arguments parse, so
@@ -75,7 +78,6 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
 
 def scenario_list(text: str) -> list[str]:
     """The scenarios of ``--scenarios``: ``all`` or a comma-separated list."""
-    from needle_gym.envs.scenarios import get_scenario, scenario_names
 
     names = [s.strip() for s in text.split(",") if s.strip()]
     names = list(scenario_names()) if names == ["all"] else names
@@ -86,7 +88,6 @@ def scenario_list(text: str) -> list[str]:
 
 def list_scenarios() -> dict[str, Any]:
     """Print the shipped scenarios; returns them for the JSON line."""
-    from needle_gym.envs.scenarios import get_scenario, scenario_names
 
     rows = []
     for name in scenario_names():
@@ -99,12 +100,6 @@ def list_scenarios() -> dict[str, Any]:
 
 def benchmark(args: argparse.Namespace) -> dict[str, Any]:
     """Run the benchmark, write the run folder, print the table; returns the JSON result."""
-    from needle_gym.evaluation.report import (
-        RESULT_HEADERS,
-        results_rows,
-        run_benchmark,
-        write_report,
-    )
 
     sensing = {k: v for k, v in (("sensing", args.sensing), ("tip_sensing", args.tip_sensing),
                                  ("target_sensing", args.target_sensing)) if v}  # fmt: skip
@@ -128,7 +123,6 @@ def benchmark(args: argparse.Namespace) -> dict[str, Any]:
 
 def speed(args: argparse.Namespace) -> dict[str, Any]:
     """Measure the env's speed and print it; returns the JSON result."""
-    from needle_gym.evaluation.speed import SPEED_FIGURES, measure_speed, sensing_speed
 
     if args.sensing not in (None, "image"):  # the fast sensing against the image loop
         result = sensing_speed(args.sensing, control_mode=args.control_mode, seed=args.seed,

@@ -6,7 +6,7 @@
 
 Prints, per scenario and agent, both runs' success rate (Wilson 95 %) and median final error
 (bootstrap 95 %) and whether the intervals overlap; then how many pairs agree. With ``--json``
-the last stdout line is the comparison (:func:`needle_gym.evaluation.run_comparison.compare_runs`).
+the last stdout line is the comparison (:func:`needle_gym.benchmark.comparison.compare_runs`).
 """
 
 from __future__ import annotations
@@ -16,6 +16,14 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
+from needle_gym.benchmark.comparison import (
+    compare_runs,
+    comparison_headers,
+    comparison_rows,
+    load_run,
+    merged_table,
+)
+from needle_gym.benchmark.plots import plot_success
 from needle_gym.commands.options import new_parser
 from needle_gym.io import format_table, json_line
 
@@ -44,13 +52,6 @@ def _labels(text: str | None) -> tuple[str | None, str | None]:
 
 def compare(args: argparse.Namespace) -> dict[str, Any]:
     """Load both runs, print the table; returns the comparison."""
-    from needle_gym.evaluation.run_comparison import (
-        compare_runs,
-        comparison_headers,
-        comparison_rows,
-        load_run,
-        merged_table,
-    )
 
     label_a, label_b = _labels(args.labels)
     first, second = load_run(args.first, label_a), load_run(args.second, label_b)
@@ -65,7 +66,6 @@ def compare(args: argparse.Namespace) -> dict[str, Any]:
         print("note: the runs differ in " + ", ".join(result["settings_that_differ"]) +
               " (not the same episodes)")  # fmt: skip
     if args.plot:
-        from needle_gym.evaluation.benchmark_plots import plot_success
 
         Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
         plot_success(merged_table(result, first, second), args.plot)

@@ -1,8 +1,8 @@
 """Localizer accuracy and speed on seeded rendered frames: `needle-gym evaluate-localizer`.
 
 Both modes, all five media, in plane, misaligned and needle-free frames
-(:func:`needle_gym.evaluation.localizer.evaluate`), and the fast mode along seeded insertions
-with the previous frame's result as its prior (:func:`~needle_gym.evaluation.localizer.
+(:func:`needle_gym.paper.localizer_accuracy.evaluate`), and the fast mode along seeded insertions
+with the previous frame's result as its prior (:func:`~needle_gym.paper.localizer_accuracy.
 evaluate_prior_path`).
 
 ``--localizers fast,faithful,hough`` chooses the localizers by name (a built-in or
@@ -16,11 +16,11 @@ insertions, the fraction of frames whose stage 1 ran in the prior's band, and th
 with and without the prior on the same frames.
 
 With ``--scanner-look`` the frames go through a random scanner display chain first
-(:mod:`needle_gym.evaluation.scanner_look`) and the JSON object holds ``scanner_look`` (fast
+(:mod:`needle_gym.paper.scanner_look_accuracy`) and the JSON object holds ``scanner_look`` (fast
 mode, the insertion angle given; one entry per medium, the keys of ``by_medium``),
 ``scanner_look_no_angle`` (no angle given) and ``scanner_look_ms_per_frame_fast``. With
 ``--tip-sweep N``, ``tip_sweep`` holds the tip's bias over probe settings and pixel sizes
-(:func:`needle_gym.evaluation.tip_sweep.tip_bias_sweep`).
+(:func:`needle_gym.paper.tip_sweep.tip_bias_sweep`).
 """
 
 from __future__ import annotations
@@ -30,10 +30,10 @@ import json
 from typing import Any
 
 from needle_gym.commands.options import new_parser
-from needle_gym.evaluation.localizer import evaluate, evaluate_prior_path
-from needle_gym.evaluation.scanner_look import evaluate_scanner_look
-from needle_gym.evaluation.tip_sweep import tip_bias_sweep
 from needle_gym.io import atomic_write, json_line
+from needle_gym.paper.localizer_accuracy import evaluate, evaluate_prior_path
+from needle_gym.paper.scanner_look_accuracy import evaluate_scanner_look
+from needle_gym.paper.tip_sweep import tip_bias_sweep
 
 COLUMNS = ("detection_rate", "false_positive_rate", "tip_rmse_mm", "tip_median_mm",
            "tip_p95_mm", "angle_mae_deg")

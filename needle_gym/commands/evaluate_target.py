@@ -2,7 +2,7 @@
 
 The lesion (tissue media) or bead (fluid media) found by
 :class:`needle_gym.localization.TargetDetector` in frames with truth
-(:func:`needle_gym.evaluation.target.evaluate_target`), with a calibration-like prior and
+(:func:`needle_gym.paper.target_accuracy.evaluate_target`), with a calibration-like prior and
 without one.
 
 With ``--json`` the last stdout line is one JSON object: ``by_medium`` (with the prior) and
@@ -17,8 +17,8 @@ import argparse
 from typing import Any
 
 from needle_gym.commands.options import new_parser
-from needle_gym.evaluation.target import evaluate_target
 from needle_gym.io import json_line
+from needle_gym.paper.target_accuracy import evaluate_target
 
 COLUMNS = ("frames_visible", "detection_rate", "detection_rate_shadowed", "centre_median_mm",
            "centre_p95_mm", "false_detections")

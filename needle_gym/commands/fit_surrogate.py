@@ -17,6 +17,9 @@ from typing import Any
 import yaml
 
 from needle_gym.commands.options import add_output_options, new_parser
+from needle_gym.config import config_dir
+from needle_gym.envs import surrogate_fit as sf
+from needle_gym.envs.surrogate_plots import plot_fit
 from needle_gym.io import atomic_write, format_table, json_line, new_run_dir, write_csv
 
 # insert_retract last: adding it kept the six before it on their seeds (they depend on the place)
@@ -47,9 +50,6 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         p.error("--episodes must be at least 1")
     if args.workers < 1:
         p.error("--workers must be at least 1")
-    from needle_gym.config import config_dir
-    from needle_gym.evaluation import surrogate_fit as sf
-    from needle_gym.evaluation.surrogate_plots import plot_fit
 
     scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
     try:

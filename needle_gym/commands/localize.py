@@ -7,7 +7,7 @@ Examples::
     needle-gym localize --video run.mp4 --mode faithful
 
 A video runs through the bin-packed pipeline (:mod:`needle_gym.pipeline`) and reports frames per
-second (``video.fps`` in the JSON). The work is :mod:`needle_gym.evaluation.frames`; this module
+second (``video.fps`` in the JSON). The work is :mod:`needle_gym.pipeline.frames`; this module
 adds the options, the table, and the overlay PNGs of ``--out``.
 
 With ``--json`` the last stdout line is one JSON object: ``mode``, ``angle``, ``roi``, ``results``
@@ -29,7 +29,6 @@ from typing import Any
 
 import cv2
 import numpy as np
-from tqdm import tqdm
 
 from needle_gym.commands.options import new_parser
 from needle_gym.config import (
@@ -40,7 +39,10 @@ from needle_gym.config import (
     build_section,
 )
 from needle_gym.envs.overlay import MARKS, dashed_polygon, draw_legend, draw_mark
-from needle_gym.evaluation.frames import (
+from needle_gym.io import atomic_write, atomic_write_png, json_line
+from needle_gym.localization import LocalizationResult, Localizer
+from needle_gym.localization.scan_area import parse_roi
+from needle_gym.pipeline.frames import (
     InputError,
     collect_images,
     localize_files,
@@ -49,9 +51,7 @@ from needle_gym.evaluation.frames import (
     rows_csv,
     score,
 )
-from needle_gym.io import atomic_write, atomic_write_png, json_line
-from needle_gym.localization import LocalizationResult, Localizer
-from needle_gym.localization.scan_area import parse_roi
+from needle_gym.progress import with_progress
 
 DESCRIPTION = "Run the needle localizer on image files, folders or a video; optionally score it."
 AXIS_DRAWN_PX = 80  # length of the axis drawn back from the tip in an overlay
@@ -147,7 +147,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     cv2.setNumThreads(1)
     results = []
     frames = localize_files(files, loc, args.angle, truth)
-    for frame in tqdm(frames, total=len(files), desc="localize", file=sys.stderr):
+    for frame in with_progress(frames, desc="localize", total=len(files)):
         if out_dir and frame.result is not None:
             atomic_write_png(out_dir / f"{Path(frame.name).stem}_overlay.png",
                              draw_overlay(frame.image, frame.result, frame.truth_px))

@@ -23,6 +23,17 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from needle_gym.benchmark.robustness import (
+    PRESETS,
+    breaking_headers,
+    breaking_rows,
+    load_axes,
+    localizer_overrides,
+    preset_levels,
+    run_sweep,
+    tracker_overrides,
+    write_sweep,
+)
 from needle_gym.commands.options import add_output_options, new_parser, restore_options
 from needle_gym.io import format_table, json_line, new_run_dir, write_json
 
@@ -88,7 +99,6 @@ def _names(text: str) -> list[str]:
 
 def chosen_axes(args: argparse.Namespace) -> tuple[str, dict[str, Any]]:
     """The scenario and the axes (with the chosen levels) of the command line."""
-    from needle_gym.evaluation.robustness import PRESETS, load_axes, preset_levels
 
     scenario, axes = load_axes(args.axes_file)
     names = list(axes) if args.axes == "all" else _names(args.axes)
@@ -113,7 +123,6 @@ def chosen_axes(args: argparse.Namespace) -> tuple[str, dict[str, Any]]:
 
 def list_axes(args: argparse.Namespace) -> dict[str, Any]:
     """Print the axes; returns them for the JSON line."""
-    from needle_gym.evaluation.robustness import load_axes
 
     _, axes = load_axes(args.axes_file)
     rows = [(a.name, a.unit, "yes" if a.imaging else "", ", ".join(f"{v:g}" for v in a.values),
@@ -125,13 +134,6 @@ def list_axes(args: argparse.Namespace) -> dict[str, Any]:
 
 def robustness(args: argparse.Namespace) -> dict[str, Any]:
     """Run the sweep, write the run folder, print the breaking points; returns the JSON."""
-    from needle_gym.evaluation.robustness import (
-        PRESETS,
-        breaking_headers,
-        breaking_rows,
-        run_sweep,
-        write_sweep,
-    )
 
     preset = PRESETS[args.preset]
     scenario, axes = chosen_axes(args)
@@ -177,7 +179,6 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         if args.list_axes:
             result = list_axes(args)
         else:
-            from needle_gym.evaluation.robustness import localizer_overrides, tracker_overrides
 
             chosen_axes(args)  # a bad axis, level or name fails here, before any work
             for name in _names(args.localizers or ""):

@@ -13,6 +13,8 @@ import argparse
 from needle_gym.commands.options import add_output_options, new_parser
 from needle_gym.config import MEDIA, load_config
 from needle_gym.io import json_line, new_run_dir, write_csv
+from needle_gym.paper.figures import plot_insertion_forces, plot_mesh_snapshots
+from needle_gym.paper.insertion import simulate, trajectory_summary
 
 
 def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
@@ -30,8 +32,6 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     """Run ``needle-gym simulate`` with ``argv``; returns the exit code."""
     p = build_parser(prog)
     args = p.parse_args(argv)
-    from needle_gym.evaluation.insertion import simulate, trajectory_summary
-    from needle_gym.evaluation.plots import plot_insertion_forces, plot_mesh_snapshots
 
     cfg = load_config(medium=args.medium)
     try:

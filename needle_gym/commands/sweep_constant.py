@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import os
 
+from needle_gym.benchmark.sweeps import DEFAULT_CONSTANTS, constant_action_sweep
 from needle_gym.commands.options import new_parser
 from needle_gym.config import CONTROL_MODES, MEDIA
 from needle_gym.io import format_table, json_line
@@ -19,7 +20,6 @@ from needle_gym.io import format_table, json_line
 
 def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     """The command line of ``needle-gym sweep-constant``."""
-    from needle_gym.evaluation.sweeps import DEFAULT_CONSTANTS
 
     p = new_parser(prog, __doc__.splitlines()[0])
     p.add_argument("--constants", type=float, nargs="+", default=list(DEFAULT_CONSTANTS),
@@ -43,7 +43,6 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         p.error("--episodes and --workers must be at least 1")
     if any(not -1.0 <= c <= 1.0 for c in args.constants):
         p.error("--constants must lie in [-1, 1]")
-    from needle_gym.evaluation.sweeps import constant_action_sweep
 
     result = constant_action_sweep(
         args.constants, args.media, args.episodes,

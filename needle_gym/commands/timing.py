@@ -2,7 +2,7 @@
 
 For the faithful and the fast localizer: each step's time over N frames, the packing into K bins,
 and the wall time per frame sequentially and through every executor
-(:mod:`needle_gym.evaluation.timing`). With ``--json`` the last stdout line is one JSON object:
+(:mod:`needle_gym.paper.table1`). With ``--json`` the last stdout line is one JSON object:
 per mode ``steps``, ``sequential_ms_per_frame``, ``best_executor_ms_per_frame``,
 ``reduction_pct``, ``best_executor_fps``, ``latency_ms``, ``executor``, ``threads`` (and the
 deprecated aliases ``binpacked_ms_per_frame``, ``binpacked_fps``), then ``identical_outputs``
@@ -24,7 +24,8 @@ import numpy as np
 
 from needle_gym.commands.options import new_parser
 from needle_gym.config import LOCALIZER_MODES, load_config
-from needle_gym.evaluation.timing import (
+from needle_gym.io import atomic_write, format_table, json_line
+from needle_gym.paper.table1 import (
     PAPER_BINPACKED_MS,
     PAPER_REDUCTION_PCT,
     PAPER_SEQUENTIAL_MS,
@@ -34,7 +35,6 @@ from needle_gym.evaluation.timing import (
     synthetic_frames,
     timing_report,
 )
-from needle_gym.io import atomic_write, format_table, json_line
 
 WHY_NOTE = (
     "why: threads overlap only while a step runs outside the GIL. OpenCV releases it inside its "

@@ -2,7 +2,7 @@
 
     needle-gym tracking-study [--protocol paper] [--sensing oracle] [--runs 50] [--json]
 
-``--protocol paper`` (the default; :mod:`needle_gym.evaluation.paper_protocol`): the paper's
+``--protocol paper`` (the default; :mod:`needle_gym.paper.protocol`): the paper's
 50 runs of 111 PD frames in and 111 out at dt 50 ms, the tip measured through a noise model
 (``--sensing oracle``: Gaussian, ``--noise-mm`` 2D RMS, the bench's 1.17 mm; misaligned frames
 ``--misalignment drop|jump|none``) or by the image localizer (``--sensing image``); Q and R
@@ -25,6 +25,10 @@ import yaml
 from needle_gym.commands.options import add_output_options, new_parser
 from needle_gym.config import MEDIA
 from needle_gym.io import atomic_write, format_table, json_line, new_run_dir
+from needle_gym.paper.figures import plot_rms_surface, plot_tip_error_runs, plot_tracking_grid
+from needle_gym.paper.kalman_study import paper_tracking_study, tuned_trackers
+from needle_gym.paper.protocol import BENCH_TIP_RMS_MM, MISALIGNMENT, SENSING, TipNoise
+from needle_gym.paper.tracking_grid import tracking_study, tuned_tracker
 
 PROTOCOLS = ("paper", "grid")
 SHOWN = ("frames", "runs", "run_rmse_min_mm", "run_rmse_max_mm", "rmse_mm", "best_q", "best_r",
@@ -34,7 +38,6 @@ SHOWN = ("frames", "runs", "run_rmse_min_mm", "run_rmse_max_mm", "rmse_mm", "bes
 
 def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     """The command line of ``needle-gym tracking-study``."""
-    from needle_gym.evaluation.paper_protocol import BENCH_TIP_RMS_MM, MISALIGNMENT, SENSING
 
     p = new_parser(prog, __doc__.splitlines()[0])
     p.add_argument("--protocol", choices=PROTOCOLS, default="paper",
@@ -53,8 +56,6 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
 
 
 def _grid(args: argparse.Namespace, out: Path) -> dict[str, Any]:
-    from needle_gym.evaluation.plots import plot_tracking_grid
-    from needle_gym.evaluation.tracking import tracking_study, tuned_tracker
 
     result = tracking_study(args.medium, args.runs, args.seed)
     plot_tracking_grid(result, out / "tracking_grid.png")
@@ -73,9 +74,6 @@ def _model_rows(summary: dict[str, Any]) -> list[tuple[Any, ...]]:
 
 
 def _paper(args: argparse.Namespace, out: Path) -> dict[str, Any]:
-    from needle_gym.evaluation.paper_protocol import TipNoise
-    from needle_gym.evaluation.paper_study import paper_tracking_study, tuned_trackers
-    from needle_gym.evaluation.plots import plot_rms_surface, plot_tip_error_runs
 
     noise = TipNoise(args.noise_mm, args.misalignment)
     study = paper_tracking_study(args.medium, args.runs, args.seed, args.sensing, noise)

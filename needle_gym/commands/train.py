@@ -20,8 +20,12 @@ from typing import Any
 
 from needle_gym.commands.options import add_output_options, new_parser
 from needle_gym.io import json_line, new_run_dir
+from needle_gym_agents.callbacks import EvalSettings
+from needle_gym_agents.sb3 import load, load_train_config, resolve_train_config
+from needle_gym_agents.shipped import is_shipped_name, ship
+from needle_gym_agents.trainer import resume, train
 
-ALGOS = ("ppo", "sac", "td3")  # agents.sb3.ALGORITHMS, without importing torch for --help
+ALGOS = ("ppo", "sac", "td3")  # needle_gym_agents.sb3.ALGORITHMS
 
 
 def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
@@ -48,7 +52,6 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
 
 
 def _config(args: argparse.Namespace, p: argparse.ArgumentParser) -> Any:
-    from agents.sb3 import load_train_config, resolve_train_config
 
     top = {"total_timesteps": args.timesteps, "seed": args.seed, "n_envs": args.n_envs}
     if args.scenario is not None and args.algo is None:
@@ -84,9 +87,6 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     p = build_parser(prog)
     args = p.parse_args(argv)
     command = [*(prog or "needle-gym train").split(), *(sys.argv[1:] if argv is None else argv)]
-    from agents.callbacks import EvalSettings
-    from agents.sb3 import load, resume, train
-    from agents.shipped import is_shipped_name
 
     if args.ship is not None and not (is_shipped_name(args.ship) and "_" in args.ship):
         p.error(f"--ship {args.ship}: expected <algo>_<control_mode>, e.g. ppo_velocity")
@@ -115,7 +115,6 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
               f"{row['success_ci95_high']:.2f}]")  # fmt: skip
     shipped = None
     if args.ship is not None:
-        from agents.shipped import ship
 
         shipped = ship(path.with_name("best_model.zip"), args.ship)
         print(f"shipped the best model as {shipped}")

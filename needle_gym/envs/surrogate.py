@@ -4,7 +4,7 @@ No frame is rendered and no localizer runs. The renderer's geometry still says w
 would show of the needle (:class:`SurrogateState`: the deepest visible point, the tip in plane
 or the plane crossing when misaligned, and how much shaft is visible); the model, fitted by
 ``needle-gym fit-surrogate`` on recorded image-loop frames
-(:mod:`needle_gym.evaluation.surrogate_fit`), then draws per frame and medium:
+(:mod:`needle_gym.envs.surrogate_fit`), then draws per frame and medium:
 
 - **detection**: a two-state Markov chain (detection after a detection, after a miss) whose
   probabilities depend on the visible shaft length (bins), whether the tip itself shows

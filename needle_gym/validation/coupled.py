@@ -13,14 +13,13 @@ coupled ones here: random velocity and force commands across moduli and Poisson 
 
 from __future__ import annotations
 
-import sys
 import time
 
 import numpy as np
-from tqdm import tqdm
 
 from needle_gym.config import load_config
 from needle_gym.physics import InsertionSim, constant_velocity_insertion
+from needle_gym.progress import with_progress
 from needle_gym.validation import physics as fem
 
 # key -> (comparison, limit); "info" keys are reported, not judged
@@ -63,7 +62,7 @@ def coupled_stability(steps: int, seed: int = 0) -> bool:
     """
     rng = np.random.default_rng(seed)
     cases = [(e, nu) for e in STABILITY_MODULI_KPA for nu in STABILITY_POISSON]
-    for e_kpa, nu in tqdm(cases, desc="stability", leave=False, file=sys.stderr):
+    for e_kpa, nu in with_progress(cases, desc="stability"):
         cfg = load_config(tissue={"youngs_modulus_kpa": e_kpa, "poisson_ratio": nu})
         sim = InsertionSim(cfg, np.random.default_rng(rng.integers(2**32)))
         energy_cap_j = cfg.needle.max_force_n * sim.tissue.roi.length_mm * 1e-3 * 10

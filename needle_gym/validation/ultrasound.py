@@ -8,20 +8,19 @@ physics predicts (speckle statistics, PSF widths, reverberation spacing) or agai
 from __future__ import annotations
 
 import math
-import sys
 import time
 from collections.abc import Callable
 from typing import Any
 
 import cv2
 import numpy as np
-from tqdm import tqdm
 
 from needle_gym.config import MEDIA, SimConfig, load_config
 from needle_gym.geometry import ShaftGeometry, axis_direction
 from needle_gym.imaging.needle_echo import up_normal
 from needle_gym.imaging.renderer import UltrasoundRenderer, axial_fwhm_mm, lateral_fwhm_mm
 from needle_gym.physics.needle import InsertionSim
+from needle_gym.progress import with_progress
 
 RAYLEIGH_SNR = math.sqrt(math.pi / (4.0 - math.pi))  # 1.91
 
@@ -286,8 +285,7 @@ def run_checks(frames: int = 200, progress: bool = True) -> tuple[dict[str, Any]
         ("ms_per_frame, every scatterer moving", lambda: ms_per_frame_all_moving(n=frames)),
     ]
     values = {}
-    for key, check in tqdm(checks, desc="validate", leave=False, file=sys.stderr,
-                           disable=not progress):
+    for key, check in with_progress(checks, desc="validate", disable=not progress):
         values[key] = check()
     out: dict[str, Any] = {}
     for key, value in values.items():

@@ -1,0 +1,64 @@
+"""The benchmark's runner: seeded episodes of an agent in a scenario, one record each.
+
+    records = evaluate("pd", "moving_target", episodes=100, seed=0, backend="processes")
+    summarize_records(records)["success_rate"]
+
+Episode ``i`` of a benchmark seeded with ``seed`` resets with
+:func:`needle_gym.seeds.evaluation_seed` ``(seed, i)``, the same in every scenario and for every
+agent (paired comparisons), from a range disjoint from training seeds.
+
+The episodes run on a backend (:mod:`needle_gym.benchmark.backends`): ``serial``,
+``processes`` (one worker per core) or ``ray``. Every backend gives the same records for the
+same seeds; :func:`records_digest` lets anyone check. An episode that raises is recorded with
+its seed and the error, and the rest completes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from needle_gym.benchmark.backends import run_jobs
+from needle_gym.benchmark.jobs import EpisodeRecord, EpisodeTrace, make_jobs
+from needle_gym.envs.scenarios import Scenario, get_scenario
+
+
+def evaluate(
+    agent: Any,
+    scenario: str | Scenario,
+    episodes: int | None = None,
+    seed: int = 0,
+    backend: str = "processes",
+    *,
+    workers: int | None = None,
+    ray_address: str | None = None,
+    progress: bool = True,
+    env_overrides: Mapping[str, Any] | None = None,
+    with_traces: bool = False,
+) -> list[EpisodeRecord] | tuple[list[EpisodeRecord], list[EpisodeTrace]]:
+    """Run seeded evaluation episodes of ``agent`` in ``scenario``; one record per episode.
+
+    Args:
+        agent: A name for :func:`~needle_gym.benchmark.episodes.make_agent` (``"pd"``,
+            ``"sb3:policy.zip"``, ...), built in each worker for the scenario's control mode;
+            or an agent object with ``predict`` (it must pickle for ``processes`` and ``ray``).
+        scenario: A scenario name, a YAML path or a :class:`Scenario`.
+        episodes: How many (None: the scenario's default).
+        seed: The benchmark's seed (see :func:`evaluation_seed`).
+        backend: ``serial``, ``processes`` or ``ray`` (see :mod:`.backends`).
+        workers: Processes or Ray CPUs (None: one per core).
+        ray_address: Join this Ray cluster instead of starting a local one.
+        progress: A progress bar on stderr.
+        env_overrides: Extra keyword overrides of ``gym.make`` (over the scenario's).
+        with_traces: Also return each episode's time series.
+
+    Returns:
+        The records in episode order (and the traces, with ``with_traces``).
+    """
+
+    sc = get_scenario(scenario)
+    jobs = make_jobs(agent, sc, sc.episodes if episodes is None else episodes, seed,
+                     env_overrides=env_overrides)  # fmt: skip
+    results = run_jobs(jobs, backend, workers=workers, ray_address=ray_address, progress=progress)
+    records = [r for r, _ in results]
+    return (records, [t for _, t in results]) if with_traces else records

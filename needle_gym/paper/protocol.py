@@ -1,0 +1,159 @@
+"""The paper's simulation protocol (section VI.B.1): recorded runs and the tip measurement model.
+
+    runs = record_paper_runs("gelatin", runs=50, sensing="oracle")
+    measured = noisy_measurements(runs[0], TipNoise(), np.random.default_rng(0))
+
+A run is a PD-controlled insertion then a retraction *of equal duration*: :data:`PHASE_FRAMES`
+(111) steps towards the target, then 111 steps back to the entry, dt = 50 ms, so 222 frames a
+run and 11,100 over the paper's 50 runs. The study drives the phases itself, by the clock: the
+env's ``insert_retract`` task turns back only after the tip has rested on the target for the
+dwell and ends when the tip is back, so its phases (and runs) have lengths that vary with the
+target depth. Here the task's own turn is switched off (a dwell longer than the run) and the PD
+agent is told to retract (its ``retracting`` observation) at frame 111; the time limit ends the
+run at frame 222. The PD reaches the target within about 60 frames and holds it, then returns
+and rests at the entry, as the paper's equal-duration protocol implies.
+
+The paper feeds its Kalman filter a *tip measurement noise model*. :class:`TipNoise` is ours:
+the true tip plus isotropic Gaussian noise whose 2D RMS is the bench's measured tip error
+(1.17 mm RMS, 1.22 ± 1.22 mm), and, in the frames the env marks as misaligned, either no
+measurement (``drop``: the needle is not visible, as in the paper's Fig. 3), the point where the
+shaft crosses the image plane (``jump``: section III's plane-crossing tip) or nothing special
+(``none``). Every frame's image-localizer output is recorded too, for ``sensing="image"``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from needle_gym.envs.needle_insert import NeedleInsertEnv
+from needle_gym.envs.observation import OBS_INDEX
+from needle_gym.paper.tracking_grid import RecordedRun
+from needle_gym.progress import with_progress
+from needle_gym.registry import make_agent
+
+PAPER_RUNS = 50
+PHASE_FRAMES = 111  # 11,100 frames / 50 runs / 2 phases
+PAPER_FRAMES_PER_RUN = 2 * PHASE_FRAMES
+PAPER_DT_S = 0.05
+PAPER_RMSE_RANGE_MM = (0.25, 0.84)  # the paper's min and max run RMS of the Kalman filter
+BENCH_TIP_RMS_MM = 1.17  # the paper's bench: tip error RMS over 38 images
+SENSING = ("oracle", "image")
+MISALIGNMENT = ("drop", "jump", "none")
+JUMP_FRACTION = (0.3, 0.9)  # where along the shaft a misaligned plane crosses it (from the entry)
+
+
+@dataclass(frozen=True)
+class TipNoise:
+    """The tip measurement noise model fed to the Kalman filter with ``sensing="oracle"``.
+
+    Attributes:
+        rms_mm: 2D RMS of the Gaussian tip error (per-axis std ``rms_mm / sqrt(2)``).
+        misalignment: What a misaligned frame measures: ``drop`` (nothing), ``jump`` (the
+            plane-crossing point on the shaft, drawn once per misalignment event) or ``none``.
+    """
+
+    rms_mm: float = BENCH_TIP_RMS_MM
+    misalignment: str = "drop"
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.rms_mm) and self.rms_mm >= 0):
+            raise ValueError(f"rms_mm={self.rms_mm!r}: expected a number >= 0")
+        if self.misalignment not in MISALIGNMENT:
+            raise ValueError(
+                f"misalignment={self.misalignment!r}: expected one of {', '.join(MISALIGNMENT)}"
+            )
+
+
+def paper_env(medium: str, sensing: str) -> NeedleInsertEnv:
+    """The env of one paper run: dt 50 ms, the task's own turn off, 222 frames then truncated."""
+    if sensing not in SENSING:
+        raise ValueError(f"sensing={sensing!r}: expected one of {', '.join(SENSING)}")
+    env = {
+        "tip_sensing": sensing,
+        "dwell_s": 60.0,  # longer than a run: the study, not the task, turns the needle back
+        "time_limit_s": PAPER_FRAMES_PER_RUN * PAPER_DT_S,
+    }
+    return NeedleInsertEnv(task="insert_retract", medium=medium, env=env, dt_s=PAPER_DT_S)
+
+
+def _log_frame(info: dict[str, Any], axis: np.ndarray, rows: dict[str, list]) -> None:
+    loc = info["localizer"]
+    rows["measured"].append(loc["tip_mm"] if loc["detected"] else np.full(2, np.nan))
+    rows["truth"].append(info["true_tip_mm"])
+    rows["misaligned"].append(info["misaligned"])
+    rows["velocity_input"].append(info["speed_mm_s"] * axis)  # the encoder's tip velocity
+
+
+def record_paper_run(medium: str, seed: int, sensing: str = "oracle") -> RecordedRun:
+    """One paper run from ``reset(seed=seed)``: 111 PD frames in, 111 out (module docstring).
+
+    The rows are the 222 frames after each step; ``start_mm`` is the reset's true tip (the
+    entry point, where the robot starts the track); ``success``: the run went all 222 frames
+    without a failure (force limit, overshoot, leaving the ROI).
+    """
+    env = paper_env(medium, sensing)
+    agent = make_agent("pd", env.base_config.env.control_mode)
+    obs, info = env.reset(seed=seed)
+    start = np.asarray(info["true_tip_mm"], dtype=float)
+    angle = np.deg2rad(info["params"]["insertion_angle_deg"])
+    axis = np.array([np.cos(angle), np.sin(angle)])
+    rows: dict[str, list] = {"measured": [], "truth": [], "misaligned": [], "velocity_input": []}
+    for k in range(PAPER_FRAMES_PER_RUN):
+        seen = np.array(obs, dtype=np.float32)
+        seen[OBS_INDEX["retracting"]] = float(k >= PHASE_FRAMES)  # equal durations
+        obs, _, term, trunc, info = env.step(agent.predict(seen)[0])
+        _log_frame(info, axis, rows)
+        if term or trunc:
+            break
+    env.close()
+    return RecordedRun(
+        measured=np.array(rows["measured"], dtype=float),
+        truth=np.array(rows["truth"], dtype=float),
+        misaligned=np.array(rows["misaligned"], dtype=bool),
+        velocity_input=np.array(rows["velocity_input"], dtype=float),
+        success=info["failure"] is None and len(rows["truth"]) == PAPER_FRAMES_PER_RUN,
+        dt_s=env.base_config.dt_s,
+        start_mm=start,
+    )
+
+
+def record_paper_runs(
+    medium: str, runs: int, seed: int = 0, sensing: str = "oracle", progress: bool = True
+) -> list[RecordedRun]:
+    """:func:`record_paper_run` for seeds ``seed`` .. ``seed + runs - 1``."""
+    seeds = with_progress(range(runs), desc=f"paper runs ({sensing})", disable=not progress)
+    return [record_paper_run(medium, seed + k, sensing) for k in seeds]
+
+
+def _events(flags: np.ndarray) -> list[tuple[int, int]]:
+    """(start, stop) of each run of True in ``flags``."""
+    edges = np.diff(np.concatenate([[0], flags.astype(int), [0]]))
+    return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1), strict=True))
+
+
+def noisy_measurements(run: RecordedRun, noise: TipNoise, rng: np.random.Generator) -> np.ndarray:
+    """The truth through ``noise``: (n, 2) measured tips in mm, NaN where nothing is measured."""
+    std = noise.rms_mm / np.sqrt(2.0)
+    measured = run.truth + rng.normal(0.0, std, run.truth.shape)
+    if noise.misalignment == "none":
+        return measured
+    start = run.truth[0] if run.start_mm is None else run.start_mm
+    for a, b in _events(run.misaligned):
+        if noise.misalignment == "drop":
+            measured[a:b] = np.nan
+        else:  # the plane cuts the shaft between the entry and the tip
+            u = rng.uniform(*JUMP_FRACTION)
+            crossing = start + u * (run.truth[a:b] - start)
+            measured[a:b] = crossing + rng.normal(0.0, std, crossing.shape)
+    return measured
+
+
+def with_measurements(run: RecordedRun, measured: np.ndarray) -> RecordedRun:
+    """``run`` with its measurements replaced (e.g. by :func:`noisy_measurements`)."""
+    if measured.shape != run.truth.shape:
+        raise ValueError(f"measured has shape {measured.shape}, expected {run.truth.shape}")
+    return dataclasses.replace(run, measured=np.asarray(measured, dtype=float))

@@ -1,0 +1,196 @@
+"""Agents by name: a registry of ``"module:attr"`` factories, resolved where an agent is built.
+
+    from needle_gym.registry import make_agent, register_agent
+
+    register_agent("mine", "my_package.controllers:make_mine")  # make_mine(name, control_mode)
+    agent = make_agent("mine", "velocity")                       # imports my_package here
+
+As ``gymnasium.register`` names envs, a name maps to a string: nothing is imported until an
+agent is built, and a name (or an :class:`AgentSpec`) pickles, so that each benchmark worker
+builds its own agent. The project's agents (``pd``, ``encoder_only``, ``dwell``,
+``constant:VALUE``, the shipped ``ppo``, ``sac``, ``dagger``, and ``sb3:PATH.zip``) register
+through the entry-point group :data:`ENTRY_POINT_GROUP` of the installed distribution, as any
+other package can::
+
+    [project.entry-points."needle_gym.agents"]
+    mine = "my_package.controllers:make_mine"
+
+A name is looked up whole, then by the part before its first ``:`` (``constant:0.5`` is the
+factory ``constant`` given ``"constant:0.5"``). A name that is registered nowhere but has the form
+``module:attr`` is loaded as a plug-in: an object with ``predict(obs, deterministic=...)``, a
+class that makes one (called with ``control_mode=`` if it takes it), or a function
+``obs -> action``.
+
+A factory is called as ``factory(name, control_mode)`` and returns an object with the
+stable-baselines3 ``predict`` interface. It may be an :class:`AgentFactory`, which also says in
+which control modes the agent acts, so that a benchmark runs it only in those scenarios.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.metadata
+import inspect
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from needle_gym.config import CONTROL_MODES
+
+ENTRY_POINT_GROUP = "needle_gym.agents"
+
+_REGISTRY: dict[str, str] = {}  # name -> "module:attr" of its factory
+_LOADED_ENTRY_POINTS = False
+
+
+@dataclass(frozen=True)
+class AgentFactory:
+    """A factory with the control modes its agents act in.
+
+    Attributes:
+        build: ``build(name, control_mode) -> agent``.
+        control_modes: The modes, a function ``name -> modes`` (None when only building can
+            tell), or None (every mode).
+    """
+
+    build: Callable[[str, str], Any]
+    control_modes: tuple[str, ...] | Callable[[str], tuple[str, ...] | None] | None = None
+
+    def __call__(self, name: str, control_mode: str) -> Any:
+        return self.build(name, control_mode)
+
+    def modes(self, name: str) -> tuple[str, ...] | None:
+        """The control modes agent ``name`` acts in (None: only building it can tell)."""
+        if self.control_modes is None:
+            return tuple(CONTROL_MODES)
+        return self.control_modes(name) if callable(self.control_modes) else self.control_modes
+
+
+@dataclass(frozen=True)
+class AgentSpec:
+    """A picklable recipe for an agent: what travels to a benchmark's workers.
+
+    Attributes:
+        name: A registered name, or a form of :func:`make_agent`.
+    """
+
+    name: str
+
+    def build(self, control_mode: str) -> Any:
+        """The agent, for a scenario in ``control_mode``."""
+        return make_agent(self.name, control_mode)
+
+
+def register_agent(name: str, entry_point: str) -> None:
+    """Register ``name`` -> ``entry_point`` (``"module:attr"`` of a factory); a second
+    registration of the same name replaces the first.
+
+    Raises:
+        ValueError: an empty name, a name with ``:``, or an entry point that is no
+            ``module:attr``.
+    """
+    module, _, attr = entry_point.partition(":")
+    if not name or ":" in name:
+        raise ValueError(f"agent name {name!r}: expected a non-empty name without ':'")
+    if not (module and attr):
+        raise ValueError(f"agent {name!r}: entry point {entry_point!r} is no 'module:attr'")
+    _REGISTRY[name] = entry_point
+
+
+def registered_agents() -> dict[str, str]:
+    """Every registered name and its entry point (the installed plug-ins' included)."""
+    _load_entry_points()
+    return dict(sorted(_REGISTRY.items()))
+
+
+def make_agent(name: str, control_mode: str) -> Any:
+    """An agent with the stable-baselines3 ``predict`` interface, by name (see the module).
+
+    Args:
+        name: A registered name (``pd``, ``dwell``, ``ppo``, ...), ``prefix:ARG`` of a
+            registered prefix (``constant:0.5``, ``sb3:policy.zip``), or ``module:attr``.
+        control_mode: ``velocity`` or ``force``: the scenario's.
+
+    Raises:
+        ValueError: an unknown name, an unloadable plug-in, or an agent that cannot act in
+            ``control_mode``.
+    """
+    if control_mode not in CONTROL_MODES:
+        raise ValueError(f"control_mode={control_mode!r}: expected one of "
+                         f"{', '.join(CONTROL_MODES)}")  # fmt: skip
+    factory = _factory(name)
+    if factory is not None:
+        return factory(name, control_mode)
+    module, _, attr = name.partition(":")
+    if module and attr:
+        return _plugin_agent(module, attr, control_mode)
+    known = ", ".join(registered_agents()) or "none (is needle_gym installed? pip install -e .)"
+    raise ValueError(f"agent {name!r}: not registered (registered: {known}) and not "
+                     f"'module:attr'")  # fmt: skip
+
+
+def agent_control_modes(name: str) -> tuple[str, ...] | None:
+    """The control modes agent ``name`` acts in, or None when only building it can tell (a
+    plug-in, a missing file: :func:`make_agent` then says what is wrong)."""
+    factory = _factory(name)
+    if factory is None:
+        return None
+    return factory.modes(name) if isinstance(factory, AgentFactory) else tuple(CONTROL_MODES)
+
+
+def _factory(name: str) -> Any:
+    """The factory registered for ``name`` or its prefix, imported now; None if neither is."""
+    _load_entry_points()
+    entry_point = _REGISTRY.get(name) or _REGISTRY.get(name.partition(":")[0] if ":" in name
+                                                       else "")  # fmt: skip
+    if entry_point is None:
+        return None
+    module, _, attr = entry_point.partition(":")
+    try:
+        obj: Any = importlib.import_module(module)
+        for part in attr.split("."):
+            obj = getattr(obj, part)
+    except (ImportError, AttributeError) as exc:
+        raise ValueError(f"agent {name!r}: its entry point {entry_point!r} could not be "
+                         f"loaded: {exc}") from None  # fmt: skip
+    return obj
+
+
+def _load_entry_points() -> None:
+    """Register the installed distributions' agents, once; names registered in code win."""
+    global _LOADED_ENTRY_POINTS
+    if _LOADED_ENTRY_POINTS:
+        return
+    _LOADED_ENTRY_POINTS = True
+    for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+        _REGISTRY.setdefault(ep.name, ep.value)
+
+
+class FunctionAgent:
+    """A plain function ``obs -> action`` with the ``predict`` interface."""
+
+    def __init__(self, policy: Callable[[Any], Any]) -> None:
+        self.policy = policy
+
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, None]:  # fmt: skip
+        action = np.asarray(self.policy(observation), dtype=np.float32).reshape(-1)
+        return action, None
+
+
+def _plugin_agent(module_name: str, attr: str, control_mode: str) -> Any:
+    """``module:attr`` as an agent (see :func:`make_agent`)."""
+    try:
+        obj = getattr(importlib.import_module(module_name), attr)
+    except (ImportError, AttributeError) as exc:
+        raise ValueError(f"agent '{module_name}:{attr}' could not be loaded: {exc}") from None
+    if inspect.isclass(obj):
+        takes_mode = "control_mode" in inspect.signature(obj).parameters
+        obj = obj(control_mode=control_mode) if takes_mode else obj()
+    if hasattr(obj, "predict"):
+        return obj
+    if callable(obj):
+        return FunctionAgent(obj)
+    raise ValueError(f"agent '{module_name}:{attr}' has no predict() and is not callable")
