@@ -34,6 +34,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("train", "train a stable-baselines3 policy (needs the 'rl' extra)"),
     "fit-surrogate": ("fit_surrogate", "fit sensing=surrogate's model on image-loop frames"),
     "compare-runs": ("compare_runs", "two benchmark runs of the same episodes, figure by figure"),
+    "report": ("report", "publish a benchmark run to a docs page (--markdown docs/results.md)"),
 }
 
 

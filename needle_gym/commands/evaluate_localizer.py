@@ -29,8 +29,9 @@ import argparse
 import json
 from typing import Any
 
-from needle_gym.commands.options import new_parser
+from needle_gym.commands.options import add_markdown_option, new_parser
 from needle_gym.io import atomic_write, json_line
+from needle_gym.pages import publish
 from needle_gym.paper.localizer_accuracy import evaluate, evaluate_prior_path
 from needle_gym.paper.scanner_look_accuracy import evaluate_scanner_look
 from needle_gym.paper.tip_sweep import tip_bias_sweep
@@ -68,6 +69,7 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--n", type=int, default=300, help="number of frames")
     p.add_argument("--seed", type=int, default=0, help="root seed of the cases")
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    add_markdown_option(p, "docs/reproduction.md")
     p.add_argument("--localizers", default="fast,faithful",
                    help="comma-separated localizer names: fast, faithful, hough or module:Class")
     p.add_argument("--sequences", type=int, default=10,
@@ -116,6 +118,8 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         if args.json:
             print(json_line(out))
         return 0
+    if args.markdown is not None and args.scanner_look:
+        p.error("--markdown publishes the plain rendered frames' evaluation (no --scanner-look)")
     names = [x.strip() for x in args.localizers.split(",") if x.strip()]
     try:
         out = evaluate(args.n, args.seed, records, localizers=names)
@@ -131,6 +135,8 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     print_table(out)
     if "tip_sweep" in out:
         print_tip_sweep(out["tip_sweep"])
+    if args.markdown is not None:
+        print(f"wrote {publish(args.markdown, 'localizer', out)}")
     if args.json:
         print(json_line(out))
     return 0

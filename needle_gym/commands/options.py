@@ -26,6 +26,13 @@ def add_output_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object last")
 
 
+def add_markdown_option(p: argparse.ArgumentParser, page: str) -> None:
+    """``--markdown PAGE``: publish the result to a docs page (:func:`needle_gym.pages.publish`)."""
+    p.add_argument("--markdown", type=Path, default=None, metavar="PAGE",
+                   help=f"publish the result to this docs page ({page}): its data file under "
+                        "docs/data/, stamped, then the page rebuilt")  # fmt: skip
+
+
 def restore_options(args: argparse.Namespace, names: Sequence[str], what: str) -> None:
     """With ``--resume DIR``: set ``names`` on ``args`` from DIR/command.json, the options the
     stopped ``what`` (a sweep, a benchmark) ran with (ValueError if the folder has none)."""

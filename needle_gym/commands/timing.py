@@ -22,9 +22,10 @@ from typing import Any
 import cv2
 import numpy as np
 
-from needle_gym.commands.options import new_parser
+from needle_gym.commands.options import add_markdown_option, new_parser
 from needle_gym.config import LOCALIZER_MODES, load_config
 from needle_gym.io import atomic_write, format_table, json_line
+from needle_gym.pages import publish
 from needle_gym.paper.table1 import (
     PAPER_BINPACKED_MS,
     PAPER_REDUCTION_PCT,
@@ -92,6 +93,7 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
                     help="synthetic speckle frames instead of the B-mode renderer's")
     ap.add_argument("--out", type=Path, help="also write the JSON object to this file")
     ap.add_argument("--json", action="store_true", help="print one JSON object last")
+    add_markdown_option(ap, "docs/reproduction.md")
     return ap
 
 
@@ -116,6 +118,8 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     line = json_line(report)
     if args.out:
         atomic_write(args.out, line + "\n")
+    if args.markdown is not None:
+        print(f"wrote {publish(args.markdown, 'table1', report)}")
     if args.json:
         print(line)
     return 0 if report["identical_outputs"] else 1

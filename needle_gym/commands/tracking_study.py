@@ -22,9 +22,10 @@ from typing import Any
 
 import yaml
 
-from needle_gym.commands.options import add_output_options, new_parser
+from needle_gym.commands.options import add_markdown_option, add_output_options, new_parser
 from needle_gym.config import MEDIA
 from needle_gym.io import atomic_write, format_table, json_line, new_run_dir
+from needle_gym.pages import publish
 from needle_gym.paper.figures import plot_rms_surface, plot_tip_error_runs, plot_tracking_grid
 from needle_gym.paper.kalman_study import paper_tracking_study, tuned_trackers
 from needle_gym.paper.protocol import BENCH_TIP_RMS_MM, MISALIGNMENT, SENSING, TipNoise
@@ -52,6 +53,7 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--medium", choices=MEDIA, default="gelatin", help="the medium preset")
     p.add_argument("--seed", type=int, default=0, help="seed of the first run (and the noise)")
     add_output_options(p)
+    add_markdown_option(p, "docs/reproduction.md")
     return p
 
 
@@ -102,8 +104,12 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     import cv2
 
     cv2.setNumThreads(1)
+    if args.markdown is not None and args.protocol != "paper":
+        p.error("--markdown publishes the paper's protocol (--protocol paper)")
     out = new_run_dir(args.out)
     result = (_paper if args.protocol == "paper" else _grid)(args, out)
+    if args.markdown is not None:
+        print(f"wrote {publish(args.markdown, f'tracking_{args.sensing}', result)}")
     if args.json:
         print(json_line({**result, "run_dir": str(out)}))
     return 0

@@ -6,6 +6,7 @@ bool). The exit code is 1 when a check fails. The work is
 :func:`needle_gym.validation.coupled.run_checks`.
 
     needle-gym validate-physics --json --stability-steps 2000
+    needle-gym validate-physics --markdown docs/validation.md   # publish the figures there
 """
 
 from __future__ import annotations
@@ -14,8 +15,9 @@ import argparse
 
 import cv2
 
-from needle_gym.commands.options import new_parser
+from needle_gym.commands.options import add_markdown_option, new_parser
 from needle_gym.io import format_table, json_line
+from needle_gym.pages import publish
 from needle_gym.validation.coupled import LIMITS, run_checks, verdict
 
 DESCRIPTION = "Validate the tissue FEM and the needle model against analytic solutions."
@@ -27,6 +29,7 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     parser.add_argument("--json", action="store_true", help="print one JSON object last")
     parser.add_argument("--stability-steps", type=int, default=10_000,
                         help="steps per case of the coupled stability check")
+    add_markdown_option(parser, "docs/validation.md")
     return parser
 
 
@@ -43,6 +46,8 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         for k, v in results.items()
     ]
     print(format_table(("check", "value", "limit", "result"), rows))
+    if args.markdown is not None:
+        print(f"wrote {publish(args.markdown, 'validate_physics', results)}")
     if args.json:
         print(json_line(results))
     return 0 if all(r[3] != "FAIL" for r in rows) else 1

@@ -1,6 +1,7 @@
 """The B-mode renderer against its physics, and a gallery: `needle-gym validate-ultrasound`.
 
     needle-gym validate-ultrasound [--json] [--gallery out.png] [--frames N]
+                                   [--markdown docs/validation.md]
 
 Prints a table of :func:`needle_gym.validation.ultrasound.run_checks`; with ``--json`` the last
 stdout line is one JSON object with its results. ``ms_per_frame`` is the environment's case: a
@@ -17,8 +18,9 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from needle_gym.commands.options import new_parser
+from needle_gym.commands.options import add_markdown_option, new_parser
 from needle_gym.io import atomic_write_png, json_line
+from needle_gym.pages import publish
 from needle_gym.validation.ultrasound import gallery, run_checks
 
 DESCRIPTION = "Validate the B-mode renderer against its physics, and draw a gallery of the media."
@@ -48,6 +50,7 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     ap.add_argument("--json", action="store_true", help="print one JSON object last")
     ap.add_argument("--gallery", type=Path, help="write the media x cases gallery PNG here")
     ap.add_argument("--frames", type=int, default=200, help="frames timed per measurement")
+    add_markdown_option(ap, "docs/validation.md")
     return ap
 
 
@@ -62,6 +65,8 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     if args.gallery:
         atomic_write_png(args.gallery, gallery())
         print(f"gallery written to {args.gallery}")
+    if args.markdown is not None:
+        print(f"wrote {publish(args.markdown, 'validate_ultrasound', res)}")
     if args.json:
         print(json_line(res))
     return 0
