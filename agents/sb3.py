@@ -226,7 +226,6 @@ def make_vec_env(env_kwargs: dict[str, Any], n_envs: int, seed: int,
     from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-
     vec_cls = SubprocVecEnv if n_envs > 1 else DummyVecEnv
     wrapper = dict(wrapper_class=wrap_for_policy,
                    wrapper_kwargs={"features": features, "residual": residual})  # fmt: skip

@@ -12,7 +12,9 @@ evaluation) and, when trained with ``VecNormalize``, its statistics. The benchma
 
 from __future__ import annotations
 
+import json
 import os
+import shutil
 from pathlib import Path
 
 import needle_gym
@@ -90,10 +92,6 @@ def ship(policy: str | os.PathLike[str], name: str, folder: str | os.PathLike[st
             algorithm or control mode than the name says.
         FileNotFoundError: no policy or metadata at ``policy``.
     """
-    import json
-    import shutil
-
-
     src = Path(policy)
     algo, _, mode = name.partition("_")
     if not (is_shipped_name(name) and mode):

@@ -8,9 +8,9 @@ differs), then::
     comparison["pairs"]["stiff"]["pd"]["success_agree"]     # do the 95 % intervals overlap?
 
 Two figures are compared per scenario and agent: the success rate (Wilson 95 % intervals) and
-the median final error (bootstrap 95 % intervals). They *agree* when the intervals overlap, the
-criterion of issue 14 ("agree within their 95 % intervals"). ``gap`` is the second run's figure
-minus the first's.
+the median final error (bootstrap 95 % intervals). They *agree* when the intervals overlap: two
+sensings (say the image loop and the surrogate) that agree on every figure cannot be told apart
+by the benchmark at that many episodes. ``gap`` is the second run's figure minus the first's.
 """
 
 from __future__ import annotations

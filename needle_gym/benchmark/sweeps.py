@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 from needle_gym.benchmark.episodes import episode_seed, run_episode
@@ -27,9 +28,6 @@ def sweep_cell(
     constant: float, medium: str, episodes: int, seed: int, control_mode: str
 ) -> list[bool]:
     """Success of each of ``episodes`` seeded episodes of the constant action in ``medium``."""
-    import gymnasium as gym
-
-
     agent = make_agent(f"constant:{constant!r}", control_mode)
     env = gym.make("NeedleInsert-v0", medium=medium, control_mode=control_mode)
     try:

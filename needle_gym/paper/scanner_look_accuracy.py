@@ -1,8 +1,8 @@
 """The localizer on rendered frames made to look like scanners' output, with their truth.
 
 Each case renders a needle (or none) in one of the five media, entering from the left or the
-right, going down (from the top corner, as :mod:`.localizer` places it) or up (from the side
-edge, deep), and puts the frame through a random display chain
+right, going down (from the top corner, as :mod:`.localizer_accuracy` places it) or up (from the
+side edge, deep), and puts the frame through a random display chain
 (:func:`needle_gym.imaging.scanner_look.random_look`): pixel sizes 0.05-0.15 mm/px, mirroring,
 margins with interface text, a depth ruler, bright sector edges, gain, TGC and dynamic range,
 a noise floor, flipping up/down (the probe at the bottom), a curved probe's sector fan (only

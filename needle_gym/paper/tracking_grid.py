@@ -1,7 +1,7 @@
 """The grid tracking study: the env's insert-retract episodes, the Kalman Q and R on a grid.
 
 The paper's own protocol (222-frame runs, a tip noise model, Q and R tuned by an optimizer,
-held-out runs) is :mod:`.paper_protocol` and :mod:`.paper_study`; this module keeps the
+held-out runs) is :mod:`.protocol` and :mod:`.kalman_study`; this module keeps the
 recorded-run type and the frame-by-frame replay they build on.
 
     result = tracking_study("gelatin", runs=50, seed=0)

@@ -101,7 +101,6 @@ def plot_tip_deflection(results: Mapping[str, Deflection], path: str | os.PathLi
     """Lateral drift against depth, one line per medium, with the published anchors."""
     from matplotlib.figure import Figure  # loaded only to plot
 
-
     fig = Figure(figsize=(8, 5))
     ax = fig.subplots()
     s = np.linspace(0.0, 40.0, 201)
