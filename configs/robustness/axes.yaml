@@ -1,4 +1,4 @@
-# Perturbation axes of `needle-gym robustness` (needle_gym/evaluation/robustness.py).
+# Perturbation axes of `needle-gym robustness` (needle_gym/benchmark/robustness.py).
 #
 # Each axis is one named knob with levels from mild to failure. A level is a value (what the
 # plots and the tables show, in the axis's unit) and the config overrides that make it, merged

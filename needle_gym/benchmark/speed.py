@@ -4,7 +4,7 @@
     result["steps_per_s"], result["vec2_ratio"], result["stage_ms"]["render"]
 
 A measurement, not a test: the figures depend on the machine (``needle-gym benchmark --speed``
-prints them; the README keeps dated runs).
+prints them).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Benchmark figures from episode records: per scenario and agent, and agents compared.
 
-Definitions (the README's "Statistics" section says the same):
+Definitions (docs/benchmark.md says the same for users):
 
 - ``success_rate`` with ``success_ci95``, the Wilson 95 % score interval.
 - ``final_error_mm_median`` with ``final_error_mm_ci95``, the percentile bootstrap interval of

@@ -56,8 +56,8 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--ray-address", default=None,
                    help="join this Ray cluster ('auto', 'ray://host:10001') instead of a local one")
     p.add_argument("--sensing", choices=SENSING, default=None,
-                   help="override every scenario's: the image loop, or the truth plus noise "
-                        "(oracle: no frame is made)")
+                   help="override every scenario's: the image loop, its fitted error model "
+                        "(surrogate), or the truth plus noise (oracle); the last two make no frame")
     p.add_argument("--tip-sensing", choices=TIP_SENSING, default=None,
                    help="override every scenario's: the localizer, or the true tip")
     p.add_argument("--target-sensing", choices=TARGET_SENSING, default=None,

@@ -4,7 +4,7 @@ Why a worker of our own: in lockstep, each worker waits for the slowest one and 
 process between steps. A worker blocked on its pipe lets its CPU go idle, and on small virtual
 machines an idled CPU comes back with cold caches, and the next step of the same environment
 runs slower after a short sleep than after a busy wait of the same length
-(``needle-gym benchmark --speed`` measures both vector variants; the README has the figures).
+(``needle-gym benchmark --speed`` measures both vector variants).
 :func:`hot_wait_worker` polls its pipe for up to ``wait_s`` before blocking, yielding the CPU on
 every poll so the main process still gets it; after ``wait_s`` (e.g. while a learner updates its
 policy) it blocks as usual, so the cost is bounded by ``wait_s`` of spinning per pause. It pays

@@ -1,5 +1,5 @@
-"""The paper's reproduction (Kaya & Bebek, see ``reference/paper.txt``): what it measured, measured
-here the same way.
+"""The paper's reproduction (*Real-time Needle Tip Localization in 2D Ultrasound Images for
+Robotic Biopsies*): what it measured, measured here the same way.
 
 - Table I, the localizer's step times and their bin packing (:mod:`.table1`:
   :func:`measure_mode`, :func:`timing_report`);

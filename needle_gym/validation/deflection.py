@@ -6,7 +6,7 @@ cannot correct. The kinematic model (Webster et al., IJRR 2006) makes it
 ``(1 - cos(s / R)) R ~ s^2 / (2 R)`` at depth ``s`` for the medium's radius ``R``
 (``1 / needle.bevel_curvature_per_m``). The figure draws it against the published anchors:
 
-- the 500-800 mm radii of stiffer needles in phantoms (DESIGN.md, "Facts from the literature");
+- the 500-800 mm radii reported for stiffer needles in phantoms;
 - about a millimetre of drift over a few centimetres for a 22 G needle in soft gel, what the
   stiff end of those radii gives (``40**2 / (2 * 800)`` = 1.0 mm at 40 mm deep);
 - what the task still reaches: a target up to 0.4 mm off the axis, 15-28 mm deep, within the

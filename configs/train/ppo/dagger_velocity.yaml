@@ -2,11 +2,10 @@
 # a PPO network that imitates the dwell rule (agents/imitation.py: DAgger on the surrogate over
 # the velocity scenarios with headroom, 4 rounds of 25,000 steps, the motion features), then
 # two PPO rollouts of 1,024 steps; the run keeps the better of its two image-loop evaluations
-# (before and after them). RL is kept this short because PPO on the surrogate made the imitated
-# policy worse in the image loop: imitate_velocity.yaml (the same warm start, then 200,000 PPO
-# steps) evaluated 0.9, 0.4, 0.1 at 50,000, 100,000 and 150,000 steps while its training return
-# rose: the surrogate rewards what the image loop does not (README, Training). The same as
-# `--config imitate_velocity.yaml --timesteps 2048 --n-envs 1`, the run that was shipped.
+# (before and after them). RL is kept this short because longer PPO on the surrogate
+# (imitate_velocity.yaml: the same warm start, then 200,000 PPO steps) made the imitated policy
+# worse in the image loop while its training return rose: the surrogate rewards what the image
+# loop does not. The same as `--config imitate_velocity.yaml --timesteps 2048 --n-envs 1`.
 algo: ppo
 total_timesteps: 2048
 n_envs: 1

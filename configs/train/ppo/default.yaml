@@ -1,6 +1,5 @@
 # PPO on the `default` scenario (needle-gym train --algo ppo; agents/sb3.py).
-# Hyperparameters as configs/train/ppo.yaml, which reached success 0.7 in gelatin after 30,000
-# steps (issue 14); not tuned further yet.
+# Hyperparameters as configs/train/ppo.yaml; not tuned further.
 algo: ppo
 total_timesteps: 200000
 n_envs: 2                 # one process each (2 cores here)

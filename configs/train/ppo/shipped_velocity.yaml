@@ -27,6 +27,5 @@ hyperparams:
   gamma: 0.99
   learning_rate: 0.0003
   # small exploration (0.5 mm/s): a needle that jitters is never at rest, and rest at the
-  # target is success. Tried: log_std_init -4.5 (0.1 mm/s), 500,000 steps: on 100 surrogate
-  # episodes of training seeds success 0.77 and return 7.0, against this config's 0.80 and 11.7
+  # target is success; a smaller one (log_std_init -4.5, 0.1 mm/s) did no better on training seeds
   policy_kwargs: {log_std_init: -3.0}

@@ -25,7 +25,7 @@ hyperparams:
   batch_size: 256
   gamma: 0.99
   # gSDE from a small noise: SAC's usual start (noise of the full action range) undoes PD for
-  # the first tens of thousands of steps; without it the deterministic policy reached success
-  # 0.1 in the image loop after 120,000 steps (stalling 3 mm short), against PD's 0.9
+  # the first tens of thousands of steps, and without it the deterministic policy learned to
+  # stall short of the target
   use_sde: true
   policy_kwargs: {net_arch: [64, 64], log_std_init: -3.0}   # a quarter of the default's cost
