@@ -8,8 +8,10 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+from needle_gym.benchmark.statistics import wilson_interval
 from needle_gym.envs.observation import OBS_INDEX as IDX
 from needle_gym.envs.observation import OBS_NAMES
+from needle_gym.geometry import axis_direction
 from needle_gym.registry import make_agent
 from needle_gym_agents.features import (
     BREATH_S,
@@ -202,7 +204,8 @@ def test_shipped_names_pick_the_policy_of_the_scenarios_control_mode(tmp_path, m
     agent = make_agent("ppo", "force")
     obs, _ = gym.make("NeedleInsert-v0", scenario="force").reset(seed=0)
     action, _ = agent.predict(obs)  # the raw observation: the agent applies its features
-    assert action.shape == (1,) and -1 <= float(action[0]) <= 1
+    assert action.shape == (1,) and action.dtype == np.float32
+    # the shipped file's model, on the features and statistics of the run it was shipped from
     direct, _ = load(path)[0].model.predict(agent.prepare(obs), deterministic=True)
     np.testing.assert_array_equal(action, direct)
     with pytest.raises(ValueError, match="acts in force control"):
@@ -343,13 +346,41 @@ def test_a_shipped_policy_loads_by_name_acts_and_says_how_it_was_made(name, monk
     # an imitated policy's steps are its RL steps (none, when the imitation alone was best)
     assert (meta["imitation"]["steps"] > 0) if imitated else meta["steps"] > 0
     assert meta["seed"] == 0 and len(meta["git"]["commit"]) == 40
-    assert 0.0 <= meta["evaluation"]["success_rate"] <= 1.0  # in the image loop
+    # the evaluation (in the image loop) is a count of successes in eval.episodes episodes,
+    # with its Wilson interval
+    ev, n = meta["evaluation"], meta["config"]["eval"]["episodes"]
+    wins = round(ev["success_rate"] * n)
+    assert ev["success_rate"] * n == pytest.approx(wins, abs=1e-9)
+    assert (ev["success_ci95_low"], ev["success_ci95_high"]) == pytest.approx(
+        wilson_interval(wins, n))
     scenario = "force" if mode == "force" else "default"
     env = gym.make("NeedleInsert-v0", scenario=scenario)
     agent = make_agent(kind, mode)
+    twin, _ = load(models_dir() / f"{name}.zip")  # the same file, loaded by its path
     obs, _ = env.reset(seed=5)
+    # far from the target every shipped policy pushes at full speed; with the target 1 mm
+    # ahead of the tip, the base (PD) no longer saturates and the policy's own part shows
+    near = obs.copy()
+    tip = obs[[IDX["tip_x_mm"], IDX["tip_y_mm"]]]
+    near[[IDX["target_x_mm"], IDX["target_y_mm"]]] = tip + axis_direction(
+        float(obs[IDX["planned_angle_deg"]]))
+    assert (twin.base is not None) == (meta["residual"] == "pd")
+    actions = []
+    for o in (obs, near):
+        agent.reset()
+        twin.reset()
+        action, _ = agent.predict(o)
+        assert action.shape == (1,) and action.dtype == np.float32
+        # the model's deterministic action on the policy's features, plus its base's action
+        # for a residual policy (clipped to the action space)
+        own, _ = twin.model.predict(twin.prepare(o), deterministic=True)
+        base = 0.0 if twin.base is None else twin.base.predict(o)[0]
+        np.testing.assert_allclose(action, np.clip(base + own, -1.0, 1.0), rtol=1e-6)
+        actions.append(float(action[0]))
+    assert actions[0] == 1.0 and actions[1] < 0.5  # it acts on what it sees
+    agent.reset()
     for _ in range(5):
         action, _ = agent.predict(obs)
-        assert action.shape == (1,) and -1.0 <= float(action[0]) <= 1.0
+        assert action.shape == (1,) and action.dtype == np.float32
         obs, *_ = env.step(action)
     env.close()

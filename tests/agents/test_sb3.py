@@ -9,6 +9,7 @@ import json
 import numpy as np
 import pytest
 
+from needle_gym.benchmark.statistics import wilson_interval
 from needle_gym.envs.observation import OBS_NAMES
 from needle_gym.envs.scenarios import scenario_names
 from needle_gym_agents.sb3 import (
@@ -91,8 +92,18 @@ def test_tiny_ppo_trains_saves_loads_and_predicts(tmp_path):
     assert path == tmp_path / "ppo.zip" and path.with_suffix(".json").is_file()
     model, meta = load(path)
     assert meta["algo"] == "ppo" and meta["env"] == {**SHORT, "control_mode": "velocity"}
-    action, _ = model.predict(np.zeros(len(OBS_NAMES), np.float32), deterministic=True)
-    assert action.shape == (1,) and -1.0 <= float(action[0]) <= 1.0
+    # the deterministic action is the policy network's Gaussian mean (clipped to the action
+    # space), and it depends on the observation
+    import torch
+
+    obs = np.stack([np.zeros(len(OBS_NAMES), np.float32), np.linspace(-5, 5, len(OBS_NAMES),
+                                                                       dtype=np.float32)])
+    actions = [model.predict(o, deterministic=True)[0] for o in obs]
+    assert all(a.shape == (1,) and a.dtype == np.float32 for a in actions)
+    with torch.no_grad():
+        mean = model.policy.get_distribution(torch.as_tensor(obs)).distribution.mean.numpy()
+    np.testing.assert_allclose(np.concatenate(actions), np.clip(mean[:, 0], -1, 1), rtol=1e-5)
+    assert actions[0][0] != actions[1][0]
     with pytest.raises(FileNotFoundError, match="no saved policy"):
         load(tmp_path / "missing.zip")
     # beside the model: what made it
@@ -110,7 +121,14 @@ def test_tiny_ppo_trains_saves_loads_and_predicts(tmp_path):
     rows = json.loads((tmp_path / "evaluations.json").read_text())["rows"]
     assert [r["timesteps"] for r in rows] == [32, 64] and meta["evaluation"] == rows[-1]
     assert (tmp_path / "evaluations.csv").read_text().count("\n") == 3
-    assert all(0.0 <= r["success_rate"] <= 1.0 and r["episode_steps_mean"] <= 10 for r in rows)
+    # 10 steps at <= 10 mm/s advance the needle <= 5 mm, and every target lies >= 15 mm deep:
+    # no episode can succeed, and the Wilson interval of 0 in 2 is [0, 0.658]
+    zero_in_two = wilson_interval(0, 2)
+    assert zero_in_two == (0.0, pytest.approx(0.6576, abs=1e-4))
+    for r in rows:
+        assert r["success_rate"] == 0.0 and r["episode_steps_mean"] == 10
+        assert (r["success_ci95_low"], r["success_ci95_high"]) == zero_in_two
+        assert r["final_error_mm_median"] > 15.0 - 5.0 - 1.0
     best, best_meta = load(tmp_path / "best_model.zip")
     assert best_meta["evaluation"] == meta["best_evaluation"] and best_meta["algo"] == "ppo"
     assert (tmp_path / "training_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -159,7 +159,13 @@ def test_measure_speed_reports_single_and_both_vector_rates():
         assert result[key] > 0.0, key
     assert set(result["stage_ms"]) == {"physics", "render", "localize", "track", "target"}
     assert set(result["image_obs_ms"]) == {"native", "84x84", "128x128"}
-    assert all(v >= 0.0 for v in result["image_obs_ms"].values())
+    # each figure is the median over the rounds (rates rounded to 0.1 in "rounds"), each
+    # ratio the median of the rounds' own ratios
+    rounds = np.array(result["rounds"])
+    for j, key in enumerate(("steps_per_s", "steps_per_s_vec2", "steps_per_s_vec2_plain")):
+        assert result[key] == pytest.approx(np.median(rounds[:, j]), abs=0.05), key
+    for j, key in ((1, "vec2_ratio"), (2, "vec2_plain_ratio")):
+        assert result[key] == pytest.approx(np.median(rounds[:, j] / rounds[:, 0]), rel=0.01)
 
 
 def moving_run(n: int = 20, dt: float = 0.05, detect_every: int = 0) -> RecordedRun:

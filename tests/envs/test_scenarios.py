@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import gymnasium as gym
@@ -9,6 +10,7 @@ import numpy as np
 import pytest
 
 import needle_gym  # noqa: F401
+from needle_gym.config import MEDIA, load_config
 from needle_gym.envs.scenarios import Scenario, get_scenario, scenario_dir, scenario_names
 
 REQUIRED = ("default", "force", "moving_target", "misaligned", "latency", "dropout", "stiff",
@@ -21,7 +23,72 @@ def test_the_registry_holds_the_required_scenarios_each_explained():
     for name in scenario_names():
         s = get_scenario(name)
         assert s.name == name and s.version >= 1 and s.episodes >= 100
-        assert len(s.summary.split()) >= 12, f"{name}: say which mechanism makes it hard"
+
+
+def _said(summary: str, pattern: str) -> list[float]:
+    """The numbers a summary states (``pattern``'s groups); it must state them."""
+    found = re.search(pattern, " ".join(summary.split()))
+    assert found, f"the summary no longer says {pattern!r}: {summary}"
+    return [float(g) for g in found.groups()]
+
+
+@pytest.mark.parametrize("name", scenario_names())
+def test_each_summary_states_what_its_overrides_set(name):
+    # what a summary says makes the scenario hard, checked against the config it builds: a
+    # changed override with a stale summary (or a new scenario without a claim here) fails
+    s = get_scenario(name)
+    cfg, plain = load_config(**s.overrides), load_config()
+    env, text = cfg.env, s.summary
+    if name == "default":
+        lo, hi = _said(text, r"off by about ([\d.]+)-([\d.]+) mm")
+        # a Gaussian error of std s is off by 0.8 s on average (see CalibrationConfig)
+        for std in (cfg.calibration.lateral_std_mm, cfg.calibration.axial_std_mm):
+            assert lo <= 0.8 * std <= hi
+        assert "five media" in text and env.randomize_medium and len(MEDIA) == 5
+        assert "nothing moves" in text and not cfg.tissue_motion.moves
+        assert cfg.probe_motion.drift_std_mm_s == 0.0 and not any(
+            cfg.probe_motion.breathing_amplitude_mm)
+    elif name == "force":
+        assert text.startswith("Force control") and env.control_mode == "force"
+    elif name == "moving_target":
+        assert _said(text, r"\(([\d.]+)-([\d.]+) Hz\)") == list(
+            cfg.tissue_motion.frequency_range_hz)
+        amp = np.abs(cfg.tissue_motion.amplitude_mm)
+        assert "a few millimetres" in text and 1.0 <= amp.max() <= 5.0
+    elif name == "misaligned":
+        oop, usual = cfg.out_of_plane, plain.out_of_plane
+        assert text.startswith("Frequent, long out-of-plane events")
+        assert oop.event_rate_per_s >= 5 * usual.event_rate_per_s  # frequent
+        assert oop.duration_range_s[0] >= usual.duration_range_s[1]  # long
+        assert oop.tilt_range_deg[0] > 0.0  # tilted through the plane
+    elif name == "latency":
+        lo, hi, lo_ms, hi_ms = _said(text, r"(\d+)-(\d+) frames \((\d+)-(\d+) ms\)")
+        assert [lo, hi] == [env.latency_frames, env.latency_frames + env.latency_spread_frames]
+        assert [lo_ms, hi_ms] == pytest.approx([lo * cfg.dt_s * 1e3, hi * cfg.dt_s * 1e3])
+    elif name == "dropout":
+        assert text.startswith("Lost frames") and env.frame_drop_prob > 0.0
+        assert "localizer misses" in text and env.localizer_miss_prob > 0.0
+    elif name == "stiff":
+        assert _said(text, r"a ([\d.]+) N puncture") == [cfg.needle.puncture_force_n]
+        assert _said(text, r"cuts against ([\d.]+) N") == [cfg.needle.cutting_force_n]
+        assert "under force control" in text and env.control_mode == "force"
+        assert cfg.tissue.youngs_modulus_kpa > load_config(medium=cfg.medium).tissue \
+            .youngs_modulus_kpa  # stiffer than its medium's preset
+    elif name == "steep":
+        assert _said(text, r"\((\d+)-(\d+) deg\)") == list(env.insertion_angle_range_deg)
+        assert env.insertion_angle_range_deg[0] >= plain.env.insertion_angle_range_deg[1]
+    elif name == "insert_retract":
+        assert "insertion then retraction" in text and env.task == "insert_retract"
+    elif name == "hard":
+        assert text.startswith("Moving target, misalignment, latency and dropout at once")
+        parts = {n: load_config(**get_scenario(n).overrides)
+                 for n in ("moving_target", "misaligned", "latency", "dropout")}
+        assert cfg.tissue_motion == parts["moving_target"].tissue_motion
+        assert cfg.out_of_plane == parts["misaligned"].out_of_plane
+        assert env.latency_frames == parts["latency"].env.latency_frames
+        assert env.frame_drop_prob == parts["dropout"].env.frame_drop_prob
+    else:
+        pytest.fail(f"{name}: no claim of its summary is checked here")
 
 
 @pytest.mark.parametrize("name", REQUIRED)

@@ -13,6 +13,7 @@ import pytest
 from needle_gym.config import load_config
 from needle_gym.geometry import ArcPath, ShaftGeometry, axis_direction
 from needle_gym.imaging import needle_echo as nd
+from needle_gym.imaging.field import FWHM_PER_SIGMA, lateral_fwhm_mm
 from needle_gym.imaging.renderer import UltrasoundRenderer, elevation_weight, needle_echo_amplitude
 from needle_gym.validation import ultrasound as uc
 
@@ -401,6 +402,98 @@ def test_golden_frames(name):
     assert ref is not None, f"missing golden {path}"
     diff = np.abs(frame.astype(int) - ref.astype(int))
     assert diff.max() <= 1 and (diff > 0).mean() <= 0.005
+
+
+# The goldens above only guard against change. The properties below are checked on the same
+# frames against the shaft's true geometry and the probe's physics, so a golden regenerated
+# from a wrong renderer fails here.
+
+
+def _golden_frame(name: str):
+    """The golden's frame, its shaft, truth and the same renderer's needle-free frame."""
+    medium, kw = GOLDEN[name]
+    cfg = _small(medium)
+    rend = UltrasoundRenderer(cfg, np.random.default_rng(11))
+    shaft = uc.straight_shaft(cfg, length_mm=8.0, **kw)
+    frame, truth = rend.render(None, shaft)
+    plain, _ = rend.render()
+    return cfg, rend, shaft, frame, truth, plain
+
+
+def _shaft_coords(shape: tuple[int, int], px: float, shaft: ShaftGeometry):
+    """Each pixel's (along, toward-the-probe) coordinates in mm, from the shaft's true base."""
+    yy, xx = np.mgrid[0:shape[0], 0:shape[1]] * px
+    u, n = shaft.in_plane_direction(), nd.up_normal(shaft)
+    rx, ry = xx - shaft.base_mm[0], yy - shaft.base_mm[1]
+    return rx * u[0] + ry * u[1], rx * n[0] + ry * n[1]
+
+
+@pytest.mark.parametrize("name", sorted(GOLDEN))
+def test_golden_needle_echo_lies_on_the_true_front_wall(name):
+    cfg, rend, shaft, frame, truth, _ = _golden_frame(name)
+    px, d = cfg.geometry.pixel_mm, shaft.diameter_mm
+    s, t = _shaft_coords(frame.shape, px, shaft)
+    # along the part of the shaft the truth calls visible (all of it in plane; the crossing
+    # segment when misaligned), the mean grey of thin bands parallel to the true axis
+    s0, s1 = (float((p - shaft.base_mm[:2]) @ shaft.in_plane_direction())
+              for p in truth.visible_segment_mm)
+    along = (s >= s0 + 0.5) & (s <= s1 - 0.5)
+    offsets = np.arange(-1.0, 3.0 + 1e-9, px / 2)
+    band = np.array([frame[along & (np.abs(t - o) <= px / 2)].mean() for o in offsets])
+    k = int(np.argmax(band))
+    # the brightest band is the front wall, d/2 toward the probe from the true axis (brighter
+    # than the comet tail's echoes below it)
+    assert abs(offsets[k] - d / 2) <= px
+    # and it stands out from every parallel band 0.5 to 2.5 mm toward the probe, where nothing
+    # of the needle is: only the speckle
+    above = offsets >= d / 2 + 0.5
+    assert band[k] - band[above].max() >= 30.0, (band[k], band[above].max())
+
+
+@pytest.mark.parametrize("name", sorted(GOLDEN))
+def test_golden_needle_draws_nothing_past_its_true_tip(name):
+    cfg, rend, shaft, frame, truth, plain = _golden_frame(name)
+    px = cfg.geometry.pixel_mm
+    # the beam is vertical: every echo of the needle (wall, comet tail, bevel) and its shadow
+    # lie in the columns of its body, whose front wall ends d/2 past the tip's axis point,
+    # spread by the lateral PSF, whose kernel reaches 3 sigma (+ a pixel of rounding each)
+    body_x = shaft.tip_mm[0] + abs(nd.up_normal(shaft)[0]) * shaft.diameter_mm / 2
+    sigma = float(lateral_fwhm_mm(cfg.ultrasound, float(shaft.tip_mm[1]))) / FWHM_PER_SIGMA
+    beyond = np.arange(frame.shape[1]) * px >= body_x + 3.0 * sigma + 2 * px
+    assert beyond.sum() >= 10  # the frame holds a strip past the tip
+    diff = np.abs(frame[:, beyond].astype(int) - plain[:, beyond].astype(int))
+    assert diff.max() <= 1  # the needle-free speckle (1: float32 rounding)
+    if truth.misaligned:
+        return
+    # in plane, the wall's echo runs all the way to the tip: along the front-wall line it
+    # falls 6 dB below the shaft's level (half the amplitude: a step edge's blurred end) at
+    # the true tip
+    s, t = _shaft_coords(frame.shape, px, shaft)
+    length = float(np.linalg.norm(shaft.tip_mm[:2] - shaft.base_mm[:2]))
+    wall = np.abs(t - shaft.diameter_mm / 2) <= px
+    ss = np.arange(length - 3.0, length + 1.5, 0.02)
+    profile = np.array([frame[wall & (np.abs(s - v) <= 0.06)].mean() for v in ss])
+    level = np.median(profile[ss < length - 0.5])
+    end = ss[np.flatnonzero(profile >= level - 6.0 * rend.grey_per_db)[-1]]
+    assert abs(end - length) <= 1.5 * px, (end, length)
+
+
+@pytest.mark.parametrize(("attenuation", "tgc"), [(0.2, 0.0), (0.5, 0.8), (0.5, 1.0)])
+def test_deeper_tissue_is_darker_by_the_uncompensated_round_trip_attenuation(attenuation, tgc):
+    # attenuation in dB/cm/MHz over the round trip (2 z), of which TGC undoes the fraction tgc:
+    # the speckle's median (a fixed offset of fully developed speckle's log) falls with depth
+    # at -(1 - tgc) 2 alpha f dB/cm; measured on one needle- and lesion-free frame
+    cfg = load_config(medium="agar", geometry={"image_width_px": 160, "image_height_px": 480},
+                      ultrasound={"attenuation_db_cm_mhz": attenuation,
+                                  "tgc_compensation_frac": tgc, "lesion_radius_mm": 0.0})
+    rend = UltrasoundRenderer(cfg, np.random.default_rng(2))
+    frame, _ = rend.render()
+    depth_cm = np.arange(frame.shape[0]) * cfg.geometry.pixel_mm / 10.0
+    median_db = np.median(frame, axis=1) / rend.grey_per_db
+    rows = slice(40, None)  # clear of the near field's first rows
+    slope = np.polyfit(depth_cm[rows], median_db[rows], 1)[0]
+    want = -(1.0 - tgc) * 2.0 * attenuation * cfg.ultrasound.center_frequency_mhz
+    assert slope == pytest.approx(want, abs=0.25)
 
 
 # ----------------------------------------------------------------------------- bent shaft

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import time
 from dataclasses import replace
 
 import cv2
@@ -79,12 +80,17 @@ def test_tip_and_angle_with_a_reference(mode, angle):
     rng = np.random.default_rng(int(angle))
     tip = tip_for(angle)
     loc = Localizer(CFG, mode=mode, pixel_mm=PIXEL_MM)
-    res = loc.localize(frame(rng, angle, tip), reference_angle_deg=angle + 4.0)  # a bit off
+    img = frame(rng, angle, tip)
+    t0 = time.perf_counter()
+    res = loc.localize(img, reference_angle_deg=angle + 4.0)  # a bit off
+    wall_ms = (time.perf_counter() - t0) * 1e3
     assert res.detected, res.reason
     assert np.linalg.norm(res.tip_px - tip) < 5.0  # 0.4 mm
     assert abs(res.angle_deg - angle) < 1.0
     np.testing.assert_allclose(res.tip_mm, res.tip_px * PIXEL_MM)
-    assert set(res.step_ms) == set(STEP_NAMES) and all(v >= 0 for v in res.step_ms.values())
+    # Table I's steps in order, each timed in ms: together within the call, and most of it
+    assert list(res.step_ms) == list(STEP_NAMES)
+    assert 0.3 * wall_ms <= sum(res.step_ms.values()) <= wall_ms
     assert res.roi_polygon_px.shape == (4, 2)
     assert cv2.pointPolygonTest(res.roi_polygon_px.astype(np.float32), tuple(tip), False) > 0
     assert 0.0 < res.confidence <= 1.0 and res.reason == ""
@@ -348,9 +354,15 @@ def test_a_wrong_prior_falls_back_to_the_full_frame():
         res = loc.finish(st)
         assert res.detected, res.reason
         assert st.band is banded and np.linalg.norm(res.tip_px - tip) < 5.0  # 0.4 mm
-    # without a reference the wrong prior's angle is outside the search window: still no crash
+    # without a reference the prior's angle replaces the orientation bank (fast mode): the
+    # wrong prior's 150 deg finds no line along 30 deg, and says so; without the prior the
+    # bank finds the needle, and faithful mode (which takes no prior) finds it regardless
     res = loc.localize(img, None, prior=other)
-    assert not res.detected or np.linalg.norm(res.tip_px - tip) < 5.0
+    assert not res.detected and res.tip_px is None and "min_length_mm" in res.reason
+    for found in (loc.localize(img, None),
+                  Localizer(CFG, mode="faithful").localize(img, None, prior=other)):
+        assert found.detected, found.reason
+        assert np.linalg.norm(found.tip_px - tip) < 5.0 and abs(found.angle_deg - angle) < 1.0
     # a needle-free frame stays needle-free whatever the prior
     empty = frame(np.random.default_rng(23), angle, None, needle=False)
     assert not loc.localize(empty, angle, prior=good).detected

@@ -194,4 +194,15 @@ def test_the_command_on_two_real_paper_runs(sensing, tmp_path, capsys):
     assert run_command("tracking-study", argv) == 0
     s = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert s["frames"] == 444 and s["frames_per_run"] == [222] and s["optimum_inside_range"]
-    assert s["rmse_mm"] < s["raw_measurement_rmse_mm_all_frames"] or sensing == "image"
+    raw = s["raw_measurement_rmse_mm_all_frames"]
+    if sensing == "oracle":  # every frame measured, with noise: the tuned filter smooths it
+        assert s["measurement"]["detected_fraction"] == 1.0
+        assert s["rmse_mm"] < raw
+    else:
+        # the localizer loses the needle on much of the retraction: the encoder-driven model
+        # bridges the gaps far better than holding the last detection, and than the paper's
+        # constant-velocity model, which coasts through them
+        assert s["raw_localizer_rmse_mm_all_frames"] == raw
+        assert s["measurement"]["detected_fraction"] < 1.0
+        encoder = s["models"]["encoder_velocity"]["rmse_mm"]
+        assert encoder < raw and encoder < s["rmse_mm"]

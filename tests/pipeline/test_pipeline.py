@@ -164,10 +164,32 @@ def test_time_steps_reports_every_step_and_sees_a_slow_one():
     loc = Slow()
     timings = time_steps(loc, make_frames(6), n_warmup=1)
     assert [t.name for t in timings] == [n for n, _ in loc.steps()]
-    assert all(t.n_samples == 6 and t.std_ms >= 0 for t in timings)
+    assert all(t.n_samples == 6 for t in timings)
     assert timings[-1].mean_ms >= 4.0  # sleep never returns early
     with pytest.raises(ValueError, match="frame"):
         time_steps(loc, [])
+
+
+def test_time_steps_mean_and_population_std_on_a_scripted_clock(monkeypatch):
+    # a clock that only the "nap" step advances, by 1, 2, .. 6 ms on the timed frames (the
+    # warm-up frame's nap first): its mean is 3.5 ms and its population std sqrt(35/12) ms;
+    # the other steps take no time at all
+    from needle_gym.pipeline import packing
+
+    now = [0.0]
+    naps = iter([9.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+
+    class Nap(FakeLocalizer):
+        def steps(self):
+            return [*super().steps(), ("nap", lambda s: now.__setitem__(0, now[0] + next(naps)))]
+
+    monkeypatch.setattr(packing, "time", type("Clock", (), {
+        "perf_counter": staticmethod(lambda: now[0] / 1e3)}))
+    timings = time_steps(Nap(), make_frames(6), n_warmup=1)
+    nap = timings[-1]
+    assert nap.name == "nap" and nap.n_samples == 6
+    assert nap.mean_ms == pytest.approx(3.5) and nap.std_ms == pytest.approx(math.sqrt(35 / 12))
+    assert all(t.mean_ms == 0.0 and t.std_ms == 0.0 for t in timings[:-1])
 
 
 # ----------------------------------------------------------------------------- executors
@@ -180,13 +202,18 @@ def test_results_in_order_and_equal_to_sequential(kind, k):
     expected = run_sequential(loc, frames, start_kwargs={"gain": 0.5})
     bins = pack_bins([1.0] * len(loc.steps()), k)
     with make_executor(loc, bins, kind=kind, result_timeout_s=TIMEOUT_S) as ex:
+        t0 = time.perf_counter()
         outs = list(ex.process(frames, start_kwargs={"gain": 0.5}))
+        t1 = time.perf_counter()
         again = list(ex.map(frames[:5], start_kwargs={"gain": 0.5}))  # reusable
         assert len(ex.threads) == k
     assert [o.index for o in outs] == list(range(25))
     assert [o.result for o in outs] == expected
     assert again == expected[:5]
-    assert all(o.latency_s >= 0 for o in outs)
+    # each frame arrived (in submission order) and was done within the call, on its clock
+    arrivals = [o.arrival_s for o in outs]
+    assert arrivals == sorted(arrivals)
+    assert all(t0 <= o.arrival_s <= o.done_s <= t1 for o in outs)
     assert expected != run_sequential(loc, frames)  # the start kwargs did reach start()
 
 
