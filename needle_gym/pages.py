@@ -33,13 +33,27 @@ ROOT = Path(__file__).resolve().parent.parent
 DATA = "data"
 
 
-def stamp(command: Sequence[str]) -> dict[str, Any]:
-    """Who measured: the command line, the code version (``git describe``), the machine, when."""
+CODE = ("needle_gym", "agents", "configs", "models", "pyproject.toml")  # what a version names
+
+
+def code_version(root: Path = ROOT) -> str:
+    """``git describe`` of the checkout, ``-dirty`` when its code (:data:`CODE`, not the docs a
+    measurement writes) differs from that commit."""
+
+    def git(*args: str) -> str:
+        return subprocess.run(["git", *args], cwd=root, text=True, capture_output=True,
+                              timeout=10, check=True).stdout.strip()  # fmt: skip
+
     try:
-        version = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=ROOT, text=True,
-                                 capture_output=True, timeout=10, check=True).stdout.strip()
+        changed = git("status", "--porcelain", "--untracked-files=no", "--", *CODE)
+        return git("describe", "--always") + ("-dirty" if changed else "")
     except (OSError, subprocess.SubprocessError):
-        version = "unknown (not a git checkout)"
+        return "unknown (not a git checkout)"
+
+
+def stamp(command: Sequence[str]) -> dict[str, Any]:
+    """Who measured: the command line, the code version, the machine, when."""
+    version = code_version()
     return {
         "command": " ".join(command),
         "code_version": version,

@@ -147,14 +147,24 @@ def _factory(name: str) -> Any:
                                                        else "")  # fmt: skip
     if entry_point is None:
         return None
-    module, _, attr = entry_point.partition(":")
     try:
-        obj: Any = importlib.import_module(module)
-        for part in attr.split("."):
-            obj = getattr(obj, part)
+        return load_entry_point(entry_point)
     except (ImportError, AttributeError) as exc:
         raise ValueError(f"agent {name!r}: its entry point {entry_point!r} could not be "
                          f"loaded: {exc}") from None  # fmt: skip
+
+
+def load_entry_point(entry_point: str) -> Any:
+    """The object that ``"module:attr"`` names (``attr`` may be dotted), imported now.
+
+    Raises:
+        ImportError: the module cannot be imported.
+        AttributeError: it has no such attribute.
+    """
+    module, _, attr = entry_point.partition(":")
+    obj: Any = importlib.import_module(module)
+    for part in attr.split("."):
+        obj = getattr(obj, part)
     return obj
 
 
@@ -183,7 +193,7 @@ class FunctionAgent:
 def _plugin_agent(module_name: str, attr: str, control_mode: str) -> Any:
     """``module:attr`` as an agent (see :func:`make_agent`)."""
     try:
-        obj = getattr(importlib.import_module(module_name), attr)
+        obj = load_entry_point(f"{module_name}:{attr}")
     except (ImportError, AttributeError) as exc:
         raise ValueError(f"agent '{module_name}:{attr}' could not be loaded: {exc}") from None
     if inspect.isclass(obj):

@@ -73,3 +73,25 @@ def test_report_says_what_is_wrong_with_a_folder_that_is_no_run(tmp_path, capsys
         run_command("report", [str(tmp_path)])
     assert "is no benchmark's results.json" in capsys.readouterr().err
 
+
+
+def test_the_code_version_is_dirty_for_code_changes_not_for_docs(tmp_path):
+    import subprocess
+
+    from needle_gym.pages import code_version
+
+    def git(*args):
+        subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True)
+
+    git("init", "-q")
+    (tmp_path / "needle_gym").mkdir()
+    (tmp_path / "needle_gym" / "a.py").write_text("x = 1\n")
+    (tmp_path / "docs").mkdir()
+    (tmp_path / "docs" / "page.md").write_text("old\n")
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "one")
+    clean = code_version(tmp_path)
+    (tmp_path / "docs" / "page.md").write_text("a measurement wrote this\n")
+    assert code_version(tmp_path) == clean and not clean.endswith("-dirty")
+    (tmp_path / "needle_gym" / "a.py").write_text("x = 2\n")
+    assert code_version(tmp_path) == clean + "-dirty"

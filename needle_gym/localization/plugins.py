@@ -23,7 +23,6 @@ detection becomes a not-detected result with the reason, never a crash or a NaN 
 
 from __future__ import annotations
 
-import importlib
 import inspect
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
@@ -35,6 +34,7 @@ from needle_gym.config import LOCALIZER_NAMES, LocalizerConfig, SimConfig
 from needle_gym.localization.hough import HoughLocalizer
 from needle_gym.localization.localizer import Localizer
 from needle_gym.localization.types import LocalizationResult
+from needle_gym.registry import load_entry_point
 
 __all__ = [
     "BUILTIN_LOCALIZERS",
@@ -227,9 +227,7 @@ def load_localizer(spec: str) -> Any:
     if not sep or not module_name or not attr:
         raise ValueError(f"localizer {spec!r}: expected one of {_choices()}")
     try:
-        obj = importlib.import_module(module_name)
-        for part in attr.split("."):
-            obj = getattr(obj, part)
+        obj = load_entry_point(spec)
     except (ImportError, AttributeError) as exc:
         raise ValueError(f"localizer {spec!r} could not be loaded: "
                          f"{type(exc).__name__}: {exc}") from None  # fmt: skip
