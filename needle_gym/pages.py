@@ -168,7 +168,18 @@ def _tracking(run: Mapping[str, Any]) -> list[str]:
             ("the paper's Kalman RMS per run (mm)",
              f"{r['paper_run_rmse_range_mm'][0]}-{r['paper_run_rmse_range_mm'][1]}"),
             ("per-run range overlaps the paper's", r["overlaps_paper_range"])]  # fmt: skip
-    return [_stamp_line(run), "", *_table(("figure", "value"), rows)]
+    models = [(name, f"{s['best_q']:.3g} ({s['q_name']})", f"{s['best_r']:.3g}",
+               _fmt(s["rmse_mm"], ".3f"), f"{s['run_rmse_min_mm']:.2f}-{s['run_rmse_max_mm']:.2f}",
+               _fmt(s["rmse_mm_detected"], ".3f"), _fmt(s.get("rmse_mm_undetected"), ".3f"))
+              for name, s in r["models"].items()]  # fmt: skip
+    missed = (f" (no measurement on {m['undetected_fraction_insert']:.0%} of the insertion's "
+              f"frames, {m['undetected_fraction_retract']:.0%} of the retraction's)"
+              if "undetected_fraction_insert" in m else "")  # fmt: skip
+    return [_stamp_line(run), "", *_table(("figure", "value"), rows), "",
+            "The figures above are those of the paper's constant-velocity model. Each state "
+            f"model, tuned on the runs and held out per run{missed}:", "",
+            *_table(("model", "Q", "R (mm)", "RMS mm", "per run mm", "frames with a "
+                     "measurement mm", "frames without mm"), models)]  # fmt: skip
 
 
 def _localizer(run: Mapping[str, Any]) -> list[str]:

@@ -49,10 +49,12 @@ def test_the_readme_gives_the_default_episode_length_of_the_spec():
     assert gym.make("NeedleInsert-v0").spec.max_episode_steps == steps
 
 
-def test_the_readme_lists_every_scenario_with_its_summary():
+@pytest.mark.parametrize("doc", ["README.md", "docs/benchmark.md"])
+def test_the_scenario_tables_list_every_scenario_with_its_summary(doc):
+    text = (ROOT / doc).read_text()
     header = "| scenario | what makes it hard (the mechanism) |"
-    assert table_column(README, header, 0) == list(scenario_names())
-    assert table_column(README, header, 1) == [get_scenario(n).summary for n in scenario_names()]
+    assert table_column(text, header, 0) == list(scenario_names())
+    assert table_column(text, header, 1) == [get_scenario(n).summary for n in scenario_names()]
 
 
 def test_the_readme_results_table_points_at_every_page_and_its_command():
