@@ -35,7 +35,7 @@ class EvalSettings:
 
     def __post_init__(self) -> None:
         check_int(self.freq, "eval.freq", 0, 10**9)
-        check_int(self.episodes, "eval.episodes", 1, 10_000)  # seeds + 10_000 + i stay in range
+        check_int(self.episodes, "eval.episodes", 1, 10_000)
         if not isinstance(self.deterministic, bool):
             raise ValueError(f"eval.deterministic={self.deterministic!r}: expected true or false")
 

@@ -17,6 +17,7 @@ import gymnasium as gym
 import numpy as np
 
 import needle_gym  # noqa: F401  (registers NeedleInsert-v0 in a fresh worker process)
+from needle_gym.seeds import draw_seed
 
 
 class ScenarioMixture(gym.Env):
@@ -64,7 +65,7 @@ class ScenarioMixture(gym.Env):
         super().reset(seed=seed)
         index = int(self.np_random.choice(len(self.envs), p=self.weights))
         self.active = self.envs[index]
-        obs, info = self.active.reset(seed=int(self.np_random.integers(2**31)), options=options)
+        obs, info = self.active.reset(seed=draw_seed(self.np_random, "train"), options=options)
         return obs, {**info, "scenario": self.names[index]}
 
     def step(self, action: Any):

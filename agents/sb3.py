@@ -27,7 +27,7 @@ import numpy as np
 
 from needle_gym.config import config_dir, read_yaml
 from needle_gym.envs.scenarios import get_scenario
-from needle_gym.seeds import EVAL_SEED_BASE
+from needle_gym.seeds import SPLIT_END, blocks, check_split, split_of
 from needle_gym_agents.callbacks import CheckpointSettings, EvalSettings
 from needle_gym_agents.features import Featurizer, check_features
 from needle_gym_agents.imitation import ImitationSettings
@@ -35,7 +35,9 @@ from needle_gym_agents.mixture import make_training_env
 from needle_gym_agents.residual import base_agent, reset_base, residual_action, wrap_for_policy
 
 ALGORITHMS = ("ppo", "sac", "td3")  # the SB3 algorithms a training config may name
-EVAL_SEED_OFFSET = 10_000  # in-training evaluation seeds: seed + 10_000 + episode
+MAX_ENVS = 64  # training envs n reset with seeds seed .. seed + n - 1 (SB3's vector env)
+# training's evaluations run on the tune split's last block, the same episodes for every run
+EVAL_BLOCK = blocks("tune") - 1
 
 
 def _algorithms() -> dict[str, type]:
@@ -52,7 +54,8 @@ class TrainConfig:
         algo: ``ppo``, ``sac`` or ``td3``.
         total_timesteps: Training steps, all envs together.
         n_envs: Parallel training envs (one process each when more than one).
-        seed: The training seed (0 .. 999,979,999: the benchmark owns the seeds from 1e9).
+        seed: The training seed, in the train split (:mod:`needle_gym.seeds`); the training
+            envs reset with seeds from it, every one of them in the train split.
         env: ``gym.make`` keyword arguments of the training env (``scenario``, ``medium``, ...);
             a list of scenarios (and ``scenario_weights``) draws each episode from one of them
             (:mod:`needle_gym_agents.mixture`).
@@ -97,13 +100,16 @@ class TrainConfig:
             raise ValueError(f"algo={self.algo!r}: expected one of {', '.join(ALGORITHMS)}")
         if not (isinstance(self.total_timesteps, int) and self.total_timesteps >= 1):
             raise ValueError(f"total_timesteps={self.total_timesteps!r}: expected an int >= 1")
-        if not (isinstance(self.n_envs, int) and 1 <= self.n_envs <= 64):
-            raise ValueError(f"n_envs={self.n_envs!r}: expected an int in [1, 64]")
-        # training and its evaluations (seed + 10_000 + i) stay below the benchmark's seeds
-        limit = EVAL_SEED_BASE - 2 * EVAL_SEED_OFFSET
-        if not (isinstance(self.seed, int) and 0 <= self.seed < limit):
-            raise ValueError(f"seed={self.seed!r}: training seeds are 0..{limit - 1} (the "
-                             "benchmark evaluates on seeds from 1,000,000,000)")  # fmt: skip
+        if not (isinstance(self.n_envs, int) and 1 <= self.n_envs <= MAX_ENVS):
+            raise ValueError(f"n_envs={self.n_envs!r}: expected an int in [1, {MAX_ENVS}]")
+        # every training env's seed (seed .. seed + n_envs - 1) stays in the train split
+        if not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed={self.seed!r}: expected an int >= 0")
+        try:
+            check_split(split_of(self.seed + MAX_ENVS - 1), ("train",), "training")
+        except ValueError as exc:
+            raise ValueError(f"seed={self.seed}: training seeds are the train split's, "
+                             f"0..{SPLIT_END['train'] - MAX_ENVS} ({exc})") from None
         for name in ("env", "hyperparams", "eval", "checkpoint"):
             if not isinstance(getattr(self, name), dict):
                 raise ValueError(f"{name}={getattr(self, name)!r}: expected a mapping")

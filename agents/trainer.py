@@ -18,7 +18,7 @@ import numpy as np
 import yaml
 
 from needle_gym.io import atomic_write, write_json
-from needle_gym.seeds import EVAL_SEED_BASE
+from needle_gym.seeds import SPLIT_END, split_seed
 from needle_gym_agents.callbacks import (
     checkpoint_callback,
     eval_callback,
@@ -29,7 +29,8 @@ from needle_gym_agents.imitation import expert_labeller, imitate
 from needle_gym_agents.mixture import make_training_env
 from needle_gym_agents.residual import base_agent
 from needle_gym_agents.sb3 import (
-    EVAL_SEED_OFFSET,
+    EVAL_BLOCK,
+    MAX_ENVS,
     LoadedPolicy,
     TrainConfig,
     _algorithms,
@@ -82,7 +83,7 @@ def hyperparams_for_sb3(hyperparams: dict[str, Any]) -> dict[str, Any]:
 def resume_seed(seed: int, steps: int) -> int:
     """The training envs' seed when a run resumes at ``steps``: fresh episodes, in range."""
     state = np.random.SeedSequence([seed, steps]).generate_state(1)[0]
-    return int(state) % (EVAL_SEED_BASE // 2)
+    return int(state) % (SPLIT_END["train"] - MAX_ENVS)
 
 
 def sensing_of(env_kwargs: dict[str, Any]) -> str:
@@ -229,7 +230,7 @@ class Trainer:
                 checkpoint_callback(ckpt.freq, save)]  # fmt: skip
 
     def evaluate(self, model: Any, env: Any) -> dict[str, Any]:
-        """One evaluation of ``model`` on ``env``, on the run's fixed evaluation seeds."""
+        """One evaluation of ``model`` on ``env``: the tune split's block :data:`EVAL_BLOCK`."""
         settings = self.cfg.eval_settings
         base = base_agent(self.cfg.residual, self.control_mode) if self.cfg.residual else None
         policy = LoadedPolicy(model, self.cfg.features, self.vec_normalize, base)
@@ -237,8 +238,9 @@ class Trainer:
         def predict(obs: Any) -> Any:
             return policy.predict(obs, deterministic=settings.deterministic)[0]
 
-        first, start = self.cfg.seed + EVAL_SEED_OFFSET, time.monotonic()
-        row = run_episodes(predict, env, range(first, first + settings.episodes), policy.reset)
+        seeds = [split_seed("tune", EVAL_BLOCK, i) for i in range(settings.episodes)]
+        start = time.monotonic()
+        row = run_episodes(predict, env, seeds, policy.reset)
         self.eval_time_s += time.monotonic() - start
         recent = [float(ep["r"]) for ep in (model.ep_info_buffer or [])]
         row["train_return_mean"] = float(np.mean(recent)) if recent else None

@@ -25,7 +25,7 @@ from typing import Any
 COMPARED = (("success_rate", "success_ci95"), ("final_error_mm_median", "final_error_mm_ci95"))
 SHORT = {"success_rate": "success", "final_error_mm_median": "final_error"}
 # what must match, with the episode counts, for the two runs to be of the same episodes
-SAME_SEEDS = ("seed", "evaluation_seed_base")
+SAME_SEEDS = ("split", "seed")
 
 
 @dataclass(frozen=True)

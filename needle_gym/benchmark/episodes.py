@@ -21,6 +21,7 @@ import needle_gym  # noqa: F401  (registers the environment)
 from needle_gym.benchmark.statistics import wilson_interval
 from needle_gym.config import MEDIA
 from needle_gym.progress import ProgressReporter
+from needle_gym.seeds import split_seed
 
 # The figures of a summary, in the report's column order.
 METRICS = (
@@ -127,9 +128,19 @@ def run_episode(env: gym.Env, agent: Any, seed: int, record: bool = False) -> Ep
     return log
 
 
-def episode_seed(seed: int, medium: str, index: int) -> int:
-    """The reset seed of episode ``index`` of ``medium`` in a benchmark seeded with ``seed``."""
-    return seed + 1000 * MEDIA.index(medium) + index
+MEDIUM_EPISODES = 1000  # episodes a medium's run may hold: the next medium's start after
+
+
+def episode_seed(seed: int, medium: str, index: int, split: str = "tune") -> int:
+    """The reset seed of episode ``index`` of ``medium`` in block ``seed`` of ``split``.
+
+    Raises:
+        ValueError: an index beyond :data:`MEDIUM_EPISODES` (or see
+            :func:`~needle_gym.seeds.split_seed`).
+    """
+    if not 0 <= index < MEDIUM_EPISODES:
+        raise ValueError(f"episode index {index}: expected 0..{MEDIUM_EPISODES - 1}")
+    return split_seed(split, seed, MEDIUM_EPISODES * MEDIA.index(medium) + index)
 
 
 def run_episodes(
@@ -142,6 +153,7 @@ def run_episodes(
     record_first: bool = False,
     progress: bool = True,
     env_overrides: Mapping[str, Any] | None = None,
+    split: str = "tune",
 ) -> dict[str, list[EpisodeLog]]:
     """Run ``episodes`` seeded episodes of ``agent`` in each medium.
 
@@ -150,12 +162,13 @@ def run_episodes(
             :func:`needle_gym.registry.make_agent`).
         media: The medium presets, in order.
         episodes: Episodes per medium.
-        seed: The benchmark's seed (see :func:`episode_seed`).
+        seed: The block of seeds within ``split`` (see :func:`episode_seed`).
         control_mode: The env's control mode.
         record_first: Keep the frames of the first episode of the first medium.
         progress: Show a progress bar on stderr.
         env_overrides: Values of the env's ``env`` config section, e.g. ``{"tip_sensing":
             "oracle"}``.
+        split: The seed stream (``tune`` unless the run is a reported one).
 
     Returns:
         The logs per medium, in the order of ``media``.
@@ -169,7 +182,7 @@ def run_episodes(
         logs = []
         for i in range(episodes):
             record = record_first and medium == media[0] and i == 0
-            logs.append(run_episode(env, agent, episode_seed(seed, medium, i), record))
+            logs.append(run_episode(env, agent, episode_seed(seed, medium, i, split), record))
             bar.advance()
         env.close()
         logs_by_medium[medium] = logs

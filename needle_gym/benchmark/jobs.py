@@ -25,7 +25,7 @@ import needle_gym  # noqa: F401  (registers the environment)
 from needle_gym.benchmark.episodes import play
 from needle_gym.envs.scenarios import Scenario, get_scenario
 from needle_gym.registry import AgentSpec
-from needle_gym.seeds import evaluation_seed
+from needle_gym.seeds import split_seed
 
 
 @dataclass
@@ -197,14 +197,16 @@ def make_jobs(
     *,
     agent_name: str | None = None,
     env_overrides: Mapping[str, Any] | None = None,
+    split: str = "tune",
 ) -> list[Job]:
-    """The jobs of ``episodes`` seeded episodes of one agent in one scenario."""
+    """The jobs of ``episodes`` seeded episodes of one agent in one scenario: episode ``i``
+    resets with :func:`~needle_gym.seeds.split_seed` ``(split, seed, i)``."""
     if episodes < 1:
         raise ValueError(f"episodes={episodes}: expected at least 1")
     sc = get_scenario(scenario)
     spec = AgentSpec(agent) if isinstance(agent, str) else agent
     name = agent_name or (spec.name if isinstance(spec, AgentSpec) else type(agent).__name__)
-    return [Job(sc, spec, name, i, evaluation_seed(seed, i), dict(env_overrides or {}))
+    return [Job(sc, spec, name, i, split_seed(split, seed, i), dict(env_overrides or {}))
             for i in range(episodes)]  # fmt: skip
 
 

@@ -22,7 +22,7 @@ from needle_gym.benchmark.summary import FIGURES, compare_agents, summarize_reco
 from needle_gym.envs.scenarios import Scenario, get_scenario
 from needle_gym.io import atomic_write, write_csv, write_json
 from needle_gym.registry import agent_control_modes
-from needle_gym.seeds import EVAL_SEED_BASE
+from needle_gym.seeds import split_seed
 
 REFERENCE_AGENT = "pd"
 
@@ -44,6 +44,7 @@ class BenchmarkResult:
     comparisons: dict[str, dict[str, Any]] = field(default_factory=dict)
     not_run: list[dict[str, str]] = field(default_factory=list)  # agent x scenario left out
     resumed: int = 0  # episodes taken from the journal of an earlier, stopped run
+    split: str = "tune"  # the seed stream: test only when the run was named a test
 
     def records_of(self, scenario: Scenario) -> list[EpisodeRecord]:
         return [r for r in self.records if r.scenario == scenario.label]
@@ -60,7 +61,7 @@ class BenchmarkResult:
             "scenario_versions": {s.name: s.version for s in self.scenarios},
             "episodes": self.episodes,
             "seed": self.seed,
-            "evaluation_seed_base": EVAL_SEED_BASE,
+            "split": self.split,
             "errors": [{"scenario": r.scenario, "agent": r.agent, "seed": r.seed,
                         "error": r.error} for r in self.records if r.error],  # fmt: skip
             "not_run": self.not_run,
@@ -81,6 +82,7 @@ def run_benchmark(
     progress: bool = True,
     env_overrides: Mapping[str, Any] | None = None,
     journal: str | Path | None = None,
+    split: str = "tune",
 ) -> BenchmarkResult:
     """Run every agent in every scenario (all episodes in one pool) and summarize.
 
@@ -88,7 +90,8 @@ def run_benchmark(
         scenarios: Names, YAML paths or :class:`Scenario` objects.
         agents: Agent names (see :func:`~needle_gym.benchmark.episodes.make_agent`).
         episodes: Episodes per scenario and agent (None: each scenario's default).
-        seed: The benchmark's seed (episode ``i`` has the same reset seed in every scenario).
+        seed: The block of seeds within the split (episode ``i`` has the same reset seed in
+            every scenario: :func:`~needle_gym.seeds.split_seed`).
         backend: ``serial``, ``processes`` or ``ray``.
         workers: Processes or Ray CPUs (None: one per core).
         ray_address: Join this Ray cluster.
@@ -99,6 +102,8 @@ def run_benchmark(
             episode is appended, and those it holds are not run again (a stopped benchmark
             resumes with the records of one run straight through; the episodes taken from it
             have no time series for the plots).
+        split: The seed stream: ``tune`` for screens and development, ``test`` for the
+            reported benchmark only (recorded in the results), ``train``.
     """
     if not agents:
         raise ValueError("agents: give at least one")
@@ -108,11 +113,13 @@ def run_benchmark(
     left_out = {(n["scenario"], n["agent"]) for n in not_run}
     pairs = [(s, a) for s in chosen for a in agents if (s.name, a) not in left_out]
     jobs = [job for s, a in pairs
-            for job in make_jobs(a, s, counts[s.name], seed, env_overrides=env_overrides)]
+            for job in make_jobs(a, s, counts[s.name], seed, env_overrides=env_overrides,
+                                 split=split)]  # fmt: skip
     run = run_journaled(jobs, backend, journal, workers=workers, ray_address=ray_address,
                         progress=progress)  # fmt: skip
     result = BenchmarkResult(chosen, list(agents), counts, seed, backend, run.records, run.traces,
-                             run.wall_s, workers, not_run=not_run, resumed=run.resumed)  # fmt: skip
+                             run.wall_s, workers, not_run=not_run, resumed=run.resumed,
+                             split=split)  # fmt: skip
     result.table = {s.name: {a: summarize_records([r for r in result.records_of(s)
                                                    if r.agent == a], seed=seed)
                              for a in agents if (s.name, a) not in left_out}
@@ -218,9 +225,9 @@ RESULT_HEADERS = ("scenario", "agent", "success [95% CI]", "final error mm, medi
 def report_markdown(result: BenchmarkResult) -> str:
     """The run folder's report.md."""
     lines = [f"# Benchmark: {', '.join(result.agents)} in {len(result.scenarios)} scenarios", "",
-             f"Backend `{result.backend}`, seed {result.seed} (evaluation seeds from "
-             f"{EVAL_SEED_BASE:,}), wall time {result.wall_s:.0f} s, records digest "
-             f"`{records_digest(result.records)[:16]}`.", "",
+             f"Backend `{result.backend}`, the `{result.split}` split's block {result.seed} "
+             f"(reset seeds from {split_seed(result.split, result.seed, 0):,}), wall time "
+             f"{result.wall_s:.0f} s, records digest `{records_digest(result.records)[:16]}`.", "",
              "| " + " | ".join(RESULT_HEADERS) + " |",
              "|" + "---|" * len(RESULT_HEADERS)]  # fmt: skip
     lines += ["| " + " | ".join(row) + " |" for row in results_rows(result.table)]

@@ -268,6 +268,7 @@ class SweepResult:
     preset: str | None = None
     resumed: int = 0  # distinct episodes taken from the journal of an earlier, stopped run
     distinct: int = 0  # distinct episodes (cells that are the same episodes share them)
+    split: str = "tune"  # the seed stream
 
     @property
     def series(self) -> list[str]:
@@ -337,6 +338,7 @@ class SweepResult:
             "agent": self.agent,
             "episodes": self.episodes,
             "seed": self.seed,
+            "split": self.split,
             "backend": self.backend,
             "workers": self.workers,
             "preset": self.preset,
@@ -366,6 +368,7 @@ def sweep_jobs(
     episodes: int,
     seed: int = 0,
     agent: str = "pd",
+    split: str = "tune",
 ) -> list[Job]:
     """The runner's jobs of every cell, cell after cell (each ``episodes`` seeded episodes)."""
     sc = get_scenario(scenario)
@@ -376,7 +379,7 @@ def sweep_jobs(
             localizer_overrides(cell.localizer),
             tracker_overrides(cell.tracker),
         )
-        jobs += make_jobs(agent, sc, episodes, seed, env_overrides=overrides)
+        jobs += make_jobs(agent, sc, episodes, seed, env_overrides=overrides, split=split)
     return jobs
 
 
@@ -395,6 +398,7 @@ def run_sweep(
     progress: bool = True,
     preset: str | None = None,
     journal: str | Path | None = None,
+    split: str = "tune",
 ) -> SweepResult:
     """Run every axis's levels under every localizer and tracker (all episodes in one pool).
 
@@ -413,6 +417,7 @@ def run_sweep(
         preset: The preset's name, for the record.
         journal: A :class:`EpisodeJournal` file: every finished episode is appended to it, and the
             episodes already in it are not run again (resuming a stopped sweep).
+        split: The seed stream (``tune`` unless the sweep is a reported one, ``test``).
     """
 
     if not localizers or not trackers:
@@ -423,7 +428,7 @@ def run_sweep(
         tracker_overrides(mode)
     cells = [Cell(a, i, loc, tr) for a, axis in axes.items() for i in range(len(axis.levels))
              for tr in trackers for loc in localizers]  # fmt: skip
-    jobs = sweep_jobs(scenario, axes, cells, episodes, seed, agent)
+    jobs = sweep_jobs(scenario, axes, cells, episodes, seed, agent, split)
     # each distinct episode runs once: cells that are the same episodes (every axis's mild
     # level is the scenario itself) share them, and the journal's are not run again
     run = run_journaled(jobs, backend, journal, workers=workers, ray_address=ray_address,
@@ -446,6 +451,7 @@ def run_sweep(
         preset=preset,
         resumed=resumed,
         distinct=len(set(keys)),
+        split=split,
     )
     result.figures = [summarize_cell(rs, seed) for rs in per_cell]
     return result
@@ -503,8 +509,8 @@ def report_markdown(result: SweepResult) -> str:
     headers = breaking_headers(result)
     lines = [f"# Robustness sweep: {len(result.axes)} axes, {', '.join(result.series)}", "",
              f"Agent `{result.agent}` in scenario `{result.scenario}`, {result.episodes} episodes "
-             f"per cell, {len(result.cells)} cells, backend `{result.backend}`, seed "
-             f"{result.seed}, wall time {result.wall_s:.0f} s"
+             f"per cell, {len(result.cells)} cells, backend `{result.backend}`, the "
+             f"`{result.split}` split's block {result.seed}, wall time {result.wall_s:.0f} s"
              + (f", preset `{result.preset}`" if result.preset else "") + ".", "",
              f"## Breaking points (first level with success < {BREAKING_SUCCESS}; never: it "
              "holds at every level)", "",

@@ -4,8 +4,8 @@
     summarize_records(records)["success_rate"]
 
 Episode ``i`` of a benchmark seeded with ``seed`` resets with
-:func:`needle_gym.seeds.evaluation_seed` ``(seed, i)``, the same in every scenario and for every
-agent (paired comparisons), from a range disjoint from training seeds.
+:func:`needle_gym.seeds.split_seed` ``(split, seed, i)``, the same in every scenario and for every
+agent (paired comparisons): ``tune`` seeds unless ``split="test"`` is named.
 
 The episodes run on a backend (:mod:`needle_gym.benchmark.backends`): ``serial``,
 ``processes`` (one worker per core) or ``ray``. Every backend gives the same records for the
@@ -35,6 +35,7 @@ def evaluate(
     progress: bool = True,
     env_overrides: Mapping[str, Any] | None = None,
     with_traces: bool = False,
+    split: str = "tune",
 ) -> list[EpisodeRecord] | tuple[list[EpisodeRecord], list[EpisodeTrace]]:
     """Run seeded evaluation episodes of ``agent`` in ``scenario``; one record per episode.
 
@@ -44,13 +45,15 @@ def evaluate(
             or an agent object with ``predict`` (it must pickle for ``processes`` and ``ray``).
         scenario: A scenario name, a YAML path or a :class:`Scenario`.
         episodes: How many (None: the scenario's default).
-        seed: The benchmark's seed (see :func:`evaluation_seed`).
+        seed: The block of seeds within the split (see :func:`~needle_gym.seeds.split_seed`).
         backend: ``serial``, ``processes`` or ``ray`` (see :mod:`.backends`).
         workers: Processes or Ray CPUs (None: one per core).
         ray_address: Join this Ray cluster instead of starting a local one.
         progress: A progress bar on stderr.
         env_overrides: Extra keyword overrides of ``gym.make`` (over the scenario's).
         with_traces: Also return each episode's time series.
+        split: ``tune`` (screens and development), ``test`` (the reported benchmark only) or
+            ``train``.
 
     Returns:
         The records in episode order (and the traces, with ``with_traces``).
@@ -58,7 +61,7 @@ def evaluate(
 
     sc = get_scenario(scenario)
     jobs = make_jobs(agent, sc, sc.episodes if episodes is None else episodes, seed,
-                     env_overrides=env_overrides)  # fmt: skip
+                     env_overrides=env_overrides, split=split)  # fmt: skip
     results = run_jobs(jobs, backend, workers=workers, ray_address=ray_address, progress=progress)
     records = [r for r, _ in results]
     return (records, [t for _, t in results]) if with_traces else records

@@ -8,9 +8,8 @@ processes.
 
 from __future__ import annotations
 
-import multiprocessing
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from typing import Any
 
 import gymnasium as gym
@@ -20,18 +19,19 @@ from needle_gym.benchmark.episodes import episode_seed, run_episode
 from needle_gym.config import MEDIA
 from needle_gym.progress import ProgressReporter
 from needle_gym.registry import make_agent
+from needle_gym.workers import worker_pool
 
 DEFAULT_CONSTANTS = tuple(round(0.1 * k, 1) for k in range(1, 11))  # 0.1 .. 1.0
 
 
 def sweep_cell(
-    constant: float, medium: str, episodes: int, seed: int, control_mode: str
+    constant: float, medium: str, episodes: int, seed: int, control_mode: str, split: str = "tune"
 ) -> list[bool]:
     """Success of each of ``episodes`` seeded episodes of the constant action in ``medium``."""
     agent = make_agent(f"constant:{constant!r}", control_mode)
     env = gym.make("NeedleInsert-v0", medium=medium, control_mode=control_mode)
     try:
-        return [run_episode(env, agent, episode_seed(seed, medium, i)).success
+        return [run_episode(env, agent, episode_seed(seed, medium, i, split)).success
                 for i in range(episodes)]  # fmt: skip
     finally:
         env.close()
@@ -46,6 +46,7 @@ def constant_action_sweep(
     control_mode: str = "velocity",
     workers: int = 2,
     progress: bool = True,
+    split: str = "tune",
 ) -> dict[str, Any]:
     """Success rate of each constant action in each medium.
 
@@ -57,6 +58,7 @@ def constant_action_sweep(
         control_mode: ``velocity`` or ``force``.
         workers: Worker processes (1: in this process).
         progress: A progress bar over the (constant, medium) cells on stderr.
+        split: The seed stream (a screen: ``tune``).
 
     Returns:
         ``constants``, ``media``, ``episodes``, ``success_rate`` (constant -> medium -> rate,
@@ -69,13 +71,11 @@ def constant_action_sweep(
     bar = ProgressReporter(len(cells), desc="constant x medium", unit="cells", disable=not progress)
     if workers == 1:
         for c, m in cells:
-            results[(c, m)] = sweep_cell(c, m, episodes, seed, control_mode)
+            results[(c, m)] = sweep_cell(c, m, episodes, seed, control_mode, split)
             bar.advance()
     else:
-        # spawn: a forked child would inherit the parent's OpenCV and BLAS thread pools
-        context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(workers, mp_context=context) as pool:
-            futures = {pool.submit(sweep_cell, c, m, episodes, seed, control_mode): (c, m)
+        with worker_pool(workers) as pool:
+            futures = {pool.submit(sweep_cell, c, m, episodes, seed, control_mode, split): (c, m)
                        for c, m in cells}  # fmt: skip
             for future in as_completed(futures):
                 results[futures[future]] = future.result()
@@ -90,6 +90,8 @@ def constant_action_sweep(
         "constants": [float(c) for c in constants],
         "media": list(media),
         "episodes": episodes,
+        "split": split,
+        "seed": seed,
         "control_mode": control_mode,
         "success_rate": rates,
         "max_success_rate": max(row["overall"] for row in rates.values()),

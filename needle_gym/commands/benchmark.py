@@ -23,7 +23,13 @@ from typing import Any
 
 from needle_gym.benchmark.report import RESULT_HEADERS, results_rows, run_benchmark, write_report
 from needle_gym.benchmark.speed import SPEED_FIGURES, measure_speed, sensing_speed
-from needle_gym.commands.options import add_output_options, new_parser, restore_options
+from needle_gym.commands.options import (
+    add_output_options,
+    add_split_options,
+    check_split_options,
+    new_parser,
+    restore_options,
+)
 from needle_gym.config import CONTROL_MODES, SENSING, TARGET_SENSING, TIP_SENSING
 from needle_gym.envs.scenarios import get_scenario, scenario_names
 from needle_gym.io import format_table, json_line, new_run_dir, write_json
@@ -32,7 +38,7 @@ from needle_gym.io import format_table, json_line, new_run_dir, write_json
 # that --help and argument errors are quick.
 BACKENDS = ("serial", "processes", "ray")
 # the options that decide a benchmark's episodes: saved in command.json, restored by --resume
-RUN_OPTIONS = ("scenarios", "agents", "episodes", "seed", "sensing", "tip_sensing",
+RUN_OPTIONS = ("scenarios", "agents", "episodes", "split", "seed", "sensing", "tip_sensing",
                "target_sensing")  # fmt: skip
 
 
@@ -48,7 +54,7 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
                         "class that makes one, or a function obs -> action)")  # fmt: skip
     p.add_argument("--episodes", type=int, default=None,
                    help="episodes per scenario and agent (default: each scenario's own)")
-    p.add_argument("--seed", type=int, default=0, help="the benchmark's seed (0-9999)")
+    add_split_options(p)
     p.add_argument("--backend", choices=BACKENDS, default="processes",
                    help="where episodes run: here, one process per core, or Ray")
     p.add_argument("--workers", type=int, default=None,
@@ -112,7 +118,7 @@ def benchmark(args: argparse.Namespace) -> dict[str, Any]:
     result = run_benchmark(scenario_list(args.scenarios), agents, args.episodes, args.seed,
                            args.backend, workers=args.workers, ray_address=args.ray_address,
                            env_overrides={"env": sensing} if sensing else None,
-                           journal=out / "journal.jsonl")  # fmt: skip
+                           journal=out / "journal.jsonl", split=args.split)  # fmt: skip
     write_report(result, out, plots=not args.no_plots)
     print(format_table(RESULT_HEADERS, results_rows(result.table)))
     resumed = f", {result.resumed} from the journal" if result.resumed else ""
@@ -148,8 +154,7 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         value = getattr(args, name)
         if value is not None and value < 1:
             p.error(f"--{name.replace('_', '-')} must be at least 1")
-    if not 0 <= args.seed <= 9999:
-        p.error("--seed must be in 0..9999 (evaluation seeds are derived from it)")
+    check_split_options(p, args)
     try:
         if args.resume:
             restore_options(args, RUN_OPTIONS, "benchmark")

@@ -7,6 +7,8 @@ import json
 from collections.abc import Sequence
 from pathlib import Path
 
+from needle_gym.seeds import BLOCK, SPLITS, blocks
+
 
 def new_parser(prog: str | None, description: str) -> argparse.ArgumentParser:
     """An argument parser whose ``--help`` shows every option's default.
@@ -24,6 +26,24 @@ def add_output_options(p: argparse.ArgumentParser) -> None:
     """``--out`` (the parent of the run folder) and ``--json`` (one JSON object last)."""
     p.add_argument("--out", default="runs", help="parent folder of the run folder")
     p.add_argument("--json", action="store_true", help="print one JSON object last")
+
+
+def add_split_options(p: argparse.ArgumentParser) -> None:
+    """``--split`` (the seed stream, ``tune`` unless the run is the reported one) and ``--seed``
+    (the block of seeds within it)."""
+    p.add_argument("--split", choices=SPLITS, default="tune",
+                   help="the seed stream: tune (screens, tuning, development), test (the "
+                        "reported benchmark only; recorded in the results) or train")  # fmt: skip
+    p.add_argument("--seed", type=int, default=0,
+                   help=f"the block of {BLOCK:,} episode seeds within the split "
+                        f"(0..{blocks('tune') - 1})")  # fmt: skip
+
+
+def check_split_options(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Exit with the parser's error when ``--seed`` is no block of ``--split``."""
+    if not 0 <= args.seed < blocks(args.split):
+        p.error(f"--seed must be in 0..{blocks(args.split) - 1} (a block of the "
+                f"{args.split} split)")
 
 
 def add_markdown_option(p: argparse.ArgumentParser, page: str) -> None:

@@ -34,14 +34,20 @@ from needle_gym.benchmark.robustness import (
     tracker_overrides,
     write_sweep,
 )
-from needle_gym.commands.options import add_output_options, new_parser, restore_options
+from needle_gym.commands.options import (
+    add_output_options,
+    add_split_options,
+    check_split_options,
+    new_parser,
+    restore_options,
+)
 from needle_gym.io import format_table, json_line, new_run_dir, write_json
 
 BACKENDS = ("serial", "processes", "ray")
 PRESET_NAMES = ("quick", "full")
 # the options that decide a sweep's episodes: saved in command.json, restored by --resume
 SWEEP_OPTIONS = ("preset", "axes", "levels", "localizers", "trackers", "episodes", "agent",
-                 "axes_file", "seed")  # fmt: skip
+                 "axes_file", "split", "seed")  # fmt: skip
 
 
 def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
@@ -66,7 +72,7 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=None, help="per cell (default: the preset's)")
     p.add_argument("--agent", default="pd", help="the agent (as in needle-gym benchmark)")
     p.add_argument("--axes-file", default=None, help="an axes YAML (default: the shipped one)")
-    p.add_argument("--seed", type=int, default=0, help="the sweep's seed (0-9999)")
+    add_split_options(p)
     p.add_argument(
         "--backend",
         choices=BACKENDS,
@@ -147,7 +153,7 @@ def robustness(args: argparse.Namespace) -> dict[str, Any]:
     result = run_sweep(axes, localizers, _names(args.trackers), episodes, args.seed,
                        args.backend, scenario=scenario, agent=args.agent, workers=args.workers,
                        ray_address=args.ray_address, preset=args.preset,
-                       journal=out / "journal.jsonl")  # fmt: skip
+                       journal=out / "journal.jsonl", split=args.split)  # fmt: skip
     write_sweep(result, out, plots=not args.no_plots)
     print(format_table(breaking_headers(result), breaking_rows(result)))
     for problem in result.sanity():
@@ -171,8 +177,7 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         value = getattr(args, name)
         if value is not None and value < 1:
             p.error(f"--{name} must be at least 1")
-    if not 0 <= args.seed <= 9999:
-        p.error("--seed must be in 0..9999 (evaluation seeds are derived from it)")
+    check_split_options(p, args)
     try:
         if args.resume:
             restore_options(args, SWEEP_OPTIONS, "sweep")

@@ -13,7 +13,7 @@ import argparse
 import os
 
 from needle_gym.benchmark.sweeps import DEFAULT_CONSTANTS, constant_action_sweep
-from needle_gym.commands.options import new_parser
+from needle_gym.commands.options import add_split_options, check_split_options, new_parser
 from needle_gym.config import CONTROL_MODES, MEDIA
 from needle_gym.io import format_table, json_line
 
@@ -28,7 +28,7 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--media", nargs="+", choices=MEDIA, default=list(MEDIA), help="media to run")
     p.add_argument("--control-mode", choices=CONTROL_MODES, default="velocity",
                    help="what the action commands")  # fmt: skip
-    p.add_argument("--seed", type=int, default=0, help="benchmark seed of the episodes")
+    add_split_options(p)
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
                    help="worker processes")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print one JSON object last")
@@ -43,10 +43,11 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         p.error("--episodes and --workers must be at least 1")
     if any(not -1.0 <= c <= 1.0 for c in args.constants):
         p.error("--constants must lie in [-1, 1]")
+    check_split_options(p, args)
 
     result = constant_action_sweep(
         args.constants, args.media, args.episodes,
-        seed=args.seed, control_mode=args.control_mode, workers=args.workers,
+        seed=args.seed, control_mode=args.control_mode, workers=args.workers, split=args.split,
     )  # fmt: skip
     columns = [*args.media, "overall"]
     rows = [[c, *(row[m] for m in columns)] for c, row in result["success_rate"].items()]

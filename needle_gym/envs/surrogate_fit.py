@@ -26,13 +26,14 @@ from needle_gym.envs.surrogate import CLASSES, MODEL_VERSION, STILL_MM
 from needle_gym.geometry import axis_direction
 from needle_gym.progress import ProgressReporter
 from needle_gym.registry import make_agent
+from needle_gym.seeds import check_split, split_of
 from needle_gym.workers import worker_pool
 
 LENGTH_BINS_MM = (0.0, 2.0, 4.0, 6.0, 9.0, 13.0, 20.0)
 OUTLIER_MM = 3.0  # a detection this far from the visible point is an outlier (a false line)
 MAX_OUTLIERS = 200
 MIN_CELL = 8  # fewer frames in a cell: the pooled media's value
-RECORD_SEED = 500_000  # training-range seeds (evaluation seeds start at 1e9)
+RECORD_SEED = 500_000  # the fit's frames come from the train split (needle_gym.seeds)
 MIN_ERRORS = 60  # fewer detections in a length bin: its errors are the kind's overall fit
 MAX_DEVIATIONS = 400  # still frames' recorded deviations kept in the model, evenly spread
 # the tip's along-shaft bias shifts with the insertion angle (image loop: median -0.003 mm at
@@ -122,6 +123,7 @@ def _record_scenario(k: int, name: str, episodes: int, seed: int, exploration: f
     rows: list[dict[str, Any]] = []
     for i in range(episodes):
         episode_seed = RECORD_SEED + 10_000 * seed + 1_000 * k + i
+        check_split(split_of(episode_seed), ("train",), "fitting")
         rng = np.random.default_rng(episode_seed)
         obs, info = env.reset(seed=episode_seed)
         params, done, frame = info["params"], False, 0

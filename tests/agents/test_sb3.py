@@ -33,8 +33,8 @@ def test_train_config_rejects_bad_values(tmp_path):
         TrainConfig(algo="dqn", total_timesteps=10)
     with pytest.raises(ValueError, match="total_timesteps"):
         TrainConfig(algo="ppo", total_timesteps=0)
-    with pytest.raises(ValueError, match="training seeds"):  # evaluation seeds are the benchmark's
-        TrainConfig(algo="ppo", total_timesteps=10, seed=1_000_000_000)
+    with pytest.raises(ValueError, match="the train split's"):  # tune and test are not training's
+        TrainConfig(algo="ppo", total_timesteps=10, seed=1_000_000_000 - 10)
     with pytest.raises(ValueError, match="eval: unknown key 'every'"):
         TrainConfig(algo="ppo", total_timesteps=10, eval={"every": 5})
     with pytest.raises(ValueError, match=r"checkpoint.keep=0"):

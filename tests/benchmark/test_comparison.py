@@ -23,7 +23,7 @@ def figures(success: float, success_ci: list[float], error: float, error_ci: lis
 
 def write_run(folder: Path, table: dict, sensing: str | None = None, seed: int = 0) -> Path:
     folder.mkdir(parents=True)
-    results = {"scenarios": table, "seed": seed, "evaluation_seed_base": 10**9,
+    results = {"scenarios": table, "seed": seed, "split": "tune",
                "episodes": {s: 100 for s in table}, "records_digest": folder.name}  # fmt: skip
     (folder / "results.json").write_text(json.dumps(results))
     if sensing is not None:  # else no command.json: the run is labelled by its folder

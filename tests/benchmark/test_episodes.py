@@ -30,6 +30,7 @@ from needle_gym.paper.tracking_grid import (
     tracking_study,
 )
 from needle_gym.registry import make_agent
+from needle_gym.seeds import split_of, split_seed
 
 F, T = False, True
 
@@ -97,11 +98,13 @@ def test_summarize_by_medium_adds_overall_over_all_episodes():
     assert table["overall"] == summarize([A, B, C])
 
 
-def test_episode_seeds_are_disjoint_across_media():
-    assert episode_seed(0, MEDIA[0], 0) == 0
-    assert episode_seed(5, MEDIA[2], 3) == 5 + 2000 + 3
+def test_episode_seeds_are_disjoint_across_media_and_in_their_split():
+    assert episode_seed(0, MEDIA[0], 0) == split_seed("tune", 0, 0)
+    assert episode_seed(5, MEDIA[2], 3, "test") == split_seed("test", 5, 2000 + 3)
     seeds = {episode_seed(0, m, i) for m in MEDIA for i in range(100)}
-    assert len(seeds) == 100 * len(MEDIA)
+    assert len(seeds) == 100 * len(MEDIA) and {split_of(s) for s in seeds} == {"tune"}
+    with pytest.raises(ValueError, match="episode index 1000"):
+        episode_seed(0, MEDIA[0], 1000)  # it would be the next medium's
 
 
 def test_make_agent_rejects_an_unknown_name():

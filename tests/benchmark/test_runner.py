@@ -10,19 +10,18 @@ import pytest
 from needle_gym.benchmark.backends import WORKER_DIED, run_jobs
 from needle_gym.benchmark.jobs import RECORD_FIELDS, EpisodeRecord, make_jobs, records_digest
 from needle_gym.benchmark.runner import evaluate
-from needle_gym.seeds import EVAL_SEED_BASE, evaluation_seed
+from needle_gym.seeds import split_seed
 from tests.toy_agents import DiesInWorker, RaisesOnDeepTip
 
 
-def test_evaluation_seeds_are_disjoint_from_training_seeds_and_shared_across_scenarios():
-    seeds = [evaluation_seed(s, i) for s in (0, 1, 9999) for i in (0, 1, 99_999)]
-    assert min(seeds) == EVAL_SEED_BASE and len(set(seeds)) == len(seeds)
+def test_jobs_take_their_seeds_from_the_split_and_pair_them_across_scenarios():
     jobs_a, jobs_b = make_jobs("pd", "default", 3, 5), make_jobs("pd", "latency", 3, 5)
     assert [j.seed for j in jobs_a] == [j.seed for j in jobs_b]  # paired across scenarios
-    with pytest.raises(ValueError, match="seed"):
-        evaluation_seed(10_000, 0)
-    with pytest.raises(ValueError, match="index"):
-        evaluation_seed(0, 100_000)
+    assert [j.seed for j in jobs_a] == [split_seed("tune", 5, i) for i in range(3)]  # default
+    test = make_jobs("pd", "default", 2, 5, split="test")
+    assert [j.seed for j in test] == [split_seed("test", 5, i) for i in range(2)]
+    with pytest.raises(ValueError, match="blocks are 0..4999"):
+        make_jobs("pd", "default", 1, 5000)
 
 
 @pytest.fixture(scope="module")
@@ -33,7 +32,7 @@ def serial_records():
 def test_a_record_holds_every_figure_of_the_episode(serial_records):
     r = serial_records[0]
     assert isinstance(r, EpisodeRecord) and tuple(vars(r)) == RECORD_FIELDS
-    assert r.scenario == "default@v1" and r.agent == "pd" and r.seed == evaluation_seed(3, 0)
+    assert r.scenario == "default@v1" and r.agent == "pd" and r.seed == split_seed("tune", 3, 0)
     assert r.steps > 10 and 0.0 <= r.detection_rate <= 1.0 and not r.error
     assert r.success == (r.failure == "")
     if r.success:
@@ -60,7 +59,7 @@ def test_an_episode_that_raises_is_reported_with_its_seed_and_the_rest_runs():
             + make_jobs("pd", "default", 1))  # fmt: skip
     (bad, _), (good, _) = run_jobs(jobs, "serial", progress=False)
     assert bad.error.startswith("RuntimeError: controller bug") and bad.failure == "error"
-    assert bad.seed == evaluation_seed(0, 0) and not good.error and good.steps > 0
+    assert bad.seed == split_seed("tune", 0, 0) and not good.error and good.steps > 0
 
 
 def test_a_worker_that_dies_is_reported_and_the_others_complete():

@@ -63,7 +63,9 @@ def test_benchmark_help_shows_its_defaults(capsys):
 @pytest.mark.parametrize(("name", "args", "message"), [
     ("benchmark", ["--episodes", "0"], "--episodes must be at least 1"),
     ("benchmark", ["--scenarios", "moving_targte"], "expected one of default"),
-    ("benchmark", ["--seed", "10000"], "--seed must be in 0..9999"),
+    ("benchmark", ["--seed", "5000"], "--seed must be in 0..4999 (a block of the tune split)"),
+    ("benchmark", ["--split", "validation"], "invalid choice: 'validation'"),
+    ("robustness", ["--split", "test", "--seed", "-1"], "--seed must be in 0..4999"),
     ("benchmark", ["--workers", "0"], "--workers must be at least 1"),
     ("tracking-study", ["--runs", "0"], "--runs must be at least 1"),
     ("train", ["--config", "/no/such/train.yaml"], "not found"),
