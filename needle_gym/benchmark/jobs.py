@@ -24,7 +24,7 @@ import numpy as np
 import needle_gym  # noqa: F401  (registers the environment)
 from needle_gym.benchmark.episodes import play
 from needle_gym.envs.scenarios import Scenario, get_scenario
-from needle_gym.registry import AgentSpec
+from needle_gym.registry import AgentSpec, make_agent
 from needle_gym.seeds import split_seed
 
 
@@ -215,3 +215,22 @@ def records_digest(records: Sequence[EpisodeRecord]) -> str:
     rows = sorted((r.digest_row() for r in records),
                   key=lambda r: (r["scenario"], r["agent"], r["index"]))  # fmt: skip
     return hashlib.sha256(json.dumps(rows, sort_keys=True).encode()).hexdigest()
+
+
+def check_agents_build(pairs: Sequence[tuple[Scenario, Any]]) -> None:
+    """Build each named agent once per control mode it will act in, here, before any episode:
+    an agent that cannot be built (a typo, a corrupt zip, a missing plug-in) stops the run with
+    its reason instead of turning every episode into an error record.
+
+    Raises:
+        ValueError: the first agent that cannot be built, and why.
+    """
+    for key in dict.fromkeys((a, s.control_mode) for s, a in pairs if isinstance(a, str)):
+        if key in _AGENTS:
+            continue
+        try:
+            _AGENTS[key] = make_agent(*key)  # the serial backend plays with this one
+            _one_torch_thread()  # as a worker's agent: the same numbers on every backend
+        except Exception as exc:  # noqa: BLE001  (any failure to build is the user's to see)
+            raise ValueError(f"agent {key[0]!r} cannot be built for {key[1]} control: "
+                             f"{type(exc).__name__}: {exc}") from None  # fmt: skip

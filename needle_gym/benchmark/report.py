@@ -16,7 +16,13 @@ from pathlib import Path
 from typing import Any
 
 from needle_gym.benchmark import plots as bp
-from needle_gym.benchmark.jobs import EpisodeRecord, EpisodeTrace, make_jobs, records_digest
+from needle_gym.benchmark.jobs import (
+    EpisodeRecord,
+    EpisodeTrace,
+    check_agents_build,
+    make_jobs,
+    records_digest,
+)
 from needle_gym.benchmark.journal import run_journaled
 from needle_gym.benchmark.summary import FIGURES, compare_agents, summarize_records
 from needle_gym.envs.scenarios import Scenario, get_scenario
@@ -88,7 +94,7 @@ def run_benchmark(
 
     Args:
         scenarios: Names, YAML paths or :class:`Scenario` objects.
-        agents: Agent names (see :func:`~needle_gym.benchmark.episodes.make_agent`).
+        agents: Agent names (see :func:`~needle_gym.registry.make_agent`).
         episodes: Episodes per scenario and agent (None: each scenario's default).
         seed: The block of seeds within the split (episode ``i`` has the same reset seed in
             every scenario: :func:`~needle_gym.seeds.split_seed`).
@@ -112,6 +118,7 @@ def run_benchmark(
     not_run = not_applicable(chosen, agents)
     left_out = {(n["scenario"], n["agent"]) for n in not_run}
     pairs = [(s, a) for s in chosen for a in agents if (s.name, a) not in left_out]
+    check_agents_build(pairs)
     jobs = [job for s, a in pairs
             for job in make_jobs(a, s, counts[s.name], seed, env_overrides=env_overrides,
                                  split=split)]  # fmt: skip

@@ -34,7 +34,13 @@ from typing import Any
 import numpy as np
 
 from needle_gym.benchmark import robustness_plots as rp
-from needle_gym.benchmark.jobs import EpisodeRecord, Job, make_jobs, records_digest
+from needle_gym.benchmark.jobs import (
+    EpisodeRecord,
+    Job,
+    check_agents_build,
+    make_jobs,
+    records_digest,
+)
 from needle_gym.benchmark.journal import run_journaled
 from needle_gym.benchmark.statistics import bootstrap_ci, wilson_interval
 from needle_gym.config import (
@@ -410,7 +416,7 @@ def run_sweep(
         seed: The sweep's benchmark seed.
         backend: ``serial``, ``processes`` or ``ray``.
         scenario: The scenario under the axes.
-        agent: The agent's name (see :func:`~needle_gym.benchmark.episodes.make_agent`).
+        agent: The agent's name (see :func:`~needle_gym.registry.make_agent`).
         workers: Processes or Ray CPUs (None: one per core).
         ray_address: Join this Ray cluster.
         progress: A progress bar over all episodes.
@@ -429,6 +435,7 @@ def run_sweep(
     cells = [Cell(a, i, loc, tr) for a, axis in axes.items() for i in range(len(axis.levels))
              for tr in trackers for loc in localizers]  # fmt: skip
     jobs = sweep_jobs(scenario, axes, cells, episodes, seed, agent, split)
+    check_agents_build([(get_scenario(scenario), agent)])
     # each distinct episode runs once: cells that are the same episodes (every axis's mild
     # level is the scenario itself) share them, and the journal's are not run again
     run = run_journaled(jobs, backend, journal, workers=workers, ray_address=ray_address,

@@ -18,10 +18,18 @@ finished. With ``--json`` the last stdout line is results.json's object:
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import Any
 
-from needle_gym.benchmark.report import RESULT_HEADERS, results_rows, run_benchmark, write_report
+from needle_gym.benchmark.jobs import check_agents_build
+from needle_gym.benchmark.report import (
+    RESULT_HEADERS,
+    not_applicable,
+    results_rows,
+    run_benchmark,
+    write_report,
+)
 from needle_gym.benchmark.speed import SPEED_FIGURES, measure_speed, sensing_speed
 from needle_gym.commands.options import (
     add_output_options,
@@ -110,12 +118,16 @@ def benchmark(args: argparse.Namespace) -> dict[str, Any]:
     sensing = {k: v for k, v in (("sensing", args.sensing), ("tip_sensing", args.tip_sensing),
                                  ("target_sensing", args.target_sensing)) if v}  # fmt: skip
     agents = [a.strip() for a in args.agents.split(",") if a.strip()]
+    scenarios = [get_scenario(s) for s in scenario_list(args.scenarios)]
+    left_out = {(n["scenario"], n["agent"]) for n in not_applicable(scenarios, agents)}
+    # an agent that cannot be built stops the command here, before a run folder exists
+    check_agents_build([(s, a) for s in scenarios for a in agents if (s.name, a) not in left_out])
     if args.resume:
         out = Path(args.resume)
     else:
         out = new_run_dir(args.out)
         write_json(out / "command.json", {k: getattr(args, k) for k in RUN_OPTIONS})
-    result = run_benchmark(scenario_list(args.scenarios), agents, args.episodes, args.seed,
+    result = run_benchmark(scenarios, agents, args.episodes, args.seed,
                            args.backend, workers=args.workers, ray_address=args.ray_address,
                            env_overrides={"env": sensing} if sensing else None,
                            journal=out / "journal.jsonl", split=args.split)  # fmt: skip
@@ -167,4 +179,10 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         p.error(str(exc))
     if args.json:
         print(json_line(result))
+    errors = result.get("errors") or []
+    if errors:  # the run is written, but it is no benchmark: say so in the exit code
+        print(f"needle-gym benchmark: {len(errors)} episodes raised (first: "
+              f"{errors[0]['agent']} in {errors[0]['scenario']}, seed {errors[0]['seed']}: "
+              f"{errors[0]['error']})", file=sys.stderr)
+        return 1
     return 0

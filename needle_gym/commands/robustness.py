@@ -20,6 +20,7 @@ the last stdout line is results.json's object: ``axes.<axis>.levels``,
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -184,7 +185,6 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         if args.list_axes:
             result = list_axes(args)
         else:
-
             chosen_axes(args)  # a bad axis, level or name fails here, before any work
             for name in _names(args.localizers or ""):
                 localizer_overrides(name)
@@ -195,4 +195,9 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         p.error(str(exc))
     if args.json:
         print(json_line(result))
+    errors = result.get("errors") or []
+    if errors:  # the sweep is written, but its cells are short of episodes: say so
+        print(f"needle-gym robustness: {len(errors)} episodes raised (first: {errors[0]['cell']}, "
+              f"seed {errors[0]['seed']}: {errors[0]['error']})", file=sys.stderr)
+        return 1
     return 0

@@ -250,3 +250,30 @@ def test_scripts_are_wrappers_over_the_subcommands(script, tmp_path):
                           capture_output=True, text=True, cwd=tmp_path, timeout=60)  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.startswith("usage: needle-gym ")
+
+
+@pytest.mark.parametrize(("agent", "reason"), [
+    ("sb3:/no/such/policy.zip", "cannot be built for velocity control"),
+    ("tests.toy_agents:NoSuchAgent", "could not be loaded"),
+    ("no_such_plugin_module:Agent", "No module named 'no_such_plugin_module'"),
+])  # fmt: skip
+def test_an_agent_that_cannot_be_built_stops_the_benchmark_before_any_episode(
+        agent, reason, tmp_path, capsys):  # fmt: skip
+    with pytest.raises(SystemExit) as exit_:
+        run_command("benchmark", ["--agents", f"pd,{agent}", "--scenarios", "default",
+                                  "--episodes", "1", "--backend", "serial", "--sensing", "oracle",
+                                  "--out", str(tmp_path)])  # fmt: skip
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert f"agent '{agent}'" in err and reason in err
+    assert not any(tmp_path.iterdir())  # stopped before the run folder: nothing half-written
+
+
+def test_a_benchmark_whose_episodes_raise_exits_non_zero(tmp_path, capsys):
+    code = run_command("benchmark", ["--agents", "tests.toy_agents:RaisesOnDeepTip", "--scenarios",
+                                     "default", "--episodes", "1", "--backend", "serial",
+                                     "--sensing", "oracle", "--no-plots", "--out", str(tmp_path),
+                                     "--json"])  # fmt: skip
+    captured = capsys.readouterr()
+    assert code == 1 and "1 episodes raised" in captured.err and "controller bug" in captured.err
+    assert last_json(captured.out)["errors"][0]["error"] == "RuntimeError: controller bug"
