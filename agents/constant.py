@@ -29,5 +29,8 @@ class ConstantAgent:
         self, observation: Any, state: Any = None, episode_start: Any = None,
         deterministic: bool = True,
     ) -> tuple[np.ndarray, None]:  # fmt: skip
-        """The stable-baselines3 predictor interface: ``(action, state)``."""
-        return np.array([self.value], dtype=np.float32), None
+        """The stable-baselines3 predictor interface: ``(action, state)``, ``(1,)`` for one
+        observation and ``(n, 1)`` for a batch of ``n``."""
+        obs = observation["state"] if isinstance(observation, dict) else observation
+        shape = (1,) if np.ndim(obs) <= 1 else (len(obs), 1)
+        return np.full(shape, self.value, dtype=np.float32), None

@@ -35,6 +35,8 @@ DEADBAND_MM = 0.15  # this close to the goal the needle stops: rest is part of s
 class DwellAgent:
     """PD's gain on the distance to where the target dwells (see the module docstring)."""
 
+    stateful = True  # the target's motion seen so far: one env's observations, in order
+
     def __init__(self, gains: PDGains) -> None:
         self.gains = gains
         self.featurizer = Featurizer("motion")

@@ -95,6 +95,12 @@ class Featurizer:
         self._step_s = step_s
         self.reset()
 
+    @property
+    def stateful(self) -> bool:
+        """Whether the features keep a history (and so follow one env, one observation at a
+        time)."""
+        return self.name == "motion"
+
     def reset(self) -> None:
         """Forget the history: a new episode starts."""
         self._along: deque[float] = deque(maxlen=self._n + self._k)  # the target along the axis

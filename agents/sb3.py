@@ -250,6 +250,12 @@ class LoadedPolicy:
         self.base = base
         self.featurizer = Featurizer(features)
 
+    @property
+    def stateful(self) -> bool:
+        """Whether it keeps an episode's history (its features' or its base's): then it acts on
+        one env's observations one at a time, and refuses a batch."""
+        return self.featurizer.stateful or bool(getattr(self.base, "stateful", False))
+
     def reset(self) -> None:
         """A new episode starts (features with a history forget it, and a stateful base; the
         runner calls this)."""
