@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import time
 
 import numpy as np
 
@@ -49,3 +50,12 @@ class RaisesOnDeepTip:
         if observation[OBS_INDEX["depth_mm"]] > 5.0:
             raise RuntimeError("controller bug")
         return np.array([1.0], np.float32), None
+
+
+class HangsOnDeepTip:
+    """Pushes at full speed, and hangs once the encoder passes 5 mm (a plug-in stuck in I/O)."""
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        if observation[OBS_INDEX["depth_mm"]] > 5.0:
+            time.sleep(3600)
+        return np.ones(1, np.float32), None

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from needle_gym.benchmark.backends import run_jobs
+from needle_gym.benchmark.backends import EPISODE_TIMEOUT_S, run_jobs
 from needle_gym.benchmark.jobs import EpisodeRecord, EpisodeTrace, Job
 
 
@@ -78,6 +78,7 @@ def run_journaled(
     workers: int | None = None,
     ray_address: str | None = None,
     progress: bool = True,
+    episode_timeout_s: float | None = EPISODE_TIMEOUT_S,
 ) -> JournaledRun:
     """Run ``jobs``, each distinct episode once (equal keys share one), skipping those the
     journal already holds and appending every one that finishes (see :class:`EpisodeJournal`)."""
@@ -98,7 +99,8 @@ def run_journaled(
             book.append(keys[todo[k]], result[0], prior_wall + time.perf_counter() - t0)
 
     results = run_jobs([jobs[i] for i in todo], backend, workers=workers, ray_address=ray_address,
-                       progress=progress, on_result=journal_result)  # fmt: skip
+                       progress=progress, on_result=journal_result,
+                       episode_timeout_s=episode_timeout_s)  # fmt: skip
     wall = prior_wall + time.perf_counter() - t0
     resumed = len(set(keys) & set(known))
     traces = {keys[i]: t for i, (_, t) in zip(todo, results, strict=True)}

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from needle_gym.benchmark import plots as bp
+from needle_gym.benchmark.backends import EPISODE_TIMEOUT_S
 from needle_gym.benchmark.jobs import (
     EpisodeRecord,
     EpisodeTrace,
@@ -89,6 +90,7 @@ def run_benchmark(
     env_overrides: Mapping[str, Any] | None = None,
     journal: str | Path | None = None,
     split: str = "tune",
+    episode_timeout_s: float | None = EPISODE_TIMEOUT_S,
 ) -> BenchmarkResult:
     """Run every agent in every scenario (all episodes in one pool) and summarize.
 
@@ -108,6 +110,8 @@ def run_benchmark(
             episode is appended, and those it holds are not run again (a stopped benchmark
             resumes with the records of one run straight through; the episodes taken from it
             have no time series for the plots).
+        episode_timeout_s: Wall-clock seconds after which a stuck episode is recorded as timed
+            out and its worker replaced (``processes``, ``ray``; None: no limit).
         split: The seed stream: ``tune`` for screens and development, ``test`` for the
             reported benchmark only (recorded in the results), ``train``.
     """
@@ -123,7 +127,7 @@ def run_benchmark(
             for job in make_jobs(a, s, counts[s.name], seed, env_overrides=env_overrides,
                                  split=split)]  # fmt: skip
     run = run_journaled(jobs, backend, journal, workers=workers, ray_address=ray_address,
-                        progress=progress)  # fmt: skip
+                        progress=progress, episode_timeout_s=episode_timeout_s)  # fmt: skip
     result = BenchmarkResult(chosen, list(agents), counts, seed, backend, run.records, run.traces,
                              run.wall_s, workers, not_run=not_run, resumed=run.resumed,
                              split=split)  # fmt: skip

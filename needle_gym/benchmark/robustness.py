@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from needle_gym.benchmark import robustness_plots as rp
+from needle_gym.benchmark.backends import EPISODE_TIMEOUT_S
 from needle_gym.benchmark.jobs import (
     EpisodeRecord,
     Job,
@@ -405,6 +406,7 @@ def run_sweep(
     preset: str | None = None,
     journal: str | Path | None = None,
     split: str = "tune",
+    episode_timeout_s: float | None = EPISODE_TIMEOUT_S,
 ) -> SweepResult:
     """Run every axis's levels under every localizer and tracker (all episodes in one pool).
 
@@ -423,6 +425,8 @@ def run_sweep(
         preset: The preset's name, for the record.
         journal: A :class:`EpisodeJournal` file: every finished episode is appended to it, and the
             episodes already in it are not run again (resuming a stopped sweep).
+        episode_timeout_s: Wall-clock seconds after which a stuck episode is recorded as timed
+            out and its worker replaced (``processes``, ``ray``; None: no limit).
         split: The seed stream (``tune`` unless the sweep is a reported one, ``test``).
     """
 
@@ -439,7 +443,7 @@ def run_sweep(
     # each distinct episode runs once: cells that are the same episodes (every axis's mild
     # level is the scenario itself) share them, and the journal's are not run again
     run = run_journaled(jobs, backend, journal, workers=workers, ray_address=ray_address,
-                        progress=progress)  # fmt: skip
+                        progress=progress, episode_timeout_s=episode_timeout_s)  # fmt: skip
     records, wall, resumed, keys = run.records, run.wall_s, run.resumed, run.keys
     per_cell = [records[k * episodes : (k + 1) * episodes] for k in range(len(cells))]
     result = SweepResult(

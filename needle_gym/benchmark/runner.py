@@ -18,7 +18,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from needle_gym.benchmark.backends import run_jobs
+from needle_gym.benchmark.backends import EPISODE_TIMEOUT_S, run_jobs
 from needle_gym.benchmark.jobs import EpisodeRecord, EpisodeTrace, make_jobs
 from needle_gym.envs.scenarios import Scenario, get_scenario
 
@@ -36,6 +36,7 @@ def evaluate(
     env_overrides: Mapping[str, Any] | None = None,
     with_traces: bool = False,
     split: str = "tune",
+    episode_timeout_s: float | None = EPISODE_TIMEOUT_S,
 ) -> list[EpisodeRecord] | tuple[list[EpisodeRecord], list[EpisodeTrace]]:
     """Run seeded evaluation episodes of ``agent`` in ``scenario``; one record per episode.
 
@@ -54,6 +55,8 @@ def evaluate(
         with_traces: Also return each episode's time series.
         split: ``tune`` (screens and development), ``test`` (the reported benchmark only) or
             ``train``.
+        episode_timeout_s: Wall-clock seconds after which a stuck episode is recorded as timed
+            out and its worker replaced (``processes``, ``ray``; None: no limit).
 
     Returns:
         The records in episode order (and the traces, with ``with_traces``).
@@ -62,6 +65,7 @@ def evaluate(
     sc = get_scenario(scenario)
     jobs = make_jobs(agent, sc, sc.episodes if episodes is None else episodes, seed,
                      env_overrides=env_overrides, split=split)  # fmt: skip
-    results = run_jobs(jobs, backend, workers=workers, ray_address=ray_address, progress=progress)
+    results = run_jobs(jobs, backend, workers=workers, ray_address=ray_address, progress=progress,
+                       episode_timeout_s=episode_timeout_s)  # fmt: skip
     records = [r for r, _ in results]
     return (records, [t for _, t in results]) if with_traces else records

@@ -34,6 +34,7 @@ from needle_gym.benchmark.speed import SPEED_FIGURES, measure_speed, sensing_spe
 from needle_gym.commands.options import (
     add_output_options,
     add_split_options,
+    add_timeout_option,
     check_split_options,
     new_parser,
     restore_options,
@@ -63,6 +64,7 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=None,
                    help="episodes per scenario and agent (default: each scenario's own)")
     add_split_options(p)
+    add_timeout_option(p)
     p.add_argument("--backend", choices=BACKENDS, default="processes",
                    help="where episodes run: here, one process per core, or Ray")
     p.add_argument("--workers", type=int, default=None,
@@ -130,7 +132,8 @@ def benchmark(args: argparse.Namespace) -> dict[str, Any]:
     result = run_benchmark(scenarios, agents, args.episodes, args.seed,
                            args.backend, workers=args.workers, ray_address=args.ray_address,
                            env_overrides={"env": sensing} if sensing else None,
-                           journal=out / "journal.jsonl", split=args.split)  # fmt: skip
+                           journal=out / "journal.jsonl", split=args.split,
+                           episode_timeout_s=args.episode_timeout_s)  # fmt: skip
     write_report(result, out, plots=not args.no_plots)
     print(format_table(RESULT_HEADERS, results_rows(result.table)))
     resumed = f", {result.resumed} from the journal" if result.resumed else ""
@@ -167,6 +170,8 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         if value is not None and value < 1:
             p.error(f"--{name.replace('_', '-')} must be at least 1")
     check_split_options(p, args)
+    if not args.episode_timeout_s > 0:
+        p.error("--episode-timeout-s must be positive")
     try:
         if args.resume:
             restore_options(args, RUN_OPTIONS, "benchmark")

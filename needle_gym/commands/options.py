@@ -7,6 +7,7 @@ import json
 from collections.abc import Sequence
 from pathlib import Path
 
+from needle_gym.benchmark.backends import EPISODE_TIMEOUT_S
 from needle_gym.seeds import BLOCK, SPLITS, blocks
 
 
@@ -44,6 +45,13 @@ def check_split_options(p: argparse.ArgumentParser, args: argparse.Namespace) ->
     if not 0 <= args.seed < blocks(args.split):
         p.error(f"--seed must be in 0..{blocks(args.split) - 1} (a block of the "
                 f"{args.split} split)")
+
+
+def add_timeout_option(p: argparse.ArgumentParser) -> None:
+    """``--episode-timeout-s``: when an episode counts as stuck."""
+    p.add_argument("--episode-timeout-s", type=float, default=EPISODE_TIMEOUT_S,
+                   help="an episode still running after this many wall-clock seconds is "
+                        "recorded as timed out and its worker replaced (processes, ray)")
 
 
 def add_markdown_option(p: argparse.ArgumentParser, page: str) -> None:

@@ -38,6 +38,7 @@ from needle_gym.benchmark.robustness import (
 from needle_gym.commands.options import (
     add_output_options,
     add_split_options,
+    add_timeout_option,
     check_split_options,
     new_parser,
     restore_options,
@@ -74,6 +75,7 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--agent", default="pd", help="the agent (as in needle-gym benchmark)")
     p.add_argument("--axes-file", default=None, help="an axes YAML (default: the shipped one)")
     add_split_options(p)
+    add_timeout_option(p)
     p.add_argument(
         "--backend",
         choices=BACKENDS,
@@ -154,7 +156,8 @@ def robustness(args: argparse.Namespace) -> dict[str, Any]:
     result = run_sweep(axes, localizers, _names(args.trackers), episodes, args.seed,
                        args.backend, scenario=scenario, agent=args.agent, workers=args.workers,
                        ray_address=args.ray_address, preset=args.preset,
-                       journal=out / "journal.jsonl", split=args.split)  # fmt: skip
+                       journal=out / "journal.jsonl", split=args.split,
+                       episode_timeout_s=args.episode_timeout_s)  # fmt: skip
     write_sweep(result, out, plots=not args.no_plots)
     print(format_table(breaking_headers(result), breaking_rows(result)))
     for problem in result.sanity():
@@ -179,6 +182,8 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         if value is not None and value < 1:
             p.error(f"--{name} must be at least 1")
     check_split_options(p, args)
+    if not args.episode_timeout_s > 0:
+        p.error("--episode-timeout-s must be positive")
     try:
         if args.resume:
             restore_options(args, SWEEP_OPTIONS, "sweep")

@@ -144,3 +144,33 @@ def test_a_worker_runs_opencv_on_one_thread():
 
     with worker_pool(1) as pool:
         assert pool.submit(cv2.getNumThreads).result(timeout=60) == 1
+
+
+@pytest.mark.slow
+def test_an_episode_past_the_wall_clock_limit_is_recorded_and_the_rest_goes_on():
+    # the stuck agent's worker is killed and replaced; the innocent episodes in flight with it
+    # run again and give the records they give alone
+    from tests.toy_agents import HangsOnDeepTip
+
+    jobs = make_jobs(HangsOnDeepTip(), "default", 1, agent_name="hangs") + make_jobs(
+        "pd", "default", 2, env_overrides={"env": {"sensing": "oracle"}})  # fmt: skip
+    results = run_jobs(jobs, "processes", workers=2, progress=False, episode_timeout_s=20.0)
+    stuck, *good = [r for r, _ in results]
+    assert stuck.failure == "error" and stuck.error.startswith("timeout: still running after 20")
+    alone = [r for r, _ in run_jobs(jobs[1:], "serial", progress=False)]
+    assert [r.digest_row() for r in good] == [r.digest_row() for r in alone]
+    assert all(not r.error for r in good)
+
+
+@pytest.mark.slow
+def test_ray_stops_an_episode_past_the_wall_clock_limit(ray_session):
+    from tests.toy_agents import HangsOnDeepTip
+
+    oracle = {"env": {"sensing": "oracle"}}
+    run_jobs(make_jobs("pd", "default", 2, env_overrides=oracle), "ray", workers=2,
+             progress=False)  # warm workers: the limit is for an episode, not a worker's start
+    jobs = make_jobs(HangsOnDeepTip(), "default", 1, agent_name="hangs") + make_jobs(
+        "pd", "default", 1, env_overrides=oracle)  # fmt: skip
+    stuck, good = [r for r, _ in run_jobs(jobs, "ray", workers=2, progress=False,
+                                          episode_timeout_s=45.0)]  # fmt: skip
+    assert stuck.error.startswith("timeout: still running after 45") and not good.error, good
