@@ -143,8 +143,8 @@ def agent_control_modes(name: str) -> tuple[str, ...] | None:
 def _factory(name: str) -> Any:
     """The factory registered for ``name`` or its prefix, imported now; None if neither is."""
     _load_entry_points()
-    entry_point = _REGISTRY.get(name) or _REGISTRY.get(name.partition(":")[0] if ":" in name
-                                                       else "")  # fmt: skip
+    prefix, colon, _ = name.partition(":")
+    entry_point = _REGISTRY.get(name) or (_REGISTRY.get(prefix) if colon else None)
     if entry_point is None:
         return None
     try:
