@@ -97,7 +97,8 @@ def load_tuning_config(path: str | Path | None = None) -> dict[str, Any]:
 
 
 def targets_of(cfg: Mapping[str, Any], names: Sequence[str] | None = None) -> list[Target]:
-    """The targets the config tunes (or those of ``names``), in the benchmark's order.
+    """The targets the config tunes (or those of ``names``, which may name scenario files: the
+    candidates screened before they join the suite), in the benchmark's order.
 
     Raises:
         ValueError: a name that is neither a scenario the config tunes nor one of its mixtures.
@@ -112,9 +113,17 @@ def targets_of(cfg: Mapping[str, Any], names: Sequence[str] | None = None) -> li
         out[name] = Target(name, modes.pop(), tuple(members))
     if names is None:
         return list(out.values())
+    for path in (n for n in names if n.endswith((".yaml", ".yml"))):
+        # a scenario candidate, tuned before it joins the suite: its file is named by the
+        # scenario's own name, which must not shadow a shipped target
+        scenario = get_scenario(path)
+        if scenario.name in out or scenario.name in scenario_names():
+            raise ValueError(f"{path}: its name {scenario.name!r} is a shipped target's")
+        out[path] = Target(scenario.name, scenario.control_mode, (path,))
     unknown = [n for n in names if n not in out]
     if unknown:
-        raise ValueError(f"targets {unknown}: expected some of {', '.join(out)}")
+        raise ValueError(f"targets {unknown}: expected some of {', '.join(out)} "
+                         "or a scenario file (.yaml)")  # fmt: skip
     return [out[n] for n in names]
 
 

@@ -72,6 +72,17 @@ def test_the_mixtures_are_the_ones_the_shipped_policies_train_on():
         targets_of(load_tuning_config(), ["nowhere"])
 
 
+def test_a_scenario_file_is_a_target_named_by_its_scenario(tmp_path):
+    cfg = load_tuning_config()
+    path = str(config_dir() / "scenario_candidates" / "layered.yaml")
+    (target,) = targets_of(cfg, [path])
+    assert (target.name, target.control_mode, target.scenarios) == ("layered", "force", (path,))
+    shadow = tmp_path / "shadow.yaml"
+    shadow.write_text(yaml.safe_dump({"name": "stiff", "base": ["default"]}))
+    with pytest.raises(ValueError, match="shipped target"):
+        targets_of(cfg, [str(shadow)])
+
+
 def test_a_unit_is_reproducible_and_keeps_the_best_image_loop_candidate(tiny):
     target = targets_of(tiny, ["force"])[0]
     first, again = tune_unit(tiny, target, "pd"), tune_unit(tiny, target, "pd")
