@@ -7,6 +7,7 @@ feature set (:mod:`.features`) in the order the policy needs.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -16,17 +17,46 @@ from needle_gym_agents.dwell import DwellAgent
 from needle_gym_agents.features import PolicyFeatures
 from needle_gym_agents.pd import PDAgent
 
-RESIDUAL_BASES = ("pd", "dwell")  # controllers a policy may learn a correction to
+# controllers a policy may learn a correction to; mode_classical is the classical ladder's pick
+# tuned on the control mode's training mixture (needle-gym tune-classical), the per-mode rival
+RESIDUAL_BASES = ("pd", "dwell", "mode_classical")
 
 
-def base_agent(name: str, control_mode: str) -> Any:
+def base_agent(name: str, control_mode: str, spec: Mapping[str, Any] | None = None) -> Any:
     """The base controller a residual policy corrects (``pd``: the PD baseline; ``dwell``: PD
-    that waits where a breathing target dwells, velocity control, stateful)."""
+    that waits where a breathing target dwells, velocity control, stateful;
+    ``mode_classical``: the tuned pick of the mode's mixture).
+
+    ``spec`` (:func:`base_spec`, from a policy's metadata) rebuilds the very controller the
+    policy was trained on, whatever the tuned files say today.
+    """
     if name not in RESIDUAL_BASES:
         raise ValueError(f"residual={name!r}: expected null or one of {', '.join(RESIDUAL_BASES)}")
+    if spec is not None:
+        from needle_gym_agents.tuned import build_controller
+
+        return build_controller(spec["controller"], control_mode, spec["gains"])
     if name == "dwell":
         return DwellAgent.from_config(control_mode)
+    if name == "mode_classical":
+        from needle_gym_agents.tuned import MIXTURES, pick, tuned_agent
+
+        target = MIXTURES[control_mode]
+        return tuned_agent(target, pick(target, "best_classical"), control_mode)
     return PDAgent.from_config(control_mode)
+
+
+def base_spec(name: str | None, control_mode: str) -> dict[str, Any] | None:
+    """What a policy's metadata records of a tuned base (its controller, gains and the target
+    they were tuned on), so that loading it rebuilds that controller; None for the others."""
+    if name != "mode_classical":
+        return None
+    from needle_gym_agents.tuned import MIXTURES, load_tuned, pick
+
+    target = MIXTURES[control_mode]
+    controller = pick(target, "best_classical")
+    return {"target": target, "controller": controller,
+            "gains": dict(load_tuned(target)["controllers"][controller]["gains"])}  # fmt: skip
 
 
 def reset_base(base: Any) -> None:

@@ -65,9 +65,9 @@ class TrainConfig:
         features: What the policy sees: None, the state vector; or a name in
             :data:`needle_gym_agents.features.FEATURES` (``relative``: with the errors PD acts on;
             ``motion``: also a breathing target's dwell points, from the episode's history).
-        residual: None, the policy's action is the command; ``pd`` or ``dwell``, it is added to
-            that baseline's (residual learning,
-            :class:`~needle_gym_agents.residual.ResidualOnBase`).
+        residual: None, the policy's action is the command; ``pd``, ``dwell`` or
+            ``mode_classical`` (the mode's tuned pick), it is added to that controller's
+            (residual learning, :class:`~needle_gym_agents.residual.ResidualOnBase`).
         imitate: None; or :class:`~needle_gym_agents.imitation.ImitationSettings` as a mapping
             (``expert``, ``rounds``, ``steps``, ...): the policy first imitates that controller
             (DAgger on the training envs), then RL trains it (PPO only).
@@ -309,7 +309,8 @@ def load(path: str | os.PathLike[str]) -> tuple[LoadedPolicy, dict[str, Any]]:
         else None
     )
     residual = meta.get("residual")
-    base = base_agent(residual, meta["env"].get("control_mode", "velocity")) if residual else None
+    mode = meta["env"].get("control_mode", "velocity")
+    base = base_agent(residual, mode, meta.get("residual_base")) if residual else None
     return LoadedPolicy(model, meta.get("features"), stats, base), meta
 
 

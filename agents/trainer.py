@@ -29,7 +29,7 @@ from needle_gym_agents.callbacks import (
 )
 from needle_gym_agents.imitation import expert_labeller, imitate
 from needle_gym_agents.mixture import make_training_env
-from needle_gym_agents.residual import base_agent
+from needle_gym_agents.residual import base_agent, base_spec
 from needle_gym_agents.sb3 import (
     EVAL_BLOCK,
     MAX_ENVS,
@@ -284,6 +284,7 @@ class Trainer:
             "policy": cfg.policy,
             "features": cfg.features,
             "residual": cfg.residual,
+            "residual_base": base_spec(cfg.residual, self.control_mode),
             "imitation": self.imitation,
             "normalize": bool(cfg.normalize),
             "steps": steps,

@@ -7,6 +7,7 @@ import json
 import gymnasium as gym
 import numpy as np
 import pytest
+import yaml
 
 from needle_gym.benchmark.statistics import wilson_interval
 from needle_gym.envs.observation import OBS_INDEX as IDX
@@ -306,6 +307,31 @@ def test_a_trained_residual_policy_records_its_base_and_acts_on_it(tmp_path):
     correction = agent.model.predict(agent.prepare(obs), deterministic=True)[0]
     pd_action = agent.base.predict(obs)[0]
     np.testing.assert_allclose(agent.predict(obs)[0], np.clip(pd_action + correction, -1, 1))
+
+
+def test_a_residual_on_the_mode_classical_base_keeps_the_gains_it_was_trained_on(
+        tmp_path, monkeypatch):  # fmt: skip
+    from needle_gym_agents.tuned import MIXTURES, load_tuned, pick
+
+    target = MIXTURES["velocity"]
+    controller = pick(target, "best_classical")
+    trained_gains = load_tuned(target)["controllers"][controller]["gains"]
+    cfg = TrainConfig(algo="ppo", total_timesteps=32, n_envs=1, env=SHORT, eval={"episodes": 1},
+                      hyperparams=TINY_PPO, features="relative",
+                      residual="mode_classical")  # fmt: skip
+    path = train(cfg, tmp_path / "train")
+    meta = json.loads(path.with_suffix(".json").read_text())
+    assert meta["residual_base"] == {"target": target, "controller": controller,
+                                     "gains": trained_gains}  # fmt: skip
+    # the tuned files change (a retuning): the shipped policy still corrects its own base
+    retuned = tmp_path / "tuned"
+    retuned.mkdir()
+    data = load_tuned(target)
+    data["controllers"][controller]["gains"] = {k: v * 2 for k, v in trained_gains.items()}
+    (retuned / f"{target}.yaml").write_text(yaml.safe_dump(data))
+    monkeypatch.setenv("NEEDLE_GYM_TUNED_DIR", str(retuned))
+    agent = make_agent(f"sb3:{path}", "velocity")
+    assert agent.base.gains.kp == pytest.approx(trained_gains["kp"])
 
 
 def test_evaluations_start_each_episode_afresh_for_a_policy_with_a_history(tmp_path):
