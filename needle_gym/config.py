@@ -36,7 +36,7 @@ PLANES = ("strain", "stress")  # 2D elasticity assumption
 BOUNDARIES = ("fixed_far_and_sides", "fixed_far", "fixed_sides")  # fixed edges of the tissue ROI
 LOCALIZER_MODES = ("fast", "faithful")
 # the built-in localizers by name (see needle_gym.localization.plugins); "module:Class" too
-LOCALIZER_NAMES = ("gabor", "fast", "faithful", "hough", "oracle", "surrogate")
+LOCALIZER_NAMES = ("gabor", "fast", "faithful", "hough", "cnn", "oracle", "surrogate")
 TIP_PROFILES = ("step", "amplitude", "response")  # the tip: amplitude step fit, level crossings
 CONTROL_MODES = ("velocity", "force")  # what the action commands along the insertion axis
 OBS_MODES = ("state", "image", "both")
@@ -197,7 +197,8 @@ class LocalizerConfig:
     settings (read by :mod:`needle_gym.localization`).
 
     ``name``: ``gabor`` (the default: the Gabor localizer in ``mode``), ``fast``, ``faithful``,
-    ``hough``, ``oracle``, ``surrogate`` (these two select ``env.sensing``), or a plug-in as
+    ``hough``, ``cnn`` (the learned localizer), ``oracle``, ``surrogate`` (these two select
+    ``env.sensing``), or a plug-in as
     ``"module:Class"`` (see :mod:`needle_gym.localization.plugins`).
     """
 

@@ -13,6 +13,8 @@ localizer=...)``):
 - ``gabor`` (the default): the paper's two-stage Gabor localizer in ``localizer.mode``;
 - ``fast``, ``faithful``: the same with that mode;
 - ``hough``: the classical baseline (:class:`~needle_gym.localization.hough.HoughLocalizer`);
+- ``cnn``: the learned localizer (:class:`~needle_gym.localization.cnn.CNNLocalizer`; its
+  weights ship in the package, made by ``needle-gym train-localizer``);
 - ``oracle``, ``surrogate``: no frame is localized; they select ``env.sensing`` of that name
   (:func:`route_sensing`; see :mod:`needle_gym.envs.sensing`);
 - ``"module:Class"``: a class (built with no arguments) or an instance in an importable module.
@@ -31,6 +33,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from needle_gym.config import LOCALIZER_NAMES, LocalizerConfig, SimConfig
+from needle_gym.localization.cnn import shipped_localizer
 from needle_gym.localization.hough import HoughLocalizer
 from needle_gym.localization.localizer import Localizer
 from needle_gym.localization.types import LocalizationResult
@@ -52,7 +55,7 @@ __all__ = [
 ]
 
 SENSING_LOCALIZERS = ("oracle", "surrogate")  # names that select env.sensing, no frame localizer
-BUILTIN_LOCALIZERS = LOCALIZER_NAMES  # gabor, fast, faithful, hough, oracle, surrogate
+BUILTIN_LOCALIZERS = LOCALIZER_NAMES  # gabor, fast, faithful, hough, cnn, oracle, surrogate
 
 
 @dataclass(frozen=True)
@@ -263,7 +266,8 @@ def make_localizer(spec: Any, cfg: LocalizerConfig | None = None) -> Any:
 
     Raises:
         ValueError: an unknown name (the message lists the choices), a ``module:Class`` that
-            does not import, or an object without ``localize``.
+            does not import, or an object without ``localize``; ``cnn`` without its weights
+            (:class:`~needle_gym.localization.cnn.WeightsMissing`, a ValueError too).
     """
     cfg = cfg or LocalizerConfig()
     if isinstance(spec, str):
@@ -276,6 +280,8 @@ def make_localizer(spec: Any, cfg: LocalizerConfig | None = None) -> Any:
         if spec == "hough":
 
             return GuardedLocalizer(HoughLocalizer.from_config(cfg), "hough")
+        if spec == "cnn":  # without its weights: WeightsMissing, naming the command that trains
+            return GuardedLocalizer(shipped_localizer(), "cnn")
         if ":" not in spec:
             raise ValueError(f"localizer={spec!r}: expected one of {_choices()}")
         return GuardedLocalizer(_instance(load_localizer(spec), repr(spec)), spec)

@@ -1,0 +1,436 @@
+"""A small CNN needle localizer: a tip heat map, the shaft's direction, a "needle present" score.
+
+The frame's scan area (:func:`~needle_gym.localization.scan_area.find_scan_area`) is cut out and
+fitted, aspect kept, into a fixed input (:class:`Letterbox`, 160 x 120 px by default, grey
+standardised per frame: :func:`standardize`). The network (:func:`build_net`, a three-level
+encoder-decoder of a few thousand parameters per level) gives at half the input's resolution
+
+- a tip heat map, trained toward a Gaussian at the tip: its peak is read to a fraction of a
+  cell by a parabola through the log of the three values about it on each axis
+  (:func:`subpixel_peak`; exact for a Gaussian peak);
+- a shaft map, trained toward a band along the visible shaft: its weighted second moments give
+  the axis (:func:`axis_from_map`), the tip's side of the shaft's centre gives its sense;
+
+and from its deepest features a presence logit and the direction regressed as
+``(cos 2a, sin 2a, cos a, sin a)`` (:func:`encode_angle`, :func:`decode_angle`), used when the
+shaft map holds too little to fit an axis to.
+
+:class:`CNNLocalizer` is the plug-in (``localizer="cnn"``): it loads the shipped weights
+(:data:`WEIGHTS_FILE`, with their metadata in :data:`META_FILE`), made by
+``needle-gym train-localizer``; without them, choosing it raises :class:`WeightsMissing`, whose
+message names that command. torch is imported only when a network is built, so that importing
+the localizers needs no torch.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from needle_gym.localization.scan_area import ScanArea, find_scan_area
+from needle_gym.localization.types import LocalizationResult
+
+WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
+WEIGHTS_FILE = WEIGHTS_DIR / "cnn.pt"
+META_FILE = WEIGHTS_DIR / "cnn.json"
+TRAIN_COMMAND = "needle-gym train-localizer"
+DEFAULT_ARCH: dict[str, Any] = {"input_wh": [160, 120], "channels": [12, 24, 40]}
+STRIDE = 2  # input px per heat-map cell
+MIN_FRAME_PX = 16  # a frame smaller than this on a side holds no needle to find
+PRESENT_THRESHOLD = 0.5  # presence probability at and above which the needle is reported
+SHAFT_LEVEL = 0.5  # shaft-map cells at or above this probability carry the axis fit
+MIN_SHAFT_CELLS = 6  # fewer such cells: the regressed direction is used instead
+PEAK_MIN = 0.05  # a tip heat-map peak below this is no tip
+
+
+class WeightsMissing(FileNotFoundError, ValueError):
+    """The CNN localizer's weights (or their metadata) are not where they are looked for (a
+    ValueError too: choosing ``cnn`` without them is a bad choice, reported as the others)."""
+
+
+class BadFrame(ValueError):
+    """A frame the localizer cannot read (empty, wrong dtype or shape, not finite)."""
+
+
+# ----------------------------------------------------------------------------- encodings
+
+
+def encode_angle(angle_deg: float) -> np.ndarray:
+    """A direction (degrees from +x toward +y) as ``(cos 2a, sin 2a, cos a, sin a)``: the axis
+    without its sense (continuous across 180 deg), then the sense."""
+    a = np.deg2rad(float(angle_deg))
+    return np.array([np.cos(2 * a), np.sin(2 * a), np.cos(a), np.sin(a)], np.float32)
+
+
+def decode_angle(code: Sequence[float]) -> float:
+    """The direction in [0, 360) of :func:`encode_angle`'s four numbers (or a network's
+    estimate of them): the axis from the first two, its sense the one nearer the last two."""
+    c2, s2, c1, s1 = (float(v) for v in code)
+    axis = 0.5 * np.arctan2(s2, c2)
+    d = np.array([np.cos(axis), np.sin(axis)])
+    if d @ np.array([c1, s1]) < 0.0:
+        axis += np.pi
+    return float(np.rad2deg(axis) % 360.0)
+
+
+def subpixel_peak(heat: np.ndarray) -> tuple[float, float, float]:
+    """The peak of a (H, W) map to a fraction of a cell: ``(col, row, value at the maximum)``.
+
+    On each axis a parabola through the log of the maximum and its two neighbours (a Gaussian
+    peak's log is a parabola, so its centre is recovered exactly); at the map's edge, or where
+    the three do not make a peak, that axis keeps the whole cell.
+    """
+    h = np.asarray(heat, dtype=np.float64)
+    r, c = np.unravel_index(int(np.argmax(h)), h.shape)
+    peak = float(h[r, c])
+
+    def offset(lo: float, mid: float, hi: float) -> float:
+        la, lb, lc = (np.log(max(v, 1e-12)) for v in (lo, mid, hi))
+        den = la - 2.0 * lb + lc
+        return 0.0 if den >= -1e-12 else float(np.clip(0.5 * (la - lc) / den, -0.5, 0.5))
+
+    dc = offset(h[r, c - 1], peak, h[r, c + 1]) if 0 < c < h.shape[1] - 1 else 0.0
+    dr = offset(h[r - 1, c], peak, h[r + 1, c]) if 0 < r < h.shape[0] - 1 else 0.0
+    return float(c + dc), float(r + dr), peak
+
+
+def axis_from_map(prob: np.ndarray, level: float = SHAFT_LEVEL,
+                  min_cells: int = MIN_SHAFT_CELLS) -> tuple[float, np.ndarray] | None:  # fmt: skip
+    """The axis of a shaft probability map: ``(angle in [0, 180), centre (col, row))`` from the
+    weighted second moments of the cells at or above ``level``; None when fewer than
+    ``min_cells`` are."""
+    rows, cols = np.nonzero(prob >= level)
+    if rows.size < min_cells:
+        return None
+    w = prob[rows, cols].astype(np.float64)
+    cx, cy = np.average(cols, weights=w), np.average(rows, weights=w)
+    dx, dy = cols - cx, rows - cy
+    sxx, syy, sxy = np.average(dx * dx, weights=w), np.average(dy * dy, weights=w), np.average(
+        dx * dy, weights=w)
+    angle = 0.5 * np.degrees(np.arctan2(2.0 * sxy, sxx - syy))
+    return float(angle % 180.0), np.array([cx, cy])
+
+
+def to_cells(points_in: np.ndarray) -> np.ndarray:
+    """Input px (col, row) to heat-map cells (half-pixel centres, as a stride-2 resize)."""
+    return (np.asarray(points_in, float) + 0.5) / STRIDE - 0.5
+
+
+def from_cells(points_cells: np.ndarray) -> np.ndarray:
+    """Heat-map cells back to input px (the inverse of :func:`to_cells`)."""
+    return (np.asarray(points_cells, float) + 0.5) * STRIDE - 0.5
+
+
+# ----------------------------------------------------------------------------- the input
+
+
+@dataclass(frozen=True)
+class Letterbox:
+    """Where a frame's crop went in the network's input: input = (frame - origin) * scale + pad.
+
+    Attributes:
+        origin: the crop's top-left corner in frame px (col, row).
+        scale: input px per frame px (the same on both axes: angles are kept).
+        pad: where the crop's corner lies in the input (col, row).
+        size: the input's (width, height).
+    """
+
+    origin: tuple[float, float]
+    scale: float
+    pad: tuple[float, float]
+    size: tuple[int, int]
+
+    def to_input(self, points: np.ndarray) -> np.ndarray:
+        """Frame px (col, row), one point or many, to input px (pixel centres map to centres)."""
+        p = np.asarray(points, float)
+        return (p - self.origin + 0.5) * self.scale - 0.5 + self.pad
+
+    def to_frame(self, points: np.ndarray) -> np.ndarray:
+        """Input px back to frame px."""
+        p = np.asarray(points, float)
+        return (p - self.pad + 0.5) / self.scale - 0.5 + self.origin
+
+
+def grey_frame(frame: Any) -> np.ndarray:
+    """The frame as uint8 (H, W): a grey, (H, W, 1), RGB or RGBA uint8 array.
+
+    Raises:
+        BadFrame: anything else (another dtype, an empty or tiny frame, another shape).
+    """
+    if not isinstance(frame, np.ndarray):
+        raise BadFrame(f"expected a numpy array, got {type(frame).__name__}")
+    if frame.dtype != np.uint8:
+        raise BadFrame(f"expected a uint8 frame, got dtype {frame.dtype}")
+    img = frame
+    if img.ndim == 3 and img.shape[2] == 1:
+        img = img[..., 0]
+    elif img.ndim == 3 and img.shape[2] in (3, 4):
+        img = cv2.cvtColor(np.ascontiguousarray(img[..., :3]), cv2.COLOR_RGB2GRAY)
+    if img.ndim != 2:
+        raise BadFrame(f"expected a (H, W) frame, got shape {frame.shape}")
+    if min(img.shape) < MIN_FRAME_PX:
+        raise BadFrame(f"frame {img.shape[1]}x{img.shape[0]} is smaller than "
+                       f"{MIN_FRAME_PX} px on a side")  # fmt: skip
+    return np.ascontiguousarray(img)
+
+
+def letterbox(grey: np.ndarray, rect: tuple[int, int, int, int],
+              size: tuple[int, int]) -> tuple[np.ndarray, Letterbox]:  # fmt: skip
+    """The frame's ``rect`` (x, y, w, h) fitted into a black ``size`` (W, H) input, centred,
+    aspect kept."""
+    x, y, w, h = (int(v) for v in rect)
+    width, height = size
+    scale = min(width / w, height / h)
+    nw, nh = max(1, min(width, int(round(w * scale)))), max(1, min(height, int(round(h * scale))))
+    crop = grey[y:y + h, x:x + w]
+    interp = cv2.INTER_AREA if scale < 1.0 else cv2.INTER_LINEAR
+    small = cv2.resize(crop, (nw, nh), interpolation=interp)
+    px, py = (width - nw) // 2, (height - nh) // 2
+    out = np.zeros((height, width), np.uint8)
+    out[py:py + nh, px:px + nw] = small
+    box = Letterbox((float(x), float(y)), float(scale), (float(px), float(py)), (width, height))
+    return out, box
+
+
+def prepare(frame: Any, pixel_mm: float, size: tuple[int, int]
+            ) -> tuple[np.ndarray, Letterbox, ScanArea]:  # fmt: skip
+    """A frame as the network's input: its scan area found, cut out and letterboxed.
+
+    Raises:
+        BadFrame: a frame :func:`grey_frame` refuses, or a pixel size that is not positive.
+    """
+    if not (np.isfinite(pixel_mm) and pixel_mm > 0):
+        raise BadFrame(f"pixel_mm={pixel_mm!r}: expected a positive number")
+    grey = grey_frame(frame)
+    area = find_scan_area(grey, pixel_mm, 0)
+    img, box = letterbox(grey, area.rect, size)
+    return img, box, area
+
+
+def standardize(images: np.ndarray) -> np.ndarray:
+    """uint8 inputs (..., H, W) as float32, each image to zero mean and unit spread over its
+    non-black pixels (a scanner's gain and dynamic range matter less; margins stay low)."""
+    x = np.asarray(images, np.float32)
+    flat = x.reshape(-1, x.shape[-2] * x.shape[-1])
+    data = flat > 0
+    n = np.maximum(data.sum(axis=1, keepdims=True), 1)
+    mean = (flat * data).sum(axis=1, keepdims=True) / n
+    var = (((flat - mean) * data) ** 2).sum(axis=1, keepdims=True) / n
+    out = (flat - mean) / np.sqrt(var + 1.0)
+    return out.reshape(x.shape).astype(np.float32)
+
+
+# ----------------------------------------------------------------------------- the network
+
+
+def require_torch() -> Any:
+    try:
+        import torch
+    except ImportError as exc:  # an optional extra: say which
+        raise ImportError("the cnn localizer needs torch (pip install 'needle_gym[rl]')") from exc
+    return torch
+
+
+@lru_cache(maxsize=1)
+def _net_class() -> type:
+    torch = require_torch()
+    nn = torch.nn
+
+    def block(cin: int, cout: int, stride: int = 1, dilation: int = 1) -> Any:
+        return nn.Sequential(nn.Conv2d(cin, cout, 3, stride, dilation, dilation, bias=False),
+                             nn.BatchNorm2d(cout), nn.ReLU(inplace=True))  # fmt: skip
+
+    class TipNet(nn.Module):
+        """Encoder (three strided levels, dilated context at the deepest), a decoder with skip
+        connections back to half resolution, and the heads (module docstring)."""
+
+        def __init__(self, channels: Sequence[int]) -> None:
+            super().__init__()
+            c1, c2, c3 = (int(c) for c in channels)
+            self.enc1 = nn.Sequential(block(1, c1, 2), block(c1, c1))
+            self.enc2 = nn.Sequential(block(c1, c2, 2), block(c2, c2))
+            self.enc3 = nn.Sequential(block(c2, c3, 2), block(c3, c3, 1, 2), block(c3, c3, 1, 4))
+            self.lat3, self.dec2 = nn.Conv2d(c3, c2, 1), block(c2, c2)
+            self.lat2, self.dec1 = nn.Conv2d(c2, c1, 1), block(c1, c1)
+            self.maps = nn.Conv2d(c1, 2, 1)  # tip, shaft
+            self.glob = nn.Linear(2 * c3, 5)  # presence, then (cos 2a, sin 2a, cos a, sin a)
+
+        def forward(self, x: Any) -> tuple[Any, Any, Any]:
+            f1 = self.enc1(x)
+            f2 = self.enc2(f1)
+            f3 = self.enc3(f2)
+            up = nn.functional.interpolate
+            d2 = self.dec2(f2 + up(self.lat3(f3), size=f2.shape[-2:], mode="bilinear"))
+            d1 = self.dec1(f1 + up(self.lat2(d2), size=f1.shape[-2:], mode="bilinear"))
+            pooled = torch.cat([f3.mean(dim=(2, 3)), f3.amax(dim=(2, 3))], dim=1)
+            g = self.glob(pooled)
+            return self.maps(d1), g[:, 0], g[:, 1:]
+
+    return TipNet
+
+
+def build_net(arch: Mapping[str, Any] | None = None) -> Any:
+    """A fresh network for ``arch`` (``channels``: three widths; default :data:`DEFAULT_ARCH`)."""
+    arch = {**DEFAULT_ARCH, **(arch or {})}
+    w, h = arch["input_wh"]
+    if w % 8 or h % 8:
+        raise ValueError(f"input_wh={arch['input_wh']}: both must be multiples of 8")
+    return _net_class()(arch["channels"])
+
+
+def parameter_count(net: Any) -> int:
+    """The network's trainable parameters."""
+    return int(sum(p.numel() for p in net.parameters() if p.requires_grad))
+
+
+@dataclass(frozen=True)
+class Reading:
+    """One input's read-out, in input px (None where nothing is found)."""
+
+    present: float  # the presence probability
+    tip_in: np.ndarray | None
+    angle_deg: float | None  # the direction from the shaft toward the tip
+    axis_point_in: np.ndarray | None  # the shaft map's centre (or the tip)
+    peak: float  # the tip heat map's maximum
+
+
+def read_out(maps: np.ndarray, present_logit: float, code: np.ndarray,
+             threshold: float = PRESENT_THRESHOLD) -> Reading:  # fmt: skip
+    """The tip, direction and presence from one input's network outputs (numpy): ``maps`` the
+    (2, h, w) tip and shaft logits, ``present_logit``, ``code`` the regressed direction."""
+    present = float(1.0 / (1.0 + np.exp(-float(present_logit))))
+    probs = 1.0 / (1.0 + np.exp(-np.asarray(maps, np.float64)))
+    cx, cy, peak = subpixel_peak(probs[0])
+    if present < threshold or peak < PEAK_MIN or not np.all(np.isfinite(code)):
+        return Reading(present, None, None, None, peak)
+    tip = from_cells(np.array([cx, cy]))
+    fitted = axis_from_map(probs[1])
+    if fitted is None:
+        return Reading(present, tip, decode_angle(code), tip, peak)
+    axis_deg, centre_cells = fitted
+    centre = from_cells(centre_cells)
+    d = np.array([np.cos(np.radians(axis_deg)), np.sin(np.radians(axis_deg))])
+    toward = tip - centre
+    if np.hypot(*toward) < 1.0:  # the tip on the centre (a short shaft): the regressed sense
+        toward = np.array([code[2], code[3]], float)
+    if d @ toward < 0.0:
+        d = -d
+    return Reading(present, tip, float(np.degrees(np.arctan2(d[1], d[0])) % 360.0), centre, peak)
+
+
+# ----------------------------------------------------------------------------- the plug-in
+
+
+def _missed(reason: str, step_ms: dict[str, float], area: ScanArea | None = None
+            ) -> LocalizationResult:  # fmt: skip
+    return LocalizationResult(False, None, None, None, None, None, None, 0.0, reason, step_ms,
+                              area)  # fmt: skip
+
+
+def load_meta(meta_path: str | Path = META_FILE) -> dict[str, Any]:
+    """The weights' metadata (architecture, training config hash, figures).
+
+    Raises:
+        WeightsMissing: no file there (the message names the command that makes it).
+    """
+    path = Path(meta_path)
+    if not path.is_file():
+        raise WeightsMissing(f"the cnn localizer's metadata {path} is missing: train it with "
+                             f"`{TRAIN_COMMAND}` (configs/localizer/cnn.yaml)")  # fmt: skip
+    return json.loads(path.read_text())
+
+
+class CNNLocalizer:
+    """The CNN localizer behind the plug-in protocol.
+
+    The prior is not used: the network finds the needle's direction itself, so that it works
+    with and without the planned angle alike.
+
+    Args:
+        weights: the state dict file (default :data:`WEIGHTS_FILE`).
+        meta: its metadata JSON (default: beside it, the weights' name with ``.json``).
+        threads: torch's intra-op threads for inference (default 1: one core's share, as the
+            env's other stages).
+
+    Raises:
+        WeightsMissing: the weights or their metadata are missing; the message names
+            ``needle-gym train-localizer``.
+        ImportError: torch is not installed.
+    """
+
+    def __init__(self, weights: str | Path | None = None, meta: str | Path | None = None,
+                 threads: int = 1) -> None:  # fmt: skip
+        path = Path(weights) if weights is not None else WEIGHTS_FILE
+        if not path.is_file():
+            raise WeightsMissing(f"the cnn localizer's weights {path} are missing: train them "
+                                 f"with `{TRAIN_COMMAND}` (configs/localizer/cnn.yaml), or "
+                                 "choose another localizer")  # fmt: skip
+        self.meta = load_meta(meta if meta is not None else path.with_suffix(".json"))
+        torch = require_torch()
+        self.arch = {**DEFAULT_ARCH, **self.meta.get("arch", {})}
+        self.size = (int(self.arch["input_wh"][0]), int(self.arch["input_wh"][1]))
+        self.threshold = float(self.meta.get("present_threshold", PRESENT_THRESHOLD))
+        self.threads = int(threads)
+        self.net = build_net(self.arch)
+        self.net.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
+        self.net.eval()
+
+    def run(self, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The network on uint8 inputs (N, H, W): maps (N, 2, h, w), presence logits (N,),
+        direction codes (N, 4), as numpy."""
+        torch = require_torch()
+        if torch.get_num_threads() != self.threads:
+            torch.set_num_threads(self.threads)
+        x = torch.from_numpy(standardize(inputs)[:, None])
+        with torch.inference_mode():
+            maps, present, code = self.net(x)
+        return maps.numpy(), present.numpy(), code.numpy()
+
+    def localize(self, frame: np.ndarray, pixel_mm: float, prior: Any = None
+                 ) -> LocalizationResult:  # fmt: skip
+        """Find the tip in ``frame`` (see :class:`~needle_gym.localization.plugins.
+        PluginLocalizer`); a frame it cannot read is a miss with the reason."""
+        t0 = time.perf_counter()
+        try:
+            img, box, area = prepare(frame, float(pixel_mm), self.size)
+        except (BadFrame, TypeError, ValueError) as exc:
+            return _missed(f"cnn: {exc}", {})
+        t1 = time.perf_counter()
+        maps, present, code = self.run(img[None])
+        t2 = time.perf_counter()
+        r = read_out(maps[0], float(present[0]), code[0], self.threshold)
+        ms = {"prepare": (t1 - t0) * 1e3, "network": (t2 - t1) * 1e3,
+              "read_out": (time.perf_counter() - t2) * 1e3}
+        if r.tip_in is None:
+            return _missed(f"cnn: no needle (presence {r.present:.2f}, peak {r.peak:.2f})", ms,
+                           area)  # fmt: skip
+        tip = box.to_frame(r.tip_in)
+        if not (np.all(np.isfinite(tip)) and area.contains(tip)):
+            return _missed("cnn: the tip found lies outside the scan area", ms, area)
+        d = np.array([np.cos(np.radians(r.angle_deg)), np.sin(np.radians(r.angle_deg))])
+        return LocalizationResult(True, tip, tip * float(pixel_mm), r.angle_deg,
+                                  box.to_frame(r.axis_point_in), d, None, r.present, "", ms,
+                                  area)  # fmt: skip
+
+
+@lru_cache(maxsize=4)
+def _shared(weights: str) -> CNNLocalizer:
+    return CNNLocalizer(weights)
+
+
+def shipped_localizer() -> CNNLocalizer:
+    """The localizer of the shipped weights, loaded once per process and shared (it keeps no
+    state between frames): what ``localizer="cnn"`` builds.
+
+    Raises:
+        WeightsMissing: the weights are missing (the message names the command that makes them).
+    """
+    return _shared(str(WEIGHTS_FILE))

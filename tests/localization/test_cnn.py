@@ -1,0 +1,223 @@
+"""The CNN localizer: read-out, encodings, the dataset, a tiny training run, the plug-in."""
+
+from __future__ import annotations
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import needle_gym  # noqa: F401  (registers the environment)
+from needle_gym.localization import cnn
+from needle_gym.localization.cnn_data import make_sample, render_sample, sample_seeds
+from needle_gym.localization.cnn_train import load_train_config, mirror, train
+from needle_gym.localization.plugins import LocalizerPrior, make_localizer
+from needle_gym.localization.types import LocalizationResult
+
+torch = pytest.importorskip("torch")
+
+SIZE = (160, 120)
+
+
+def gaussian(shape, centre, sigma=1.0):
+    yy, xx = np.mgrid[0:shape[0], 0:shape[1]].astype(float)
+    return np.exp(-((xx - centre[0]) ** 2 + (yy - centre[1]) ** 2) / (2 * sigma**2))
+
+
+@pytest.mark.parametrize("centre", [(10.3, 7.8), (31.49, 2.5), (5.0, 20.0), (12.77, 12.21)])
+def test_the_sub_pixel_read_out_recovers_a_gaussian_peak(centre):
+    x, y, value = cnn.subpixel_peak(gaussian((30, 40), centre, 1.2))
+    assert x == pytest.approx(centre[0], abs=1e-6) and y == pytest.approx(centre[1], abs=1e-6)
+    assert value > 0.7
+
+
+def test_a_peak_at_the_edge_keeps_its_cell_on_that_axis():
+    heat = gaussian((20, 20), (0.0, 9.4))
+    x, y, _ = cnn.subpixel_peak(heat)
+    assert x == 0.0 and y == pytest.approx(9.4, abs=1e-6)
+
+
+@pytest.mark.parametrize("angle", [0.0, 12.5, 89.0, 91.0, 172.0, 181.0, 269.9, 300.0, 359.5])
+def test_the_angle_encoding_round_trips_with_its_sense(angle):
+    assert cnn.decode_angle(cnn.encode_angle(angle)) == pytest.approx(angle % 360.0, abs=1e-4)
+    # noise on the axis part does not flip the sense
+    noisy = cnn.encode_angle(angle) + np.array([0.05, -0.05, 0.3, -0.3], np.float32)
+    err = (cnn.decode_angle(noisy) - angle + 180.0) % 360.0 - 180.0
+    assert abs(err) < 5.0
+
+
+def test_the_shaft_map_axis_is_its_line():
+    prob = np.zeros((60, 80))
+    t = np.linspace(0, 40, 200)
+    for c, r in zip(10 + t * np.cos(np.radians(25)), 5 + t * np.sin(np.radians(25)), strict=True):
+        prob[int(round(r)), int(round(c))] = 1.0
+    angle, centre = cnn.axis_from_map(prob)
+    assert angle == pytest.approx(25.0, abs=1.0)
+    assert centre == pytest.approx([10 + 20 * np.cos(np.radians(25)),
+                                    5 + 20 * np.sin(np.radians(25))], abs=1.0)  # fmt: skip
+    assert cnn.axis_from_map(np.zeros((60, 80))) is None
+
+
+def test_the_letterbox_maps_points_both_ways_and_keeps_angles():
+    grey = np.zeros((845, 1080), np.uint8)
+    img, box = cnn.letterbox(grey, (40, 60, 900, 700), SIZE)
+    assert img.shape == (SIZE[1], SIZE[0])
+    pts = np.array([[40.0, 60.0], [939.0, 759.0], [500.0, 400.0]])
+    np.testing.assert_allclose(box.to_frame(box.to_input(pts)), pts, atol=1e-9)
+    d = box.to_input(pts[1]) - box.to_input(pts[0])
+    assert np.degrees(np.arctan2(d[1], d[0])) == pytest.approx(
+        np.degrees(np.arctan2(699.0, 899.0)), abs=1e-9)
+
+
+@pytest.fixture(scope="module")
+def data():
+    return load_train_config()["data"]
+
+
+def test_the_generator_is_reproducible_and_refuses_the_test_split(data):
+    seed = sample_seeds("train", 0, 3)[2]
+    a, b = make_sample(seed, data, SIZE), make_sample(seed, data, SIZE)
+    np.testing.assert_array_equal(a.image, b.image)
+    np.testing.assert_array_equal(a.tip, b.tip)
+    assert a.seed == seed and a.image.shape == (SIZE[1], SIZE[0])
+    other = make_sample(sample_seeds("train", 0, 4)[3], data, SIZE)
+    assert not np.array_equal(a.image, other.image)
+    with pytest.raises(ValueError, match="test split is for the reported benchmark only"):
+        sample_seeds("test", 0, 3)
+    assert sample_seeds("tune", 0, 1)[0] != sample_seeds("train", 0, 1)[0]
+
+
+def test_the_labels_follow_the_renderers_truth_through_every_step(data):
+    seeds = sample_seeds("train", 0, 30)
+    checked = 0
+    for seed in seeds:
+        r = render_sample(seed, data)
+        s = make_sample(seed, data, SIZE)
+        if r["tip"] is None:
+            assert not s.present and np.isnan(s.tip).all()
+            continue
+        if not s.present:  # a tip the scan area leaves out
+            continue
+        # the label is the visible tip of the displayed frame, letterboxed
+        img, box, _ = cnn.prepare(r["image"], r["pixel_mm"], SIZE)
+        np.testing.assert_allclose(s.tip, box.to_input(r["tip"]), atol=1e-9)
+        np.testing.assert_allclose(s.segment[1], s.tip, atol=1e-6)
+        # the echo is there: the label sits on the brightest part of its neighbourhood
+        x, y = np.round(s.tip).astype(int)
+        near = s.image[max(0, y - 2): y + 3, max(0, x - 2): x + 3].astype(float)
+        assert near.max() > np.median(s.image[s.image > 0]) if (s.image > 0).any() else True
+        # the direction points from the shaft's entry end toward the tip
+        d = s.segment[1] - s.segment[0]
+        if np.hypot(*d) > 3.0:
+            seg_angle = np.degrees(np.arctan2(d[1], d[0]))
+            assert abs((seg_angle - s.angle_deg + 180.0) % 360.0 - 180.0) < 2.0
+        checked += 1
+    assert checked >= 8
+
+
+def test_mirroring_moves_the_labels_with_the_pixels(data):
+    s = next(make_sample(x, data, SIZE) for x in sample_seeds("train", 0, 20)
+             if make_sample(x, data, SIZE).present)  # fmt: skip
+    (m,) = mirror([s], np.array([True]), np.array([True]))
+    h, w = s.image.shape
+    np.testing.assert_array_equal(m.image, s.image[::-1, ::-1])
+    np.testing.assert_allclose(m.tip, [w - 1 - s.tip[0], h - 1 - s.tip[1]])
+    assert (m.angle_deg - (s.angle_deg + 180.0)) % 360.0 == pytest.approx(0.0, abs=1e-9)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """A tiny training run (seconds): its summary and where it wrote the weights."""
+    tmp = tmp_path_factory.mktemp("cnn")
+    cfg = load_train_config(frames=48, val_frames=16, epochs=3, batch=16, workers=1, threads=1)
+    cfg["network"]["channels"] = [4, 8, 8]
+    summary = train(cfg, tmp / "run", weights=tmp / "cnn.pt", meta_path=tmp / "cnn.json",
+                    log=lambda _: None)  # fmt: skip
+    return summary, tmp
+
+
+def test_a_tiny_training_run_lowers_the_loss_and_writes_weights_that_load(trained):
+    summary, tmp = trained
+    assert summary["final_train_loss"] < summary["first_train_loss"]
+    assert (tmp / "run" / "training_curve.png").stat().st_size > 1000
+    meta = json.loads((tmp / "cnn.json").read_text())
+    assert meta["frames"] == 48 and meta["train_split"] == "train" and meta["val_split"] == "tune"
+    assert meta["config_hash"] == summary["config_hash"] and meta["arch"]["channels"] == [4, 8, 8]
+    loc = cnn.CNNLocalizer(tmp / "cnn.pt")
+    assert cnn.parameter_count(loc.net) == meta["parameters"]
+    frame = np.random.default_rng(0).integers(0, 255, (480, 640)).astype(np.uint8)
+    res = loc.localize(frame, 0.08, LocalizerPrior())
+    assert isinstance(res, LocalizationResult)
+    if res.detected:
+        assert np.isfinite(res.tip_px).all() and 0.0 <= res.confidence <= 1.0
+        np.testing.assert_allclose(res.tip_mm, res.tip_px * 0.08)
+    else:
+        assert res.reason.startswith("cnn:")
+
+
+def test_training_refuses_the_test_split(trained, tmp_path):
+    cfg = load_train_config(frames=4, val_frames=2, epochs=1)
+    with pytest.raises(ValueError, match="test split"):
+        train(cfg, tmp_path, weights=tmp_path / "w.pt", meta_path=tmp_path / "w.json",
+              train_split="test")  # fmt: skip
+    assert not (tmp_path / "w.pt").exists()
+
+
+@pytest.mark.parametrize(("frame", "reason"), [
+    (np.zeros((0, 0), np.uint8), "smaller than"),
+    (np.zeros((480, 640), np.float32), "dtype float32"),
+    (np.full((480, 640), np.nan), "dtype float64"),
+    (np.zeros((480, 640, 2), np.uint8), "shape"),
+    (np.zeros((8, 640), np.uint8), "smaller than"),
+    ("not a frame", "numpy array"),
+])  # fmt: skip
+def test_bad_frames_are_a_clear_miss(trained, frame, reason):
+    _, tmp = trained
+    loc = cnn.CNNLocalizer(tmp / "cnn.pt")
+    res = loc.localize(frame, 0.08, LocalizerPrior())
+    assert not res.detected and reason in res.reason and res.tip_px is None
+
+
+def test_a_blank_frame_is_not_detected(trained):
+    _, tmp = trained
+    loc = cnn.CNNLocalizer(tmp / "cnn.pt")
+    for grey in (0, 255):
+        res = loc.localize(np.full((480, 640), grey, np.uint8), 0.08, LocalizerPrior())
+        assert not res.detected and res.tip_px is None and res.reason.startswith("cnn:")
+
+
+def test_odd_sizes_and_colour_frames_run(trained):
+    _, tmp = trained
+    loc = cnn.CNNLocalizer(tmp / "cnn.pt")
+    rng = np.random.default_rng(1)
+    for shape in ((17, 999), (481, 641), (300, 200, 3), (120, 90, 1)):
+        res = loc.localize(rng.integers(0, 255, shape).astype(np.uint8), 0.1, LocalizerPrior())
+        assert isinstance(res.detected, bool)
+        assert res.tip_px is None or np.isfinite(res.tip_px).all()
+
+
+def test_missing_weights_name_the_command_that_trains_them(tmp_path, monkeypatch):
+    monkeypatch.setattr(cnn, "WEIGHTS_FILE", tmp_path / "absent.pt")
+    with pytest.raises(cnn.WeightsMissing, match="needle-gym train-localizer"):
+        make_localizer("cnn")
+    env = gym.make("NeedleInsert-v0", localizer="cnn")
+    with pytest.raises(ValueError, match="needle-gym train-localizer"):
+        env.reset(seed=0)  # the localizer is built with the episode
+    (tmp_path / "absent.pt").write_bytes(b"")
+    with pytest.raises(cnn.WeightsMissing, match="metadata .* is missing: train it with"):
+        cnn.CNNLocalizer(tmp_path / "absent.pt")
+
+
+def test_cnn_runs_in_the_env_by_name(trained, monkeypatch):
+    _, tmp = trained
+    monkeypatch.setattr(cnn, "WEIGHTS_FILE", tmp / "cnn.pt")
+    env = gym.make("NeedleInsert-v0", localizer="cnn")
+    obs, info = env.reset(seed=4)
+    for _ in range(3):
+        obs, _, term, trunc, info = env.step(np.array([0.5], np.float32))
+    assert np.isfinite(obs).all()
+    assert isinstance(info["localizer"]["detected"], bool)
+    assert env.unwrapped.episode.plugin is not None
+    default = gym.make("NeedleInsert-v0")
+    assert default.unwrapped.base_config.localizer.name == "gabor"
