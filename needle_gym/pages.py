@@ -31,6 +31,7 @@ from typing import Any
 
 from needle_gym.benchmark.comparison import comparison_headers, comparison_rows
 from needle_gym.benchmark.report import RESULT_HEADERS, results_rows
+from needle_gym.config import MEDIA
 from needle_gym.io import atomic_write, write_json
 from needle_gym.validation.coupled import LIMITS, verdict
 
@@ -225,7 +226,8 @@ def _localizer(run: Mapping[str, Any]) -> list[str]:
         rows = [(medium, s["frames"], _fmt(s["detection_rate"], ".3f"),
                  _fmt(s["false_positive_rate"], ".3f"), _fmt(s["tip_median_mm"], ".3f"),
                  _fmt(s["tip_p95_mm"], ".3f"), _fmt(s["angle_mae_deg"], ".2f"))
-                for medium, s in {**r[key], "misaligned": r[miss]}.items()]  # fmt: skip
+                for medium, s in {**{m: r[key][m] for m in MEDIA if m in r[key]},
+                                  "misaligned": r[miss]}.items()]  # fmt: skip
         lines += [f"The `{label}` localizer, {_fmt(r.get(f'ms_per_frame_{label}'), '.1f')} ms a "
                   "frame:", "",
                   *_table(("frames", "n", "detection", "false positives", "tip median mm",

@@ -42,13 +42,14 @@ from needle_gym.commands.options import (
 from needle_gym.config import CONTROL_MODES, SENSING, TARGET_SENSING, TIP_SENSING
 from needle_gym.envs.scenarios import get_scenario, scenario_names
 from needle_gym.io import format_table, json_line, new_run_dir, write_json
+from needle_gym.localization.plugins import make_localizer
 
 # The library (the env, OpenCV, filterpy, matplotlib) is imported once the arguments parse, so
 # that --help and argument errors are quick.
 BACKENDS = ("serial", "processes", "ray")
 # the options that decide a benchmark's episodes: saved in command.json, restored by --resume
 RUN_OPTIONS = ("scenarios", "agents", "episodes", "split", "seed", "sensing", "tip_sensing",
-               "target_sensing")  # fmt: skip
+               "target_sensing", "localizer")  # fmt: skip
 
 
 def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
@@ -77,6 +78,9 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
                         "(surrogate), or the truth plus noise (oracle); the last two make no frame")
     p.add_argument("--tip-sensing", choices=TIP_SENSING, default=None,
                    help="override every scenario's: the localizer, or the true tip")
+    p.add_argument("--localizer", default=None,
+                   help="override every scenario's localizer.name (gabor, fast, faithful, "
+                        "hough, cnn or module:Class; the tuned baselines assume gabor)")
     p.add_argument("--target-sensing", choices=TARGET_SENSING, default=None,
                    help="override every scenario's: the detector, or the truth plus noise")
     p.add_argument("--no-plots", action="store_true", help="write no figures")
@@ -116,6 +120,14 @@ def list_scenarios() -> dict[str, Any]:
                                  "summary": r[4]} for r in rows}}  # fmt: skip
 
 
+def env_overrides(sensing: dict[str, Any], localizer: str | None) -> dict[str, Any] | None:
+    """The overrides every scenario gets from the command line (None: none)."""
+    out: dict[str, Any] = {"env": sensing} if sensing else {}
+    if localizer:
+        out["localizer"] = {"name": localizer}
+    return out or None
+
+
 def benchmark(args: argparse.Namespace) -> dict[str, Any]:
     """Run the benchmark, write the run folder, print the table; returns the JSON result."""
 
@@ -124,6 +136,8 @@ def benchmark(args: argparse.Namespace) -> dict[str, Any]:
     agents = [a.strip() for a in args.agents.split(",") if a.strip()]
     scenarios = [get_scenario(s) for s in scenario_list(args.scenarios)]
     plan_agents(scenarios, agents)  # one that cannot play stops the command: no run folder
+    if args.localizer:  # a bad name, or cnn without its weights, stops it here too
+        make_localizer(args.localizer)
     if args.resume:
         out = Path(args.resume)
     else:
@@ -131,7 +145,7 @@ def benchmark(args: argparse.Namespace) -> dict[str, Any]:
         write_json(out / "command.json", {k: getattr(args, k) for k in RUN_OPTIONS})
     result = run_benchmark(scenarios, agents, args.episodes, args.seed,
                            args.backend, workers=args.workers, ray_address=args.ray_address,
-                           env_overrides={"env": sensing} if sensing else None,
+                           env_overrides=env_overrides(sensing, args.localizer),
                            journal=out / "journal.jsonl", split=args.split,
                            episode_timeout_s=args.episode_timeout_s)  # fmt: skip
     write_report(result, out, plots=not args.no_plots)

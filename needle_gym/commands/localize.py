@@ -10,7 +10,11 @@ A video runs through the bin-packed pipeline (:mod:`needle_gym.pipeline`) and re
 second (``video.fps`` in the JSON). The work is :mod:`needle_gym.pipeline.frames`; this module
 adds the options, the table, and the overlay PNGs of ``--out``.
 
-With ``--json`` the last stdout line is one JSON object: ``mode``, ``angle``, ``roi``, ``results``
+``--localizer cnn`` (or ``hough``, ``module:Class``) localizes with that plug-in instead of the
+Gabor localizer (image files only).
+
+With ``--json`` the last stdout line is one JSON object: ``localizer``, ``mode``, ``angle``,
+``roi``, ``results``
 (per frame: file, detected, tip_px, angle_deg, confidence, ms, reason when not detected, and
 error_px with ground truth), ``video`` with ``--video``, and with ``--ground-truth``
 ``tip_error_px_median``, ``tip_error_px_p90``, ``detected`` and ``total``. With ``--out`` the
@@ -41,6 +45,7 @@ from needle_gym.config import (
 from needle_gym.envs.overlay import MARKS, dashed_polygon, draw_legend, draw_mark
 from needle_gym.io import atomic_write, atomic_write_png, json_line
 from needle_gym.localization import LocalizationResult, Localizer
+from needle_gym.localization.plugins import LocalizerPrior, make_localizer
 from needle_gym.localization.scan_area import parse_roi
 from needle_gym.pipeline.frames import (
     InputError,
@@ -67,6 +72,10 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--pixel-mm", type=float, default=GeometryConfig().pixel_mm,
                    help="pixel spacing (mm/px)")
     p.add_argument("--mode", choices=LOCALIZER_MODES, default="fast", help="localizer mode")
+    p.add_argument("--localizer", default="gabor",
+                   help="gabor (the paper's, in --mode), fast, faithful, hough, cnn (the learned "
+                        "one; the angle is not used) or module:Class; the Gabor options above "
+                        "apply to the Gabor modes only")
     p.add_argument("--wall-offset-mm", type=float, default=0.0,
                    help="move the tip this far from the echo away from the probe (0: report "
                         "the echo, as hand-labelled frames mark it; the env uses diameter/2)")
@@ -92,6 +101,20 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     return p
 
 
+class PluginFrames:
+    """A plug-in localizer (``localize(frame, pixel_mm, prior)``) behind the Gabor localizer's
+    ``localize(image, angle)``, as the file loop calls it: colour frames are made grey."""
+
+    def __init__(self, plugin: Any, pixel_mm: float) -> None:
+        self.plugin = plugin
+        self.pixel_mm = pixel_mm
+
+    def localize(self, img: np.ndarray, angle: float | None) -> LocalizationResult:
+        if img.ndim == 3 and img.dtype == np.uint8 and img.shape[2] in (3, 4):
+            img = cv2.cvtColor(np.ascontiguousarray(img[..., :3]), cv2.COLOR_RGB2GRAY)
+        return self.plugin.localize(img, self.pixel_mm, LocalizerPrior(planned_angle_deg=angle))
+
+
 def _grey_u8(img: np.ndarray) -> np.ndarray:
     g = img if img.ndim == 2 else cv2.cvtColor(img[..., :3].astype(np.float32), cv2.COLOR_RGB2GRAY)
     g = np.nan_to_num(g.astype(np.float32))
@@ -104,12 +127,13 @@ def draw_overlay(img: np.ndarray, res: LocalizationResult, truth: np.ndarray | N
     out = cv2.cvtColor(_grey_u8(img), cv2.COLOR_GRAY2RGB)
     if res.roi_polygon_px is not None:
         dashed_polygon(out, np.asarray(res.roi_polygon_px, dtype=float), MARKS["roi"].colour)
-    if res.detected:
+    if res.detected and res.axis_direction is not None:
         tip = res.tip_px
         back = tip - AXIS_DRAWN_PX * res.axis_direction
         cv2.line(out, tuple(np.round(back).astype(int)), tuple(np.round(tip).astype(int)),
                  MARKS["axis"].colour, 1, cv2.LINE_AA)  # fmt: skip
-        draw_mark(out, "estimate", tip)
+    if res.detected:
+        draw_mark(out, "estimate", res.tip_px)
     if truth is not None:
         draw_mark(out, "true_tip", truth)
     label = "detected" if res.detected else f"not detected: {res.reason}"
@@ -133,12 +157,20 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         raise InputError(f"--bins must be at least 1, got {args.bins}")
     files = collect_images(args.paths)
     truth = read_ground_truth(args.ground_truth) if args.ground_truth else None
+    gabor = args.localizer in ("gabor", *LOCALIZER_MODES)
+    if args.localizer in LOCALIZER_MODES:
+        args.mode = args.localizer
+    if args.video and not gabor:
+        raise InputError("--video runs the Gabor localizer's bin-packed pipeline; "
+                         f"--localizer {args.localizer} takes image files")
     try:
         cfg = build_section(LocalizerConfig, {"mode": args.mode, "tip_level": args.tip_level,
                                               "tip_profile": args.tip_profile,
                                               "wall_offset_mm": args.wall_offset_mm})
         roi = parse_roi(args.roi) if args.roi is not None else None
         loc = Localizer(cfg, pixel_mm=args.pixel_mm, scan_rect=roi, probe_side=args.probe_side)
+        if not gabor:
+            loc = PluginFrames(make_localizer(args.localizer, cfg), args.pixel_mm)
     except ValueError as exc:
         raise InputError(str(exc)) from exc
     out_dir = Path(args.out) if args.out else None
@@ -152,7 +184,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             atomic_write_png(out_dir / f"{Path(frame.name).stem}_overlay.png",
                              draw_overlay(frame.image, frame.result, frame.truth_px))
         results.append(frame.row)
-    summary: dict[str, Any] = {"mode": args.mode, "angle": args.angle, "roi": roi}
+    summary: dict[str, Any] = {"localizer": args.localizer, "mode": args.mode,
+                               "angle": args.angle, "roi": roi}
     if args.video:
         video_rows, summary["video"] = localize_video(args.video, loc, args.angle, args.bins)
         v = summary["video"]

@@ -25,6 +25,7 @@ import yaml
 from needle_gym.commands.options import add_markdown_option, add_output_options, new_parser
 from needle_gym.config import MEDIA
 from needle_gym.io import atomic_write, format_table, json_line, new_run_dir
+from needle_gym.localization.plugins import make_localizer
 from needle_gym.pages import publish
 from needle_gym.paper.figures import plot_rms_surface, plot_tip_error_runs, plot_tracking_grid
 from needle_gym.paper.kalman_study import paper_tracking_study, tuned_trackers
@@ -45,6 +46,9 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
                    help="paper: 222-frame runs, tuned Q/R; grid: env episodes, a Q/R grid")
     p.add_argument("--sensing", choices=SENSING, default="oracle",
                    help="paper: the tip noise model (oracle) or the image localizer")
+    p.add_argument("--localizer", default="gabor",
+                   help="paper, --sensing image: the image localizer (gabor, fast, faithful, "
+                        "hough, cnn or module:Class)")
     p.add_argument("--noise-mm", type=float, default=BENCH_TIP_RMS_MM,
                    help="oracle: 2D RMS of the Gaussian tip noise (the bench's 1.17 mm)")
     p.add_argument("--misalignment", choices=MISALIGNMENT, default="drop",
@@ -78,7 +82,8 @@ def _model_rows(summary: dict[str, Any]) -> list[tuple[Any, ...]]:
 def _paper(args: argparse.Namespace, out: Path) -> dict[str, Any]:
 
     noise = TipNoise(args.noise_mm, args.misalignment)
-    study = paper_tracking_study(args.medium, args.runs, args.seed, args.sensing, noise)
+    study = paper_tracking_study(args.medium, args.runs, args.seed, args.sensing, noise,
+                                 localizer=args.localizer)
     s = study.summary
     plot_rms_surface(study.surface, (s["best_q"], s["best_r"]), out / "rms_surface.png")
     plot_tip_error_runs(study.series, out / "tip_error.png")
@@ -104,6 +109,13 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     import cv2
 
     cv2.setNumThreads(1)
+    if args.localizer != "gabor":
+        if args.protocol != "paper" or args.sensing != "image":
+            p.error("--localizer chooses the image localizer: --protocol paper --sensing image")
+        try:
+            make_localizer(args.localizer)  # a bad name or missing weights: said here
+        except (ValueError, ImportError) as exc:
+            p.error(str(exc))
     if args.markdown is not None and args.protocol != "paper":
         p.error("--markdown publishes the paper's protocol (--protocol paper)")
     out = new_run_dir(args.out)

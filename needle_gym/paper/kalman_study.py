@@ -308,17 +308,22 @@ def paper_tracking_study(
     sensing: str = "oracle",
     noise: TipNoise | None = None,
     progress: bool = True,
+    localizer: str = "gabor",
 ) -> PaperStudy:
-    """Record ``runs`` paper runs in ``medium`` and run :func:`paper_study` on them.
+    """Record ``runs`` paper runs in ``medium`` (``localizer``: the image localizer's name) and
+    run :func:`paper_study` on them.
 
     Raises:
         ValueError: If ``runs`` is less than 1 or ``sensing`` unknown.
     """
     if runs < 1:
         raise ValueError(f"runs must be at least 1, got {runs}")
-    recorded = record_paper_runs(medium, runs, seed, sensing, progress)
+    recorded = record_paper_runs(medium, runs, seed, sensing, progress, localizer)
     study = paper_study(recorded, env_tracker_config(medium), sensing, noise, seed, progress)
-    return dataclasses.replace(study, summary={"medium": medium, **study.summary})
+    summary = {"medium": medium, **study.summary}
+    if localizer != "gabor":  # the default's summary stays as it was
+        summary["localizer"] = localizer
+    return dataclasses.replace(study, summary=summary)
 
 
 def tuned_trackers(summary: dict[str, Any]) -> dict[str, dict[str, dict[str, Any]]]:

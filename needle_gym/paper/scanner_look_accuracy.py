@@ -20,7 +20,7 @@ either.
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from typing import Any
 
@@ -32,6 +32,7 @@ from needle_gym.geometry import ShaftGeometry, axis_direction
 from needle_gym.imaging import UltrasoundRenderer
 from needle_gym.imaging.scanner_look import LookedFrame, apply_look, random_look
 from needle_gym.localization import Localizer
+from needle_gym.localization.plugins import LocalizerPrior, make_localizer
 from needle_gym.paper.localizer_accuracy import case_row, frame_record, stats
 from needle_gym.progress import with_progress
 
@@ -127,25 +128,36 @@ def _fan_shows(out: LookedFrame, shaft: ShaftGeometry, tip: np.ndarray, render_m
 
 
 def evaluate_scanner_look(n: int, seed: int, records: list[dict[str, Any]] | None = None,
-                          progress: bool = True) -> dict[str, Any]:
-    """The fast localizer on ``n`` scanner-look frames, with and without the insertion angle.
+                          progress: bool = True,
+                          localizers: Sequence[str] = ()) -> dict[str, Any]:  # fmt: skip
+    """The fast localizer (and ``localizers``) on ``n`` scanner-look frames, with and without
+    the insertion angle.
 
     Args:
         n: number of frames (at least 1).
         seed: root seed of the cases.
         records: if given, every frame's record is appended (``mode`` ``fast`` with the angle,
-            ``fast_no_angle`` without).
+            ``fast_no_angle`` without; ``<name>`` and ``<name>_no_angle`` for the others).
         progress: show a progress bar on stderr.
+        localizers: other localizers by name (``cnn``, ``hough``, ``module:Class``; ``fast``
+            is always run), through the plug-in protocol: the output frame's pixel size, the
+            insertion angle as the planned angle (or none).
 
     Returns:
         ``by_medium`` and ``no_angle_by_medium`` (:func:`needle_gym.paper.localizer_accuracy.stats`
-        per medium), ``ms_per_frame_fast`` (with the angle), ``n_frames`` and ``seed``.
+        per medium), ``ms_per_frame_fast`` (with the angle), ``n_frames`` and ``seed``; with
+        ``localizers``, ``by_localizer.<name>``: ``by_medium``, ``no_angle_by_medium`` and
+        ``ms_per_frame`` of each.
     """
     if n < 1:
         raise ValueError(f"n must be at least 1, got {n}")
     cv2.setNumThreads(1)
+    others = {name: make_localizer(name) for name in localizers if name != "fast"}
     rows: dict[str, list[dict[str, Any]]] = {"fast": [], "fast_no_angle": []}
+    for name in others:
+        rows[name], rows[f"{name}_no_angle"] = [], []
     ms = []
+    ms_other: dict[str, list[float]] = {name: [] for name in others}
     for i in with_progress(range(n), desc="scanner look", disable=not progress):
         case = make_look_case(i, seed)
         out, tip = render_look_case(case)
@@ -158,9 +170,24 @@ def evaluate_scanner_look(n: int, seed: int, records: list[dict[str, Any]] | Non
         rows["fast"].append(case_row(seen, res, tip, out.pixel_mm))
         free = Localizer(mode="fast", pixel_mm=out.pixel_mm).localize(out.image)
         rows["fast_no_angle"].append(case_row(seen, free, tip, out.pixel_mm))
+        for name, plugin in others.items():
+            t0 = time.perf_counter()
+            res = plugin.localize(out.image, out.pixel_mm,
+                                  LocalizerPrior(planned_angle_deg=seen["angle_deg"]))
+            ms_other[name].append((time.perf_counter() - t0) * 1e3)
+            rows[name].append(case_row(seen, res, tip, out.pixel_mm))
+            res = plugin.localize(out.image, out.pixel_mm, LocalizerPrior())
+            rows[f"{name}_no_angle"].append(case_row(seen, res, tip, out.pixel_mm))
     if records is not None:
         records.extend(frame_record(mode, r) for mode in rows for r in rows[mode])
     by = {key: {m: stats(r for r in rows[mode] if r["medium"] == m) for m in MEDIA}
           for key, mode in (("by_medium", "fast"), ("no_angle_by_medium", "fast_no_angle"))}
-    return {"n_frames": n, "seed": seed, **by,
-            "ms_per_frame_fast": round(float(np.mean(ms)), 3)}
+    out = {"n_frames": n, "seed": seed, **by, "ms_per_frame_fast": round(float(np.mean(ms)), 3)}
+    if others:
+        out["by_localizer"] = {name: {
+            "by_medium": {m: stats(r for r in rows[name] if r["medium"] == m) for m in MEDIA},
+            "no_angle_by_medium": {m: stats(r for r in rows[f"{name}_no_angle"]
+                                            if r["medium"] == m) for m in MEDIA},
+            "ms_per_frame": round(float(np.mean(ms_other[name])), 3),
+        } for name in others}  # fmt: skip
+    return out

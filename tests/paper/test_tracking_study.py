@@ -160,7 +160,7 @@ def test_a_paper_run_is_111_frames_in_then_111_out():
     assert np.argmax(depth) < PHASE_FRAMES + 3 and depth[-1] < 0.5  # then back at the entry
 
 
-def fake_recorder(medium, runs, seed, sensing, progress):  # noqa: ARG001
+def fake_recorder(medium, runs, seed, sensing, progress, localizer="gabor"):  # noqa: ARG001
     rng = np.random.default_rng(seed)
     recorded = [synthetic_run(rng, 60, noise_mm=0.5, turn=30) for _ in range(runs)]
     for r in recorded:
