@@ -34,16 +34,31 @@ from needle_gym_agents.imitation import ImitationSettings
 from needle_gym_agents.mixture import make_training_env
 from needle_gym_agents.residual import base_agent, reset_base, residual_action, wrap_for_policy
 
-ALGORITHMS = ("ppo", "sac", "td3")  # the SB3 algorithms a training config may name
+# the SB3 algorithms a training config may name; recurrent_ppo is sb3-contrib's RecurrentPPO
+# (an LSTM policy: the `contrib` extra)
+ALGORITHMS = ("ppo", "sac", "td3", "recurrent_ppo")
+RECURRENT = ("recurrent_ppo",)
 MAX_ENVS = 64  # training envs n reset with seeds seed .. seed + n - 1 (SB3's vector env)
 # training's evaluations run on the tune split's last block, the same episodes for every run
 EVAL_BLOCK = blocks("tune") - 1
 
 
-def _algorithms() -> dict[str, type]:
+def algorithm_class(algo: str) -> Any:
+    """The SB3 class of ``algo`` (its constructor and ``load``).
+
+    Raises:
+        ImportError: ``recurrent_ppo`` without sb3-contrib installed (the message says how).
+    """
+    if algo in RECURRENT:
+        try:
+            from sb3_contrib import RecurrentPPO
+        except ImportError:
+            raise ImportError("algo=recurrent_ppo needs sb3-contrib: pip install "
+                              "'needle_gym[contrib]'") from None  # fmt: skip
+        return RecurrentPPO
     from stable_baselines3 import PPO, SAC, TD3
 
-    return dict(zip(ALGORITHMS, (PPO, SAC, TD3), strict=True))
+    return {"ppo": PPO, "sac": SAC, "td3": TD3}[algo]
 
 
 @dataclass(frozen=True)
@@ -255,18 +270,23 @@ class LoadedPolicy:
         self.model, self.features, self.vec_normalize = model, features, vec_normalize
         self.base = base
         self.featurizer = Featurizer(features)
+        # an LSTM policy (recurrent_ppo) carries its hidden state from step to step
+        self.recurrent = hasattr(getattr(model, "policy", None), "lstm_actor")
+        self._lstm_state: Any = None
 
     @property
     def stateful(self) -> bool:
-        """Whether it keeps an episode's history (its features' or its base's): then it acts on
-        one env's observations one at a time, and refuses a batch."""
-        return self.featurizer.stateful or bool(getattr(self.base, "stateful", False))
+        """Whether it keeps an episode's history (its features', its base's or its LSTM's):
+        then it acts on one env's observations one at a time, and refuses a batch."""
+        return (self.featurizer.stateful or self.recurrent
+                or bool(getattr(self.base, "stateful", False)))  # fmt: skip
 
     def reset(self) -> None:
-        """A new episode starts (features with a history forget it, and a stateful base; the
-        runner calls this)."""
+        """A new episode starts (features with a history forget it, a stateful base, an LSTM's
+        state; the runner calls this)."""
         self.featurizer.reset()
         reset_base(self.base)
+        self._lstm_state = None
 
     def prepare(self, observation: Any) -> Any:
         """The model's input for a raw state observation (one or a batch)."""
@@ -277,8 +297,14 @@ class LoadedPolicy:
                 deterministic: bool = True) -> tuple[Any, Any]:  # fmt: skip
         if episode_start is not None and np.any(episode_start):
             self.reset()
-        action, state = self.model.predict(self.prepare(observation), state, episode_start,
-                                           deterministic)  # fmt: skip
+        if self.recurrent and state is None:
+            # the runner passes no state: the LSTM's own, started afresh at reset()
+            start = np.array([self._lstm_state is None])
+            action, self._lstm_state = self.model.predict(
+                self.prepare(observation), self._lstm_state, start, deterministic)
+        else:
+            action, state = self.model.predict(self.prepare(observation), state, episode_start,
+                                               deterministic)  # fmt: skip
         if self.base is not None:
             action = residual_action(self.base, observation, action)
         return action, state
@@ -302,7 +328,7 @@ def load(path: str | os.PathLike[str]) -> tuple[LoadedPolicy, dict[str, Any]]:
     if not meta_path.is_file():
         raise FileNotFoundError(f"{meta_path} is missing: it says which algorithm made {path}")
     meta = json.loads(meta_path.read_text())
-    model = _algorithms()[meta["algo"]].load(path, device="cpu")
+    model = algorithm_class(meta["algo"]).load(path, device="cpu")
     stats = (
         _load_obs_statistics(path.parent / meta["vecnormalize"])
         if meta.get("vecnormalize")

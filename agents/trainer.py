@@ -35,7 +35,7 @@ from needle_gym_agents.sb3 import (
     MAX_ENVS,
     LoadedPolicy,
     TrainConfig,
-    _algorithms,
+    algorithm_class,
     load_train_config,
     make_vec_env,
 )
@@ -193,7 +193,7 @@ class Trainer:
         return venv
 
     def _model(self, venv: Any, checkpoint: Checkpoint | None) -> Any:
-        cfg, algo_cls = self.cfg, _algorithms()[self.cfg.algo]
+        cfg, algo_cls = self.cfg, algorithm_class(self.cfg.algo)
         if checkpoint is None:
             model = algo_cls(cfg.policy, venv, seed=cfg.seed, device="cpu",
                              **hyperparams_for_sb3(cfg.hyperparams))  # fmt: skip

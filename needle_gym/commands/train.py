@@ -25,7 +25,7 @@ from needle_gym_agents.sb3 import load, load_train_config, resolve_train_config
 from needle_gym_agents.shipped import is_shipped_name, ship
 from needle_gym_agents.trainer import resume, train
 
-ALGOS = ("ppo", "sac", "td3")  # needle_gym_agents.sb3.ALGORITHMS
+ALGOS = ("ppo", "sac", "td3", "recurrent_ppo")  # needle_gym_agents.sb3.ALGORITHMS
 
 
 def build_parser(prog: str | None = None) -> argparse.ArgumentParser:

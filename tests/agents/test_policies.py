@@ -334,6 +334,23 @@ def test_a_residual_on_the_mode_classical_base_keeps_the_gains_it_was_trained_on
     assert agent.base.gains.kp == pytest.approx(trained_gains["kp"])
 
 
+def test_a_recurrent_policy_carries_its_lstm_state_through_an_episode_and_forgets_it(tmp_path):
+    pytest.importorskip("sb3_contrib")
+    cfg = TrainConfig(algo="recurrent_ppo", total_timesteps=32, n_envs=1, env=SHORT,
+                      policy="MlpLstmPolicy", eval={"episodes": 1}, features="relative",
+                      hyperparams={**TINY_PPO, "policy_kwargs":
+                                                  {"lstm_hidden_size": 8, "log_std_init": 0.0}})
+    path = train(cfg, tmp_path)
+    agent = make_agent(f"sb3:{path}", "velocity")
+    assert agent.recurrent and agent.stateful
+    obs, _ = gym.make("NeedleInsert-v0", **SHORT).reset(seed=0)
+    first = agent.predict(obs)[0]
+    # the same observation again: the LSTM has moved on, so the action differs
+    assert not np.array_equal(agent.predict(obs)[0], first)
+    agent.reset()
+    np.testing.assert_array_equal(agent.predict(obs)[0], first)
+
+
 def test_evaluations_start_each_episode_afresh_for_a_policy_with_a_history(tmp_path):
     from needle_gym_agents.callbacks import run_episodes
 
