@@ -31,7 +31,13 @@ from needle_gym_agents.explore import ExploreAgent
 from needle_gym_agents.pd import PDAgent
 from needle_gym_agents.pid import PIDAgent
 from needle_gym_agents.sb3 import load
-from needle_gym_agents.shipped import IMITATED, shipped_members, shipped_modes, shipped_policy
+from needle_gym_agents.shipped import (
+    IMITATED,
+    shipped_members,
+    shipped_modes,
+    shipped_policy,
+    split_name,
+)
 from needle_gym_agents.tuned import (
     pick_factory,
     resolve_mode_pick,
@@ -72,7 +78,7 @@ def _saved_modes(name: str) -> tuple[str, ...] | None:
 
 
 def _shipped_category(name: str) -> str:
-    return "imitation" if name.partition(":")[0].partition("_")[0] == IMITATED else "rl"
+    return "imitation" if split_name(name.partition(":")[0])[0] == IMITATED else "rl"
 
 
 def _saved_category(name: str) -> str:

@@ -50,9 +50,18 @@ SEED_FILE = re.compile(rf"(?P<kind>{'|'.join(KINDS)})_(?P<mode>{'|'.join(CONTROL
                        r"(?:_seed(?P<seed>\d+))?")  # fmt: skip
 
 
+def split_name(name: str) -> tuple[str, str]:
+    """``(kind, mode)`` of a shipped name without its member (``ppo_velocity`` -> ``("ppo",
+    "velocity")``, ``recurrent_ppo`` -> ``("recurrent_ppo", "")``); a kind may hold ``_``."""
+    for kind in sorted(KINDS, key=len, reverse=True):
+        if name == kind or name.startswith(f"{kind}_"):
+            return kind, name[len(kind) + 1:]
+    return name.partition("_")[::2]
+
+
 def is_shipped_name(name: str) -> bool:
     """Whether ``name`` asks for a shipped policy (``ppo`` or ``ppo_velocity``, ...)."""
-    kind, _, mode = name.partition("_")
+    kind, mode = split_name(name)
     return kind in KINDS and (not mode or mode in CONTROL_MODES)
 
 
@@ -60,7 +69,7 @@ def shipped_modes(name: str) -> tuple[str, ...]:
     """The control modes in which the shipped policy ``name`` exists (those with a zip, or with
     zips of its training seeds)."""
     base, _, member = name.partition(":")
-    kind, _, mode = base.partition("_")
+    kind, mode = split_name(base)
     modes = (mode,) if mode else CONTROL_MODES
     if member:
         return tuple(m for m in modes if (models_dir() / f"{kind}_{m}_{member}.zip").is_file())
@@ -80,7 +89,7 @@ def shipped_members(name: str, control_mode: str) -> list[str] | None:
     a benchmark runs for ``ppo``; None when ``name`` is one policy already."""
     if ":" in name:
         return None
-    seeds = shipped_seeds(name.partition("_")[0], control_mode)
+    seeds = shipped_seeds(split_name(name)[0], control_mode)
     return [f"{name}:seed{k}" for k in seeds] or None
 
 
@@ -91,7 +100,7 @@ def shipped_policy(name: str, control_mode: str) -> Path:
         ValueError: the name is no shipped policy, or asks for another control mode.
     """
     base, _, member = name.partition(":")
-    algo, _, mode = base.partition("_")
+    algo, mode = split_name(base)
     if mode and mode != control_mode:
         raise ValueError(f"agent {name!r} acts in {mode} control; this scenario is in "
                          f"{control_mode} control (use {algo!r} to pick by scenario)")  # fmt: skip

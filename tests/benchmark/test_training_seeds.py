@@ -15,7 +15,7 @@ from needle_gym.benchmark.statistics import (
     mean_paired_improvement,
     paired_improvement,
 )
-from needle_gym.registry import agent_members, make_agent
+from needle_gym.registry import agent_category, agent_members, make_agent
 from needle_gym_agents.shipped import models_dir, ship, shipped_members
 
 pytest.importorskip("stable_baselines3")
@@ -62,6 +62,21 @@ def test_an_algorithm_stands_for_its_shipped_seeds(two_seeds):
     shutil.rmtree(two_seeds)
     two_seeds.mkdir()
     assert shipped_members("ppo", "velocity") is None
+
+
+def test_a_kind_whose_name_holds_an_underscore_keeps_its_seeds_apart(tmp_path, monkeypatch):
+    from needle_gym_agents.shipped import shipped_modes, split_name
+
+    for stem in ("ppo_velocity_seed0", "recurrent_ppo_velocity_seed0",
+                 "recurrent_ppo_velocity_seed3"):  # fmt: skip
+        (tmp_path / f"{stem}.zip").write_bytes(b"")
+    monkeypatch.setenv("NEEDLE_GYM_MODELS_DIR", str(tmp_path))
+    assert split_name("recurrent_ppo_velocity") == ("recurrent_ppo", "velocity")
+    assert shipped_members("recurrent_ppo", "velocity") == ["recurrent_ppo:seed0",
+                                                            "recurrent_ppo:seed3"]  # fmt: skip
+    assert shipped_members("ppo", "velocity") == ["ppo:seed0"]
+    assert shipped_modes("recurrent_ppo") == ("velocity",)
+    assert agent_category("recurrent_ppo") == "rl"
 
 
 def test_a_benchmark_runs_every_seed_and_pools_them(two_seeds):
