@@ -14,7 +14,7 @@ from needle_gym.config import MEDIA, config_dir, load_config
 from needle_gym.envs.scenarios import Scenario, get_scenario, scenario_dir, scenario_names
 
 REQUIRED = ("default", "force", "moving_target", "misaligned", "latency", "dropout", "stiff",
-            "steep", "insert_retract", "hard")  # fmt: skip
+            "steep", "insert_retract", "hard", "pushed_target")  # fmt: skip
 
 
 def test_the_registry_holds_the_required_scenarios_each_explained():
@@ -87,6 +87,12 @@ def test_each_summary_states_what_its_overrides_set(name):
         assert cfg.out_of_plane == parts["misaligned"].out_of_plane
         assert env.latency_frames == parts["latency"].env.latency_frames
         assert env.frame_drop_prob == parts["dropout"].env.frame_drop_prob
+    elif name == "pushed_target":
+        preset = load_config(medium=cfg.medium)
+        assert text.startswith("Soft tissue that the needle drags") and not env.randomize_medium
+        assert cfg.tissue.youngs_modulus_kpa < preset.tissue.youngs_modulus_kpa  # soft
+        assert cfg.needle.friction_n_per_mm > preset.needle.friction_n_per_mm  # drags
+        assert cfg.needle.cutting_force_n > preset.needle.cutting_force_n
     else:
         pytest.fail(f"{name}: no claim of its summary is checked here")
 
@@ -196,6 +202,3 @@ def test_the_candidates_set_their_mechanisms():
     lost = load_config(**get_scenario(str(CANDIDATES / "lost_needle.yaml")).overrides)
     # the needle leaves the slice entirely: the smallest offset is beyond its thickness
     assert lost.out_of_plane.offset_range_mm[0] > lost.ultrasound.slice_thickness_mm
-    pushed = load_config(**get_scenario(str(CANDIDATES / "pushed_target.yaml")).overrides)
-    assert pushed.tissue.youngs_modulus_kpa < 0.5 * load_config(medium="gelatin").tissue.\
-        youngs_modulus_kpa  # fmt: skip
