@@ -303,11 +303,14 @@ def _headroom(run: Mapping[str, Any] | None) -> list[str]:
                         "docs/baselines.md` on a test-split run of `best_classical,upper_bound`."]
     v = run["result"]
     rule = v["rule"]
+    digests = v["records_digest"]
+    digests = digests if isinstance(digests, list) else [digests]  # one run, or several
     lines += [_stamp_line(run), "",
               f"A scenario has headroom when `best_classical`'s test success is at most "
               f"{rule['best_classical_at_most']} while `upper_bound`'s (the same ladder with "
               f"oracle sensing) is at least {rule['upper_bound_at_least']}. Measured once on the "
-              f"test split (records digest `{str(v['records_digest'])[:16]}`); a scenario that "
+              f"test split (records digest {', '.join(f'`{str(d)[:16]}`' for d in digests)}); "
+              "a scenario that "
               "fails it is retired as it is.", ""]  # fmt: skip
     def rate(s: Mapping[str, Any], agent: str) -> str:
         low, high = s[f"{agent}_success_ci95"]

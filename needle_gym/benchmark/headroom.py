@@ -14,7 +14,7 @@ with headroom (:func:`scenario_group`).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -67,6 +67,31 @@ def headroom_verdict(results: Mapping[str, Any]) -> dict[str, Any]:
             "retired": [n for n, v in out.items() if not v["headroom"] and n != "default"],
             "records_digest": results.get("records_digest"),
             "scenario_versions": results.get("scenario_versions", {})}  # fmt: skip
+
+
+def merge_verdicts(verdicts: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """One verdict from those of several test runs (a scenario that joined the suite later is
+    measured in a run of its own), in the suite's order.
+
+    Raises:
+        ValueError: a scenario measured in more than one of them (it is measured once).
+    """
+    scenarios: dict[str, Any] = {}
+    versions: dict[str, Any] = {}
+    for v in verdicts:
+        twice = sorted(set(scenarios) & set(v["scenarios"]))
+        if twice:
+            raise ValueError(f"scenario {twice[0]!r} is in two of the runs: headroom is "
+                             "measured once per scenario")  # fmt: skip
+        scenarios.update(v["scenarios"])
+        versions.update(v.get("scenario_versions", {}))
+    order = {n: i for i, n in enumerate(scenario_names())}
+    scenarios = dict(sorted(scenarios.items(), key=lambda kv: order.get(kv[0], len(order))))
+    return {"rule": verdicts[0]["rule"], "scenarios": scenarios,
+            "headroom": [n for n, v in scenarios.items() if v["headroom"]],
+            "retired": [n for n, v in scenarios.items() if not v["headroom"] and n != "default"],
+            "records_digest": [str(v["records_digest"]) for v in verdicts],
+            "scenario_versions": versions}  # fmt: skip
 
 
 def write_headroom(verdict: Mapping[str, Any], stamp: Mapping[str, Any],

@@ -56,3 +56,32 @@ def test_the_kept_verdict_is_the_headroom_group(tmp_path, monkeypatch):
         hr.scenario_group("headroom")
     with pytest.raises(ValueError, match="group"):
         hr.scenario_group("easy")
+
+
+def test_runs_of_different_scenarios_merge_and_a_scenario_is_measured_once():
+    first = hr.headroom_verdict(results(default=(1.0, 1.0), hard=(0.6, 1.0)))
+    later = hr.headroom_verdict({**results(stiff=(0.5, 0.99)), "records_digest": "def"})
+    merged = hr.merge_verdicts([later, first])
+    assert list(merged["scenarios"]) == ["default", "stiff", "hard"]  # the suite's order
+    assert merged["headroom"] == ["stiff", "hard"] and merged["retired"] == []
+    assert merged["records_digest"] == ["def", "abc"]
+    with pytest.raises(ValueError, match="measured once"):
+        hr.merge_verdicts([first, hr.headroom_verdict(results(hard=(0.9, 1.0)))])
+
+
+def test_the_command_takes_several_runs_and_refuses_a_scenario_measured_twice(tmp_path, capsys):
+    import json
+
+    from needle_gym.cli import run_command
+
+    runs = []
+    for name, figures_ in (("a", {"default": (1.0, 1.0)}), ("b", {"hard": (0.7, 1.0)}),
+                           ("c", {"hard": (0.9, 1.0)})):  # fmt: skip
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "results.json").write_text(json.dumps(results(**figures_)))
+        runs.append(str(tmp_path / name))
+    assert run_command("headroom", [*runs[:2], "--json"]) == 0
+    verdict = json.loads(capsys.readouterr().out.splitlines()[-1])
+    assert verdict["headroom"] == ["hard"] and verdict["run_dirs"] == runs[:2]
+    assert run_command("headroom", runs) == 2
+    assert "measured once" in capsys.readouterr().err
