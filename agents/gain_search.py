@@ -199,6 +199,12 @@ def config_hash(cfg: Mapping[str, Any]) -> str:
     return hashlib.sha256(json.dumps(plain(cfg), sort_keys=True).encode()).hexdigest()
 
 
+def budget_hash(cfg: Mapping[str, Any]) -> str:
+    """The hash of what makes two runs' tunings comparable: the config without its targets
+    (the budget, the seeds and the ranges), so that tuning another target keeps the rest."""
+    return config_hash({k: v for k, v in cfg.items() if k != "targets"})
+
+
 def _unit_key(target: Target, controller: str, cfg_hash: str) -> str:
     return f"{target.name}/{controller}/{cfg_hash[:16]}"
 
@@ -278,7 +284,7 @@ def summarize(cfg: Mapping[str, Any], targets: Sequence[Target],
                        "rescore_top": r["top"], "rescore_episodes": r["episodes"],
                        "rescore_block": r["block"], "oracle_episodes": cfg["oracle"]["episodes"],
                        "sampler": "optuna TPESampler"},
-            "config_sha256": config_hash(cfg),
+            "config_sha256": config_hash(cfg), "budget_sha256": budget_hash(cfg),
             "targets": per_target}  # fmt: skip
 
 

@@ -39,11 +39,11 @@ RUN_OPTIONS = ("config", "targets")
 
 def with_earlier_targets(summary: dict, data_file: Path) -> dict:
     """``summary`` with the targets of the page's earlier data that this run did not tune, when
-    that run had the same config (a run of a few targets adds to the page, never drops rows)."""
+    that run had the same budget (a run of a few targets adds to the page, never drops rows)."""
     if not data_file.is_file():
         return summary
     earlier = json.loads(data_file.read_text())["result"]
-    if earlier.get("config_sha256") != summary["config_sha256"]:
+    if earlier.get("budget_sha256") != summary["budget_sha256"]:
         return summary
     return {**summary, "targets": {**earlier["targets"], **summary["targets"]}}
 
@@ -98,7 +98,10 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         return 2
     run_dir = args.resume or new_run_dir(args.out)
     if args.resume is None:
-        write_json(run_dir / "command.json", {"config": str(args.config), "targets": args.targets})
+        # the targets by name, never "all": a resumed run tunes what it started with, not a
+        # scenario added to the suite since
+        listed = args.targets if names else ",".join(t.name for t in targets)
+        write_json(run_dir / "command.json", {"config": str(args.config), "targets": listed})
     units = units_of(cfg, targets)
     print(f"tuning {len(units)} units ({len(targets)} targets) in {run_dir}", file=sys.stderr)
     start = time.perf_counter()

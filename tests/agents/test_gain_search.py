@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import copy
 import json
+from pathlib import Path
 
 import pytest
 import yaml
@@ -167,9 +168,36 @@ def test_the_command_writes_the_files_and_the_page_and_resumes(tiny, tmp_path, m
     assert page.read_text() == render(page) and "| force | force | pid | classical |" in \
         page.read_text()  # fmt: skip
 
+    # a run of "all" remembers its targets by name: resumed after a scenario joined the suite,
+    # it tunes only what it started with
+    only_force = tmp_path / "only_force.yaml"
+    only_force.write_text(yaml.safe_dump({**tiny, "targets": {"scenarios": "all"}}))
+    monkeypatch.setattr(gain_search, "scenario_names", lambda: ("force",))
+    capsys.readouterr()
+    assert run_command("tune-classical", ["--config", str(only_force), *args[4:], "--json"]) == 0
+    run_dir = Path(json.loads(capsys.readouterr().out.strip().splitlines()[-1])["run_dir"])
+    assert json.loads((run_dir / "command.json").read_text())["targets"] == "force"
+
     monkeypatch.setattr(gain_search, "tune_unit", lambda *a, **k: pytest.fail("ran again"))
     again = ["--resume", out["run_dir"], "--targets", "force", "--no-progress",
              "--tuned-dir", str(tmp_path / "again")]  # fmt: skip
     assert run_command("tune-classical", again) == 0
     assert read_yaml(tmp_path / "again" / "force.yaml")["controllers"] == tuned["controllers"]
     assert run_command("tune-classical", ["--config", str(config), "--targets", "nowhere"]) == 2
+
+
+def test_a_run_of_other_targets_adds_to_the_page_when_the_budget_is_the_same(tmp_path):
+    from needle_gym.commands.tune_classical import with_earlier_targets
+
+    cfg = load_tuning_config()
+    other = {**cfg, "targets": {"scenarios": ["stiff"]}}
+    assert gain_search.budget_hash(other) == gain_search.budget_hash(cfg)
+    assert gain_search.config_hash(other) != gain_search.config_hash(cfg)
+    data = tmp_path / "tuning.json"
+    data.write_text(json.dumps({"result": {"budget_sha256": gain_search.budget_hash(cfg),
+                                           "targets": {"force": "earlier", "stiff": "old"}}}))
+    now = {"budget_sha256": gain_search.budget_hash(other), "targets": {"stiff": "new"}}
+    assert with_earlier_targets(now, data)["targets"] == {"force": "earlier", "stiff": "new"}
+    cheaper = {**cfg, "search": {**cfg["search"], "trials": 5}}
+    now["budget_sha256"] = gain_search.budget_hash(cheaper)
+    assert with_earlier_targets(now, data)["targets"] == {"stiff": "new"}
