@@ -1,4 +1,4 @@
-# Written by `needle-gym headroom runs/headroom-test/20261224-020456 --write --markdown docs/baselines.md --json` at a7089ca from a test-split run of best_classical and
+# Written by `needle-gym headroom runs/headroom-test/20261224-020456 runs/headroom-test/20261224-025913 --write --markdown docs/baselines.md` at 7dbb79c from a test-split run of best_classical and
 # upper_bound (needle_gym/benchmark/headroom.py). Measured once: do not edit by hand.
 rule:
   best_classical_at_most: 0.85
@@ -134,8 +134,22 @@ scenarios:
     - 1.0
     episodes: 100
     headroom: true
+  pushed_target:
+    best_classical: dwell (rule)
+    best_classical_success: 0.61
+    best_classical_success_ci95:
+    - 0.5120301704584073
+    - 0.6998312599360558
+    upper_bound: pd (classical)
+    upper_bound_success: 1.0
+    upper_bound_success_ci95:
+    - 0.9630065017930143
+    - 1.0
+    episodes: 100
+    headroom: true
 headroom:
 - hard
+- pushed_target
 retired:
 - force
 - moving_target
@@ -145,7 +159,9 @@ retired:
 - stiff
 - steep
 - insert_retract
-records_digest: 38a59c484fb02a8b4637fa66bc388fd649b2efc36506b4fe5be96c309962deaa
+records_digest:
+- 38a59c484fb02a8b4637fa66bc388fd649b2efc36506b4fe5be96c309962deaa
+- c115150c8f4a7ac7073ba66b6b08316da78fb93a1c7a242955ca6f07acc83b03
 scenario_versions:
   default: 1
   force: 1
@@ -157,10 +173,13 @@ scenario_versions:
   steep: 1
   insert_retract: 1
   hard: 1
-run_dir: runs/headroom-test/20261224-020456
+  pushed_target: 1
+run_dirs:
+- runs/headroom-test/20261224-020456
+- runs/headroom-test/20261224-025913
 stamp:
-  command: needle-gym headroom runs/headroom-test/20261224-020456 --write --markdown docs/baselines.md
-    --json
-  code_version: a7089ca
+  command: needle-gym headroom runs/headroom-test/20261224-020456 runs/headroom-test/20261224-025913 --write
+    --markdown docs/baselines.md
+  code_version: 7dbb79c
   machine: x86_64, 2 cores, Linux 7.3.0-fc-v793, Python 3.11.7
-  date: 2026-12-24 02:48 UTC
+  date: 2026-12-24 03:13 UTC
