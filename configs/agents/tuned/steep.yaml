@@ -1,4 +1,4 @@
-# Written by `needle-gym tune-classical --resume runs/20261223-231407 --no-progress --markdown docs/baselines.md --json` at 465e4cc-dirty: the
+# Written by `needle-gym tune-classical --resume runs/20261223-231407 --targets default,force,moving_target,misaligned,latency,dropout,stiff,steep,insert_retract,hard,mixture_velocity,mixture_force --markdown docs/baselines.md --no-progress` at 1fb762a: the
 # classical ladder's gains tuned on the tune split (agents/gain_search.py).
 # Do not edit by hand: rerun the command.
 target: steep
@@ -54,8 +54,8 @@ budget:
 config_sha256: da3fe5ee0d45f907cd536e9ad426d9922a31f11cda3312579d3d59ed7026cf76
 run_dir: runs/20261223-231407
 stamp:
-  command: needle-gym tune-classical --resume runs/20261223-231407 --no-progress --markdown docs/baselines.md
-    --json
-  code_version: 465e4cc-dirty
+  command: needle-gym tune-classical --resume runs/20261223-231407 --targets default,force,moving_target,misaligned,latency,dropout,stiff,steep,insert_retract,hard,mixture_velocity,mixture_force
+    --markdown docs/baselines.md --no-progress
+  code_version: 1fb762a
   machine: x86_64, 2 cores, Linux 7.3.0-fc-v793, Python 3.11.7
-  date: 2026-12-24 01:45 UTC
+  date: 2026-12-24 03:13 UTC
