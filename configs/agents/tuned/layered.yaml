@@ -1,4 +1,4 @@
-# Written by `needle-gym tune-classical --resume runs/20261224-020646 --markdown docs/baselines.md --no-progress` at d927b53: the
+# Written by `needle-gym tune-classical --resume runs/20261224-020646 --targets configs/scenario_candidates/layered.yaml,configs/scenario_candidates/lost_needle.yaml,pushed_target --markdown docs/baselines.md --no-progress` at 3a8cd56: the
 # classical ladder's gains tuned on the tune split (agents/gain_search.py).
 # Do not edit by hand: rerun the command.
 target: layered
@@ -43,7 +43,8 @@ budget:
 config_sha256: da3fe5ee0d45f907cd536e9ad426d9922a31f11cda3312579d3d59ed7026cf76
 run_dir: runs/20261224-020646
 stamp:
-  command: needle-gym tune-classical --resume runs/20261224-020646 --markdown docs/baselines.md --no-progress
-  code_version: d927b53
+  command: needle-gym tune-classical --resume runs/20261224-020646 --targets configs/scenario_candidates/layered.yaml,configs/scenario_candidates/lost_needle.yaml,pushed_target
+    --markdown docs/baselines.md --no-progress
+  code_version: 3a8cd56
   machine: x86_64, 2 cores, Linux 7.3.0-fc-v793, Python 3.11.7
-  date: 2026-12-24 02:58 UTC
+  date: 2026-12-24 03:13 UTC
