@@ -58,7 +58,7 @@ def load_queue(path: str | os.PathLike[str] | None = None) -> list[QueueItem]:
     """
     path = Path(path or default_queue_path())
     q = read_yaml(path)
-    unknown = set(q) - {"seeds", "seed_stride", "max_wall_s", "entries"}
+    unknown = set(q) - {"seeds", "seed_stride", "max_wall_s", "entries", "order"}
     if unknown:
         raise ValueError(f"{path}: unknown keys {sorted(unknown)}")
     seeds, stride, wall = q.get("seeds"), q.get("seed_stride", 1000), q.get("max_wall_s")
@@ -66,8 +66,18 @@ def load_queue(path: str | os.PathLike[str] | None = None) -> list[QueueItem]:
             and stride >= MAX_ENVS and isinstance(wall, int | float) and wall > 0):  # fmt: skip
         raise ValueError(f"{path}: expected seeds >= 1, seed_stride >= {MAX_ENVS} and "
                          f"max_wall_s > 0; got {seeds}, {stride}, {wall}")  # fmt: skip
+    order = q.get("order", "entry")
+    if order not in ("entry", "seed"):
+        raise ValueError(f"{path}: order={order!r}: expected entry (each entry's seeds in turn) "
+                         "or seed (seed 0 of every entry, then seed 1, ...)")  # fmt: skip
     items = []
     for entry in q.get("entries") or []:
+        unknown = set(entry) - {"config", "ship", "seeds"}
+        if unknown:
+            raise ValueError(f"{path}: entry {entry.get('ship')!r}: unknown keys {sorted(unknown)}")
+        count = entry.get("seeds", seeds)
+        if not (isinstance(count, int) and count >= 1):
+            raise ValueError(f"{path}: entry {entry.get('ship')!r}: seeds={count!r}: expected >= 1")
         config = Path(entry["config"])
         config = config if config.is_absolute() else path.parent / config
         parsed = SEED_FILE.fullmatch(str(entry["ship"]))
@@ -81,9 +91,11 @@ def load_queue(path: str | os.PathLike[str] | None = None) -> list[QueueItem]:
             raise ValueError(f"{path}: {config.name} trains {kind} in {mode} control, not "
                              f"{entry['ship']}")  # fmt: skip
         items += [QueueItem(config, entry["ship"], i, i * stride, float(wall))
-                  for i in range(seeds)]  # fmt: skip
+                  for i in range(count)]  # fmt: skip
     if not items:
         raise ValueError(f"{path}: no entries")
+    if order == "seed":  # a queue stopped early then holds a few seeds of every entry
+        items.sort(key=lambda item: item.index)  # stable: the entries' order within a seed
     return items
 
 

@@ -377,8 +377,12 @@ def render(page: str | os.PathLike[str]) -> str:
 
 
 def publish(page: str | os.PathLike[str], name: str, result: Mapping[str, Any],
-            command: Sequence[str] | None = None, figure: str | None = None) -> Path:  # fmt: skip
+            command: Sequence[str] | None = None, figure: str | None = None,
+            stamped: Mapping[str, Any] | None = None) -> Path:  # fmt: skip
     """Write ``result`` as the page's data file ``name`` (stamped), then rebuild the page.
+
+    ``stamped``: the stamp taken before the command wrote anything (its other outputs would
+    otherwise make the code version read as modified).
 
     Raises:
         ValueError: ``page`` is none of :data:`PAGES`, or ``name`` none of its data files.
@@ -388,7 +392,8 @@ def publish(page: str | os.PathLike[str], name: str, result: Mapping[str, Any],
         known = ", ".join(f"{p} ({', '.join(n)})" for p, (n, _) in PAGES.items())
         raise ValueError(f"{path} with data {name!r}: the pages and their data are {known}")
     command = list(command) if command is not None else ["needle-gym", *sys.argv[1:]]
-    data = {"stamp": stamp(command), "result": result, **({"figure": figure} if figure else {})}
+    data = {"stamp": dict(stamped) if stamped else stamp(command), "result": result,
+            **({"figure": figure} if figure else {})}
     write_json(path.parent / DATA / f"{name}.json", data)
     atomic_write(path, render(path))
     return path

@@ -56,9 +56,11 @@ controllers:
 
 # What is tuned: every shipped scenario, and per control mode the mixture the learned agents of
 # that mode train on (the scenario lists of configs/train/*/shipped_<mode>.yaml; a test keeps
-# them equal).
+# them equal). In velocity control that is default and the scenarios with headroom
+# (configs/benchmark/headroom.yaml); no force scenario has headroom, so the force mixture is
+# the one the earlier force policies trained on.
 targets:
   scenarios: all
   mixtures:
-    mixture_velocity: [default, moving_target, misaligned, insert_retract, hard]
+    mixture_velocity: [default, hard, pushed_target]
     mixture_force: [force, stiff]

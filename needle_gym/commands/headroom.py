@@ -67,10 +67,11 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
           f"{', '.join(verdict['headroom']) or 'none'}")  # fmt: skip
     command = ["needle-gym", "headroom", *(argv if argv is not None else sys.argv[1:])]
     verdict["run_dirs"] = [str(d) for d in args.run_dirs]
+    stamped = stamp(command)  # before either file is written
     if args.write:
-        print(f"wrote {write_headroom(verdict, stamp(command))}")
+        print(f"wrote {write_headroom(verdict, stamped)}")
     if args.markdown is not None:
-        print(f"wrote {publish(args.markdown, 'headroom', verdict, command)}")
+        print(f"wrote {publish(args.markdown, 'headroom', verdict, command, stamped=stamped)}")
     if args.json:
         print(json_line(verdict))
     return 0

@@ -113,7 +113,8 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         return 1
     command = ["needle-gym", "tune-classical", *(argv if argv is not None else sys.argv[1:])]
     summary["run_dir"] = str(run_dir)  # its journal: every unit's candidates and wall time
-    paths = write_tuned(summary, stamp(command), args.tuned_dir)
+    stamped = stamp(command)  # before any file is written
+    paths = write_tuned(summary, stamped, args.tuned_dir)
     summary["wall_s"] = time.perf_counter() - start
     write_json(run_dir / "tuning.json", summary)
     rows = [[name, c, u["category"], f"{u['tune_score']:.3f}", f"{u['tune_success_rate']:.2f}",
@@ -127,7 +128,7 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     print(f"wrote {len(paths)} tuned files to {paths[0].parent}")
     if args.markdown is not None:
         published = with_earlier_targets(summary, args.markdown.parent / DATA / "tuning.json")
-        print(f"wrote {publish(args.markdown, 'tuning', published, command)}")
+        print(f"wrote {publish(args.markdown, 'tuning', published, command, stamped=stamped)}")
     if args.json:
         print(json_line(summary))
     return 0

@@ -65,8 +65,11 @@ def test_the_config_refuses_unsound_ranges_and_unknown_controllers(tmp_path):
 def test_the_mixtures_are_the_ones_the_shipped_policies_train_on():
     targets = {t.name: t for t in targets_of(load_tuning_config())}
     for mode in ("velocity", "force"):
-        for algo in ("ppo", "sac"):
-            train = read_yaml(config_dir() / "train" / algo / f"shipped_{mode}.yaml")
+        for algo in ("ppo", "sac", "recurrent_ppo"):
+            path = config_dir() / "train" / algo / f"shipped_{mode}.yaml"
+            if not path.is_file():  # recurrent PPO trains where a target moves: velocity only
+                continue
+            train = read_yaml(path)
             assert list(targets[f"mixture_{mode}"].scenarios) == train["env"]["scenario"]
         assert targets[f"mixture_{mode}"].control_mode == mode
     with pytest.raises(ValueError, match="targets"):

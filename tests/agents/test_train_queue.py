@@ -47,6 +47,25 @@ def test_a_queue_refuses_a_name_its_config_does_not_train(tmp_path, queue):
         load_queue(tmp_path / "bad.yaml")
 
 
+def test_an_entry_may_have_fewer_seeds_and_the_queue_may_go_seed_by_seed(tmp_path, queue):
+    q = yaml.safe_load(queue.read_text())
+    (tmp_path / "sac.yaml").write_text(yaml.safe_dump(
+        {**TINY, "algo": "sac", "hyperparams": {"learning_starts": 8}}))
+    q["entries"].append({"config": "sac.yaml", "ship": "sac_velocity", "seeds": 1})
+    (tmp_path / "two.yaml").write_text(yaml.safe_dump(q))
+    names = [i.name for i in load_queue(tmp_path / "two.yaml")]
+    assert names == ["ppo_velocity_seed0", "ppo_velocity_seed1", "sac_velocity_seed0"]
+    (tmp_path / "two.yaml").write_text(yaml.safe_dump({**q, "order": "seed"}))
+    names = [i.name for i in load_queue(tmp_path / "two.yaml")]
+    assert names == ["ppo_velocity_seed0", "sac_velocity_seed0", "ppo_velocity_seed1"]
+    for bad, match in (({**q, "order": "random"}, "order"),
+                       ({**q, "entries": [{**q["entries"][0], "seeds": 0}]}, "seeds=0"),
+                       ({**q, "entries": [{**q["entries"][0], "seed": 1}]}, "unknown keys")):
+        (tmp_path / "bad.yaml").write_text(yaml.safe_dump(bad))
+        with pytest.raises(ValueError, match=match):
+            load_queue(tmp_path / "bad.yaml")
+
+
 def test_every_seed_ships_reproducibly_and_the_journal_resumes(tmp_path, queue, monkeypatch):
     models = tmp_path / "models"
     items = load_queue(queue)

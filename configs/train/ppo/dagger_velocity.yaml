@@ -1,17 +1,17 @@
-# The shipped dagger_velocity policy (needle-gym train --config this file --ship dagger_velocity):
-# a PPO network that imitates the dwell rule (agents/imitation.py: DAgger on the surrogate over
-# the velocity scenarios with headroom, 4 rounds of 25,000 steps, the motion features), then
-# two PPO rollouts of 1,024 steps; the run keeps the better of its two image-loop evaluations
-# (before and after them). RL is kept this short because longer PPO on the surrogate
-# (imitate_velocity.yaml: the same warm start, then 200,000 PPO steps) made the imitated policy
-# worse in the image loop while its training return rose: the surrogate rewards what the image
-# loop does not. The same as `--config imitate_velocity.yaml --timesteps 2048 --n-envs 1`.
+# The benchmark's imitation in velocity control (needle-gym train-queue: models/
+# dagger_velocity_seed<i>.zip): a PPO network that imitates the dwell rule (agents/imitation.py:
+# DAgger on the surrogate over default and the velocity scenarios with headroom, 4 rounds of
+# 25,000 steps, the motion features), then two PPO rollouts of 1,024 steps; the run keeps the
+# better of its two image-loop evaluations (before and after them). RL is kept this short
+# because longer PPO on the surrogate (imitate_velocity.yaml: the same warm start, then 200,000
+# PPO steps) made the imitated policy worse in the image loop while its training return rose:
+# the surrogate rewards what the image loop does not. Imitation, never counted as RL.
 algo: ppo
 total_timesteps: 2048
 n_envs: 1
 seed: 0
 env:
-  scenario: [default, moving_target, misaligned, insert_retract, hard]
+  scenario: [default, hard, pushed_target]
   env:
     sensing: surrogate
 eval_env: null            # the image loop of the same mixture

@@ -1,31 +1,36 @@
-# The shipped PPO velocity policy, models/ppo_velocity.zip (needle-gym train --config this file).
-# Residual on PD (the policy learns a correction to the baseline's command), the relative
-# features (the errors PD acts on, the encoder's, their disagreement), trained on the surrogate
-# sensing over a mixture of the velocity scenarios with headroom and evaluated in the image loop.
-# Sized to train in <= 30 minutes of wall time on 2 cores (evaluations included).
+# The benchmark's PPO velocity policies (needle-gym train-queue trains this file once per
+# training seed: models/ppo_velocity_seed<i>.zip; needle-gym train --config this file trains one).
+# What is learned: a correction to mode_classical, the classical ladder's pick tuned on this very
+# mixture (a residual: the policy starts as that controller), from the relative features (the
+# errors the controllers act on, the encoder's, their disagreement). Trained in the image loop,
+# not on the surrogate: where the tuned controllers fail, the surrogate scores them far higher
+# than the image loop does (docs/baselines.md), so a policy trained on it learns the wrong
+# scenario. The mixture is the benchmark's comparison in velocity control: default and the
+# scenarios with headroom (configs/benchmark/headroom.yaml). Each seed stops at the queue's
+# wall-clock budget; the run's best image-loop evaluation (tune seeds) is shipped.
 algo: ppo
-total_timesteps: 500000
+total_timesteps: 1000000  # the wall-clock budget ends training first
 n_envs: 2
 seed: 0
 env:
-  scenario: [default, moving_target, misaligned, insert_retract, hard]
+  scenario: [default, hard, pushed_target]
   env:
-    sensing: surrogate
+    sensing: image
 eval_env: null            # the image loop of the same mixture
 eval:
-  freq: 125000
+  freq: 40000
   episodes: 10
 checkpoint:
-  freq: 125000
+  freq: 40000
   keep: 2
 normalize: true
 features: relative
-residual: pd
+residual: mode_classical
 hyperparams:
   n_steps: 1024           # per env: 2048 steps a rollout with 2 envs
   batch_size: 256
   gamma: 0.99
   learning_rate: 0.0003
   # small exploration (0.5 mm/s): a needle that jitters is never at rest, and rest at the
-  # target is success; a smaller one (log_std_init -4.5, 0.1 mm/s) did no better on training seeds
+  # target is success
   policy_kwargs: {log_std_init: -3.0}

@@ -1,31 +1,31 @@
-# The shipped SAC velocity policy, models/sac_velocity.zip (needle-gym train --config this file).
-# Residual on PD with the relative features, trained on the surrogate sensing over a mixture of
-# the velocity scenarios, evaluated in the image loop; <= 30 minutes of wall time on 2 cores.
+# The benchmark's SAC velocity policies (needle-gym train-queue: models/sac_velocity_seed<i>.zip).
+# As configs/train/ppo/shipped_velocity.yaml: a residual on mode_classical with the relative
+# features, trained in the image loop on default and the scenarios with headroom, each seed
+# stopped at the queue's wall-clock budget, its best image-loop evaluation (tune seeds) shipped.
 algo: sac
-total_timesteps: 150000
+total_timesteps: 1000000  # the wall-clock budget ends training first
 n_envs: 2                 # two transitions per gradient step
 seed: 0
 env:
-  scenario: [default, moving_target, misaligned, insert_retract, hard]
+  scenario: [default, hard, pushed_target]
   env:
-    sensing: surrogate
+    sensing: image
 eval_env: null
 eval:
-  freq: 50000
+  freq: 30000
   episodes: 10
 checkpoint:
-  freq: 50000
+  freq: 30000
   keep: 2
 normalize: true
 features: relative
-residual: pd
+residual: mode_classical
 hyperparams:
   learning_starts: 1000
   buffer_size: 200000
   batch_size: 256
   gamma: 0.99
-  # gSDE from a small noise: SAC's usual start (noise of the full action range) undoes PD for
-  # the first tens of thousands of steps, and without it the deterministic policy learned to
-  # stall short of the target
+  # gSDE from a small noise: SAC's usual start (noise of the full action range) undoes the base
+  # controller for the first tens of thousands of steps
   use_sde: true
-  policy_kwargs: {net_arch: [64, 64], log_std_init: -3.0}   # a quarter of the default's cost
+  policy_kwargs: {net_arch: [64, 64], log_std_init: -3.0}
