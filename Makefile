@@ -21,10 +21,13 @@ lint: venv
 test: lint
 	$(PY) -m pytest -n auto --durations=15
 
-# the benchmark suite: PD against the shipped PPO, SAC and DAgger policies, every scenario (each
-# agent in those of its control modes), 20 episodes each, on one worker per core
+# the comparison the benchmark reports, on fewer episodes: default and the scenarios with
+# headroom (configs/benchmark/headroom.yaml), the tuned classical ladder's pick, its oracle-sensing
+# upper bound, the dwell rule, and every shipped learned agent over all of its training seeds,
+# 10 test episodes each (the README's figures: the same with --episodes 30)
 run: venv
-	$(PY) scripts/benchmark.py --scenarios all --agents pd,ppo,sac,dagger --episodes 20
+	$(PY) scripts/benchmark.py --scenarios headroom --split test --episodes 10 \
+		--agents best_classical,upper_bound,dwell,ppo,sac,dagger
 
 clean:
 	rm -rf .venv runs .pytest_cache .ruff_cache
