@@ -1,50 +1,48 @@
-# Written by `needle-gym tune-classical --resume runs/20261223-231407 --targets default,force,moving_target,misaligned,latency,dropout,stiff,steep,insert_retract,hard,mixture_velocity,mixture_force --markdown docs/baselines.md --no-progress` at 1fb762a: the
+# Written by `needle-gym tune-classical --resume runs/20261224-031601 --markdown docs/baselines.md --no-progress` at 36c325f: the
 # classical ladder's gains tuned on the tune split (agents/gain_search.py).
 # Do not edit by hand: rerun the command.
 target: mixture_velocity
 control_mode: velocity
 scenarios:
 - default
-- moving_target
-- misaligned
-- insert_retract
 - hard
+- pushed_target
 best_classical: dwell
-upper_bound: pd
+upper_bound: dwell
 controllers:
   pd:
     category: classical
     gains:
-      kp: 0.5492353560786849
-      kd: 0.5492097226446523
-    tune_score: 0.7895219877689021
-    tune_success_rate: 0.84
-    surrogate_score: 0.7744212437215344
-    oracle_score: 0.923237003694545
-    oracle_success_rate: 1.0
+      kp: 0.26002102467903077
+      kd: 0.22426059255822822
+    tune_score: 0.5755151579998724
+    tune_success_rate: 0.5098039215686274
+    surrogate_score: 0.8447111378370785
+    oracle_score: 0.8581863506150443
+    oracle_success_rate: 0.9019607843137255
   pid:
     category: classical
     gains:
-      kp: 0.41670540039191534
-      ki: 3.6361202314188104
-      kd: 0.7364819644048152
-      settle_mm: 0.6272254362721228
-    tune_score: 0.725880458663618
-    tune_success_rate: 0.7
-    surrogate_score: 0.7591249252895897
-    oracle_score: 0.8522514502515146
-    oracle_success_rate: 0.82
+      kp: 0.40194789447583373
+      ki: 3.199644727661518
+      kd: 0.652986375848318
+      settle_mm: 0.7326987605969665
+    tune_score: 0.4585913373462033
+    tune_success_rate: 0.45098039215686275
+    surrogate_score: 0.4454244205493179
+    oracle_score: 0.5137402254231063
+    oracle_success_rate: 0.47058823529411764
   dwell:
     category: rule
     gains:
-      kp: 0.65389864691665
-      hold_back_mm: 4.0971973035534
-      deadband_mm: 0.5957283236196045
-    tune_score: 0.8183520522030436
-    tune_success_rate: 0.86
-    surrogate_score: 0.8200877952848421
-    oracle_score: 0.9199953893298952
-    oracle_success_rate: 0.96
+      kp: 0.9442282774842335
+      hold_back_mm: 4.7503502284959875
+      deadband_mm: 0.31733695185174265
+    tune_score: 0.7765486673354414
+    tune_success_rate: 0.803921568627451
+    surrogate_score: 0.7823598259622869
+    oracle_score: 0.9072964467808579
+    oracle_success_rate: 0.9411764705882353
 budget:
   trials: 40
   episodes_per_scenario: 16
@@ -55,11 +53,10 @@ budget:
   rescore_block: 2
   oracle_episodes: 50
   sampler: optuna TPESampler
-config_sha256: da3fe5ee0d45f907cd536e9ad426d9922a31f11cda3312579d3d59ed7026cf76
-run_dir: runs/20261223-231407
+config_sha256: 3525d68c127354850ca68635d281e852b9504f6bd95aa5c645e85545bba73787
+run_dir: runs/20261224-031601
 stamp:
-  command: needle-gym tune-classical --resume runs/20261223-231407 --targets default,force,moving_target,misaligned,latency,dropout,stiff,steep,insert_retract,hard,mixture_velocity,mixture_force
-    --markdown docs/baselines.md --no-progress
-  code_version: 1fb762a
+  command: needle-gym tune-classical --resume runs/20261224-031601 --markdown docs/baselines.md --no-progress
+  code_version: 36c325f
   machine: x86_64, 2 cores, Linux 7.3.0-fc-v793, Python 3.11.7
-  date: 2026-12-24 03:13 UTC
+  date: 2026-12-24 03:35 UTC
