@@ -61,8 +61,8 @@ def test_wheel_installs_and_runs_from_another_folder(tmp_path):
     # the agents by name, through the wheel's entry points, from the wheel's own copy
     assert Path(pd).is_relative_to(site) and Path(pd).parent.name == "needle_gym_agents"
     assert Path(models).is_relative_to(site)  # the shipped policies, inside the wheel
-    assert shipped.split(",") == ["dagger_velocity", "ppo_force", "ppo_velocity", "sac_force",
-                                  "sac_velocity"]  # fmt: skip
+    # every policy of the source tree's models/, and nothing else
+    assert shipped.split(",") == sorted(p.stem for p in (ROOT / "models").glob("*.zip"))
     assert scenarios.startswith("default,force,moving_target") and scenarios.endswith("True")
     assert Path(module_file).is_relative_to(site) and Path(configs).is_relative_to(site)
     assert shape == f"({len(OBS_NAMES)},)"

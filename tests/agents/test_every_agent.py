@@ -12,7 +12,8 @@ import needle_gym  # noqa: F401  (registers the environment)
 from needle_gym.registry import agent_control_modes, make_agent, registered_agents
 from needle_gym_agents.shipped import models_dir
 
-ARGUMENTS = {"constant": "constant:0.3", "sb3": f"sb3:{models_dir() / 'ppo_velocity.zip'}",
+ARGUMENTS = {"constant": "constant:0.3",
+             "sb3": f"sb3:{sorted(models_dir().glob('ppo_velocity_seed*.zip'))[0]}",
              "tuned": "tuned:mixture_velocity:pid"}
 
 

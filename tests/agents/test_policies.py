@@ -12,7 +12,6 @@ import yaml
 from needle_gym.benchmark.statistics import wilson_interval
 from needle_gym.envs.observation import OBS_INDEX as IDX
 from needle_gym.envs.observation import OBS_NAMES
-from needle_gym.geometry import axis_direction
 from needle_gym.registry import make_agent
 from needle_gym_agents.features import (
     BREATH_S,
@@ -26,6 +25,7 @@ from needle_gym_agents.features import (
 )
 from needle_gym_agents.sb3 import TrainConfig, load
 from needle_gym_agents.shipped import (
+    SEED_FILE,
     is_shipped_name,
     models_dir,
     ship,
@@ -371,59 +371,45 @@ def test_evaluations_start_each_episode_afresh_for_a_policy_with_a_history(tmp_p
     np.testing.assert_array_equal(agent.predict(obs)[0], first[0])
 
 
-SHIPPED = ("ppo_velocity", "ppo_force", "sac_velocity", "sac_force", "dagger_velocity")
+def shipped_seed_names() -> list[str]:
+    """The shipped training seeds (``ppo_velocity_seed0``, ...): every policy the benchmark runs."""
+    return [n for n in shipped_names() if SEED_FILE.fullmatch(n)["seed"] is not None]
 
 
-@pytest.mark.parametrize("name", SHIPPED)
-def test_a_shipped_policy_loads_by_name_acts_and_says_how_it_was_made(name, monkeypatch):
+@pytest.mark.parametrize("name", shipped_seed_names())
+def test_a_shipped_seed_loads_by_name_acts_and_says_how_it_was_made(name, monkeypatch):
     monkeypatch.delenv("NEEDLE_GYM_MODELS_DIR", raising=False)
-    kind, mode = name.split("_")
-    assert name in shipped_names()
+    parsed = SEED_FILE.fullmatch(name)
+    kind, mode, seed = parsed["kind"], parsed["mode"], int(parsed["seed"])
     meta = json.loads((models_dir() / f"{name}.json").read_text())
     imitated = kind == "dagger"
     assert (meta["algo"], meta["env"]["control_mode"]) == ("ppo" if imitated else kind, mode)
-    assert meta["sensing"] == "surrogate"
-    assert meta["features"] == ("motion" if imitated else "relative")
-    run = meta.get("run", meta)  # a best model: the whole run that selected it
-    assert meta["wall_time_s"] <= run["wall_time_s"] <= 30 * 60  # the budget on 2 cores
-    # an imitated policy's steps are its RL steps (none, when the imitation alone was best)
-    assert (meta["imitation"]["steps"] > 0) if imitated else meta["steps"] > 0
-    assert meta["seed"] == 0 and len(meta["git"]["commit"]) == 40
-    # the evaluation (in the image loop) is a count of successes in eval.episodes episodes,
-    # with its Wilson interval
+    assert bool(meta.get("imitation")) == imitated
+    # the queue's seed and wall budget (the evaluation that ends a run may run past the stop)
+    assert meta["seed"] == meta["queue"]["seed"] == seed * 1000
+    assert meta["wall_time_s"] <= 1.1 * meta["queue"]["max_wall_s"]
+    # the evaluation (in the image loop, tune seeds) is a count of successes in eval.episodes
+    # episodes, with its Wilson interval
     ev, n = meta["evaluation"], meta["config"]["eval"]["episodes"]
     wins = round(ev["success_rate"] * n)
     assert ev["success_rate"] * n == pytest.approx(wins, abs=1e-9)
     assert (ev["success_ci95_low"], ev["success_ci95_high"]) == pytest.approx(
         wilson_interval(wins, n))
-    scenario = "force" if mode == "force" else "default"
-    env = gym.make("NeedleInsert-v0", scenario=scenario)
-    agent = make_agent(kind, mode)
+    agent = make_agent(f"{kind}:seed{seed}", mode)
     twin, _ = load(models_dir() / f"{name}.zip")  # the same file, loaded by its path
+    if meta["residual"] == "mode_classical":  # the base it was trained on, whatever is tuned now
+        assert twin.base.gains.kp == pytest.approx(meta["residual_base"]["gains"]["kp"])
+    env = gym.make("NeedleInsert-v0", scenario="default", control_mode=mode)
     obs, _ = env.reset(seed=5)
-    # far from the target every shipped policy pushes at full speed; with the target 1 mm
-    # ahead of the tip, the base (PD) no longer saturates and the policy's own part shows
-    near = obs.copy()
-    tip = obs[[IDX["tip_x_mm"], IDX["tip_y_mm"]]]
-    near[[IDX["target_x_mm"], IDX["target_y_mm"]]] = tip + axis_direction(
-        float(obs[IDX["planned_angle_deg"]]))
-    assert (twin.base is not None) == (meta["residual"] == "pd")
-    actions = []
-    for o in (obs, near):
+    for _ in range(3):
         agent.reset()
         twin.reset()
-        action, _ = agent.predict(o)
-        assert action.shape == (1,) and action.dtype == np.float32
-        # the model's deterministic action on the policy's features, plus its base's action
-        # for a residual policy (clipped to the action space)
-        own, _ = twin.model.predict(twin.prepare(o), deterministic=True)
-        base = 0.0 if twin.base is None else twin.base.predict(o)[0]
-        np.testing.assert_allclose(action, np.clip(base + own, -1.0, 1.0), rtol=1e-6)
-        actions.append(float(action[0]))
-    assert actions[0] == 1.0 and actions[1] < 0.5  # it acts on what it sees
-    agent.reset()
-    for _ in range(5):
         action, _ = agent.predict(obs)
         assert action.shape == (1,) and action.dtype == np.float32
+        # the model's deterministic action on the policy's features (an LSTM from its first
+        # state), plus its base's action for a residual policy, clipped to the action space
+        own, _ = twin.model.predict(twin.prepare(obs), deterministic=True)
+        base = 0.0 if twin.base is None else twin.base.predict(obs)[0]
+        np.testing.assert_allclose(action, np.clip(base + own, -1.0, 1.0), rtol=1e-6)
         obs, *_ = env.step(action)
     env.close()

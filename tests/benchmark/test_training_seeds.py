@@ -44,7 +44,7 @@ def test_paired_improvement_counts_wins_and_half_ties_per_episode():
 def two_seeds(tmp_path, monkeypatch):
     """ppo in velocity control shipped as two training seeds (copies of the one policy)."""
     for k in (0, 1):
-        ship(models_dir() / "ppo_velocity.zip", f"ppo_velocity_seed{k}", tmp_path)
+        ship(models_dir() / "ppo_velocity_seed0.zip", f"ppo_velocity_seed{k}", tmp_path)
     monkeypatch.setenv("NEEDLE_GYM_MODELS_DIR", str(tmp_path))
     return tmp_path
 
