@@ -197,6 +197,8 @@ class Trainer:
         if checkpoint is None:
             model = algo_cls(cfg.policy, venv, seed=cfg.seed, device="cpu",
                              **hyperparams_for_sb3(cfg.hyperparams))  # fmt: skip
+            if cfg.residual is not None:
+                start_as_the_base(model)
             if cfg.imitate is not None:
                 self.imitation = self._imitate(model, venv)
             return model
@@ -344,3 +346,26 @@ def resume(run_dir: str | os.PathLike[str], total_timesteps: int | None = None,
         raise ValueError(f"{run_dir} is at {last.steps} steps already (total_timesteps="
                          f"{cfg.total_timesteps}); pass a larger --timesteps to go on")  # fmt: skip
     return Trainer(cfg, run_dir, command).run(last)
+
+
+def start_as_the_base(model: Any, scale: float = 0.01) -> None:
+    """Shrink the last layer of an off-policy actor (SAC, TD3) so that a residual policy starts
+    as its base controller (a correction near zero), as PPO's own initialisation already does
+    (its action layer's orthogonal gain 0.01; Johannink et al. 2019 start residuals at zero).
+    A correction of random size at the start overrides the base on every step, and the policy
+    spends its budget unlearning it."""
+    import torch
+
+    actor = getattr(model, "actor", None)
+    mu = getattr(actor, "mu", None)
+    if mu is None:
+        return  # on-policy: already small at the start
+    layers = [m for m in (mu.modules() if hasattr(mu, "modules") else [mu])
+              if isinstance(m, torch.nn.Linear)]  # fmt: skip
+    with torch.no_grad():
+        layers[-1].weight.mul_(scale)
+        layers[-1].bias.zero_()
+    target = getattr(model, "actor_target", None)
+    if target is not None:  # TD3's target actor starts equal to the actor
+        target.load_state_dict(actor.state_dict())
+

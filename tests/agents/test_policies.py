@@ -23,6 +23,7 @@ from needle_gym_agents.features import (
     PolicyFeatures,
     transform,
 )
+from needle_gym_agents.residual import wrap_for_policy
 from needle_gym_agents.sb3 import TrainConfig, load
 from needle_gym_agents.shipped import (
     SEED_FILE,
@@ -349,6 +350,26 @@ def test_a_recurrent_policy_carries_its_lstm_state_through_an_episode_and_forget
     assert not np.array_equal(agent.predict(obs)[0], first)
     agent.reset()
     np.testing.assert_array_equal(agent.predict(obs)[0], first)
+
+
+def test_an_off_policy_residual_starts_as_its_base():
+    from stable_baselines3 import SAC
+
+    from needle_gym_agents.trainer import start_as_the_base
+
+    env = wrap_for_policy(gym.make("NeedleInsert-v0", **SHORT), "relative", "pd")
+    obs = np.stack([env.reset(seed=s)[0] for s in range(8)])
+
+    def corrections(model):
+        return np.abs(model.predict(obs, deterministic=True)[0])
+
+    kwargs = {"policy_kwargs": {"net_arch": [64, 64]}, "use_sde": True, "seed": 3}
+    raw = SAC("MlpPolicy", env, **kwargs)
+    assert corrections(raw).max() > 0.5  # a fresh actor's correction overrides PD's command
+    model = SAC("MlpPolicy", env, **kwargs)
+    start_as_the_base(model)
+    assert corrections(model).max() < 0.05  # PD acts, nudged by a few per cent at most
+    env.close()
 
 
 def test_evaluations_start_each_episode_afresh_for_a_policy_with_a_history(tmp_path):
