@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import needle_gym  # noqa: F401  (registers the environment)
-from needle_gym.registry import agent_control_modes, make_agent, registered_agents
+from needle_gym.registry import agent_control_modes, agent_members, make_agent, registered_agents
 from needle_gym_agents.shipped import models_dir
 
 ARGUMENTS = {"constant": "constant:0.3",
@@ -23,7 +23,8 @@ def cases() -> list[tuple[str, str]]:
     for name in registered_agents():
         name = ARGUMENTS.get(name, name)
         for mode in agent_control_modes(name) or ():
-            out.append((name, mode))
+            # a name that stands for training seeds: each of them
+            out += [(member, mode) for member in agent_members(name, mode)]
     return out
 
 
@@ -48,7 +49,7 @@ def test_every_project_agent_is_covered():
     names = {name.partition(":")[0] for name, _ in CASES}
     assert {"pd", "pid", "encoder_only", "dwell", "constant", "sb3", "ppo", "sac", "dagger",
             "tuned", "best_classical", "upper_bound", "mode_classical", "explore"} <= names
-    assert ("ppo", "force") in CASES and ("dwell", "force") not in CASES
+    assert ("pid", "force") in CASES and ("dwell", "force") not in CASES
 
 
 @pytest.mark.parametrize(("name", "control_mode"), CASES)

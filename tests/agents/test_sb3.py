@@ -59,7 +59,8 @@ def test_shipped_train_configs_load_and_name_known_scenarios():
         if isinstance(cfg.env["scenario"], list):  # a mixture: the shipped policies', ...
             assert set(cfg.env["scenario"]) <= set(scenario_names())
             assert path.stem not in scenario_names()  # a scenario's name is its own config
-            assert cfg.env["env"]["sensing"] == "surrogate" and cfg.eval_env is None
+            # trained on the surrogate or in the image loop, evaluated in the image loop
+            assert cfg.env["env"]["sensing"] in ("surrogate", "image") and cfg.eval_env is None
             continue
         assert cfg.env["scenario"] == path.stem in scenario_names()
         assert cfg.eval_env_kwargs == cfg.env  # evaluated in the image loop of the same scenario
