@@ -16,6 +16,7 @@ import numpy as np
 from needle_gym_agents.dwell import DwellAgent
 from needle_gym_agents.features import PolicyFeatures
 from needle_gym_agents.pd import PDAgent
+from needle_gym_agents.tuned import MIXTURES, build_controller, load_tuned, pick, tuned_agent
 
 # controllers a policy may learn a correction to; mode_classical is the classical ladder's pick
 # tuned on the control mode's training mixture (needle-gym tune-classical), the per-mode rival
@@ -33,14 +34,10 @@ def base_agent(name: str, control_mode: str, spec: Mapping[str, Any] | None = No
     if name not in RESIDUAL_BASES:
         raise ValueError(f"residual={name!r}: expected null or one of {', '.join(RESIDUAL_BASES)}")
     if spec is not None:
-        from needle_gym_agents.tuned import build_controller
-
         return build_controller(spec["controller"], control_mode, spec["gains"])
     if name == "dwell":
         return DwellAgent.from_config(control_mode)
     if name == "mode_classical":
-        from needle_gym_agents.tuned import MIXTURES, pick, tuned_agent
-
         target = MIXTURES[control_mode]
         return tuned_agent(target, pick(target, "best_classical"), control_mode)
     return PDAgent.from_config(control_mode)
@@ -51,8 +48,6 @@ def base_spec(name: str | None, control_mode: str) -> dict[str, Any] | None:
     they were tuned on), so that loading it rebuilds that controller; None for the others."""
     if name != "mode_classical":
         return None
-    from needle_gym_agents.tuned import MIXTURES, load_tuned, pick
-
     target = MIXTURES[control_mode]
     controller = pick(target, "best_classical")
     return {"target": target, "controller": controller,
