@@ -360,8 +360,7 @@ def start_as_the_base(model: Any, scale: float = 0.01) -> None:
     mu = getattr(actor, "mu", None)
     if mu is None:
         return  # on-policy: already small at the start
-    layers = [m for m in (mu.modules() if hasattr(mu, "modules") else [mu])
-              if isinstance(m, torch.nn.Linear)]  # fmt: skip
+    layers = [m for m in mu.modules() if isinstance(m, torch.nn.Linear)]  # mu or Sequential
     with torch.no_grad():
         layers[-1].weight.mul_(scale)
         layers[-1].bias.zero_()
