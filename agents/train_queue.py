@@ -2,9 +2,11 @@
 run one after the other and journaled, so that a queue of hours resumes across sessions.
 
 ``configs/train/queue.yaml`` lists entries (a training config and the name it ships as), the
-number of training seeds and the wall-time budget of each. Training seed ``i`` of an entry
-trains its config with ``seed = i * seed_stride`` (far enough apart that no two seeds' envs
-share a reset seed) and at most ``max_wall_s`` of wall time, in ``<root>/<ship>_seed<i>/``,
+number of training seeds, and a wall-clock guard. Training seed ``i`` of an entry trains its
+config with ``seed = i * seed_stride`` (far enough apart that no two seeds' envs share a reset
+seed) for the config's ``total_timesteps``, in ``<root>/<ship>_seed<i>/``. The budget is steps,
+so that what a seed learns does not depend on what else the machine ran meanwhile;
+``max_wall_s`` only stops a run that hangs, and a seed it stopped says so (``stopped_by``),
 then ships the run's best policy (its best evaluation in the image loop, on tune seeds) as
 ``models/<ship>_seed<i>.zip``, with ``config_file`` (the entry's config) and ``queue`` in its
 metadata. ``<root>/journal.jsonl`` holds one line per shipped seed; a seed with a checkpoint
@@ -154,24 +156,28 @@ def run_queue(items: Sequence[QueueItem], root: str | os.PathLike[str],
             out.append(done[key])
             continue
         run_dir = root / item.name
-        log(f"[{n}/{len(items)}] {item.name}: {item.config.name}, seed {item.seed}, at most "
-            f"{item.max_wall_s:.0f} s")  # fmt: skip
         start = time.monotonic()
         cfg = load_train_config(item.config, seed=item.seed, max_wall_s=item.max_wall_s)
+        log(f"[{n}/{len(items)}] {item.name}: {item.config.name}, seed {item.seed}, "
+            f"{cfg.total_timesteps} steps (guard {item.max_wall_s:.0f} s)")  # fmt: skip
         last = latest_checkpoint(run_dir, cfg.algo) if run_dir.is_dir() else None
         final = resume(run_dir) if last is not None and last.steps < cfg.total_timesteps \
             else train(cfg, run_dir)  # fmt: skip
         best = run_dir / f"{BEST}.zip"
         chosen = best if best.is_file() and best.with_suffix(".json").is_file() else final
         meta = json.loads(final.with_suffix(".json").read_text())
+        stopped_by = "steps" if meta["steps"] >= cfg.total_timesteps else "wall_clock"
         extra = {"config_file": config_name(item.config), "training_seed": item.index,
-                 "queue": {"seed": item.seed, "max_wall_s": item.max_wall_s}}  # fmt: skip
+                 "queue": {"seed": item.seed, "max_wall_s": item.max_wall_s,
+                           "stopped_by": stopped_by}}  # fmt: skip
         shipped = ship(chosen, item.name, models, extra=extra)
         entry = {"key": key, "name": item.name, "shipped": str(shipped),
                  "steps": meta["steps"], "wall_time_s": meta["wall_time_s"],
-                 "queue_wall_s": time.monotonic() - start}  # fmt: skip
+                 "stopped_by": stopped_by, "queue_wall_s": time.monotonic() - start}  # fmt: skip
         with journal.open("a") as fh:
             fh.write(json.dumps(plain(entry)) + "\n")
-        log(f"  shipped {shipped} ({meta['steps']} steps, {meta['wall_time_s']:.0f} s)")
+        log(f"  shipped {shipped} ({meta['steps']} steps, {meta['wall_time_s']:.0f} s"
+            + (", STOPPED BY THE WALL-CLOCK GUARD: not the config's budget)"
+               if stopped_by == "wall_clock" else ")"))  # fmt: skip
         out.append(entry)
     return out

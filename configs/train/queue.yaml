@@ -1,6 +1,9 @@
 # The learned agents of the fair benchmark (agents/train_queue.py, `needle-gym train-queue`):
-# every entry trained once per training seed, each seed stopped at max_wall_s of wall time at
-# the latest, and shipped as models/<ship>_seed<i>.zip. Training seed i trains the entry's
+# every entry trained once per training seed, for its config's total_timesteps, and shipped as
+# models/<ship>_seed<i>.zip. The budget is steps, not wall time, so that a seed is the same
+# whether or not the machine was busy while it trained (and can be trained again from its
+# config); each config's steps are sized to about 20 minutes on an idle 2-core machine.
+# max_wall_s only guards against a run that hangs: a seed it stops is marked in the journal. Training seed i trains the entry's
 # config with seed = i * seed_stride. The journal makes a stopped queue resume; `order: seed`
 # trains seed 0 of every entry, then seed 1, ..., so that a queue stopped early holds a few
 # seeds of each.
@@ -10,7 +13,7 @@
 # headroom. Recurrent PPO gets 3 seeds: a headroom scenario (hard) has a moving target.
 seeds: 5
 seed_stride: 1000
-max_wall_s: 1200
+max_wall_s: 3600
 order: seed
 entries:
   - {config: ppo/shipped_velocity.yaml, ship: ppo_velocity}

@@ -406,9 +406,10 @@ def test_a_shipped_seed_loads_by_name_acts_and_says_how_it_was_made(name, monkey
     imitated = kind == "dagger"
     assert (meta["algo"], meta["env"]["control_mode"]) == ("ppo" if imitated else kind, mode)
     assert bool(meta.get("imitation")) == imitated
-    # the queue's seed and wall budget (the evaluation that ends a run may run past the stop)
+    # the queue's seed, and the config's whole step budget trained (not cut by the guard)
     assert meta["seed"] == meta["queue"]["seed"] == seed * 1000
-    assert meta["wall_time_s"] <= 1.1 * meta["queue"]["max_wall_s"]
+    assert meta["queue"]["stopped_by"] == "steps"
+    assert meta.get("run", meta)["steps"] >= meta["config"]["total_timesteps"]
     # the evaluation (in the image loop, tune seeds) is a count of successes in eval.episodes
     # episodes, with its Wilson interval
     ev, n = meta["evaluation"], meta["config"]["eval"]["episodes"]

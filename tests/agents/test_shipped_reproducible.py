@@ -1,5 +1,5 @@
 """Every shipped policy can be trained again from the config that claims it, at this code: its
-recorded config is that file's (with the queue's seed and wall budget), and the surrogate it
+recorded config is that file's (with the queue's seed and wall-clock guard), and the surrogate it
 trained on still loads with the version and file hash it recorded."""
 
 from __future__ import annotations

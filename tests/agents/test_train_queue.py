@@ -73,11 +73,12 @@ def test_every_seed_ships_reproducibly_and_the_journal_resumes(tmp_path, queue, 
                                                  ("ppo_velocity_seed1", 1000)]  # fmt: skip
     entries = run_queue(items, tmp_path / "runs", models, log=lambda line: None)
     assert [e["name"] for e in entries] == ["ppo_velocity_seed0", "ppo_velocity_seed1"]
+    assert [e["stopped_by"] for e in entries] == ["steps", "steps"]
     monkeypatch.setenv("NEEDLE_GYM_MODELS_DIR", str(models))
     assert shipped_members("ppo", "velocity") == ["ppo:seed0", "ppo:seed1"]
     for item in items:
         meta = json.loads((models / f"{item.name}.json").read_text())
-        # the config it claims reproduces it: the file, with the queue's seed and wall budget
+        # the config it claims reproduces it: the file, with the queue's seed and wall-clock guard
         cfg = load_train_config(queue.parent / meta["config_file"], seed=meta["queue"]["seed"],
                                 max_wall_s=meta["queue"]["max_wall_s"])  # fmt: skip
         assert meta["config"] == cfg.to_dict() and meta["seed"] == item.seed
@@ -91,3 +92,15 @@ def test_every_seed_ships_reproducibly_and_the_journal_resumes(tmp_path, queue, 
 
     monkeypatch.setattr("needle_gym_agents.train_queue.train", refuse)
     assert run_queue(items, tmp_path / "runs", models, log=lambda line: None) == entries
+
+
+def test_a_seed_the_wall_clock_guard_stops_says_so(tmp_path, queue):
+    q = yaml.safe_load(queue.read_text())
+    (tmp_path / "long.yaml").write_text(yaml.safe_dump({**TINY, "total_timesteps": 100_000}))
+    q.update(seeds=1, max_wall_s=0.5, entries=[{"config": "long.yaml", "ship": "ppo_velocity"}])
+    (tmp_path / "guarded.yaml").write_text(yaml.safe_dump(q))
+    [entry] = run_queue(load_queue(tmp_path / "guarded.yaml"), tmp_path / "runs",
+                        tmp_path / "models", log=lambda line: None)  # fmt: skip
+    assert entry["stopped_by"] == "wall_clock" and entry["steps"] < 100_000
+    meta = json.loads((tmp_path / "models" / "ppo_velocity_seed0.json").read_text())
+    assert meta["queue"]["stopped_by"] == "wall_clock"

@@ -9,7 +9,7 @@
 # scenarios with headroom (configs/benchmark/headroom.yaml). Each seed stops at the queue's
 # wall-clock budget; the run's best image-loop evaluation (tune seeds) is shipped.
 algo: ppo
-total_timesteps: 1000000  # the wall-clock budget ends training first
+total_timesteps: 81920    # 40 rollouts; about 70 image-loop steps/s on 2 idle cores: ~20 min
 n_envs: 2
 seed: 0
 env:

@@ -5,7 +5,7 @@
 # configs/train/ppo/shipped_velocity.yaml: a residual on mode_classical, trained in the image
 # loop on default and the scenarios with headroom, stopped at the queue's wall-clock budget.
 algo: recurrent_ppo
-total_timesteps: 1000000  # the wall-clock budget ends training first
+total_timesteps: 49152    # 48 rollouts; the LSTM is slower than PPO: ~20 min
 n_envs: 2
 seed: 0
 policy: MlpLstmPolicy

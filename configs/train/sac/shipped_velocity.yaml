@@ -6,7 +6,7 @@
 # policy starts as its base: from SB3's own initialisation the first corrections reached 0.95 of
 # full scale, and a seed trained so (62,138 steps) never succeeded in an evaluation.
 algo: sac
-total_timesteps: 1000000  # the wall-clock budget ends training first
+total_timesteps: 55000    # about 50 image-loop steps/s on 2 idle cores: ~19 min
 n_envs: 2                 # two transitions per gradient step
 seed: 0
 env:
