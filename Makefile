@@ -11,7 +11,7 @@ venv: $(STAMP)
 $(STAMP): pyproject.toml
 	test -x $(PY) || python3 -m venv .venv
 	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -e ".[rl,dev,ray,stats,tune,contrib]"
+	$(PY) -m pip install --quiet -e ".[rl,dev,ray,stats,tune,contrib,onnx]"
 	touch $(STAMP)
 
 lint: venv

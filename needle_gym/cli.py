@@ -35,6 +35,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "tune-classical": ("tune_classical", "tune PD, PID and the dwell rule per scenario (Optuna)"),
     "train": ("train", "train a stable-baselines3 policy (needs the 'rl' extra)"),
     "train-localizer": ("train_localizer", "train the CNN needle localizer on rendered frames"),
+    "export-localizer": ("export_localizer", "export the CNN localizer to ONNX (onnxruntime)"),
     "train-queue": ("train_queue", "train every learned agent over its seeds, journaled"),
     "fit-surrogate": ("fit_surrogate", "fit sensing=surrogate's model on image-loop frames"),
     "compare-runs": ("compare_runs", "two benchmark runs of the same episodes, figure by figure"),

@@ -36,7 +36,8 @@ PLANES = ("strain", "stress")  # 2D elasticity assumption
 BOUNDARIES = ("fixed_far_and_sides", "fixed_far", "fixed_sides")  # fixed edges of the tissue ROI
 LOCALIZER_MODES = ("fast", "faithful")
 # the built-in localizers by name (see needle_gym.localization.plugins); "module:Class" too
-LOCALIZER_NAMES = ("gabor", "fast", "faithful", "hough", "cnn", "oracle", "surrogate")
+LOCALIZER_NAMES = ("gabor", "fast", "faithful", "hough", "cnn", "cnn_onnx", "oracle",
+                   "surrogate")  # fmt: skip
 TIP_PROFILES = ("step", "amplitude", "response")  # the tip: amplitude step fit, level crossings
 CONTROL_MODES = ("velocity", "force")  # what the action commands along the insertion axis
 OBS_MODES = ("state", "image", "both")

@@ -29,8 +29,15 @@ from needle_gym.localization.plugins import make_localizer
 from needle_gym.pages import publish
 from needle_gym.paper.figures import plot_rms_surface, plot_tip_error_runs, plot_tracking_grid
 from needle_gym.paper.kalman_study import paper_tracking_study, tuned_trackers
-from needle_gym.paper.protocol import BENCH_TIP_RMS_MM, MISALIGNMENT, SENSING, TipNoise
+from needle_gym.paper.protocol import (
+    BENCH_TIP_RMS_MM,
+    MISALIGNMENT,
+    SENSING,
+    SHORT_NEEDLE_MM,
+    TipNoise,
+)
 from needle_gym.paper.tracking_grid import tracking_study, tuned_tracker
+from needle_gym.seeds import SPLITS, check_split, split_seed
 
 PROTOCOLS = ("paper", "grid")
 SHOWN = ("frames", "runs", "run_rmse_min_mm", "run_rmse_max_mm", "rmse_mm", "best_q", "best_r",
@@ -55,7 +62,12 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
                    help="oracle: what a misaligned frame measures")
     p.add_argument("--runs", type=int, default=50, help="recorded runs")
     p.add_argument("--medium", choices=MEDIA, default="gelatin", help="the medium preset")
-    p.add_argument("--seed", type=int, default=0, help="seed of the first run (and the noise)")
+    p.add_argument("--split", choices=SPLITS, default="train",
+                   help="paper: the seed split of the runs (train: the study fits Q and R; "
+                        "tune for development; test is refused)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="paper: the block of the split (run k resets with its seed k); grid: "
+                        "the first run's seed")
     add_output_options(p)
     add_markdown_option(p, "docs/reproduction.md")
     return p
@@ -82,9 +94,10 @@ def _model_rows(summary: dict[str, Any]) -> list[tuple[Any, ...]]:
 def _paper(args: argparse.Namespace, out: Path) -> dict[str, Any]:
 
     noise = TipNoise(args.noise_mm, args.misalignment)
-    study = paper_tracking_study(args.medium, args.runs, args.seed, args.sensing, noise,
+    first = split_seed(args.split, args.seed, 0)  # train block 0: seeds 0, 1, ...
+    study = paper_tracking_study(args.medium, args.runs, first, args.sensing, noise,
                                  localizer=args.localizer)
-    s = study.summary
+    s = {**study.summary, "split": args.split, "first_seed": first}
     plot_rms_surface(study.surface, (s["best_q"], s["best_r"]), out / "rms_surface.png")
     plot_tip_error_runs(study.series, out / "tip_error.png")
     atomic_write(out / "tracker_tuned.yaml", yaml.safe_dump(tuned_trackers(s)))
@@ -93,9 +106,27 @@ def _paper(args: argparse.Namespace, out: Path) -> dict[str, Any]:
                        + [(k, v) for k, v in s.items() if k.startswith("raw_localizer")]))
     print(format_table(("model", "Q", "R (mm)", "RMS (mm)", "runs (mm)", "detected (mm)",
                         "inside"), _model_rows(s)))  # fmt: skip
+    if "detection_by_visible_length" in s:
+        det = s["detection_by_visible_length"]
+        print(format_table(("visible shaft (mm)", "frames", "detected", "insertion",
+                            "retraction"), [(_band(b["band_mm"]), b["frames"],
+                                             _rate(b), _rate(b["insertion"]),
+                                             _rate(b["retraction"])) for b in det["bands"]]))
+        print(f"frames showing >= {SHORT_NEEDLE_MM:g} mm of shaft: detected "
+              f"{_rate(det[f'at_least_{SHORT_NEEDLE_MM:g}mm'])}")  # fmt: skip
     print("paper: Kalman RMS between 0.25 and 0.84 mm over 50 runs, 11,100 frames")
     print(f"wrote {out}/ (rms_surface.png, tip_error.png, tracker_tuned.yaml, study.json)")
     return s
+
+
+def _band(band: list[float | None]) -> str:
+    lo, hi = band
+    return f">= {lo:g}" if hi is None else f"{lo:g}-{hi:g}"
+
+
+def _rate(row: dict[str, Any]) -> str:
+    r = row["detection_rate"]
+    return "-" if r is None else f"{r:.2f} ({row['detected']}/{row['frames']})"
 
 
 def main(argv: list[str] | None = None, prog: str | None = None) -> int:
@@ -116,6 +147,10 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
             make_localizer(args.localizer)  # a bad name or missing weights: said here
         except (ValueError, ImportError) as exc:
             p.error(str(exc))
+    try:
+        check_split(args.split, ("train", "tune"), "the tracking study (it fits Q and R)")
+    except ValueError as exc:
+        p.error(str(exc))
     if args.markdown is not None and args.protocol != "paper":
         p.error("--markdown publishes the paper's protocol (--protocol paper)")
     out = new_run_dir(args.out)

@@ -20,12 +20,19 @@ shaft map holds too little to fit an axis to.
 ``needle-gym train-localizer``; without them, choosing it raises :class:`WeightsMissing`, whose
 message names that command. torch is imported only when a network is built, so that importing
 the localizers needs no torch.
+
+``localizer="cnn_onnx"`` runs the same network with onnxruntime (the ``onnx`` extra) from
+:data:`ONNX_FILE`, which :func:`export_onnx` writes beside the weights with their SHA-256 in
+its metadata; a file exported from other weights is refused. Both give the same read-out.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+import logging
 import time
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
@@ -35,13 +42,19 @@ from typing import Any
 import cv2
 import numpy as np
 
+from needle_gym.io import atomic_write
 from needle_gym.localization.scan_area import ScanArea, find_scan_area
 from needle_gym.localization.types import LocalizationResult
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 WEIGHTS_FILE = WEIGHTS_DIR / "cnn.pt"
 META_FILE = WEIGHTS_DIR / "cnn.json"
+ONNX_FILE = WEIGHTS_DIR / "cnn.onnx"
 TRAIN_COMMAND = "needle-gym train-localizer"
+EXPORT_COMMAND = "needle-gym export-localizer"
+BACKENDS = ("torch", "onnx")
+ONNX_OPSET = 18
+ONNX_OUTPUTS = ("maps", "present", "code")
 DEFAULT_ARCH: dict[str, Any] = {"input_wh": [160, 120], "channels": [12, 24, 40]}
 STRIDE = 2  # input px per heat-map cell
 MIN_FRAME_PX = 16  # a frame smaller than this on a side holds no needle to find
@@ -348,6 +361,69 @@ def load_meta(meta_path: str | Path = META_FILE) -> dict[str, Any]:
     return json.loads(path.read_text())
 
 
+def file_sha256(path: str | Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def export_onnx(weights: str | Path = WEIGHTS_FILE, out: str | Path | None = None,
+                meta: str | Path | None = None) -> Path:
+    """Export the network of ``weights`` to ONNX (default: beside them, ``.onnx``), with the
+    weights' SHA-256 in the model's metadata, written atomically; returns the file.
+
+    Raises:
+        WeightsMissing: no weights or metadata at ``weights``.
+        ImportError: torch's exporter lacks ``onnx``/``onnxscript`` (the ``onnx`` extra).
+    """
+    weights = Path(weights)
+    out = Path(out) if out is not None else weights.with_suffix(".onnx")
+    loc = CNNLocalizer(weights, meta)
+    try:
+        import onnx  # noqa: F401  (torch's exporter needs both)
+        import onnxscript  # noqa: F401
+    except ImportError as exc:
+        raise ImportError(f"exporting to ONNX needs onnx and onnxscript: pip install "
+                          f"'needle-gym[onnx]' ({exc})") from exc  # fmt: skip
+    torch = require_torch()
+    w, h = loc.size
+    logging.getLogger("torch.onnx").setLevel(logging.ERROR)  # its per-op registry chatter
+    with warnings.catch_warnings():  # torch's own deprecations inside its exporter
+        warnings.simplefilter("ignore", FutureWarning)
+        program = torch.onnx.export(loc.net, (torch.zeros(1, 1, h, w),), input_names=["image"],
+                                    output_names=list(ONNX_OUTPUTS), opset_version=ONNX_OPSET,
+                                    dynamic_shapes=({0: torch.export.Dim("batch")},),
+                                    dynamo=True, verbose=False)  # fmt: skip
+    model = program.model_proto
+    entry = model.metadata_props.add()
+    entry.key, entry.value = "weights_sha256", file_sha256(weights)
+    atomic_write(out, model.SerializeToString())
+    return out
+
+
+class _OnnxNet:
+    """The exported network in an onnxruntime session (``threads`` intra-op threads)."""
+
+    def __init__(self, path: Path, weights: Path, threads: int) -> None:
+        try:
+            import onnxruntime as ort
+        except ImportError as exc:
+            raise ImportError("localizer cnn_onnx needs onnxruntime: pip install "
+                              "'needle-gym[onnx]'") from exc  # fmt: skip
+        if not path.is_file():
+            raise WeightsMissing(f"the cnn localizer's ONNX export {path} is missing: make it "
+                                 f"with `{EXPORT_COMMAND}`")  # fmt: skip
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads, opts.inter_op_num_threads = threads, 1
+        self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        made_from = self.session.get_modelmeta().custom_metadata_map.get("weights_sha256")
+        if made_from != file_sha256(weights):
+            raise ValueError(f"{path} was exported from other weights than {weights}: export "
+                             f"it again with `{EXPORT_COMMAND}`")  # fmt: skip
+
+    def __call__(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        maps, present, code = self.session.run(list(ONNX_OUTPUTS), {"image": x})
+        return maps, present, code
+
+
 class CNNLocalizer:
     """The CNN localizer behind the plug-in protocol.
 
@@ -357,17 +433,21 @@ class CNNLocalizer:
     Args:
         weights: the state dict file (default :data:`WEIGHTS_FILE`).
         meta: its metadata JSON (default: beside it, the weights' name with ``.json``).
-        threads: torch's intra-op threads for inference (default 1: one core's share, as the
-            env's other stages).
+        threads: intra-op threads for inference (default 1: one core's share, as the env's
+            other stages).
+        backend: ``torch`` or ``onnx`` (onnxruntime on the export beside the weights).
 
     Raises:
-        WeightsMissing: the weights or their metadata are missing; the message names
-            ``needle-gym train-localizer``.
-        ImportError: torch is not installed.
+        WeightsMissing: the weights, their metadata or (``onnx``) their export are missing;
+            the message names the command that makes them.
+        ValueError: an unknown backend, or an ONNX export of other weights.
+        ImportError: torch (or, for ``onnx``, onnxruntime) is not installed.
     """
 
     def __init__(self, weights: str | Path | None = None, meta: str | Path | None = None,
-                 threads: int = 1) -> None:  # fmt: skip
+                 threads: int = 1, backend: str = "torch") -> None:  # fmt: skip
+        if backend not in BACKENDS:
+            raise ValueError(f"backend={backend!r}: expected one of {', '.join(BACKENDS)}")
         path = Path(weights) if weights is not None else WEIGHTS_FILE
         if not path.is_file():
             raise WeightsMissing(f"the cnn localizer's weights {path} are missing: train them "
@@ -382,10 +462,15 @@ class CNNLocalizer:
         self.net = build_net(self.arch)
         self.net.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
         self.net.eval()
+        self.backend = backend
+        self.onnx = _OnnxNet(path.with_suffix(".onnx"), path, self.threads) \
+            if backend == "onnx" else None  # fmt: skip
 
     def run(self, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The network on uint8 inputs (N, H, W): maps (N, 2, h, w), presence logits (N,),
         direction codes (N, 4), as numpy."""
+        if self.onnx is not None:
+            return self.onnx(standardize(inputs)[:, None])
         torch = require_torch()
         if torch.get_num_threads() != self.threads:
             torch.set_num_threads(self.threads)
@@ -422,15 +507,16 @@ class CNNLocalizer:
 
 
 @lru_cache(maxsize=4)
-def _shared(weights: str) -> CNNLocalizer:
-    return CNNLocalizer(weights)
+def _shared(weights: str, backend: str) -> CNNLocalizer:
+    return CNNLocalizer(weights, backend=backend)
 
 
-def shipped_localizer() -> CNNLocalizer:
+def shipped_localizer(backend: str = "torch") -> CNNLocalizer:
     """The localizer of the shipped weights, loaded once per process and shared (it keeps no
-    state between frames): what ``localizer="cnn"`` builds.
+    state between frames): what ``localizer="cnn"`` (``"cnn_onnx"``: ``backend="onnx"``) builds.
 
     Raises:
-        WeightsMissing: the weights are missing (the message names the command that makes them).
+        WeightsMissing: the weights (or their export) are missing; the message names the
+            command that makes them.
     """
-    return _shared(str(WEIGHTS_FILE))
+    return _shared(str(WEIGHTS_FILE), backend)

@@ -36,6 +36,7 @@ from needle_gym.localization.cnn import (
     WEIGHTS_FILE,
     build_net,
     encode_angle,
+    export_onnx,
     parameter_count,
     read_out,
     require_torch,
@@ -321,7 +322,13 @@ def train(cfg: Mapping[str, Any], out_dir: Path, weights: Path = WEIGHTS_FILE,
         "final_validation": final, "present_threshold": 0.5,
     }  # fmt: skip
     write_weights(net, meta, Path(weights), Path(meta_path))
+    try:  # the onnxruntime copy (localizer cnn_onnx), when the exporter is installed
+        onnx_file: str | None = str(export_onnx(weights, meta=meta_path))
+    except ImportError as exc:
+        onnx_file = None
+        log(f"no ONNX export ({exc})")
     return {
+        "onnx": onnx_file,
         "wall_s": round(wall, 1), "render_s": round(t_render, 1), "frames": len(train_set),
         "val_frames": len(val_set), "epochs": epochs, "parameters": meta["parameters"],
         "weights_bytes": Path(weights).stat().st_size, "config_hash": meta["config_hash"],

@@ -55,7 +55,7 @@ __all__ = [
 ]
 
 SENSING_LOCALIZERS = ("oracle", "surrogate")  # names that select env.sensing, no frame localizer
-BUILTIN_LOCALIZERS = LOCALIZER_NAMES  # gabor, fast, faithful, hough, cnn, oracle, surrogate
+BUILTIN_LOCALIZERS = LOCALIZER_NAMES  # gabor, ..., cnn, cnn_onnx, oracle, surrogate
 
 
 @dataclass(frozen=True)
@@ -280,8 +280,9 @@ def make_localizer(spec: Any, cfg: LocalizerConfig | None = None) -> Any:
         if spec == "hough":
 
             return GuardedLocalizer(HoughLocalizer.from_config(cfg), "hough")
-        if spec == "cnn":  # without its weights: WeightsMissing, naming the command that trains
-            return GuardedLocalizer(shipped_localizer(), "cnn")
+        if spec in ("cnn", "cnn_onnx"):  # no weights: WeightsMissing, naming the command
+            return GuardedLocalizer(shipped_localizer("onnx" if spec == "cnn_onnx" else "torch"),
+                                    spec)  # fmt: skip
         if ":" not in spec:
             raise ValueError(f"localizer={spec!r}: expected one of {_choices()}")
         return GuardedLocalizer(_instance(load_localizer(spec), repr(spec)), spec)

@@ -29,6 +29,7 @@ from needle_gym.config import TrackerConfig
 from needle_gym.paper.protocol import (
     PAPER_RMSE_RANGE_MM,
     TipNoise,
+    detection_by_visible_length,
     noisy_measurements,
     record_paper_runs,
     with_measurements,
@@ -323,6 +324,8 @@ def paper_tracking_study(
     summary = {"medium": medium, **study.summary}
     if localizer != "gabor":  # the default's summary stays as it was
         summary["localizer"] = localizer
+    if sensing == "image":
+        summary["detection_by_visible_length"] = detection_by_visible_length(recorded)
     return dataclasses.replace(study, summary=summary)
 
 

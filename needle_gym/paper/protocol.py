@@ -44,6 +44,10 @@ BENCH_TIP_RMS_MM = 1.17  # the paper's bench: tip error RMS over 38 images
 SENSING = ("oracle", "image")
 MISALIGNMENT = ("drop", "jump", "none")
 JUMP_FRACTION = (0.3, 0.9)  # where along the shaft a misaligned plane crosses it (from the entry)
+# bands of visible shaft length for the detection report: a real scanner shows a needle a few
+# millimetres into the tissue, so from 2 mm of shaft in the plane a localizer should find it
+VISIBLE_BANDS_MM = (0.0, 2.0, 5.0, 10.0, 20.0, float("inf"))
+SHORT_NEEDLE_MM = 2.0
 
 
 @dataclass(frozen=True)
@@ -88,6 +92,7 @@ def _log_frame(info: dict[str, Any], axis: np.ndarray, rows: dict[str, list]) ->
     rows["truth"].append(info["true_tip_mm"])
     rows["misaligned"].append(info["misaligned"])
     rows["velocity_input"].append(info["speed_mm_s"] * axis)  # the encoder's tip velocity
+    rows["visible_length_mm"].append(float(info["visible"]["length_mm"]))
 
 
 def record_paper_run(medium: str, seed: int, sensing: str = "oracle",
@@ -104,7 +109,8 @@ def record_paper_run(medium: str, seed: int, sensing: str = "oracle",
     start = np.asarray(info["true_tip_mm"], dtype=float)
     angle = np.deg2rad(info["params"]["insertion_angle_deg"])
     axis = np.array([np.cos(angle), np.sin(angle)])
-    rows: dict[str, list] = {"measured": [], "truth": [], "misaligned": [], "velocity_input": []}
+    rows: dict[str, list] = {"measured": [], "truth": [], "misaligned": [], "velocity_input": [],
+                             "visible_length_mm": []}  # fmt: skip
     for k in range(PAPER_FRAMES_PER_RUN):
         seen = np.array(obs, dtype=np.float32)
         seen[OBS_INDEX["retracting"]] = float(k >= PHASE_FRAMES)  # equal durations
@@ -121,6 +127,7 @@ def record_paper_run(medium: str, seed: int, sensing: str = "oracle",
         success=info["failure"] is None and len(rows["truth"]) == PAPER_FRAMES_PER_RUN,
         dt_s=env.base_config.dt_s,
         start_mm=start,
+        visible_length_mm=np.array(rows["visible_length_mm"], dtype=float),
     )
 
 
@@ -161,3 +168,35 @@ def with_measurements(run: RecordedRun, measured: np.ndarray) -> RecordedRun:
     if measured.shape != run.truth.shape:
         raise ValueError(f"measured has shape {measured.shape}, expected {run.truth.shape}")
     return dataclasses.replace(run, measured=np.asarray(measured, dtype=float))
+
+
+def detection_by_visible_length(runs: list[RecordedRun],
+                                bands: tuple[float, ...] = VISIBLE_BANDS_MM) -> dict[str, Any]:
+    """How often the localizer found the needle, by the length of shaft the frame shows.
+
+    Returns:
+        ``bands``: per band ``[low, high)`` mm (high None: no bound), its frames, detections
+        and rate, in the insertion and the retraction phase apart; ``at_least_2mm``
+        (:data:`SHORT_NEEDLE_MM`): the rate over every frame showing that much shaft or more.
+
+    Raises:
+        ValueError: a run recorded without the visible length.
+    """
+    if any(r.visible_length_mm is None for r in runs):
+        raise ValueError("detection_by_visible_length: runs recorded without visible_length_mm")
+    length = np.concatenate([r.visible_length_mm for r in runs])
+    found = np.concatenate([np.isfinite(r.measured[:, 0]) for r in runs])
+    back = np.concatenate([np.arange(r.frames) >= PHASE_FRAMES for r in runs])
+
+    def rate(mask: np.ndarray) -> dict[str, Any]:
+        n = int(mask.sum())
+        return {"frames": n, "detected": int(found[mask].sum()),
+                "detection_rate": float(found[mask].mean()) if n else None}  # fmt: skip
+
+    rows = []
+    for lo, hi in zip(bands[:-1], bands[1:], strict=True):
+        band = (length >= lo) & (length < hi)
+        rows.append({"band_mm": [lo, hi if np.isfinite(hi) else None], **rate(band),
+                     "insertion": rate(band & ~back),
+                     "retraction": rate(band & back)})  # fmt: skip
+    return {"bands": rows, f"at_least_{SHORT_NEEDLE_MM:g}mm": rate(length >= SHORT_NEEDLE_MM)}

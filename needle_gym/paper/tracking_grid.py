@@ -48,6 +48,8 @@ class RecordedRun:
         success: Whether the episode ended in success.
         dt_s: The frame period.
         start_mm: Where the track starts (the true entry point); None: ``truth[0]``.
+        visible_length_mm: (n,) the length of shaft the frame shows (in the image plane);
+            None when not recorded.
     """
 
     measured: np.ndarray
@@ -57,6 +59,7 @@ class RecordedRun:
     success: bool
     dt_s: float
     start_mm: np.ndarray | None = None
+    visible_length_mm: np.ndarray | None = None
 
     @property
     def frames(self) -> int:

@@ -34,6 +34,19 @@ def test_a_smoke_run_prints_its_json_and_writes_loadable_weights(tmp_path, capsy
     assert out["frames"] == 16 and out["wall_s"] > 0 and "final_val_tip_median_mm" in out
     assert json.loads(weights.with_suffix(".json").read_text())["frames"] == 16
     assert cnn.CNNLocalizer(weights).size == (160, 120)
+    if out["onnx"] is None:  # the exporter is an extra: without it, the torch weights only
+        return
+    weights.with_suffix(".onnx").unlink()
+    assert run_command("export-localizer", ["--weights", str(weights), "--json"]) == 0
+    exported = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert exported["ok"] and exported["max_abs_difference"] <= 1e-4
+    assert cnn.CNNLocalizer(weights, backend="onnx").backend == "onnx"
+
+
+def test_exporting_missing_weights_names_the_command_that_trains_them(tmp_path, capsys):
+    with pytest.raises(SystemExit) as err:
+        run_command("export-localizer", ["--weights", str(tmp_path / "none.pt")])
+    assert err.value.code == 2 and "needle-gym train-localizer" in capsys.readouterr().err
 
 
 def test_localize_with_cnn_refuses_a_video_and_names_missing_weights(tmp_path, monkeypatch,

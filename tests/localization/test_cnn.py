@@ -221,3 +221,32 @@ def test_cnn_runs_in_the_env_by_name(trained, monkeypatch):
     assert env.unwrapped.episode.plugin is not None
     default = gym.make("NeedleInsert-v0")
     assert default.unwrapped.base_config.localizer.name == "gabor"
+
+
+def test_the_onnx_backend_reads_out_what_torch_does_and_refuses_a_stale_export(trained, tmp_path):
+    pytest.importorskip("onnxruntime")
+    pytest.importorskip("onnxscript")
+    _, tmp = trained
+    for name in ("cnn.pt", "cnn.json"):
+        (tmp_path / name).write_bytes((tmp / name).read_bytes())
+    weights = tmp_path / "cnn.pt"
+    with pytest.raises(cnn.WeightsMissing, match="needle-gym export-localizer"):
+        cnn.CNNLocalizer(weights, backend="onnx")
+    assert cnn.export_onnx(weights) == tmp_path / "cnn.onnx"
+    by_torch, by_onnx = cnn.CNNLocalizer(weights), cnn.CNNLocalizer(weights, backend="onnx")
+    data = load_train_config()["data"]
+    for seed in range(4):
+        r = render_sample(int(sample_seeds("tune", 3, 4)[seed]), data)
+        a = by_torch.localize(r["image"], r["pixel_mm"], None)
+        b = by_onnx.localize(r["image"], r["pixel_mm"], None)
+        assert a.detected == b.detected and a.reason == b.reason
+        if a.detected:
+            np.testing.assert_allclose(b.tip_px, a.tip_px, atol=1e-3)
+            assert b.angle_deg == pytest.approx(a.angle_deg, abs=1e-3)
+    # new weights: the export beside them is another network's, refused by name
+    net = cnn.build_net(by_torch.arch)
+    torch.save({k: v + 0.01 for k, v in net.state_dict().items()}, weights)
+    with pytest.raises(ValueError, match="exported from other weights"):
+        cnn.CNNLocalizer(weights, backend="onnx")
+    with pytest.raises(ValueError, match="backend='tensorrt'"):
+        cnn.CNNLocalizer(weights, backend="tensorrt")

@@ -16,6 +16,7 @@ from needle_gym.paper.protocol import (
     PAPER_FRAMES_PER_RUN,
     PHASE_FRAMES,
     TipNoise,
+    detection_by_visible_length,
     noisy_measurements,
     record_paper_run,
     with_measurements,
@@ -23,6 +24,7 @@ from needle_gym.paper.protocol import (
 from needle_gym.paper.replay import replay_batch
 from needle_gym.paper.tracking_grid import RecordedRun, replay, rms
 from needle_gym.paper.tuning import minimize_log, surface
+from needle_gym.seeds import split_seed
 
 PAPER_KEYS = {"frames", "runs", "run_rmse_min_mm", "run_rmse_max_mm", "rmse_mm", "best_q",
               "best_r", "optimum_inside_range"}  # fmt: skip
@@ -48,7 +50,9 @@ def synthetic_run(
     if misaligned is not None:
         mis[misaligned] = True
     measured = truth + rng.normal(0, noise_mm / np.sqrt(2), truth.shape)
-    return RecordedRun(measured, truth, mis, u, success=True, dt_s=0.05, start_mm=START)
+    shown = np.linalg.norm(truth - START, axis=1)  # the shaft from the entry to the tip
+    return RecordedRun(measured, truth, mis, u, success=True, dt_s=0.05, start_mm=START,
+                       visible_length_mm=shown)  # fmt: skip
 
 
 def test_the_optimizer_finds_a_known_optimum_inside_the_range():
@@ -168,6 +172,29 @@ def fake_recorder(medium, runs, seed, sensing, progress, localizer="gabor"):  # 
     return recorded
 
 
+def test_detection_is_counted_by_the_length_of_shaft_the_frame_shows():
+    n = 2 * PHASE_FRAMES
+    length = np.r_[np.linspace(0.0, 30.0, PHASE_FRAMES), np.linspace(30.0, 0.0, PHASE_FRAMES)]
+    measured = np.zeros((n, 2))
+    measured[(length < 5.0) & (np.arange(n) >= PHASE_FRAMES)] = np.nan  # short, on the way out
+    run = RecordedRun(measured, np.zeros((n, 2)), np.zeros(n, bool), np.zeros((n, 2)), True,
+                      0.05, visible_length_mm=length)  # fmt: skip
+    det = detection_by_visible_length([run, run])
+    by_band = {tuple(b["band_mm"]): b for b in det["bands"]}
+    short = by_band[(2.0, 5.0)]
+    assert short["frames"] == 2 * int(((length >= 2) & (length < 5)).sum())
+    assert short["insertion"]["detection_rate"] == 1.0
+    assert short["retraction"]["detection_rate"] == 0.0
+    assert by_band[(20.0, None)]["detection_rate"] == 1.0
+    assert sum(b["frames"] for b in det["bands"]) == 2 * n
+    shown = length >= 2.0
+    missed = (length < 5.0) & (np.arange(n) >= PHASE_FRAMES) & shown
+    assert det["at_least_2mm"]["detection_rate"] == pytest.approx(1 - missed.sum() / shown.sum())
+    unrecorded = RecordedRun(measured, measured, np.zeros(n, bool), measured, True, 0.05)
+    with pytest.raises(ValueError, match="without visible_length_mm"):
+        detection_by_visible_length([unrecorded])
+
+
 @pytest.mark.parametrize("sensing", ["oracle", "image"])
 def test_the_command_prints_the_paper_keys_and_writes_its_files(sensing, tmp_path, capsys,
                                                                 monkeypatch):  # fmt: skip
@@ -185,6 +212,24 @@ def test_the_command_prints_the_paper_keys_and_writes_its_files(sensing, tmp_pat
     assert cv["process_accel_mm_s2"] == s["best_q"] and cv["robot_velocity_input"] is False
     assert ("encoder_velocity" in tuned) == (sensing == "image")
     assert json.loads((run_dir / "study.json").read_text())["rmse_mm"] == s["rmse_mm"]
+    assert ("detection_by_visible_length" in s) == (sensing == "image")
+    if sensing == "image":  # the first 4 frames (under 2 mm of shaft) missed, the rest found
+        assert s["detection_by_visible_length"]["at_least_2mm"]["detection_rate"] == 1.0
+        assert s["detection_by_visible_length"]["bands"][0]["detection_rate"] < 1.0
+    assert (s["split"], s["first_seed"]) == ("train", 0)
+
+
+def test_the_study_runs_on_train_or_tune_and_refuses_test(tmp_path, capsys, monkeypatch):
+    seen = []
+    monkeypatch.setattr(ps, "record_paper_runs",
+                        lambda medium, runs, seed, *a, **k: seen.append(seed)
+                        or fake_recorder(medium, runs, seed, "oracle", False))  # fmt: skip
+    argv = ["--runs", "2", "--out", str(tmp_path), "--split", "tune", "--seed", "1"]
+    assert run_command("tracking-study", argv) == 0
+    assert seen == [split_seed("tune", 1, 0)]
+    with pytest.raises(SystemExit):
+        run_command("tracking-study", [*argv[:4], "--split", "test"])
+    assert "test split is for the reported benchmark only" in capsys.readouterr().err
 
 
 @pytest.mark.slow
