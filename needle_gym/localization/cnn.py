@@ -15,6 +15,13 @@ and from its deepest features a presence logit and the direction regressed as
 ``(cos 2a, sin 2a, cos a, sin a)`` (:func:`encode_angle`, :func:`decode_angle`), used when the
 shaft map holds too little to fit an axis to.
 
+The heat map's cells are several frame pixels wide, so a second, smaller network (the
+*refiner*, :func:`build_refiner`) reads the tip at the frame's own resolution: a crop about the
+first network's tip, turned so that the shaft points along +x and resampled to
+:data:`REFINER_MM_PER_PX` (:func:`crop_along`), in; a tip heat map of the crop, out. It is
+trained on crops about the true tip, jittered as far as the first network errs. Weights without
+a refiner run without it.
+
 :class:`CNNLocalizer` is the plug-in (``localizer="cnn"``): it loads the shipped weights
 (:data:`WEIGHTS_FILE`, with their metadata in :data:`META_FILE`), made by
 ``needle-gym train-localizer``; without them, choosing it raises :class:`WeightsMissing`, whose
@@ -62,6 +69,9 @@ PRESENT_THRESHOLD = 0.5  # presence probability at and above which the needle is
 SHAFT_LEVEL = 0.5  # shaft-map cells at or above this probability carry the axis fit
 MIN_SHAFT_CELLS = 6  # fewer such cells: the regressed direction is used instead
 PEAK_MIN = 0.05  # a tip heat-map peak below this is no tip
+DEFAULT_REFINER: dict[str, Any] = {"crop_px": 48, "mm_per_px": 0.1, "channels": [12, 16]}
+REFINER_MM_PER_PX = DEFAULT_REFINER["mm_per_px"]
+REFINER_PEAK_MIN = 0.1  # a refiner peak below this: the first network's tip is kept
 
 
 class WeightsMissing(FileNotFoundError, ValueError):
@@ -299,6 +309,62 @@ def build_net(arch: Mapping[str, Any] | None = None) -> Any:
     return _net_class()(arch["channels"])
 
 
+@lru_cache(maxsize=1)
+def _refiner_class() -> type:
+    torch = require_torch()
+    nn = torch.nn
+
+    class TipRefiner(nn.Module):
+        """Full-resolution convolutions, dilated to see about 3.5 mm, to one tip heat map."""
+
+        def __init__(self, channels: Sequence[int]) -> None:
+            super().__init__()
+            c1, c2 = (int(c) for c in channels)
+
+            def block(cin: int, cout: int, dilation: int) -> Any:
+                return nn.Sequential(nn.Conv2d(cin, cout, 3, 1, dilation, dilation, bias=False),
+                                     nn.BatchNorm2d(cout), nn.ReLU(inplace=True))  # fmt: skip
+
+            self.body = nn.Sequential(block(1, c1, 1), block(c1, c1, 2), block(c1, c2, 4),
+                                      block(c2, c2, 8), block(c2, c1, 2))  # fmt: skip
+            self.head = nn.Conv2d(c1, 1, 1)
+
+        def forward(self, x: Any) -> Any:
+            return self.head(self.body(x))[:, 0]
+
+    return TipRefiner
+
+
+def build_refiner(arch: Mapping[str, Any] | None = None) -> Any:
+    """A fresh refiner for ``arch`` (``channels``: two widths; default :data:`DEFAULT_REFINER`)."""
+    arch = {**DEFAULT_REFINER, **(arch or {})}
+    return _refiner_class()(arch["channels"])
+
+
+def crop_along(grey: np.ndarray, centre_px: np.ndarray, angle_deg: float, pixel_mm: float,
+               size: int = DEFAULT_REFINER["crop_px"], mm_per_px: float = REFINER_MM_PER_PX
+               ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """A ``size`` x ``size`` crop of ``grey`` centred on ``centre_px``, its +x along
+    ``angle_deg``, at ``mm_per_px``; and the 2 x 3 affine from crop px to frame px."""
+    s = mm_per_px / pixel_mm  # frame px per crop px
+    a = np.radians(angle_deg)
+    d, n = np.array([np.cos(a), np.sin(a)]), np.array([-np.sin(a), np.cos(a)])
+    c = (size - 1) / 2.0
+    lin = s * np.stack([d, n], axis=1)  # columns: where crop +x and +y go in the frame
+    affine = np.hstack([lin, (np.asarray(centre_px, float) - lin @ np.array([c, c]))[:, None]])
+    crop = cv2.warpAffine(grey, affine, (size, size), flags=cv2.INTER_LINEAR |
+                          cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_CONSTANT)  # fmt: skip
+    return crop, affine
+
+
+def crop_to_frame(affine: np.ndarray, points: np.ndarray) -> np.ndarray:
+    return np.asarray(points, float) @ affine[:, :2].T + affine[:, 2]
+
+
+def frame_to_crop(affine: np.ndarray, points: np.ndarray) -> np.ndarray:
+    return (np.asarray(points, float) - affine[:, 2]) @ np.linalg.inv(affine[:, :2]).T
+
+
 def parameter_count(net: Any) -> int:
     """The network's trainable parameters."""
     return int(sum(p.numel() for p in net.parameters() if p.requires_grad))
@@ -383,26 +449,41 @@ def export_onnx(weights: str | Path = WEIGHTS_FILE, out: str | Path | None = Non
     except ImportError as exc:
         raise ImportError(f"exporting to ONNX needs onnx and onnxscript: pip install "
                           f"'needle-gym[onnx]' ({exc})") from exc  # fmt: skip
-    torch = require_torch()
     w, h = loc.size
+    _export_one(loc.net, (h, w), list(ONNX_OUTPUTS), weights, out)
+    if loc.refiner is not None:
+        side = int(loc.refiner_arch["crop_px"])
+        _export_one(loc.refiner, (side, side), ["tip"], weights, refiner_onnx_path(out))
+    return out
+
+
+def refiner_onnx_path(onnx_path: Path) -> Path:
+    """Where the refiner's export goes beside the first network's."""
+    return onnx_path.with_name(f"{onnx_path.stem}_refiner.onnx")
+
+
+def _export_one(net: Any, hw: tuple[int, int], outputs: list[str], weights: Path,
+                out: Path) -> None:  # fmt: skip
+    torch = require_torch()
     logging.getLogger("torch.onnx").setLevel(logging.ERROR)  # its per-op registry chatter
     with warnings.catch_warnings():  # torch's own deprecations inside its exporter
         warnings.simplefilter("ignore", FutureWarning)
-        program = torch.onnx.export(loc.net, (torch.zeros(1, 1, h, w),), input_names=["image"],
-                                    output_names=list(ONNX_OUTPUTS), opset_version=ONNX_OPSET,
+        program = torch.onnx.export(net, (torch.zeros(1, 1, *hw),), input_names=["image"],
+                                    output_names=outputs, opset_version=ONNX_OPSET,
                                     dynamic_shapes=({0: torch.export.Dim("batch")},),
                                     dynamo=True, verbose=False)  # fmt: skip
     model = program.model_proto
     entry = model.metadata_props.add()
     entry.key, entry.value = "weights_sha256", file_sha256(weights)
     atomic_write(out, model.SerializeToString())
-    return out
 
 
 class _OnnxNet:
     """The exported network in an onnxruntime session (``threads`` intra-op threads)."""
 
-    def __init__(self, path: Path, weights: Path, threads: int) -> None:
+    def __init__(self, path: Path, weights: Path, threads: int,
+                 outputs: Sequence[str] = ONNX_OUTPUTS) -> None:  # fmt: skip
+        self.outputs = list(outputs)
         try:
             import onnxruntime as ort
         except ImportError as exc:
@@ -419,9 +500,8 @@ class _OnnxNet:
             raise ValueError(f"{path} was exported from other weights than {weights}: export "
                              f"it again with `{EXPORT_COMMAND}`")  # fmt: skip
 
-    def __call__(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        maps, present, code = self.session.run(list(ONNX_OUTPUTS), {"image": x})
-        return maps, present, code
+    def __call__(self, x: np.ndarray) -> list[np.ndarray]:
+        return self.session.run(self.outputs, {"image": x})
 
 
 class CNNLocalizer:
@@ -431,7 +511,8 @@ class CNNLocalizer:
     with and without the planned angle alike.
 
     Args:
-        weights: the state dict file (default :data:`WEIGHTS_FILE`).
+        weights: the state dict file (default :data:`WEIGHTS_FILE`): the first network's, or
+            ``{"net": ..., "refiner": ...}``.
         meta: its metadata JSON (default: beside it, the weights' name with ``.json``).
         threads: intra-op threads for inference (default 1: one core's share, as the env's
             other stages).
@@ -460,17 +541,30 @@ class CNNLocalizer:
         self.threshold = float(self.meta.get("present_threshold", PRESENT_THRESHOLD))
         self.threads = int(threads)
         self.net = build_net(self.arch)
-        self.net.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
+        state = torch.load(path, map_location="cpu", weights_only=True)
+        nets = state if "net" in state else {"net": state}  # the first network alone, or both
+        self.net.load_state_dict(nets["net"])
         self.net.eval()
+        self.refiner_arch = {**DEFAULT_REFINER, **self.meta.get("refiner", {})}
+        self.refiner = None
+        if nets.get("refiner") is not None:
+            self.refiner = build_refiner(self.refiner_arch)
+            self.refiner.load_state_dict(nets["refiner"])
+            self.refiner.eval()
         self.backend = backend
-        self.onnx = _OnnxNet(path.with_suffix(".onnx"), path, self.threads) \
-            if backend == "onnx" else None  # fmt: skip
+        self.onnx = self.onnx_refiner = None
+        if backend == "onnx":
+            self.onnx = _OnnxNet(path.with_suffix(".onnx"), path, self.threads)
+            if self.refiner is not None:
+                self.onnx_refiner = _OnnxNet(refiner_onnx_path(path.with_suffix(".onnx")), path,
+                                             self.threads, ["tip"])  # fmt: skip
 
     def run(self, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The network on uint8 inputs (N, H, W): maps (N, 2, h, w), presence logits (N,),
         direction codes (N, 4), as numpy."""
         if self.onnx is not None:
-            return self.onnx(standardize(inputs)[:, None])
+            maps, present, code = self.onnx(standardize(inputs)[:, None])
+            return maps, present, code
         torch = require_torch()
         if torch.get_num_threads() != self.threads:
             torch.set_num_threads(self.threads)
@@ -478,6 +572,25 @@ class CNNLocalizer:
         with torch.inference_mode():
             maps, present, code = self.net(x)
         return maps.numpy(), present.numpy(), code.numpy()
+
+    def run_refiner(self, crops: np.ndarray) -> np.ndarray:
+        """The refiner on uint8 crops (N, S, S): tip logits (N, S, S), as numpy."""
+        if self.onnx_refiner is not None:
+            return self.onnx_refiner(standardize(crops)[:, None])[0]
+        torch = require_torch()
+        with torch.inference_mode():
+            return self.refiner(torch.from_numpy(standardize(crops)[:, None])).numpy()
+
+    def refine(self, grey: np.ndarray, tip: np.ndarray, angle_deg: float,
+               pixel_mm: float) -> np.ndarray:  # fmt: skip
+        """The tip read by the refiner about the first network's ``tip`` (frame px); that tip
+        itself where the refiner finds none."""
+        crop, affine = crop_along(grey, tip, angle_deg, pixel_mm,
+                                  int(self.refiner_arch["crop_px"]),
+                                  float(self.refiner_arch["mm_per_px"]))  # fmt: skip
+        heat = 1.0 / (1.0 + np.exp(-self.run_refiner(crop[None])[0].astype(np.float64)))
+        cx, cy, peak = subpixel_peak(heat)
+        return tip if peak < REFINER_PEAK_MIN else crop_to_frame(affine, np.array([cx, cy]))
 
     def localize(self, frame: np.ndarray, pixel_mm: float, prior: Any = None
                  ) -> LocalizationResult:  # fmt: skip
@@ -498,6 +611,10 @@ class CNNLocalizer:
             return _missed(f"cnn: no needle (presence {r.present:.2f}, peak {r.peak:.2f})", ms,
                            area)  # fmt: skip
         tip = box.to_frame(r.tip_in)
+        if self.refiner is not None and np.all(np.isfinite(tip)):
+            t3 = time.perf_counter()
+            tip = self.refine(grey_frame(frame), tip, r.angle_deg, float(pixel_mm))
+            ms["refine"] = (time.perf_counter() - t3) * 1e3
         if not (np.all(np.isfinite(tip)) and area.contains(tip)):
             return _missed("cnn: the tip found lies outside the scan area", ms, area)
         d = np.array([np.cos(np.radians(r.angle_deg)), np.sin(np.radians(r.angle_deg))])

@@ -18,7 +18,7 @@ Seeds come from the ``train`` split (training) and the ``tune`` split (validatio
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 import cv2
@@ -28,7 +28,7 @@ from needle_gym.config import load_config
 from needle_gym.geometry import ShaftGeometry, axis_direction
 from needle_gym.imaging import UltrasoundRenderer
 from needle_gym.imaging.scanner_look import apply_look, random_look
-from needle_gym.localization.cnn import prepare
+from needle_gym.localization.cnn import crop_along, frame_to_crop, grey_frame, prepare
 from needle_gym.seeds import check_split, split_seed
 
 DATA_SPLITS = ("train", "tune")  # training, validation; never the test split
@@ -51,6 +51,9 @@ class Sample:
         mm_per_px: millimetres per input px (for errors in mm).
         kind: ``in_plane``, ``misaligned``, ``out_of_plane`` or ``none``.
         seed: the seed it was made from.
+        crop: the refiner's input (:func:`~needle_gym.localization.cnn.crop_along` about the
+            tip, jittered), None without a needle or without a refiner config.
+        crop_tip: the tip in ``crop`` px (NaN without a crop).
     """
 
     image: np.ndarray
@@ -61,6 +64,8 @@ class Sample:
     mm_per_px: float
     kind: str
     seed: int
+    crop: np.ndarray | None = None
+    crop_tip: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
 
 
 def sample_seeds(split: str, block: int, n: int) -> list[int]:
@@ -250,10 +255,27 @@ def render_sample(seed: int, data: Mapping[str, Any]) -> dict[str, Any]:
             "angle_deg": angle, "kind": kind}
 
 
-def make_sample(seed: int, data: Mapping[str, Any], size: tuple[int, int]) -> Sample:
+def refiner_crop(r: Mapping[str, Any], refiner: Mapping[str, Any], seed: int
+                 ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """The refiner's crop of a rendered frame ``r`` (:func:`render_sample`) about its tip,
+    moved and turned by the jitter of ``refiner`` (``jitter_mm``, ``jitter_deg``: standard
+    deviations, cut at 2.5 of them), and the tip in the crop's px."""
+    rng = np.random.default_rng([int(seed), 2])  # apart from the frame's own streams
+    mm, deg = float(refiner["jitter_mm"]), float(refiner["jitter_deg"])
+    shift = np.clip(rng.normal(0.0, mm, 2), -2.5 * mm, 2.5 * mm) / r["pixel_mm"]
+    turn = float(np.clip(rng.normal(0.0, deg), -2.5 * deg, 2.5 * deg))
+    grey = grey_frame(r["image"])
+    crop, affine = crop_along(grey, r["tip"] + shift, r["angle_deg"] + turn, r["pixel_mm"],
+                              int(refiner["crop_px"]), float(refiner["mm_per_px"]))  # fmt: skip
+    return crop, frame_to_crop(affine, r["tip"])
+
+
+def make_sample(seed: int, data: Mapping[str, Any], size: tuple[int, int],
+                refiner: Mapping[str, Any] | None = None) -> Sample:  # fmt: skip
     """The training frame of ``seed`` (deterministic in it and the config), letterboxed into
     ``size`` (W, H) as :func:`needle_gym.localization.cnn.prepare` does at inference; a tip
-    that the scan area leaves out makes a needle-free frame."""
+    that the scan area leaves out makes a needle-free frame. With ``refiner`` (the config's
+    section) a needle's frame carries the refiner's crop too (:func:`refiner_crop`)."""
     r = render_sample(seed, data)
     img, box, area = prepare(r["image"], r["pixel_mm"], size)
     nan2 = np.full(2, np.nan)
@@ -265,11 +287,12 @@ def make_sample(seed: int, data: Mapping[str, Any], size: tuple[int, int]) -> Sa
         far = np.argmax(np.linalg.norm(ends - tip, axis=1))  # the entry end first
         seg = np.stack([ends[far], ends[1 - far]])
     angle = float(r["angle_deg"]) if present else float("nan")
+    crop, crop_tip = refiner_crop(r, refiner, seed) if present and refiner else (None, nan2)
     return Sample(img, bool(present), tip, seg, angle, r["pixel_mm"] / box.scale, r["kind"],
-                  int(seed))  # fmt: skip
+                  int(seed), crop, crop_tip)  # fmt: skip
 
 
-def make_samples(seeds: Sequence[int], data: Mapping[str, Any],
-                 size: tuple[int, int]) -> list[Sample]:  # fmt: skip
+def make_samples(seeds: Sequence[int], data: Mapping[str, Any], size: tuple[int, int],
+                 refiner: Mapping[str, Any] | None = None) -> list[Sample]:  # fmt: skip
     """:func:`make_sample` for each seed, in order (what a worker process runs on a chunk)."""
-    return [make_sample(s, data, size) for s in seeds]
+    return [make_sample(s, data, size, refiner) for s in seeds]

@@ -31,16 +31,19 @@ from needle_gym.config import config_dir, read_yaml
 from needle_gym.io import atomic_savefig, atomic_write
 from needle_gym.localization.cnn import (
     DEFAULT_ARCH,
+    DEFAULT_REFINER,
     META_FILE,
     STRIDE,
     WEIGHTS_FILE,
     build_net,
+    build_refiner,
     encode_angle,
     export_onnx,
     parameter_count,
     read_out,
     require_torch,
     standardize,
+    subpixel_peak,
     to_cells,
 )
 from needle_gym.localization.cnn_data import Sample, make_samples, sample_seeds
@@ -52,6 +55,8 @@ SHAFT_SIGMA_CELLS = 0.8  # the shaft band's half width
 TIP_PEAK_WEIGHT = 30.0  # extra loss weight where the tip target is high (the peak is small)
 SHAFT_WEIGHT = 5.0
 CHUNK = 16  # frames a worker renders per task
+REFINER_SIGMA_PX = 1.0  # the refiner's tip target (crop px)
+REFINER_PEAK_WEIGHT = 30.0
 
 
 def config_path() -> Path:
@@ -66,10 +71,14 @@ def load_train_config(path: str | Path | None = None, **budget: Any) -> dict[str
     Raises:
         ValueError: a missing section, or an unknown budget key.
     """
-    cfg = read_yaml(Path(path) if path is not None else config_path())
+    path = Path(path) if path is not None else config_path()
+    cfg = read_yaml(path)
+    if "base" in cfg:  # a variant: its sections over the base config's
+        base = Path(cfg.pop("base"))
+        cfg = {**read_yaml(base if base.is_absolute() else path.parent / base), **cfg}
     for section in ("seeds", "network", "budget", "data"):
         if not isinstance(cfg.get(section), Mapping):
-            raise ValueError(f"{path or config_path()}: section {section!r} missing")
+            raise ValueError(f"{path}: section {section!r} missing")
     for key, value in budget.items():
         if key not in cfg["budget"]:
             raise ValueError(f"budget key {key!r}: expected one of {', '.join(cfg['budget'])}")
@@ -97,17 +106,19 @@ def code_version() -> str:
 
 
 def render_frames(seeds: Sequence[int], data: Mapping[str, Any], size: tuple[int, int],
-                  workers: int, desc: str) -> list[Sample]:  # fmt: skip
+                  workers: int, desc: str, refiner: Mapping[str, Any] | None = None
+                  ) -> list[Sample]:  # fmt: skip
     """:func:`~.cnn_data.make_sample` for every seed, in order, on ``workers`` processes (one
     thread each; 1: in this process)."""
     chunks = [list(seeds[i:i + CHUNK]) for i in range(0, len(seeds), CHUNK)]
     out: list[Sample] = []
+    ref = dict(refiner) if refiner else None
     if workers <= 1:
         for chunk in with_progress(chunks, desc=desc, unit="chunks"):
-            out += make_samples(chunk, data, size)
+            out += make_samples(chunk, data, size, ref)
         return out
     with worker_pool(workers) as pool:
-        futures = [pool.submit(make_samples, c, dict(data), size) for c in chunks]
+        futures = [pool.submit(make_samples, c, dict(data), size, ref) for c in chunks]
         for f in with_progress(futures, desc=desc, unit="chunks"):
             out += f.result()
     return out
@@ -236,11 +247,93 @@ def plot_curve(history: Sequence[Mapping[str, Any]], path: Path) -> Path:
     return path
 
 
-def write_weights(net: Any, meta: Mapping[str, Any], weights: Path, meta_path: Path) -> None:
-    """The state dict and its metadata, each written atomically (the metadata last)."""
+def refiner_batch(samples: Sequence[Sample], flip: np.ndarray) -> dict[str, Any]:
+    """The refiner's crops, their tip targets and loss weights, flipped across the shaft's
+    axis where ``flip`` says (the crop's +x stays the shaft's direction)."""
+    torch = require_torch()
+    side = samples[0].crop.shape[0]
+    yy, xx = np.mgrid[0:side, 0:side].astype(np.float32)
+    crops, target = [], np.zeros((len(samples), side, side), np.float32)
+    for k, (s, f) in enumerate(zip(samples, flip, strict=True)):
+        tx, ty = s.crop_tip[0], (side - 1 - s.crop_tip[1]) if f else s.crop_tip[1]
+        crops.append(s.crop[::-1] if f else s.crop)
+        target[k] = np.exp(-((xx - tx) ** 2 + (yy - ty) ** 2) / (2 * REFINER_SIGMA_PX**2))
+    weight = 1.0 + REFINER_PEAK_WEIGHT * target
+    x = standardize(np.stack(crops))[:, None]
+    return {"x": torch.from_numpy(x), "target": torch.from_numpy(target),
+            "weight": torch.from_numpy(weight)}  # fmt: skip
+
+
+def validate_refiner(refiner: Any, samples: Sequence[Sample], mm_per_px: float,
+                     batch: int) -> dict[str, Any]:  # fmt: skip
+    """The refiner's tip error (mm) on validation crops, beside the jittered centre's."""
+    torch = require_torch()
+    refiner.eval()
+    err, start = [], []
+    with torch.inference_mode():
+        for i in range(0, len(samples), batch):
+            part = samples[i:i + batch]
+            b = refiner_batch(part, np.zeros(len(part), bool))
+            heat = torch.sigmoid(refiner(b["x"])).numpy()
+            for s, h in zip(part, heat, strict=True):
+                cx, cy, _ = subpixel_peak(h)
+                err.append(np.hypot(cx - s.crop_tip[0], cy - s.crop_tip[1]) * mm_per_px)
+                c = (h.shape[0] - 1) / 2.0
+                start.append(np.hypot(c - s.crop_tip[0], c - s.crop_tip[1]) * mm_per_px)
+    refiner.train()
+    return {"refined_tip_median_mm": round(float(np.median(err)), 4) if err else None,
+            "refined_tip_p95_mm": round(float(np.percentile(err, 95)), 4) if err else None,
+            "start_tip_median_mm": round(float(np.median(start)), 4) if start else None}
+
+
+def train_refiner(cfg: Mapping[str, Any], train_set: Sequence[Sample],
+                  val_set: Sequence[Sample], rng: np.random.Generator,
+                  log: Callable[[str], None]) -> tuple[Any, list[dict[str, Any]]]:  # fmt: skip
+    """The refiner trained on the crops of ``train_set`` (``cfg["refiner"]``: its size, widths
+    and budget), validated on those of ``val_set`` each epoch."""
+    torch = require_torch()
+    rc = {**DEFAULT_REFINER, **cfg["refiner"]}
+    crops = [s for s in train_set if s.crop is not None]
+    val = [s for s in val_set if s.crop is not None]
+    refiner = build_refiner(rc)
+    epochs, batch = int(rc["epochs"]), int(rc["batch"])
+    steps = epochs * max(1, -(-len(crops) // batch))
+    opt = torch.optim.AdamW(refiner.parameters(), lr=float(rc["lr"]), weight_decay=1e-4)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=float(rc["lr"]), total_steps=steps,
+                                                pct_start=0.15)  # fmt: skip
+    f = torch.nn.functional
+    history = []
+    refiner.train()
+    for epoch in range(1, epochs + 1):
+        order, flips = rng.permutation(len(crops)), rng.random(len(crops)) < 0.5
+        total = 0.0
+        for i in with_progress(range(0, len(order), batch), desc=f"refiner {epoch}/{epochs}",
+                               unit="batches"):  # fmt: skip
+            idx = order[i:i + batch]
+            b = refiner_batch([crops[j] for j in idx], flips[idx])
+            loss = f.binary_cross_entropy_with_logits(refiner(b["x"]), b["target"],
+                                                      weight=b["weight"])  # fmt: skip
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            sched.step()
+            total += float(loss.detach()) * len(idx)
+        v = validate_refiner(refiner, val, float(rc["mm_per_px"]), batch)
+        history.append({"epoch": epoch, "train_loss": round(total / max(len(crops), 1), 5),
+                        "val": v})  # fmt: skip
+        log(f"refiner epoch {epoch}: train loss {history[-1]['train_loss']}, validation {v}")
+    refiner.eval()
+    return refiner, history
+
+
+def write_weights(net: Any, meta: Mapping[str, Any], weights: Path, meta_path: Path,
+                  refiner: Any = None) -> None:  # fmt: skip
+    """The state dict(s) and their metadata, each written atomically (the metadata last)."""
     torch = require_torch()
     buf = io.BytesIO()
-    torch.save(net.state_dict(), buf)
+    state = net.state_dict() if refiner is None else {"net": net.state_dict(),
+                                                      "refiner": refiner.state_dict()}
+    torch.save(state, buf)
     atomic_write(weights, buf.getvalue())
     atomic_write(meta_path, json.dumps(dict(meta), indent=1) + "\n")
 
@@ -276,8 +369,11 @@ def train(cfg: Mapping[str, Any], out_dir: Path, weights: Path = WEIGHTS_FILE,
     train_seeds = sample_seeds(train_split, int(seeds["train_block"]), int(b["frames"]))
     val_seeds = sample_seeds("tune", int(seeds["val_block"]), int(b["val_frames"]))
     workers = int(b["workers"])
-    train_set = render_frames(train_seeds, cfg["data"], size, workers, "render train frames")
-    val_set = render_frames(val_seeds, cfg["data"], size, workers, "render validation frames")
+    refiner_cfg = cfg.get("refiner")
+    train_set = render_frames(train_seeds, cfg["data"], size, workers, "render train frames",
+                              refiner_cfg)  # fmt: skip
+    val_set = render_frames(val_seeds, cfg["data"], size, workers, "render validation frames",
+                            refiner_cfg)  # fmt: skip
     t_render = time.perf_counter() - t0
     log(f"rendered {len(train_set)} + {len(val_set)} frames in {t_render:.0f} s")
     net = build_net(arch)
@@ -308,11 +404,18 @@ def train(cfg: Mapping[str, Any], out_dir: Path, weights: Path = WEIGHTS_FILE,
         history.append({"epoch": epoch, "train_loss": round(total / max(seen, 1), 5), "val": val,
                         "wall_s": round(time.perf_counter() - t0, 1)})  # fmt: skip
         log(f"epoch {epoch}: train loss {history[-1]['train_loss']}, validation {val}")
+    refiner, refiner_history = None, []
+    if refiner_cfg:
+        refiner, refiner_history = train_refiner(cfg, train_set, val_set, rng, log)
     wall = time.perf_counter() - t0
     final = history[-1]["val"] if history else {}
+    if refiner_history:
+        final = {**final, **refiner_history[-1]["val"]}
     out_dir.mkdir(parents=True, exist_ok=True)
     plot_curve(history, out_dir / "training_curve.png")
-    atomic_write(out_dir / "history.json", json.dumps(history, indent=1))
+    atomic_write(out_dir / "history.json", json.dumps(
+        {"network": history, "refiner": refiner_history} if refiner_history else history,
+        indent=1))  # fmt: skip
     meta = {
         "arch": arch, "parameters": parameter_count(net), "config_hash": config_hash(cfg),
         "config": cfg, "code_version": code_version(), "torch": torch.__version__,
@@ -321,7 +424,10 @@ def train(cfg: Mapping[str, Any], out_dir: Path, weights: Path = WEIGHTS_FILE,
         "render_s": round(t_render, 1), "threads": int(b["threads"]), "workers": workers,
         "final_validation": final, "present_threshold": 0.5,
     }  # fmt: skip
-    write_weights(net, meta, Path(weights), Path(meta_path))
+    if refiner is not None:
+        meta["refiner"] = {k: refiner_cfg[k] for k in DEFAULT_REFINER if k in refiner_cfg}
+        meta["refiner_parameters"] = parameter_count(refiner)
+    write_weights(net, meta, Path(weights), Path(meta_path), refiner)
     try:  # the onnxruntime copy (localizer cnn_onnx), when the exporter is installed
         onnx_file: str | None = str(export_onnx(weights, meta=meta_path))
     except ImportError as exc:
@@ -337,6 +443,7 @@ def train(cfg: Mapping[str, Any], out_dir: Path, weights: Path = WEIGHTS_FILE,
         "final_val_false_positive_rate": final.get("false_positive_rate"),
         "final_val_angle_mae_deg": final.get("angle_mae_deg"),
         "final_val_loss": final.get("loss"),
+        "final_val_refined_tip_median_mm": final.get("refined_tip_median_mm"),
         "first_train_loss": history[0]["train_loss"] if history else None,
         "final_train_loss": history[-1]["train_loss"] if history else None,
         "weights": str(weights), "metadata": str(meta_path), "out_dir": str(out_dir),

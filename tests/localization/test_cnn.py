@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import needle_gym  # noqa: F401  (registers the environment)
+from needle_gym.config import config_dir
 from needle_gym.localization import cnn
 from needle_gym.localization.cnn_data import make_sample, render_sample, sample_seeds
 from needle_gym.localization.cnn_train import load_train_config, mirror, train
@@ -18,6 +19,35 @@ from needle_gym.localization.types import LocalizationResult
 torch = pytest.importorskip("torch")
 
 SIZE = (160, 120)
+
+
+def cnn_train_config_dir():
+    return config_dir() / "localizer"
+
+
+def shaft_frame(tip, angle_deg, length_px=150.0, sigma_px=1.2, shape=(480, 640), noise=4.0):
+    """A grey frame with a bright, blurred shaft ending at ``tip`` (px) along ``angle_deg``."""
+    h, w = shape
+    yy, xx = np.mgrid[0:h, 0:w].astype(float)
+    d = np.array([np.cos(np.radians(angle_deg)), np.sin(np.radians(angle_deg))])
+    rel_x, rel_y = xx - tip[0], yy - tip[1]
+    along = rel_x * d[0] + rel_y * d[1]  # 0 at the tip, negative toward the entry
+    across = -rel_x * d[1] + rel_y * d[0]
+    ends = 0.5 * (1 - np.tanh(along / sigma_px)) * 0.5 * (1 + np.tanh((along + length_px) / 3))
+    img = 40 + 160 * np.exp(-0.5 * (across / sigma_px) ** 2) * ends
+    img += np.random.default_rng(0).normal(0, noise, shape)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def trained_weights_of(tmp):
+    """A copy of ``tmp``'s weights holding the first network alone, with its metadata."""
+    state = torch.load(tmp / "cnn.pt", weights_only=True)
+    out = tmp / "first_only.pt"
+    torch.save(state["net"], out)
+    meta = json.loads((tmp / "cnn.json").read_text())
+    meta.pop("refiner")
+    (tmp / "first_only.json").write_text(json.dumps(meta))
+    return out
 
 
 def gaussian(shape, centre, sigma=1.0):
@@ -250,3 +280,67 @@ def test_the_onnx_backend_reads_out_what_torch_does_and_refuses_a_stale_export(t
         cnn.CNNLocalizer(weights, backend="onnx")
     with pytest.raises(ValueError, match="backend='tensorrt'"):
         cnn.CNNLocalizer(weights, backend="tensorrt")
+
+
+@pytest.mark.parametrize("angle", [0.0, 27.0, 145.0, 300.0])
+def test_the_refiners_crop_turns_the_shaft_onto_its_x_axis_and_maps_points_back(angle):
+    frame = np.zeros((200, 300), np.uint8)
+    a = np.radians(angle)
+    tip = np.array([150.3, 99.6])
+    for t in np.arange(0.0, 60.0, 0.25):  # a one-pixel line behind the tip
+        x, y = tip - t * np.array([np.cos(a), np.sin(a)])
+        if 0 <= x < 300 and 0 <= y < 200:
+            frame[int(round(y)), int(round(x))] = 255
+    crop, affine = cnn.crop_along(frame, tip, angle, 0.05, size=48, mm_per_px=0.1)
+    c = 23.5
+    bright = np.argwhere(crop > 60)  # (row, col)
+    assert np.all(np.abs(bright[:, 0] - c) <= 1.5)  # the shaft runs along the crop's x axis
+    assert bright[:, 1].max() <= c + 1.5  # and ends at its centre, where the tip is
+    np.testing.assert_allclose(cnn.crop_to_frame(affine, [c, c]), tip, atol=1e-9)
+    back = cnn.crop_to_frame(affine, cnn.frame_to_crop(affine, [[10.0, 20.0], tip]))
+    np.testing.assert_allclose(back, [[10.0, 20.0], tip], atol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def refined(tmp_path_factory):
+    """A tiny run of the variant config with the refiner (seconds)."""
+    tmp = tmp_path_factory.mktemp("cnn_refined")
+    cfg = load_train_config(cnn_train_config_dir() / "cnn_refined.yaml", frames=48,
+                            val_frames=16, epochs=1, batch=16, workers=1, threads=1)  # fmt: skip
+    cfg["network"]["channels"] = [4, 8, 8]
+    cfg["refiner"].update(channels=[4, 4], epochs=2, batch=8)
+    summary = train(cfg, tmp / "run", weights=tmp / "cnn.pt", meta_path=tmp / "cnn.json",
+                    log=lambda _: None)  # fmt: skip
+    return summary, tmp
+
+
+def test_a_run_with_the_refiner_saves_both_networks_and_the_localizer_runs_them(refined):
+    summary, tmp = refined
+    meta = json.loads((tmp / "cnn.json").read_text())
+    assert meta["refiner"]["channels"] == [4, 4] and meta["refiner_parameters"] > 0
+    assert summary["final_val_refined_tip_median_mm"] is not None
+    assert meta["config"]["budget"] == load_train_config()["budget"] | {
+        "frames": 48, "val_frames": 16, "epochs": 1, "batch": 16, "workers": 1, "threads": 1}
+    loc = cnn.CNNLocalizer(tmp / "cnn.pt")
+    assert loc.refiner is not None
+    frame = shaft_frame(np.array([400.0, 240.0]), 20.0)
+    tip = loc.refine(frame, np.array([402.0, 241.0]), 20.0, 0.08)
+    assert tip.shape == (2,) and np.all(np.isfinite(tip))
+    # weights of the first network alone (as shipped before the refiner) run without one
+    assert cnn.CNNLocalizer(trained_weights_of(tmp)).refiner is None
+
+
+def test_the_onnx_export_carries_the_refiner_and_reads_out_the_same_tips(refined, tmp_path):
+    pytest.importorskip("onnxruntime")
+    pytest.importorskip("onnxscript")
+    _, tmp = refined
+    for name in ("cnn.pt", "cnn.json"):
+        (tmp_path / name).write_bytes((tmp / name).read_bytes())
+    cnn.export_onnx(tmp_path / "cnn.pt")
+    assert (tmp_path / "cnn_refiner.onnx").is_file()
+    by_torch = cnn.CNNLocalizer(tmp_path / "cnn.pt")
+    by_onnx = cnn.CNNLocalizer(tmp_path / "cnn.pt", backend="onnx")
+    frame = shaft_frame(np.array([400.0, 240.0]), 20.0)
+    start = np.array([402.0, 241.0])
+    np.testing.assert_allclose(by_onnx.refine(frame, start, 20.0, 0.08),
+                               by_torch.refine(frame, start, 20.0, 0.08), atol=1e-3)
