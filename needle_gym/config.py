@@ -219,6 +219,12 @@ class LocalizerConfig:
     ransac_seed: int = bounded(12345, 0, 2**31 - 1, doc="fixed per frame: deterministic")
     max_gap_mm: float = bounded(1.0, 0.0, 50.0, doc="gaps bridged along the needle")
     min_length_mm: float = bounded(5.0, 0.1, 200.0, doc="shorter needle runs are rejected")
+    entry_min_length_mm: float = bounded(
+        0.0, 0.0, 200.0, doc="a run that starts at the planned entry may be this short (0: off)"
+    )
+    entry_tolerance_mm: float = bounded(
+        1.5, 0.0, 50.0, doc="how near the planned entry such a run must start"
+    )
     roi_width_mm: float = bounded(3.0, 0.2, 100.0)
     roi_margin_mm: float = bounded(6.0, 0.0, 100.0, doc="ROI extends past the stage-1 run")
     tip_window_mm: float = bounded(1.5, 0.1, 50.0, doc="evidence window of the tip model")

@@ -23,7 +23,8 @@ from typing import Any
 import yaml
 
 from needle_gym.commands.options import add_markdown_option, add_output_options, new_parser
-from needle_gym.config import MEDIA
+from needle_gym.config import MEDIA, LocalizerConfig
+from needle_gym.config_fields import build_section
 from needle_gym.io import atomic_write, format_table, json_line, new_run_dir
 from needle_gym.localization.plugins import make_localizer
 from needle_gym.pages import publish
@@ -56,6 +57,9 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--localizer", default="gabor",
                    help="paper, --sensing image: the image localizer (gabor, fast, faithful, "
                         "hough, cnn or module:Class)")
+    p.add_argument("--localizer-set", action="append", default=[], metavar="KEY=VALUE",
+                   help="paper, --sensing image: a localizer config value (repeatable), e.g. "
+                        "entry_min_length_mm=2")
     p.add_argument("--noise-mm", type=float, default=BENCH_TIP_RMS_MM,
                    help="oracle: 2D RMS of the Gaussian tip noise (the bench's 1.17 mm)")
     p.add_argument("--misalignment", choices=MISALIGNMENT, default="drop",
@@ -96,7 +100,8 @@ def _paper(args: argparse.Namespace, out: Path) -> dict[str, Any]:
     noise = TipNoise(args.noise_mm, args.misalignment)
     first = split_seed(args.split, args.seed, 0)  # train block 0: seeds 0, 1, ...
     study = paper_tracking_study(args.medium, args.runs, first, args.sensing, noise,
-                                 localizer=args.localizer)
+                                 localizer=args.localizer,
+                                 localizer_settings=args.localizer_settings)  # fmt: skip
     s = {**study.summary, "split": args.split, "first_seed": first}
     plot_rms_surface(study.surface, (s["best_q"], s["best_r"]), out / "rms_surface.png")
     plot_tip_error_runs(study.series, out / "tip_error.png")
@@ -117,6 +122,23 @@ def _paper(args: argparse.Namespace, out: Path) -> dict[str, Any]:
     print("paper: Kalman RMS between 0.25 and 0.84 mm over 50 runs, 11,100 frames")
     print(f"wrote {out}/ (rms_surface.png, tip_error.png, tracker_tuned.yaml, study.json)")
     return s
+
+
+def localizer_settings(pairs: list[str]) -> dict[str, Any]:
+    """``KEY=VALUE`` strings as localizer config values, each checked by the config.
+
+    Raises:
+        ValueError: no ``=``, an unknown key or a value out of its range (the config's message).
+    """
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--localizer-set {pair!r}: expected KEY=VALUE")
+        out[key] = yaml.safe_load(value)
+    if out:
+        build_section(LocalizerConfig, out)  # unknown keys and bad values are said here
+    return out
 
 
 def _band(band: list[float | None]) -> str:
@@ -140,6 +162,12 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     import cv2
 
     cv2.setNumThreads(1)
+    try:
+        args.localizer_settings = localizer_settings(args.localizer_set)
+    except ValueError as exc:
+        p.error(str(exc))
+    if args.localizer_settings and (args.protocol != "paper" or args.sensing != "image"):
+        p.error("--localizer-set sets the image localizer: --protocol paper --sensing image")
     if args.localizer != "gabor":
         if args.protocol != "paper" or args.sensing != "image":
             p.error("--localizer chooses the image localizer: --protocol paper --sensing image")

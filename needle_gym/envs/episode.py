@@ -394,7 +394,8 @@ class Episode:
         last = self.localization
         prior = last if last is not None and last.detected else None
         if self.plugin is None:
-            result = self.localizer.localize(self.frame, prior=prior)
+            entry_px = self.planned_entry_mm / self.cfg.geometry.pixel_mm
+            result = self.localizer.localize(self.frame, prior=prior, entry_px=entry_px)
         else:
             frame = self.frame.view()
             frame.flags.writeable = False  # a plug-in must not draw on the agent's image

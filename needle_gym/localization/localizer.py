@@ -129,7 +129,8 @@ class Localizer(LocalizerStages):
     # ------------------------------------------------------------------ public API
 
     def start(self, image: np.ndarray, reference_angle_deg: float | None = None,
-              prior: LocalizationResult | None = None) -> FrameState:
+              prior: LocalizationResult | None = None,
+              entry_px: np.ndarray | None = None) -> FrameState:  # fmt: skip
         """Check the input (cheap) and make the state the steps will fill.
 
         Raises:
@@ -144,19 +145,25 @@ class Localizer(LocalizerStages):
         ref = self.reference_angle_deg if ref is None else ref
         if prior is not None and not isinstance(prior, LocalizationResult):
             raise TypeError(f"prior: expected a LocalizationResult, got {type(prior).__name__}")
-        return FrameState(raw=image, reference_angle_deg=ref, prior=prior)
+        entry = None if entry_px is None else np.asarray(entry_px, float).reshape(2)
+        if entry is not None and not np.all(np.isfinite(entry)):
+            entry = None
+        return FrameState(raw=image, reference_angle_deg=ref, prior=prior, entry_px=entry)
 
     def steps(self) -> list[tuple[str, Callable[[FrameState], None]]]:
         """The twelve steps of Table I, in order, as (name, callable(state))."""
         return [(name, getattr(self, f"_{name}")) for name in STEP_NAMES]
 
     def localize(self, image: np.ndarray, reference_angle_deg: float | None = None,
-                 prior: LocalizationResult | None = None) -> LocalizationResult:
+                 prior: LocalizationResult | None = None,
+                 entry_px: np.ndarray | None = None) -> LocalizationResult:  # fmt: skip
         """Run all steps on one frame, timing each (ms) into ``result.step_ms``.
 
         ``prior``: the previous frame's result (fast mode searches near its axis first).
+        ``entry_px``: the planned entry point (full px); with ``entry_min_length_mm`` set, a
+        line that starts there may be that short.
         """
-        state = self.start(image, reference_angle_deg, prior)
+        state = self.start(image, reference_angle_deg, prior, entry_px)
         for name, step in self.steps():
             t0 = time.perf_counter()
             step(state)

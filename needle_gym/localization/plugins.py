@@ -212,7 +212,10 @@ class GaborPlugin:
     def localize(self, frame: np.ndarray, pixel_mm: float,
                  prior: LocalizerPrior) -> LocalizationResult:  # fmt: skip
         loc = self.localizer(float(pixel_mm))
-        return loc.localize(frame, prior.planned_angle_deg, prior=prior.previous)
+        entry = prior.planned_entry_mm
+        entry_px = None if entry is None else np.asarray(entry, float) / float(pixel_mm)
+        return loc.localize(frame, prior.planned_angle_deg, prior=prior.previous,
+                            entry_px=entry_px)  # fmt: skip
 
 
 def _choices() -> str:

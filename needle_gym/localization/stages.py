@@ -283,8 +283,26 @@ class LocalizerStages(ShaftSteps):
         if st.reference_angle_deg is None and not self._prior_ok(st):
             window = max(window, 180.0 / cfg.bank_orientations_n)
         tol = max(cfg.ransac_inlier_px, 0.75 * st.scale)
-        min_pair = 0.5 * cfg.min_length_mm / self.pixel_mm if self._fast else 0.0
+        min_pair = 0.5 * self._shortest_mm(st) / self.pixel_mm if self._fast else 0.0
         return self._fit_run(st, pts, window, tol, rng, n_iter, min_pair)
+
+    def _shortest_mm(self, st: FrameState) -> float:
+        """The shortest line this frame may accept anywhere: ``entry_min_length_mm`` when the
+        planned entry is known and the option is on, else ``min_length_mm``."""
+        cfg = self.cfg
+        if st.entry_px is not None and 0.0 < cfg.entry_min_length_mm < cfg.min_length_mm:
+            return cfg.entry_min_length_mm
+        return cfg.min_length_mm
+
+    def _min_length_px(self, st: FrameState, start: np.ndarray) -> float:
+        """The shortest run accepted from ``start``: a short needle is a short line that
+        begins where the robot entered, a speckle chain of that length begins anywhere."""
+        cfg = self.cfg
+        shortest = self._shortest_mm(st)
+        if shortest < cfg.min_length_mm and np.hypot(*(start - st.entry_px)) \
+                <= cfg.entry_tolerance_mm / self.pixel_mm:  # fmt: skip
+            return shortest / self.pixel_mm
+        return cfg.min_length_mm / self.pixel_mm
 
     def _orient(self, st: FrameState, direction: np.ndarray) -> np.ndarray:
         """Insertion direction: along the reference, else going deeper (away from the probe:
@@ -347,9 +365,12 @@ class LocalizerStages(ShaftSteps):
         s = (pts[inl] - centre) @ direction
         gap = max(cfg.max_gap_mm / self.pixel_mm, 1.5 * st.scale)
         s0, s1, _ = longest_run(s, gap, float(st.scale))
-        if s1 - s0 < cfg.min_length_mm / self.pixel_mm:  # speckle chains are short
+        shortest = self._min_length_px(st, centre + s0 * direction)
+        if s1 - s0 < shortest:  # speckle chains are short
+            what = "min_length_mm" if shortest * self.pixel_mm >= cfg.min_length_mm - 1e-9 \
+                else "entry_min_length_mm"  # fmt: skip
             st.reason = (f"no needle: line {(s1 - s0) * self.pixel_mm:.1f} mm < "
-                         f"min_length_mm={cfg.min_length_mm}")
+                         f"{what}={shortest * self.pixel_mm:g}")
             return None
         contrast = self._line_contrast(st, centre + s0 * direction, direction, s1 - s0)
         if contrast < 0.0:

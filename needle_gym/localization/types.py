@@ -40,6 +40,7 @@ class FrameState:
     raw: np.ndarray
     reference_angle_deg: float | None
     prior: LocalizationResult | None
+    entry_px: np.ndarray | None = None  # the planned entry point (full px), when known
     step_ms: dict[str, float] = field(default_factory=dict)
     reason: str = ""
     scan: ScanArea | None = None  # where the frame holds ultrasound data

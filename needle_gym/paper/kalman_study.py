@@ -310,6 +310,7 @@ def paper_tracking_study(
     noise: TipNoise | None = None,
     progress: bool = True,
     localizer: str = "gabor",
+    localizer_settings: dict[str, Any] | None = None,
 ) -> PaperStudy:
     """Record ``runs`` paper runs in ``medium`` (``localizer``: the image localizer's name) and
     run :func:`paper_study` on them.
@@ -319,11 +320,14 @@ def paper_tracking_study(
     """
     if runs < 1:
         raise ValueError(f"runs must be at least 1, got {runs}")
-    recorded = record_paper_runs(medium, runs, seed, sensing, progress, localizer)
+    recorded = record_paper_runs(medium, runs, seed, sensing, progress, localizer,
+                                 localizer_settings)  # fmt: skip
     study = paper_study(recorded, env_tracker_config(medium), sensing, noise, seed, progress)
     summary = {"medium": medium, **study.summary}
     if localizer != "gabor":  # the default's summary stays as it was
         summary["localizer"] = localizer
+    if localizer_settings:
+        summary["localizer_settings"] = dict(localizer_settings)
     if sensing == "image":
         summary["detection_by_visible_length"] = detection_by_visible_length(recorded)
     return dataclasses.replace(study, summary=summary)

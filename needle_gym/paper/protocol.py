@@ -72,9 +72,11 @@ class TipNoise:
             )
 
 
-def paper_env(medium: str, sensing: str, localizer: str = "gabor") -> NeedleInsertEnv:
+def paper_env(medium: str, sensing: str, localizer: str = "gabor",
+              localizer_settings: dict[str, Any] | None = None) -> NeedleInsertEnv:  # fmt: skip
     """The env of one paper run: dt 50 ms, the task's own turn off, 222 frames then truncated;
-    ``localizer`` names the image localizer (``sensing="image"``)."""
+    ``localizer`` names the image localizer (``sensing="image"``), ``localizer_settings``
+    override its config section's values."""
     if sensing not in SENSING:
         raise ValueError(f"sensing={sensing!r}: expected one of {', '.join(SENSING)}")
     env = {
@@ -83,7 +85,7 @@ def paper_env(medium: str, sensing: str, localizer: str = "gabor") -> NeedleInse
         "time_limit_s": PAPER_FRAMES_PER_RUN * PAPER_DT_S,
     }
     return NeedleInsertEnv(task="insert_retract", medium=medium, env=env, dt_s=PAPER_DT_S,
-                           localizer={"name": localizer})
+                           localizer={"name": localizer, **(localizer_settings or {})})
 
 
 def _log_frame(info: dict[str, Any], axis: np.ndarray, rows: dict[str, list]) -> None:
@@ -95,15 +97,15 @@ def _log_frame(info: dict[str, Any], axis: np.ndarray, rows: dict[str, list]) ->
     rows["visible_length_mm"].append(float(info["visible"]["length_mm"]))
 
 
-def record_paper_run(medium: str, seed: int, sensing: str = "oracle",
-                     localizer: str = "gabor") -> RecordedRun:
+def record_paper_run(medium: str, seed: int, sensing: str = "oracle", localizer: str = "gabor",
+                     localizer_settings: dict[str, Any] | None = None) -> RecordedRun:
     """One paper run from ``reset(seed=seed)``: 111 PD frames in, 111 out (module docstring).
 
     The rows are the 222 frames after each step; ``start_mm`` is the reset's true tip (the
     entry point, where the robot starts the track); ``success``: the run went all 222 frames
     without a failure (force limit, overshoot, leaving the ROI).
     """
-    env = paper_env(medium, sensing, localizer)
+    env = paper_env(medium, sensing, localizer, localizer_settings)
     agent = make_agent("pd", env.base_config.env.control_mode)
     obs, info = env.reset(seed=seed)
     start = np.asarray(info["true_tip_mm"], dtype=float)
@@ -133,11 +135,12 @@ def record_paper_run(medium: str, seed: int, sensing: str = "oracle",
 
 def record_paper_runs(
     medium: str, runs: int, seed: int = 0, sensing: str = "oracle", progress: bool = True,
-    localizer: str = "gabor",
+    localizer: str = "gabor", localizer_settings: dict[str, Any] | None = None,
 ) -> list[RecordedRun]:
     """:func:`record_paper_run` for seeds ``seed`` .. ``seed + runs - 1``."""
     seeds = with_progress(range(runs), desc=f"paper runs ({sensing})", disable=not progress)
-    return [record_paper_run(medium, seed + k, sensing, localizer) for k in seeds]
+    return [record_paper_run(medium, seed + k, sensing, localizer, localizer_settings)
+            for k in seeds]  # fmt: skip
 
 
 def _events(flags: np.ndarray) -> list[tuple[int, int]]:

@@ -310,6 +310,36 @@ def test_short_lines_are_rejected_by_min_length():
     assert not res.detected and "min_length_mm" in res.reason
 
 
+@pytest.mark.parametrize("mode", LOCALIZER_MODES)
+def test_a_short_line_from_the_planned_entry_is_a_needle_when_the_option_is_on(mode):
+    tip = tip_for(30.0)
+    img = frame(np.random.default_rng(16), 30.0, tip, length_px=40.0)  # 3.2 mm of needle
+    entry = tip - 40.0 * axis_direction(30.0)
+    on = Localizer(replace(CFG, entry_min_length_mm=2.0), mode=mode)
+    res = on.localize(img, 30.0, entry_px=entry)
+    assert res.detected and np.hypot(*(res.tip_px - tip)) < 3.0
+    # the same line far from the planned entry is what a speckle chain would be: refused
+    far = on.localize(img, 30.0, entry_px=entry + np.array([0.0, 60.0]))
+    assert not far.detected and "min_length_mm=5" in far.reason
+    # the option off (the default), or no entry known: refused as before
+    off = Localizer(CFG, mode=mode).localize(img, 30.0, entry_px=entry)
+    assert not off.detected and "min_length_mm" in off.reason
+    assert not on.localize(img, 30.0).detected
+
+
+@pytest.mark.parametrize("mode", LOCALIZER_MODES)
+def test_the_entry_option_leaves_long_needles_as_they_were(mode):
+    tip = tip_for(40.0)
+    img = frame(np.random.default_rng(3), 40.0, tip)
+    entry = tip - 220.0 * axis_direction(40.0)
+    a = Localizer(CFG, mode=mode).localize(img, 40.0, entry_px=entry)
+    b = Localizer(replace(CFG, entry_min_length_mm=2.0), mode=mode).localize(img, 40.0,
+                                                                            entry_px=entry)
+    assert a.detected and b.detected
+    np.testing.assert_array_equal(a.tip_px, b.tip_px)
+    assert a.angle_deg == b.angle_deg
+
+
 # ----------------------------------------------------------------------------- the prior path
 
 

@@ -164,7 +164,8 @@ def test_a_paper_run_is_111_frames_in_then_111_out():
     assert np.argmax(depth) < PHASE_FRAMES + 3 and depth[-1] < 0.5  # then back at the entry
 
 
-def fake_recorder(medium, runs, seed, sensing, progress, localizer="gabor"):  # noqa: ARG001
+def fake_recorder(medium, runs, seed, sensing, progress, localizer="gabor",  # noqa: ARG001
+                  localizer_settings=None):  # noqa: ARG001
     rng = np.random.default_rng(seed)
     recorded = [synthetic_run(rng, 60, noise_mm=0.5, turn=30) for _ in range(runs)]
     for r in recorded:
@@ -251,3 +252,28 @@ def test_the_command_on_two_real_paper_runs(sensing, tmp_path, capsys):
         assert s["measurement"]["detected_fraction"] < 1.0
         encoder = s["models"]["encoder_velocity"]["rmse_mm"]
         assert encoder < raw and encoder < s["rmse_mm"]
+
+
+def test_localizer_settings_reach_the_study_and_bad_ones_are_refused(tmp_path, capsys,
+                                                                     monkeypatch):  # fmt: skip
+    seen = []
+
+    def recorder(*args):
+        seen.append(args[-1])
+        return fake_recorder(*args)
+
+    monkeypatch.setattr(ps, "record_paper_runs", recorder)
+    argv = ["--runs", "2", "--sensing", "image", "--out", str(tmp_path), "--json",
+            "--localizer-set", "entry_min_length_mm=2"]  # fmt: skip
+    assert run_command("tracking-study", argv) == 0
+    s = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert seen == [{"entry_min_length_mm": 2}]
+    assert s["localizer_settings"] == {"entry_min_length_mm": 2}
+    for bad, words in (("bogus=1", "unknown key bogus"), ("entry_min_length_mm=-1", "out of range"),
+                       ("novalue", "expected KEY=VALUE")):  # fmt: skip
+        with pytest.raises(SystemExit):
+            run_command("tracking-study", [*argv[:-1], bad])
+        assert words in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        run_command("tracking-study", ["--localizer-set", "entry_min_length_mm=2"])
+    assert "--sensing image" in capsys.readouterr().err
