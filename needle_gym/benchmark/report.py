@@ -352,7 +352,8 @@ def results_rows(table: dict[str, dict[str, dict[str, Any]]]) -> list[list[str]]
             plays = f.get("plays", agent)
             label = agent if plays == agent else f"{agent}: {plays}"
             if f.get("training_seeds"):
-                label += f" ({f['training_seeds']} seeds)"
+                n = f["training_seeds"]
+                label += f" ({n} seed{'' if n == 1 else 's'})"
             rows.append([name, label,
                          f.get("category", ""),
                          f"{_number(f['success_rate'])} {_interval(f['success_ci95'])}",
