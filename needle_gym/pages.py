@@ -350,6 +350,127 @@ def render_surrogate(data: Mapping[str, Mapping[str, Any]]) -> str:
 
 
 # page -> (its data files, without .json; the function that writes it from them)
+LEARNED_PAGE = "learned_localizer.md"
+# the localizers side by side on the learned-localizer page: (column, the data's name for it)
+COMPARED = (("Gabor (fast)", "fast"), ("CNN", "cnn"))
+SHORT_NAMES = {"fast": "gabor", "cnn": "cnn"}  # tracking-study's and localize's names
+
+
+def learned_data_name(kind: str, localizer: str = "", angle: bool = True) -> str:
+    """The learned-localizer page's data file for a result: ``frames_plain``,
+    ``frames_scanner_look``, ``short_<localizer>``, ``phantom_<localizer>[_no_angle]``,
+    ``robustness``."""
+    if kind == "phantom":
+        return f"phantom_{localizer}" + ("" if angle else "_no_angle")
+    if kind == "short":
+        return f"short_{localizer}"
+    return kind
+
+
+def _worst(by_medium: Mapping[str, Any] | None, key: str, worst: Callable) -> Any:
+    if not by_medium:
+        return None
+    vals = [m.get(key) for name, m in by_medium.items() if name in MEDIA and isinstance(m, dict)]
+    vals = [v for v in vals if v is not None]
+    return worst(vals) if vals else None
+
+
+def _frames_rows(data: Mapping[str, Any], name: str, key: str, what: str) -> list[list[str]]:
+    """Worst-medium detection, false positives, tip median and angle error, each localizer."""
+    goals = (("detection_rate", min, ">= 0.98", ".3f"), ("false_positive_rate", max, "<= 0.01",
+             ".3f"), ("tip_median_mm", max, "<= 0.15 mm", ".3f"),
+             ("angle_mae_deg", max, "<= 0.5 deg", ".2f"))  # fmt: skip
+    run = data.get(name, {}).get("result", {})
+    section = run.get(key, {})
+    rows = []
+    for figure, worst, goal, spec in goals:
+        cells = []
+        for _, loc in COMPARED:
+            per = section.get(loc) if isinstance(section.get(loc), dict) else None
+            if loc == "fast" and per is None:  # fast's figures sit at the top level
+                per = section
+            cells.append(_fmt(_worst(per, figure, worst), spec))
+        rows.append([f"{what}: {figure.replace('_', ' ')} (worst medium)", goal, *cells])
+    speed = [_fmt(run.get(f"{'scanner_look_' if 'look' in key else ''}ms_per_frame_{loc}"),
+                  ".1f") for _, loc in COMPARED]  # fmt: skip
+    rows.append([f"{what}: ms a frame (as measured there)", "<= 4 ms (one core)", *speed])
+    return rows
+
+
+def _learned_rows(data: Mapping[str, Mapping[str, Any]]) -> list[list[str]]:
+    rows = _frames_rows(data, "frames_scanner_look", "scanner_look", "scanner look")
+    rows += _frames_rows(data, "frames_plain", "by_medium", "plain frames")
+    for angle, label in ((True, "with the angle"), (False, "without the angle")):
+        cells = []
+        for _, loc in COMPARED:
+            r = data.get(learned_data_name("phantom", SHORT_NAMES[loc], angle), {}).get("result")
+            cells.append("-" if r is None else f"{r['detected']}/{r['total']}, median "
+                         f"{_fmt(r.get('tip_error_px_median'), '.2f')} px")  # fmt: skip
+        rows.append([f"real phantom, {label}", "25/25, median <= 3 px", *cells])
+    for band, label in ((None, "frames with >= 2 mm of shaft"), (1, "2-5 mm of shaft")):
+        cells = []
+        for _, loc in COMPARED:
+            r = data.get(learned_data_name("short", SHORT_NAMES[loc]), {}).get("result", {})
+            det = r.get("detection_by_visible_length")
+            row = None if det is None else det["at_least_2mm"] if band is None else \
+                det["bands"][band]  # fmt: skip
+            cells.append("-" if row is None else _fmt(row["detection_rate"], ".2f"))
+        rows.append([f"short needles: {label} detected", ">= 0.9", *cells])
+    return rows
+
+
+def _breaking_rows(run: Mapping[str, Any]) -> list[list[str]]:
+    r = run["result"]
+    rows = []
+    for axis, entry in r["axes"].items():
+        points = r["breaking_points"].get(axis, {})
+        if not entry.get("imaging", True):
+            continue
+        rows.append([axis, *(_fmt(points.get(loc)) for _, loc in COMPARED)])
+    return rows
+
+
+def render_learned_localizer(data: Mapping[str, Mapping[str, Any]]) -> str:
+    """``learned_localizer.md``: the CNN beside the Gabor localizer on the same work."""
+    lines = ["# A learned localizer beside the paper's", "",
+             "The CNN localizer (`cnn`, [localizers.md](localizers.md#the-cnn-localizer-cnn)) "
+             "and the paper's Gabor localizer in its fast mode (`fast`, the env's default), on "
+             "the same frames, the same real phantom and the same closed-loop sweep. Worst "
+             "medium: the lowest detection rate, the highest of the other figures over the five "
+             "media. Each figure's stamp names the command that measured it.", ""]  # fmt: skip
+    lines += _table(("figure", "goal", *(c for c, _ in COMPARED)), _learned_rows(data))
+    lines.append("")
+    commands = (
+        ("frames_scanner_look", "needle-gym evaluate-localizer --localizers fast,cnn "
+         "--scanner-look --split test --markdown docs/learned_localizer.md"),
+        ("frames_plain", "needle-gym evaluate-localizer --localizers fast,cnn --split test "
+         "--markdown docs/learned_localizer.md"),
+        ("phantom_cnn", "needle-gym localize <phantom>/images --localizer cnn --ground-truth "
+         "<phantom>/ground_truth.csv --markdown docs/learned_localizer.md (--angle 172: with "
+         "the angle)"),
+        ("short_cnn", "needle-gym tracking-study --sensing image --localizer cnn --split tune "
+         "--markdown docs/learned_localizer.md"),
+    )  # fmt: skip
+    measured = [n for n in sorted(data) if n != "robustness"]
+    lines += [f"- {_stamp_line(data[n])} (`{n}`)" for n in measured]
+    lines += [f"- Not measured yet (`{n}`): `{c}`." for n, c in commands if n not in data]
+    lines += ["", "## In closed loop: where each breaks", ""]
+    run = data.get("robustness")
+    if run is None:
+        lines.append("Not measured yet: `needle-gym robustness --axes <the imaging axes> --levels "
+                     "all --localizers oracle,fast,cnn --episodes 20 --split test --markdown "
+                     "docs/learned_localizer.md`.")  # fmt: skip
+        return "\n".join(lines).rstrip() + "\n"
+    lines += [_stamp_line(run), "",
+              "The first level of each imaging axis at which PD's success falls below "
+              f"{run['result'].get('breaking_success', 0.8)} (\"never\": not within the axis).",
+              ""]  # fmt: skip
+    lines += _table(("axis", *(c for c, _ in COMPARED)), _breaking_rows(run))
+    if run.get("figure"):
+        lines += ["", f"![success by level, each localizer]({run['figure']})"]
+    return "\n".join(lines).rstrip() + "\n"
+
+
 PAGES: dict[str, tuple[tuple[str, ...], Callable[[Mapping[str, Mapping[str, Any]]], str]]] = {
     "results.md": (("results",), render_results),
     "validation.md": (("validate_physics", "validate_ultrasound"), render_validation),
@@ -357,7 +478,22 @@ PAGES: dict[str, tuple[tuple[str, ...], Callable[[Mapping[str, Mapping[str, Any]
     "surrogate.md": (("surrogate_tune", "surrogate_test"), render_surrogate),
     "reproduction.md": (("table1", "tracking_oracle", "tracking_image", "localizer"),
                         render_reproduction),
+    LEARNED_PAGE: (("frames_plain", "frames_scanner_look", "phantom_gabor",
+                    "phantom_gabor_no_angle", "phantom_cnn", "phantom_cnn_no_angle",
+                    "short_gabor", "short_cnn", "robustness"), render_learned_localizer),
 }
+
+
+def check_page(page: str | os.PathLike[str], name: str) -> None:
+    """Raise before any work what :func:`publish` would refuse after it.
+
+    Raises:
+        ValueError: ``page`` is none of :data:`PAGES`, or ``name`` none of its data files.
+    """
+    path = Path(page)
+    if path.name not in PAGES or name not in PAGES[path.name][0]:
+        known = ", ".join(f"{p} ({', '.join(n)})" for p, (n, _) in PAGES.items())
+        raise ValueError(f"{path} with data {name!r}: the pages and their data are {known}")
 
 
 def render(page: str | os.PathLike[str]) -> str:
@@ -388,9 +524,7 @@ def publish(page: str | os.PathLike[str], name: str, result: Mapping[str, Any],
         ValueError: ``page`` is none of :data:`PAGES`, or ``name`` none of its data files.
     """
     path = Path(page)
-    if path.name not in PAGES or name not in PAGES[path.name][0]:
-        known = ", ".join(f"{p} ({', '.join(n)})" for p, (n, _) in PAGES.items())
-        raise ValueError(f"{path} with data {name!r}: the pages and their data are {known}")
+    check_page(path, name)
     command = list(command) if command is not None else ["needle-gym", *sys.argv[1:]]
     data = {"stamp": dict(stamped) if stamped else stamp(command), "result": result,
             **({"figure": figure} if figure else {})}

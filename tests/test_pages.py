@@ -95,3 +95,50 @@ def test_the_code_version_is_dirty_for_code_changes_not_for_docs(tmp_path):
     assert code_version(tmp_path) == clean and not clean.endswith("-dirty")
     (tmp_path / "needle_gym" / "a.py").write_text("x = 2\n")
     assert code_version(tmp_path) == clean + "-dirty"
+
+
+def test_the_learned_localizer_page_compares_worst_media_and_says_what_is_missing(tmp_path):
+    page = tmp_path / "learned_localizer.md"
+    text = render(page)
+    assert "Not measured yet (`frames_scanner_look`)" in text and "robustness --axes" in text
+    media = {"water": {"detection_rate": 1.0, "false_positive_rate": 0.0, "tip_median_mm": 0.1,
+                       "angle_mae_deg": 0.2},
+             "agar": {"detection_rate": 0.9, "false_positive_rate": 0.05, "tip_median_mm": 0.3,
+                      "angle_mae_deg": 0.7}}  # fmt: skip
+    look = {"scanner_look": {**media, "fast": media, "cnn": {"water": media["water"]}},
+            "scanner_look_ms_per_frame_fast": 3.5, "scanner_look_ms_per_frame_cnn": 2.25}
+    publish(page, "frames_scanner_look", look, ["needle-gym", "evaluate-localizer", "--x"])
+    publish(page, "short_cnn", {"detection_by_visible_length": {
+        "at_least_2mm": {"detection_rate": 0.97, "frames": 10, "detected": 9},
+        "bands": [{"detection_rate": 0.1}, {"detection_rate": 0.95}]}}, ["needle-gym", "t"])
+    text = page.read_text()
+    rows = {line.split(" | ")[0].lstrip("| "): line for line in text.splitlines()}
+    # worst medium: the lowest detection, the highest error; fast's figures, then the CNN's
+    assert "| 0.900 | 1.000 |" in rows["scanner look: detection rate (worst medium)"]
+    assert "| 0.300 | 0.100 |" in rows["scanner look: tip median mm (worst medium)"]
+    assert "| 3.5 | 2.2 |" in rows["scanner look: ms a frame (as measured there)"]
+    assert rows["short needles: frames with >= 2 mm of shaft detected"].endswith("| - | 0.97 |")
+    assert rows["short needles: 2-5 mm of shaft detected"].endswith("| - | 0.95 |")
+    assert "`needle-gym evaluate-localizer --x`" in text
+    assert "Not measured yet (`frames_plain`)" in text
+
+
+def test_commands_publish_to_the_learned_localizer_page_or_refuse_before_any_work(
+        tmp_path, capsys):  # fmt: skip
+    page = tmp_path / "learned_localizer.md"
+    assert run_command("evaluate-localizer", ["--n", "6", "--localizers", "fast", "--sequences",
+                                              "0", "--scanner-look", "--markdown",
+                                              str(page)]) == 0  # fmt: skip
+    assert (tmp_path / "data" / "frames_scanner_look.json").is_file()
+    assert "Not measured yet (`frames_scanner_look`)" not in page.read_text()
+    with pytest.raises(SystemExit):  # the reproduction page takes no scanner-look run
+        run_command("evaluate-localizer", ["--n", "6", "--scanner-look", "--markdown",
+                                           str(tmp_path / "reproduction.md")])  # fmt: skip
+    assert "docs/learned_localizer.md" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        run_command("robustness", ["--markdown", str(tmp_path / "results.md")])
+    assert "with data 'robustness'" in capsys.readouterr().err
+    frame = tmp_path / "f.png"
+    frame.write_bytes(b"")
+    assert run_command("localize", [str(frame), "--markdown", str(page)]) == 2
+    assert "give --ground-truth" in capsys.readouterr().err

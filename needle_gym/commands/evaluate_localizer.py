@@ -30,12 +30,13 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 from typing import Any
 
 from needle_gym.commands.options import add_markdown_option, new_parser
 from needle_gym.config import MEDIA
 from needle_gym.io import atomic_write, json_line
-from needle_gym.pages import publish
+from needle_gym.pages import LEARNED_PAGE, check_page, publish
 from needle_gym.paper.localizer_accuracy import evaluate, evaluate_prior_path
 from needle_gym.paper.scanner_look_accuracy import evaluate_scanner_look
 from needle_gym.paper.tip_sweep import tip_bias_sweep
@@ -78,7 +79,8 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--split", choices=SPLITS, default=None,
                    help="draw the cases from this seed split (test: the reported figures)")
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
-    add_markdown_option(p, "docs/reproduction.md")
+    add_markdown_option(p, "docs/reproduction.md; docs/learned_localizer.md, with "
+                           "--scanner-look too")
     p.add_argument("--localizers", default="fast,faithful",
                    help="comma-separated localizer names: fast, faithful, hough, cnn or "
                         "module:Class (--scanner-look: fast always, the others beside it)")
@@ -157,6 +159,18 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         seed = root_seed(args)
     except ValueError as exc:
         p.error(str(exc))
+    data = None
+    if args.markdown is not None:
+        learned = Path(args.markdown).name == LEARNED_PAGE
+        if args.scanner_look and not learned:
+            p.error("--markdown with --scanner-look publishes to docs/learned_localizer.md; "
+                    "docs/reproduction.md takes the plain rendered frames' evaluation")
+        data = ("frames_scanner_look" if args.scanner_look else "frames_plain") if learned \
+            else "localizer"  # fmt: skip
+        try:
+            check_page(args.markdown, data)
+        except ValueError as exc:
+            p.error(str(exc))
     if args.scanner_look:
         try:
             out = run_scanner_look(args, records, names, seed)
@@ -165,11 +179,11 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         if args.dump:
             atomic_write(args.dump, json.dumps(records))
         print_scanner_look(out)
+        if data is not None:
+            print(f"wrote {publish(args.markdown, data, out)}")
         if args.json:
             print(json_line(out))
         return 0
-    if args.markdown is not None and args.scanner_look:
-        p.error("--markdown publishes the plain rendered frames' evaluation (no --scanner-look)")
     try:
         out = evaluate(args.n, seed, records, localizers=names)
     except ValueError as exc:
@@ -186,7 +200,7 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     if "tip_sweep" in out:
         print_tip_sweep(out["tip_sweep"])
     if args.markdown is not None:
-        print(f"wrote {publish(args.markdown, 'localizer', out)}")
+        print(f"wrote {publish(args.markdown, data, out)}")
     if args.json:
         print(json_line(out))
     return 0

@@ -47,6 +47,7 @@ from needle_gym.io import atomic_write, atomic_write_png, json_line
 from needle_gym.localization import LocalizationResult, Localizer
 from needle_gym.localization.plugins import LocalizerPrior, make_localizer
 from needle_gym.localization.scan_area import parse_roi
+from needle_gym.pages import check_page, learned_data_name, publish
 from needle_gym.pipeline.frames import (
     InputError,
     collect_images,
@@ -98,6 +99,9 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--csv", help="also write the per-frame results to this CSV file")
     p.add_argument("--ground-truth", help="CSV with columns image, tip_x_px, tip_y_px")
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    p.add_argument("--markdown", type=Path, default=None, metavar="PAGE",
+                   help="publish the score against --ground-truth to docs/learned_localizer.md "
+                        "(with --angle or without it: two entries)")
     return p
 
 
@@ -225,15 +229,38 @@ def print_table(summary: dict[str, Any]) -> None:
               f"{summary['tip_error_px_median']}, p90 {summary['tip_error_px_p90']}")
 
 
+def markdown_name(args: argparse.Namespace) -> str | None:
+    """The page's data file that ``--markdown`` publishes to (None without it).
+
+    Raises:
+        InputError: no ground truth to score, or a page or localizer the page does not hold.
+    """
+    if args.markdown is None:
+        return None
+    if not args.ground_truth:
+        raise InputError("--markdown publishes the score: give --ground-truth")
+    name = learned_data_name("phantom", "gabor" if args.localizer in ("gabor", "fast")
+                             else args.localizer, args.angle is not None)  # fmt: skip
+    try:
+        check_page(args.markdown, name)
+    except ValueError as exc:
+        raise InputError(str(exc)) from exc
+    return name
+
+
 def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     """Localize and print; returns 0, or 2 on bad input (one line on stderr)."""
     args = build_parser(prog).parse_args(argv)
     try:
+        data = markdown_name(args)
         summary = run(args)
     except InputError as exc:
         print(f"{prog or 'localize'}: {exc}", file=sys.stderr)
         return 2
     print_table(summary)
+    if data is not None:
+        scored = {k: v for k, v in summary.items() if k != "results"}
+        print(f"wrote {publish(args.markdown, data, scored)}")
     if args.json:
         print(json_line(summary))
     return 0

@@ -35,6 +35,7 @@ from needle_gym.benchmark.robustness import (
     tracker_overrides,
     write_sweep,
 )
+from needle_gym.benchmark.robustness_plots import plot_success_vs_level
 from needle_gym.commands.options import (
     add_output_options,
     add_split_options,
@@ -44,6 +45,7 @@ from needle_gym.commands.options import (
     restore_options,
 )
 from needle_gym.io import format_table, json_line, new_run_dir, write_json
+from needle_gym.pages import check_page, publish, stamp
 
 BACKENDS = ("serial", "processes", "ray")
 PRESET_NAMES = ("quick", "full")
@@ -99,7 +101,20 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
                    help="finish the stopped sweep of this run folder (its options, its journal; "
                         "only --backend, --workers and --ray-address may change)")  # fmt: skip
     add_output_options(p)
+    p.add_argument("--markdown", type=Path, default=None, metavar="PAGE",
+                   help="publish the imaging axes' breaking points and success plot to "
+                        "docs/learned_localizer.md")  # fmt: skip
     return p
+
+
+def publish_sweep(page: Path, result: Any, stamped: dict[str, Any]) -> Path:
+    """The imaging axes of a sweep on the learned-localizer page: the breaking points (data)
+    and success against level (a figure beside the page)."""
+    table = {k: v for k, v in result.table().items() if v["imaging"]}
+    figure = f"{page.stem}_robustness.png"
+    plot_success_vs_level(table, result.series, page.parent / figure)
+    return publish(page, "robustness", {**result.to_json(), "axes": table}, figure=figure,
+                   stamped=stamped)
 
 
 def _names(text: str) -> list[str]:
@@ -159,6 +174,8 @@ def robustness(args: argparse.Namespace) -> dict[str, Any]:
                        journal=out / "journal.jsonl", split=args.split,
                        episode_timeout_s=args.episode_timeout_s)  # fmt: skip
     write_sweep(result, out, plots=not args.no_plots)
+    if args.markdown is not None:
+        print(f"wrote {publish_sweep(args.markdown, result, args.stamped)}")
     print(format_table(breaking_headers(result), breaking_rows(result)))
     for problem in result.sanity():
         print(f"sanity: {problem}")
@@ -182,6 +199,14 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         if value is not None and value < 1:
             p.error(f"--{name} must be at least 1")
     check_split_options(p, args)
+    args.stamped = None
+    if args.markdown is not None:
+        try:
+            check_page(args.markdown, "robustness")
+        except ValueError as exc:
+            p.error(str(exc))
+        args.stamped = stamp(["needle-gym", "robustness", *(argv if argv is not None
+                                                             else sys.argv[1:])])  # fmt: skip
     if not args.episode_timeout_s > 0:
         p.error("--episode-timeout-s must be positive")
     try:

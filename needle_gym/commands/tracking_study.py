@@ -27,7 +27,7 @@ from needle_gym.config import MEDIA, LocalizerConfig
 from needle_gym.config_fields import build_section
 from needle_gym.io import atomic_write, format_table, json_line, new_run_dir
 from needle_gym.localization.plugins import make_localizer
-from needle_gym.pages import publish
+from needle_gym.pages import LEARNED_PAGE, check_page, learned_data_name, publish
 from needle_gym.paper.figures import plot_rms_surface, plot_tip_error_runs, plot_tracking_grid
 from needle_gym.paper.kalman_study import paper_tracking_study, tuned_trackers
 from needle_gym.paper.protocol import (
@@ -73,7 +73,8 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
                    help="paper: the block of the split (run k resets with its seed k); grid: "
                         "the first run's seed")
     add_output_options(p)
-    add_markdown_option(p, "docs/reproduction.md")
+    add_markdown_option(p, "docs/reproduction.md; docs/learned_localizer.md: the detection "
+                           "by shaft length")
     return p
 
 
@@ -181,10 +182,18 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         p.error(str(exc))
     if args.markdown is not None and args.protocol != "paper":
         p.error("--markdown publishes the paper's protocol (--protocol paper)")
+    data = None
+    if args.markdown is not None:
+        data = learned_data_name("short", args.localizer) \
+            if Path(args.markdown).name == LEARNED_PAGE else f"tracking_{args.sensing}"  # fmt: skip
+        try:
+            check_page(args.markdown, data)
+        except ValueError as exc:
+            p.error(str(exc))
     out = new_run_dir(args.out)
     result = (_paper if args.protocol == "paper" else _grid)(args, out)
     if args.markdown is not None:
-        print(f"wrote {publish(args.markdown, f'tracking_{args.sensing}', result)}")
+        print(f"wrote {publish(args.markdown, data, result)}")
     if args.json:
         print(json_line({**result, "run_dir": str(out)}))
     return 0
