@@ -10,6 +10,6 @@ refiner:
   channels: [12, 16]
   jitter_mm: 0.35       # the crop's centre off the true tip (std per axis; the first network's
   jitter_deg: 2.0       # tip errs by 0.2-0.5 mm) and its axis off the shaft's (std)
-  epochs: 6
+  epochs: 4
   batch: 128
   lr: 0.003
