@@ -12,7 +12,18 @@ seeds:
 network:
   input_wh: [160, 120]  # the scan area is letterboxed into this (aspect kept)
   channels: [12, 24, 40]
-budget:                 # about 20-25 minutes on 2 cores (rendering on both, then training)
+# the second network, the refiner: the tip read at full resolution in a crop about the first
+# network's tip, trained after it on crops about the true tip
+refiner:
+  crop_px: 48           # the crop's side (px) ...
+  mm_per_px: 0.1        # ... at this scale: 4.8 mm, turned so that the shaft points along +x
+  channels: [12, 16]
+  jitter_mm: 0.35       # the crop's centre off the true tip (std per axis; the first network's
+  jitter_deg: 2.0       # tip errs by 0.2-0.5 mm) and its axis off the shaft's (std)
+  epochs: 4
+  batch: 128
+  lr: 0.003
+budget:                 # about 27 minutes on 2 cores (rendering on both, then both networks)
   frames: 14000
   val_frames: 800
   epochs: 8

@@ -9,20 +9,15 @@ import numpy as np
 import pytest
 
 import needle_gym  # noqa: F401  (registers the environment)
-from needle_gym.config import config_dir
 from needle_gym.localization import cnn
 from needle_gym.localization.cnn_data import make_sample, render_sample, sample_seeds
-from needle_gym.localization.cnn_train import load_train_config, mirror, train
+from needle_gym.localization.cnn_train import config_hash, load_train_config, mirror, train
 from needle_gym.localization.plugins import LocalizerPrior, make_localizer
 from needle_gym.localization.types import LocalizationResult
 
 torch = pytest.importorskip("torch")
 
 SIZE = (160, 120)
-
-
-def cnn_train_config_dir():
-    return config_dir() / "localizer"
 
 
 def shaft_frame(tip, angle_deg, length_px=150.0, sigma_px=1.2, shape=(480, 640), noise=4.0):
@@ -162,6 +157,7 @@ def trained(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("cnn")
     cfg = load_train_config(frames=48, val_frames=16, epochs=3, batch=16, workers=1, threads=1)
     cfg["network"]["channels"] = [4, 8, 8]
+    del cfg["refiner"]  # the first network alone (the refiner's own fixture is below)
     summary = train(cfg, tmp / "run", weights=tmp / "cnn.pt", meta_path=tmp / "cnn.json",
                     log=lambda _: None)  # fmt: skip
     return summary, tmp
@@ -225,6 +221,16 @@ def test_odd_sizes_and_colour_frames_run(trained):
         res = loc.localize(rng.integers(0, 255, shape).astype(np.uint8), 0.1, LocalizerPrior())
         assert isinstance(res.detected, bool)
         assert res.tip_px is None or np.isfinite(res.tip_px).all()
+
+
+def test_the_shipped_weights_are_their_configs_and_load_with_both_networks():
+    meta = json.loads(cnn.META_FILE.read_text())
+    cfg = load_train_config()
+    assert meta["config"] == cfg and meta["config_hash"] == config_hash(cfg)
+    assert meta["train_split"] == "train" and meta["val_split"] == "tune"
+    loc = cnn.CNNLocalizer()
+    assert loc.refiner is not None and cnn.parameter_count(loc.net) == meta["parameters"]
+    assert cnn.parameter_count(loc.refiner) == meta["refiner_parameters"]
 
 
 def test_missing_weights_name_the_command_that_trains_them(tmp_path, monkeypatch):
@@ -305,8 +311,8 @@ def test_the_refiners_crop_turns_the_shaft_onto_its_x_axis_and_maps_points_back(
 def refined(tmp_path_factory):
     """A tiny run of the variant config with the refiner (seconds)."""
     tmp = tmp_path_factory.mktemp("cnn_refined")
-    cfg = load_train_config(cnn_train_config_dir() / "cnn_refined.yaml", frames=48,
-                            val_frames=16, epochs=1, batch=16, workers=1, threads=1)  # fmt: skip
+    cfg = load_train_config(frames=48, val_frames=16, epochs=1, batch=16, workers=1,
+                            threads=1)  # fmt: skip
     cfg["network"]["channels"] = [4, 8, 8]
     cfg["refiner"].update(channels=[4, 4], epochs=2, batch=8)
     summary = train(cfg, tmp / "run", weights=tmp / "cnn.pt", meta_path=tmp / "cnn.json",
@@ -344,3 +350,12 @@ def test_the_onnx_export_carries_the_refiner_and_reads_out_the_same_tips(refined
     start = np.array([402.0, 241.0])
     np.testing.assert_allclose(by_onnx.refine(frame, start, 20.0, 0.08),
                                by_torch.refine(frame, start, 20.0, 0.08), atol=1e-3)
+
+
+def test_a_variant_config_names_its_base_and_overrides_whole_sections(tmp_path):
+    variant = tmp_path / "v.yaml"
+    base = load_train_config()
+    variant.write_text(f"base: {cnn.WEIGHTS_DIR.parent.parent.parent / 'configs' / 'localizer'}"
+                       "/cnn.yaml\nnetwork:\n  channels: [4, 8, 8]\n")  # fmt: skip
+    cfg = load_train_config(variant)
+    assert cfg["network"] == {"channels": [4, 8, 8]} and cfg["data"] == base["data"]
