@@ -598,7 +598,8 @@ class CNNLocalizer:
         PluginLocalizer`); a frame it cannot read is a miss with the reason."""
         t0 = time.perf_counter()
         try:
-            img, box, area = prepare(frame, float(pixel_mm), self.size)
+            grey = grey_frame(frame)  # once: the refiner reads the same grey frame
+            img, box, area = prepare(grey, float(pixel_mm), self.size)
         except (BadFrame, TypeError, ValueError) as exc:
             return _missed(f"cnn: {exc}", {})
         t1 = time.perf_counter()
@@ -613,7 +614,7 @@ class CNNLocalizer:
         tip = box.to_frame(r.tip_in)
         if self.refiner is not None and np.all(np.isfinite(tip)):
             t3 = time.perf_counter()
-            tip = self.refine(grey_frame(frame), tip, r.angle_deg, float(pixel_mm))
+            tip = self.refine(grey, tip, r.angle_deg, float(pixel_mm))
             ms["refine"] = (time.perf_counter() - t3) * 1e3
         if not (np.all(np.isfinite(tip)) and area.contains(tip)):
             return _missed("cnn: the tip found lies outside the scan area", ms, area)
