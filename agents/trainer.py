@@ -348,12 +348,16 @@ def resume(run_dir: str | os.PathLike[str], total_timesteps: int | None = None,
     return Trainer(cfg, run_dir, command).run(last)
 
 
+START_LOG_STD = -3.0  # SAC's exploration at the start: corrections of a few per cent
+
+
 def start_as_the_base(model: Any, scale: float = 0.01) -> None:
     """Shrink the last layer of an off-policy actor (SAC, TD3) so that a residual policy starts
     as its base controller (a correction near zero), as PPO's own initialisation already does
     (its action layer's orthogonal gain 0.01; Johannink et al. 2019 start residuals at zero).
     A correction of random size at the start overrides the base on every step, and the policy
-    spends its budget unlearning it."""
+    spends its budget unlearning it. SAC's state-dependent log std (a layer, without gSDE)
+    starts at :data:`START_LOG_STD` for the same reason; the entropy target then sets it."""
     import torch
 
     actor = getattr(model, "actor", None)
@@ -361,9 +365,13 @@ def start_as_the_base(model: Any, scale: float = 0.01) -> None:
     if mu is None:
         return  # on-policy: already small at the start
     layers = [m for m in mu.modules() if isinstance(m, torch.nn.Linear)]  # mu or Sequential
+    log_std = getattr(actor, "log_std", None)
     with torch.no_grad():
         layers[-1].weight.mul_(scale)
         layers[-1].bias.zero_()
+        if isinstance(log_std, torch.nn.Linear):  # gSDE's log std is a parameter: left alone
+            log_std.weight.mul_(scale)
+            log_std.bias.fill_(START_LOG_STD)
     target = getattr(model, "actor_target", None)
     if target is not None:  # TD3's target actor starts equal to the actor
         target.load_state_dict(actor.state_dict())

@@ -369,6 +369,12 @@ def test_an_off_policy_residual_starts_as_its_base():
     model = SAC("MlpPolicy", env, **kwargs)
     start_as_the_base(model)
     assert corrections(model).max() < 0.05  # PD acts, nudged by a few per cent at most
+    # plain SAC: its sampled corrections start small too, not only its mean
+    plain = SAC("MlpPolicy", env, policy_kwargs={"net_arch": [64, 64]}, seed=3)
+    assert np.abs(plain.predict(obs, deterministic=False)[0]).max() > 0.2
+    start_as_the_base(plain)
+    assert np.abs(plain.predict(obs, deterministic=False)[0]).max() < 0.25
+    assert corrections(plain).max() < 0.05
     env.close()
 
 

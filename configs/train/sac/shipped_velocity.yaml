@@ -28,7 +28,9 @@ hyperparams:
   buffer_size: 200000
   batch_size: 256
   gamma: 0.99
-  # gSDE from a small noise: SAC's usual start (noise of the full action range) undoes the base
-  # controller for the first tens of thousands of steps
-  use_sde: true
-  policy_kwargs: {net_arch: [64, 64], log_std_init: -3.0}
+  # plain SAC, its exploration started small (the trainer's start_as_the_base: SAC's usual
+  # start, noise of the full action range, undoes the base controller for tens of thousands of
+  # steps). Not gSDE: its noise, fixed over a rollout and scaled by unnormalised features,
+  # trained corrections of +0.9 whose deterministic mean (+0.3, then -0.1) the critic never
+  # saw: 0/10 in every evaluation
+  policy_kwargs: {net_arch: [64, 64]}
