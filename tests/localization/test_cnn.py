@@ -34,6 +34,13 @@ def shaft_frame(tip, angle_deg, length_px=150.0, sigma_px=1.2, shape=(480, 640),
     return np.clip(img, 0, 255).astype(np.uint8)
 
 
+def copy_weights(src, dst):
+    """The weights and metadata of ``src`` copied into ``dst`` (without any export); the copy."""
+    for name in ("cnn.pt", "cnn.json"):
+        (dst / name).write_bytes((src / name).read_bytes())
+    return dst / "cnn.pt"
+
+
 def trained_weights_of(tmp):
     """A copy of ``tmp``'s weights holding the first network alone, with its metadata."""
     state = torch.load(tmp / "cnn.pt", weights_only=True)
@@ -263,9 +270,7 @@ def test_the_onnx_backend_reads_out_what_torch_does_and_refuses_a_stale_export(t
     pytest.importorskip("onnxruntime")
     pytest.importorskip("onnxscript")
     _, tmp = trained
-    for name in ("cnn.pt", "cnn.json"):
-        (tmp_path / name).write_bytes((tmp / name).read_bytes())
-    weights = tmp_path / "cnn.pt"
+    weights = copy_weights(tmp, tmp_path)
     with pytest.raises(cnn.WeightsMissing, match="needle-gym export-localizer"):
         cnn.CNNLocalizer(weights, backend="onnx")
     assert cnn.export_onnx(weights) == tmp_path / "cnn.onnx"
@@ -340,8 +345,7 @@ def test_the_onnx_export_carries_the_refiner_and_reads_out_the_same_tips(refined
     pytest.importorskip("onnxruntime")
     pytest.importorskip("onnxscript")
     _, tmp = refined
-    for name in ("cnn.pt", "cnn.json"):
-        (tmp_path / name).write_bytes((tmp / name).read_bytes())
+    copy_weights(tmp, tmp_path)
     cnn.export_onnx(tmp_path / "cnn.pt")
     assert (tmp_path / "cnn_refiner.onnx").is_file()
     by_torch = cnn.CNNLocalizer(tmp_path / "cnn.pt")
