@@ -20,7 +20,9 @@ The heat map's cells are several frame pixels wide, so a second, smaller network
 first network's tip, turned so that the shaft points along +x and resampled to
 :data:`REFINER_MM_PER_PX` (:func:`crop_along`), in; a tip heat map of the crop, out. It is
 trained on crops about the true tip, jittered as far as the first network errs. Weights without
-a refiner run without it.
+a refiner run without it. The direction is read at full resolution too, without a network: a
+strip along the shaft map's axis, back from the tip, in which the shaft's echo is followed
+(:func:`refine_axis`, :mod:`needle_gym.localization.ridge`).
 
 :class:`CNNLocalizer` is the plug-in (``localizer="cnn"``): it loads the shipped weights
 (:data:`WEIGHTS_FILE`, with their metadata in :data:`META_FILE`), made by
@@ -50,6 +52,7 @@ import cv2
 import numpy as np
 
 from needle_gym.io import atomic_write
+from needle_gym.localization.ridge import follow_ridge
 from needle_gym.localization.scan_area import ScanArea, find_scan_area
 from needle_gym.localization.types import LocalizationResult
 
@@ -72,6 +75,13 @@ PEAK_MIN = 0.05  # a tip heat-map peak below this is no tip
 DEFAULT_REFINER: dict[str, Any] = {"crop_px": 48, "mm_per_px": 0.1, "channels": [12, 16]}
 REFINER_MM_PER_PX = DEFAULT_REFINER["mm_per_px"]
 REFINER_PEAK_MIN = 0.1  # a refiner peak below this: the first network's tip is kept
+AXIS_MM_PER_PX = (0.2, 0.1)  # the strip the direction is refined in (refine_axis): its scale
+# along and across the shaft (across it the line's row is read to a fraction of this),
+AXIS_HALF_WIDTH_MM = 1.0  # its half width across the shaft,
+AXIS_LENGTH_MM = (2.0, 20.0)  # its length: the shaft map's visible shaft, within these
+AXIS_MAX_CORRECTION_DEG = 10.0  # a larger correction is a walk that left the shaft: not used
+AXIS_PASSES = 2  # strips cut, the second along the first's correction ...
+AXIS_SECOND_PASS_DEG = 0.5  # ... when that was at least this large
 
 
 class WeightsMissing(FileNotFoundError, ValueError):
@@ -342,19 +352,45 @@ def build_refiner(arch: Mapping[str, Any] | None = None) -> Any:
 
 
 def crop_along(grey: np.ndarray, centre_px: np.ndarray, angle_deg: float, pixel_mm: float,
-               size: int = DEFAULT_REFINER["crop_px"], mm_per_px: float = REFINER_MM_PER_PX
-               ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
-    """A ``size`` x ``size`` crop of ``grey`` centred on ``centre_px``, its +x along
-    ``angle_deg``, at ``mm_per_px``; and the 2 x 3 affine from crop px to frame px."""
-    s = mm_per_px / pixel_mm  # frame px per crop px
+               size: int | tuple[int, int] = DEFAULT_REFINER["crop_px"],
+               mm_per_px: float | tuple[float, float] = REFINER_MM_PER_PX,
+               border: int = cv2.BORDER_CONSTANT) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """A crop of ``grey`` centred on ``centre_px``, its +x along ``angle_deg``, at ``mm_per_px``
+    (or (along x, along y)); and the 2 x 3 affine from crop px to frame px. ``size``: the
+    side, or (width, height)."""
+    w, h = (size, size) if isinstance(size, int | np.integer) else (int(size[0]), int(size[1]))
+    sx, sy = np.broadcast_to(np.asarray(mm_per_px, float), (2,)) / pixel_mm  # frame px per crop px
     a = np.radians(angle_deg)
     d, n = np.array([np.cos(a), np.sin(a)]), np.array([-np.sin(a), np.cos(a)])
-    c = (size - 1) / 2.0
-    lin = s * np.stack([d, n], axis=1)  # columns: where crop +x and +y go in the frame
-    affine = np.hstack([lin, (np.asarray(centre_px, float) - lin @ np.array([c, c]))[:, None]])
-    crop = cv2.warpAffine(grey, affine, (size, size), flags=cv2.INTER_LINEAR |
-                          cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_CONSTANT)  # fmt: skip
+    c = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
+    lin = np.stack([sx * d, sy * n], axis=1)  # columns: where crop +x and +y go in the frame
+    affine = np.hstack([lin, (np.asarray(centre_px, float) - lin @ c)[:, None]])
+    crop = cv2.warpAffine(grey, affine, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                          borderMode=border)  # fmt: skip
     return crop, affine
+
+
+def refine_axis(grey: np.ndarray, tip: np.ndarray, angle_deg: float, pixel_mm: float,
+                length_mm: float) -> float:  # fmt: skip
+    """The shaft's direction (degrees) read by following its echo back from ``tip`` along
+    ``angle_deg`` over ``length_mm`` (:func:`~needle_gym.localization.ridge.follow_ridge`);
+    ``angle_deg`` itself where no line is followed or the correction is implausibly large."""
+    along, across = AXIS_MM_PER_PX
+    length_px = max(2, int(round(length_mm / along)))
+    height_px = 2 * int(round(AXIS_HALF_WIDTH_MM / across)) + 1
+    angle = float(angle_deg)
+    for _ in range(AXIS_PASSES):  # a second strip along the first correction: a shaft far off
+        d = np.array([np.cos(np.radians(angle)), np.sin(np.radians(angle))])  # the first leaves
+        centre = np.asarray(tip, float) - d * (length_px - 1) / 2.0 * along / pixel_mm
+        strip, _ = crop_along(grey, centre, angle, pixel_mm, (length_px, height_px),
+                              AXIS_MM_PER_PX, cv2.BORDER_REPLICATE)  # fmt: skip
+        correction = follow_ridge(strip, AXIS_MM_PER_PX).correction_deg
+        angle += correction
+        if abs(correction) < AXIS_SECOND_PASS_DEG:
+            break
+    if abs((angle - angle_deg + 180.0) % 360.0 - 180.0) > AXIS_MAX_CORRECTION_DEG:
+        return float(angle_deg)
+    return float(angle % 360.0)
 
 
 def crop_to_frame(affine: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -618,10 +654,17 @@ class CNNLocalizer:
             ms["refine"] = (time.perf_counter() - t3) * 1e3
         if not (np.all(np.isfinite(tip)) and area.contains(tip)):
             return _missed("cnn: the tip found lies outside the scan area", ms, area)
-        d = np.array([np.cos(np.radians(r.angle_deg)), np.sin(np.radians(r.angle_deg))])
-        return LocalizationResult(True, tip, tip * float(pixel_mm), r.angle_deg,
-                                  box.to_frame(r.axis_point_in), d, None, r.present, "", ms,
-                                  area)  # fmt: skip
+        t4 = time.perf_counter()
+        axis_point = box.to_frame(r.axis_point_in)
+        # the shaft map's centre is about mid-shaft: twice its distance is the visible length
+        shaft_mm = 2.0 * float(np.hypot(*(tip - axis_point))) * float(pixel_mm)
+        angle = refine_axis(grey, tip, r.angle_deg, float(pixel_mm),
+                            float(np.clip(shaft_mm, *AXIS_LENGTH_MM)))  # fmt: skip
+        ms["axis"] = (time.perf_counter() - t4) * 1e3
+        d = np.array([np.cos(np.radians(angle)), np.sin(np.radians(angle))])
+        axis_point = tip - d * float(np.hypot(*(tip - axis_point)))  # on the refined axis
+        return LocalizationResult(True, tip, tip * float(pixel_mm), angle, axis_point, d, None,
+                                  r.present, "", ms, area)  # fmt: skip
 
 
 @lru_cache(maxsize=4)

@@ -1,0 +1,115 @@
+"""The shaft's direction read at full resolution by following its echo back from the tip.
+
+A learned localizer's direction comes from a coarse map: a few tenths of a degree to a few
+degrees off, and biased where parallel reverberation lines widen the shaft's band on one side.
+Given a strip cut along that direction with the tip at its right end (the shaft along +x, see
+:func:`needle_gym.localization.cnn.crop_along`), :func:`follow_ridge` walks from the tip toward
+the shaft's base, column by column, keeping to the brightest row within a narrow window about
+the line fitted so far. Reverberation copies run parallel to the shaft a few tenths of a
+millimetre off it; the narrow window keeps the walk on the line it started on (the shaft, which
+passes through the tip), where a moment fit over the band would be pulled toward them. The
+slope of a weighted line through the points it kept is the direction's correction.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+WINDOW_PX = 1.2  # the walk looks this far (strip rows) either side of the line fitted so far
+EDGE_PX = 3  # the walk stops where the line comes this close to the strip's side (rows)
+START_FIT_PX = 10  # points before the prediction follows the fitted line, not the last point
+TIP_SKIP_MM = 0.5  # the tip's own echo (a bright spot, often off the line) is left out
+BLUR_MM = (0.2, 0.1)  # Gaussian sigma along and across the strip
+KEEP_FRACTION = 1.0 / 3.0  # points fainter than this share of the first mm's echo are dropped
+MIN_LENGTH_MM = 1.5  # fewer kept points than this length: no correction
+MIN_CONTRAST = 1.0  # the first mm's echo over the background, in units of the strip's speckle
+MIN_SPECKLE = 2.0  # grey levels: the grain of a black strip (water) is not zero
+
+
+@dataclass(frozen=True)
+class Ridge:
+    """What :func:`follow_ridge` found: the slope (mm across per mm along the strip; 0 when
+    nothing was followed) and the length followed (mm)."""
+
+    slope: float
+    length_mm: float
+
+    @property
+    def correction_deg(self) -> float:
+        """The angle to add to the strip's direction (degrees, image convention: +y down)."""
+        return float(np.degrees(np.arctan(self.slope)))
+
+
+def speckle(strip: np.ndarray) -> float:
+    """The strip's grain: the spread of its differences along the shaft (where a line along
+    the strip adds none), per pixel."""
+    diff = np.diff(np.asarray(strip, np.float32), axis=1)
+    return max(float(1.4826 * np.median(np.abs(diff)) / np.sqrt(2.0)), MIN_SPECKLE)
+
+
+def follow_ridge(strip: np.ndarray, mm_per_px: tuple[float, float]) -> Ridge:
+    """Follow the bright line that ends at the right end of ``strip``'s middle row.
+
+    Column by column from the tip, the walk takes the brightest row within :data:`WINDOW_PX`
+    of where the line fitted through every point so far predicts it (for the first
+    :data:`START_FIT_PX` columns: of the last point).
+
+    Args:
+        strip: grey strip (rows across the shaft, columns along it; the tip at the last column,
+            the shaft's line through the middle row there).
+        mm_per_px: the strip's scale along (its columns) and across the shaft (its rows).
+
+    Returns:
+        The slope of the followed line (mm across per mm along) and its length; a slope of 0
+        when less than :data:`MIN_LENGTH_MM` of line was kept or its echo is too faint.
+    """
+    h, w = strip.shape
+    along, across = float(mm_per_px[0]), float(mm_per_px[1])
+    v = cv2.GaussianBlur(np.asarray(strip, np.float32), (0, 0), sigmaX=BLUR_MM[0] / along,
+                         sigmaY=BLUR_MM[1] / across)  # fmt: skip
+    background = v.mean(axis=0)  # the strip is mostly not shaft: its mean is near the background
+    start = w - 1 - int(round(TIP_SKIP_MM / along))
+    cols = v.T.tolist()  # plain floats: the walk is sequential, numpy's per-call cost dominates
+    us: list[int] = []
+    rows: list[float] = []
+    peaks: list[float] = []
+    pred = (h - 1) / 2.0
+    n = 0
+    su = sr = suu = sur = 0.0  # running sums of the line fit that predicts the next row
+    for u in range(start, -1, -1):
+        if not EDGE_PX <= pred <= h - 1 - EDGE_PX:  # the line is leaving the strip
+            break
+        lo, hi = math.floor(pred - WINDOW_PX), math.ceil(pred + WINDOW_PX)
+        col = cols[u]
+        r = max(range(lo, hi + 1), key=col.__getitem__)
+        a0, a1, a2 = col[r - 1], col[r], col[r + 1]
+        den = a0 - 2.0 * a1 + a2
+        off = min(max(0.5 * (a0 - a2) / den, -0.5), 0.5) if den < -1e-6 else 0.0
+        row = r + off
+        us.append(u)
+        rows.append(row)
+        peaks.append(a1)
+        n += 1
+        su, sr, suu, sur = su + u, sr + row, suu + u * u, sur + u * row
+        if n >= START_FIT_PX:
+            k = (n * sur - su * sr) / (n * suu - su * su)
+            pred = k * (u - 1) + (sr - k * su) / n
+        else:
+            pred = row
+    if not us:
+        return Ridge(0.0, 0.0)
+    u_arr, r_arr = np.array(us, np.float64), np.array(rows)
+    weight = np.maximum(np.array(peaks) - background[u_arr.astype(np.intp)], 0.0)
+    ref = float(np.median(weight[: max(1, int(round(1.0 / along)))]))
+    kept = weight > KEEP_FRACTION * ref
+    length_mm = float(kept.sum() * along)
+    if ref <= MIN_CONTRAST * speckle(strip) or length_mm < MIN_LENGTH_MM:
+        return Ridge(0.0, length_mm)
+    sw = np.sqrt(weight[kept])
+    a = np.stack([u_arr[kept], np.ones(int(kept.sum()))], axis=1) * sw[:, None]
+    slope, _ = np.linalg.lstsq(a, r_arr[kept] * sw, rcond=None)[0]
+    return Ridge(float(slope) * across / along, length_mm)
