@@ -52,9 +52,9 @@ def test_refine_axis_recovers_a_rendered_shafts_direction(i, off_deg):
     case = make_case(i, 0)
     assert case["kind"] == "in_plane"
     img, truth, pixel_mm = render_case(case)
-    seg = truth.visible_segment_mm[:, :2]
-    d = seg[1] - seg[0] if np.linalg.norm(seg[1] / pixel_mm - truth.visible_tip_px) < np.linalg.norm(
-        seg[0] / pixel_mm - truth.visible_tip_px) else seg[0] - seg[1]  # toward the tip
+    ends = truth.visible_segment_mm[:, :2]
+    near = np.argmin(np.linalg.norm(ends / pixel_mm - truth.visible_tip_px, axis=1))
+    d = ends[near] - ends[1 - near]  # toward the tip
     true_deg = float(np.degrees(np.arctan2(d[1], d[0])))
     grey = cnn.grey_frame(img)
     got = cnn.refine_axis(grey, truth.visible_tip_px, true_deg + off_deg, pixel_mm, 20.0)
