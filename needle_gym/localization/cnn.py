@@ -82,6 +82,7 @@ AXIS_LENGTH_MM = (2.0, 20.0)  # its length: the shaft map's visible shaft, withi
 AXIS_MAX_CORRECTION_DEG = 10.0  # a larger correction is a walk that left the shaft: not used
 AXIS_PASSES = 2  # strips cut, the second along the first's correction ...
 AXIS_SECOND_PASS_DEG = 0.5  # ... when that was at least this large
+AXIS_CANDIDATE_DEG = 5.0  # the regressed direction is tried too when this far from the map's
 
 
 class WeightsMissing(FileNotFoundError, ValueError):
@@ -371,26 +372,44 @@ def crop_along(grey: np.ndarray, centre_px: np.ndarray, angle_deg: float, pixel_
 
 
 def refine_axis(grey: np.ndarray, tip: np.ndarray, angle_deg: float, pixel_mm: float,
-                length_mm: float) -> float:  # fmt: skip
+                length_mm: float) -> tuple[float, float]:  # fmt: skip
     """The shaft's direction (degrees) read by following its echo back from ``tip`` along
-    ``angle_deg`` over ``length_mm`` (:func:`~needle_gym.localization.ridge.follow_ridge`);
-    ``angle_deg`` itself where no line is followed or the correction is implausibly large."""
+    ``angle_deg`` over ``length_mm`` (:func:`~needle_gym.localization.ridge.follow_ridge`), and
+    the length of echo followed (mm); ``angle_deg`` itself where no line is followed or the
+    correction is implausibly large."""
     along, across = AXIS_MM_PER_PX
     length_px = max(2, int(round(length_mm / along)))
     height_px = 2 * int(round(AXIS_HALF_WIDTH_MM / across)) + 1
-    angle = float(angle_deg)
+    angle, followed = float(angle_deg), 0.0
     for _ in range(AXIS_PASSES):  # a second strip along the first correction: a shaft far off
         d = np.array([np.cos(np.radians(angle)), np.sin(np.radians(angle))])  # the first leaves
         centre = np.asarray(tip, float) - d * (length_px - 1) / 2.0 * along / pixel_mm
         strip, _ = crop_along(grey, centre, angle, pixel_mm, (length_px, height_px),
                               AXIS_MM_PER_PX, cv2.BORDER_REPLICATE)  # fmt: skip
-        correction = follow_ridge(strip, AXIS_MM_PER_PX).correction_deg
-        angle += correction
-        if abs(correction) < AXIS_SECOND_PASS_DEG:
+        ridge = follow_ridge(strip, AXIS_MM_PER_PX)
+        angle, followed = angle + ridge.correction_deg, ridge.length_mm
+        if abs(ridge.correction_deg) < AXIS_SECOND_PASS_DEG:
             break
     if abs((angle - angle_deg + 180.0) % 360.0 - 180.0) > AXIS_MAX_CORRECTION_DEG:
-        return float(angle_deg)
-    return float(angle % 360.0)
+        return float(angle_deg), 0.0
+    return float(angle % 360.0), followed
+
+
+def best_axis(grey: np.ndarray, tip: np.ndarray, candidates_deg: Sequence[float],
+              pixel_mm: float, length_mm: float) -> float:  # fmt: skip
+    """Of the candidate directions, refined (:func:`refine_axis`), the one along which the
+    longest echo was followed (the first on a tie); candidates within
+    :data:`AXIS_CANDIDATE_DEG` of an earlier one are not tried again."""
+    best, best_length = float(candidates_deg[0]), -1.0
+    tried: list[float] = []
+    for cand in candidates_deg:
+        if any(abs((cand - t + 180.0) % 360.0 - 180.0) < AXIS_CANDIDATE_DEG for t in tried):
+            continue
+        tried.append(float(cand))
+        angle, followed = refine_axis(grey, tip, cand, pixel_mm, length_mm)
+        if followed > best_length:
+            best, best_length = angle, followed
+    return best
 
 
 def crop_to_frame(affine: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -415,6 +434,7 @@ class Reading:
     angle_deg: float | None  # the direction from the shaft toward the tip
     axis_point_in: np.ndarray | None  # the shaft map's centre (or the tip)
     peak: float  # the tip heat map's maximum
+    code_deg: float | None = None  # the regressed direction (the shaft map's may differ)
 
 
 def read_out(maps: np.ndarray, present_logit: float, code: np.ndarray,
@@ -427,9 +447,10 @@ def read_out(maps: np.ndarray, present_logit: float, code: np.ndarray,
     if present < threshold or peak < PEAK_MIN or not np.all(np.isfinite(code)):
         return Reading(present, None, None, None, peak)
     tip = from_cells(np.array([cx, cy]))
+    code_deg = decode_angle(code)
     fitted = axis_from_map(probs[1])
     if fitted is None:
-        return Reading(present, tip, decode_angle(code), tip, peak)
+        return Reading(present, tip, code_deg, tip, peak, code_deg)
     axis_deg, centre_cells = fitted
     centre = from_cells(centre_cells)
     d = np.array([np.cos(np.radians(axis_deg)), np.sin(np.radians(axis_deg))])
@@ -438,7 +459,8 @@ def read_out(maps: np.ndarray, present_logit: float, code: np.ndarray,
         toward = np.array([code[2], code[3]], float)
     if d @ toward < 0.0:
         d = -d
-    return Reading(present, tip, float(np.degrees(np.arctan2(d[1], d[0])) % 360.0), centre, peak)
+    return Reading(present, tip, float(np.degrees(np.arctan2(d[1], d[0])) % 360.0), centre, peak,
+                   code_deg)  # fmt: skip
 
 
 # ----------------------------------------------------------------------------- the plug-in
@@ -658,8 +680,10 @@ class CNNLocalizer:
         axis_point = box.to_frame(r.axis_point_in)
         # the shaft map's centre is about mid-shaft: twice its distance is the visible length
         shaft_mm = 2.0 * float(np.hypot(*(tip - axis_point))) * float(pixel_mm)
-        angle = refine_axis(grey, tip, r.angle_deg, float(pixel_mm),
-                            float(np.clip(shaft_mm, *AXIS_LENGTH_MM)))  # fmt: skip
+        # the shaft map's axis and the regressed direction: a bright edge in the map (a
+        # scanner's grey bar, a reverberation's band) can turn its axis far off the shaft's
+        angle = best_axis(grey, tip, [r.angle_deg, r.code_deg], float(pixel_mm),
+                          float(np.clip(shaft_mm, *AXIS_LENGTH_MM)))  # fmt: skip
         ms["axis"] = (time.perf_counter() - t4) * 1e3
         d = np.array([np.cos(np.radians(angle)), np.sin(np.radians(angle))])
         axis_point = tip - d * float(np.hypot(*(tip - axis_point)))  # on the refined axis

@@ -65,7 +65,8 @@ def follow_ridge(strip: np.ndarray, mm_per_px: tuple[float, float]) -> Ridge:
 
     Returns:
         The slope of the followed line (mm across per mm along) and its length; a slope of 0
-        when less than :data:`MIN_LENGTH_MM` of line was kept or its echo is too faint.
+        when less than :data:`MIN_LENGTH_MM` of line was kept, and a length of 0 too when its
+        echo is too faint (:data:`MIN_CONTRAST`).
     """
     h, w = strip.shape
     along, across = float(mm_per_px[0]), float(mm_per_px[1])
@@ -107,7 +108,9 @@ def follow_ridge(strip: np.ndarray, mm_per_px: tuple[float, float]) -> Ridge:
     ref = float(np.median(weight[: max(1, int(round(1.0 / along)))]))
     kept = weight > KEEP_FRACTION * ref
     length_mm = float(kept.sum() * along)
-    if ref <= MIN_CONTRAST * speckle(strip) or length_mm < MIN_LENGTH_MM:
+    if ref <= MIN_CONTRAST * speckle(strip):  # no echo to speak of: nothing was followed
+        return Ridge(0.0, 0.0)
+    if length_mm < MIN_LENGTH_MM:
         return Ridge(0.0, length_mm)
     sw = np.sqrt(weight[kept])
     a = np.stack([u_arr[kept], np.ones(int(kept.sum()))], axis=1) * sw[:, None]

@@ -57,5 +57,5 @@ def test_refine_axis_recovers_a_rendered_shafts_direction(i, off_deg):
     d = ends[near] - ends[1 - near]  # toward the tip
     true_deg = float(np.degrees(np.arctan2(d[1], d[0])))
     grey = cnn.grey_frame(img)
-    got = cnn.refine_axis(grey, truth.visible_tip_px, true_deg + off_deg, pixel_mm, 20.0)
+    got, _ = cnn.refine_axis(grey, truth.visible_tip_px, true_deg + off_deg, pixel_mm, 20.0)
     assert abs((got - true_deg + 180.0) % 360.0 - 180.0) < 0.3
