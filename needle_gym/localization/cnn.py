@@ -22,7 +22,9 @@ first network's tip, turned so that the shaft points along +x and resampled to
 trained on crops about the true tip, jittered as far as the first network errs. Weights without
 a refiner run without it. The direction is read at full resolution too, without a network: a
 strip along the shaft map's axis, back from the tip, in which the shaft's echo is followed
-(:func:`refine_axis`, :mod:`needle_gym.localization.ridge`).
+(:func:`refine_axis`, :mod:`needle_gym.localization.ridge`); the length of echo followed there
+backs the network's presence when that is in doubt (:data:`PRESENT_SURE`, :data:`PRESENT_MIN`,
+:data:`ECHO_MIN_MM`), and a vertical line is no needle (:data:`STEEPEST_DEG`).
 
 :class:`CNNLocalizer` is the plug-in (``localizer="cnn"``): it loads the shipped weights
 (:data:`WEIGHTS_FILE`, with their metadata in :data:`META_FILE`), made by
@@ -68,7 +70,15 @@ ONNX_OUTPUTS = ("maps", "present", "code")
 DEFAULT_ARCH: dict[str, Any] = {"input_wh": [160, 120], "channels": [12, 24, 40]}
 STRIDE = 2  # input px per heat-map cell
 MIN_FRAME_PX = 16  # a frame smaller than this on a side holds no needle to find
-PRESENT_THRESHOLD = 0.5  # presence probability at and above which the needle is reported
+PRESENT_THRESHOLD = 0.5  # the network's own presence threshold (its training's validation)
+# The localizer's decision (chosen on tune-split scanner-look frames: the network alone at 0.5
+# missed weak needles in speckle and took scanners' grey bars for needles): a needle is
+# reported when the network is sure, or fairly sure and an echo is followed back from its tip.
+PRESENT_SURE = 0.9  # presence at and above which the network's word suffices
+PRESENT_MIN = 0.2  # presence below which nothing is reported
+ECHO_MIN_MM = 3.0  # the echo followed back from the tip that backs a presence in between
+STEEPEST_DEG = 85.0  # a line steeper than this from the horizontal is no needle inserted from
+# the side (through a probe's field, beside it): a display's grey bar or ruler
 SHAFT_LEVEL = 0.5  # shaft-map cells at or above this probability carry the axis fit
 MIN_SHAFT_CELLS = 6  # fewer such cells: the regressed direction is used instead
 PEAK_MIN = 0.05  # a tip heat-map peak below this is no tip
@@ -78,7 +88,7 @@ REFINER_PEAK_MIN = 0.1  # a refiner peak below this: the first network's tip is 
 AXIS_MM_PER_PX = (0.2, 0.1)  # the strip the direction is refined in (refine_axis): its scale
 # along and across the shaft (across it the line's row is read to a fraction of this),
 AXIS_HALF_WIDTH_MM = 1.0  # its half width across the shaft,
-AXIS_LENGTH_MM = (2.0, 20.0)  # its length: the shaft map's visible shaft, within these
+AXIS_STRIP_MM = 20.0  # its length back from the tip (the walk ends where the echo does)
 AXIS_MAX_CORRECTION_DEG = 10.0  # a larger correction is a walk that left the shaft: not used
 AXIS_PASSES = 2  # strips cut, the second along the first's correction ...
 AXIS_SECOND_PASS_DEG = 0.5  # ... when that was at least this large
@@ -396,9 +406,10 @@ def refine_axis(grey: np.ndarray, tip: np.ndarray, angle_deg: float, pixel_mm: f
 
 
 def best_axis(grey: np.ndarray, tip: np.ndarray, candidates_deg: Sequence[float],
-              pixel_mm: float, length_mm: float) -> float:  # fmt: skip
+              pixel_mm: float, length_mm: float = AXIS_STRIP_MM
+              ) -> tuple[float, float]:  # fmt: skip
     """Of the candidate directions, refined (:func:`refine_axis`), the one along which the
-    longest echo was followed (the first on a tie); candidates within
+    longest echo was followed (the first on a tie), and that length (mm); candidates within
     :data:`AXIS_CANDIDATE_DEG` of an earlier one are not tried again."""
     best, best_length = float(candidates_deg[0]), -1.0
     tried: list[float] = []
@@ -409,7 +420,7 @@ def best_axis(grey: np.ndarray, tip: np.ndarray, candidates_deg: Sequence[float]
         angle, followed = refine_axis(grey, tip, cand, pixel_mm, length_mm)
         if followed > best_length:
             best, best_length = angle, followed
-    return best
+    return best, best_length
 
 
 def crop_to_frame(affine: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -596,7 +607,6 @@ class CNNLocalizer:
         torch = require_torch()
         self.arch = {**DEFAULT_ARCH, **self.meta.get("arch", {})}
         self.size = (int(self.arch["input_wh"][0]), int(self.arch["input_wh"][1]))
-        self.threshold = float(self.meta.get("present_threshold", PRESENT_THRESHOLD))
         self.threads = int(threads)
         self.net = build_net(self.arch)
         state = torch.load(path, map_location="cpu", weights_only=True)
@@ -663,7 +673,7 @@ class CNNLocalizer:
         t1 = time.perf_counter()
         maps, present, code = self.run(img[None])
         t2 = time.perf_counter()
-        r = read_out(maps[0], float(present[0]), code[0], self.threshold)
+        r = read_out(maps[0], float(present[0]), code[0], PRESENT_MIN)
         ms = {"prepare": (t1 - t0) * 1e3, "network": (t2 - t1) * 1e3,
               "read_out": (time.perf_counter() - t2) * 1e3}
         if r.tip_in is None:
@@ -677,16 +687,18 @@ class CNNLocalizer:
         if not (np.all(np.isfinite(tip)) and area.contains(tip)):
             return _missed("cnn: the tip found lies outside the scan area", ms, area)
         t4 = time.perf_counter()
-        axis_point = box.to_frame(r.axis_point_in)
-        # the shaft map's centre is about mid-shaft: twice its distance is the visible length
-        shaft_mm = 2.0 * float(np.hypot(*(tip - axis_point))) * float(pixel_mm)
         # the shaft map's axis and the regressed direction: a bright edge in the map (a
         # scanner's grey bar, a reverberation's band) can turn its axis far off the shaft's
-        angle = best_axis(grey, tip, [r.angle_deg, r.code_deg], float(pixel_mm),
-                          float(np.clip(shaft_mm, *AXIS_LENGTH_MM)))  # fmt: skip
+        angle, echo_mm = best_axis(grey, tip, [r.angle_deg, r.code_deg], float(pixel_mm))
         ms["axis"] = (time.perf_counter() - t4) * 1e3
+        if r.present < PRESENT_SURE and echo_mm < ECHO_MIN_MM:
+            return _missed(f"cnn: no needle (presence {r.present:.2f}, {echo_mm:.1f} mm of "
+                           "echo behind the tip)", ms, area)  # fmt: skip
+        if abs(np.sin(np.radians(angle))) > np.sin(np.radians(STEEPEST_DEG)):
+            return _missed(f"cnn: a vertical line ({angle:.0f} deg), no needle", ms, area)
         d = np.array([np.cos(np.radians(angle)), np.sin(np.radians(angle))])
-        axis_point = tip - d * float(np.hypot(*(tip - axis_point)))  # on the refined axis
+        # on the refined axis, as far behind the tip as the shaft map's centre
+        axis_point = tip - d * float(np.hypot(*(tip - box.to_frame(r.axis_point_in))))
         return LocalizationResult(True, tip, tip * float(pixel_mm), angle, axis_point, d, None,
                                   r.present, "", ms, area)  # fmt: skip
 

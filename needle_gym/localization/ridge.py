@@ -21,7 +21,9 @@ import numpy as np
 
 WINDOW_PX = 1.2  # the walk looks this far (strip rows) either side of the line fitted so far
 EDGE_PX = 3  # the walk stops where the line comes this close to the strip's side (rows)
-START_FIT_PX = 10  # points before the prediction follows the fitted line, not the last point
+START_FIT_MM = 1.0  # walked before the prediction follows the fitted line, not the last point
+START_SEARCH_MM = 0.4  # the walk starts on the brightest row this far either side of the axis
+GAP_MM = 1.5  # the walk ends where the echo has faded over this length (the shaft's base)
 TIP_SKIP_MM = 0.5  # the tip's own echo (a bright spot, often off the line) is left out
 BLUR_MM = (0.2, 0.1)  # Gaussian sigma along and across the strip
 KEEP_FRACTION = 1.0 / 3.0  # points fainter than this share of the first mm's echo are dropped
@@ -54,9 +56,10 @@ def speckle(strip: np.ndarray) -> float:
 def follow_ridge(strip: np.ndarray, mm_per_px: tuple[float, float]) -> Ridge:
     """Follow the bright line that ends at the right end of ``strip``'s middle row.
 
-    Column by column from the tip, the walk takes the brightest row within :data:`WINDOW_PX`
-    of where the line fitted through every point so far predicts it (for the first
-    :data:`START_FIT_PX` columns: of the last point).
+    The walk starts on the brightest row within :data:`START_SEARCH_MM` of the middle; column
+    by column from the tip, it takes the brightest row within :data:`WINDOW_PX` of where the
+    line fitted through every point so far predicts it (over the first :data:`START_FIT_MM`:
+    of the last point), and ends where the echo has faded for :data:`GAP_MM`.
 
     Args:
         strip: grey strip (rows across the shaft, columns along it; the tip at the last column,
@@ -74,12 +77,20 @@ def follow_ridge(strip: np.ndarray, mm_per_px: tuple[float, float]) -> Ridge:
                          sigmaY=BLUR_MM[1] / across)  # fmt: skip
     background = v.mean(axis=0)  # the strip is mostly not shaft: its mean is near the background
     start = w - 1 - int(round(TIP_SKIP_MM / along))
+    first = max(1, int(round(1.0 / along)))  # columns in the first mm behind the tip
+    fit_after = max(2, int(round(START_FIT_MM / along)))
+    max_gap = max(1, int(round(GAP_MM / along)))
     cols = v.T.tolist()  # plain floats: the walk is sequential, numpy's per-call cost dominates
     us: list[int] = []
     rows: list[float] = []
     peaks: list[float] = []
-    pred = (h - 1) / 2.0
-    n = 0
+    # the brightest row near the middle over the first mm: a thick needle's echo is its walls',
+    # a few tenths of a millimetre either side of the axis through the tip
+    c, reach = (h - 1) // 2, int(round(START_SEARCH_MM / across))
+    profile = v[max(0, c - reach):c + reach + 1, max(0, start - first):start + 1].mean(axis=1)
+    pred = float(max(0, c - reach) + int(np.argmax(profile)))
+    n = gap = 0
+    ref = None
     su = sr = suu = sur = 0.0  # running sums of the line fit that predicts the next row
     for u in range(start, -1, -1):
         if not EDGE_PX <= pred <= h - 1 - EDGE_PX:  # the line is leaving the strip
@@ -96,16 +107,23 @@ def follow_ridge(strip: np.ndarray, mm_per_px: tuple[float, float]) -> Ridge:
         peaks.append(a1)
         n += 1
         su, sr, suu, sur = su + u, sr + row, suu + u * u, sur + u * row
-        if n >= START_FIT_PX:
+        if n >= fit_after:
             k = (n * sur - su * sr) / (n * suu - su * su)
             pred = k * (u - 1) + (sr - k * su) / n
         else:
             pred = row
+        if n == first:
+            ref = float(np.median(np.array(peaks) - background[start - first + 1:start + 1][::-1]))
+        elif ref is not None:  # past the first mm: the walk ends where the echo has faded
+            gap = gap + 1 if a1 - background[u] <= KEEP_FRACTION * ref else 0
+            if gap >= max_gap:
+                del us[-gap:], rows[-gap:], peaks[-gap:]
+                break
     if not us:
         return Ridge(0.0, 0.0)
     u_arr, r_arr = np.array(us, np.float64), np.array(rows)
     weight = np.maximum(np.array(peaks) - background[u_arr.astype(np.intp)], 0.0)
-    ref = float(np.median(weight[: max(1, int(round(1.0 / along)))]))
+    ref = float(np.median(weight[:first]))
     kept = weight > KEEP_FRACTION * ref
     length_mm = float(kept.sum() * along)
     if ref <= MIN_CONTRAST * speckle(strip):  # no echo to speak of: nothing was followed

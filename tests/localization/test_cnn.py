@@ -363,3 +363,68 @@ def test_a_variant_config_names_its_base_and_overrides_whole_sections(tmp_path):
                        "/cnn.yaml\nnetwork:\n  channels: [4, 8, 8]\n")  # fmt: skip
     cfg = load_train_config(variant)
     assert cfg["network"] == {"channels": [4, 8, 8]} and cfg["data"] == base["data"]
+
+
+def logit(p):
+    p = np.clip(p, 1e-6, 1 - 1e-6)
+    return np.log(p / (1 - p))
+
+
+def network_saying(loc, frame, tip, angle_deg, presence):
+    """``loc.run`` replaced by one that answers, for ``frame``, a tip heat map peaked at ``tip``
+    (frame px), a shaft band behind it along ``angle_deg`` and the presence ``presence``: the
+    localizer's decision judged apart from what a network learned."""
+    _, box, _ = cnn.prepare(cnn.grey_frame(frame), 0.08, loc.size)
+    h, w = loc.size[1] // cnn.STRIDE, loc.size[0] // cnn.STRIDE
+    yy, xx = np.mgrid[0:h, 0:w].astype(float)
+    d = np.array([np.cos(np.radians(angle_deg)), np.sin(np.radians(angle_deg))])
+    t = cnn.to_cells(box.to_input(np.asarray(tip, float)))
+    rx, ry = xx - t[0], yy - t[1]
+    along, across = rx * d[0] + ry * d[1], -rx * d[1] + ry * d[0]
+    heat = np.exp(-0.5 * (rx**2 + ry**2) / 0.8**2)
+    band = (np.abs(across) < 1.0) & (along < 0) & (along > -15)
+    maps = np.stack([logit(heat), np.where(band, 4.0, -4.0)])[None].astype(np.float32)
+    code = cnn.encode_angle(angle_deg)[None].astype(np.float32)
+    loc.run = lambda inputs: (maps, np.array([logit(presence)], np.float32), code)
+
+
+@pytest.mark.parametrize("presence", [0.3, 0.6])
+def test_a_doubtful_presence_is_reported_only_with_an_echo_behind_the_tip(trained, presence):
+    _, tmp = trained
+    loc = cnn.CNNLocalizer(tmp / "cnn.pt")
+    tip, angle = np.array([400.0, 260.0]), 25.0
+    needle = shaft_frame(tip, angle)
+    network_saying(loc, needle, tip, angle, presence)
+    res = loc.localize(needle, 0.08, LocalizerPrior())
+    assert res.detected, res.reason
+    assert np.linalg.norm(res.tip_px - tip) < 1.5 and abs(res.angle_deg - angle) < 0.5
+    empty = shaft_frame(tip, angle, length_px=0.0)  # the same noise, no shaft
+    network_saying(loc, empty, tip, angle, presence)
+    res = loc.localize(empty, 0.08, LocalizerPrior())
+    assert not res.detected and "mm of echo" in res.reason
+
+
+def test_a_sure_network_is_believed_without_an_echo_and_too_faint_a_presence_is_not(trained):
+    _, tmp = trained
+    loc = cnn.CNNLocalizer(tmp / "cnn.pt")
+    tip, angle = np.array([400.0, 260.0]), 25.0
+    empty = shaft_frame(tip, angle, length_px=0.0)
+    network_saying(loc, empty, tip, angle, cnn.PRESENT_SURE + 0.05)
+    assert loc.localize(empty, 0.08, LocalizerPrior()).detected
+    network_saying(loc, shaft_frame(tip, angle), tip, angle, cnn.PRESENT_MIN - 0.05)
+    res = loc.localize(shaft_frame(tip, angle), 0.08, LocalizerPrior())
+    assert not res.detected and "presence" in res.reason
+
+
+def test_a_vertical_line_is_no_needle_however_sure_the_network(trained):
+    _, tmp = trained
+    loc = cnn.CNNLocalizer(tmp / "cnn.pt")
+    top = np.array([560.0, 80.0])  # a scanner's grey bar: a bright vertical band, its top end
+    bar = shaft_frame(top, 270.0, length_px=200.0, sigma_px=3.0)
+    network_saying(loc, bar, top, 270.0, 0.99)
+    res = loc.localize(bar, 0.08, LocalizerPrior())
+    assert not res.detected and "vertical line" in res.reason
+    steep = 270.0 - 2.0 * (90.0 - cnn.STEEPEST_DEG)  # a needle at 80 deg from the horizontal
+    tilted = shaft_frame(top, steep, length_px=200.0)
+    network_saying(loc, tilted, top, steep, 0.99)
+    assert loc.localize(tilted, 0.08, LocalizerPrior()).detected
