@@ -54,7 +54,7 @@ import cv2
 import numpy as np
 
 from needle_gym.io import atomic_write
-from needle_gym.localization.ridge import follow_ridge
+from needle_gym.localization.ridge import Ridge, follow_ridge
 from needle_gym.localization.scan_area import ScanArea, find_scan_area
 from needle_gym.localization.types import LocalizationResult
 
@@ -382,45 +382,45 @@ def crop_along(grey: np.ndarray, centre_px: np.ndarray, angle_deg: float, pixel_
 
 
 def refine_axis(grey: np.ndarray, tip: np.ndarray, angle_deg: float, pixel_mm: float,
-                length_mm: float) -> tuple[float, float]:  # fmt: skip
+                length_mm: float = AXIS_STRIP_MM) -> tuple[float, Ridge]:  # fmt: skip
     """The shaft's direction (degrees) read by following its echo back from ``tip`` along
     ``angle_deg`` over ``length_mm`` (:func:`~needle_gym.localization.ridge.follow_ridge`), and
-    the length of echo followed (mm); ``angle_deg`` itself where no line is followed or the
-    correction is implausibly large."""
+    what was followed; ``angle_deg`` itself, with nothing followed, where no line is followed
+    or the correction is implausibly large."""
     along, across = AXIS_MM_PER_PX
     length_px = max(2, int(round(length_mm / along)))
     height_px = 2 * int(round(AXIS_HALF_WIDTH_MM / across)) + 1
-    angle, followed = float(angle_deg), 0.0
+    angle, ridge = float(angle_deg), Ridge(0.0, 0.0)
     for _ in range(AXIS_PASSES):  # a second strip along the first correction: a shaft far off
         d = np.array([np.cos(np.radians(angle)), np.sin(np.radians(angle))])  # the first leaves
         centre = np.asarray(tip, float) - d * (length_px - 1) / 2.0 * along / pixel_mm
         strip, _ = crop_along(grey, centre, angle, pixel_mm, (length_px, height_px),
                               AXIS_MM_PER_PX, cv2.BORDER_REPLICATE)  # fmt: skip
         ridge = follow_ridge(strip, AXIS_MM_PER_PX)
-        angle, followed = angle + ridge.correction_deg, ridge.length_mm
+        angle += ridge.correction_deg
         if abs(ridge.correction_deg) < AXIS_SECOND_PASS_DEG:
             break
     if abs((angle - angle_deg + 180.0) % 360.0 - 180.0) > AXIS_MAX_CORRECTION_DEG:
-        return float(angle_deg), 0.0
-    return float(angle % 360.0), followed
+        return float(angle_deg), Ridge(0.0, 0.0)
+    return float(angle % 360.0), ridge
 
 
 def best_axis(grey: np.ndarray, tip: np.ndarray, candidates_deg: Sequence[float],
-              pixel_mm: float, length_mm: float = AXIS_STRIP_MM
-              ) -> tuple[float, float]:  # fmt: skip
+              pixel_mm: float) -> tuple[float, Ridge]:  # fmt: skip
     """Of the candidate directions, refined (:func:`refine_axis`), the one along which the
-    longest echo was followed (the first on a tie), and that length (mm); candidates within
-    :data:`AXIS_CANDIDATE_DEG` of an earlier one are not tried again."""
-    best, best_length = float(candidates_deg[0]), -1.0
+    longest echo was followed (the first on a tie), and what was followed there; candidates
+    within :data:`AXIS_CANDIDATE_DEG` of an earlier one are not tried again."""
+    best: tuple[float, Ridge] | None = None
     tried: list[float] = []
     for cand in candidates_deg:
         if any(abs((cand - t + 180.0) % 360.0 - 180.0) < AXIS_CANDIDATE_DEG for t in tried):
             continue
         tried.append(float(cand))
-        angle, followed = refine_axis(grey, tip, cand, pixel_mm, length_mm)
-        if followed > best_length:
-            best, best_length = angle, followed
-    return best, best_length
+        angle, ridge = refine_axis(grey, tip, cand, pixel_mm)
+        if best is None or ridge.length_mm > best[1].length_mm:
+            best = (angle, ridge)
+    assert best is not None, "no candidate direction"
+    return best
 
 
 def crop_to_frame(affine: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -576,8 +576,10 @@ class _OnnxNet:
 class CNNLocalizer:
     """The CNN localizer behind the plug-in protocol.
 
-    The prior is not used: the network finds the needle's direction itself, so that it works
-    with and without the planned angle alike.
+    The network finds the needle's direction itself, so that it works with and without the
+    planned angle alike; of the prior, only the planned angle's sense is used: where the
+    direction found points against it, the network took the shaft's far end for the tip, and
+    the tip is moved to where the echo followed back from there ends (:meth:`other_end`).
 
     Args:
         weights: the state dict file (default :data:`WEIGHTS_FILE`): the first network's, or
@@ -660,6 +662,23 @@ class CNNLocalizer:
         cx, cy, peak = subpixel_peak(heat)
         return tip if peak < REFINER_PEAK_MIN else crop_to_frame(affine, np.array([cx, cy]))
 
+    def other_end(self, grey: np.ndarray, tip: np.ndarray, angle_deg: float, ridge: Ridge,
+                  pixel_mm: float, area: ScanArea) -> tuple[np.ndarray, float, Ridge] | None:
+        """The shaft's other end as the tip, where the planned direction says the network took
+        the shaft's far end (its entry into the frame) for the tip: where the echo followed
+        back from ``tip`` ends, refined, with the direction turned; None when no echo was
+        followed that far or none is followed back from there."""
+        if ridge.reach_mm < ECHO_MIN_MM:
+            return None
+        d = np.array([np.cos(np.radians(angle_deg)), np.sin(np.radians(angle_deg))])
+        far, back = tip - d * ridge.reach_mm / pixel_mm, (angle_deg + 180.0) % 360.0
+        if self.refiner is not None:
+            far = self.refine(grey, far, back, pixel_mm)
+        if not (np.all(np.isfinite(far)) and area.contains(far)):
+            return None
+        angle, behind = refine_axis(grey, far, back, pixel_mm)
+        return None if behind.length_mm < ECHO_MIN_MM else (far, angle, behind)
+
     def localize(self, frame: np.ndarray, pixel_mm: float, prior: Any = None
                  ) -> LocalizationResult:  # fmt: skip
         """Find the tip in ``frame`` (see :class:`~needle_gym.localization.plugins.
@@ -689,11 +708,16 @@ class CNNLocalizer:
         t4 = time.perf_counter()
         # the shaft map's axis and the regressed direction: a bright edge in the map (a
         # scanner's grey bar, a reverberation's band) can turn its axis far off the shaft's
-        angle, echo_mm = best_axis(grey, tip, [r.angle_deg, r.code_deg], float(pixel_mm))
+        angle, ridge = best_axis(grey, tip, [r.angle_deg, r.code_deg], float(pixel_mm))
+        planned = getattr(prior, "planned_angle_deg", None)
+        if planned is not None and np.cos(np.radians(angle - float(planned))) < 0.0:
+            other = self.other_end(grey, tip, angle, ridge, float(pixel_mm), area)
+            if other is not None:
+                tip, angle, ridge = other
         ms["axis"] = (time.perf_counter() - t4) * 1e3
-        if r.present < PRESENT_SURE and echo_mm < ECHO_MIN_MM:
-            return _missed(f"cnn: no needle (presence {r.present:.2f}, {echo_mm:.1f} mm of "
-                           "echo behind the tip)", ms, area)  # fmt: skip
+        if r.present < PRESENT_SURE and ridge.length_mm < ECHO_MIN_MM:
+            return _missed(f"cnn: no needle (presence {r.present:.2f}, {ridge.length_mm:.1f} mm "
+                           "of echo behind the tip)", ms, area)  # fmt: skip
         if abs(np.sin(np.radians(angle))) > np.sin(np.radians(STEEPEST_DEG)):
             return _missed(f"cnn: a vertical line ({angle:.0f} deg), no needle", ms, area)
         d = np.array([np.cos(np.radians(angle)), np.sin(np.radians(angle))])

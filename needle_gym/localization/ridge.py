@@ -35,10 +35,12 @@ MIN_SPECKLE = 2.0  # grey levels: the grain of a black strip (water) is not zero
 @dataclass(frozen=True)
 class Ridge:
     """What :func:`follow_ridge` found: the slope (mm across per mm along the strip; 0 when
-    nothing was followed) and the length followed (mm)."""
+    nothing was followed), the length of echo kept (mm) and how far from the strip's tip end
+    the farthest kept point lies (mm): where the followed shaft's other end is."""
 
     slope: float
     length_mm: float
+    reach_mm: float = 0.0
 
     @property
     def correction_deg(self) -> float:
@@ -128,9 +130,10 @@ def follow_ridge(strip: np.ndarray, mm_per_px: tuple[float, float]) -> Ridge:
     length_mm = float(kept.sum() * along)
     if ref <= MIN_CONTRAST * speckle(strip):  # no echo to speak of: nothing was followed
         return Ridge(0.0, 0.0)
+    reach_mm = float((w - 1 - u_arr[kept].min()) * along) if kept.any() else 0.0
     if length_mm < MIN_LENGTH_MM:
-        return Ridge(0.0, length_mm)
+        return Ridge(0.0, length_mm, reach_mm)
     sw = np.sqrt(weight[kept])
     a = np.stack([u_arr[kept], np.ones(int(kept.sum()))], axis=1) * sw[:, None]
     slope, _ = np.linalg.lstsq(a, r_arr[kept] * sw, rcond=None)[0]
-    return Ridge(float(slope) * across / along, length_mm)
+    return Ridge(float(slope) * across / along, length_mm, reach_mm)

@@ -428,3 +428,18 @@ def test_a_vertical_line_is_no_needle_however_sure_the_network(trained):
     tilted = shaft_frame(top, steep, length_px=200.0)
     network_saying(loc, tilted, top, steep, 0.99)
     assert loc.localize(tilted, 0.08, LocalizerPrior()).detected
+
+
+def test_a_tip_read_at_the_shafts_far_end_is_moved_to_its_end_when_the_plan_points_there(trained):
+    _, tmp = trained
+    loc = cnn.CNNLocalizer(tmp / "cnn.pt")
+    tip, angle, length_px = np.array([420.0, 300.0]), 30.0, 150.0
+    frame = shaft_frame(tip, angle, length_px=length_px)
+    d = np.array([np.cos(np.radians(angle)), np.sin(np.radians(angle))])
+    entry = tip - d * length_px  # the network says: the tip is here, the shaft behind it
+    network_saying(loc, frame, entry, angle + 180.0, 0.99)
+    alone = loc.localize(frame, 0.08, LocalizerPrior())
+    assert np.linalg.norm(alone.tip_px - entry) < 3.0  # without a plan it cannot know
+    planned = loc.localize(frame, 0.08, LocalizerPrior(planned_angle_deg=angle + 4.0))
+    assert planned.detected and np.linalg.norm(planned.tip_px - tip) * 0.08 < 0.3
+    assert abs((planned.angle_deg - angle + 180.0) % 360.0 - 180.0) < 0.5
