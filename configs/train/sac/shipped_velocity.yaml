@@ -32,5 +32,12 @@ hyperparams:
   # start, noise of the full action range, undoes the base controller for tens of thousands of
   # steps). Not gSDE: its noise, fixed over a rollout and scaled by unnormalised features,
   # trained corrections of +0.9 whose deterministic mean (+0.3, then -0.1) the critic never
-  # saw: 0/10 in every evaluation
+  # saw: 0/10 in every evaluation.
+  # The entropy target is lowered from SB3's default (-1 for a 1-D action) and its coefficient
+  # starts small: at -1 the coefficient (from 1.0) drove the actor's sampled corrections to the
+  # whole range (-0.98 to +0.99 on tune episodes) around a deterministic mean of -0.26 to +0.79,
+  # which drowned the base controller (0/10 and 1/10 in the evaluations). At -2 the noise is
+  # about 3 % of full scale, near PPO's sampled spread on the same episodes (+-0.14).
+  target_entropy: -2.0
+  ent_coef: auto_0.01
   policy_kwargs: {net_arch: [64, 64]}
