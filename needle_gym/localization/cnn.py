@@ -662,16 +662,19 @@ class CNNLocalizer:
         cx, cy, peak = subpixel_peak(heat)
         return tip if peak < REFINER_PEAK_MIN else crop_to_frame(affine, np.array([cx, cy]))
 
-    def other_end(self, grey: np.ndarray, tip: np.ndarray, angle_deg: float, ridge: Ridge,
+    def other_end(self, grey: np.ndarray, start: np.ndarray, angle_deg: float,
                   pixel_mm: float, area: ScanArea) -> tuple[np.ndarray, float, Ridge] | None:
         """The shaft's other end as the tip, where the planned direction says the network took
-        the shaft's far end (its entry into the frame) for the tip: where the echo followed
-        back from ``tip`` ends, refined, with the direction turned; None when no echo was
-        followed that far or none is followed back from there."""
+        the shaft's far end (its entry into the frame) for the tip: the echo is followed back
+        from the first network's ``start`` (the refiner, trained about tips, is no guide at an
+        entry) as far as it goes, and where it ends is refined, the direction turned. None when
+        no echo is followed that far or none is followed back from there."""
+        whole_mm = float(np.hypot(*grey.shape)) * pixel_mm
+        angle_deg, ridge = refine_axis(grey, start, angle_deg, pixel_mm, whole_mm)
         if ridge.reach_mm < ECHO_MIN_MM:
             return None
         d = np.array([np.cos(np.radians(angle_deg)), np.sin(np.radians(angle_deg))])
-        far, back = tip - d * ridge.reach_mm / pixel_mm, (angle_deg + 180.0) % 360.0
+        far, back = start - d * ridge.reach_mm / pixel_mm, (angle_deg + 180.0) % 360.0
         if self.refiner is not None:
             far = self.refine(grey, far, back, pixel_mm)
         if not (np.all(np.isfinite(far)) and area.contains(far)):
@@ -698,7 +701,7 @@ class CNNLocalizer:
         if r.tip_in is None:
             return _missed(f"cnn: no needle (presence {r.present:.2f}, peak {r.peak:.2f})", ms,
                            area)  # fmt: skip
-        tip = box.to_frame(r.tip_in)
+        tip = first = box.to_frame(r.tip_in)
         if self.refiner is not None and np.all(np.isfinite(tip)):
             t3 = time.perf_counter()
             tip = self.refine(grey, tip, r.angle_deg, float(pixel_mm))
@@ -711,7 +714,7 @@ class CNNLocalizer:
         angle, ridge = best_axis(grey, tip, [r.angle_deg, r.code_deg], float(pixel_mm))
         planned = getattr(prior, "planned_angle_deg", None)
         if planned is not None and np.cos(np.radians(angle - float(planned))) < 0.0:
-            other = self.other_end(grey, tip, angle, ridge, float(pixel_mm), area)
+            other = self.other_end(grey, first, angle, float(pixel_mm), area)
             if other is not None:
                 tip, angle, ridge = other
         ms["axis"] = (time.perf_counter() - t4) * 1e3

@@ -430,10 +430,12 @@ def test_a_vertical_line_is_no_needle_however_sure_the_network(trained):
     assert loc.localize(tilted, 0.08, LocalizerPrior()).detected
 
 
-def test_a_tip_read_at_the_shafts_far_end_is_moved_to_its_end_when_the_plan_points_there(trained):
+@pytest.mark.parametrize("length_px", [150.0, 400.0])  # 12 mm, and 32 mm: past the strip's 20
+def test_a_tip_read_at_the_shafts_far_end_is_moved_to_its_end_when_the_plan_points_there(
+        trained, length_px):  # fmt: skip
     _, tmp = trained
     loc = cnn.CNNLocalizer(tmp / "cnn.pt")
-    tip, angle, length_px = np.array([420.0, 300.0]), 30.0, 150.0
+    tip, angle = np.array([420.0, 300.0]), 30.0
     frame = shaft_frame(tip, angle, length_px=length_px)
     d = np.array([np.cos(np.radians(angle)), np.sin(np.radians(angle))])
     entry = tip - d * length_px  # the network says: the tip is here, the shaft behind it
