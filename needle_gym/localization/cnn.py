@@ -77,8 +77,9 @@ PRESENT_THRESHOLD = 0.5  # the network's own presence threshold (its training's 
 PRESENT_SURE = 0.9  # presence at and above which the network's word suffices
 PRESENT_MIN = 0.2  # presence below which nothing is reported
 ECHO_MIN_MM = 3.0  # the echo followed back from the tip that backs a presence in between
-STEEPEST_DEG = 85.0  # a line steeper than this from the horizontal is no needle inserted from
-# the side (through a probe's field, beside it): a display's grey bar or ruler
+STEEPEST_DEG = 88.0  # a line steeper than this from the horizontal is no needle (one inserted
+# beside the probe is never vertical in its image) but a display's grey bar or ruler; the
+# robustness sweep's steepest insertion is 85 deg
 SHAFT_LEVEL = 0.5  # shaft-map cells at or above this probability carry the axis fit
 MIN_SHAFT_CELLS = 6  # fewer such cells: the regressed direction is used instead
 PEAK_MIN = 0.05  # a tip heat-map peak below this is no tip

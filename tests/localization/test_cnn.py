@@ -424,7 +424,7 @@ def test_a_vertical_line_is_no_needle_however_sure_the_network(trained):
     network_saying(loc, bar, top, 270.0, 0.99)
     res = loc.localize(bar, 0.08, LocalizerPrior())
     assert not res.detected and "vertical line" in res.reason
-    steep = 270.0 - 2.0 * (90.0 - cnn.STEEPEST_DEG)  # a needle at 80 deg from the horizontal
+    steep = 270.0 - 5.0  # a needle at 85 deg from the horizontal: the sweep's steepest
     tilted = shaft_frame(top, steep, length_px=200.0)
     network_saying(loc, tilted, top, steep, 0.99)
     assert loc.localize(tilted, 0.08, LocalizerPrior()).detected
