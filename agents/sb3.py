@@ -32,6 +32,7 @@ from needle_gym_agents.callbacks import CheckpointSettings, EvalSettings
 from needle_gym_agents.features import Featurizer, check_features
 from needle_gym_agents.imitation import ImitationSettings
 from needle_gym_agents.mixture import make_training_env
+from needle_gym_agents.pd import one_state
 from needle_gym_agents.residual import base_agent, reset_base, residual_action, wrap_for_policy
 
 # the SB3 algorithms a training config may name; recurrent_ppo is sb3-contrib's RecurrentPPO
@@ -298,6 +299,7 @@ class LoadedPolicy:
         if episode_start is not None and np.any(episode_start):
             self.reset()
         if self.recurrent and state is None:
+            one_state(observation, "a recurrent policy")  # its LSTM holds one stream's state
             # the runner passes no state: the LSTM's own, started afresh at reset()
             start = np.array([self._lstm_state is None])
             action, self._lstm_state = self.model.predict(
