@@ -19,9 +19,8 @@ pytest.importorskip("stable_baselines3")
 @pytest.mark.parametrize("name", shipped_names())
 def test_the_shipped_policy_is_its_configs(name):
     meta = json.loads((models_dir() / f"{name}.json").read_text())
-    if "config_file" not in meta:
-        pytest.xfail(f"{name} was shipped before the training queue recorded its config file and "
-                     "surrogate; the queue's seeds (needle-gym train-queue) replace it")
+    assert "config_file" in meta, (f"{name} names no config that reproduces it: ship policies "
+                                   "through the training queue (needle-gym train-queue)")
     queue = meta["queue"]
     cfg = load_train_config(config_dir() / meta["config_file"], seed=queue["seed"],
                             max_wall_s=queue["max_wall_s"])  # fmt: skip
