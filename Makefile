@@ -27,7 +27,7 @@ test: lint
 # 10 test episodes each (the README's figures: the same with --episodes 30)
 run: venv
 	$(PY) scripts/benchmark.py --scenarios headroom --split test --episodes 10 \
-		--agents best_classical,upper_bound,dwell,ppo,recurrent_ppo,dagger
+		--agents best_classical,upper_bound,dwell,ppo,sac,recurrent_ppo,dagger
 
 clean:
 	rm -rf .venv runs .pytest_cache .ruff_cache
