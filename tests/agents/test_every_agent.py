@@ -47,11 +47,10 @@ CASES = cases()
 
 def test_every_project_agent_is_covered():
     names = {name.partition(":")[0] for name, _ in CASES}
-    # a learned algorithm is an agent once a policy of it is shipped (sac: none while its seeds
-    # retrain; the sb3 loader it shares is covered)
+    # a learned algorithm is an agent once a policy of it is shipped: all four are
     shipped = {kind for kind in ("ppo", "sac", "recurrent_ppo", "dagger")
                if any(models_dir().glob(f"{kind}_velocity*.zip"))}  # fmt: skip
-    assert {"ppo", "dagger"} <= shipped
+    assert shipped == {"ppo", "sac", "recurrent_ppo", "dagger"}
     assert {"pd", "pid", "encoder_only", "dwell", "constant", "sb3", "tuned", "best_classical",
             "upper_bound", "mode_classical", "explore", *shipped} <= names
     assert ("pid", "force") in CASES and ("dwell", "force") not in CASES
