@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from needle_gym.config import config_dir, read_yaml
+from needle_gym.envs.task import REWARD_VERSION
 from needle_gym.io import plain
 from needle_gym_agents.mixture import make_training_env
 from needle_gym_agents.sb3 import MAX_ENVS, load_train_config
@@ -120,9 +121,10 @@ def config_name(path: Path) -> str:
 
 
 def item_key(item: QueueItem) -> str:
-    """What a journal line answers for: the item and its config's content."""
+    """What a journal line answers for: the item, its config's content and the env's reward (a
+    seed trained on another reward is trained again)."""
     digest = hashlib.sha256(item.config.read_bytes()).hexdigest()[:16]
-    return f"{item.name}/{item.seed}/{item.max_wall_s:g}/{digest}"
+    return f"{item.name}/{item.seed}/{item.max_wall_s:g}/{digest}/r{REWARD_VERSION}"
 
 
 def read_journal(path: Path) -> dict[str, dict[str, Any]]:
@@ -135,6 +137,19 @@ def read_journal(path: Path) -> dict[str, dict[str, Any]]:
             except (ValueError, KeyError):
                 continue  # a line cut short by a kill
     return done
+
+
+def claim_run_dir(root: Path, name: str, key: str) -> Path:
+    """The run directory of ``name``, for ``key``: a run left there for another key (its config
+    or the env's reward changed since) is moved to ``root/discarded/`` rather than resumed."""
+    run_dir, stamp = root / name, root / name / "queue_key"
+    if run_dir.is_dir() and not (stamp.is_file() and stamp.read_text().strip() == key):
+        aside = root / "discarded" / f"{name}-{time.strftime('%Y%m%dT%H%M%S')}"
+        aside.parent.mkdir(parents=True, exist_ok=True)
+        run_dir.rename(aside)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    stamp.write_text(key + "\n")
+    return run_dir
 
 
 def run_queue(items: Sequence[QueueItem], root: str | os.PathLike[str],
@@ -155,7 +170,7 @@ def run_queue(items: Sequence[QueueItem], root: str | os.PathLike[str],
         if key in done:
             out.append(done[key])
             continue
-        run_dir = root / item.name
+        run_dir = claim_run_dir(root, item.name, key)
         start = time.monotonic()
         cfg = load_train_config(item.config, seed=item.seed, max_wall_s=item.max_wall_s)
         log(f"[{n}/{len(items)}] {item.name}: {item.config.name}, seed {item.seed}, "

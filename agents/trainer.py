@@ -18,6 +18,7 @@ import numpy as np
 import yaml
 
 from needle_gym.envs.surrogate import surrogate_identity
+from needle_gym.envs.task import REWARD_VERSION
 from needle_gym.io import atomic_write, write_json
 from needle_gym.seeds import SPLIT_END, split_seed
 from needle_gym_agents.callbacks import (
@@ -283,6 +284,7 @@ class Trainer:
             "scenario": cfg.env.get("scenario"),
             "sensing": sensing_of(cfg.env),
             "surrogate": surrogate_of(cfg.env),
+            "reward_version": REWARD_VERSION,
             "policy": cfg.policy,
             "features": cfg.features,
             "residual": cfg.residual,

@@ -485,7 +485,8 @@ class EnvConfig:
     lesion_radius_range_mm: tuple[float, float] = bounded((2.0, 4.0), 0.1, 50.0)
     insertion_angle_range_deg: tuple[float, float] = bounded((15.0, 45.0), 1.0, 179.0)
     reward_progress_per_mm: float = bounded(1.0, 0.0, 1e3)
-    reward_overshoot_per_mm: float = bounded(0.5, 0.0, 1e3)
+    reward_overshoot_per_mm: float = bounded(
+        0.5, 0.0, 1e3, doc="charged once per mm of new depth past the tolerance zone")
     reward_force_per_n: float = bounded(0.2, 0.0, 1e3)
     reward_jerk: float = bounded(0.05, 0.0, 1e3)
     reward_time_per_s: float = bounded(0.1, 0.0, 1e3)

@@ -12,6 +12,14 @@ does not count, so a blind constant speed cannot succeed); for ``task="insert_re
 Failure, checked every step: the needle force beyond the tissue's damage limit
 (``force_limit``), the tip more than ``overshoot_limit_mm`` past the target along the axis
 (``overshoot``), the tip beyond the tissue ROI (``left_roi``).
+
+Reward: the progress toward the goal (mm closed this step), the success and failure bonuses,
+and running costs (excess force, jerk, time). Overshoot is charged once per millimetre of new
+depth past the tolerance zone (the episode's deepest overshoot beyond ``tolerance_mm``), not
+every step spent past the target: a penalty on the level, paid each step, outweighed the success
+bonus (a needle resting 1 mm past a pushed target for 400 steps paid -200 against +10), so the
+return's optimum was to stop short of the target and never succeed. Going past the target
+already costs its progress, and coming back earns it again.
 """
 
 from __future__ import annotations
@@ -25,6 +33,9 @@ from needle_gym.geometry import vector_norm
 
 FAILURE_CAUSES = ("force_limit", "overshoot", "left_roi")
 REWARD_TERMS = ("progress", "overshoot", "force", "jerk", "time", "success", "failure")
+# Raised whenever the reward's definition changes: a policy records the version it was trained
+# on, and one trained on another reward is not this env's policy (tests/agents).
+REWARD_VERSION = 2
 # The force penalty starts at this fraction of the tissue's damage limit: a comfort band that
 # warns before the failure.
 FORCE_COMFORT_FRACTION = 0.5
@@ -65,6 +76,8 @@ class Task:
         self.action_change = 0.0
         self.progress_mm = 0.0
         self.overshoot_mm = float((self.entry_mm - target_mm) @ self.axis)
+        self.deepest_overshoot_mm = 0.0  # beyond the tolerance zone, over the episode
+        self.new_overshoot_mm = 0.0  # how much deeper this step went
         self.excess_force_n = -FORCE_COMFORT_FRACTION * self.damage_force_n
         self.time_s = 0.0
         self.at_rest = True
@@ -96,6 +109,9 @@ class Task:
         distance = self._goal_distance(tip_mm, target_mm)
         self.progress_mm, self._last_distance = self._last_distance - distance, distance
         self.overshoot_mm = float((tip_mm - target_mm) @ self.axis)
+        beyond = max(0.0, self.overshoot_mm - self.env.tolerance_mm)
+        self.new_overshoot_mm = max(0.0, beyond - self.deepest_overshoot_mm)
+        self.deepest_overshoot_mm += self.new_overshoot_mm
         self.excess_force_n = abs(applied_force_n) - FORCE_COMFORT_FRACTION * self.damage_force_n
         if abs(applied_force_n) > self.damage_force_n:
             self.failure = "force_limit"
@@ -122,7 +138,7 @@ class Task:
         env = self.env
         terms = {
             "progress": env.reward_progress_per_mm * self.progress_mm,
-            "overshoot": -env.reward_overshoot_per_mm * max(0.0, self.overshoot_mm),
+            "overshoot": -env.reward_overshoot_per_mm * self.new_overshoot_mm,
             "force": -env.reward_force_per_n * max(0.0, self.excess_force_n),
             "jerk": -env.reward_jerk * self.action_change**2,
             "time": -env.reward_time_per_s * self.dt_s,

@@ -92,6 +92,14 @@ def test_every_seed_ships_reproducibly_and_the_journal_resumes(tmp_path, queue, 
 
     monkeypatch.setattr("needle_gym_agents.train_queue.train", refuse)
     assert run_queue(items, tmp_path / "runs", models, log=lambda line: None) == entries
+    # the env's reward changes: the journal no longer answers, and the old run is set aside,
+    # not resumed
+    monkeypatch.setattr("needle_gym_agents.train_queue.REWARD_VERSION", 99)
+    with pytest.raises(AssertionError, match="trained again"):
+        run_queue(items[:1], tmp_path / "runs", models, log=lambda line: None)
+    assert [p.name.split("-")[0] for p in (tmp_path / "runs" / "discarded").iterdir()] \
+        == ["ppo_velocity_seed0"]  # fmt: skip
+    assert (tmp_path / "runs" / "ppo_velocity_seed0" / "queue_key").read_text().endswith("r99\n")
 
 
 def test_a_seed_the_wall_clock_guard_stops_says_so(tmp_path, queue):

@@ -40,12 +40,48 @@ def test_reward_terms_of_a_scripted_step_computed_by_hand():
     assert terms["time"] == pytest.approx(-0.1 * 0.1)
     assert terms["success"] == terms["failure"] == 0.0
     assert reward == pytest.approx(4.0 - 0.2 - 0.0125 - 0.01)
-    # next: 1.5 mm past the target (no failure yet: the limit is 2 mm), same action, no force
+    # next: 1.5 mm past the target (no failure yet: the limit is 2 mm), same action, no force;
+    # 0.5 mm beyond the 1 mm tolerance zone
     _, terms = step(task, 11.5, action=0.5, t=0.2)
     assert terms["progress"] == pytest.approx(6.0 - 1.5)
-    assert terms["overshoot"] == pytest.approx(-0.5 * 1.5)
+    assert terms["overshoot"] == pytest.approx(-0.5 * 0.5)
     assert terms["force"] == 0.0 and terms["jerk"] == 0.0
     assert task.failure is None
+
+
+def test_overshoot_is_charged_once_per_mm_of_new_depth_past_the_zone():
+    task = make_task(time_limit_s=10.0)
+    overshoot = [step(task, d, t=0.1 * (i + 1))[1]["overshoot"]
+                 for i, d in enumerate([10.8, 11.6, 11.6, 11.6, 11.2, 11.9, 11.4])]  # fmt: skip
+    # in the zone: free; 0.6 mm beyond it; resting there: free; back and deeper: only the
+    # 0.3 mm past the deepest so far
+    assert overshoot == pytest.approx([0.0, -0.3, 0.0, 0.0, 0.0, -0.15, 0.0])
+    assert sum(overshoot) == pytest.approx(-0.5 * (1.9 - 1.0))
+
+
+def episode_return(depths: list[float]) -> tuple[float, bool]:
+    """The return of a scripted insertion that walks ``depths`` (mm) and rests at the last."""
+    task = make_task(time_limit_s=60.0)
+    total, t = 0.0, 0.0
+    for depth in depths + [depths[-1]] * 40:
+        prev = task.overshoot_mm + 10.0  # the tip's depth before this step
+        t += 0.1
+        total += step(task, depth, speed=abs(depth - prev) / 0.1, t=t)[0]
+        if task.terminated:
+            break
+    return total, task.success
+
+
+def test_the_return_prefers_success_to_stopping_short_or_resting_past():
+    approach = list(np.linspace(0.5, 9.0, 18))
+    short, short_ok = episode_return(approach[:-2])  # stops 2.5 mm short and rests there
+    reached, reached_ok = episode_return(approach + [9.8])  # rests 0.2 mm short: success
+    past, past_ok = episode_return(approach + [10.9])  # rests 0.9 mm past: success too
+    deep, deep_ok = episode_return(approach + [11.8])  # rests 1.8 mm past: outside the zone
+    # a slow settle past the target, in the zone but moving for 3 s, then at rest: success
+    settle, settle_ok = episode_return(approach + [10.5, 10.9] * 15)
+    assert (short_ok, reached_ok, past_ok, deep_ok, settle_ok) == (False, True, True, False, True)
+    assert min(reached, past, settle) > short > deep
 
 
 def test_success_after_exactly_the_dwell_within_tolerance():
