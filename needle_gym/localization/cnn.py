@@ -3,7 +3,8 @@
 The frame's scan area (:func:`~needle_gym.localization.scan_area.find_scan_area`) is cut out and
 fitted, aspect kept, into a fixed input (:class:`Letterbox`, 160 x 120 px by default, grey
 standardised per frame: :func:`standardize`). The network (:func:`build_net`, a three-level
-encoder-decoder of a few thousand parameters per level) gives at half the input's resolution
+encoder-decoder of a few thousand parameters per level) gives at half (or a quarter of) the
+input's resolution
 
 - a tip heat map, trained toward a Gaussian at the tip: its peak is read to a fraction of a
   cell by a parabola through the log of the three values about it on each axis
@@ -67,8 +68,11 @@ EXPORT_COMMAND = "needle-gym export-localizer"
 BACKENDS = ("torch", "onnx")
 ONNX_OPSET = 18
 ONNX_OUTPUTS = ("maps", "present", "code")
-DEFAULT_ARCH: dict[str, Any] = {"input_wh": [160, 120], "channels": [12, 24, 40]}
-STRIDE = 2  # input px per heat-map cell
+# maps_stride: input px per heat-map cell (2: a decoder level at half resolution; 4: none, the
+# first level a single strided block, about half the network's time: the refiner reads the tip)
+DEFAULT_ARCH: dict[str, Any] = {"input_wh": [160, 120], "channels": [12, 24, 40],
+                                "maps_stride": 2}
+MAPS_STRIDES = (2, 4)
 MIN_FRAME_PX = 16  # a frame smaller than this on a side holds no needle to find
 PRESENT_THRESHOLD = 0.5  # the network's own presence threshold (its training's validation)
 # The localizer's decision (chosen on tune-split scanner-look frames: the network alone at 0.5
@@ -164,14 +168,15 @@ def axis_from_map(prob: np.ndarray, level: float = SHAFT_LEVEL,
     return float(angle % 180.0), np.array([cx, cy])
 
 
-def to_cells(points_in: np.ndarray) -> np.ndarray:
-    """Input px (col, row) to heat-map cells (half-pixel centres, as a stride-2 resize)."""
-    return (np.asarray(points_in, float) + 0.5) / STRIDE - 0.5
+def to_cells(points_in: np.ndarray, stride: int = 2) -> np.ndarray:
+    """Input px (col, row) to heat-map cells of ``stride`` input px (half-pixel centres, as a
+    strided resize)."""
+    return (np.asarray(points_in, float) + 0.5) / stride - 0.5
 
 
-def from_cells(points_cells: np.ndarray) -> np.ndarray:
+def from_cells(points_cells: np.ndarray, stride: int = 2) -> np.ndarray:
     """Heat-map cells back to input px (the inverse of :func:`to_cells`)."""
-    return (np.asarray(points_cells, float) + 0.5) * STRIDE - 0.5
+    return (np.asarray(points_cells, float) + 0.5) * stride - 0.5
 
 
 # ----------------------------------------------------------------------------- the input
@@ -297,15 +302,17 @@ def _net_class() -> type:
         """Encoder (three strided levels, dilated context at the deepest), a decoder with skip
         connections back to half resolution, and the heads (module docstring)."""
 
-        def __init__(self, channels: Sequence[int]) -> None:
+        def __init__(self, channels: Sequence[int], maps_stride: int = 2) -> None:
             super().__init__()
             c1, c2, c3 = (int(c) for c in channels)
-            self.enc1 = nn.Sequential(block(1, c1, 2), block(c1, c1))
+            self.half = maps_stride == 2  # a decoder level at half resolution
+            self.enc1 = nn.Sequential(block(1, c1, 2), *([block(c1, c1)] if self.half else []))
             self.enc2 = nn.Sequential(block(c1, c2, 2), block(c2, c2))
             self.enc3 = nn.Sequential(block(c2, c3, 2), block(c3, c3, 1, 2), block(c3, c3, 1, 4))
             self.lat3, self.dec2 = nn.Conv2d(c3, c2, 1), block(c2, c2)
-            self.lat2, self.dec1 = nn.Conv2d(c2, c1, 1), block(c1, c1)
-            self.maps = nn.Conv2d(c1, 2, 1)  # tip, shaft
+            if self.half:
+                self.lat2, self.dec1 = nn.Conv2d(c2, c1, 1), block(c1, c1)
+            self.maps = nn.Conv2d(c1 if self.half else c2, 2, 1)  # tip, shaft
             self.glob = nn.Linear(2 * c3, 5)  # presence, then (cos 2a, sin 2a, cos a, sin a)
 
         def forward(self, x: Any) -> tuple[Any, Any, Any]:
@@ -313,22 +320,27 @@ def _net_class() -> type:
             f2 = self.enc2(f1)
             f3 = self.enc3(f2)
             up = nn.functional.interpolate
-            d2 = self.dec2(f2 + up(self.lat3(f3), size=f2.shape[-2:], mode="bilinear"))
-            d1 = self.dec1(f1 + up(self.lat2(d2), size=f1.shape[-2:], mode="bilinear"))
+            d = self.dec2(f2 + up(self.lat3(f3), size=f2.shape[-2:], mode="bilinear"))
+            if self.half:
+                d = self.dec1(f1 + up(self.lat2(d), size=f1.shape[-2:], mode="bilinear"))
             pooled = torch.cat([f3.mean(dim=(2, 3)), f3.amax(dim=(2, 3))], dim=1)
             g = self.glob(pooled)
-            return self.maps(d1), g[:, 0], g[:, 1:]
+            return self.maps(d), g[:, 0], g[:, 1:]
 
     return TipNet
 
 
 def build_net(arch: Mapping[str, Any] | None = None) -> Any:
-    """A fresh network for ``arch`` (``channels``: three widths; default :data:`DEFAULT_ARCH`)."""
+    """A fresh network for ``arch`` (``channels``: three widths, ``maps_stride``; default
+    :data:`DEFAULT_ARCH`)."""
     arch = {**DEFAULT_ARCH, **(arch or {})}
     w, h = arch["input_wh"]
     if w % 8 or h % 8:
         raise ValueError(f"input_wh={arch['input_wh']}: both must be multiples of 8")
-    return _net_class()(arch["channels"])
+    if arch["maps_stride"] not in MAPS_STRIDES:
+        raise ValueError(f"maps_stride={arch['maps_stride']!r}: expected one of "
+                         f"{', '.join(map(str, MAPS_STRIDES))}")  # fmt: skip
+    return _net_class()(arch["channels"], int(arch["maps_stride"]))
 
 
 @lru_cache(maxsize=1)
@@ -450,21 +462,22 @@ class Reading:
 
 
 def read_out(maps: np.ndarray, present_logit: float, code: np.ndarray,
-             threshold: float = PRESENT_THRESHOLD) -> Reading:  # fmt: skip
+             threshold: float = PRESENT_THRESHOLD, stride: int = 2) -> Reading:  # fmt: skip
     """The tip, direction and presence from one input's network outputs (numpy): ``maps`` the
-    (2, h, w) tip and shaft logits, ``present_logit``, ``code`` the regressed direction."""
+    (2, h, w) tip and shaft logits in cells of ``stride`` input px, ``present_logit``, ``code``
+    the regressed direction."""
     present = float(1.0 / (1.0 + np.exp(-float(present_logit))))
     probs = 1.0 / (1.0 + np.exp(-np.asarray(maps, np.float64)))
     cx, cy, peak = subpixel_peak(probs[0])
     if present < threshold or peak < PEAK_MIN or not np.all(np.isfinite(code)):
         return Reading(present, None, None, None, peak)
-    tip = from_cells(np.array([cx, cy]))
+    tip = from_cells(np.array([cx, cy]), stride)
     code_deg = decode_angle(code)
     fitted = axis_from_map(probs[1])
     if fitted is None:
         return Reading(present, tip, code_deg, tip, peak, code_deg)
     axis_deg, centre_cells = fitted
-    centre = from_cells(centre_cells)
+    centre = from_cells(centre_cells, stride)
     d = np.array([np.cos(np.radians(axis_deg)), np.sin(np.radians(axis_deg))])
     toward = tip - centre
     if np.hypot(*toward) < 1.0:  # the tip on the centre (a short shaft): the regressed sense
@@ -610,6 +623,7 @@ class CNNLocalizer:
         torch = require_torch()
         self.arch = {**DEFAULT_ARCH, **self.meta.get("arch", {})}
         self.size = (int(self.arch["input_wh"][0]), int(self.arch["input_wh"][1]))
+        self.stride = int(self.arch["maps_stride"])
         self.threads = int(threads)
         self.net = build_net(self.arch)
         state = torch.load(path, map_location="cpu", weights_only=True)
@@ -696,7 +710,7 @@ class CNNLocalizer:
         t1 = time.perf_counter()
         maps, present, code = self.run(img[None])
         t2 = time.perf_counter()
-        r = read_out(maps[0], float(present[0]), code[0], PRESENT_MIN)
+        r = read_out(maps[0], float(present[0]), code[0], PRESENT_MIN, self.stride)
         ms = {"prepare": (t1 - t0) * 1e3, "network": (t2 - t1) * 1e3,
               "read_out": (time.perf_counter() - t2) * 1e3}
         if r.tip_in is None:

@@ -33,7 +33,6 @@ from needle_gym.localization.cnn import (
     DEFAULT_ARCH,
     DEFAULT_REFINER,
     META_FILE,
-    STRIDE,
     WEIGHTS_FILE,
     build_net,
     build_refiner,
@@ -127,14 +126,15 @@ def render_frames(seeds: Sequence[int], data: Mapping[str, Any], size: tuple[int
 def _gauss_maps(samples: Sequence[Sample], shape: tuple[int, int]) -> tuple[np.ndarray, ...]:
     """The tip and shaft targets (N, 2, h, w) and the loss weights of both."""
     h, w = shape
+    stride = samples[0].image.shape[1] // w if len(samples) else 2
     yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
     target = np.zeros((len(samples), 2, h, w), np.float32)
     for k, s in enumerate(samples):
         if not s.present:
             continue
-        tx, ty = to_cells(s.tip)
+        tx, ty = to_cells(s.tip, stride)
         target[k, 0] = np.exp(-((xx - tx) ** 2 + (yy - ty) ** 2) / (2 * TIP_SIGMA_CELLS**2))
-        a, b = to_cells(s.segment[0]), to_cells(s.segment[1])
+        a, b = to_cells(s.segment[0], stride), to_cells(s.segment[1], stride)
         ab = b - a
         t = np.clip(((xx - a[0]) * ab[0] + (yy - a[1]) * ab[1]) / max(ab @ ab, 1e-9), 0, 1)
         d2 = (xx - a[0] - t * ab[0]) ** 2 + (yy - a[1] - t * ab[1]) ** 2
@@ -202,7 +202,8 @@ def validate(net: Any, samples: Sequence[Sample], heat_shape: tuple[int, int],
             losses.append(float(loss_terms(net, b)["loss"]) * len(part))
             maps, present, code = net(b["x"])
             for s, m, p, c in zip(part, maps.numpy(), present.numpy(), code.numpy(), strict=True):
-                rows.append((s, read_out(m, float(p), c)))
+                stride = s.image.shape[1] // m.shape[-1]
+                rows.append((s, read_out(m, float(p), c, stride=stride)))
     net.train()
     hits = [(s, r) for s, r in rows if s.present and r.tip_in is not None]
     err = np.array([np.linalg.norm(r.tip_in - s.tip) * s.mm_per_px for s, r in hits])
@@ -362,7 +363,8 @@ def train(cfg: Mapping[str, Any], out_dir: Path, weights: Path = WEIGHTS_FILE,
     b, seeds = cfg["budget"], cfg["seeds"]
     arch = {**DEFAULT_ARCH, **cfg["network"]}
     size = (int(arch["input_wh"][0]), int(arch["input_wh"][1]))
-    heat_shape = (size[1] // STRIDE, size[0] // STRIDE)
+    stride = int(arch["maps_stride"])
+    heat_shape = (size[1] // stride, size[0] // stride)
     torch.manual_seed(int(seeds["torch_seed"]))
     torch.set_num_threads(int(b["threads"]))
     rng = np.random.default_rng(int(seeds["torch_seed"]))

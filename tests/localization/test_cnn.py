@@ -102,6 +102,28 @@ def test_the_letterbox_maps_points_both_ways_and_keeps_angles():
         np.degrees(np.arctan2(699.0, 899.0)), abs=1e-9)
 
 
+@pytest.mark.parametrize("stride", cnn.MAPS_STRIDES)
+def test_the_training_target_reads_back_to_the_tip_at_either_map_stride(stride):
+    from needle_gym.localization.cnn_train import _gauss_maps
+    from needle_gym.localization.cnn_data import Sample
+
+    tip, angle = np.array([97.3, 41.6]), 30.0
+    base = tip - 40.0 * np.array([np.cos(np.radians(angle)), np.sin(np.radians(angle))])
+    sample = Sample(np.zeros((SIZE[1], SIZE[0]), np.uint8), True, tip, np.stack([base, tip]),
+                    angle, 0.3, "in_plane", 0)  # fmt: skip
+    target, _ = _gauss_maps([sample], (SIZE[1] // stride, SIZE[0] // stride))
+    eps = 1e-6
+    maps = np.log((target[0] + eps) / (1.0 - target[0] + eps))
+    r = cnn.read_out(maps, 5.0, cnn.encode_angle(angle), stride=stride)
+    assert np.hypot(*(r.tip_in - tip)) < 0.05  # input px, either stride
+    assert abs(r.angle_deg - angle) < 1.0
+    net = cnn.build_net({"maps_stride": stride})
+    out = net(torch.zeros(1, 1, SIZE[1], SIZE[0]))[0]
+    assert tuple(out.shape[-2:]) == target.shape[-2:]
+    with pytest.raises(ValueError, match="maps_stride"):
+        cnn.build_net({"maps_stride": 3})
+
+
 @pytest.fixture(scope="module")
 def data():
     return load_train_config()["data"]
@@ -375,10 +397,10 @@ def network_saying(loc, frame, tip, angle_deg, presence):
     (frame px), a shaft band behind it along ``angle_deg`` and the presence ``presence``: the
     localizer's decision judged apart from what a network learned."""
     _, box, _ = cnn.prepare(cnn.grey_frame(frame), 0.08, loc.size)
-    h, w = loc.size[1] // cnn.STRIDE, loc.size[0] // cnn.STRIDE
+    h, w = loc.size[1] // loc.stride, loc.size[0] // loc.stride
     yy, xx = np.mgrid[0:h, 0:w].astype(float)
     d = np.array([np.cos(np.radians(angle_deg)), np.sin(np.radians(angle_deg))])
-    t = cnn.to_cells(box.to_input(np.asarray(tip, float)))
+    t = cnn.to_cells(box.to_input(np.asarray(tip, float)), loc.stride)
     rx, ry = xx - t[0], yy - t[1]
     along, across = rx * d[0] + ry * d[1], -rx * d[1] + ry * d[0]
     heat = np.exp(-0.5 * (rx**2 + ry**2) / 0.8**2)
