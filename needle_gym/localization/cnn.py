@@ -70,9 +70,14 @@ ONNX_OPSET = 18
 ONNX_OUTPUTS = ("maps", "present", "code")
 # maps_stride: input px per heat-map cell (2: a decoder level at half resolution; 4: none, the
 # first level a single strided block, about half the network's time: the refiner reads the tip)
+# resize: how the scan area is shrunk into the input (part of the model: a network runs on the
+# input it was trained on): ``area`` (cv2.INTER_AREA, slow at ratios that are not whole), or
+# ``pyramid`` (halved by cv2.pyrDown while it stays twice the input, then bilinear: about a
+# fifth of the time)
 DEFAULT_ARCH: dict[str, Any] = {"input_wh": [160, 120], "channels": [12, 24, 40],
-                                "maps_stride": 2}
+                                "maps_stride": 2, "resize": "area"}
 MAPS_STRIDES = (2, 4)
+RESIZES = ("area", "pyramid")
 MIN_FRAME_PX = 16  # a frame smaller than this on a side holds no needle to find
 PRESENT_THRESHOLD = 0.5  # the network's own presence threshold (its training's validation)
 # The localizer's decision (chosen on tune-split scanner-look frames: the network alone at 0.5
@@ -232,17 +237,34 @@ def grey_frame(frame: Any) -> np.ndarray:
     return np.ascontiguousarray(img)
 
 
+def shrink(img: np.ndarray, size: tuple[int, int], resize: str = "area") -> np.ndarray:
+    """``img`` resized to ``size`` (W, H) by the method ``resize`` names (:data:`RESIZES`)."""
+    nw, nh = size
+    if resize == "pyramid":
+        sx, sy = nw / img.shape[1], nh / img.shape[0]  # output px per input px
+        f = 1  # a pyramid level's pixel i lies on the input's pixel f * i (cv2.pyrDown)
+        while img.shape[1] >= 2 * nw and img.shape[0] >= 2 * nh:
+            img, f = cv2.pyrDown(img), 2 * f
+        # output pixel centres on the input's as cv2.resize puts them, (o + 0.5) / s - 0.5
+        m = np.array([[1.0 / (sx * f), 0.0, (0.5 / sx - 0.5) / f],
+                      [0.0, 1.0 / (sy * f), (0.5 / sy - 0.5) / f]])  # fmt: skip
+        return cv2.warpAffine(img, m, (nw, nh), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                              borderMode=cv2.BORDER_REPLICATE)  # fmt: skip
+    if resize != "area":
+        raise ValueError(f"resize={resize!r}: expected one of {', '.join(RESIZES)}")
+    interp = cv2.INTER_AREA if nw < img.shape[1] else cv2.INTER_LINEAR
+    return cv2.resize(img, (nw, nh), interpolation=interp)
+
+
 def letterbox(grey: np.ndarray, rect: tuple[int, int, int, int],
-              size: tuple[int, int]) -> tuple[np.ndarray, Letterbox]:  # fmt: skip
+              size: tuple[int, int], resize: str = "area") -> tuple[np.ndarray, Letterbox]:
     """The frame's ``rect`` (x, y, w, h) fitted into a black ``size`` (W, H) input, centred,
-    aspect kept."""
+    aspect kept, shrunk by ``resize`` (:func:`shrink`)."""
     x, y, w, h = (int(v) for v in rect)
     width, height = size
     scale = min(width / w, height / h)
     nw, nh = max(1, min(width, int(round(w * scale)))), max(1, min(height, int(round(h * scale))))
-    crop = grey[y:y + h, x:x + w]
-    interp = cv2.INTER_AREA if scale < 1.0 else cv2.INTER_LINEAR
-    small = cv2.resize(crop, (nw, nh), interpolation=interp)
+    small = shrink(grey[y:y + h, x:x + w], (nw, nh), resize)
     px, py = (width - nw) // 2, (height - nh) // 2
     out = np.zeros((height, width), np.uint8)
     out[py:py + nh, px:px + nw] = small
@@ -250,9 +272,10 @@ def letterbox(grey: np.ndarray, rect: tuple[int, int, int, int],
     return out, box
 
 
-def prepare(frame: Any, pixel_mm: float, size: tuple[int, int]
+def prepare(frame: Any, pixel_mm: float, size: tuple[int, int], resize: str = "area"
             ) -> tuple[np.ndarray, Letterbox, ScanArea]:  # fmt: skip
-    """A frame as the network's input: its scan area found, cut out and letterboxed.
+    """A frame as the network's input: its scan area found, cut out and letterboxed (shrunk by
+    ``resize``, :func:`shrink`).
 
     Raises:
         BadFrame: a frame :func:`grey_frame` refuses, or a pixel size that is not positive.
@@ -261,7 +284,7 @@ def prepare(frame: Any, pixel_mm: float, size: tuple[int, int]
         raise BadFrame(f"pixel_mm={pixel_mm!r}: expected a positive number")
     grey = grey_frame(frame)
     area = find_scan_area(grey, pixel_mm, 0)
-    img, box = letterbox(grey, area.rect, size)
+    img, box = letterbox(grey, area.rect, size, resize)
     return img, box, area
 
 
@@ -337,6 +360,8 @@ def build_net(arch: Mapping[str, Any] | None = None) -> Any:
     w, h = arch["input_wh"]
     if w % 8 or h % 8:
         raise ValueError(f"input_wh={arch['input_wh']}: both must be multiples of 8")
+    if arch["resize"] not in RESIZES:
+        raise ValueError(f"resize={arch['resize']!r}: expected one of {', '.join(RESIZES)}")
     if arch["maps_stride"] not in MAPS_STRIDES:
         raise ValueError(f"maps_stride={arch['maps_stride']!r}: expected one of "
                          f"{', '.join(map(str, MAPS_STRIDES))}")  # fmt: skip
@@ -704,7 +729,7 @@ class CNNLocalizer:
         t0 = time.perf_counter()
         try:
             grey = grey_frame(frame)  # once: the refiner reads the same grey frame
-            img, box, area = prepare(grey, float(pixel_mm), self.size)
+            img, box, area = prepare(grey, float(pixel_mm), self.size, self.arch["resize"])
         except (BadFrame, TypeError, ValueError) as exc:
             return _missed(f"cnn: {exc}", {})
         t1 = time.perf_counter()

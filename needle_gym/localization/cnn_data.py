@@ -271,13 +271,14 @@ def refiner_crop(r: Mapping[str, Any], refiner: Mapping[str, Any], seed: int
 
 
 def make_sample(seed: int, data: Mapping[str, Any], size: tuple[int, int],
-                refiner: Mapping[str, Any] | None = None) -> Sample:  # fmt: skip
+                refiner: Mapping[str, Any] | None = None, resize: str = "area") -> Sample:
     """The training frame of ``seed`` (deterministic in it and the config), letterboxed into
-    ``size`` (W, H) as :func:`needle_gym.localization.cnn.prepare` does at inference; a tip
+    ``size`` (W, H) and shrunk by ``resize`` as :func:`needle_gym.localization.cnn.prepare`
+    does at inference; a tip
     that the scan area leaves out makes a needle-free frame. With ``refiner`` (the config's
     section) a needle's frame carries the refiner's crop too (:func:`refiner_crop`)."""
     r = render_sample(seed, data)
-    img, box, area = prepare(r["image"], r["pixel_mm"], size)
+    img, box, area = prepare(r["image"], r["pixel_mm"], size, resize)
     nan2 = np.full(2, np.nan)
     present = r["tip"] is not None and area.contains(r["tip"])
     tip = box.to_input(r["tip"]) if present else nan2
@@ -293,6 +294,7 @@ def make_sample(seed: int, data: Mapping[str, Any], size: tuple[int, int],
 
 
 def make_samples(seeds: Sequence[int], data: Mapping[str, Any], size: tuple[int, int],
-                 refiner: Mapping[str, Any] | None = None) -> list[Sample]:  # fmt: skip
+                 refiner: Mapping[str, Any] | None = None,
+                 resize: str = "area") -> list[Sample]:  # fmt: skip
     """:func:`make_sample` for each seed, in order (what a worker process runs on a chunk)."""
-    return [make_sample(s, data, size, refiner) for s in seeds]
+    return [make_sample(s, data, size, refiner, resize) for s in seeds]

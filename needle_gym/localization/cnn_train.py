@@ -105,8 +105,8 @@ def code_version() -> str:
 
 
 def render_frames(seeds: Sequence[int], data: Mapping[str, Any], size: tuple[int, int],
-                  workers: int, desc: str, refiner: Mapping[str, Any] | None = None
-                  ) -> list[Sample]:  # fmt: skip
+                  workers: int, desc: str, refiner: Mapping[str, Any] | None = None,
+                  resize: str = "area") -> list[Sample]:  # fmt: skip
     """:func:`~.cnn_data.make_sample` for every seed, in order, on ``workers`` processes (one
     thread each; 1: in this process)."""
     chunks = [list(seeds[i:i + CHUNK]) for i in range(0, len(seeds), CHUNK)]
@@ -114,10 +114,10 @@ def render_frames(seeds: Sequence[int], data: Mapping[str, Any], size: tuple[int
     ref = dict(refiner) if refiner else None
     if workers <= 1:
         for chunk in with_progress(chunks, desc=desc, unit="chunks"):
-            out += make_samples(chunk, data, size, ref)
+            out += make_samples(chunk, data, size, ref, resize)
         return out
     with worker_pool(workers) as pool:
-        futures = [pool.submit(make_samples, c, dict(data), size, ref) for c in chunks]
+        futures = [pool.submit(make_samples, c, dict(data), size, ref, resize) for c in chunks]
         for f in with_progress(futures, desc=desc, unit="chunks"):
             out += f.result()
     return out
@@ -372,13 +372,13 @@ def train(cfg: Mapping[str, Any], out_dir: Path, weights: Path = WEIGHTS_FILE,
     val_seeds = sample_seeds("tune", int(seeds["val_block"]), int(b["val_frames"]))
     workers = int(b["workers"])
     refiner_cfg = cfg.get("refiner")
+    net = build_net(arch)  # a bad architecture fails here, before the frames are rendered
     train_set = render_frames(train_seeds, cfg["data"], size, workers, "render train frames",
-                              refiner_cfg)  # fmt: skip
+                              refiner_cfg, arch["resize"])  # fmt: skip
     val_set = render_frames(val_seeds, cfg["data"], size, workers, "render validation frames",
-                            refiner_cfg)  # fmt: skip
+                            refiner_cfg, arch["resize"])  # fmt: skip
     t_render = time.perf_counter() - t0
     log(f"rendered {len(train_set)} + {len(val_set)} frames in {t_render:.0f} s")
-    net = build_net(arch)
     epochs, batch = int(b["epochs"]), int(b["batch"])
     steps = epochs * max(1, -(-len(train_set) // batch))
     opt = torch.optim.AdamW(net.parameters(), lr=float(b["lr"]),

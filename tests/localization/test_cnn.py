@@ -102,6 +102,31 @@ def test_the_letterbox_maps_points_both_ways_and_keeps_angles():
         np.degrees(np.arctan2(699.0, 899.0)), abs=1e-9)
 
 
+@pytest.mark.parametrize("resize", cnn.RESIZES)
+@pytest.mark.parametrize(("frame_wh", "input_wh"), [((640, 480), (160, 120)),
+                                                     ((533, 400), (160, 120)),
+                                                     ((300, 240), (150, 120)),
+                                                     ((100, 80), (160, 128))])  # fmt: skip
+def test_either_shrink_keeps_a_spot_where_the_letterbox_says(resize, frame_wh, input_wh):
+    (w, h), (nw, nh) = frame_wh, input_wh
+    yy, xx = np.mgrid[0:h, 0:w].astype(float)
+    spot = np.array([0.37 * w, 0.61 * h])
+    img = (200 * np.exp(-((xx - spot[0]) ** 2 + (yy - spot[1]) ** 2) / (2 * (w / 40) ** 2)))
+    out = cnn.shrink(img.astype(np.uint8), (nw, nh), resize).astype(float)
+    assert out.shape == (nh, nw)
+    rows, cols = np.mgrid[0:nh, 0:nw]
+    centroid = np.array([(out * cols).sum(), (out * rows).sum()]) / out.sum()
+    expected = (spot + 0.5) * np.array([nw / w, nh / h]) - 0.5  # pixel centres on centres
+    np.testing.assert_allclose(centroid, expected, atol=0.03)
+
+
+def test_an_unknown_shrink_is_refused():
+    with pytest.raises(ValueError, match="resize"):
+        cnn.shrink(np.zeros((40, 40), np.uint8), (20, 20), "nearest")
+    with pytest.raises(ValueError, match="resize"):
+        cnn.build_net({"resize": "nearest"})
+
+
 @pytest.mark.parametrize("stride", cnn.MAPS_STRIDES)
 def test_the_training_target_reads_back_to_the_tip_at_either_map_stride(stride):
     from needle_gym.localization.cnn_train import _gauss_maps
