@@ -194,8 +194,8 @@ def evaluate(n: int, seed: int, records: list[dict[str, Any]] | None = None,
     Returns:
         ``n_frames``, ``seed``; per localizer ``<name>_by_medium`` (in-plane and needle-free
         frames, one :func:`stats` per medium), ``<name>_misaligned`` and
-        ``ms_per_frame_<name>`` (mean localization time, one OpenCV thread); the fast mode's
-        keys have no prefix (``by_medium``, ``misaligned``); ``fast_speedup`` when both Gabor
+        ``ms_per_frame_<name>`` (mean localization time after a warm-up call, one OpenCV
+        thread); the fast mode's keys have no prefix (``by_medium``, ``misaligned``); ``fast_speedup`` when both Gabor
         modes ran.
 
     Raises:
@@ -211,6 +211,8 @@ def evaluate(n: int, seed: int, records: list[dict[str, Any]] | None = None,
         raise ValueError(f"localizers={names!r}: expected distinct names, at least one")
     cv2.setNumThreads(1)  # timings of one thread, as the env runs its stages
     plugins = {name: make_localizer(name) for name in names}
+    for loc in plugins.values():  # a first call's one-off costs (a session's first run) are
+        loc.localize(np.zeros((480, 640), np.uint8), 0.1, LocalizerPrior())  # no frame's
     rows: dict[str, list[dict[str, Any]]] = {name: [] for name in names}
     ms: dict[str, list[float]] = {name: [] for name in names}
     cases = [make_case(i, seed) for i in range(n)]
