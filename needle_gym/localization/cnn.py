@@ -754,9 +754,13 @@ class CNNLocalizer:
         angle, ridge = best_axis(grey, tip, [r.angle_deg, r.code_deg], float(pixel_mm))
         planned = getattr(prior, "planned_angle_deg", None)
         if planned is not None and np.cos(np.radians(angle - float(planned))) < 0.0:
+            # against the plan: either the network took the shaft's far end for the tip, or
+            # the sense of a short shaft's map is a guess; the end with the longer echo behind
+            # it along the planned sense is the tip, and the sense is the plan's either way
+            kept = (tip, *refine_axis(grey, tip, (angle + 180.0) % 360.0, float(pixel_mm)))
             other = self.other_end(grey, first, angle, float(pixel_mm), area)
-            if other is not None:
-                tip, angle, ridge = other
+            better = other is not None and other[2].length_mm > kept[2].length_mm
+            tip, angle, ridge = other if better else kept
         ms["axis"] = (time.perf_counter() - t4) * 1e3
         if r.present < PRESENT_SURE and ridge.length_mm < ECHO_MIN_MM:
             return _missed(f"cnn: no needle (presence {r.present:.2f}, {ridge.length_mm:.1f} mm "

@@ -492,3 +492,17 @@ def test_a_tip_read_at_the_shafts_far_end_is_moved_to_its_end_when_the_plan_poin
     planned = loc.localize(frame, 0.08, LocalizerPrior(planned_angle_deg=angle + 4.0))
     assert planned.detected and np.linalg.norm(planned.tip_px - tip) * 0.08 < 0.3
     assert abs((planned.angle_deg - angle + 180.0) % 360.0 - 180.0) < 0.5
+
+
+def test_a_short_shaft_read_against_the_plan_keeps_its_tip_and_takes_the_plans_sense(trained):
+    # 2 mm of shaft: the map's sense is a guess; walking on from the tip finds no echo (no far
+    # end to move to), so the tip stays and the direction is the plan's, not its reverse (on
+    # which PD would retract the needle it should insert)
+    _, tmp = trained
+    loc = cnn.CNNLocalizer(tmp / "cnn.pt")
+    tip, angle = np.array([420.0, 300.0]), 30.0
+    frame = shaft_frame(tip, angle, length_px=25.0)
+    network_saying(loc, frame, tip, angle + 180.0, 0.99)
+    res = loc.localize(frame, 0.08, LocalizerPrior(planned_angle_deg=angle + 4.0))
+    assert res.detected and np.linalg.norm(res.tip_px - tip) * 0.08 < 0.3
+    assert abs((res.angle_deg - angle + 180.0) % 360.0 - 180.0) < 5.0
