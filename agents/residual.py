@@ -60,10 +60,20 @@ def reset_base(base: Any) -> None:
         base.reset()
 
 
-def residual_action(base: Any, observation: Any, correction: Any) -> np.ndarray:
-    """The base controller's action on the raw observation plus the policy's correction."""
+def residual_action(base: Any, observation: Any, correction: Any,
+                    scale: float = 1.0) -> np.ndarray:  # fmt: skip
+    """The base controller's action on the raw observation plus the policy's correction, times
+    ``scale`` (the share of the action range a correction can span)."""
     action = base.predict(observation, deterministic=True)[0]
-    return np.clip(np.asarray(action) + np.asarray(correction), -1.0, 1.0).astype(np.float32)
+    return np.clip(np.asarray(action) + scale * np.asarray(correction), -1.0,
+                   1.0).astype(np.float32)  # fmt: skip
+
+
+def check_residual_scale(scale: Any) -> float:
+    """``scale`` as a float in (0, 1], or a ValueError that says so."""
+    if isinstance(scale, bool) or not isinstance(scale, int | float) or not 0.0 < scale <= 1.0:
+        raise ValueError(f"residual_scale={scale!r}: expected a number in (0, 1]")
+    return float(scale)
 
 
 class ResidualOnBase(gym.Wrapper):
@@ -74,10 +84,11 @@ class ResidualOnBase(gym.Wrapper):
     through a stall. The base acts on the raw observation; wrap features outside this wrapper.
     """
 
-    def __init__(self, env: gym.Env, base: str) -> None:
+    def __init__(self, env: gym.Env, base: str, scale: float = 1.0) -> None:
         super().__init__(env)
         control_mode = str(env.get_wrapper_attr("base_config").env.control_mode)
         self.base = base_agent(base, control_mode)
+        self.scale = check_residual_scale(scale)
         self._last_obs: Any = None
 
     def reset(self, **kwargs: Any):
@@ -88,15 +99,15 @@ class ResidualOnBase(gym.Wrapper):
 
     def step(self, action: Any):
         obs, reward, terminated, truncated, info = self.env.step(
-            residual_action(self.base, self._last_obs, action)
+            residual_action(self.base, self._last_obs, action, self.scale)
         )
         self._last_obs = obs
         return obs, reward, terminated, truncated, info
 
 
-def wrap_for_policy(env: gym.Env, features: str | None = None,
-                    residual: str | None = None) -> gym.Env:  # fmt: skip
+def wrap_for_policy(env: gym.Env, features: str | None = None, residual: str | None = None,
+                    residual_scale: float = 1.0) -> gym.Env:  # fmt: skip
     """The training env as the policy sees it: residual on a base, then features."""
     if residual is not None:
-        env = ResidualOnBase(env, residual)
+        env = ResidualOnBase(env, residual, residual_scale)
     return PolicyFeatures(env, features) if features is not None else env

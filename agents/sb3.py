@@ -33,7 +33,13 @@ from needle_gym_agents.features import Featurizer, check_features
 from needle_gym_agents.imitation import ImitationSettings
 from needle_gym_agents.mixture import make_training_env
 from needle_gym_agents.pd import one_state
-from needle_gym_agents.residual import base_agent, reset_base, residual_action, wrap_for_policy
+from needle_gym_agents.residual import (
+    base_agent,
+    check_residual_scale,
+    reset_base,
+    residual_action,
+    wrap_for_policy,
+)
 
 # the SB3 algorithms a training config may name; recurrent_ppo is sb3-contrib's RecurrentPPO
 # (an LSTM policy: the `contrib` extra)
@@ -107,6 +113,7 @@ class TrainConfig:
     policy: str = "MlpPolicy"
     features: str | None = None
     residual: str | None = None
+    residual_scale: float = 1.0
     imitate: dict[str, Any] | None = None
     normalize: bool | dict[str, Any] = False
     eval: dict[str, Any] = field(default_factory=dict)
@@ -142,6 +149,10 @@ class TrainConfig:
         check_features(self.features)
         if self.residual is not None:
             base_agent(self.residual, "velocity")  # raises on an unknown base
+        check_residual_scale(self.residual_scale)
+        if self.imitate is not None and self.residual_scale != 1.0:
+            raise ValueError(f"residual_scale={self.residual_scale}: imitation labels the "
+                             "expert's action minus the base's, unscaled: expected 1")  # fmt: skip
         EvalSettings.from_dict(self.eval)  # raises on a bad key or value
         CheckpointSettings.from_dict(self.checkpoint)
         if self.imitate is not None:
@@ -247,7 +258,8 @@ def resolve_train_config(algo: str, scenario: str = "default", **overrides: Any)
 
 
 def make_vec_env(env_kwargs: dict[str, Any], n_envs: int, seed: int,
-                 features: str | None = None, residual: str | None = None) -> Any:  # fmt: skip
+                 features: str | None = None, residual: str | None = None,
+                 residual_scale: float = 1.0) -> Any:  # fmt: skip
     """SB3 vector env: one process per env when there are several, each as the policy sees it
     (:func:`~needle_gym_agents.residual.wrap_for_policy`); a list of scenarios makes each a
     :class:`~needle_gym_agents.mixture.ScenarioMixture`."""
@@ -256,7 +268,8 @@ def make_vec_env(env_kwargs: dict[str, Any], n_envs: int, seed: int,
 
     vec_cls = SubprocVecEnv if n_envs > 1 else DummyVecEnv
     wrapper = dict(wrapper_class=wrap_for_policy,
-                   wrapper_kwargs={"features": features, "residual": residual})  # fmt: skip
+                   wrapper_kwargs={"features": features, "residual": residual,
+                                   "residual_scale": residual_scale})  # fmt: skip
     return sb3_make_vec_env(make_training_env, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs,
                             vec_env_cls=vec_cls, **wrapper)  # fmt: skip
 
@@ -267,9 +280,9 @@ class LoadedPolicy:
     residual policy's prediction is added to its base controller's action."""
 
     def __init__(self, model: Any, features: str | None = None, vec_normalize: Any = None,
-                 base: Any = None) -> None:  # fmt: skip
+                 base: Any = None, residual_scale: float = 1.0) -> None:  # fmt: skip
         self.model, self.features, self.vec_normalize = model, features, vec_normalize
-        self.base = base
+        self.base, self.residual_scale = base, check_residual_scale(residual_scale)
         self.featurizer = Featurizer(features)
         # an LSTM policy (recurrent_ppo) carries its hidden state from step to step
         self.recurrent = hasattr(getattr(model, "policy", None), "lstm_actor")
@@ -308,7 +321,7 @@ class LoadedPolicy:
             action, state = self.model.predict(self.prepare(observation), state, episode_start,
                                                deterministic)  # fmt: skip
         if self.base is not None:
-            action = residual_action(self.base, observation, action)
+            action = residual_action(self.base, observation, action, self.residual_scale)
         return action, state
 
     def __getattr__(self, name: str) -> Any:  # policy, observation_space, ...
@@ -339,7 +352,8 @@ def load(path: str | os.PathLike[str]) -> tuple[LoadedPolicy, dict[str, Any]]:
     residual = meta.get("residual")
     mode = meta["env"].get("control_mode", "velocity")
     base = base_agent(residual, mode, meta.get("residual_base")) if residual else None
-    return LoadedPolicy(model, meta.get("features"), stats, base), meta
+    return LoadedPolicy(model, meta.get("features"), stats, base,
+                        meta.get("residual_scale", 1.0)), meta  # fmt: skip
 
 
 def _load_obs_statistics(path: Path) -> Any:

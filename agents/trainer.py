@@ -178,7 +178,8 @@ class Trainer:
     def _venv(self, checkpoint: Checkpoint | None) -> Any:
         cfg = self.cfg
         seed = cfg.seed if checkpoint is None else resume_seed(cfg.seed, checkpoint.steps)
-        venv = make_vec_env(cfg.env, cfg.n_envs, seed, cfg.features, cfg.residual)
+        venv = make_vec_env(cfg.env, cfg.n_envs, seed, cfg.features, cfg.residual,
+                            cfg.residual_scale)  # fmt: skip
         self.control_mode = str(venv.get_attr("base_config", [0])[0].env.control_mode)
         if not cfg.normalize:
             return venv
@@ -250,7 +251,8 @@ class Trainer:
         """One evaluation of ``model`` on ``env``: the tune split's block :data:`EVAL_BLOCK`."""
         settings = self.cfg.eval_settings
         base = base_agent(self.cfg.residual, self.control_mode) if self.cfg.residual else None
-        policy = LoadedPolicy(model, self.cfg.features, self.vec_normalize, base)
+        policy = LoadedPolicy(model, self.cfg.features, self.vec_normalize, base,
+                              self.cfg.residual_scale)  # fmt: skip
 
         def predict(obs: Any) -> Any:
             return policy.predict(obs, deterministic=settings.deterministic)[0]
@@ -289,6 +291,7 @@ class Trainer:
             "features": cfg.features,
             "residual": cfg.residual,
             "residual_base": base_spec(cfg.residual, self.control_mode),
+            "residual_scale": cfg.residual_scale,
             "imitation": self.imitation,
             "normalize": bool(cfg.normalize),
             "steps": steps,

@@ -298,16 +298,44 @@ def test_a_residual_policy_adds_its_correction_to_pd_and_clips():
         TrainConfig(algo="ppo", total_timesteps=10, residual="mpc")
 
 
+def test_a_scaled_residual_spans_its_share_of_the_action_range():
+    from needle_gym_agents.pd import PDAgent
+    from needle_gym_agents.residual import ResidualOnBase
+    from needle_gym_agents.sb3 import LoadedPolicy
+
+    pd = PDAgent.from_config("velocity")
+    obs, _ = gym.make("NeedleInsert-v0").reset(seed=0)
+    base = float(pd.predict(obs)[0][0])
+    for correction in (-1.0, -0.3, 0.5):
+        policy = LoadedPolicy(_Constant(correction), base=pd, residual_scale=0.1)
+        assert float(policy.predict(obs)[0][0]) == pytest.approx(min(1.0, base + 0.1 * correction),
+                                                                 abs=1e-6)  # fmt: skip
+    env = ResidualOnBase(gym.make("NeedleInsert-v0"), "pd", scale=0.1)
+    plain = gym.make("NeedleInsert-v0")
+    env.reset(seed=0), plain.reset(seed=0)
+    got = env.step(np.array([-1.0], np.float32))[0]
+    np.testing.assert_array_equal(got, plain.step(np.array([base - 0.1], np.float32))[0])
+    for bad in (0.0, 1.5, True, "0.1"):
+        with pytest.raises(ValueError, match="residual_scale"):
+            TrainConfig(algo="ppo", total_timesteps=10, residual="pd", residual_scale=bad)
+    with pytest.raises(ValueError, match="residual_scale"):
+        TrainConfig(algo="ppo", total_timesteps=10, residual="pd", residual_scale=0.5,
+                    features="relative", imitate={"expert": "dwell"})  # fmt: skip
+
+
 def test_a_trained_residual_policy_records_its_base_and_acts_on_it(tmp_path):
     cfg = TrainConfig(algo="ppo", total_timesteps=32, n_envs=1, env=SHORT, eval={"episodes": 1},
-                      hyperparams=TINY_PPO, features="relative", residual="pd")  # fmt: skip
+                      hyperparams=TINY_PPO, features="relative", residual="pd",
+                      residual_scale=0.5)  # fmt: skip
     path = train(cfg, tmp_path)
     agent = make_agent(f"sb3:{path}", "velocity")
-    assert json.loads(path.with_suffix(".json").read_text())["residual"] == "pd"
+    meta = json.loads(path.with_suffix(".json").read_text())
+    assert meta["residual"] == "pd" and meta["residual_scale"] == 0.5
     obs, _ = gym.make("NeedleInsert-v0", **SHORT).reset(seed=0)
     correction = agent.model.predict(agent.prepare(obs), deterministic=True)[0]
     pd_action = agent.base.predict(obs)[0]
-    np.testing.assert_allclose(agent.predict(obs)[0], np.clip(pd_action + correction, -1, 1))
+    np.testing.assert_allclose(agent.predict(obs)[0],
+                               np.clip(pd_action + 0.5 * correction, -1, 1))  # fmt: skip
 
 
 def test_a_residual_on_the_mode_classical_base_keeps_the_gains_it_was_trained_on(

@@ -12,7 +12,7 @@ import pytest
 from needle_gym.config import config_dir
 from needle_gym.envs.surrogate import surrogate_identity
 from needle_gym.envs.task import REWARD_VERSION
-from needle_gym_agents.sb3 import load_train_config
+from needle_gym_agents.sb3 import TrainConfig, load_train_config
 from needle_gym_agents.shipped import models_dir, shipped_names
 
 pytest.importorskip("stable_baselines3")
@@ -26,7 +26,8 @@ def test_the_shipped_policy_is_its_configs(name):
     queue = meta["queue"]
     cfg = load_train_config(config_dir() / meta["config_file"], seed=queue["seed"],
                             max_wall_s=queue["max_wall_s"])  # fmt: skip
-    assert meta["config"] == cfg.to_dict()
+    # the recorded config as this code reads it (a key added since takes its default)
+    assert TrainConfig(**meta["config"]).to_dict() == cfg.to_dict()
     assert meta.get("reward_version") == REWARD_VERSION, (
         f"{name} trained on reward version {meta.get('reward_version', 1)}, the env's is "
         f"{REWARD_VERSION}: train it again (needle-gym train-queue)")
