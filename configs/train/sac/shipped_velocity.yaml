@@ -24,10 +24,11 @@ normalize: true
 features: relative
 residual: mode_classical
 # a correction spans a tenth of the action range (1 mm/s of 10): the task needs the tip at rest
-# (below 0.5 mm/s) on the target, and SAC's deterministic mean carried a bias of -0.04 to -0.26
-# of full scale (the critic cannot tell such small corrections apart near the target), which
-# kept the needle creeping and never at rest: 1/10 in both tune evaluations of its first seed
-# on reward version 2. Scaled, the same bias is a few tenths of a mm/s; the base does the moving.
+# (below 0.5 mm/s) on the target, and SAC's deterministic corrections carried a bias of -0.14
+# to +0.44 of full scale over whole tune episodes (the critic cannot tell such small corrections
+# apart near the target), which kept the needle creeping, never at rest: 1/10 in both tune
+# evaluations of its first seed on reward version 2, every episode to the time limit. Scaled,
+# the same bias is under 0.5 mm/s; the base does the moving.
 residual_scale: 0.1
 hyperparams:
   learning_starts: 1000
