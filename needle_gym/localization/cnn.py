@@ -69,11 +69,11 @@ BACKENDS = ("torch", "onnx")
 ONNX_OPSET = 18
 ONNX_OUTPUTS = ("maps", "present", "code")
 # maps_stride: input px per heat-map cell (2: a decoder level at half resolution; 4: none, the
-# first level a single strided block, about half the network's time: the refiner reads the tip)
-# resize: how the scan area is shrunk into the input (part of the model: a network runs on the
-# input it was trained on): ``area`` (cv2.INTER_AREA, slow at ratios that are not whole), or
-# ``pyramid`` (halved by cv2.pyrDown while it stays twice the input, then bilinear: about a
-# fifth of the time)
+# first level a single strided block, fewer operations at the largest sizes: the refiner reads
+# the tip). resize: how the scan area is shrunk into the input (part of the model: a network
+# runs on the input it was trained on): ``area`` (cv2.INTER_AREA, slow at ratios that are not
+# whole), or ``pyramid`` (halved by cv2.pyrDown while it stays twice the input, then one
+# bilinear warp)
 DEFAULT_ARCH: dict[str, Any] = {"input_wh": [160, 120], "channels": [12, 24, 40],
                                 "maps_stride": 2, "resize": "area"}
 MAPS_STRIDES = (2, 4)
