@@ -195,8 +195,8 @@ def evaluate(n: int, seed: int, records: list[dict[str, Any]] | None = None,
         ``n_frames``, ``seed``; per localizer ``<name>_by_medium`` (in-plane and needle-free
         frames, one :func:`stats` per medium), ``<name>_misaligned`` and
         ``ms_per_frame_<name>`` (mean localization time after a warm-up call, one OpenCV
-        thread); the fast mode's keys have no prefix (``by_medium``, ``misaligned``); ``fast_speedup`` when both Gabor
-        modes ran.
+        thread); the fast mode's keys have no prefix (``by_medium``, ``misaligned``);
+        ``fast_speedup`` when both Gabor modes ran.
 
     Raises:
         ValueError: ``oracle`` or ``surrogate`` (they localize no frame), or a bad name.

@@ -129,8 +129,8 @@ def test_an_unknown_shrink_is_refused():
 
 @pytest.mark.parametrize("stride", cnn.MAPS_STRIDES)
 def test_the_training_target_reads_back_to_the_tip_at_either_map_stride(stride):
-    from needle_gym.localization.cnn_train import _gauss_maps
     from needle_gym.localization.cnn_data import Sample
+    from needle_gym.localization.cnn_train import _gauss_maps
 
     tip, angle = np.array([97.3, 41.6]), 30.0
     base = tip - 40.0 * np.array([np.cos(np.radians(angle)), np.sin(np.radians(angle))])
