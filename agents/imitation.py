@@ -77,7 +77,8 @@ class ImitationSettings:
         """From the config's ``imitate:`` mapping (missing keys take the defaults)."""
         return settings_from(cls, data, "imitate")
 
-    def check_config(self, algo: str, features: str | None, residual: str | None) -> None:
+    def check_config(self, algo: str, features: str | None, residual: str | None,
+                     residual_scale: float = 1.0) -> None:  # fmt: skip
         """Raise a clear error for a training config this imitation cannot serve."""
         if algo != "ppo":
             raise ValueError(f"imitate: only ppo policies are warm-started (algo={algo!r}: "
@@ -89,6 +90,9 @@ class ImitationSettings:
         if residual not in (None, "pd"):
             raise ValueError(f"imitate: residual={residual!r}: expected null or pd (a residual "
                              f"on {residual!r} imitating it would learn zero)")  # fmt: skip
+        if residual_scale != 1.0:
+            raise ValueError(f"imitate: residual_scale={residual_scale}: the labels are the "
+                             "expert's action minus the base's, unscaled: expected 1")  # fmt: skip
 
 
 def expert_labeller(settings: ImitationSettings, control_mode: str,

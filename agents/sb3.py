@@ -150,13 +150,11 @@ class TrainConfig:
         if self.residual is not None:
             base_agent(self.residual, "velocity")  # raises on an unknown base
         check_residual_scale(self.residual_scale)
-        if self.imitate is not None and self.residual_scale != 1.0:
-            raise ValueError(f"residual_scale={self.residual_scale}: imitation labels the "
-                             "expert's action minus the base's, unscaled: expected 1")  # fmt: skip
         EvalSettings.from_dict(self.eval)  # raises on a bad key or value
         CheckpointSettings.from_dict(self.checkpoint)
         if self.imitate is not None:
-            self.imitation_settings.check_config(self.algo, self.features, self.residual)
+            self.imitation_settings.check_config(self.algo, self.features, self.residual,
+                                                 self.residual_scale)  # fmt: skip
 
     @property
     def imitation_settings(self) -> Any:

@@ -320,7 +320,7 @@ def test_a_scaled_residual_spans_its_share_of_the_action_range():
             TrainConfig(algo="ppo", total_timesteps=10, residual="pd", residual_scale=bad)
     with pytest.raises(ValueError, match="residual_scale"):
         TrainConfig(algo="ppo", total_timesteps=10, residual="pd", residual_scale=0.5,
-                    features="relative", imitate={"expert": "dwell"})  # fmt: skip
+                    features="motion", imitate={"expert": "dwell"})  # fmt: skip
 
 
 def test_a_trained_residual_policy_records_its_base_and_acts_on_it(tmp_path):
