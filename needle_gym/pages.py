@@ -31,6 +31,7 @@ from typing import Any
 
 from needle_gym.benchmark.comparison import comparison_headers, comparison_rows
 from needle_gym.benchmark.report import RESULT_HEADERS, results_rows
+from needle_gym.benchmark.verdict import headline_lines
 from needle_gym.config import MEDIA
 from needle_gym.io import atomic_write, write_json
 from needle_gym.validation.coupled import LIMITS, verdict
@@ -101,10 +102,13 @@ def render_results(data: Mapping[str, Mapping[str, Any]]) -> str:
             "several training seeds, and the reported episodes on test seeds that no screen or",
             "tuning touched. Until then this page publishes no verdict on learned against",
             "classical control.", "",
-            "To publish a run: `needle-gym report RUN_DIR --markdown docs/results.md`.", ""])
+            "To publish a run: `needle-gym report RUN_DIR --markdown docs/results.md --readme "
+            "README.md`.", ""])
     result = run["result"]
-    lines += [_stamp_line(run), "",
-              f"Agents {', '.join(result['agents'])}; the `{result.get('split', 'tune')}` split, "
+    lines += [_stamp_line(run), ""]
+    if result.get("verdict"):
+        lines += ["## Verdict", "", *headline_lines(result["verdict"]), "", "## Every agent", ""]
+    lines += [f"Agents {', '.join(result['agents'])}; the `{result.get('split', 'tune')}` split, "
               f"block {result['seed']}; backend `{result['backend']}`, records digest "
               f"`{result['records_digest'][:16]}`.", ""]  # fmt: skip
     lines += _table(RESULT_HEADERS, results_rows(result["scenarios"]))
@@ -136,6 +140,60 @@ def render_results(data: Mapping[str, Mapping[str, Any]]) -> str:
     if run.get("figure"):
         lines += ["", f"![performance profile]({run['figure']})"]
     return "\n".join(lines) + "\n"
+
+
+HEADLINE_BEGIN = ("<!-- headline: written by `needle-gym report RUN_DIR --markdown docs/results.md "
+                  "--readme README.md` -->")
+HEADLINE_END = "<!-- end of headline -->"
+
+
+def render_headline(data: Mapping[str, Mapping[str, Any]]) -> str:
+    """The README's headline block (its markers included), from ``results.md``'s data: the
+    verdict of the published run, or why there is none yet."""
+    run = data.get("results")
+    verdict = run["result"].get("verdict") if run else None
+    if verdict is None:
+        body = ["No verdict on learned against classical control is published yet: it waits for",
+                "a test-split run of the tuned classical ladder and the learned agents over their",
+                "training seeds ([docs/results.md](docs/results.md))."]
+    else:
+        s = run["stamp"]
+        body = [*headline_lines(verdict), "",
+                f"From `{s['command']}` at `{s['code_version']}` ({s['date']}); every agent, "
+                "interval and plot: [docs/results.md](docs/results.md)."]
+    return "\n".join([HEADLINE_BEGIN, *body, HEADLINE_END])
+
+
+def headline_span(text: str, where: str | os.PathLike[str] = "README.md") -> tuple[int, int]:
+    """Where the headline block starts in ``text`` and where its end marker starts.
+
+    Raises:
+        ValueError: no headline block (its two markers, in order).
+    """
+    begin, end = text.find(HEADLINE_BEGIN), text.find(HEADLINE_END)
+    if begin < 0 or end < begin:
+        raise ValueError(f"{where} has no headline block: a line {HEADLINE_BEGIN!r} and, below "
+                         f"it, a line {HEADLINE_END!r}")  # fmt: skip
+    return begin, end
+
+
+def write_headline(readme: str | os.PathLike[str], page: str | os.PathLike[str]) -> Path:
+    """Rewrite the headline block of ``readme`` from ``page``'s data (``docs/results.md``).
+
+    Raises:
+        ValueError: ``readme`` has no headline block (its two markers, in order).
+    """
+    path = Path(readme)
+    text = path.read_text()
+    begin, end = headline_span(text, path)
+    return atomic_write(path, text[:begin] + headline_for(page) + text[end + len(HEADLINE_END):])
+
+
+def headline_for(page: str | os.PathLike[str]) -> str:
+    """The headline block that ``page``'s data (``docs/results.md``'s) make."""
+    data_file = Path(page).parent / DATA / "results.json"
+    return render_headline({"results": json.loads(data_file.read_text())}
+                           if data_file.is_file() else {})  # fmt: skip
 
 
 def render_validation(data: Mapping[str, Mapping[str, Any]]) -> str:

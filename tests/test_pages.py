@@ -74,6 +74,13 @@ def test_report_says_what_is_wrong_with_a_folder_that_is_no_run(tmp_path, capsys
     assert "is no benchmark's results.json" in capsys.readouterr().err
 
 
+def test_report_refuses_an_unknown_page_before_reading_the_run(tmp_path, capsys):
+    with pytest.raises(SystemExit):  # the run folder is not even read: the page is wrong first
+        run_command("report", [str(tmp_path), "--markdown", str(tmp_path / "notes.md")])
+    assert "the pages and their data are results.md" in capsys.readouterr().err
+    assert not (tmp_path / "data").exists()
+
+
 
 def test_the_code_version_is_dirty_for_code_changes_not_for_docs(tmp_path):
     import subprocess

@@ -16,7 +16,7 @@ from needle_gym.cli import COMMANDS
 from needle_gym.envs.info import INFO_NAMES
 from needle_gym.envs.observation import OBS_NAMES
 from needle_gym.envs.scenarios import get_scenario, scenario_names
-from needle_gym.pages import PAGES, render
+from needle_gym.pages import HEADLINE_BEGIN, HEADLINE_END, PAGES, headline_for, render
 
 ROOT = Path(__file__).resolve().parent.parent
 README = (ROOT / "README.md").read_text()
@@ -74,6 +74,11 @@ def test_every_link_of_the_readme_and_the_docs_exists():
 def test_each_docs_page_is_what_its_data_make_it(page):
     # a page is rebuilt from docs/data/ by the command that measured it, never edited by hand
     assert (DOCS / page).read_text() == render(DOCS / page)
+
+
+def test_the_readme_headline_is_what_the_published_benchmark_makes_it():
+    block = README[README.index(HEADLINE_BEGIN):README.index(HEADLINE_END) + len(HEADLINE_END)]
+    assert block == headline_for(DOCS / "results.md")
 
 
 def test_the_environment_guide_tables_are_the_code_s():

@@ -5,7 +5,8 @@
 
 ``results.json`` holds ``scenarios.<name>.<agent>`` (the figures of
 :func:`~needle_gym.benchmark.summary.summarize_records`), ``comparisons.<name>.<agent>_vs_<ref>``
-when several agents ran, ``backend``, ``records_digest`` and what ran (versions, seeds).
+when several agents ran, ``backend``, ``records_digest`` and what ran (versions, seeds); with
+``best_classical`` among the agents, ``verdict`` (:mod:`needle_gym.benchmark.verdict`).
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ from needle_gym.benchmark.summary import (
     normalised_score,
     summarize_records,
 )
+from needle_gym.benchmark.verdict import headline_lines, verdict_of
 from needle_gym.envs.scenarios import Scenario, get_scenario
 from needle_gym.io import atomic_write, write_csv, write_json
 from needle_gym.registry import (
@@ -306,15 +308,19 @@ def paired_comparison(result: BenchmarkResult, scenario: Scenario, agent: str,
 # ----------------------------------------------------------------------------- the folder
 
 
-def write_report(result: BenchmarkResult, out: Path, plots: bool = True) -> Path:
-    """Write report.md, results.json, records.csv and the plots into ``out``; returns it."""
+def write_report(result: BenchmarkResult, out: Path, plots: bool = True
+                 ) -> dict[str, Any] | None:  # fmt: skip
+    """Write report.md, results.json, records.csv and the plots into ``out``; returns the
+    verdict on learning (:mod:`needle_gym.benchmark.verdict`), None without ``best_classical``."""
     out = Path(out)
-    write_json(out / "results.json", result.to_json())
+    data = result.to_json()
+    verdict = verdict_of(data)
+    write_json(out / "results.json", {**data, **({"verdict": verdict} if verdict else {})})
     write_csv(out / "records.csv", [asdict(r) for r in result.records])
     if plots:
         _plots(result, out)
-    atomic_write(out / "report.md", report_markdown(result))
-    return out
+    atomic_write(out / "report.md", report_markdown(result, verdict))
+    return verdict
 
 
 def _plots(result: BenchmarkResult, out: Path) -> None:
@@ -370,9 +376,12 @@ RESULT_HEADERS = ("scenario", "agent", "category", "success [95% CI]",
                   "detection rate", "episodes")  # fmt: skip
 
 
-def report_markdown(result: BenchmarkResult) -> str:
-    """The run folder's report.md."""
-    lines = [f"# Benchmark: {', '.join(result.agents)} in {len(result.scenarios)} scenarios", "",
+def report_markdown(result: BenchmarkResult, verdict: Mapping[str, Any] | None = None) -> str:
+    """The run folder's report.md, the verdict on learning first where there is one."""
+    lines = [f"# Benchmark: {', '.join(result.agents)} in {len(result.scenarios)} scenarios", ""]
+    if verdict:
+        lines += ["## Verdict", "", *headline_lines(verdict), "", "## Every agent", ""]
+    lines += [
              f"Backend `{result.backend}`, the `{result.split}` split's block {result.seed} "
              f"(reset seeds from {split_seed(result.split, result.seed, 0):,}), wall time "
              f"{result.wall_s:.0f} s, records digest `{records_digest(result.records)[:16]}`.", "",

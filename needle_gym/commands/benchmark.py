@@ -31,6 +31,7 @@ from needle_gym.benchmark.report import (
     write_report,
 )
 from needle_gym.benchmark.speed import SPEED_FIGURES, measure_speed, sensing_speed
+from needle_gym.benchmark.verdict import headline_lines
 from needle_gym.commands.options import (
     add_output_options,
     add_split_options,
@@ -148,12 +149,14 @@ def benchmark(args: argparse.Namespace) -> dict[str, Any]:
                            env_overrides=env_overrides(sensing, args.localizer),
                            journal=out / "journal.jsonl", split=args.split,
                            episode_timeout_s=args.episode_timeout_s)  # fmt: skip
-    write_report(result, out, plots=not args.no_plots)
+    verdict = write_report(result, out, plots=not args.no_plots)
     print(format_table(RESULT_HEADERS, results_rows(result.table)))
+    if verdict:
+        print("\n" + "\n".join(headline_lines(verdict)) + "\n")
     resumed = f", {result.resumed} from the journal" if result.resumed else ""
     print(f"{len(result.records)} episodes{resumed} in {result.wall_s:.0f} s on {args.backend}; "
           f"wrote {out}/ (report.md, results.json, records.csv, plots)")
-    return {**result.to_json(), "run_dir": str(out)}
+    return {**result.to_json(), **({"verdict": verdict} if verdict else {}), "run_dir": str(out)}
 
 
 def speed(args: argparse.Namespace) -> dict[str, Any]:

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from needle_gym.benchmark.report import merge_overrides, run_benchmark
+from needle_gym.benchmark.report import merge_overrides, run_benchmark, write_report
 from needle_gym.cli import run_command
 from needle_gym.config import config_dir, read_yaml
 from needle_gym.pages import render
@@ -145,6 +145,13 @@ def test_tuned_files_make_the_agents_best_classical_and_upper_bound_resolve_to(
     assert table["best_classical"]["detection_rate_mean"] < 1.0
     assert "best_classical_vs_upper_bound" not in result.comparisons["force"]
     assert "upper_bound_vs_best_classical" in result.comparisons["force"]
+    # the run folder carries the verdict on learning: the upper bound is shown, never counted
+    verdict = write_report(result, tmp_path / "bench", plots=False)
+    saved = json.loads((tmp_path / "bench" / "results.json").read_text())["verdict"]
+    assert saved == json.loads(json.dumps(verdict))
+    assert saved["scenarios"]["force"]["agents"]["upper_bound"]["category"] == "oracle"
+    assert saved["wins"] == {} and saved["best_algorithm"] is None
+    assert "## Verdict" in (tmp_path / "bench" / "report.md").read_text()
 
 
 def test_an_agents_overrides_win_section_by_section():
