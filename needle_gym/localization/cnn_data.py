@@ -4,10 +4,12 @@ One frame from one seed (:func:`make_sample`): a medium and renderer settings dr
 config's ranges, a needle in plane, leaving the plane (its visible end is the tip), wholly off
 the plane, or none; entering at the top from the left or the right and going down, or deep at
 the side and going up, at shallow to steep angles, from a millimetre or two inside the tissue
-to most of the frame; bright interfaces and echogenicity steps drawn over the tissue, some at
-the needle's angle; sometimes compounded, cut to part of the field of view, and put through a
-random scanner display chain (:func:`~needle_gym.imaging.scanner_look.random_look`: pixel size,
-mirroring, flips, fans, margins, text, rulers, gain, TGC, noise, speckle reduction, shadow).
+to most of the frame; the target (a lesion, in a fluid a bead) on the needle's line ahead of
+its tip or anywhere, where the config asks (``data.targets``); bright interfaces and
+echogenicity steps drawn over the tissue, some at the needle's angle; sometimes compounded,
+cut to part of the field of view, and put through a random scanner display chain
+(:func:`~needle_gym.imaging.scanner_look.random_look`: pixel size, mirroring, flips, fans,
+margins, text, rulers, gain, TGC, noise, speckle reduction, shadow).
 The labels are the renderer's truth mapped through every one of those steps, then through the
 input's letterbox (:func:`needle_gym.localization.cnn.prepare`, as at inference).
 
@@ -144,6 +146,31 @@ def place_shaft(data: Mapping[str, Any], kind: str, size_mm: tuple[float, float]
     return ShaftGeometry(np.r_[entry, z0], np.r_[tip, z1], diameter_mm), angle
 
 
+def place_target(spec: Mapping[str, Any], cfg: Any, shaft: ShaftGeometry | None,
+                 size_mm: tuple[float, float], rng: np.random.Generator) -> Any:  # fmt: skip
+    """``cfg`` with its target (a lesion in tissue, a bead in a fluid) drawn from ``spec``: on
+    the needle's line ahead of its tip (as the env's target lies, a bright or dark disk the tip
+    runs into) in ``ahead_fraction`` of the frames with a needle, elsewhere anywhere."""
+    width, height = size_mm
+    radius = _uniform(rng, spec["radius_mm"])
+    if shaft is not None and rng.random() < float(spec["ahead_fraction"]):
+        d = shaft.tip_mm[:2] - shaft.base_mm[:2]
+        d = d / max(float(np.hypot(*d)), 1e-9)
+        gap = _uniform(rng, spec["gap_mm"])  # from the tip to the disk's near edge
+        across = _uniform(rng, spec["across_mm"])
+        centre = shaft.tip_mm[:2] + (gap + radius) * d + across * np.array([-d[1], d[0]])
+    else:
+        centre = np.array([rng.uniform(0.0, width), rng.uniform(0.0, height)])
+    us = cfg.ultrasound
+    if us.bead_density_per_mm2 > 0.0:  # a fluid: the env marks its target with a bead
+        look = {"bead_echogenicity_db": _uniform(rng, spec["bead_echogenicity_db"])}
+    else:
+        look = {"lesion_echogenicity_db": _uniform(rng, spec["lesion_echogenicity_db"])}
+    return replace(cfg, geometry=replace(cfg.geometry, target_mm=(float(centre[0]),
+                                                                  float(centre[1]))),
+                   ultrasound=replace(us, lesion_radius_mm=radius, **look))  # fmt: skip
+
+
 def _stroke(shape: tuple[int, int], p0: np.ndarray, d: np.ndarray, length_px: float,
             thick_px: float, curve: float) -> np.ndarray:  # fmt: skip
     """A soft bright line (0..1): a gentle arc from ``p0`` along ``d``, Gaussian across."""
@@ -213,7 +240,7 @@ def render_sample(seed: int, data: Mapping[str, Any]) -> dict[str, Any]:
     """The frame of ``seed`` before the letterbox: ``image``, ``pixel_mm``, the visible tip and
     segment in its px (None when no needle shows), ``angle_deg`` (in it) and ``kind``."""
     ss = np.random.SeedSequence(seed)
-    scene_ss, render_ss, look_ss = ss.spawn(3)
+    scene_ss, render_ss, look_ss, target_ss = ss.spawn(4)  # the first three as they were
     scene_rng, look_rng = np.random.default_rng(scene_ss), np.random.default_rng(look_ss)
     cfg = scene_config(data, scene_rng)
     g = cfg.geometry
@@ -222,6 +249,8 @@ def render_sample(seed: int, data: Mapping[str, Any]) -> dict[str, Any]:
     shaft, angle = None, None
     if kind != "none":
         shaft, angle = place_shaft(data, kind, size_mm, cfg.needle.diameter_mm, scene_rng)
+    if "targets" in data:  # a stream of its own: the rest of the scene is drawn as without
+        cfg = place_target(data["targets"], cfg, shaft, size_mm, np.random.default_rng(target_ss))
     n = COMPOUND_LOOKS if scene_rng.random() < float(data["compound_fraction"]) else 1
     frames, truth = [], None
     for s in render_ss.spawn(n):

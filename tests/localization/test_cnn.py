@@ -10,7 +10,7 @@ import pytest
 
 import needle_gym  # noqa: F401  (registers the environment)
 from needle_gym.localization import cnn
-from needle_gym.localization.cnn_data import make_sample, render_sample, sample_seeds
+from needle_gym.localization.cnn_data import make_sample, place_target, render_sample, sample_seeds
 from needle_gym.localization.cnn_train import config_hash, load_train_config, mirror, train
 from needle_gym.localization.plugins import LocalizerPrior, make_localizer
 from needle_gym.localization.types import LocalizationResult
@@ -193,6 +193,43 @@ def test_the_labels_follow_the_renderers_truth_through_every_step(data):
             assert abs((seg_angle - s.angle_deg + 180.0) % 360.0 - 180.0) < 2.0
         checked += 1
     assert checked >= 8
+
+
+TARGETS = {"ahead_fraction": 1.0, "gap_mm": [2.0, 2.0], "across_mm": [0.0, 0.0],
+           "radius_mm": [3.0, 3.0], "lesion_echogenicity_db": [-9.0, -9.0],
+           "bead_echogenicity_db": [8.0, 8.0]}
+
+
+@pytest.mark.parametrize("medium", ["agar", "water"])
+def test_a_target_drawn_ahead_lies_on_the_needles_line_past_its_tip(medium):
+    from needle_gym.config import load_config
+    from needle_gym.geometry import ShaftGeometry
+
+    cfg = load_config(medium=medium)
+    shaft = ShaftGeometry(np.array([2.0, 3.0, 0.0]), np.array([14.0, 8.0, 0.0]), 0.8)
+    out = place_target(TARGETS, cfg, shaft, (50.0, 38.0), np.random.default_rng(0))
+    d = np.array([12.0, 5.0]) / 13.0
+    np.testing.assert_allclose(out.geometry.target_mm, [14.0, 8.0] + 5.0 * d, atol=1e-9)
+    assert out.ultrasound.lesion_radius_mm == 3.0
+    if cfg.ultrasound.bead_density_per_mm2 > 0.0:  # a fluid's target is its bright bead
+        assert out.ultrasound.bead_echogenicity_db == 8.0
+        assert out.ultrasound.lesion_echogenicity_db == cfg.ultrasound.lesion_echogenicity_db
+    else:
+        assert out.ultrasound.lesion_echogenicity_db == -9.0
+    free = place_target({**TARGETS, "ahead_fraction": 0.0}, cfg, shaft, (50.0, 38.0),
+                        np.random.default_rng(0))  # fmt: skip
+    assert not np.allclose(free.geometry.target_mm, out.geometry.target_mm)
+
+
+def test_training_frames_show_the_target_where_the_config_puts_it(data):
+    seeds = sample_seeds("train", 0, 20)
+    seed = next(s for s in seeds if render_sample(s, data)["tip"] is not None)
+    plain = render_sample(seed, data)
+    with_target = render_sample(seed, {**data, "targets": TARGETS})
+    # the same scene and labels (the target draws from a stream of its own), its target moved
+    np.testing.assert_array_equal(plain["tip"], with_target["tip"])
+    assert plain["pixel_mm"] == with_target["pixel_mm"]
+    assert not np.array_equal(plain["image"], with_target["image"])
 
 
 def test_mirroring_moves_the_labels_with_the_pixels(data):
