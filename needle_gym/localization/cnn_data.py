@@ -156,9 +156,11 @@ def place_target(spec: Mapping[str, Any], cfg: Any, shaft: ShaftGeometry | None,
     if shaft is not None and rng.random() < float(spec["ahead_fraction"]):
         d = shaft.tip_mm[:2] - shaft.base_mm[:2]
         d = d / max(float(np.hypot(*d)), 1e-9)
-        gap = _uniform(rng, spec["gap_mm"])  # from the tip to the disk's near edge
+        # from the tip to the disk's near edge; negative: the tip inside it, at most at its
+        # centre (where the env's task ends)
+        ahead = max(_uniform(rng, spec["gap_mm"]) + radius, 0.0)
         across = _uniform(rng, spec["across_mm"])
-        centre = shaft.tip_mm[:2] + (gap + radius) * d + across * np.array([-d[1], d[0]])
+        centre = shaft.tip_mm[:2] + ahead * d + across * np.array([-d[1], d[0]])
     else:
         centre = np.array([rng.uniform(0.0, width), rng.uniform(0.0, height)])
     us = cfg.ultrasound
