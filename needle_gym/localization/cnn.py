@@ -25,7 +25,8 @@ a refiner run without it. The direction is read at full resolution too, without 
 strip along the shaft map's axis, back from the tip, in which the shaft's echo is followed
 (:func:`refine_axis`, :mod:`needle_gym.localization.ridge`); the length of echo followed there
 backs the network's presence when that is in doubt (:data:`PRESENT_SURE`, :data:`PRESENT_MIN`,
-:data:`ECHO_MIN_MM`), and a vertical line is no needle (:data:`STEEPEST_DEG`).
+:data:`ECHO_MIN_MM`) where it is a line (:func:`line_contrast`), and a vertical line is no needle
+(:data:`STEEPEST_DEG`).
 
 :class:`CNNLocalizer` is the plug-in (``localizer="cnn"``): it loads the shipped weights
 (:data:`WEIGHTS_FILE`, with their metadata in :data:`META_FILE`), made by
@@ -86,6 +87,12 @@ PRESENT_THRESHOLD = 0.5  # the network's own presence threshold (its training's 
 PRESENT_SURE = 0.9  # presence at and above which the network's word suffices
 PRESENT_MIN = 0.2  # presence below which nothing is reported
 ECHO_MIN_MM = 3.0  # the echo followed back from the tip that backs a presence in between
+# ... when it is a line: a textured disk (a lesion, a fluid's bead) gives as long an echo, but
+# flat across; the line's contrast over its sides (:func:`line_contrast`) on tune frames: at
+# least 2.1 behind true tips of a doubtful presence, at most 1.1 behind false ones
+LINE_MIN_CONTRAST = 1.5
+LINE_MM = (0.5, 3.0)  # the stretch behind the tip it is read over: skipped, then averaged
+LINE_CORE_MM, LINE_SIDE_MM = 0.3, 0.7  # the line's half width; its sides from here to the edge
 STEEPEST_DEG = 88.0  # a line steeper than this from the horizontal is no needle (one inserted
 # beside the probe is never vertical in its image) but a display's grey bar or ruler; the
 # robustness sweep's steepest insertion is 85 deg
@@ -443,6 +450,29 @@ def refine_axis(grey: np.ndarray, tip: np.ndarray, angle_deg: float, pixel_mm: f
     return float(angle % 360.0), ridge
 
 
+def line_contrast(grey: np.ndarray, tip: np.ndarray, angle_deg: float, pixel_mm: float) -> float:
+    """How line-like the echo behind ``tip`` is: the strip behind it along ``angle_deg``
+    (:data:`LINE_MM`) averaged along, the brightest row within :data:`LINE_CORE_MM` of the axis
+    over the median of the rows beyond :data:`LINE_SIDE_MM`, in units of those sides' spread.
+    A shaft stands out of its sides; a textured disk or a band as wide as the strip does not."""
+    along, across = AXIS_MM_PER_PX
+    skip_mm, length_mm = LINE_MM
+    length_px = max(2, int(round(length_mm / along)))
+    height_px = 2 * int(round((AXIS_HALF_WIDTH_MM + 0.5) / across)) + 1
+    d = np.array([np.cos(np.radians(angle_deg)), np.sin(np.radians(angle_deg))])
+    back_mm = skip_mm + (length_px - 1) / 2.0 * along
+    strip, _ = crop_along(grey, np.asarray(tip, float) - d * back_mm / pixel_mm, angle_deg,
+                          pixel_mm, (length_px, height_px), AXIS_MM_PER_PX,
+                          cv2.BORDER_REPLICATE)  # fmt: skip
+    rows = strip.astype(np.float32)
+    profile = rows.mean(axis=1)
+    c = height_px // 2
+    core, side = int(round(LINE_CORE_MM / across)), int(round(LINE_SIDE_MM / across))
+    sides = np.r_[0:c - side, c + side + 1:height_px]
+    spread = float(rows[sides].std()) + 1.0  # grey levels: a black fluid's sides are not zero
+    return float((profile[c - core:c + core + 1].max() - np.median(profile[sides])) / spread)
+
+
 def best_axis(grey: np.ndarray, tip: np.ndarray, candidates_deg: Sequence[float],
               pixel_mm: float) -> tuple[float, Ridge]:  # fmt: skip
     """Of the candidate directions, refined (:func:`refine_axis`), the one along which the
@@ -762,9 +792,14 @@ class CNNLocalizer:
             better = other is not None and other[2].length_mm > kept[2].length_mm
             tip, angle, ridge = other if better else kept
         ms["axis"] = (time.perf_counter() - t4) * 1e3
-        if r.present < PRESENT_SURE and ridge.length_mm < ECHO_MIN_MM:
-            return _missed(f"cnn: no needle (presence {r.present:.2f}, {ridge.length_mm:.1f} mm "
-                           "of echo behind the tip)", ms, area)  # fmt: skip
+        if r.present < PRESENT_SURE:
+            if ridge.length_mm < ECHO_MIN_MM:
+                return _missed(f"cnn: no needle (presence {r.present:.2f}, "
+                               f"{ridge.length_mm:.1f} mm of echo behind the tip)", ms, area)
+            contrast = line_contrast(grey, tip, angle, float(pixel_mm))
+            if contrast < LINE_MIN_CONTRAST:
+                return _missed(f"cnn: no needle (presence {r.present:.2f}; the echo behind the "
+                               f"tip is no line: contrast {contrast:.1f})", ms, area)  # fmt: skip
         if abs(np.sin(np.radians(angle))) > np.sin(np.radians(STEEPEST_DEG)):
             return _missed(f"cnn: a vertical line ({angle:.0f} deg), no needle", ms, area)
         d = np.array([np.cos(np.radians(angle)), np.sin(np.radians(angle))])

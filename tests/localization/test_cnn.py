@@ -488,6 +488,36 @@ def test_a_doubtful_presence_is_reported_only_with_an_echo_behind_the_tip(traine
     assert not res.detected and "mm of echo" in res.reason
 
 
+def textured_disk(centre, radius_px, shape=(480, 640), seed=1):
+    """A grey frame of faint noise with a bright, speckled disk: a lesion or a fluid's bead."""
+    rng = np.random.default_rng(seed)
+    h, w = shape
+    yy, xx = np.mgrid[0:h, 0:w].astype(float)
+    inside = np.hypot(xx - centre[0], yy - centre[1]) < radius_px
+    img = 20 + rng.normal(0, 3, shape) + inside * rng.gamma(2.0, 40.0, shape)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def test_the_line_contrast_tells_a_shaft_from_a_textured_disk():
+    tip, angle = np.array([400.0, 260.0]), 25.0
+    shaft = cnn.line_contrast(shaft_frame(tip, angle), tip, angle, 0.08)
+    disk = cnn.line_contrast(textured_disk(tip, 60.0), tip, angle, 0.08)
+    assert shaft > 2 * cnn.LINE_MIN_CONTRAST and disk < cnn.LINE_MIN_CONTRAST
+
+
+def test_a_doubtful_presence_on_a_textured_disk_is_no_needle(trained):
+    _, tmp = trained
+    loc = cnn.CNNLocalizer(tmp / "cnn.pt")
+    tip, angle = np.array([400.0, 260.0]), 25.0
+    disk = textured_disk(tip - 20.0 * np.array([np.cos(np.radians(angle)),
+                                                np.sin(np.radians(angle))]), 60.0)  # fmt: skip
+    network_saying(loc, disk, tip, angle, 0.6)
+    res = loc.localize(disk, 0.08, LocalizerPrior())
+    assert not res.detected and "no line" in res.reason, res.reason
+    network_saying(loc, disk, tip, angle, cnn.PRESENT_SURE + 0.05)  # a sure network is believed
+    assert loc.localize(disk, 0.08, LocalizerPrior()).detected
+
+
 def test_a_sure_network_is_believed_without_an_echo_and_too_faint_a_presence_is_not(trained):
     _, tmp = trained
     loc = cnn.CNNLocalizer(tmp / "cnn.pt")
