@@ -11,22 +11,24 @@ seeds:
   torch_seed: 0         # the network's initial weights, the batch order and the augmentation
 network:
   input_wh: [160, 120]  # the scan area is letterboxed into this (aspect kept)
-  channels: [12, 24, 40]
+  channels: [16, 24, 40]
+  maps_stride: 4        # the heat maps at a quarter of the input (the refiner reads the tip)
+  resize: pyramid       # the scan area shrunk by cv2.pyrDown, then one exact bilinear warp
 # the second network, the refiner: the tip read at full resolution in a crop about the first
 # network's tip, trained after it on crops about the true tip
 refiner:
-  crop_px: 48           # the crop's side (px) ...
-  mm_per_px: 0.1        # ... at this scale: 4.8 mm, turned so that the shaft points along +x
+  crop_px: 32           # the crop's side (px) ...
+  mm_per_px: 0.1        # ... at this scale: 3.2 mm, turned so that the shaft points along +x
   channels: [12, 16]
-  jitter_mm: 0.35       # the crop's centre off the true tip (std per axis; the first network's
-  jitter_deg: 2.0       # tip errs by 0.2-0.5 mm) and its axis off the shaft's (std)
+  jitter_mm: 0.5        # the crop's centre off the true tip (std per axis; the first network's
+  jitter_deg: 2.0       # tip errs by 0.3-0.5 mm) and its axis off the shaft's (std)
   epochs: 4
   batch: 128
   lr: 0.003
-budget:                 # about 27 minutes on 2 cores (rendering on both, then both networks)
+budget:                 # about 12 minutes on 2 cores (rendering on both, then both networks)
   frames: 14000
   val_frames: 800
-  epochs: 8
+  epochs: 10
   batch: 64
   lr: 0.003
   weight_decay: 0.0001
@@ -77,3 +79,10 @@ data:
     curvature_per_mm: [-0.01, 0.01]
     boundary_fraction: 0.3      # of them a step in echogenicity instead of a line
     boundary_db: [-8.0, 8.0]
+  targets:                      # the target as the env draws it, mostly on the needle's line
+    ahead_fraction: 0.6         # of frames with a needle: the target ahead of its tip
+    gap_mm: [-4.0, 15.0]        # tip to the disk's near edge (negative: inside, to its centre)
+    across_mm: [-1.5, 1.5]      # the disk's centre off the needle's line
+    radius_mm: [1.5, 4.5]       # the env: 2-4 mm
+    lesion_echogenicity_db: [-12.0, 3.0]   # tissue (the env: -6 dB)
+    bead_echogenicity_db: [0.0, 12.0]      # fluids' bead (the env: 6 dB)

@@ -14,6 +14,7 @@ slope of a weighted line through the points it kept is the direction's correctio
 from __future__ import annotations
 
 import math
+import statistics
 from dataclasses import dataclass
 
 import cv2
@@ -115,7 +116,8 @@ def follow_ridge(strip: np.ndarray, mm_per_px: tuple[float, float]) -> Ridge:
         else:
             pred = row
         if n == first:
-            ref = float(np.median(np.array(peaks) - background[start - first + 1:start + 1][::-1]))
+            edge = background[start - first + 1:start + 1][::-1].tolist()
+            ref = statistics.median([p - b for p, b in zip(peaks, edge, strict=True)])
         elif ref is not None:  # past the first mm: the walk ends where the echo has faded
             gap = gap + 1 if a1 - background[u] <= KEEP_FRACTION * ref else 0
             if gap >= max_gap:
@@ -125,7 +127,7 @@ def follow_ridge(strip: np.ndarray, mm_per_px: tuple[float, float]) -> Ridge:
         return Ridge(0.0, 0.0)
     u_arr, r_arr = np.array(us, np.float64), np.array(rows)
     weight = np.maximum(np.array(peaks) - background[u_arr.astype(np.intp)], 0.0)
-    ref = float(np.median(weight[:first]))
+    ref = statistics.median(weight[:first].tolist())  # a few values: numpy's call costs more
     kept = weight > KEEP_FRACTION * ref
     length_mm = float(kept.sum() * along)
     if ref <= MIN_CONTRAST * speckle(strip):  # no echo to speak of: nothing was followed

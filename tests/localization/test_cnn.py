@@ -505,17 +505,26 @@ def test_the_line_contrast_tells_a_shaft_from_a_textured_disk():
     assert shaft > 2 * cnn.LINE_MIN_CONTRAST and disk < cnn.LINE_MIN_CONTRAST
 
 
-def test_a_doubtful_presence_on_a_textured_disk_is_no_needle(trained):
+def test_a_doubtful_presence_needs_its_echo_to_be_a_line(trained, monkeypatch):
+    # the walk along a lesion's or a bead's texture can follow as much echo as a shaft gives:
+    # here it is said to, and the line's contrast decides
+    from needle_gym.localization.ridge import Ridge
+
     _, tmp = trained
     loc = cnn.CNNLocalizer(tmp / "cnn.pt")
     tip, angle = np.array([400.0, 260.0]), 25.0
-    disk = textured_disk(tip - 20.0 * np.array([np.cos(np.radians(angle)),
-                                                np.sin(np.radians(angle))]), 60.0)  # fmt: skip
+    monkeypatch.setattr(cnn, "best_axis", lambda grey, at, candidates, px: (
+        angle, Ridge(0.0, 2 * cnn.ECHO_MIN_MM, 2 * cnn.ECHO_MIN_MM)))  # fmt: skip
+    monkeypatch.setattr(loc, "refine", lambda grey, at, angle_deg, px: at)
+    disk = textured_disk(tip, 60.0)
     network_saying(loc, disk, tip, angle, 0.6)
     res = loc.localize(disk, 0.08, LocalizerPrior())
     assert not res.detected and "no line" in res.reason, res.reason
     network_saying(loc, disk, tip, angle, cnn.PRESENT_SURE + 0.05)  # a sure network is believed
     assert loc.localize(disk, 0.08, LocalizerPrior()).detected
+    needle = shaft_frame(tip, angle)
+    network_saying(loc, needle, tip, angle, 0.6)
+    assert loc.localize(needle, 0.08, LocalizerPrior()).detected
 
 
 def test_a_sure_network_is_believed_without_an_echo_and_too_faint_a_presence_is_not(trained):
