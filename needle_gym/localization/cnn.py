@@ -102,7 +102,7 @@ PEAK_MIN = 0.05  # a tip heat-map peak below this is no tip
 DEFAULT_REFINER: dict[str, Any] = {"crop_px": 48, "mm_per_px": 0.1, "channels": [12, 16]}
 REFINER_MM_PER_PX = DEFAULT_REFINER["mm_per_px"]
 REFINER_PEAK_MIN = 0.1  # a refiner peak below this: the first network's tip is kept
-AXIS_MM_PER_PX = (0.2, 0.1)  # the strip the direction is refined in (refine_axis): its scale
+AXIS_MM_PER_PX = (0.4, 0.1)  # the strip the direction is refined in (refine_axis): its scale
 # along and across the shaft (across it the line's row is read to a fraction of this),
 AXIS_HALF_WIDTH_MM = 1.0  # its half width across the shaft,
 AXIS_STRIP_MM = 20.0  # its length back from the tip (the walk ends where the echo does)
