@@ -61,7 +61,10 @@ def run_command(name: str, argv: Sequence[str] | None = None) -> int:
     if name not in COMMANDS:
         raise ValueError(f"unknown command {name!r}; one of: {', '.join(COMMANDS)}")
     module = importlib.import_module(f"needle_gym.commands.{COMMANDS[name][0]}")
-    return int(module.main(list(argv or []), prog=f"needle-gym {name}") or 0)
+    from needle_gym.pages import running  # imported here: `needle-gym --help` stays light
+
+    with running(["needle-gym", name, *(argv or [])]):
+        return int(module.main(list(argv or []), prog=f"needle-gym {name}") or 0)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

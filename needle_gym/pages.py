@@ -24,7 +24,8 @@ import os
 import platform
 import subprocess
 import sys
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -56,6 +57,25 @@ def code_version(root: Path = ROOT) -> str:
         return git("describe", "--always") + ("-dirty" if changed else "")
     except (OSError, subprocess.SubprocessError):
         return "unknown (not a git checkout)"
+
+
+_running: list[list[str]] = []  # the command lines being run (cli.run_command), innermost last
+
+
+@contextmanager
+def running(command: Sequence[str]) -> Iterator[None]:
+    """Within it, a page published without a command is stamped with ``command``: the whole
+    command line whichever way it was started (``needle-gym NAME``, ``scripts/NAME.py``, a test)."""
+    _running.append(list(command))
+    try:
+        yield
+    finally:
+        _running.pop()
+
+
+def current_command() -> list[str]:
+    """The command line being run: the innermost :func:`running`, else this process's own."""
+    return list(_running[-1]) if _running else ["needle-gym", *sys.argv[1:]]
 
 
 def stamp(command: Sequence[str]) -> dict[str, Any]:
@@ -449,8 +469,12 @@ def _frames_rows(data: Mapping[str, Any], name: str, key: str, what: str) -> lis
                 per = section
             cells.append(_fmt(_worst(per, figure, worst), spec))
         rows.append([f"{what}: {figure.replace('_', ' ')} (worst medium)", goal, *cells])
-    speed = [_fmt(run.get(f"{'scanner_look_' if 'look' in key else ''}ms_per_frame_{loc}"),
-                  ".1f") for _, loc in COMPARED]  # fmt: skip
+    prefix = f"{'scanner_look_' if 'look' in key else ''}ms_per_frame_"
+    speed = []
+    for _, loc in COMPARED:  # the CNN on torch, and on onnxruntime where that was measured
+        onnx = run.get(f"{prefix}{loc}_onnx")
+        speed.append(_fmt(run.get(prefix + loc), ".1f") if onnx is None else
+                     f"{_fmt(run.get(prefix + loc), '.1f')} (torch), {onnx:.1f} (onnxruntime)")
     rows.append([f"{what}: ms a frame (as measured there)", "<= 4 ms (one core)", *speed])
     return rows
 
@@ -583,7 +607,7 @@ def publish(page: str | os.PathLike[str], name: str, result: Mapping[str, Any],
     """
     path = Path(page)
     check_page(path, name)
-    command = list(command) if command is not None else ["needle-gym", *sys.argv[1:]]
+    command = list(command) if command is not None else current_command()
     data = {"stamp": dict(stamped) if stamped else stamp(command), "result": result,
             **({"figure": figure} if figure else {})}
     write_json(path.parent / DATA / f"{name}.json", data)

@@ -7,7 +7,7 @@ import json
 import pytest
 
 from needle_gym.cli import run_command
-from needle_gym.pages import publish, render
+from needle_gym.pages import current_command, publish, render, running
 from needle_gym.validation.coupled import LIMITS
 
 
@@ -37,6 +37,26 @@ def test_publish_stamps_the_data_and_rebuilds_the_page_from_it(tmp_path):
     # a second data file of the same page keeps the first one's section
     publish(page, "validate_ultrasound", {"speckle_snr": 1.9}, ["needle-gym", "u"])
     assert "| speckle_snr | 1.9 |" in page.read_text() and f"| {first} | 0.5 |" in page.read_text()
+
+
+def test_a_page_published_inside_a_command_names_the_whole_command(tmp_path, monkeypatch):
+    # started as scripts/validate_physics.py, the process's own argv lacks the command's name
+    monkeypatch.setattr("sys.argv", ["scripts/validate_physics.py", "--markdown", "x"])
+    page = tmp_path / "validation.md"
+    with running(["needle-gym", "validate-physics", "--markdown", "x"]):
+        publish(page, "validate_physics", {k: 0.5 for k in LIMITS})
+    data = json.loads((tmp_path / "data" / "validate_physics.json").read_text())
+    assert data["stamp"]["command"] == "needle-gym validate-physics --markdown x"
+    assert current_command() == ["needle-gym", "--markdown", "x"]  # outside: the process's
+
+
+def test_every_command_runs_inside_its_own_command_line(monkeypatch):
+    import needle_gym.commands.report as report
+
+    seen = []
+    monkeypatch.setattr(report, "main", lambda argv, prog: seen.append(current_command()) or 0)
+    assert run_command("report", ["runs/x", "--json"]) == 0
+    assert seen == [["needle-gym", "report", "runs/x", "--json"]]
 
 
 def test_publish_refuses_an_unknown_page_or_data_name(tmp_path):
@@ -128,6 +148,13 @@ def test_the_learned_localizer_page_compares_worst_media_and_says_what_is_missin
     assert rows["short needles: 2-5 mm of shaft detected"].endswith("| - | 0.95 |")
     assert "`needle-gym evaluate-localizer --x`" in text
     assert "Not measured yet (`frames_plain`)" in text
+    # the CNN timed on torch and on onnxruntime: both shown
+    publish(page, "frames_plain", {"by_medium": media, "ms_per_frame_fast": 5.3,
+                                   "ms_per_frame_cnn": 6.9, "ms_per_frame_cnn_onnx": 3.66},
+            ["needle-gym", "evaluate-localizer", "--y"])  # fmt: skip
+    row = next(line for line in page.read_text().splitlines()
+               if line.startswith("| plain frames: ms a frame"))  # fmt: skip
+    assert row.endswith("| 5.3 | 6.9 (torch), 3.7 (onnxruntime) |")
 
 
 def test_commands_publish_to_the_learned_localizer_page_or_refuse_before_any_work(

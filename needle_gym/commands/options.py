@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import argparse
 import json
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 from needle_gym.benchmark.backends import EPISODE_TIMEOUT_S
 from needle_gym.seeds import BLOCK, SPLITS, blocks
@@ -59,6 +60,12 @@ def add_markdown_option(p: argparse.ArgumentParser, page: str) -> None:
     p.add_argument("--markdown", type=Path, default=None, metavar="PAGE",
                    help=f"publish the result to this docs page ({page}): its data file under "
                         "docs/data/, stamped, then the page rebuilt")  # fmt: skip
+
+
+def command_line(name: str, options: Mapping[str, Any]) -> list[str]:
+    """``needle-gym NAME --opt value ...`` from a run's saved options (None left out)."""
+    return ["needle-gym", name, *(f"--{k.replace('_', '-')} {v}" for k, v in options.items()
+                                  if v is not None)]  # fmt: skip
 
 
 def restore_options(args: argparse.Namespace, names: Sequence[str], what: str) -> None:

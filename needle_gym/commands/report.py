@@ -15,7 +15,7 @@ from pathlib import Path
 
 from needle_gym.benchmark.report import RESULT_HEADERS, results_rows
 from needle_gym.benchmark.verdict import verdict_of
-from needle_gym.commands.options import new_parser
+from needle_gym.commands.options import command_line, new_parser
 from needle_gym.io import atomic_write, format_table, json_line
 from needle_gym.pages import check_page, headline_span, publish, write_headline
 
@@ -61,8 +61,7 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         p.error(f"{results_path} is no benchmark's results.json ({type(exc).__name__}: {exc})")
     command_path = args.run_dir / "command.json"
     options = json.loads(command_path.read_text()) if command_path.is_file() else {}
-    command = ["needle-gym", "benchmark", *(f"--{k.replace('_', '-')} {v}"
-                                            for k, v in options.items() if v is not None)]
+    command = command_line("benchmark", options)
     print(format_table(RESULT_HEADERS, table))
     out = {"run_dir": str(args.run_dir), "records_digest": result.get("records_digest")}
     if args.markdown is not None:

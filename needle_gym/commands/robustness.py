@@ -41,6 +41,7 @@ from needle_gym.commands.options import (
     add_split_options,
     add_timeout_option,
     check_split_options,
+    command_line,
     new_parser,
     restore_options,
 )
@@ -212,10 +213,17 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
     try:
         if args.resume:
             restore_options(args, SWEEP_OPTIONS, "sweep")
+            if args.stamped is not None:  # the page names the sweep's options, not the resume
+                args.stamped = stamp([*command_line("robustness", {
+                    n: getattr(args, n) for n in SWEEP_OPTIONS}), "--markdown",
+                    str(args.markdown), f"(finished by --resume {args.resume})"])  # fmt: skip
         if args.list_axes:
             result = list_axes(args)
         else:
-            chosen_axes(args)  # a bad axis, level or name fails here, before any work
+            _, axes = chosen_axes(args)  # a bad axis, level or name fails here, before any work
+            if args.markdown is not None and not any(a.imaging for a in axes.values()):
+                raise ValueError(f"--markdown {args.markdown}: the page compares localizers on "
+                                 "the imaging axes, and this sweep has none")  # fmt: skip
             for name in _names(args.localizers or ""):
                 localizer_overrides(name)
             for mode in _names(args.trackers):

@@ -197,7 +197,8 @@ def test_a_tiny_sweep_writes_every_file_and_the_json_keys(tmp_path, capsys):
 def _stopped_sweep_args(tmp_path: Path) -> list[str]:
     short = {"env": {"time_limit_s": 0.4}}
     lag = {"summary": "lag", "unit": "frames", "levels": LEVELS, "overrides": short}
-    axes = {"latency": lag, "lag_again": lag}  # the same episodes: each runs once
+    # the same episodes: each runs once (one marked as an imaging axis, for the page)
+    axes = {"latency": lag, "lag_again": {**lag, "imaging": True}}
     return ["--axes-file", str(_axes_file(tmp_path, axes)), "--levels", "0,2,4", "--localizers",
             "oracle", "--episodes", "2", "--backend", "serial", "--no-plots", "--out",
             str(tmp_path / "runs"), "--json"]  # fmt: skip
@@ -221,10 +222,27 @@ def test_a_stopped_sweep_resumes_from_its_journal_with_the_same_records(tmp_path
     assert resumed["records_digest"] == whole["records_digest"]
     assert resumed["axes"]["latency"]["levels"] == [1.0, 3.0, 5.0]
     assert json.loads((run_dir / "results.json").read_text())["episodes_run"] == 12
-    # resuming a finished sweep runs nothing
-    assert run_command("robustness", ["--resume", str(run_dir), "--json"]) == 0
+    # resuming a finished sweep runs nothing; a page it publishes names the sweep's options
+    page = tmp_path / "docs" / "learned_localizer.md"
+    assert run_command("robustness", ["--resume", str(run_dir), "--json", "--markdown",
+                                      str(page)]) == 0  # fmt: skip
     again = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert again["episodes_resumed"] == 6 and again["records_digest"] == whole["records_digest"]
+    stamped = json.loads((page.parent / "data" / "robustness.json").read_text())["stamp"]
+    assert stamped["command"].startswith("needle-gym robustness --preset quick --axes all "
+                                         "--levels 0,2,4 --localizers oracle")  # fmt: skip
+    assert stamped["command"].endswith(f"(finished by --resume {run_dir})")
+
+
+def test_a_sweep_without_imaging_axes_refuses_the_localizer_page_before_any_work(tmp_path,
+                                                                              capsys):  # fmt: skip
+    lag = {"summary": "lag", "unit": "frames", "levels": LEVELS, "overrides": {}}
+    page = tmp_path / "docs" / "learned_localizer.md"
+    with pytest.raises(SystemExit):
+        run_command("robustness", ["--axes-file", str(_axes_file(tmp_path, {"latency": lag})),
+                                   "--out", str(tmp_path / "runs"), "--markdown", str(page)])
+    assert "this sweep has none" in capsys.readouterr().err
+    assert not (tmp_path / "runs").exists() and not page.exists()
 
 
 def test_resume_needs_a_sweep_s_run_folder(tmp_path, capsys):
