@@ -17,6 +17,7 @@ import sys
 from collections.abc import Sequence
 
 from needle_gym import __version__
+from needle_gym.io import running
 
 # name -> (module under needle_gym.commands, one line for --help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -61,8 +62,6 @@ def run_command(name: str, argv: Sequence[str] | None = None) -> int:
     if name not in COMMANDS:
         raise ValueError(f"unknown command {name!r}; one of: {', '.join(COMMANDS)}")
     module = importlib.import_module(f"needle_gym.commands.{COMMANDS[name][0]}")
-    from needle_gym.pages import running  # imported here: `needle-gym --help` stays light
-
     with running(["needle-gym", name, *(argv or [])]):
         return int(module.main(list(argv or []), prog=f"needle-gym {name}") or 0)
 

@@ -6,8 +6,10 @@ import csv
 import json
 import math
 import os
+import sys
 import tempfile
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -139,3 +141,22 @@ def rst_table(headers: Sequence[str], rows: Iterable[Sequence[str]]) -> str:
         return "  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)).rstrip()
 
     return "\n".join([rule, line(cells[0]), rule, *map(line, cells[1:]), rule])
+
+
+_running: list[list[str]] = []  # the command lines being run (cli.run_command), innermost last
+
+
+@contextmanager
+def running(command: Sequence[str]) -> Iterator[None]:
+    """Within it, a page published without a command is stamped with ``command``: the whole
+    command line whichever way it was started (``needle-gym NAME``, ``scripts/NAME.py``, a test)."""
+    _running.append(list(command))
+    try:
+        yield
+    finally:
+        _running.pop()
+
+
+def current_command() -> list[str]:
+    """The command line being run: the innermost :func:`running`, else this process's own."""
+    return list(_running[-1]) if _running else ["needle-gym", *sys.argv[1:]]

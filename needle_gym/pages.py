@@ -23,9 +23,7 @@ import json
 import os
 import platform
 import subprocess
-import sys
-from collections.abc import Callable, Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Mapping, Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -34,7 +32,7 @@ from needle_gym.benchmark.comparison import comparison_headers, comparison_rows
 from needle_gym.benchmark.report import RESULT_HEADERS, results_rows
 from needle_gym.benchmark.verdict import headline_lines
 from needle_gym.config import MEDIA
-from needle_gym.io import atomic_write, write_json
+from needle_gym.io import atomic_write, current_command, write_json
 from needle_gym.validation.coupled import LIMITS, verdict
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -57,25 +55,6 @@ def code_version(root: Path = ROOT) -> str:
         return git("describe", "--always") + ("-dirty" if changed else "")
     except (OSError, subprocess.SubprocessError):
         return "unknown (not a git checkout)"
-
-
-_running: list[list[str]] = []  # the command lines being run (cli.run_command), innermost last
-
-
-@contextmanager
-def running(command: Sequence[str]) -> Iterator[None]:
-    """Within it, a page published without a command is stamped with ``command``: the whole
-    command line whichever way it was started (``needle-gym NAME``, ``scripts/NAME.py``, a test)."""
-    _running.append(list(command))
-    try:
-        yield
-    finally:
-        _running.pop()
-
-
-def current_command() -> list[str]:
-    """The command line being run: the innermost :func:`running`, else this process's own."""
-    return list(_running[-1]) if _running else ["needle-gym", *sys.argv[1:]]
 
 
 def stamp(command: Sequence[str]) -> dict[str, Any]:

@@ -7,7 +7,8 @@ import json
 import pytest
 
 from needle_gym.cli import run_command
-from needle_gym.pages import current_command, publish, render, running
+from needle_gym.io import current_command, running
+from needle_gym.pages import publish, render
 from needle_gym.validation.coupled import LIMITS
 
 
