@@ -463,9 +463,11 @@ def test_a_shipped_seed_loads_by_name_acts_and_says_how_it_was_made(name, monkey
         action, _ = agent.predict(obs)
         assert action.shape == (1,) and action.dtype == np.float32
         # the model's deterministic action on the policy's features (an LSTM from its first
-        # state), plus its base's action for a residual policy, clipped to the action space
+        # state), for a residual policy scaled by its recorded share of the range and added to
+        # its base's action, clipped to the action space
         own, _ = twin.model.predict(twin.prepare(obs), deterministic=True)
         base = 0.0 if twin.base is None else twin.base.predict(obs)[0]
-        np.testing.assert_allclose(action, np.clip(base + own, -1.0, 1.0), rtol=1e-6)
+        scale = meta.get("residual_scale", 1.0) if twin.base is not None else 1.0
+        np.testing.assert_allclose(action, np.clip(base + scale * own, -1.0, 1.0), rtol=1e-6)
         obs, *_ = env.step(action)
     env.close()
