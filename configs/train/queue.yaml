@@ -10,7 +10,9 @@
 #
 # Only velocity control: both scenarios with headroom (hard, pushed_target;
 # configs/benchmark/headroom.yaml) are velocity-control scenarios, and no force scenario has
-# headroom. Recurrent PPO gets 3 seeds: a headroom scenario (hard) has a moving target.
+# headroom. Recurrent PPO gets 3 seeds: a headroom scenario (hard) has a moving target. The
+# imitation gets 3 as well: it is shown beside the RL agents, never counted among them, and
+# its spread over seeds is that of copying one fixed rule.
 seeds: 5
 seed_stride: 1000
 max_wall_s: 3600
@@ -20,4 +22,4 @@ entries:
   - {config: sac/shipped_velocity.yaml, ship: sac_velocity}
   - {config: recurrent_ppo/shipped_velocity.yaml, ship: recurrent_ppo_velocity, seeds: 3}
   # imitation, its own category (never counted as RL): a network that copies the dwell rule
-  - {config: ppo/dagger_velocity.yaml, ship: dagger_velocity}
+  - {config: ppo/dagger_velocity.yaml, ship: dagger_velocity, seeds: 3}
