@@ -93,6 +93,8 @@ ECHO_MIN_MM = 3.0  # the echo followed back from the tip that backs a presence i
 LINE_MIN_CONTRAST = 1.5
 LINE_MM = (0.5, 3.0)  # the stretch behind the tip it is read over: skipped, then averaged
 LINE_CORE_MM, LINE_SIDE_MM = 0.3, 0.7  # the line's half width; its sides from here to the edge
+LINE_MM_PER_PX = (0.4, 0.1)  # the strip it is read in: its scale along and across the shaft
+LINE_HALF_WIDTH_MM = 1.5  # the strip's half width across the shaft
 STEEPEST_DEG = 88.0  # a line steeper than this from the horizontal is no needle (one inserted
 # beside the probe is never vertical in its image) but a display's grey bar or ruler; the
 # robustness sweep's steepest insertion is 85 deg
@@ -455,14 +457,14 @@ def line_contrast(grey: np.ndarray, tip: np.ndarray, angle_deg: float, pixel_mm:
     (:data:`LINE_MM`) averaged along, the brightest row within :data:`LINE_CORE_MM` of the axis
     over the median of the rows beyond :data:`LINE_SIDE_MM`, in units of those sides' spread.
     A shaft stands out of its sides; a textured disk or a band as wide as the strip does not."""
-    along, across = AXIS_MM_PER_PX
+    along, across = LINE_MM_PER_PX
     skip_mm, length_mm = LINE_MM
     length_px = max(2, int(round(length_mm / along)))
-    height_px = 2 * int(round((AXIS_HALF_WIDTH_MM + 0.5) / across)) + 1
+    height_px = 2 * int(round(LINE_HALF_WIDTH_MM / across)) + 1
     d = np.array([np.cos(np.radians(angle_deg)), np.sin(np.radians(angle_deg))])
     back_mm = skip_mm + (length_px - 1) / 2.0 * along
     strip, _ = crop_along(grey, np.asarray(tip, float) - d * back_mm / pixel_mm, angle_deg,
-                          pixel_mm, (length_px, height_px), AXIS_MM_PER_PX,
+                          pixel_mm, (length_px, height_px), LINE_MM_PER_PX,
                           cv2.BORDER_REPLICATE)  # fmt: skip
     rows = strip.astype(np.float32)
     profile = rows.mean(axis=1)

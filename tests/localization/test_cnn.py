@@ -505,6 +505,17 @@ def test_the_line_contrast_tells_a_shaft_from_a_textured_disk():
     assert shaft > 2 * cnn.LINE_MIN_CONTRAST and disk < cnn.LINE_MIN_CONTRAST
 
 
+def test_the_line_contrast_keeps_its_threshold_when_the_direction_strip_changes(monkeypatch):
+    # the threshold was measured on the contrast's own strip: refining the direction on a
+    # finer or coarser strip must not move it
+    tip, angle = np.array([400.0, 260.0]), 25.0
+    frames = [shaft_frame(tip, angle), textured_disk(tip, 60.0)]
+    before = [cnn.line_contrast(f, tip, angle, 0.08) for f in frames]
+    monkeypatch.setattr(cnn, "AXIS_MM_PER_PX", (0.2, 0.05))
+    monkeypatch.setattr(cnn, "AXIS_HALF_WIDTH_MM", 2.0)
+    assert [cnn.line_contrast(f, tip, angle, 0.08) for f in frames] == before
+
+
 def test_a_doubtful_presence_needs_its_echo_to_be_a_line(trained, monkeypatch):
     # the walk along a lesion's or a bead's texture can follow as much echo as a shaft gives:
     # here it is said to, and the line's contrast decides
