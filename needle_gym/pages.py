@@ -454,7 +454,8 @@ def _frames_rows(data: Mapping[str, Any], name: str, key: str, what: str) -> lis
         onnx = run.get(f"{prefix}{loc}_onnx")
         speed.append(_fmt(run.get(prefix + loc), ".1f") if onnx is None else
                      f"{_fmt(run.get(prefix + loc), '.1f')} (torch), {onnx:.1f} (onnxruntime)")
-    rows.append([f"{what}: ms a frame (as measured there)", "<= 4 ms (one core)", *speed])
+    how = run.get("timing", "the mean of the accuracy pass, between renders")
+    rows.append([f"{what}: ms a frame ({how})", "<= 4 ms (one core)", *speed])
     return rows
 
 

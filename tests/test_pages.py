@@ -134,7 +134,8 @@ def test_the_learned_localizer_page_compares_worst_media_and_says_what_is_missin
              "agar": {"detection_rate": 0.9, "false_positive_rate": 0.05, "tip_median_mm": 0.3,
                       "angle_mae_deg": 0.7}}  # fmt: skip
     look = {"scanner_look": {**media, "fast": media, "cnn": {"water": media["water"]}},
-            "scanner_look_ms_per_frame_fast": 3.5, "scanner_look_ms_per_frame_cnn": 2.25}
+            "scanner_look_ms_per_frame_fast": 3.5, "scanner_look_ms_per_frame_cnn": 2.25,
+            "timing": "the fastest of 3"}
     publish(page, "frames_scanner_look", look, ["needle-gym", "evaluate-localizer", "--x"])
     publish(page, "short_cnn", {"detection_by_visible_length": {
         "at_least_2mm": {"detection_rate": 0.97, "frames": 10, "detected": 9},
@@ -144,7 +145,7 @@ def test_the_learned_localizer_page_compares_worst_media_and_says_what_is_missin
     # worst medium: the lowest detection, the highest error; fast's figures, then the CNN's
     assert "| 0.900 | 1.000 |" in rows["scanner look: detection rate (worst medium)"]
     assert "| 0.300 | 0.100 |" in rows["scanner look: tip median mm (worst medium)"]
-    assert "| 3.5 | 2.2 |" in rows["scanner look: ms a frame (as measured there)"]
+    assert "| 3.5 | 2.2 |" in rows["scanner look: ms a frame (the fastest of 3)"]
     assert rows["short needles: frames with >= 2 mm of shaft detected"].endswith("| - | 0.97 |")
     assert rows["short needles: 2-5 mm of shaft detected"].endswith("| - | 0.95 |")
     assert "`needle-gym evaluate-localizer --x`" in text
@@ -153,8 +154,8 @@ def test_the_learned_localizer_page_compares_worst_media_and_says_what_is_missin
     publish(page, "frames_plain", {"by_medium": media, "ms_per_frame_fast": 5.3,
                                    "ms_per_frame_cnn": 6.9, "ms_per_frame_cnn_onnx": 3.66},
             ["needle-gym", "evaluate-localizer", "--y"])  # fmt: skip
-    row = next(line for line in page.read_text().splitlines()
-               if line.startswith("| plain frames: ms a frame"))  # fmt: skip
+    plain = "| plain frames: ms a frame (the mean of the accuracy pass"  # no timing said: old data
+    row = next(line for line in page.read_text().splitlines() if line.startswith(plain))
     assert row.endswith("| 5.3 | 6.9 (torch), 3.7 (onnxruntime) |")
 
 

@@ -116,11 +116,12 @@ def run_scanner_look(args: argparse.Namespace, records: list[dict[str, Any]] | N
                      names: list[str], seed: int) -> dict[str, Any]:  # fmt: skip
     """The scanner-look evaluation as the command's JSON object: ``scanner_look`` (fast's, by
     medium) gains ``scanner_look.<localizer>.<medium>`` for every localizer named (fast's too),
-    likewise ``scanner_look_no_angle``, and ``scanner_look_ms_per_frame_<localizer>``."""
+    likewise ``scanner_look_no_angle``, and ``scanner_look_ms_per_frame_<localizer>`` (how it is
+    timed: ``timing``)."""
     res = evaluate_scanner_look(args.n, seed, records, localizers=names)
     out = {"n_frames": res["n_frames"], "seed": res["seed"], "scanner_look": res["by_medium"],
            "scanner_look_no_angle": res["no_angle_by_medium"],
-           "scanner_look_ms_per_frame_fast": res["ms_per_frame_fast"]}
+           "scanner_look_ms_per_frame_fast": res["ms_per_frame_fast"], "timing": res["timing"]}
     for name in names:
         if name == "fast":
             out["scanner_look"]["fast"] = dict(res["by_medium"])

@@ -19,7 +19,7 @@ visible tip ``truth_px`` and the frame's ``pixel_mm`` (the geometry config's), a
 from __future__ import annotations
 
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
 import cv2
@@ -176,6 +176,34 @@ def _group_key(name: str) -> str:
     return "" if name == "fast" else f"{name}_"
 
 
+# The speed figures: a localizer's time on a frame, apart from the accuracy pass (where it
+# ran between renders, and a frame's one timing carried whatever else the machine did then).
+TIMING_FRAMES = 50  # the first frames of a run, kept for the timing pass
+TIMING_REPEATS = 3  # runs of each localizer on each of them, the fastest counted
+TIMING_STATISTIC = (f"median over up to {TIMING_FRAMES} frames of each frame's fastest of "
+                    f"{TIMING_REPEATS} runs, one OpenCV thread")  # fmt: skip
+
+
+def time_per_frame(calls: Mapping[str, Callable[[Any], Any]], frames: Sequence[Any],
+                   repeats: int = TIMING_REPEATS) -> dict[str, float]:  # fmt: skip
+    """Milliseconds a frame for each of ``calls`` (``name -> call(frame)``): per frame the
+    fastest of ``repeats`` runs, the median over ``frames``. The fastest run is the call's own
+    cost (a slower one also holds what else ran then); the calls take turns on every frame, so
+    that a busy spell of the machine costs them alike. Empty ``frames``: no figures."""
+    if repeats < 1:
+        raise ValueError(f"repeats must be at least 1, got {repeats}")
+    best: dict[str, list[float]] = {name: [] for name in calls}
+    for frame in frames:
+        for name, call in calls.items():
+            runs = []
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                call(frame)
+                runs.append((time.perf_counter() - t0) * 1e3)
+            best[name].append(min(runs))
+    return {name: round(float(np.median(v)), 3) for name, v in best.items() if v}
+
+
 def evaluate(n: int, seed: int, records: list[dict[str, Any]] | None = None,
              progress: bool = True,
              localizers: Sequence[Any] = LOCALIZER_MODES) -> dict[str, Any]:  # fmt: skip
@@ -194,8 +222,9 @@ def evaluate(n: int, seed: int, records: list[dict[str, Any]] | None = None,
     Returns:
         ``n_frames``, ``seed``; per localizer ``<name>_by_medium`` (in-plane and needle-free
         frames, one :func:`stats` per medium), ``<name>_misaligned`` and
-        ``ms_per_frame_<name>`` (mean localization time after a warm-up call, one OpenCV
-        thread); the fast mode's keys have no prefix (``by_medium``, ``misaligned``);
+        ``ms_per_frame_<name>`` (:func:`time_per_frame` on the first frames, after a warm-up
+        call; ``timing`` says how); the fast mode's keys have no prefix (``by_medium``,
+        ``misaligned``);
         ``fast_speedup`` when both Gabor modes ran.
 
     Raises:
@@ -214,17 +243,17 @@ def evaluate(n: int, seed: int, records: list[dict[str, Any]] | None = None,
     for loc in plugins.values():  # a first call's one-off costs (a session's first run) are
         loc.localize(np.zeros((480, 640), np.uint8), 0.1, LocalizerPrior())  # no frame's
     rows: dict[str, list[dict[str, Any]]] = {name: [] for name in names}
-    ms: dict[str, list[float]] = {name: [] for name in names}
+    timed: list[tuple[np.ndarray, float, LocalizerPrior]] = []
     cases = [make_case(i, seed) for i in range(n)]
     for case in with_progress(cases, desc="evaluate", disable=not progress):
         img, truth, pixel_mm = render_case(case)
         target = truth.visible_tip_px if case["kind"] != "none" else None
         prior = LocalizerPrior(planned_angle_deg=case["angle_deg"])
         for name, loc in plugins.items():
-            t0 = time.perf_counter()
-            res = loc.localize(img, pixel_mm, prior)
-            ms[name].append((time.perf_counter() - t0) * 1e3)
-            rows[name].append(case_row(case, res, target, pixel_mm))
+            rows[name].append(case_row(case, loc.localize(img, pixel_mm, prior), target,
+                                       pixel_mm))  # fmt: skip
+        if len(timed) < TIMING_FRAMES:
+            timed.append((img, pixel_mm, prior))
     if records is not None:
         records.extend(frame_record(name, r) for name in rows for r in rows[name])
     out: dict[str, Any] = {"n_frames": n, "seed": seed}
@@ -233,8 +262,10 @@ def evaluate(n: int, seed: int, records: list[dict[str, Any]] | None = None,
         plane = [r for r in rows[name] if r["kind"] in ("in_plane", "none")]
         out[f"{key}by_medium"] = {m: stats(r for r in plane if r["medium"] == m) for m in MEDIA}
         out[f"{key}misaligned"] = stats(r for r in rows[name] if r["kind"] == "misaligned")
-    for name in names:
-        out[f"ms_per_frame_{name}"] = round(float(np.mean(ms[name])), 3)
+    calls = {name: (lambda frame, loc=loc: loc.localize(*frame)) for name, loc in plugins.items()}
+    for name, ms in time_per_frame(calls, timed).items():
+        out[f"ms_per_frame_{name}"] = ms
+    out["timing"] = TIMING_STATISTIC
     if "fast" in names and "faithful" in names:
         out["fast_speedup"] = round(out["ms_per_frame_faithful"] / out["ms_per_frame_fast"], 3)
     return out

@@ -19,7 +19,6 @@ either.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from typing import Any
@@ -33,7 +32,14 @@ from needle_gym.imaging import UltrasoundRenderer
 from needle_gym.imaging.scanner_look import LookedFrame, apply_look, random_look
 from needle_gym.localization import Localizer
 from needle_gym.localization.plugins import LocalizerPrior, make_localizer
-from needle_gym.paper.localizer_accuracy import case_row, frame_record, stats
+from needle_gym.paper.localizer_accuracy import (
+    TIMING_FRAMES,
+    TIMING_STATISTIC,
+    case_row,
+    frame_record,
+    stats,
+    time_per_frame,
+)
 from needle_gym.progress import with_progress
 
 UP_FRACTION = 0.3  # of the needles go up (enter deep at the side edge)
@@ -145,7 +151,9 @@ def evaluate_scanner_look(n: int, seed: int, records: list[dict[str, Any]] | Non
 
     Returns:
         ``by_medium`` and ``no_angle_by_medium`` (:func:`needle_gym.paper.localizer_accuracy.stats`
-        per medium), ``ms_per_frame_fast`` (with the angle), ``n_frames`` and ``seed``; with
+        per medium), ``ms_per_frame_fast`` (with the angle;
+        :func:`needle_gym.paper.localizer_accuracy.time_per_frame` on the first frames,
+        ``timing`` says how), ``n_frames`` and ``seed``; with
         ``localizers``, ``by_localizer.<name>``: ``by_medium``, ``no_angle_by_medium`` and
         ``ms_per_frame`` of each.
     """
@@ -156,38 +164,41 @@ def evaluate_scanner_look(n: int, seed: int, records: list[dict[str, Any]] | Non
     rows: dict[str, list[dict[str, Any]]] = {"fast": [], "fast_no_angle": []}
     for name in others:
         rows[name], rows[f"{name}_no_angle"] = [], []
-    ms = []
-    ms_other: dict[str, list[float]] = {name: [] for name in others}
+    timed: list[tuple[LookedFrame, Localizer, float]] = []
     for i in with_progress(range(n), desc="scanner look", disable=not progress):
         case = make_look_case(i, seed)
         out, tip = render_look_case(case)
         seen = {**case, "angle_deg": out.angle(case["angle_deg"])}
         side = "bottom" if out.flip else "top"  # the display, as the user who gives the angle
         loc = Localizer(mode="fast", pixel_mm=out.pixel_mm, probe_side=side)
-        t0 = time.perf_counter()
-        res = loc.localize(out.image, seen["angle_deg"])
-        ms.append((time.perf_counter() - t0) * 1e3)
-        rows["fast"].append(case_row(seen, res, tip, out.pixel_mm))
+        rows["fast"].append(case_row(seen, loc.localize(out.image, seen["angle_deg"]), tip,
+                                     out.pixel_mm))  # fmt: skip
         free = Localizer(mode="fast", pixel_mm=out.pixel_mm).localize(out.image)
         rows["fast_no_angle"].append(case_row(seen, free, tip, out.pixel_mm))
         for name, plugin in others.items():
-            t0 = time.perf_counter()
             res = plugin.localize(out.image, out.pixel_mm,
                                   LocalizerPrior(planned_angle_deg=seen["angle_deg"]))
-            ms_other[name].append((time.perf_counter() - t0) * 1e3)
             rows[name].append(case_row(seen, res, tip, out.pixel_mm))
             res = plugin.localize(out.image, out.pixel_mm, LocalizerPrior())
             rows[f"{name}_no_angle"].append(case_row(seen, res, tip, out.pixel_mm))
+        if len(timed) < TIMING_FRAMES:
+            timed.append((out, loc, seen["angle_deg"]))
+    calls = {"fast": lambda f: f[1].localize(f[0].image, f[2])}
+    for name, plugin in others.items():
+        calls[name] = lambda f, plugin=plugin: plugin.localize(
+            f[0].image, f[0].pixel_mm, LocalizerPrior(planned_angle_deg=f[2]))
+    ms = time_per_frame(calls, timed)
     if records is not None:
         records.extend(frame_record(mode, r) for mode in rows for r in rows[mode])
     by = {key: {m: stats(r for r in rows[mode] if r["medium"] == m) for m in MEDIA}
           for key, mode in (("by_medium", "fast"), ("no_angle_by_medium", "fast_no_angle"))}
-    out = {"n_frames": n, "seed": seed, **by, "ms_per_frame_fast": round(float(np.mean(ms)), 3)}
+    out = {"n_frames": n, "seed": seed, **by, "ms_per_frame_fast": ms["fast"],
+           "timing": TIMING_STATISTIC}
     if others:
         out["by_localizer"] = {name: {
             "by_medium": {m: stats(r for r in rows[name] if r["medium"] == m) for m in MEDIA},
             "no_angle_by_medium": {m: stats(r for r in rows[f"{name}_no_angle"]
                                             if r["medium"] == m) for m in MEDIA},
-            "ms_per_frame": round(float(np.mean(ms_other[name])), 3),
+            "ms_per_frame": ms[name],
         } for name in others}  # fmt: skip
     return out

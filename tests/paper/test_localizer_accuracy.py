@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 
 import numpy as np
 import pytest
@@ -16,6 +17,7 @@ from needle_gym.paper.localizer_accuracy import (
     make_case,
     render_case,
     stats,
+    time_per_frame,
     tip_error_mm,
 )
 
@@ -142,3 +144,24 @@ def test_prior_path_uses_the_previous_result():
         assert out["band_rate"] == round(2 / 3, 4)
     with pytest.raises(ValueError, match="n_steps"):
         evaluate_prior_path(1, 1, seed=0, progress=False)
+
+
+def test_frame_times_count_each_frames_fastest_run_and_the_calls_take_turns():
+    order = []
+
+    def busy_then_quick(name):
+        seen = {}
+
+        def call(frame):
+            order.append((frame, name))
+            if frame not in seen:  # the machine busy on this frame's first run only
+                seen[frame] = True
+                time.sleep(0.03)
+        return call
+
+    ms = time_per_frame({"a": busy_then_quick("a"), "b": busy_then_quick("b")}, [0, 1, 2])
+    assert set(ms) == {"a", "b"} and max(ms.values()) < 10.0
+    assert order == [(f, n) for f in (0, 1, 2) for n in ("a", "a", "a", "b", "b", "b")]
+    assert time_per_frame({"a": busy_then_quick("a")}, []) == {}
+    with pytest.raises(ValueError, match="repeats"):
+        time_per_frame({"a": busy_then_quick("a")}, [0], repeats=0)
