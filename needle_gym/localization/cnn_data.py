@@ -51,7 +51,9 @@ class Sample:
         segment: the visible shaft's two ends (2, 2), the tip's end last.
         angle_deg: the insertion direction in the input (degrees from +x toward +y).
         mm_per_px: millimetres per input px (for errors in mm).
-        kind: ``in_plane``, ``misaligned``, ``out_of_plane`` or ``none``.
+        kind: ``in_plane``, ``misaligned`` (the tip leaves the plane), ``entering`` (the
+            shaft enters the plane on its way to the tip: only its end near the tip shows),
+            ``out_of_plane`` or ``none``.
         seed: the seed it was made from.
         crop: the refiner's input (:func:`~needle_gym.localization.cnn.crop_along` about the
             tip, jittered), None without a needle or without a refiner config.
@@ -87,7 +89,8 @@ def _uniform(rng: np.random.Generator, lo_hi: Sequence[float]) -> float:
 
 def _kind(rng: np.random.Generator, fractions: Mapping[str, float]) -> str:
     u, acc = rng.random(), 0.0
-    for kind in ("none", "misaligned", "out_of_plane"):
+    # new kinds go last: a config without them draws the kinds it did
+    for kind in ("none", "misaligned", "out_of_plane", "entering"):
         acc += float(fractions.get(kind, 0.0))
         if u < acc:
             return kind
@@ -143,6 +146,8 @@ def place_shaft(data: Mapping[str, Any], kind: str, size_mm: tuple[float, float]
         z1 = _uniform(rng, data["misaligned_tip_z_mm"]) * float(rng.choice([-1.0, 1.0]))
     elif kind == "out_of_plane":
         z0 = z1 = _uniform(rng, data["out_of_plane_z_mm"]) * float(rng.choice([-1.0, 1.0]))
+    elif kind == "entering":  # tilted in elevation the other way: in the beam only near the tip
+        z0 = _uniform(rng, data["entering_base_z_mm"]) * float(rng.choice([-1.0, 1.0]))
     return ShaftGeometry(np.r_[entry, z0], np.r_[tip, z1], diameter_mm), angle
 
 

@@ -232,6 +232,29 @@ def test_training_frames_show_the_target_where_the_config_puts_it(data):
     assert not np.array_equal(plain["image"], with_target["image"])
 
 
+def test_a_shaft_entering_the_plane_shows_its_tip_end_only(data):
+    # the same scene in plane and tilted so that its base lies 4 mm off a 1 mm thick slice:
+    # the tip (in the plane) is the same; the visible shaft is the stretch near it
+    plain = {**data, "kinds": {}, "look_fraction": 0.0, "zoom_fraction": 0.0,
+             "compound_fraction": 0.0, "distractors": {**data["distractors"], "fraction": 0.0},
+             "ultrasound": {**data["ultrasound"], "slice_thickness_mm": [1.0, 1.0]},
+             "entering_base_z_mm": [4.0, 4.0]}  # fmt: skip
+    entering = {**plain, "kinds": {"entering": 1.0}}
+    checked = 0
+    for seed in sample_seeds("train", 0, 12):
+        a, b = render_sample(seed, plain), render_sample(seed, entering)
+        assert a["kind"] == "in_plane" and b["kind"] == "entering"
+        if a["tip"] is None or b["tip"] is None:
+            continue
+        full, shown = (float(np.linalg.norm(np.subtract(*r["segment"]))) for r in (a, b))
+        if full < 60.0:  # a short shaft may lie within the slice all along
+            continue
+        assert np.linalg.norm(np.subtract(a["tip"], b["tip"])) < 1.5
+        assert shown < 0.6 * full
+        checked += 1
+    assert checked >= 3
+
+
 def test_mirroring_moves_the_labels_with_the_pixels(data):
     s = next(make_sample(x, data, SIZE) for x in sample_seeds("train", 0, 20)
              if make_sample(x, data, SIZE).present)  # fmt: skip
