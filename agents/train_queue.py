@@ -121,9 +121,11 @@ def config_name(path: Path) -> str:
 
 
 def item_key(item: QueueItem) -> str:
-    """What a journal line answers for: the item, its config's content and the env's reward (a
-    seed trained on another reward is trained again)."""
-    digest = hashlib.sha256(item.config.read_bytes()).hexdigest()[:16]
+    """What a journal line answers for: the item, the training config as it loads (what trains
+    the seed: a comment or the file's layout changes nothing, any value does) and the env's
+    reward (a seed trained on another reward is trained again)."""
+    loaded = json.dumps(plain(load_train_config(item.config).to_dict()), sort_keys=True)
+    digest = hashlib.sha256(loaded.encode()).hexdigest()[:16]
     return f"{item.name}/{item.seed}/{item.max_wall_s:g}/{digest}/r{REWARD_VERSION}"
 
 

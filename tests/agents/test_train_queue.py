@@ -13,7 +13,7 @@ from needle_gym.cli import run_command
 from needle_gym.envs.surrogate import surrogate_identity
 from needle_gym_agents.sb3 import load_train_config
 from needle_gym_agents.shipped import shipped_members
-from needle_gym_agents.train_queue import load_queue, run_queue
+from needle_gym_agents.train_queue import item_key, load_queue, run_queue
 
 pytest.importorskip("stable_baselines3")
 
@@ -112,3 +112,13 @@ def test_a_seed_the_wall_clock_guard_stops_says_so(tmp_path, queue):
     assert entry["stopped_by"] == "wall_clock" and entry["steps"] < 100_000
     meta = json.loads((tmp_path / "models" / "ppo_velocity_seed0.json").read_text())
     assert meta["queue"]["stopped_by"] == "wall_clock"
+
+
+def test_a_seed_is_journaled_by_what_trains_it_not_by_the_files_comments(tmp_path, queue):
+    (item, _) = load_queue(queue)
+    key = item_key(item)
+    config = tmp_path / "tiny.yaml"
+    config.write_text("# why these settings\n" + yaml.safe_dump(TINY, default_flow_style=True))
+    assert item_key(item) == key
+    config.write_text(yaml.safe_dump({**TINY, "total_timesteps": 128}))
+    assert item_key(item) != key
