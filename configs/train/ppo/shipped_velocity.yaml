@@ -6,10 +6,11 @@
 # not on the surrogate: where the tuned controllers fail, the surrogate scores them far higher
 # than the image loop does (docs/baselines.md), so a policy trained on it learns the wrong
 # scenario. The mixture is the benchmark's comparison in velocity control: default and the
-# scenarios with headroom (configs/benchmark/headroom.yaml). Each seed stops at the queue's
-# wall-clock budget; the run's best image-loop evaluation (tune seeds) is shipped.
+# scenarios with headroom (configs/benchmark/headroom.yaml). Each seed trains for
+# total_timesteps (the queue's budget is steps); its best image-loop evaluation (tune seeds) is
+# shipped.
 algo: ppo
-total_timesteps: 81920    # 40 rollouts; about 70 image-loop steps/s on 2 idle cores: ~20 min
+total_timesteps: 81920    # 40 rollouts; about 62 image-loop steps/s on 2 idle cores: ~22 min
 n_envs: 2
 seed: 0
 env:

@@ -3,9 +3,9 @@
 # scenario has a moving target (hard): an LSTM can keep what a breath looked like and where the
 # needle was before the image lost it, which the relative features alone cannot. Otherwise as
 # configs/train/ppo/shipped_velocity.yaml: a residual on mode_classical, trained in the image
-# loop on default and the scenarios with headroom, stopped at the queue's wall-clock budget.
+# loop on default and the scenarios with headroom, for total_timesteps.
 algo: recurrent_ppo
-total_timesteps: 49152    # 48 rollouts; the LSTM is slower than PPO: ~20 min
+total_timesteps: 49152    # 48 rollouts; the LSTM is slower than PPO: ~23 min idle
 n_envs: 2
 seed: 0
 policy: MlpLstmPolicy

@@ -1,7 +1,7 @@
 # The benchmark's SAC velocity policies (needle-gym train-queue: models/sac_velocity_seed<i>.zip).
 # As configs/train/ppo/shipped_velocity.yaml: a residual on mode_classical with the relative
 # features, trained in the image loop on default and the scenarios with headroom, each seed
-# stopped at the queue's wall-clock budget, its best image-loop evaluation (tune seeds) shipped.
+# for total_timesteps, its best image-loop evaluation (tune seeds) shipped.
 # The actor's last layer starts near zero (agents/trainer.py start_as_the_base), so that the
 # policy starts as its base: from SB3's own initialisation the first corrections reached 0.95 of
 # full scale, and a seed trained so (62,138 steps) never succeeded in an evaluation.
