@@ -271,6 +271,15 @@ def evaluate(n: int, seed: int, records: list[dict[str, Any]] | None = None,
     return out
 
 
+def _with_prior(loc: Localizer, img: np.ndarray, angle_deg: float,
+                prior: LocalizationResult | None) -> tuple[Any, LocalizationResult]:
+    """The fast mode's stages on ``img`` with ``prior``: ``(state, result)``."""
+    state = loc.start(img, angle_deg, prior)
+    for _, step in loc.steps():
+        step(state)
+    return state, loc.finish(state)
+
+
 def evaluate_prior_path(n_sequences: int, n_steps: int, seed: int,
                         progress: bool = True) -> dict[str, Any]:
     """The fast mode along seeded insertions, each frame given the previous result as prior.
@@ -288,7 +297,8 @@ def evaluate_prior_path(n_sequences: int, n_steps: int, seed: int,
     Returns:
         :func:`stats` of the frames localized with the prior, ``band_rate`` (the fraction of
         frames whose stage 1 ran in the prior's band), ``ms_per_frame_fast_prior`` and
-        ``ms_per_frame_fast_no_prior`` (on the same frames).
+        ``ms_per_frame_fast_no_prior`` (on the same frames: per frame the fastest of
+        :data:`TIMING_REPEATS` runs, the median over the frames; ``timing`` says so).
     """
     if n_steps < 2:
         raise ValueError(f"n_steps must be at least 2, got {n_steps}")
@@ -302,21 +312,18 @@ def evaluate_prior_path(n_sequences: int, n_steps: int, seed: int,
         for depth in np.linspace(*PRIOR_PATH_DEPTHS_MM, n_steps):
             case = {**base, "insert_mm": float(depth)}
             img, truth, pixel_mm = render_case(case)
-            t0 = time.perf_counter()
-            loc.localize(img, case["angle_deg"])
-            t1 = time.perf_counter()
-            state = loc.start(img, case["angle_deg"], prior)
-            for _, step in loc.steps():
-                step(state)
-            res = loc.finish(state)
-            t2 = time.perf_counter()
-            ms["no_prior"].append((t1 - t0) * 1e3)
-            ms["prior"].append((t2 - t1) * 1e3)
+            angle = float(case["angle_deg"])
+            calls = {"no_prior": lambda f, loc=loc, a=angle: loc.localize(f, a),
+                     "prior": lambda f, loc=loc, a=angle, p=prior: _with_prior(loc, f, a, p)}
+            for name, t in time_per_frame(calls, [img]).items():
+                ms[name].append(t)
+            state, res = _with_prior(loc, img, angle, prior)
             banded += bool(state.band)
             rows.append(case_row(case, res, truth.visible_tip_px, pixel_mm))
             prior = res if res.detected else None
     out = stats(rows)
     out["band_rate"] = round(banded / max(1, len(rows)), 4)
-    out["ms_per_frame_fast_prior"] = round(float(np.mean(ms["prior"])), 3)
-    out["ms_per_frame_fast_no_prior"] = round(float(np.mean(ms["no_prior"])), 3)
+    out["ms_per_frame_fast_prior"] = round(float(np.median(ms["prior"])), 3)
+    out["ms_per_frame_fast_no_prior"] = round(float(np.median(ms["no_prior"])), 3)
+    out["timing"] = TIMING_STATISTIC.replace(f"up to {TIMING_FRAMES}", "all")
     return out
