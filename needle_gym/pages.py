@@ -69,6 +69,36 @@ def stamp(command: Sequence[str]) -> dict[str, Any]:
     }
 
 
+RUN_STAMP = "stamp.json"  # in a run folder: who measured, taken when the run started
+RESUMED = ", resumed at "
+
+
+def stamp_run(run_dir: str | os.PathLike[str], command: Sequence[str]) -> dict[str, Any]:
+    """The stamp of a run folder, written when the run starts (:data:`RUN_STAMP`): a page
+    published from the run later names the code that measured it, not the code that published
+    it. A resume at another code version adds that version (``A, resumed at B``).
+
+    Returns:
+        The folder's stamp as it now stands.
+    """
+    path = Path(run_dir) / RUN_STAMP
+    now = stamp(command)
+    if not path.is_file():
+        write_json(path, now)
+        return now
+    saved = json.loads(path.read_text())
+    if now["code_version"] not in saved["code_version"].split(RESUMED):
+        saved["code_version"] += RESUMED + now["code_version"]
+        write_json(path, saved)
+    return saved
+
+
+def run_stamp(run_dir: str | os.PathLike[str]) -> dict[str, Any] | None:
+    """A run folder's :func:`stamp_run` stamp, None for a run made before runs kept one."""
+    path = Path(run_dir) / RUN_STAMP
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
 def _stamp_line(data: Mapping[str, Any]) -> str:
     s = data["stamp"]
     return (f"*Measured by `{s['command']}` at code version `{s['code_version']}` on "

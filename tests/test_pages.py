@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
 from needle_gym.cli import run_command
 from needle_gym.io import current_command, running
-from needle_gym.pages import publish, render
+from needle_gym.pages import publish, render, run_stamp, stamp_run
 from needle_gym.validation.coupled import LIMITS
 
 
@@ -73,6 +74,11 @@ def test_report_publishes_a_benchmark_run(tmp_path, capsys):
                                      "serial", "--sensing", "oracle", "--no-plots", "--out",
                                      str(tmp_path / "runs"), "--json"]) == 0  # fmt: skip
     run = last_json(capsys.readouterr().out)
+    # a run made at another code version (a worktree, an older checkout) is published as such
+    started = json.loads((Path(run["run_dir"]) / "stamp.json").read_text())
+    assert started["command"].startswith("needle-gym benchmark --scenarios default")
+    (Path(run["run_dir"]) / "stamp.json").write_text(json.dumps({**started,
+                                                                 "code_version": "abc1234"}))
     page = tmp_path / "docs" / "results.md"
     assert run_command("report", [run["run_dir"], "--markdown", str(page), "--json"]) == 0
     out = last_json(capsys.readouterr().out)
@@ -81,8 +87,21 @@ def test_report_publishes_a_benchmark_run(tmp_path, capsys):
     assert text == render(page) and run["records_digest"][:16] in text
     stamp = json.loads((page.parent / "data" / "results.json").read_text())["stamp"]
     assert stamp["command"].startswith("needle-gym benchmark --scenarios default --agents pd")
+    assert stamp["code_version"] == "abc1234" and "code version `abc1234`" in text
     rate = run["scenarios"]["default"]["pd"]["success_rate"]
     assert f"| default | pd | classical | {rate:.2f} [" in text
+
+
+def test_a_run_resumed_at_another_code_version_names_both(tmp_path, monkeypatch):
+    import needle_gym.pages as pages
+
+    monkeypatch.setattr(pages, "code_version", lambda: "aaa")
+    assert stamp_run(tmp_path, ["needle-gym", "benchmark"])["code_version"] == "aaa"
+    assert stamp_run(tmp_path, ["needle-gym", "benchmark"])["code_version"] == "aaa"
+    monkeypatch.setattr(pages, "code_version", lambda: "bbb")
+    assert stamp_run(tmp_path, ["needle-gym", "benchmark"])["code_version"] == "aaa, resumed at bbb"
+    assert run_stamp(tmp_path)["code_version"] == "aaa, resumed at bbb"
+    assert run_stamp(tmp_path / "none") is None
 
 
 def test_report_says_what_is_wrong_with_a_folder_that_is_no_run(tmp_path, capsys):

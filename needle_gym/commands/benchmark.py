@@ -9,8 +9,8 @@
 Writes ``runs/<timestamp>/``: report.md (the table with intervals, the scenarios, the
 comparisons), results.json, records.csv (one row per episode), success.png, final_error.png,
 tip_error_vs_time.png (the paper's Fig. 4) and performance_profile.png. From the start it holds
-command.json (the options that decide the episodes) and journal.jsonl (one line per finished
-episode), so that ``--resume <run folder>`` runs only the episodes a stopped benchmark had not
+command.json (the options that decide the episodes), stamp.json (who measured: the code version
+a published page names) and journal.jsonl (one line per finished episode), so that ``--resume <run folder>`` runs only the episodes a stopped benchmark had not
 finished. With ``--json`` the last stdout line is results.json's object:
 ``scenarios.<name>.<agent>.success_rate`` ..., ``backend``, ``records_digest``.
 """
@@ -37,6 +37,7 @@ from needle_gym.commands.options import (
     add_split_options,
     add_timeout_option,
     check_split_options,
+    command_line,
     new_parser,
     restore_options,
 )
@@ -44,6 +45,7 @@ from needle_gym.config import CONTROL_MODES, SENSING, TARGET_SENSING, TIP_SENSIN
 from needle_gym.envs.scenarios import get_scenario, scenario_names
 from needle_gym.io import format_table, json_line, new_run_dir, write_json
 from needle_gym.localization.plugins import make_localizer
+from needle_gym.pages import stamp_run
 
 # The library (the env, OpenCV, filterpy, matplotlib) is imported once the arguments parse, so
 # that --help and argument errors are quick.
@@ -139,11 +141,11 @@ def benchmark(args: argparse.Namespace) -> dict[str, Any]:
     plan_agents(scenarios, agents)  # one that cannot play stops the command: no run folder
     if args.localizer:  # a bad name, or cnn without its weights, stops it here too
         make_localizer(args.localizer)
-    if args.resume:
-        out = Path(args.resume)
-    else:
-        out = new_run_dir(args.out)
-        write_json(out / "command.json", {k: getattr(args, k) for k in RUN_OPTIONS})
+    options = {k: getattr(args, k) for k in RUN_OPTIONS}
+    out = Path(args.resume) if args.resume else new_run_dir(args.out)
+    stamp_run(out, command_line("benchmark", options))  # before the run writes anything
+    if not args.resume:
+        write_json(out / "command.json", options)
     result = run_benchmark(scenarios, agents, args.episodes, args.seed,
                            args.backend, workers=args.workers, ray_address=args.ray_address,
                            env_overrides=env_overrides(sensing, args.localizer),

@@ -17,7 +17,7 @@ from needle_gym.benchmark.report import RESULT_HEADERS, results_rows
 from needle_gym.benchmark.verdict import verdict_of
 from needle_gym.commands.options import command_line, new_parser
 from needle_gym.io import atomic_write, format_table, json_line
-from needle_gym.pages import check_page, headline_span, publish, write_headline
+from needle_gym.pages import check_page, headline_span, publish, run_stamp, write_headline
 
 DESCRIPTION = "Publish a benchmark run folder's results to a docs page."
 
@@ -73,7 +73,8 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         verdict = result.get("verdict") or verdict_of(result)  # a run written before verdicts
         if verdict is not None:
             result = {**result, "verdict": verdict}
-        out["page"] = str(publish(args.markdown, "results", result, command, figure))
+        out["page"] = str(publish(args.markdown, "results", result, command, figure,
+                                  stamped=run_stamp(args.run_dir)))
         print(f"wrote {out['page']}")
         if args.readme is not None:
             out["readme"] = str(write_headline(args.readme, args.markdown))
