@@ -10,8 +10,9 @@ Writes ``runs/<timestamp>/``: report.md (the table with intervals, the scenarios
 comparisons), results.json, records.csv (one row per episode), success.png, final_error.png,
 tip_error_vs_time.png (the paper's Fig. 4) and performance_profile.png. From the start it holds
 command.json (the options that decide the episodes), stamp.json (who measured: the code version
-a published page names) and journal.jsonl (one line per finished episode), so that ``--resume <run folder>`` runs only the episodes a stopped benchmark had not
-finished. With ``--json`` the last stdout line is results.json's object:
+a published page names) and journal.jsonl (one line per finished episode), so that
+``--resume <run folder>`` runs only the episodes a stopped benchmark had not finished. With
+``--json`` the last stdout line is results.json's object:
 ``scenarios.<name>.<agent>.success_rate`` ..., ``backend``, ``records_digest``.
 """
 
