@@ -8,6 +8,11 @@ than the episodes can hide (the two success intervals do not meet); otherwise th
 finding**. Only reinforcement learning (category ``rl``) counts toward the goal; imitation and
 the oracle-sensing upper bound are reported beside it, never counted as learning.
 
+The goal is judged on the best RL algorithm among those that ran over at least
+:data:`MIN_SEEDS` training seeds (fewer seeds are judged and shown, not eligible): the most
+headroom wins, ties broken by the mean probability of improvement over the headroom scenarios
+(the nearer attempt), so that the algorithm named is the best attempt, never the first name.
+
 :func:`learning_verdict` reads a benchmark's results.json object; the docs page and the
 README's headline are rendered from what it returns, so that no figure is typed in by hand.
 """
@@ -22,6 +27,7 @@ from needle_gym.benchmark.headroom import load_headroom
 REFERENCE = "best_classical"
 GOAL_SCENARIOS = 2  # headroom scenarios the best RL algorithm must win for the goal
 COUNTED = ("rl",)  # categories that count as learning
+MIN_SEEDS = 5  # training seeds an RL algorithm needs to be judged for the goal
 BESIDE = ("imitation", "oracle")  # reported, never counted
 
 
@@ -71,11 +77,23 @@ def learning_verdict(result: Mapping[str, Any], headroom: Sequence[str]) -> dict
                          if r["category"] in COUNTED})  # fmt: skip
     wins = {a: [n for n, s in scenarios.items() if s["headroom"]
                 and s["agents"].get(a, {}).get("outcome") == "beats"] for a in algorithms}
-    best = max(algorithms, key=lambda a: len(wins[a]), default=None)
     judged = [n for n, s in scenarios.items() if s["headroom"]]
+
+    def seeds(a: str) -> int:
+        return max(int(s["agents"][a].get("training_seeds") or 1)
+                   for s in scenarios.values() if a in s["agents"])
+
+    def mean_poi(a: str) -> float:
+        p = [scenarios[n]["agents"][a]["probability_of_improvement"] for n in judged
+             if a in scenarios[n]["agents"]]
+        return sum(p) / len(p) if p else 0.0
+
+    eligible = [a for a in algorithms if seeds(a) >= MIN_SEEDS]
+    best = max(eligible, key=lambda a: (len(wins[a]), mean_poi(a)), default=None)
     return {"reference": REFERENCE, "split": result.get("split"), "episodes":
             result.get("episodes"), "scenarios": scenarios, "headroom": judged,
-            "wins": wins, "best_algorithm": best,
+            "wins": wins, "best_algorithm": best, "min_seeds": MIN_SEEDS,
+            "not_eligible": {a: seeds(a) for a in algorithms if a not in eligible},
             "goal": {"scenarios": GOAL_SCENARIOS,
                      "met": best is not None and len(wins[best]) >= GOAL_SCENARIOS}}
 
@@ -94,16 +112,22 @@ def headline_lines(verdict: Mapping[str, Any]) -> list[str]:
     judged, best = verdict["headroom"], verdict["best_algorithm"]
     n_best = len(verdict["wins"].get(best, [])) if best else 0
     if best is None:
-        lines = ["No RL agent ran: the run judges no learning."]
+        lines = [f"No RL algorithm ran over at least {verdict.get('min_seeds', MIN_SEEDS)} "
+                 "training seeds: the run judges no learning."]
     elif verdict["goal"]["met"]:
         lines = [f"**Learning helps here**: `{best}` beats the tuned classical ladder "
                  f"(`{REFERENCE}`) on {n_best} of {len(judged)} headroom scenarios "
                  f"({', '.join(verdict['wins'][best])})."]  # fmt: skip
     else:
         where = f" ({', '.join(verdict['wins'][best])})" if n_best else ""
-        lines = [f"**Learning does not beat the tuned classical ladder** (`{REFERENCE}`) on "
-                 f"{verdict['goal']['scenarios']} headroom scenarios: the best RL algorithm, "
-                 f"`{best}`, beats it on {n_best} of {len(judged)}{where}."]  # fmt: skip
+        lines = [f"**Learning does not beat the tuned classical ladder** (`{REFERENCE}`), "
+                 f"the goal being {verdict['goal']['scenarios']} headroom scenarios won: the "
+                 f"best RL algorithm, `{best}`, beats it on {n_best} of {len(judged)}{where}"
+                 + _attempt(verdict, best) + "."]  # fmt: skip
+    if best is not None and verdict.get("not_eligible"):
+        shown = ", ".join(f"`{a}` ({n} seeds)" for a, n in verdict["not_eligible"].items())
+        lines[0] += (f" Judged over at least {verdict['min_seeds']} training seeds; {shown} "
+                     "shown, not counted.")
     if verdict.get("split") != "test":
         lines += ["", f"*On the `{verdict.get('split')}` split: a development run, not a result "
                   "to quote (the reported benchmark runs on `test`).*"]  # fmt: skip
@@ -125,6 +149,20 @@ def headline_lines(verdict: Mapping[str, Any]) -> list[str]:
               "over training seeds then episodes). Imitation and the oracle-sensing upper bound "
               "are shown beside, never counted as learning."]  # fmt: skip
     return lines
+
+
+def _attempt(verdict: Mapping[str, Any], agent: str) -> str:
+    """``: on `hard` 0.74 against 0.83 (PoI 0.40-0.59), ...``: the attempt's figures on each
+    headroom scenario, success against the reference's."""
+    parts = []
+    for name in verdict["headroom"]:
+        s = verdict["scenarios"][name]
+        r = s["agents"].get(agent)
+        if r is not None:
+            lo, hi = r["probability_of_improvement_ci95"]
+            parts.append(f"on `{name}` it succeeds in {r['success_rate']:.2f} of the episodes "
+                         f"against {s['best_classical_success']:.2f} (PoI {lo:.2f}-{hi:.2f})")
+    return ": " + "; ".join(parts) if parts else ""
 
 
 def _agents(verdict: Mapping[str, Any]) -> list[str]:

@@ -70,7 +70,7 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         if profile.is_file():  # beside the page, so that it shows where the page is read
             figure = "results_performance_profile.png"
             atomic_write(args.markdown.parent / figure, profile.read_bytes())
-        verdict = result.get("verdict") or verdict_of(result)  # a run written before verdicts
+        verdict = verdict_of(result)  # recomputed from the figures: the current rules judge
         if verdict is not None:
             result = {**result, "verdict": verdict}
         out["page"] = str(publish(args.markdown, "results", result, command, figure,

@@ -66,6 +66,22 @@ def test_the_goal_counts_rl_wins_on_headroom_scenarios_only():
     assert headline_lines(v)[0].startswith("**Learning helps here**")
 
 
+def test_the_best_attempt_is_named_by_its_figures_and_needs_five_seeds():
+    bc = (figures(0.8, "classical"), None)
+    near, far = (figures(0.75), poi(0.42, 0.6)), (figures(0.5), poi(0.2, 0.4))
+    few_seeds_win = (figures(0.95, seeds=3), poi(0.6, 0.8))
+    result = run_of({n: {"best_classical": bc, "a_far": far, "b_near": near,
+                         "c_few": few_seeds_win} for n in ("hard", "pushed_target")})
+    v = learning_verdict(result, ["hard", "pushed_target"])
+    # no eligible algorithm wins: the nearer attempt is named, not the first name
+    assert v["best_algorithm"] == "b_near" and not v["goal"]["met"]
+    assert v["wins"]["c_few"] == ["hard", "pushed_target"] and v["not_eligible"] == {"c_few": 3}
+    head = headline_lines(v)[0]
+    assert "`b_near`, beats it on 0 of 2: on `hard` it succeeds in 0.75 of the episodes " \
+           "against 0.80 (PoI 0.42-0.60)" in head
+    assert "`c_few` (3 seeds) shown, not counted" in head
+
+
 def test_a_run_without_best_classical_gets_no_verdict():
     with pytest.raises(ValueError, match="judges against best_classical"):
         learning_verdict(run_of({"default": {"pd": (figures(1.0, "classical"), None)}}), [])
