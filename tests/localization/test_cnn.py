@@ -120,6 +120,21 @@ def test_either_shrink_keeps_a_spot_where_the_letterbox_says(resize, frame_wh, i
     np.testing.assert_allclose(centroid, expected, atol=0.03)
 
 
+def test_standardize_scales_each_image_over_its_non_black_pixels():
+    rng = np.random.default_rng(3)
+    images = rng.integers(1, 256, (3, 24, 32)).astype(np.uint8)
+    images[0, :, :8] = 0  # a black margin: left out of the mean and spread
+    images[2] = 0  # all black: stays zero
+    out = cnn.standardize(images)
+    assert out.dtype == np.float32 and out.shape == images.shape
+    for img, o in zip(images[:2], out[:2], strict=True):
+        data = img[img > 0].astype(np.float64)
+        want = (img - data.mean()) / np.sqrt(data.var() + 1.0)
+        np.testing.assert_allclose(o, want, rtol=1e-5, atol=1e-5)
+    assert not out[2].any()
+    np.testing.assert_allclose(cnn.standardize(images.astype(np.float32)), out, atol=1e-5)
+
+
 def test_an_unknown_shrink_is_refused():
     with pytest.raises(ValueError, match="resize"):
         cnn.shrink(np.zeros((40, 40), np.uint8), (20, 20), "nearest")
