@@ -34,6 +34,7 @@ from needle_gym.localization.cnn import crop_along, frame_to_crop, grey_frame, p
 from needle_gym.seeds import check_split, split_seed
 
 DATA_SPLITS = ("train", "tune")  # training, validation; never the test split
+TIP_LABELS = ("visible_end", "in_plane")
 COMPOUND_LOOKS = 3
 FAN_TIP_MARGIN_MM = 2.0  # a fan must show the tip this far inside it, else the frame has none
 INT_KEYS = ("reverb_count_n",)
@@ -243,6 +244,22 @@ def _zoom(data: Mapping[str, Any], shape: tuple[int, int], tip_px: np.ndarray | 
     return int(rng.integers(lo_x, hi_x + 1)), int(rng.integers(lo_y, hi_y + 1)), cw, ch
 
 
+def tip_label(data: Mapping[str, Any]) -> str:
+    """``data.tip_label``: what a frame's tip label is when the shaft leaves the plane before
+    its tip. ``visible_end`` (the default): the deepest point of the visible shaft, where it
+    leaves the plane; ``in_plane``: nothing (the frame has no tip to find), so that a network
+    reports only a tip that lies in the plane, not the plane crossing that a controller would
+    take for the tip and push past.
+
+    Raises:
+        ValueError: another value.
+    """
+    value = str(data.get("tip_label", "visible_end"))
+    if value not in TIP_LABELS:
+        raise ValueError(f"data.tip_label {value!r}: expected one of {', '.join(TIP_LABELS)}")
+    return value
+
+
 def render_sample(seed: int, data: Mapping[str, Any]) -> dict[str, Any]:
     """The frame of ``seed`` before the letterbox: ``image``, ``pixel_mm``, the visible tip and
     segment in its px (None when no needle shows), ``angle_deg`` (in it) and ``kind``."""
@@ -265,6 +282,8 @@ def render_sample(seed: int, data: Mapping[str, Any]) -> dict[str, Any]:
         frames.append(img)
     add_distractors(frames, cfg, data["distractors"], angle, scene_rng)
     tip = truth.visible_tip_px if truth is not None and truth.needle_visible else None
+    if tip_label(data) == "in_plane" and tip is not None and not truth.tip_visible:
+        tip = None  # the shaft leaves the plane before its tip: the end it shows is no tip
     seg = None if tip is None else truth.visible_segment_mm / g.pixel_mm
     crop = _zoom(data, frames[0].shape, tip, 2.0 / g.pixel_mm, scene_rng)
     if crop is not None:

@@ -45,7 +45,7 @@ from needle_gym.localization.cnn import (
     subpixel_peak,
     to_cells,
 )
-from needle_gym.localization.cnn_data import Sample, make_samples, sample_seeds
+from needle_gym.localization.cnn_data import Sample, make_samples, sample_seeds, tip_label
 from needle_gym.progress import with_progress
 from needle_gym.workers import worker_pool
 
@@ -78,6 +78,7 @@ def load_train_config(path: str | Path | None = None, **budget: Any) -> dict[str
     for section in ("seeds", "network", "budget", "data"):
         if not isinstance(cfg.get(section), Mapping):
             raise ValueError(f"{path}: section {section!r} missing")
+    tip_label(cfg["data"])  # a bad value fails here, before any frame is rendered
     for key, value in budget.items():
         if key not in cfg["budget"]:
             raise ValueError(f"budget key {key!r}: expected one of {', '.join(cfg['budget'])}")

@@ -270,6 +270,29 @@ def test_a_shaft_entering_the_plane_shows_its_tip_end_only(data):
     assert checked >= 3
 
 
+def test_an_in_plane_tip_label_leaves_a_shaft_that_leaves_the_plane_without_a_tip(data):
+    # the tip 3 mm off a 1 mm thick slice: the shaft shows up to where it leaves the plane
+    base = {**data, "look_fraction": 0.0, "zoom_fraction": 0.0, "compound_fraction": 0.0,
+            "distractors": {**data["distractors"], "fraction": 0.0},
+            "ultrasound": {**data["ultrasound"], "slice_thickness_mm": [1.0, 1.0]},
+            "misaligned_tip_z_mm": [3.0, 3.0]}  # fmt: skip
+    leaving = {**base, "kinds": {"misaligned": 1.0}}
+    in_plane = {**base, "kinds": {}, "tip_label": "in_plane"}
+    checked = 0
+    for seed in sample_seeds("train", 0, 8):
+        seen = render_sample(seed, leaving)  # the default label: the visible end
+        if seen["tip"] is None:
+            continue
+        assert render_sample(seed, {**leaving, "tip_label": "in_plane"})["tip"] is None
+        plain = render_sample(seed, in_plane)  # a tip in the plane keeps its label
+        np.testing.assert_array_equal(plain["tip"], render_sample(seed, {**in_plane, "tip_label":
+                                                                 "visible_end"})["tip"])
+        checked += 1
+    assert checked >= 3
+    with pytest.raises(ValueError, match="data.tip_label 'tip'"):
+        render_sample(0, {**base, "tip_label": "tip"})
+
+
 def test_mirroring_moves_the_labels_with_the_pixels(data):
     s = next(make_sample(x, data, SIZE) for x in sample_seeds("train", 0, 20)
              if make_sample(x, data, SIZE).present)  # fmt: skip
