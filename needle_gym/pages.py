@@ -73,17 +73,21 @@ RUN_STAMP = "stamp.json"  # in a run folder: who measured, taken when the run st
 RESUMED = ", resumed at "
 
 
-def stamp_run(run_dir: str | os.PathLike[str], command: Sequence[str]) -> dict[str, Any]:
+def stamp_run(run_dir: str | os.PathLike[str], command: Sequence[str],
+              resumed: bool = False) -> dict[str, Any] | None:
     """The stamp of a run folder, written when the run starts (:data:`RUN_STAMP`): a page
     published from the run later names the code that measured it, not the code that published
-    it. A resume at another code version adds that version (``A, resumed at B``).
+    it. A resume at another code version adds that version (``A, resumed at B``); a resumed run
+    that has no stamp (made before runs kept one) gets none: its start is not known.
 
     Returns:
-        The folder's stamp as it now stands.
+        The folder's stamp as it now stands (None for such a run).
     """
     path = Path(run_dir) / RUN_STAMP
     now = stamp(command)
     if not path.is_file():
+        if resumed:
+            return None
         write_json(path, now)
         return now
     saved = json.loads(path.read_text())

@@ -102,6 +102,10 @@ def test_a_run_resumed_at_another_code_version_names_both(tmp_path, monkeypatch)
     assert stamp_run(tmp_path, ["needle-gym", "benchmark"])["code_version"] == "aaa, resumed at bbb"
     assert run_stamp(tmp_path)["code_version"] == "aaa, resumed at bbb"
     assert run_stamp(tmp_path / "none") is None
+    # a run from before runs kept a stamp, resumed: its start is not made up
+    (tmp_path / "old").mkdir()
+    assert stamp_run(tmp_path / "old", ["needle-gym", "benchmark"], resumed=True) is None
+    assert run_stamp(tmp_path / "old") is None
 
 
 def test_report_says_what_is_wrong_with_a_folder_that_is_no_run(tmp_path, capsys):

@@ -144,7 +144,7 @@ def benchmark(args: argparse.Namespace) -> dict[str, Any]:
         make_localizer(args.localizer)
     options = {k: getattr(args, k) for k in RUN_OPTIONS}
     out = Path(args.resume) if args.resume else new_run_dir(args.out)
-    stamp_run(out, command_line("benchmark", options))  # before the run writes anything
+    stamp_run(out, command_line("benchmark", options), resumed=bool(args.resume))  # first
     if not args.resume:
         write_json(out / "command.json", options)
     result = run_benchmark(scenarios, agents, args.episodes, args.seed,

@@ -10,7 +10,8 @@
 # total_timesteps (the queue's budget is steps); its best image-loop evaluation (tune seeds) is
 # shipped.
 algo: ppo
-total_timesteps: 81920    # 40 rollouts; about 62 image-loop steps/s on 2 idle cores: ~22 min
+total_timesteps: 81920    # 40 rollouts, sized for the budget of 20 minutes a seed on 2 cores
+                          # (each seed's wall time: models/<name>.json)
 n_envs: 2
 seed: 0
 env:

@@ -5,7 +5,8 @@
 # configs/train/ppo/shipped_velocity.yaml: a residual on mode_classical, trained in the image
 # loop on default and the scenarios with headroom, for total_timesteps.
 algo: recurrent_ppo
-total_timesteps: 49152    # 48 rollouts; the LSTM is slower than PPO: ~23 min idle
+total_timesteps: 49152    # 48 rollouts: fewer steps than PPO for the same budget (the LSTM is
+                          # slower); each seed's wall time: models/<name>.json
 n_envs: 2
 seed: 0
 policy: MlpLstmPolicy

@@ -6,7 +6,8 @@
 # policy starts as its base: from SB3's own initialisation the first corrections reached 0.95 of
 # full scale, and a seed trained so (62,138 steps) never succeeded in an evaluation.
 algo: sac
-total_timesteps: 55000    # about 50 image-loop steps/s on 2 idle cores: ~19 min
+total_timesteps: 55000    # sized for the budget of 20 minutes a seed on 2 cores (each seed's
+                          # wall time: models/<name>.json)
 n_envs: 2                 # two transitions per gradient step
 seed: 0
 env:
