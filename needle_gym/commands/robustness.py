@@ -10,9 +10,10 @@
 Writes ``runs/<timestamp>/``: report.md (the breaking-point table, every cell), results.json,
 cells.csv (one row per cell), records.csv (one row per episode), success_vs_level.png (Wilson
 bands, one panel per axis, one line per localizer) and final_error_vs_level.png; from the start,
-command.json (the sweep's options) and journal.jsonl (one line per finished episode), so that
-``--resume <run folder>`` runs only the episodes a stopped sweep had not finished. With ``--json``
-the last stdout line is results.json's object: ``axes.<axis>.levels``,
+command.json (the sweep's options), stamp.json (the code and machine that started it: a page it
+publishes, even after a resume, names them) and journal.jsonl (one line per finished episode), so
+that ``--resume <run folder>`` runs only the episodes a stopped sweep had not finished. With
+``--json`` the last stdout line is results.json's object: ``axes.<axis>.levels``,
 ``axes.<axis>.<localizer>.success_rate`` (one per level), ``.success_ci95``,
 ``.final_error_mm_median``, ..., and ``breaking_points.<axis>.<localizer>``.
 """
@@ -46,7 +47,7 @@ from needle_gym.commands.options import (
     restore_options,
 )
 from needle_gym.io import format_table, json_line, new_run_dir, write_json
-from needle_gym.pages import check_page, publish, stamp
+from needle_gym.pages import check_page, publish, stamp, stamp_run
 
 BACKENDS = ("serial", "processes", "ray")
 PRESET_NAMES = ("quick", "full")
@@ -118,6 +119,17 @@ def publish_sweep(page: Path, result: Any, stamped: dict[str, Any]) -> Path:
                    stamped=stamped)
 
 
+def page_stamp(started: dict[str, Any] | None, args: argparse.Namespace) -> dict[str, Any]:
+    """The stamp of the page a sweep publishes: the run folder's own (when the sweep started,
+    the code that ran it, :func:`~needle_gym.pages.stamp_run`), naming the page; for a sweep
+    made before run folders kept a stamp, now, naming the resume that finished it."""
+    page = ["--markdown", str(args.markdown)]
+    if started is not None:
+        return {**started, "command": " ".join([started["command"], *page])}
+    sweep = command_line("robustness", {n: getattr(args, n) for n in SWEEP_OPTIONS})
+    return stamp([*sweep, *page, f"(finished by --resume {args.resume})"])
+
+
 def _names(text: str) -> list[str]:
     return [s.strip() for s in text.split(",") if s.strip()]
 
@@ -164,11 +176,13 @@ def robustness(args: argparse.Namespace) -> dict[str, Any]:
     scenario, axes = chosen_axes(args)
     localizers = _names(args.localizers) if args.localizers else list(preset["localizers"])
     episodes = args.episodes or preset["episodes"]
+    options = {k: getattr(args, k) for k in SWEEP_OPTIONS}
     if args.resume:
         out = Path(args.resume)
     else:
         out = new_run_dir(args.out)
-        write_json(out / "command.json", {k: getattr(args, k) for k in SWEEP_OPTIONS})
+        write_json(out / "command.json", options)
+    started = stamp_run(out, command_line("robustness", options), resumed=bool(args.resume))
     result = run_sweep(axes, localizers, _names(args.trackers), episodes, args.seed,
                        args.backend, scenario=scenario, agent=args.agent, workers=args.workers,
                        ray_address=args.ray_address, preset=args.preset,
@@ -176,7 +190,7 @@ def robustness(args: argparse.Namespace) -> dict[str, Any]:
                        episode_timeout_s=args.episode_timeout_s)  # fmt: skip
     write_sweep(result, out, plots=not args.no_plots)
     if args.markdown is not None:
-        print(f"wrote {publish_sweep(args.markdown, result, args.stamped)}")
+        print(f"wrote {publish_sweep(args.markdown, result, page_stamp(started, args))}")
     print(format_table(breaking_headers(result), breaking_rows(result)))
     for problem in result.sanity():
         print(f"sanity: {problem}")
@@ -200,23 +214,16 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         if value is not None and value < 1:
             p.error(f"--{name} must be at least 1")
     check_split_options(p, args)
-    args.stamped = None
     if args.markdown is not None:
         try:
             check_page(args.markdown, "robustness")
         except ValueError as exc:
             p.error(str(exc))
-        args.stamped = stamp(["needle-gym", "robustness", *(argv if argv is not None
-                                                             else sys.argv[1:])])  # fmt: skip
     if not args.episode_timeout_s > 0:
         p.error("--episode-timeout-s must be positive")
     try:
         if args.resume:
             restore_options(args, SWEEP_OPTIONS, "sweep")
-            if args.stamped is not None:  # the page names the sweep's options, not the resume
-                args.stamped = stamp([*command_line("robustness", {
-                    n: getattr(args, n) for n in SWEEP_OPTIONS}), "--markdown",
-                    str(args.markdown), f"(finished by --resume {args.resume})"])  # fmt: skip
         if args.list_axes:
             result = list_axes(args)
         else:

@@ -222,8 +222,12 @@ def test_a_stopped_sweep_resumes_from_its_journal_with_the_same_records(tmp_path
     assert resumed["records_digest"] == whole["records_digest"]
     assert resumed["axes"]["latency"]["levels"] == [1.0, 3.0, 5.0]
     assert json.loads((run_dir / "results.json").read_text())["episodes_run"] == 12
-    # resuming a finished sweep runs nothing; a page it publishes names the sweep's options
+    # resuming a finished sweep runs nothing; a page it publishes carries the stamp the run
+    # folder took when the sweep started, naming the sweep's options and the page
     page = tmp_path / "docs" / "learned_localizer.md"
+    started = json.loads((run_dir / "stamp.json").read_text())
+    started["date"] = "2000-01-01 00:00 UTC"  # told apart from a stamp taken at the resume
+    (run_dir / "stamp.json").write_text(json.dumps(started))
     assert run_command("robustness", ["--resume", str(run_dir), "--json", "--markdown",
                                       str(page)]) == 0  # fmt: skip
     again = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
@@ -231,7 +235,15 @@ def test_a_stopped_sweep_resumes_from_its_journal_with_the_same_records(tmp_path
     stamped = json.loads((page.parent / "data" / "robustness.json").read_text())["stamp"]
     assert stamped["command"].startswith("needle-gym robustness --preset quick --axes all "
                                          "--levels 0,2,4 --localizers oracle")  # fmt: skip
-    assert stamped["command"].endswith(f"(finished by --resume {run_dir})")
+    assert stamped["command"].endswith(f"--markdown {page}")
+    assert stamped["date"] == "2000-01-01 00:00 UTC"
+    # a sweep from before run folders kept a stamp: the page says which resume finished it
+    (run_dir / "stamp.json").unlink()
+    assert run_command("robustness", ["--resume", str(run_dir), "--markdown", str(page)]) == 0
+    stamped = json.loads((page.parent / "data" / "robustness.json").read_text())["stamp"]
+    assert stamped["command"].endswith(f"--markdown {page} (finished by --resume {run_dir})")
+    assert stamped["date"] != "2000-01-01 00:00 UTC"
+    assert not (run_dir / "stamp.json").exists()
 
 
 def test_a_sweep_without_imaging_axes_refuses_the_localizer_page_before_any_work(tmp_path,
