@@ -781,10 +781,13 @@ class CNNLocalizer:
         if not (np.all(np.isfinite(tip)) and area.contains(tip)):
             return _missed("cnn: the tip found lies outside the scan area", ms, area)
         t4 = time.perf_counter()
-        # the shaft map's axis and the regressed direction: a bright edge in the map (a
-        # scanner's grey bar, a reverberation's band) can turn its axis far off the shaft's
-        angle, ridge = best_axis(grey, tip, [r.angle_deg, r.code_deg], float(pixel_mm))
+        # the shaft map's axis, the regressed direction and the plan's: a bright edge in the
+        # map (a scanner's grey bar, a reverberation's band) can turn its axis far off the
+        # shaft's, and on a faint steep shaft both of the network's directions can be tens of
+        # degrees off while its tip is right (the plan is what the Gabor localizer is given)
         planned = getattr(prior, "planned_angle_deg", None)
+        candidates = [r.angle_deg, r.code_deg] + ([] if planned is None else [float(planned)])
+        angle, ridge = best_axis(grey, tip, candidates, float(pixel_mm))
         if planned is not None and np.cos(np.radians(angle - float(planned))) < 0.0:
             # against the plan: either the network took the shaft's far end for the tip, or
             # the sense of a short shaft's map is a guess; the end with the longer echo behind

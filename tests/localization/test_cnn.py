@@ -599,6 +599,22 @@ def test_a_doubtful_presence_needs_its_echo_to_be_a_line(trained, monkeypatch):
     assert loc.localize(needle, 0.08, LocalizerPrior()).detected
 
 
+def test_the_planned_direction_is_tried_where_the_networks_misses_the_shaft(trained):
+    # a steep shaft whose tip the network finds, its direction 30 deg off: along that no echo
+    # backs a doubtful presence; along the plan the shaft is followed and the needle found
+    _, tmp = trained
+    loc = cnn.CNNLocalizer(tmp / "cnn.pt")
+    loc.refine = lambda grey, at, angle_deg, px: at
+    tip, true_deg = np.array([300.0, 380.0]), 75.0
+    frame = shaft_frame(tip, true_deg, length_px=250.0)
+    network_saying(loc, frame, tip, true_deg - 30.0, 0.6)
+    res = loc.localize(frame, 0.08, LocalizerPrior())
+    assert not res.detected and "echo behind the tip" in res.reason, res.reason
+    res = loc.localize(frame, 0.08, LocalizerPrior(planned_angle_deg=true_deg + 3.0))
+    assert res.detected, res.reason
+    assert abs(res.angle_deg - true_deg) < 1.0 and np.hypot(*(res.tip_px - tip)) < 2.0
+
+
 def test_a_sure_network_is_believed_without_an_echo_and_too_faint_a_presence_is_not(trained):
     _, tmp = trained
     loc = cnn.CNNLocalizer(tmp / "cnn.pt")
