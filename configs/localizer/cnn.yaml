@@ -3,7 +3,8 @@
 # (insert_mm log-uniformly); fractions are of all frames. The robustness sweep's imaging axes
 # go past several of these ranges on purpose (speckle above 12 dB, gain above 40 dB, needle
 # echo below 18 dB, insertion angles above 70 deg, shadow above 20 dB, slice thickness below
-# 0.8 mm): there the network is judged outside what it was trained on.
+# 0.8 mm): there the network is judged outside what it was trained on. Its reverberation axis
+# (up to 20 copies, down to 0 dB decay) lies inside the reverb ranges below.
 version: 1
 seeds:
   train_block: 0        # frames i = 0..frames-1 reset with seeds.split_seed("train", block, i)
@@ -55,8 +56,8 @@ data:
     focus_depth_mm: [10.0, 35.0]
     slice_thickness_mm: [0.8, 3.0]
     tip_echo_db: [0.0, 10.0]
-    reverb_count_n: [0, 8]
-    reverb_decay_db: [2.0, 10.0]
+    reverb_count_n: [0, 20]
+    reverb_decay_db: [0.0, 10.0]
     shadow_db: [0.0, 20.0]
     tgc_compensation_frac: [0.5, 1.0]
   medium_offsets:               # added to the medium preset's own (a fluid stays black)
