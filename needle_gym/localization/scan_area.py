@@ -12,6 +12,13 @@ How, on a copy downscaled by :data:`SCALE` (cheap enough for every frame):
    ring) by :data:`DARK_DELTA` grey levels; a coarse cell is data when most of its pixels are
    (:data:`ACTIVE_FRACTION`). Speckle and the noise floor fill their cells; margins, and the
    thin strokes of text, rulers and bars on black, do not.
+   A dark medium (water, a water-ethanol tank) shows as sparse bright scatterers on black, so
+   few of its cells are mostly bright and the largest region of such cells can be the needle's
+   echo band alone. When cells of a sparse texture (at least :data:`SPARSE_FRACTION` of the
+   pixels within :data:`SPARSE_WINDOW_MM` above the margin level) are :data:`SPARSE_GAIN`
+   times more, and their largest region is shaped like a scan area (it fills
+   :data:`SPARSE_FILL` of its bounding box, as a rectangle or a fan does and a band of echoes
+   along a needle does not), those cells are the data instead.
 2. A closing fills dark speckle cells; an opening by a square of about 5 mm (at least
    :data:`OPEN_PX` px at the coarse scale) removes text glyphs, ruler ticks and thin lines.
 3. The data rectangle bounds the largest connected region of data cells (and any region at
@@ -55,6 +62,10 @@ MIN_FRACTION = 0.3  # the data rectangle spans at least this fraction of each si
 EDGE_BAND_FRAC = 0.08  # outer band of each side searched for bright edge lines
 EDGE_RATIO = 1.8  # a bright edge line's mean over the interior's median line mean
 EDGE_MIN_GREY = 40.0  # and at least this many grey levels above the margin level
+SPARSE_WINDOW_MM = 2.0  # a dark medium's scatterers: their density over this window
+SPARSE_FRACTION = 0.04  # this fraction of its pixels above the margin level: data
+SPARSE_GAIN = 1.5  # used when its data cells are this many times the mostly-bright ones
+SPARSE_FILL = 0.7  # and its largest region fills this fraction of its bounding box
 FAN_FILL = 0.97  # data spanning less of its rectangle than this may be a sector fan
 FAN_RATIO = 1.1  # a fan is this many times wider at 3/4 of its height than at 1/4
 OUTLINE_FILL = 0.2  # an outline's bright pixels are at most this fraction of what it encloses
@@ -156,7 +167,8 @@ def _data_box(active: np.ndarray) -> tuple[int, int, int, int] | None:
 
 
 def _coarse_active(grey: np.ndarray, pixel_mm: float) -> tuple[np.ndarray, float]:
-    """Coarse cells (1) that are data: most of their pixels above the margin level."""
+    """Coarse cells (1) that are data: most of their pixels above the margin level, or, for a
+    dark medium, a sparse texture of them (module docstring, step 1); and the margin level."""
     h, w = grey.shape
     if grey.dtype != np.uint8:
         grey = cv2.convertScaleAbs(grey)  # grey levels; the frame's own range saturates at 255
@@ -166,11 +178,49 @@ def _coarse_active(grey: np.ndarray, pixel_mm: float) -> tuple[np.ndarray, float
     frac = cv2.resize(above, (max(1, w // SCALE), max(1, h // SCALE)),
                       interpolation=cv2.INTER_AREA)
     # text, rulers and bars are sparse strokes on black; speckle and noise fill their cells
-    active = cv2.threshold(frac, int(255 * ACTIVE_FRACTION), 1, cv2.THRESH_BINARY)[1]
-    k = max(OPEN_PX, int(round(5.0 / (pixel_mm * SCALE))) | 1)
-    active = cv2.morphologyEx(active, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
-    active = cv2.morphologyEx(active, cv2.MORPH_OPEN, np.ones((k, k), np.uint8))
+    active = _clean(cv2.threshold(frac, int(255 * ACTIVE_FRACTION), 1, cv2.THRESH_BINARY)[1],
+                    pixel_mm)
+    shown = _data_area(active)
+    if shown == 0:
+        return active, level  # a black medium: the outline and line paths take over
+    # a dark medium's sparse scatterers: the density of bright pixels around each cell
+    k = max(3, int(round(SPARSE_WINDOW_MM / pixel_mm)) | 1)
+    density = cv2.boxFilter(above, cv2.CV_32F, (k, k), normalize=True,
+                            borderType=cv2.BORDER_REPLICATE)
+    density = cv2.resize(density, (frac.shape[1], frac.shape[0]), interpolation=cv2.INTER_AREA)
+    sparse = _clean((density >= 255.0 * SPARSE_FRACTION).astype(np.uint8), pixel_mm)
+    if _data_area(sparse) >= SPARSE_GAIN * shown and _fills_its_box(sparse):
+        return sparse, level
     return active, level
+
+
+def _clean(cells: np.ndarray, pixel_mm: float) -> np.ndarray:
+    """Data cells closed (dark speckle cells filled) and opened by a square of about 5 mm
+    (text glyphs, ruler ticks and thin lines removed)."""
+    k = max(OPEN_PX, int(round(5.0 / (pixel_mm * SCALE))) | 1)
+    cells = cv2.morphologyEx(cells, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+    return cv2.morphologyEx(cells, cv2.MORPH_OPEN, np.ones((k, k), np.uint8))
+
+
+def _data_area(cells: np.ndarray) -> int:
+    """The cells :func:`_data_box` bounds: the largest 4-connected region of data cells and
+    those at least :data:`PART_FRACTION` of its size; 0 when there is none."""
+    n, _, stats, _ = cv2.connectedComponentsWithStats(cells, connectivity=4)
+    if n <= 1:
+        return 0
+    areas = stats[1:, cv2.CC_STAT_AREA]
+    return int(areas[areas >= PART_FRACTION * areas.max()].sum())
+
+
+def _fills_its_box(cells: np.ndarray) -> bool:
+    """Whether the largest region of data cells fills :data:`SPARSE_FILL` of its bounding box:
+    a rectangle or a sector fan does, the band of a needle's reverberation copies does not."""
+    n, _, stats, _ = cv2.connectedComponentsWithStats(cells, connectivity=4)
+    if n <= 1:
+        return False
+    big = stats[1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))]
+    box = int(big[cv2.CC_STAT_WIDTH]) * int(big[cv2.CC_STAT_HEIGHT])
+    return bool(big[cv2.CC_STAT_AREA] >= SPARSE_FILL * box)
 
 
 def _edge_lines(grey: np.ndarray, rect: tuple[int, int, int, int], level: float,
@@ -362,6 +412,8 @@ def find_scan_area(grey: np.ndarray, pixel_mm: float, shrink_px: int) -> ScanAre
     margins = tuple(not f for f in at_frame)
     by = tuple(e + (shrink_px if m else 0) for e, m in zip(edges, margins, strict=True))
     if not any(margins):
+        if region is None:  # all data: as a frame without margins
+            return whole_frame(grey.shape)
         rect = (0, 0, w, h)
     inner = _shrink(rect, by)
     if inner[2] < MIN_FRACTION * w or inner[3] < MIN_FRACTION * h:

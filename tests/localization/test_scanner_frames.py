@@ -152,3 +152,21 @@ def test_a_dark_mediums_bright_echoes_are_no_fan_outline():
     res = Localizer(pixel_mm=pixel_mm).localize(img, case["angle_deg"])
     assert res.scan_area.source == "frame" and res.detected
     assert np.linalg.norm(res.tip_px - truth.visible_tip_px) * pixel_mm < 0.5
+
+
+def test_a_dark_mediums_sparse_scatterers_are_data_not_only_the_needles_echo_band(monkeypatch):
+    """A water-ethanol scanner-look frame without margins: few of its cells are mostly bright,
+    and the largest region of those is the needle's band of reverberation copies. Its sparse
+    scatterers' texture bounds the data instead, so the tip lies inside the scan area."""
+    from needle_gym.localization import scan_area
+
+    case = make_look_case(257, 0)
+    assert case["medium"] == "water_ethanol" and case["kind"] == "in_plane"
+    out, tip = render_look_case(case)
+    loc = Localizer(mode="fast", pixel_mm=out.pixel_mm)
+    res = loc.localize(out.image, out.angle(case["angle_deg"]))
+    assert res.scan_area.contains(tip) and res.detected, res.reason
+    assert np.linalg.norm(res.tip_px - tip) * out.pixel_mm < 0.5
+    monkeypatch.setattr(scan_area, "SPARSE_GAIN", np.inf)  # mostly-bright cells only
+    res = loc.localize(out.image, out.angle(case["angle_deg"]))
+    assert not res.scan_area.contains(tip) and not res.detected
