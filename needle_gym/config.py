@@ -223,7 +223,11 @@ class LocalizerConfig:
         0.0, 0.0, 200.0, doc="a run that starts at the planned entry may be this short (0: off)"
     )
     entry_tolerance_mm: float = bounded(
-        1.5, 0.0, 50.0, doc="how near the planned entry such a run must start"
+        7.5, 0.0, 50.0,
+        doc="how near the planned entry such a run must start (the robot's calibration error)",
+    )
+    entry_min_line_contrast: float = bounded(
+        5.5, 1.0, 1000.0, doc="and the line contrast such a run needs (fewer samples: higher)"
     )
     roi_width_mm: float = bounded(3.0, 0.2, 100.0)
     roi_margin_mm: float = bounded(6.0, 0.0, 100.0, doc="ROI extends past the stage-1 run")

@@ -447,14 +447,15 @@ COMPARED = (("Gabor (fast)", "fast"), ("CNN", "cnn"))
 SHORT_NAMES = {"fast": "gabor", "cnn": "cnn"}  # tracking-study's and localize's names
 
 
-def learned_data_name(kind: str, localizer: str = "", angle: bool = True) -> str:
+def learned_data_name(kind: str, localizer: str = "", angle: bool = True,
+                      entry: bool = False) -> str:  # fmt: skip
     """The learned-localizer page's data file for a result: ``frames_plain``,
-    ``frames_scanner_look``, ``short_<localizer>``, ``phantom_<localizer>[_no_angle]``,
-    ``robustness``."""
+    ``frames_scanner_look``, ``short_<localizer>[_entry]`` (``entry``: the Gabor localizer's
+    short-line option on), ``phantom_<localizer>[_no_angle]``, ``robustness``."""
     if kind == "phantom":
         return f"phantom_{localizer}" + ("" if angle else "_no_angle")
     if kind == "short":
-        return f"short_{localizer}"
+        return f"short_{localizer}" + ("_entry" if entry else "")
     return kind
 
 
@@ -506,13 +507,23 @@ def _learned_rows(data: Mapping[str, Mapping[str, Any]]) -> list[list[str]]:
     for band, label in ((None, "frames with >= 2 mm of shaft"), (1, "2-5 mm of shaft")):
         cells = []
         for _, loc in COMPARED:
-            r = data.get(learned_data_name("short", SHORT_NAMES[loc]), {}).get("result", {})
-            det = r.get("detection_by_visible_length")
-            row = None if det is None else det["at_least_2mm"] if band is None else \
-                det["bands"][band]  # fmt: skip
-            cells.append("-" if row is None else _fmt(row["detection_rate"], ".2f"))
+            cell = _short_cell(data, learned_data_name("short", SHORT_NAMES[loc]), band)
+            if loc == "fast" and learned_data_name("short", "gabor", entry=True) in data:
+                entry = _short_cell(data, learned_data_name("short", "gabor", entry=True), band)
+                cell += f"; {entry} with `entry_min_length_mm`"
+            cells.append(cell)
         rows.append([f"short needles: {label} detected", ">= 0.9", *cells])
     return rows
+
+
+def _short_cell(data: Mapping[str, Mapping[str, Any]], name: str, band: int | None) -> str:
+    """A short-needle detection rate, with the detections far off the true tip when any."""
+    det = data.get(name, {}).get("result", {}).get("detection_by_visible_length")
+    if det is None:
+        return "-"
+    row = det["at_least_2mm"] if band is None else det["bands"][band]
+    far = row.get("off_by_2mm")
+    return _fmt(row["detection_rate"], ".2f") + (f" ({far} > 2 mm off)" if far else "")
 
 
 def _breaking_rows(run: Mapping[str, Any]) -> list[list[str]]:
@@ -576,7 +587,8 @@ PAGES: dict[str, tuple[tuple[str, ...], Callable[[Mapping[str, Mapping[str, Any]
                         render_reproduction),
     LEARNED_PAGE: (("frames_plain", "frames_scanner_look", "phantom_gabor",
                     "phantom_gabor_no_angle", "phantom_cnn", "phantom_cnn_no_angle",
-                    "short_gabor", "short_cnn", "robustness"), render_learned_localizer),
+                    "short_gabor", "short_gabor_entry", "short_cnn", "robustness"),
+                   render_learned_localizer),
 }
 
 

@@ -171,6 +171,18 @@ def test_the_learned_localizer_page_compares_worst_media_and_says_what_is_missin
     assert "| 3.5 | 2.2 |" in rows["scanner look: ms a frame (the fastest of 3)"]
     assert rows["short needles: frames with >= 2 mm of shaft detected"].endswith("| - | 0.97 |")
     assert rows["short needles: 2-5 mm of shaft detected"].endswith("| - | 0.95 |")
+    # the Gabor localizer's short-line option beside its default, far-off detections said
+    publish(page, "short_gabor", {"detection_by_visible_length": {
+        "at_least_2mm": {"detection_rate": 0.91}, "bands": [{}, {"detection_rate": 0.05}]}},
+        ["needle-gym", "t"])  # fmt: skip
+    publish(page, "short_gabor_entry", {"detection_by_visible_length": {
+        "at_least_2mm": {"detection_rate": 0.99, "off_by_2mm": 0},
+        "bands": [{}, {"detection_rate": 0.93, "off_by_2mm": 3}]}}, ["needle-gym", "t"])
+    rows = {line.split(" | ")[0].lstrip("| "): line for line in page.read_text().splitlines()}
+    assert rows["short needles: 2-5 mm of shaft detected"].endswith(
+        "| 0.05; 0.93 (3 > 2 mm off) with `entry_min_length_mm` | 0.95 |")
+    assert "| 0.91; 0.99 with `entry_min_length_mm` |" in rows[
+        "short needles: frames with >= 2 mm of shaft detected"]
     assert "`needle-gym evaluate-localizer --x`" in text
     assert "Not measured yet (`frames_plain`)" in text
     # the CNN timed on torch and on onnxruntime: both shown
@@ -201,3 +213,9 @@ def test_commands_publish_to_the_learned_localizer_page_or_refuse_before_any_wor
     frame.write_bytes(b"")
     assert run_command("localize", [str(frame), "--markdown", str(page)]) == 2
     assert "give --ground-truth" in capsys.readouterr().err
+    # the tracking study publishes a localizer's defaults or the Gabor short-line option only
+    for settings in (["entry_tolerance_mm=3"], ["entry_min_length_mm=2", "min_length_mm=4"]):
+        sets = [v for s in settings for v in ("--localizer-set", s)]
+        with pytest.raises(SystemExit):
+            run_command("tracking-study", ["--sensing", "image", *sets, "--markdown", str(page)])
+        assert "only --localizer-set entry_min_length_mm" in capsys.readouterr().err

@@ -184,8 +184,14 @@ def main(argv: list[str] | None = None, prog: str | None = None) -> int:
         p.error("--markdown publishes the paper's protocol (--protocol paper)")
     data = None
     if args.markdown is not None:
-        data = learned_data_name("short", args.localizer) \
-            if Path(args.markdown).name == LEARNED_PAGE else f"tracking_{args.sensing}"  # fmt: skip
+        data = f"tracking_{args.sensing}"
+        if Path(args.markdown).name == LEARNED_PAGE:
+            entry = args.localizer == "gabor" and list(args.localizer_settings) == [
+                "entry_min_length_mm"]  # fmt: skip
+            if args.localizer_settings and not entry:
+                p.error("--markdown docs/learned_localizer.md publishes a localizer's defaults "
+                        "or the Gabor localizer with only --localizer-set entry_min_length_mm")
+            data = learned_data_name("short", args.localizer, entry=entry)
         try:
             check_page(args.markdown, data)
         except ValueError as exc:

@@ -377,9 +377,14 @@ class LocalizerStages(ShaftSteps):
             st.reason = (f"no needle: the line lies in a bright region and its response is "
                          f"under {DOMINANT_FRACTION} of the frame's strongest")
             return None
-        if contrast < cfg.min_line_contrast:
-            st.reason = (f"no needle: line contrast {contrast:.1f} < "
-                         f"min_line_contrast={cfg.min_line_contrast}")
+        # a run shorter than min_length_mm has fewer samples in its median, so a speckle chain
+        # that short reaches a given contrast more often: the entry rule asks for more
+        short = s1 - s0 < cfg.min_length_mm / self.pixel_mm
+        need, what = cfg.min_line_contrast, "min_line_contrast"
+        if short and cfg.entry_min_line_contrast > need:
+            need, what = cfg.entry_min_line_contrast, "entry_min_line_contrast"
+        if contrast < need:
+            st.reason = f"no needle: line contrast {contrast:.1f} < {what}={need}"
             return None
         st.contrast = contrast
         s0, s1 = self._whole_shaft(st, centre, direction, s0, s1, gap)

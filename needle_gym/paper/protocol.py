@@ -48,6 +48,7 @@ JUMP_FRACTION = (0.3, 0.9)  # where along the shaft a misaligned plane crosses i
 # millimetres into the tissue, so from 2 mm of shaft in the plane a localizer should find it
 VISIBLE_BANDS_MM = (0.0, 2.0, 5.0, 10.0, 20.0, float("inf"))
 SHORT_NEEDLE_MM = 2.0
+FAR_OFF_MM = 2.0  # a detection this far from the true tip is counted apart: not this needle's tip
 
 
 @dataclass(frozen=True)
@@ -178,8 +179,10 @@ def detection_by_visible_length(runs: list[RecordedRun],
     """How often the localizer found the needle, by the length of shaft the frame shows.
 
     Returns:
-        ``bands``: per band ``[low, high)`` mm (high None: no bound), its frames, detections
-        and rate, in the insertion and the retraction phase apart; ``at_least_2mm``
+        ``bands``: per band ``[low, high)`` mm (high None: no bound), its frames, detections,
+        rate, the detections' median tip error and how many lie more than :data:`FAR_OFF_MM`
+        from the true tip (``off_by_2mm``), in the insertion and the retraction phase apart;
+        ``at_least_2mm``
         (:data:`SHORT_NEEDLE_MM`): the rate over every frame showing that much shaft or more.
 
     Raises:
@@ -189,12 +192,17 @@ def detection_by_visible_length(runs: list[RecordedRun],
         raise ValueError("detection_by_visible_length: runs recorded without visible_length_mm")
     length = np.concatenate([r.visible_length_mm for r in runs])
     found = np.concatenate([np.isfinite(r.measured[:, 0]) for r in runs])
+    error = np.concatenate([np.hypot(*(r.measured - r.truth).T) for r in runs])
     back = np.concatenate([np.arange(r.frames) >= PHASE_FRAMES for r in runs])
 
     def rate(mask: np.ndarray) -> dict[str, Any]:
-        n = int(mask.sum())
-        return {"frames": n, "detected": int(found[mask].sum()),
-                "detection_rate": float(found[mask].mean()) if n else None}  # fmt: skip
+        n, hit = int(mask.sum()), mask & found
+        # a detection's rate says nothing without where it lies: a chain of speckle near the
+        # entry counts as found too
+        return {"frames": n, "detected": int(hit.sum()),
+                "detection_rate": float(found[mask].mean()) if n else None,
+                "tip_error_median_mm": float(np.median(error[hit])) if hit.any() else None,
+                f"off_by_{FAR_OFF_MM:g}mm": int((error[hit] > FAR_OFF_MM).sum())}  # fmt: skip
 
     rows = []
     for lo, hi in zip(bands[:-1], bands[1:], strict=True):

@@ -319,12 +319,29 @@ def test_a_short_line_from_the_planned_entry_is_a_needle_when_the_option_is_on(m
     res = on.localize(img, 30.0, entry_px=entry)
     assert res.detected and np.hypot(*(res.tip_px - tip)) < 3.0
     # the same line far from the planned entry is what a speckle chain would be: refused
-    far = on.localize(img, 30.0, entry_px=entry + np.array([0.0, 60.0]))
+    far = on.localize(img, 30.0, entry_px=entry + np.array([0.0, 150.0]))  # 12 mm off
     assert not far.detected and "min_length_mm=5" in far.reason
     # the option off (the default), or no entry known: refused as before
     off = Localizer(CFG, mode=mode).localize(img, 30.0, entry_px=entry)
     assert not off.detected and "min_length_mm" in off.reason
     assert not on.localize(img, 30.0).detected
+
+
+@pytest.mark.parametrize("mode", LOCALIZER_MODES)
+def test_a_short_line_from_the_entry_needs_more_contrast_than_a_long_one(mode):
+    tip, d = tip_for(30.0), axis_direction(30.0)
+    on = replace(CFG, entry_min_length_mm=2.0)
+    # a faint 3.2 mm line (contrast about 5): above min_line_contrast, under the entry rule's
+    img = frame(np.random.default_rng(16), 30.0, tip, length_px=40.0, contrast=0.25)
+    res = Localizer(on, mode=mode).localize(img, 30.0, entry_px=tip - 40.0 * d)
+    assert not res.detected and "entry_min_line_contrast=5.5" in res.reason
+    loose = Localizer(replace(on, entry_min_line_contrast=4.0), mode=mode)
+    res = loose.localize(img, 30.0, entry_px=tip - 40.0 * d)
+    assert res.detected and np.hypot(*(res.tip_px - tip)) * PIXEL_MM < 1.0  # a faint tip
+    # the same faint echo along 17.6 mm of shaft is a needle under the usual contrast
+    img = frame(np.random.default_rng(16), 30.0, tip, contrast=0.25)
+    res = Localizer(on, mode=mode).localize(img, 30.0, entry_px=tip - 220.0 * d)
+    assert res.detected and np.hypot(*(res.tip_px - tip)) * PIXEL_MM < 1.0
 
 
 @pytest.mark.parametrize("mode", LOCALIZER_MODES)

@@ -178,10 +178,16 @@ def test_detection_is_counted_by_the_length_of_shaft_the_frame_shows():
     length = np.r_[np.linspace(0.0, 30.0, PHASE_FRAMES), np.linspace(30.0, 0.0, PHASE_FRAMES)]
     measured = np.zeros((n, 2))
     measured[(length < 5.0) & (np.arange(n) >= PHASE_FRAMES)] = np.nan  # short, on the way out
+    measured[length >= 20.0] = [0.3, 0.4]  # 0.5 mm off
+    first_long = int(np.argmax(length >= 20.0))
+    measured[first_long] = [3.0, 4.0]  # 5 mm off: another line than this needle
     run = RecordedRun(measured, np.zeros((n, 2)), np.zeros(n, bool), np.zeros((n, 2)), True,
                       0.05, visible_length_mm=length)  # fmt: skip
     det = detection_by_visible_length([run, run])
     by_band = {tuple(b["band_mm"]): b for b in det["bands"]}
+    assert by_band[(20.0, None)]["tip_error_median_mm"] == pytest.approx(0.5)
+    assert by_band[(20.0, None)]["off_by_2mm"] == 2 and by_band[(10.0, 20.0)]["off_by_2mm"] == 0
+    assert by_band[(10.0, 20.0)]["tip_error_median_mm"] == 0.0
     short = by_band[(2.0, 5.0)]
     assert short["frames"] == 2 * int(((length >= 2) & (length < 5)).sum())
     assert short["insertion"]["detection_rate"] == 1.0
