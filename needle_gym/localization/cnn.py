@@ -778,17 +778,29 @@ class CNNLocalizer:
             t3 = time.perf_counter()
             tip = self.refine(grey, tip, r.angle_deg, float(pixel_mm))
             ms["refine"] = (time.perf_counter() - t3) * 1e3
-        if not (np.all(np.isfinite(tip)) and area.contains(tip)):
-            return _missed("cnn: the tip found lies outside the scan area", ms, area)
         t4 = time.perf_counter()
-        # the shaft map's axis, the regressed direction and the plan's: a bright edge in the
-        # map (a scanner's grey bar, a reverberation's band) can turn its axis far off the
-        # shaft's, and on a faint steep shaft both of the network's directions can be tens of
-        # degrees off while its tip is right (the plan is what the Gabor localizer is given)
         planned = getattr(prior, "planned_angle_deg", None)
-        candidates = [r.angle_deg, r.code_deg] + ([] if planned is None else [float(planned)])
-        angle, ridge = best_axis(grey, tip, candidates, float(pixel_mm))
-        if planned is not None and np.cos(np.radians(angle - float(planned))) < 0.0:
+        if not (np.all(np.isfinite(tip)) and area.contains(tip)):
+            # sure of a needle, the network took the shaft's end where it enters the scan
+            # area (its near field, an edge) for the tip: the tip is the echo's other end
+            other = None
+            if r.present >= PRESENT_SURE and np.all(np.isfinite(first)):
+                other = self.other_end(grey, first, r.angle_deg, float(pixel_mm), area)
+            if other is None or (planned is not None and np.cos(
+                    np.radians(other[1] - float(planned))) < 0.0):  # fmt: skip
+                return _missed("cnn: the tip found lies outside the scan area", ms, area)
+            (tip, angle, ridge), turned = other, True
+        else:
+            # the shaft map's axis, the regressed direction and the plan's: a bright edge in
+            # the map (a scanner's grey bar, a reverberation's band) can turn its axis far off
+            # the shaft's, and on a faint steep shaft both of the network's directions can be
+            # tens of degrees off while its tip is right (the plan is what the Gabor localizer
+            # is given)
+            candidates = [r.angle_deg, r.code_deg] + ([] if planned is None else [float(planned)])
+            angle, ridge = best_axis(grey, tip, candidates, float(pixel_mm))
+            turned = False
+        if not turned and planned is not None and np.cos(
+                np.radians(angle - float(planned))) < 0.0:  # fmt: skip
             # against the plan: either the network took the shaft's far end for the tip, or
             # the sense of a short shaft's map is a guess; the end with the longer echo behind
             # it along the planned sense is the tip, and the sense is the plan's either way

@@ -14,11 +14,13 @@ How, on a copy downscaled by :data:`SCALE` (cheap enough for every frame):
    thin strokes of text, rulers and bars on black, do not.
    A dark medium (water, a water-ethanol tank) shows as sparse bright scatterers on black, so
    few of its cells are mostly bright and the largest region of such cells can be the needle's
-   echo band alone. When cells of a sparse texture (at least :data:`SPARSE_FRACTION` of the
-   pixels within :data:`SPARSE_WINDOW_MM` above the margin level) are :data:`SPARSE_GAIN`
-   times more, and their largest region is shaped like a scan area (it fills
-   :data:`SPARSE_FILL` of its bounding box, as a rectangle or a fan does and a band of echoes
-   along a needle does not), those cells are the data instead.
+   echo band alone, or the part that time-gain compensation brightens. When cells of a sparse
+   texture (at least :data:`SPARSE_FRACTION` of the pixels within :data:`SPARSE_WINDOW_MM`
+   above the margin level) are :data:`SPARSE_GAIN` times more, and their largest region is
+   shaped like a scan area (it fills :data:`SPARSE_FILL` of its bounding box, as a rectangle
+   or a fan does and a band of echoes along a needle does not), the medium is dark and the
+   frame is taken as a black medium's (below): its outline, its long lines or the whole frame.
+   (The texture's own region is no bound: its window merges a ruler beside the data into it.)
 2. A closing fills dark speckle cells; an opening by a square of about 5 mm (at least
    :data:`OPEN_PX` px at the coarse scale) removes text glyphs, ruler ticks and thin lines.
 3. The data rectangle bounds the largest connected region of data cells (and any region at
@@ -64,8 +66,8 @@ EDGE_RATIO = 1.8  # a bright edge line's mean over the interior's median line me
 EDGE_MIN_GREY = 40.0  # and at least this many grey levels above the margin level
 SPARSE_WINDOW_MM = 2.0  # a dark medium's scatterers: their density over this window
 SPARSE_FRACTION = 0.04  # this fraction of its pixels above the margin level: data
-SPARSE_GAIN = 1.5  # used when its data cells are this many times the mostly-bright ones
-SPARSE_FILL = 0.7  # and its largest region fills this fraction of its bounding box
+SPARSE_GAIN = 1.5  # the medium is dark when they are this many times the mostly-bright cells
+SPARSE_FILL = 0.6  # and its largest region fills this much of its bounding box (a fan: 0.65-0.9)
 FAN_FILL = 0.97  # data spanning less of its rectangle than this may be a sector fan
 FAN_RATIO = 1.1  # a fan is this many times wider at 3/4 of its height than at 1/4
 OUTLINE_FILL = 0.2  # an outline's bright pixels are at most this fraction of what it encloses
@@ -166,9 +168,10 @@ def _data_box(active: np.ndarray) -> tuple[int, int, int, int] | None:
     return int(x.min()), int(y.min()), int(x1.max()), int(y1.max())
 
 
-def _coarse_active(grey: np.ndarray, pixel_mm: float) -> tuple[np.ndarray, float]:
-    """Coarse cells (1) that are data: most of their pixels above the margin level, or, for a
-    dark medium, a sparse texture of them (module docstring, step 1); and the margin level."""
+def _coarse_active(grey: np.ndarray, pixel_mm: float) -> tuple[np.ndarray, float, bool]:
+    """Coarse cells (1) that are data (most of their pixels above the margin level), the margin
+    level, and whether the medium is dark: its sparse scatterers show the data to be much more
+    than those cells (module docstring, step 1)."""
     h, w = grey.shape
     if grey.dtype != np.uint8:
         grey = cv2.convertScaleAbs(grey)  # grey levels; the frame's own range saturates at 255
@@ -182,16 +185,15 @@ def _coarse_active(grey: np.ndarray, pixel_mm: float) -> tuple[np.ndarray, float
                     pixel_mm)
     shown = _data_area(active)
     if shown == 0:
-        return active, level  # a black medium: the outline and line paths take over
+        return active, level, False  # nothing mostly bright: the black-medium paths anyway
     # a dark medium's sparse scatterers: the density of bright pixels around each cell
     k = max(3, int(round(SPARSE_WINDOW_MM / pixel_mm)) | 1)
     density = cv2.boxFilter(above, cv2.CV_32F, (k, k), normalize=True,
                             borderType=cv2.BORDER_REPLICATE)
     density = cv2.resize(density, (frac.shape[1], frac.shape[0]), interpolation=cv2.INTER_AREA)
     sparse = _clean((density >= 255.0 * SPARSE_FRACTION).astype(np.uint8), pixel_mm)
-    if _data_area(sparse) >= SPARSE_GAIN * shown and _fills_its_box(sparse):
-        return sparse, level
-    return active, level
+    dark = _data_area(sparse) >= SPARSE_GAIN * shown and _fills_its_box(sparse)
+    return active, level, dark
 
 
 def _clean(cells: np.ndarray, pixel_mm: float) -> np.ndarray:
@@ -281,9 +283,9 @@ def _data_rect(grey: np.ndarray, pixel_mm: float):
     if cv2.countNonZero(cv2.threshold(u8, DARK_DELTA, 1, cv2.THRESH_BINARY)[1]) < (
             MIN_FRACTION**2 * h * w):  # too little above black to fill a data rectangle
         return _lines_rect(u8, 0.0), 0.0, None
-    active, level = _coarse_active(u8, pixel_mm)
+    active, level, dark = _coarse_active(u8, pixel_mm)
     ch, cw = active.shape
-    box = _data_box(active)
+    box = None if dark else _data_box(active)  # a dark medium: as a black one
     if box is not None:
         b = _trim(active, box)
         c0, r0 = b[0] * SCALE, b[1] * SCALE

@@ -670,3 +670,29 @@ def test_a_short_shaft_read_against_the_plan_keeps_its_tip_and_takes_the_plans_s
     res = loc.localize(frame, 0.08, LocalizerPrior(planned_angle_deg=angle + 4.0))
     assert res.detected and np.linalg.norm(res.tip_px - tip) * 0.08 < 0.3
     assert abs((res.angle_deg - angle + 180.0) % 360.0 - 180.0) < 5.0
+
+
+def test_a_sure_tip_at_the_scan_areas_edge_is_taken_for_the_entry_and_the_other_end_reported(
+        trained):  # fmt: skip
+    # the network, sure of a needle, puts its tip where the shaft enters the data (inside the
+    # scan area's border band, outside its inner part): the tip is the echo's other end
+    _, tmp = trained
+    loc = cnn.CNNLocalizer(tmp / "cnn.pt")
+    tip, angle = np.array([420.0, 300.0]), 30.0
+    d = np.array([np.cos(np.radians(angle)), np.sin(np.radians(angle))])
+    frame = shaft_frame(tip, angle, length_px=320.0)
+    frame[:, :150] = 0  # a screen grab's black margin, and its data's bright edge line
+    frame[:, 150:153] = 230
+    entry = tip - d * (tip[0] - 152.0) / d[0]  # where the shaft meets the edge line
+    network_saying(loc, frame, entry, angle + 180.0, 0.99)
+    for prior in (LocalizerPrior(), LocalizerPrior(planned_angle_deg=angle + 3.0)):
+        res = loc.localize(frame, 0.08, prior)
+        assert res.detected, res.reason
+        assert not res.scan_area.contains(entry) and np.hypot(*(res.tip_px - tip)) * 0.08 < 0.3
+        assert abs((res.angle_deg - angle + 180.0) % 360.0 - 180.0) < 1.0
+    # a plan pointing the other way: neither end fits, nothing is reported
+    res = loc.localize(frame, 0.08, LocalizerPrior(planned_angle_deg=angle + 180.0))
+    assert not res.detected and "outside the scan area" in res.reason
+    # nor when the network is not sure
+    network_saying(loc, frame, entry, angle + 180.0, 0.6)
+    assert not loc.localize(frame, 0.08, LocalizerPrior()).detected

@@ -154,13 +154,15 @@ def test_a_dark_mediums_bright_echoes_are_no_fan_outline():
     assert np.linalg.norm(res.tip_px - truth.visible_tip_px) * pixel_mm < 0.5
 
 
-def test_a_dark_mediums_sparse_scatterers_are_data_not_only_the_needles_echo_band(monkeypatch):
-    """A water-ethanol scanner-look frame without margins: few of its cells are mostly bright,
-    and the largest region of those is the needle's band of reverberation copies. Its sparse
-    scatterers' texture bounds the data instead, so the tip lies inside the scan area."""
+@pytest.mark.parametrize("i", [257, 530])  # a linear frame without margins; a fan with text
+def test_a_dark_mediums_sparse_scatterers_are_data_not_only_the_needles_echo_band(i, monkeypatch):
+    """A water-ethanol scanner-look frame: few of its cells are mostly bright, and the largest
+    region of those is the needle's band of reverberation copies or a block of text. Its sparse
+    scatterers tell a dark medium, whose scan area is found as a black medium's (the whole
+    frame, or the fan's outline), so the tip lies inside it."""
     from needle_gym.localization import scan_area
 
-    case = make_look_case(257, 0)
+    case = make_look_case(i, 0)
     assert case["medium"] == "water_ethanol" and case["kind"] == "in_plane"
     out, tip = render_look_case(case)
     loc = Localizer(mode="fast", pixel_mm=out.pixel_mm)
