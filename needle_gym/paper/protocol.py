@@ -182,8 +182,8 @@ def detection_by_visible_length(runs: list[RecordedRun],
         ``bands``: per band ``[low, high)`` mm (high None: no bound), its frames, detections,
         rate, the detections' median tip error and how many lie more than :data:`FAR_OFF_MM`
         from the true tip (``off_by_2mm``), in the insertion and the retraction phase apart;
-        ``at_least_2mm``
-        (:data:`SHORT_NEEDLE_MM`): the rate over every frame showing that much shaft or more.
+        ``at_least_2mm`` (:data:`SHORT_NEEDLE_MM`): the same over every frame showing that much
+        shaft or more.
 
     Raises:
         ValueError: a run recorded without the visible length.
