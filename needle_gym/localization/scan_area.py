@@ -186,11 +186,11 @@ def _coarse_active(grey: np.ndarray, pixel_mm: float) -> tuple[np.ndarray, float
     shown = _data_area(active)
     if shown == 0:
         return active, level, False  # nothing mostly bright: the black-medium paths anyway
-    # a dark medium's sparse scatterers: the density of bright pixels around each cell
-    k = max(3, int(round(SPARSE_WINDOW_MM / pixel_mm)) | 1)
-    density = cv2.boxFilter(above, cv2.CV_32F, (k, k), normalize=True,
+    # a dark medium's sparse scatterers: the density of bright pixels around each cell, from
+    # the cells' own fractions (a sixteenth of the pixels to filter)
+    k = max(3, int(round(SPARSE_WINDOW_MM / (pixel_mm * SCALE))) | 1)
+    density = cv2.boxFilter(frac, cv2.CV_32F, (k, k), normalize=True,
                             borderType=cv2.BORDER_REPLICATE)
-    density = cv2.resize(density, (frac.shape[1], frac.shape[0]), interpolation=cv2.INTER_AREA)
     sparse = _clean((density >= 255.0 * SPARSE_FRACTION).astype(np.uint8), pixel_mm)
     dark = _data_area(sparse) >= SPARSE_GAIN * shown and _fills_its_box(sparse)
     return active, level, dark
