@@ -183,7 +183,7 @@ def _coarse_active(grey: np.ndarray, pixel_mm: float) -> tuple[np.ndarray, float
     # text, rulers and bars are sparse strokes on black; speckle and noise fill their cells
     active = _clean(cv2.threshold(frac, int(255 * ACTIVE_FRACTION), 1, cv2.THRESH_BINARY)[1],
                     pixel_mm)
-    shown = _data_area(active)
+    shown = _data_area(_regions(active))
     if shown == 0:
         return active, level, False  # nothing mostly bright: the black-medium paths anyway
     # a dark medium's sparse scatterers: the density of bright pixels around each cell, from
@@ -192,7 +192,8 @@ def _coarse_active(grey: np.ndarray, pixel_mm: float) -> tuple[np.ndarray, float
     density = cv2.boxFilter(frac, cv2.CV_32F, (k, k), normalize=True,
                             borderType=cv2.BORDER_REPLICATE)
     sparse = _clean((density >= 255.0 * SPARSE_FRACTION).astype(np.uint8), pixel_mm)
-    dark = _data_area(sparse) >= SPARSE_GAIN * shown and _fills_its_box(sparse)
+    regions = _regions(sparse)
+    dark = _data_area(regions) >= SPARSE_GAIN * shown and _fills_its_box(regions)
     return active, level, dark
 
 
@@ -204,23 +205,28 @@ def _clean(cells: np.ndarray, pixel_mm: float) -> np.ndarray:
     return cv2.morphologyEx(cells, cv2.MORPH_OPEN, np.ones((k, k), np.uint8))
 
 
-def _data_area(cells: np.ndarray) -> int:
-    """The cells :func:`_data_box` bounds: the largest 4-connected region of data cells and
-    those at least :data:`PART_FRACTION` of its size; 0 when there is none."""
-    n, _, stats, _ = cv2.connectedComponentsWithStats(cells, connectivity=4)
-    if n <= 1:
+def _regions(cells: np.ndarray) -> np.ndarray:
+    """``cv2.connectedComponentsWithStats``' rows of the 4-connected regions of data cells
+    (the background's left out): labelled once, read by :func:`_data_area` and
+    :func:`_fills_its_box`."""
+    return cv2.connectedComponentsWithStats(cells, connectivity=4)[2][1:]
+
+
+def _data_area(regions: np.ndarray) -> int:
+    """The cells :func:`_data_box` bounds: the largest region of data cells and those at least
+    :data:`PART_FRACTION` of its size; 0 when there is none."""
+    if len(regions) == 0:
         return 0
-    areas = stats[1:, cv2.CC_STAT_AREA]
+    areas = regions[:, cv2.CC_STAT_AREA]
     return int(areas[areas >= PART_FRACTION * areas.max()].sum())
 
 
-def _fills_its_box(cells: np.ndarray) -> bool:
+def _fills_its_box(regions: np.ndarray) -> bool:
     """Whether the largest region of data cells fills :data:`SPARSE_FILL` of its bounding box:
     a rectangle or a sector fan does, the band of a needle's reverberation copies does not."""
-    n, _, stats, _ = cv2.connectedComponentsWithStats(cells, connectivity=4)
-    if n <= 1:
+    if len(regions) == 0:
         return False
-    big = stats[1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))]
+    big = regions[int(np.argmax(regions[:, cv2.CC_STAT_AREA]))]
     box = int(big[cv2.CC_STAT_WIDTH]) * int(big[cv2.CC_STAT_HEIGHT])
     return bool(big[cv2.CC_STAT_AREA] >= SPARSE_FILL * box)
 

@@ -202,14 +202,14 @@ def test_a_speckle_bead_in_a_noisy_water_frame_is_no_needle():
 
 def test_a_scan_area_fills_its_box_and_a_needles_echo_band_does_not():
     from needle_gym.imaging.scanner_look import FAN_DEG, fan_mask
-    from needle_gym.localization.scan_area import _fills_its_box
+    from needle_gym.localization.scan_area import _fills_its_box, _regions
 
     rect = np.zeros((120, 160), np.uint8)
     rect[10:110, 20:150] = 1
-    assert _fills_its_box(rect)
+    assert _fills_its_box(_regions(rect))
     for deg in FAN_DEG:  # the widest and the narrowest sector the scanner look draws
-        assert _fills_its_box(fan_mask(160, 120, deg))
+        assert _fills_its_box(_regions(fan_mask(160, 120, deg)))
     band = np.zeros((120, 160), np.uint8)  # 14 cells thick, along a 30 deg diagonal
     cv2.line(band, (10, 10), (150, 90), 1, thickness=14)
-    assert not _fills_its_box(band)
-    assert not _fills_its_box(np.zeros((120, 160), np.uint8))
+    assert not _fills_its_box(_regions(band))
+    assert not _fills_its_box(_regions(np.zeros((120, 160), np.uint8)))
