@@ -2,9 +2,13 @@
 
 The frame's scan area (:func:`~needle_gym.localization.scan_area.find_scan_area`) is cut out and
 fitted, aspect kept, into a fixed input (:class:`Letterbox`, 160 x 120 px by default, grey
-standardised per frame: :func:`standardize`). The network (:func:`build_net`, a three-level
-encoder-decoder of a few thousand parameters per level) gives at half (or a quarter of) the
-input's resolution
+standardised per frame: :func:`standardize`). Where nothing is found in a scan area whose data
+is a noise floor (:func:`dim_data`: a black medium, of which time-gain compensation may lift
+only the deep part above black, so that the area found can leave the needle out), the whole
+frame is read once more, and a needle found there only when the network is sure of it.
+
+The network (:func:`build_net`, a three-level encoder-decoder of a few thousand parameters per
+level) gives at half (or a quarter of) the input's resolution
 
 - a tip heat map, trained toward a Gaussian at the tip: its peak is read to a fraction of a
   cell by a parabola through the log of the three values about it on each axis
@@ -57,7 +61,13 @@ import numpy as np
 
 from needle_gym.io import atomic_write
 from needle_gym.localization.ridge import Ridge, follow_ridge
-from needle_gym.localization.scan_area import ScanArea, find_scan_area
+from needle_gym.localization.scan_area import (
+    SCALE,
+    ScanArea,
+    find_scan_area,
+    margin_level,
+    whole_frame,
+)
 from needle_gym.localization.types import LocalizationResult
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
@@ -98,6 +108,13 @@ LINE_HALF_WIDTH_MM = 1.5  # the strip's half width across the shaft
 STEEPEST_DEG = 88.0  # a line steeper than this from the horizontal is no needle (one inserted
 # beside the probe is never vertical in its image) but a display's grey bar or ruler; the
 # robustness sweep's steepest insertion is 85 deg
+# A scan area found whose data is this little above the margins' grey may be a black medium's
+# noise floor, of which only the deep part shows (the whole frame is then read once more): the
+# found data's median on tune frames, water and water-ethanol about 10-13, gelatin and agar
+# above 35 in 19 of 20
+DIM_GREY = 16.0
+WHOLE_FRAME_MIN_CONTRAST = 2.0  # the line a needle found on that whole frame needs: true tips'
+# lines have at least 2.1 (above), a line of a display's text about 1.7
 SHAFT_LEVEL = 0.5  # shaft-map cells at or above this probability carry the axis fit
 MIN_SHAFT_CELLS = 6  # fewer such cells: the regressed direction is used instead
 PEAK_MIN = 0.05  # a tip heat-map peak below this is no tip
@@ -281,10 +298,10 @@ def letterbox(grey: np.ndarray, rect: tuple[int, int, int, int],
     return out, box
 
 
-def prepare(frame: Any, pixel_mm: float, size: tuple[int, int], resize: str = "area"
-            ) -> tuple[np.ndarray, Letterbox, ScanArea]:  # fmt: skip
-    """A frame as the network's input: its scan area found, cut out and letterboxed (shrunk by
-    ``resize``, :func:`shrink`).
+def prepare(frame: Any, pixel_mm: float, size: tuple[int, int], resize: str = "area",
+            area: ScanArea | None = None) -> tuple[np.ndarray, Letterbox, ScanArea]:
+    """A frame as the network's input: its scan area (``area``, else the one found) cut out and
+    letterboxed (shrunk by ``resize``, :func:`shrink`).
 
     Raises:
         BadFrame: a frame :func:`grey_frame` refuses, or a pixel size that is not positive.
@@ -292,7 +309,8 @@ def prepare(frame: Any, pixel_mm: float, size: tuple[int, int], resize: str = "a
     if not (np.isfinite(pixel_mm) and pixel_mm > 0):
         raise BadFrame(f"pixel_mm={pixel_mm!r}: expected a positive number")
     grey = grey_frame(frame)
-    area = find_scan_area(grey, pixel_mm, 0)
+    if area is None:
+        area = find_scan_area(grey, pixel_mm, 0)
     img, box = letterbox(grey, area.rect, size, resize)
     return img, box, area
 
@@ -764,6 +782,28 @@ class CNNLocalizer:
             img, box, area = prepare(grey, float(pixel_mm), self.size, self.arch["resize"])
         except (BadFrame, TypeError, ValueError) as exc:
             return _missed(f"cnn: {exc}", {})
+        found = self._read(grey, float(pixel_mm), prior, img, box, area, t0)
+        t0 = time.perf_counter()
+        if found.detected or area.source != "found" or not dim_data(grey, area):
+            return found
+        # a black medium whose only grey is the deep part that time-gain compensation lifts
+        # out of the noise floor has its scan area found there alone, the needle above it: the
+        # whole frame once more, margins and all, so a needle found there is believed only when
+        # the network is sure of it and a clear line of echo runs back from its tip (a display's
+        # grey bar or a line of text is not one)
+        area = whole_frame(grey.shape)
+        img, box, _ = prepare(grey, float(pixel_mm), self.size, self.arch["resize"], area)
+        again = self._read(grey, float(pixel_mm), prior, img, box, area, t0)
+        believed = (again.detected and again.confidence >= PRESENT_SURE
+                    and echo_is_a_line(grey, again.tip_px, again.angle_deg, float(pixel_mm),
+                                       WHOLE_FRAME_MIN_CONTRAST))  # fmt: skip
+        kept, other, label = (again, found, "first") if believed else (found, again, "retry")
+        kept.step_ms.update({f"{label}_{k}": v for k, v in other.step_ms.items()})
+        return kept
+
+    def _read(self, grey: np.ndarray, pixel_mm: float, prior: Any, img: np.ndarray,
+              box: Letterbox, area: ScanArea, t0: float) -> LocalizationResult:
+        """:meth:`localize` on the network's input ``img`` cut from ``area`` of ``grey``."""
         t1 = time.perf_counter()
         maps, present, code = self.run(img[None])
         t2 = time.perf_counter()
@@ -824,6 +864,24 @@ class CNNLocalizer:
         axis_point = tip - d * float(np.hypot(*(tip - box.to_frame(r.axis_point_in))))
         return LocalizationResult(True, tip, tip * float(pixel_mm), angle, axis_point, d, None,
                                   r.present, "", ms, area)  # fmt: skip
+
+
+def echo_is_a_line(grey: np.ndarray, tip: np.ndarray, angle_deg: float, pixel_mm: float,
+                   min_contrast: float = LINE_MIN_CONTRAST) -> bool:
+    """Whether at least :data:`ECHO_MIN_MM` of echo is followed back from ``tip`` along
+    ``angle_deg`` and it is a line of at least ``min_contrast`` (:func:`line_contrast`)."""
+    _, ridge = refine_axis(grey, tip, angle_deg, pixel_mm)
+    return (ridge.length_mm >= ECHO_MIN_MM
+            and line_contrast(grey, tip, angle_deg, pixel_mm) >= min_contrast)
+
+
+def dim_data(grey: np.ndarray, area: ScanArea) -> bool:
+    """Whether the data in ``area`` is a black medium's noise floor: its median grey (every
+    :data:`~needle_gym.localization.scan_area.SCALE`-th pixel) at most :data:`DIM_GREY` above
+    the margins'."""
+    x, y, w, h = area.rect
+    sample = grey[y:y + h:SCALE, x:x + w:SCALE]
+    return bool(sample.size) and float(np.median(sample)) <= margin_level(grey) + DIM_GREY
 
 
 @lru_cache(maxsize=4)

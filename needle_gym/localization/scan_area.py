@@ -168,6 +168,13 @@ def _data_box(active: np.ndarray) -> tuple[int, int, int, int] | None:
     return int(x.min()), int(y.min()), int(x1.max()), int(y1.max())
 
 
+def margin_level(grey: np.ndarray) -> float:
+    """The grey level of the frame's margins: a low percentile of its outer ring (margins are
+    black; data that reaches an edge is brighter)."""
+    ring = np.concatenate([grey[0], grey[-1], grey[:, 0], grey[:, -1]])
+    return float(np.partition(ring, ring.size // 10)[ring.size // 10])
+
+
 def _coarse_active(grey: np.ndarray, pixel_mm: float) -> tuple[np.ndarray, float, bool]:
     """Coarse cells (1) that are data (most of their pixels above the margin level), the margin
     level, and whether the medium is dark: its sparse scatterers show the data to be much more
@@ -175,8 +182,7 @@ def _coarse_active(grey: np.ndarray, pixel_mm: float) -> tuple[np.ndarray, float
     h, w = grey.shape
     if grey.dtype != np.uint8:
         grey = cv2.convertScaleAbs(grey)  # grey levels; the frame's own range saturates at 255
-    ring = np.concatenate([grey[0], grey[-1], grey[:, 0], grey[:, -1]])
-    level = float(np.partition(ring, ring.size // 10)[ring.size // 10])  # margins are black
+    level = margin_level(grey)
     above = cv2.threshold(grey, level + DARK_DELTA, 255, cv2.THRESH_BINARY)[1]
     frac = cv2.resize(above, (max(1, w // SCALE), max(1, h // SCALE)),
                       interpolation=cv2.INTER_AREA)

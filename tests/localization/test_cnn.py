@@ -13,6 +13,7 @@ from needle_gym.localization import cnn
 from needle_gym.localization.cnn_data import make_sample, place_target, render_sample, sample_seeds
 from needle_gym.localization.cnn_train import config_hash, load_train_config, mirror, train
 from needle_gym.localization.plugins import LocalizerPrior, make_localizer
+from needle_gym.localization.scan_area import find_scan_area, whole_frame
 from needle_gym.localization.types import LocalizationResult
 
 torch = pytest.importorskip("torch")
@@ -519,7 +520,14 @@ def network_saying(loc, frame, tip, angle_deg, presence):
     """``loc.run`` replaced by one that answers, for ``frame``, a tip heat map peaked at ``tip``
     (frame px), a shaft band behind it along ``angle_deg`` and the presence ``presence``: the
     localizer's decision judged apart from what a network learned."""
-    _, box, _ = cnn.prepare(cnn.grey_frame(frame), 0.08, loc.size)
+    answer = network_outputs(loc, frame, tip, angle_deg, presence)
+    loc.run = lambda inputs: answer
+
+
+def network_outputs(loc, frame, tip, angle_deg, presence, area=None):
+    """What :func:`network_saying`'s network answers, for the input cut from ``area`` (default:
+    the scan area found)."""
+    _, box, _ = cnn.prepare(cnn.grey_frame(frame), 0.08, loc.size, area=area)
     h, w = loc.size[1] // loc.stride, loc.size[0] // loc.stride
     yy, xx = np.mgrid[0:h, 0:w].astype(float)
     d = np.array([np.cos(np.radians(angle_deg)), np.sin(np.radians(angle_deg))])
@@ -530,7 +538,7 @@ def network_saying(loc, frame, tip, angle_deg, presence):
     band = (np.abs(across) < 1.0) & (along < 0) & (along > -15)
     maps = np.stack([logit(heat), np.where(band, 4.0, -4.0)])[None].astype(np.float32)
     code = cnn.encode_angle(angle_deg)[None].astype(np.float32)
-    loc.run = lambda inputs: (maps, np.array([logit(presence)], np.float32), code)
+    return maps, np.array([logit(presence)], np.float32), code
 
 
 @pytest.mark.parametrize("presence", [0.3, 0.6])
@@ -696,3 +704,39 @@ def test_a_sure_tip_at_the_scan_areas_edge_is_taken_for_the_entry_and_the_other_
     # nor when the network is not sure
     network_saying(loc, frame, entry, angle + 180.0, 0.6)
     assert not loc.localize(frame, 0.08, LocalizerPrior()).detected
+
+
+def black_water_frame(tip, angle_deg, floor_grey, length_px=200.0):
+    """A black medium's frame: a shaft on black above a band whose noise floor time-gain
+    compensation lifts to ``floor_grey`` (the only part of the data above black)."""
+    frame = shaft_frame(tip, angle_deg, length_px=length_px, noise=1.0).astype(float) - 40.0
+    band = np.random.default_rng(3).normal(floor_grey, 4.0, (160, 640))
+    frame[320:] = np.maximum(frame[320:], band)
+    return np.clip(frame, 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("floor_grey, presence, length_px, found", [
+    (12.0, 0.99, 200.0, True),  # a noise floor, a sure network: the needle above it is found
+    (12.0, 0.6, 200.0, False),  # a doubtful network on the whole frame is not believed
+    (12.0, 0.99, 0.0, False),  # nor a sure one without a line of echo behind its tip
+    (80.0, 0.99, 200.0, False),  # bright data is a tissue's: its area found is the scan area
+])
+def test_a_black_mediums_needle_above_its_grey_deep_part_is_read_on_the_whole_frame(
+        trained, floor_grey, presence, length_px, found):  # fmt: skip
+    _, tmp = trained
+    loc = cnn.CNNLocalizer(tmp / "cnn.pt")
+    tip, angle = np.array([420.0, 200.0]), 25.0
+    frame = black_water_frame(tip, angle, floor_grey, length_px)
+    area = find_scan_area(frame, 0.08, 0)
+    assert area.source == "found" and area.rect[1] == 320 and not area.contains(tip)
+    whole = whole_frame(frame.shape)
+    answers = iter([network_outputs(loc, frame, tip, angle, 0.05),  # the band: no needle
+                    network_outputs(loc, frame, tip, angle, presence, area=whole)])
+    loc.run = lambda inputs: next(answers)
+    res = loc.localize(frame, 0.08, LocalizerPrior(planned_angle_deg=angle + 2.0))
+    assert res.detected == found, res.reason
+    if found:
+        assert res.scan_area.source == "frame" and np.hypot(*(res.tip_px - tip)) * 0.08 < 0.3
+        assert "first_network" in res.step_ms  # both passes timed
+    else:
+        assert "no needle" in res.reason and res.scan_area.rect == area.rect
