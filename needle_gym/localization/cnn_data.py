@@ -123,9 +123,15 @@ def scene_config(data: Mapping[str, Any], rng: np.random.Generator) -> Any:
 
 
 def place_shaft(data: Mapping[str, Any], kind: str, size_mm: tuple[float, float],
-                diameter_mm: float, rng: np.random.Generator
+                diameter_mm: float, rng: np.random.Generator,
+                long_rng: np.random.Generator | None = None,
                 ) -> tuple[ShaftGeometry, float]:  # fmt: skip
-    """A needle's shaft in the rendered frame and its direction (degrees)."""
+    """A needle's shaft in the rendered frame and its direction (degrees).
+
+    With ``data.long_shafts`` (``fraction``, ``insert_mm``) that fraction of the shafts, drawn
+    from ``long_rng``, has its length inside the frame drawn uniformly from that range instead
+    (still cut at the frame): a shaft across much of the field, as an in-plane insertion shows
+    it, which the log-uniform lengths seldom give."""
     width, height = size_mm
     right, up = bool(rng.integers(2)), bool(rng.random() < float(data["up_fraction"]))
     a = _uniform(rng, data["angle_deg"]) * (-1.0 if up else 1.0)
@@ -139,6 +145,9 @@ def place_shaft(data: Mapping[str, Any], kind: str, size_mm: tuple[float, float]
               ((m if up else height - m) - entry[1]) / d[1]]
     lo, hi = (float(v) for v in data["insert_mm"])
     inside = float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+    long = data.get("long_shafts")
+    if long is not None and long_rng is not None and long_rng.random() < float(long["fraction"]):
+        inside = _uniform(long_rng, long["insert_mm"])
     outside = max(0.0, -ex / abs(d[0]))  # the length before the shaft enters the frame
     length = max(0.5, min(inside + outside, *limits))
     tip = entry + length * d
@@ -264,7 +273,8 @@ def render_sample(seed: int, data: Mapping[str, Any]) -> dict[str, Any]:
     """The frame of ``seed`` before the letterbox: ``image``, ``pixel_mm``, the visible tip and
     segment in its px (None when no needle shows), ``angle_deg`` (in it) and ``kind``."""
     ss = np.random.SeedSequence(seed)
-    scene_ss, render_ss, look_ss, target_ss = ss.spawn(4)  # the first three as they were
+    # streams added later come last, so that a config without them draws the frames it did
+    scene_ss, render_ss, look_ss, target_ss, shaft_ss = ss.spawn(5)
     scene_rng, look_rng = np.random.default_rng(scene_ss), np.random.default_rng(look_ss)
     cfg = scene_config(data, scene_rng)
     g = cfg.geometry
@@ -272,7 +282,8 @@ def render_sample(seed: int, data: Mapping[str, Any]) -> dict[str, Any]:
     kind = _kind(scene_rng, data["kinds"])
     shaft, angle = None, None
     if kind != "none":
-        shaft, angle = place_shaft(data, kind, size_mm, cfg.needle.diameter_mm, scene_rng)
+        shaft, angle = place_shaft(data, kind, size_mm, cfg.needle.diameter_mm, scene_rng,
+                                   np.random.default_rng(shaft_ss))
     if "targets" in data:  # a stream of its own: the rest of the scene is drawn as without
         cfg = place_target(data["targets"], cfg, shaft, size_mm, np.random.default_rng(target_ss))
     n = COMPOUND_LOOKS if scene_rng.random() < float(data["compound_fraction"]) else 1

@@ -248,6 +248,29 @@ def test_training_frames_show_the_target_where_the_config_puts_it(data):
     assert not np.array_equal(plain["image"], with_target["image"])
 
 
+def test_long_shafts_lengthen_the_shafts_they_draw_and_leave_the_rest_of_the_frame(data):
+    without = {k: v for k, v in data.items() if k != "long_shafts"}
+    plain = {**without, "kinds": {}, "look_fraction": 0.0, "zoom_fraction": 0.0,
+             "compound_fraction": 0.0, "distractors": {**data["distractors"], "fraction": 0.0},
+             "insert_mm": [2.0, 2.0]}  # fmt: skip
+    never = {**plain, "long_shafts": {"fraction": 0.0, "insert_mm": [40.0, 40.0]}}
+    always = {**plain, "long_shafts": {"fraction": 1.0, "insert_mm": [40.0, 40.0]}}
+    checked = 0
+    for seed in sample_seeds("train", 0, 10):
+        a, b, c = (render_sample(seed, d) for d in (plain, never, always))
+        # a fraction of 0 draws the frame a config without the key draws
+        np.testing.assert_array_equal(a["image"], b["image"])
+        assert a["pixel_mm"] == c["pixel_mm"] and a["angle_deg"] == c["angle_deg"]
+        if a["tip"] is None or c["tip"] is None:
+            continue
+        short, long = (float(np.linalg.norm(np.subtract(*r["segment"]))) * r["pixel_mm"]
+                       for r in (a, c))  # fmt: skip
+        assert short < 4.0 and long > 15.0  # cut at the frame, but far longer than 2 mm
+        np.testing.assert_allclose(a["segment"][0], c["segment"][0], atol=1e-6)  # same entry
+        checked += 1
+    assert checked >= 4
+
+
 def test_a_shaft_entering_the_plane_shows_its_tip_end_only(data):
     # the same scene in plane and tilted so that its base lies 4 mm off a 1 mm thick slice:
     # the tip (in the plane) is the same; the visible shaft is the stretch near it
