@@ -41,9 +41,6 @@ data:
   angle_deg: [3.0, 70.0]        # from the horizontal; left or right entry alike
   up_fraction: 0.25             # needles entering deep at the side, going up
   insert_mm: [1.5, 45.0]        # shaft inside the frame (short ones common: log-uniform)
-  long_shafts:                  # a quarter drawn across much of the field instead, as an
-    fraction: 0.25              # in-plane insertion shows it (uniform, cut at the frame)
-    insert_mm: [25.0, 60.0]
   entry_x_mm: [-3.0, 8.0]       # entry from the side edge (negative: outside the frame)
   entry_y_mm: [0.3, 6.0]        # entry depth of needles going down
   tip_margin_mm: 1.5            # tips stay this far inside the rendered frame
