@@ -46,6 +46,7 @@ from needle_gym.commands.options import (
     new_parser,
     restore_options,
 )
+from needle_gym.config import LOCALIZER_NAMES
 from needle_gym.io import format_table, json_line, new_run_dir, write_json
 from needle_gym.pages import check_page, publish, stamp, stamp_run
 
@@ -68,8 +69,8 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
                    help="'all', 'ends' (first, middle, last) or comma-separated level indices "
                         "(default: the preset's)")  # fmt: skip
     p.add_argument("--localizers", default=None,
-                   help="comma-separated: oracle, surrogate, fast, faithful, hough, or a "
-                        "plug-in's module:Class (default: the preset's)")  # fmt: skip
+                   help=f"comma-separated: {', '.join(LOCALIZER_NAMES)}, or a plug-in's "
+                        "module:Class (default: the preset's)")  # fmt: skip
     p.add_argument(
         "--trackers",
         default="gated",

@@ -12,6 +12,7 @@ import pytest
 import yaml
 
 from needle_gym.cli import COMMANDS, run_command
+from needle_gym.config import LOCALIZER_NAMES
 
 ROOT = Path(__file__).resolve().parents[2]
 MINE = ("benchmark", "tracking-study", "simulate", "train")  # the evaluation subcommands
@@ -58,6 +59,14 @@ def test_benchmark_help_shows_its_defaults(capsys):
     out = " ".join(capsys.readouterr().out.split())
     assert "--backend {serial,processes,ray}" in out and "(default: processes)" in out
     assert "steps per env per round (default: 400)" in out
+
+
+def test_robustness_help_names_every_built_in_localizer(capsys):
+    with pytest.raises(SystemExit):
+        run_command("robustness", ["--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    for name in LOCALIZER_NAMES:
+        assert f"{name}," in out, name
 
 
 @pytest.mark.parametrize(("name", "args", "message"), [
